@@ -1,0 +1,71 @@
+//! Online controllers behind one [`Controller`] trait.
+
+mod dsrmpc;
+mod fallback;
+
+pub use dsrmpc::{Dsrmpc, DsrmpcDesign};
+pub use fallback::InputProjector;
+
+use std::time::Duration;
+
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::qp::QpStatus;
+
+/// Why a controller step could not run.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ControllerError {
+    /// A vector had the wrong length.
+    #[error("{what}: expected length {expected}, found {found}")]
+    Dimension {
+        /// Which vector.
+        what: &'static str,
+        /// Expected.
+        expected: usize,
+        /// Found.
+        found: usize,
+    },
+    /// The controller could not be set up.
+    #[error("controller setup: {0}")]
+    Setup(String),
+}
+
+/// What happened in one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepStatus {
+    /// The OCP was solved and its first input applied.
+    Optimal,
+    /// The OCP was infeasible or the solver failed; the fallback policy (see
+    /// `docs/method.md`) chose the input.
+    Fallback,
+}
+
+/// Report of one controller step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepReport {
+    /// Optimal or fallback.
+    pub status: StepStatus,
+    /// The QP's status.
+    pub qp_status: QpStatus,
+    /// Wall time of the whole step (estimator, data, solve).
+    pub solve_time: Duration,
+}
+
+/// A receding-horizon controller: at each step it maps the measured state and the desired
+/// setpoint to an input.
+pub trait Controller {
+    /// Short name (`dsrmpc`, …).
+    fn name(&self) -> &'static str;
+    /// Restarts from the initial state (clears estimator and warm starts).
+    fn reset(&mut self, x0: &DVector<f64>);
+    /// Computes u_k for the measured x_k and desired setpoint s_k^des, writing it into `u`.
+    fn step(
+        &mut self,
+        x: &DVector<f64>,
+        setpoint: &DVector<f64>,
+        u: &mut DVector<f64>,
+    ) -> Result<StepReport, ControllerError>;
+}

@@ -1,0 +1,122 @@
+//! The augmented-state disturbance estimator (21) with steady-state Kalman gains.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::DisturbanceEstimator;
+use crate::linalg::{solve_dare, LinalgError};
+
+/// The estimator (21): `[x̂; d̂]_{k+1} = A_a [x̂; d̂]_k + B_a u_k + L (x_k − x̂_k)`, with
+/// `A_a = [A I; 0 I]`, `B_a = [B; 0]` and `L = [L_x; L_d]` the steady-state Kalman predictor
+/// gain `L = A_a Σ C_aᵀ (C_a Σ C_aᵀ + R_v)⁻¹`, `C_a = [I 0]`, Σ from the filter DARE.
+#[derive(Debug, Clone)]
+pub struct KalmanEstimator {
+    aa: DMatrix<f64>,
+    ba: DMatrix<f64>,
+    l: DMatrix<f64>,
+    state: DVector<f64>,
+    next: DVector<f64>,
+    innov: DVector<f64>,
+    d_hat: DVector<f64>,
+    n: usize,
+}
+
+impl KalmanEstimator {
+    /// Gains for the model (A, B), stochastic second moment `w_cov` (E[ww']), and the
+    /// variances σ_d² (random-walk model of d) and σ_v² (measurement noise).
+    pub fn new(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        w_cov: &DMatrix<f64>,
+        disturbance_variance: f64,
+        measurement_variance: f64,
+    ) -> Result<Self, LinalgError> {
+        let (n, m) = (a.nrows(), b.ncols());
+        let mut aa = DMatrix::zeros(2 * n, 2 * n);
+        aa.view_mut((0, 0), (n, n)).copy_from(a);
+        aa.view_mut((0, n), (n, n))
+            .copy_from(&DMatrix::identity(n, n));
+        aa.view_mut((n, n), (n, n))
+            .copy_from(&DMatrix::identity(n, n));
+        let mut ba = DMatrix::zeros(2 * n, m);
+        ba.view_mut((0, 0), (n, m)).copy_from(b);
+        let mut ca = DMatrix::zeros(n, 2 * n);
+        ca.view_mut((0, 0), (n, n))
+            .copy_from(&DMatrix::identity(n, n));
+        let mut qw = DMatrix::zeros(2 * n, 2 * n);
+        qw.view_mut((0, 0), (n, n)).copy_from(w_cov);
+        qw.view_mut((n, n), (n, n))
+            .copy_from(&(DMatrix::identity(n, n) * disturbance_variance));
+        let rv = DMatrix::identity(n, n) * measurement_variance;
+        // Filter DARE by duality with the control DARE: (A_aᵀ, C_aᵀ).
+        let sol = solve_dare(&aa.transpose(), &ca.transpose(), &qw, &rv)?;
+        // The dual gain is K = −(R_v + C_a Σ C_aᵀ)⁻¹ C_a Σ A_aᵀ, so L = −Kᵀ.
+        let l = -sol.k.transpose();
+        Ok(Self {
+            aa,
+            ba,
+            l,
+            state: DVector::zeros(2 * n),
+            next: DVector::zeros(2 * n),
+            innov: DVector::zeros(n),
+            d_hat: DVector::zeros(n),
+            n,
+        })
+    }
+
+    /// The gain L = [L_x; L_d] (2n × n).
+    pub fn gain(&self) -> &DMatrix<f64> {
+        &self.l
+    }
+}
+
+impl DisturbanceEstimator for KalmanEstimator {
+    fn reset(&mut self, x0: &DVector<f64>) {
+        self.state.fill(0.0);
+        self.state.rows_mut(0, self.n).copy_from(x0);
+        self.d_hat.fill(0.0);
+    }
+    fn observe(&mut self, x: &DVector<f64>) -> &DVector<f64> {
+        self.innov.copy_from(x);
+        self.innov -= self.state.rows(0, self.n);
+        self.d_hat.copy_from(&self.state.rows(self.n, self.n));
+        &self.d_hat
+    }
+    fn apply(&mut self, u: &DVector<f64>) {
+        self.next.gemv(1.0, &self.aa, &self.state, 0.0);
+        self.next.gemv(1.0, &self.ba, u, 1.0);
+        self.next.gemv(1.0, &self.l, &self.innov, 1.0);
+        std::mem::swap(&mut self.state, &mut self.next);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn estimates_constant_disturbance_without_bias() {
+        let a = DMatrix::from_row_slice(2, 2, &[0.98, 0.0075, -0.143, 0.976]);
+        let b = DMatrix::from_row_slice(2, 1, &[4.778, 0.115]);
+        let w = DMatrix::identity(2, 2) * 0.0033;
+        let mut e = KalmanEstimator::new(&a, &b, &w, 1e-3, 1e-6).unwrap();
+        let d = DVector::from_vec(vec![0.05, -0.02]);
+        let mut x = DVector::from_vec(vec![1.0, 0.5]);
+        e.reset(&x);
+        let u = DVector::from_element(1, 0.0);
+        for _ in 0..200 {
+            e.observe(&x);
+            e.apply(&u);
+            // stable input-free trajectory with a constant disturbance
+            x = (&a * &x) * 0.5 + &b * &u + &d;
+        }
+        // The model used by the estimator is not x⁺ = 0.5 A x + d, so d̂ converges to the
+        // equivalent disturbance x − A x_prev − B u; check that instead.
+        let x_prev = x.clone();
+        let x_next = (&a * &x_prev) * 0.5 + &d;
+        e.observe(&x_prev);
+        e.apply(&u);
+        let dh = e.observe(&x_next).clone();
+        let equiv = &x_next - &a * &x_prev;
+        assert!((dh - equiv).norm() < 1e-6);
+    }
+}

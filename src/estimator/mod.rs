@@ -1,0 +1,119 @@
+//! Disturbance estimators for offset-free tracking (Section 4.4): the augmented-state
+//! estimator (21) with Kalman gains, and the filter (22).
+
+mod filter;
+mod kalman;
+
+pub use filter::FilterEstimator;
+pub use kalman::KalmanEstimator;
+
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+
+/// Which estimator, with its tuning (scenario key `controller.estimator`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum EstimatorSettings {
+    /// The augmented-state estimator (21) `[x̂; d̂]⁺ = [A I; 0 I][x̂; d̂] + [B; 0]u + [L_x; L_d](x − x̂)`
+    /// with the steady-state Kalman predictor gain for process noise covariance
+    /// `diag(E[ww'], σ_d² I)` and measurement noise `σ_v² I`.
+    Kalman {
+        /// σ_d²: the variance of the random walk that models d. Default 1e-3.
+        #[serde(default = "default_disturbance_variance")]
+        disturbance_variance: f64,
+        /// σ_v²: the variance of the (state) measurement noise. Default 1e-6: x is measured.
+        #[serde(default = "default_measurement_variance")]
+        measurement_variance: f64,
+    },
+    /// The filter (22) `d̂_k = λ_f d̂_{k−1} + (1 − λ_f)(x_k − A x_{k−1} − B u_{k−1})`.
+    Filter {
+        /// λ_f ∈ [0, 1).
+        lambda: f64,
+    },
+    /// No estimation: d̂ = 0 (the setpoint is never shifted).
+    None,
+}
+
+fn default_disturbance_variance() -> f64 {
+    1e-3
+}
+fn default_measurement_variance() -> f64 {
+    1e-6
+}
+
+impl Default for EstimatorSettings {
+    fn default() -> Self {
+        Self::Kalman {
+            disturbance_variance: default_disturbance_variance(),
+            measurement_variance: default_measurement_variance(),
+        }
+    }
+}
+
+/// An online estimator of the deterministic disturbance d.
+pub trait DisturbanceEstimator {
+    /// Restarts from the initial state `x0` with d̂ = 0.
+    fn reset(&mut self, x0: &DVector<f64>);
+    /// Takes the measurement x_k and returns the estimate d̂_k to use at step k.
+    fn observe(&mut self, x: &DVector<f64>) -> &DVector<f64>;
+    /// Records the input u_k applied at step k (after [`Self::observe`]).
+    fn apply(&mut self, u: &DVector<f64>);
+}
+
+/// The estimator that always says d̂ = 0.
+#[derive(Debug, Clone)]
+pub struct NoEstimator {
+    zero: DVector<f64>,
+}
+
+impl NoEstimator {
+    /// For n states.
+    pub fn new(n: usize) -> Self {
+        Self {
+            zero: DVector::zeros(n),
+        }
+    }
+}
+
+impl DisturbanceEstimator for NoEstimator {
+    fn reset(&mut self, _x0: &DVector<f64>) {}
+    fn observe(&mut self, _x: &DVector<f64>) -> &DVector<f64> {
+        &self.zero
+    }
+    fn apply(&mut self, _u: &DVector<f64>) {}
+}
+
+/// A built estimator (closed family).
+#[derive(Debug, Clone)]
+pub enum Estimator {
+    /// (21) with Kalman gains.
+    Kalman(KalmanEstimator),
+    /// (22).
+    Filter(FilterEstimator),
+    /// d̂ = 0.
+    None(NoEstimator),
+}
+
+impl DisturbanceEstimator for Estimator {
+    fn reset(&mut self, x0: &DVector<f64>) {
+        match self {
+            Self::Kalman(e) => e.reset(x0),
+            Self::Filter(e) => e.reset(x0),
+            Self::None(e) => e.reset(x0),
+        }
+    }
+    fn observe(&mut self, x: &DVector<f64>) -> &DVector<f64> {
+        match self {
+            Self::Kalman(e) => e.observe(x),
+            Self::Filter(e) => e.observe(x),
+            Self::None(e) => e.observe(x),
+        }
+    }
+    fn apply(&mut self, u: &DVector<f64>) {
+        match self {
+            Self::Kalman(e) => e.apply(u),
+            Self::Filter(e) => e.apply(u),
+            Self::None(e) => e.apply(u),
+        }
+    }
+}

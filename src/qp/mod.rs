@@ -1,0 +1,61 @@
+//! Quadratic programs: the condensed form of the OCPs, the [`QpSolver`] trait and backends.
+
+mod clarabel_backend;
+mod condensed;
+
+pub use clarabel_backend::ClarabelQp;
+pub use condensed::{Affine, CondensedQp};
+
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Why a QP backend could not be set up.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum QpError {
+    /// The backend rejected the problem data.
+    #[error("QP setup: {0}")]
+    Setup(String),
+    /// Vector lengths do not match the problem.
+    #[error("QP data: expected length {expected}, found {found} for {what}")]
+    Dimension {
+        /// Which vector.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Found length.
+        found: usize,
+    },
+}
+
+/// Outcome of one solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpStatus {
+    /// Solved to the backend's tolerances.
+    Solved,
+    /// Certified primal infeasible.
+    Infeasible,
+    /// Iteration limit or numerical failure: no usable solution.
+    Failed,
+}
+
+/// The online QP `min ½ yᵀ H y + qᵀ y  s.t.  A y ≤ b` with fixed H and A, where `q` and `b`
+/// change at every step (they depend on x_k and the setpoint).
+pub trait QpSolver {
+    /// Solves for the current `q` and `b`, writing the minimizer into `y` when solved.
+    fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus;
+    /// Number of decision variables.
+    fn n_variables(&self) -> usize;
+    /// Number of inequality constraints.
+    fn n_constraints(&self) -> usize;
+}
+
+/// The QP backends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum QpBackend {
+    /// Clarabel's interior-point method (pure Rust).
+    #[default]
+    Clarabel,
+}

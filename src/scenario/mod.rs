@@ -1,0 +1,605 @@
+//! Scenario files (TOML): parsing and validation into a [`Problem`], a [`Plant`] and
+//! [`SimulationSettings`]. Every error names the key and the reason. The format is documented
+//! in `docs/scenario.md`.
+
+mod raw;
+
+pub use raw::RawScenario;
+
+use std::path::Path;
+
+use nalgebra::{DMatrix, DVector};
+use thiserror::Error;
+
+use crate::design::{Constraints, ControllerSettings, Problem};
+use crate::estimator::EstimatorSettings;
+use crate::linalg::{is_symmetric, min_symmetric_eigenvalue};
+use crate::model::LinearModel;
+use crate::plant::{Plant, ScheduleEntry};
+use crate::sets::{BoxSet, HPolytope};
+use crate::sim::SimulationSettings;
+use crate::uncertainty::{DisturbanceSet, MismatchBound, StochasticDisturbance, StochasticKind};
+use raw::Rows;
+
+/// The DC-DC converter scenario of Section 5 (identical to `scenarios/dcdc.toml`).
+pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/dcdc.toml");
+
+/// Why a scenario was rejected.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{path}: cannot read the scenario file: {reason}")]
+    Io {
+        /// The path.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// Not valid TOML, or not the scenario layout.
+    #[error("{source_name}: line {line}, column {column}: {message}")]
+    Parse {
+        /// File name (or `<embedded>`).
+        source_name: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value is invalid.
+    #[error("{key}: {reason}")]
+    Invalid {
+        /// The TOML key, e.g. `model.A`.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn invalid(key: &str, reason: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        key: key.to_string(),
+        reason: reason.into(),
+    }
+}
+
+/// How D was given.
+#[derive(Debug, Clone)]
+pub enum DeterministicSource {
+    /// D = {0} (no table).
+    Zero,
+    /// A box.
+    Box,
+    /// A polytope.
+    Polytope,
+    /// Derived from a mismatch bound by interval arithmetic.
+    FromMismatch(Box<MismatchBound>),
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// Its name.
+    pub name: String,
+    /// The control problem.
+    pub problem: Problem,
+    /// The true plant.
+    pub plant: Plant,
+    /// Simulation settings.
+    pub simulation: SimulationSettings,
+    /// How D was obtained.
+    pub d_source: DeterministicSource,
+}
+
+/// A matrix from rows, checking raggedness, finiteness and (when given) the shape.
+fn matrix(
+    key: &str,
+    rows: &Rows,
+    shape: Option<(usize, usize)>,
+) -> Result<DMatrix<f64>, ScenarioError> {
+    let r = rows.len();
+    if r == 0 {
+        return Err(invalid(key, "must have at least one row"));
+    }
+    let c = rows[0].len();
+    for (i, row) in rows.iter().enumerate() {
+        if row.len() != c {
+            return Err(invalid(
+                key,
+                format!(
+                    "ragged rows: row {} has {} entries but row 1 has {c}",
+                    i + 1,
+                    row.len()
+                ),
+            ));
+        }
+        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
+            return Err(invalid(
+                key,
+                format!("entry ({}, {}) is not a finite number", i + 1, j + 1),
+            ));
+        }
+    }
+    if let Some((er, ec)) = shape {
+        if (r, c) != (er, ec) {
+            return Err(invalid(
+                key,
+                format!("expected a {er}x{ec} matrix, found {r}x{c}"),
+            ));
+        }
+    }
+    Ok(DMatrix::from_fn(r, c, |i, j| rows[i][j]))
+}
+
+fn vector(key: &str, v: &[f64], len: Option<usize>) -> Result<DVector<f64>, ScenarioError> {
+    if let Some(l) = len {
+        if v.len() != l {
+            return Err(invalid(
+                key,
+                format!("expected {l} entries, found {}", v.len()),
+            ));
+        }
+    }
+    if let Some(j) = v.iter().position(|x| !x.is_finite()) {
+        return Err(invalid(
+            key,
+            format!("entry {} is not a finite number", j + 1),
+        ));
+    }
+    Ok(DVector::from_column_slice(v))
+}
+
+fn boxset(key: &str, lo: &[f64], hi: &[f64], n: usize) -> Result<BoxSet, ScenarioError> {
+    let l = vector(&format!("{key}.lower"), lo, Some(n))?;
+    let u = vector(&format!("{key}.upper"), hi, Some(n))?;
+    if let Some(i) = (0..n).find(|&i| l[i] > u[i]) {
+        return Err(invalid(
+            key,
+            format!(
+                "empty box: lower[{}] = {} > upper[{}] = {}",
+                i + 1,
+                l[i],
+                i + 1,
+                u[i]
+            ),
+        ));
+    }
+    BoxSet::new(l, u).map_err(|e| invalid(key, e.to_string()))
+}
+
+fn polytope(key: &str, h: &Rows, rhs: &[f64], n: usize) -> Result<DisturbanceSet, ScenarioError> {
+    let hm = matrix(&format!("{key}.H"), h, None)?;
+    if hm.ncols() != n {
+        return Err(invalid(
+            &format!("{key}.H"),
+            format!("expected {n} columns, found {}", hm.ncols()),
+        ));
+    }
+    let hv = vector(&format!("{key}.h"), rhs, Some(hm.nrows()))?;
+    let p = HPolytope::new(hm, hv).map_err(|e| invalid(key, e.to_string()))?;
+    DisturbanceSet::polytope(p, key).map_err(|e| invalid(key, e.to_string()))
+}
+
+fn probability(key: &str, p: f64) -> Result<f64, ScenarioError> {
+    if !(p > 0.0 && p < 1.0) {
+        return Err(invalid(
+            key,
+            format!("a probability must lie in the open interval (0, 1), got {p}"),
+        ));
+    }
+    Ok(p)
+}
+
+fn weight(key: &str, rows: &Rows, n: usize, definite: bool) -> Result<DMatrix<f64>, ScenarioError> {
+    let m = matrix(key, rows, Some((n, n)))?;
+    if !is_symmetric(&m, 1e-12 * (1.0 + m.amax())) {
+        return Err(invalid(key, "must be symmetric"));
+    }
+    let e = min_symmetric_eigenvalue(&m);
+    if definite && e <= 0.0 {
+        return Err(invalid(
+            key,
+            format!("must be positive definite (smallest eigenvalue {e:.3e})"),
+        ));
+    }
+    if !definite && e < -1e-12 * (1.0 + m.amax()) {
+        return Err(invalid(
+            key,
+            format!("must be positive semidefinite (smallest eigenvalue {e:.3e})"),
+        ));
+    }
+    Ok(m)
+}
+
+fn schedule(key: &str, s: &[ScheduleEntry], len: usize) -> Result<(), ScenarioError> {
+    for (i, e) in s.iter().enumerate() {
+        vector(&format!("{key}[{i}].value"), &e.value, Some(len))?;
+    }
+    Ok(())
+}
+
+/// Line and column (1-based) of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before
+        .rsplit('\n')
+        .next()
+        .map(|s| s.chars().count())
+        .unwrap_or(0)
+        + 1;
+    (line, col)
+}
+
+impl Scenario {
+    /// The embedded default scenario (the DC-DC converter of Section 5).
+    pub fn default_dcdc() -> Result<Self, ScenarioError> {
+        Self::from_toml_str(DEFAULT_SCENARIO, "<embedded dcdc>")
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates scenario text; `source_name` appears in parse errors.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ScenarioError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+            ScenarioError::Parse {
+                source_name: source_name.to_string(),
+                line,
+                column,
+                message: e.message().to_string(),
+            }
+        })?;
+        Self::from_raw(raw)
+    }
+
+    /// Validates a parsed scenario.
+    pub fn from_raw(raw: RawScenario) -> Result<Self, ScenarioError> {
+        // Model.
+        let a = matrix("model.A", &raw.model.A, None)?;
+        let n = a.nrows();
+        if a.ncols() != n {
+            return Err(invalid(
+                "model.A",
+                format!("must be square, found {}x{}", n, a.ncols()),
+            ));
+        }
+        let b = matrix("model.B", &raw.model.B, None)?;
+        if b.nrows() != n {
+            return Err(invalid(
+                "model.B",
+                format!("expected {n} rows (one per state), found {}", b.nrows()),
+            ));
+        }
+        let m = b.ncols();
+        let c = matrix("model.C", &raw.model.C, None)?;
+        if c.ncols() != n {
+            return Err(invalid(
+                "model.C",
+                format!("expected {n} columns (one per state), found {}", c.ncols()),
+            ));
+        }
+        let p = c.nrows();
+        let d = match &raw.model.D {
+            Some(rows) => matrix("model.D", rows, Some((p, m)))?,
+            None => DMatrix::zeros(p, m),
+        };
+        let model = LinearModel::new(a.clone(), b.clone(), c, d).map_err(|e| {
+            let s = e.to_string();
+            match s.split_once(": ") {
+                Some((k, r)) => invalid(k, r),
+                None => invalid("model", s),
+            }
+        })?;
+
+        // Plant.
+        let plant = match &raw.plant {
+            Some(pl) => Plant {
+                a: match &pl.A {
+                    Some(r) => matrix("plant.A", r, Some((n, n)))?,
+                    None => a.clone(),
+                },
+                b: match &pl.B {
+                    Some(r) => matrix("plant.B", r, Some((n, m)))?,
+                    None => b.clone(),
+                },
+                persistent: {
+                    schedule("plant.persistent", &pl.persistent, n)?;
+                    pl.persistent.clone()
+                },
+            },
+            None => Plant {
+                a: a.clone(),
+                b: b.clone(),
+                persistent: vec![],
+            },
+        };
+
+        // D.
+        let dkey = "uncertainty.deterministic";
+        let (d_set, d_source) = match &raw.uncertainty.deterministic {
+            None => (
+                DisturbanceSet::Box(
+                    BoxSet::new(DVector::zeros(n), DVector::zeros(n))
+                        .map_err(|e| invalid(dkey, e.to_string()))?,
+                ),
+                DeterministicSource::Zero,
+            ),
+            Some(rd) => {
+                let given = [
+                    rd.lower.is_some() || rd.upper.is_some(),
+                    rd.H.is_some() || rd.h.is_some(),
+                    rd.from_mismatch.is_some(),
+                ];
+                if given.iter().filter(|g| **g).count() != 1 {
+                    return Err(invalid(
+                        dkey,
+                        "give exactly one of: lower/upper (a box), H/h (a polytope), from_mismatch",
+                    ));
+                }
+                if let (Some(lo), Some(hi)) = (&rd.lower, &rd.upper) {
+                    (
+                        DisturbanceSet::Box(boxset(dkey, lo, hi, n)?),
+                        DeterministicSource::Box,
+                    )
+                } else if let (Some(h), Some(rhs)) = (&rd.H, &rd.h) {
+                    (polytope(dkey, h, rhs, n)?, DeterministicSource::Polytope)
+                } else if let Some(mm) = &rd.from_mismatch {
+                    let k = format!("{dkey}.from_mismatch");
+                    let bound = MismatchBound {
+                        delta_a: matrix(&format!("{k}.delta_A"), &mm.delta_A, Some((n, n)))?,
+                        delta_b: matrix(&format!("{k}.delta_B"), &mm.delta_B, Some((n, m)))?,
+                        persistent: boxset(
+                            &format!("{k}.persistent"),
+                            &mm.persistent_lower,
+                            &mm.persistent_upper,
+                            n,
+                        )?,
+                        state_region: boxset(
+                            &format!("{k}.state"),
+                            &mm.state_lower,
+                            &mm.state_upper,
+                            n,
+                        )?,
+                        input_region: boxset(
+                            &format!("{k}.input"),
+                            &mm.input_lower,
+                            &mm.input_upper,
+                            m,
+                        )?,
+                    };
+                    let bx = bound.to_box().map_err(|e| invalid(&k, e.to_string()))?;
+                    (
+                        DisturbanceSet::Box(bx),
+                        DeterministicSource::FromMismatch(Box::new(bound)),
+                    )
+                } else {
+                    return Err(invalid(
+                        dkey,
+                        "a box needs both lower and upper; a polytope needs both H and h",
+                    ));
+                }
+            }
+        };
+
+        // W.
+        let wkey = "uncertainty.stochastic";
+        let rs = &raw.uncertainty.stochastic;
+        let w_set = match (&rs.lower, &rs.upper, &rs.H, &rs.h) {
+            (Some(lo), Some(hi), None, None) => DisturbanceSet::Box(boxset(wkey, lo, hi, n)?),
+            (None, None, Some(h), Some(rhs)) => polytope(wkey, h, rhs, n)?,
+            _ => {
+                return Err(invalid(
+                    wkey,
+                    "give W either as a box (lower and upper) or as a polytope (H and h)",
+                ))
+            }
+        };
+        let kind = match rs.distribution.as_str() {
+            "truncated_gaussian" => {
+                let cov = rs
+                    .covariance
+                    .as_ref()
+                    .ok_or_else(|| invalid(&format!("{wkey}.covariance"), "required for truncated_gaussian"))?;
+                StochasticKind::TruncatedGaussian {
+                    covariance: weight(&format!("{wkey}.covariance"), cov, n, true)?,
+                }
+            }
+            "uniform" => {
+                if rs.covariance.is_some() {
+                    return Err(invalid(
+                        &format!("{wkey}.covariance"),
+                        "not used by the uniform distribution; remove it",
+                    ));
+                }
+                StochasticKind::Uniform
+            }
+            other => {
+                return Err(invalid(
+                    &format!("{wkey}.distribution"),
+                    format!("unknown distribution \"{other}\"; expected \"truncated_gaussian\" or \"uniform\""),
+                ))
+            }
+        };
+        let w = StochasticDisturbance::new(w_set, kind, wkey).map_err(|e| {
+            let s = e.to_string();
+            match s.split_once(": ") {
+                Some((k, r)) => invalid(k, r),
+                None => invalid(wkey, s),
+            }
+        })?;
+
+        // Constraints.
+        let rc = &raw.constraints;
+        let r = rc.state.len();
+        let mut h = DMatrix::zeros(r, n);
+        let mut f = DVector::zeros(r);
+        let mut eps_x = Vec::with_capacity(r);
+        for (j, sc) in rc.state.iter().enumerate() {
+            let key = format!("constraints.state[{j}]");
+            let hv = vector(&format!("{key}.h"), &sc.h, Some(n))?;
+            if hv.norm() == 0.0 {
+                return Err(invalid(&format!("{key}.h"), "must not be the zero vector"));
+            }
+            if !sc.f.is_finite() {
+                return Err(invalid(&format!("{key}.f"), "is not a finite number"));
+            }
+            h.set_row(j, &hv.transpose());
+            f[j] = sc.f;
+            eps_x.push(probability(&format!("{key}.epsilon"), sc.epsilon)?);
+        }
+        let g = matrix("constraints.input.G", &rc.input.G, None)?;
+        if g.ncols() != m {
+            return Err(invalid(
+                "constraints.input.G",
+                format!("expected {m} columns (one per input), found {}", g.ncols()),
+            ));
+        }
+        let g_rhs = vector("constraints.input.g", &rc.input.g, Some(g.nrows()))?;
+        let eps_u = probability("constraints.input.epsilon", rc.input.epsilon)?;
+        let u_poly = HPolytope::new(g.clone(), g_rhs.clone())
+            .map_err(|e| invalid("constraints.input", e.to_string()))?;
+        match u_poly.is_empty() {
+            Ok(false) => {}
+            Ok(true) => {
+                return Err(invalid(
+                    "constraints.input",
+                    "the input set {u : G u <= g} is empty",
+                ))
+            }
+            Err(e) => return Err(invalid("constraints.input", e.to_string())),
+        }
+        match u_poly.is_bounded() {
+            Ok(true) => {}
+            Ok(false) => {
+                return Err(invalid(
+                    "constraints.input",
+                    "the input set {u : G u <= g} is unbounded: hard input constraints must bound every input",
+                ))
+            }
+            Err(e) => return Err(invalid("constraints.input", e.to_string())),
+        }
+        if r > 0 {
+            let x_poly = HPolytope::new(h.clone(), f.clone())
+                .map_err(|e| invalid("constraints.state", e.to_string()))?;
+            if let Ok(true) = x_poly.is_empty() {
+                return Err(invalid(
+                    "constraints.state",
+                    "the state constraint set {x : H x <= f} is empty",
+                ));
+            }
+        }
+
+        // Controller.
+        let rctl = &raw.controller;
+        if rctl.horizon == 0 {
+            return Err(invalid("controller.horizon", "must be at least 1"));
+        }
+        let q = weight("controller.Q", &rctl.Q, n, false)?;
+        let rw = weight("controller.R", &rctl.R, m, true)?;
+        let t = match &rctl.T {
+            Some(rows) => Some(weight("controller.T", rows, n, true)?),
+            None => None,
+        };
+        match &rctl.estimator {
+            EstimatorSettings::Kalman {
+                disturbance_variance,
+                measurement_variance,
+            } => {
+                if !(*disturbance_variance > 0.0 && disturbance_variance.is_finite()) {
+                    return Err(invalid(
+                        "controller.estimator.disturbance_variance",
+                        "must be positive and finite",
+                    ));
+                }
+                if !(*measurement_variance > 0.0 && measurement_variance.is_finite()) {
+                    return Err(invalid(
+                        "controller.estimator.measurement_variance",
+                        "must be positive and finite",
+                    ));
+                }
+            }
+            EstimatorSettings::Filter { lambda } => {
+                if !(*lambda >= 0.0 && *lambda < 1.0) {
+                    return Err(invalid(
+                        "controller.estimator.lambda",
+                        format!("must lie in [0, 1), got {lambda}"),
+                    ));
+                }
+            }
+            EstimatorSettings::None => {}
+        }
+        rctl.tightening
+            .validate("controller.tightening")
+            .map_err(|e| {
+                let s = e.to_string();
+                match s.split_once(": ") {
+                    Some((k, r)) => invalid(k, r),
+                    None => invalid("controller.tightening", s),
+                }
+            })?;
+        let lam = rctl.terminal.lambda;
+        if !(lam > 0.0 && lam < 1.0) {
+            return Err(invalid(
+                "controller.terminal.lambda",
+                format!("must lie in (0, 1), got {lam}"),
+            ));
+        }
+
+        // Simulation.
+        let rsim = &raw.simulation;
+        let x0 = vector("simulation.x0", &rsim.x0, Some(n))?;
+        if rsim.steps == 0 {
+            return Err(invalid("simulation.steps", "must be at least 1"));
+        }
+        if rsim.runs == 0 {
+            return Err(invalid("simulation.runs", "must be at least 1"));
+        }
+        schedule("simulation.reference", &rsim.reference, p)?;
+
+        Ok(Self {
+            name: raw.name,
+            problem: Problem {
+                model,
+                d_set,
+                w,
+                constraints: Constraints {
+                    h,
+                    f,
+                    eps_x,
+                    g,
+                    g_rhs,
+                    eps_u,
+                },
+                controller: ControllerSettings {
+                    horizon: rctl.horizon,
+                    q,
+                    r: rw,
+                    offset_weight: t,
+                    feedback: rctl.feedback.clone(),
+                    estimator: rctl.estimator.clone(),
+                    tightening: rctl.tightening.clone(),
+                    terminal: rctl.terminal.clone(),
+                    offset_correction: rctl.offset_correction,
+                },
+            },
+            plant,
+            simulation: SimulationSettings {
+                x0,
+                steps: rsim.steps,
+                runs: rsim.runs,
+                seed: rsim.seed,
+                reference: rsim.reference.clone(),
+            },
+            d_source,
+        })
+    }
+}

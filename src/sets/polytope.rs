@@ -1,0 +1,590 @@
+//! Polyhedra in halfspace form `{x : A x <= b}`.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::linalg::all_finite;
+use crate::sets::box_set::BoxSet;
+use crate::sets::error::SetError;
+use crate::sets::lp::{solve_lp, LpOutcome};
+use crate::sets::support::SupportFunction;
+use crate::sets::validate::{check_point, check_same_dim, check_tolerance};
+
+/// Two unit normals closer than this (max-norm) are treated as the same normal when
+/// duplicate rows are merged; it only absorbs the rounding of the normalization itself.
+const DUPLICATE_NORMAL_TOL: f64 = 1e-12;
+
+/// Recession directions are sought in `[-1, 1]^n`, so any nonzero one has a coordinate of
+/// modulus 1; LP noise is far below this threshold, which makes the test robust.
+const RECESSION_THRESHOLD: f64 = 0.5;
+
+/// The polyhedron `{x in R^n : A x <= b}` (called a polytope even when unbounded).
+///
+/// Invariants (enforced by [`HPolytope::new`]): `n >= 1`, `b.len() == A.nrows()`, all
+/// entries finite. Rows are not normalized. `A` may have no rows (the set is `R^n`), and
+/// rows of `A` that are exactly zero are allowed: `0'x <= b_j` holds everywhere when
+/// `b_j >= 0` and makes the set empty when `b_j < 0`, which is how an empty set is
+/// represented (e.g. by [`HPolytope::remove_redundant`]). Emptiness is a property of the
+/// value, checked by [`HPolytope::is_empty`], not a construction error.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HPolytope {
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+}
+
+impl HPolytope {
+    /// Builds `{x : A x <= b}`.
+    ///
+    /// # Errors
+    /// [`SetError::ZeroDimension`] if `A` has no columns, [`SetError::DimensionMismatch`] if
+    /// `b.len() != A.nrows()`, [`SetError::NonFinite`] for non-finite entries.
+    pub fn new(a: DMatrix<f64>, b: DVector<f64>) -> Result<Self, SetError> {
+        if a.ncols() == 0 {
+            return Err(SetError::ZeroDimension { what: "polytope" });
+        }
+        check_same_dim("length of b (rows of A)", a.nrows(), b.len())?;
+        if !all_finite(&a) {
+            return Err(SetError::NonFinite { what: "A" });
+        }
+        if !b.iter().all(|v| v.is_finite()) {
+            return Err(SetError::NonFinite { what: "b" });
+        }
+        Ok(Self { a, b })
+    }
+
+    /// Builds a polytope from data that is valid by construction.
+    pub(crate) fn from_parts_unchecked(a: DMatrix<f64>, b: DVector<f64>) -> Self {
+        debug_assert!(a.ncols() > 0 && a.nrows() == b.len());
+        Self { a, b }
+    }
+
+    /// The canonical empty set `{x in R^dim : 0'x <= -1}`.
+    pub(crate) fn empty(dim: usize) -> Self {
+        Self::from_parts_unchecked(DMatrix::zeros(1, dim), DVector::from_element(1, -1.0))
+    }
+
+    /// Constraint matrix A.
+    pub fn a(&self) -> &DMatrix<f64> {
+        &self.a
+    }
+
+    /// Right-hand side b.
+    pub fn b(&self) -> &DVector<f64> {
+        &self.b
+    }
+
+    /// Dimension n of the ambient space.
+    pub fn dim(&self) -> usize {
+        self.a.ncols()
+    }
+
+    /// Number of rows of A.
+    pub fn n_constraints(&self) -> usize {
+        self.a.nrows()
+    }
+
+    /// Whether `a_j'x <= b_j + tol` for every row j (`tol` is an absolute slack per row, so
+    /// its meaning depends on the scaling of the rows).
+    ///
+    /// # Errors
+    /// Dimension mismatch, non-finite `x`, or a negative/non-finite `tol`.
+    pub fn contains(&self, x: &DVector<f64>, tol: f64) -> Result<bool, SetError> {
+        check_point(self.dim(), x)?;
+        check_tolerance("HPolytope::contains", tol)?;
+        let ax = &self.a * x;
+        Ok(ax.iter().zip(self.b.iter()).all(|(&l, &r)| l <= r + tol))
+    }
+
+    /// Intersection `{x : A1 x <= b1, A2 x <= b2}` (rows stacked, no simplification).
+    ///
+    /// # Errors
+    /// [`SetError::DimensionMismatch`] if the dimensions differ.
+    pub fn intersect(&self, other: &HPolytope) -> Result<HPolytope, SetError> {
+        check_same_dim("dimension of the second polytope", self.dim(), other.dim())?;
+        let (m1, m2, n) = (self.n_constraints(), other.n_constraints(), self.dim());
+        let mut a = DMatrix::<f64>::zeros(m1 + m2, n);
+        a.view_mut((0, 0), (m1, n)).copy_from(&self.a);
+        a.view_mut((m1, 0), (m2, n)).copy_from(&other.a);
+        let b = DVector::from_iterator(m1 + m2, self.b.iter().chain(other.b.iter()).copied());
+        Ok(Self::from_parts_unchecked(a, b))
+    }
+
+    /// Chebyshev center: the center `x` and radius `r` of a largest Euclidean ball
+    /// `{x + u : ||u||_2 <= r}` inside the set, from the LP
+    /// `max r s.t. a_j'x + ||a_j||_2 r <= b_j, r >= 0`.
+    ///
+    /// Returns `Ok(None)` if the set is empty and `r = 0` if it is nonempty without interior.
+    /// If the set contains balls of every radius (e.g. a halfspace), the radius is
+    /// `f64::INFINITY` and the point is the center of some inscribed ball of radius 1.
+    ///
+    /// # Errors
+    /// [`SetError::Solver`] if the LP fails.
+    pub fn chebyshev_center(&self) -> Result<Option<(DVector<f64>, f64)>, SetError> {
+        let n = self.dim();
+        let m = self.n_constraints();
+        // Variables (x, r); the last two rows are -r <= 0 and, for the fallback, r <= 1.
+        let mut a = DMatrix::<f64>::zeros(m + 2, n + 1);
+        let mut b = DVector::<f64>::zeros(m + 2);
+        a.view_mut((0, 0), (m, n)).copy_from(&self.a);
+        for j in 0..m {
+            a[(j, n)] = self.a.row(j).norm();
+            b[j] = self.b[j];
+        }
+        a[(m, n)] = -1.0;
+        a[(m + 1, n)] = 1.0;
+        b[m + 1] = 1.0;
+        let mut c = DVector::<f64>::zeros(n + 1);
+        c[n] = -1.0;
+
+        let uncapped_a = a.rows(0, m + 1).into_owned();
+        let uncapped_b = b.rows(0, m + 1).into_owned();
+        match solve_lp(&c, &uncapped_a, &uncapped_b)? {
+            LpOutcome::Optimal { x, .. } => return Ok(Some(split_center(&x, n))),
+            LpOutcome::Infeasible => return Ok(None),
+            LpOutcome::Unbounded => {}
+        }
+        match solve_lp(&c, &a, &b)? {
+            LpOutcome::Optimal { x, .. } => Ok(Some((x.rows(0, n).into_owned(), f64::INFINITY))),
+            other => Err(SetError::Solver {
+                reason: format!(
+                    "Chebyshev LP with radius capped at 1 returned {other:?} although the uncapped one was unbounded"
+                ),
+            }),
+        }
+    }
+
+    /// Whether the set is empty, decided by the feasibility of the Chebyshev-ball LP (up to
+    /// the LP solver's feasibility tolerance of about 1e-10).
+    ///
+    /// # Errors
+    /// [`SetError::Solver`] if the LP fails.
+    pub fn is_empty(&self) -> Result<bool, SetError> {
+        Ok(self.chebyshev_center()?.is_none())
+    }
+
+    /// Whether the set is bounded. The empty set is bounded. Otherwise the set is bounded
+    /// iff its recession cone `{d : A d <= 0}` is `{0}`, decided by the `2n` LPs
+    /// `max +-d_i s.t. A d <= 0, -1 <= d <= 1` (all optima must be 0).
+    ///
+    /// # Errors
+    /// [`SetError::Solver`] if an LP fails.
+    pub fn is_bounded(&self) -> Result<bool, SetError> {
+        if self.is_empty()? {
+            return Ok(true);
+        }
+        let n = self.dim();
+        let m = self.n_constraints();
+        let mut a = DMatrix::<f64>::zeros(m + 2 * n, n);
+        a.view_mut((0, 0), (m, n)).copy_from(&self.a);
+        let mut b = DVector::<f64>::zeros(m + 2 * n);
+        for i in 0..n {
+            a[(m + i, i)] = 1.0;
+            a[(m + n + i, i)] = -1.0;
+            b[m + i] = 1.0;
+            b[m + n + i] = 1.0;
+        }
+        for i in 0..n {
+            for sign in [1.0, -1.0] {
+                let mut c = DVector::<f64>::zeros(n);
+                c[i] = -sign;
+                match solve_lp(&c, &a, &b)? {
+                    LpOutcome::Optimal { value, .. } => {
+                        if -value > RECESSION_THRESHOLD {
+                            return Ok(false);
+                        }
+                    }
+                    other => {
+                        return Err(SetError::Solver {
+                            reason: format!(
+                                "recession-cone LP (feasible and bounded by construction) returned {other:?}"
+                            ),
+                        })
+                    }
+                }
+            }
+        }
+        Ok(true)
+    }
+
+    /// An equivalent representation without redundant rows.
+    ///
+    /// Rows are first scaled to unit Euclidean norm (so `tol` is a distance), zero rows are
+    /// dropped and rows with the same normal are merged keeping the smallest offset. Then
+    /// each remaining row j is tested by the LP `max a_j'x` subject to the other rows still
+    /// kept and `a_j'x <= b_j + 1`; it is redundant if the maximum is `<= b_j + tol`.
+    /// Rows are removed one at a time, so the result describes the same set up to `tol` per
+    /// removed row. An empty set is returned as `{x : 0'x <= -1}`, a set with no
+    /// constraints left as a polytope with zero rows (`R^n`).
+    ///
+    /// # Errors
+    /// [`SetError::InvalidTolerance`] for a negative or non-finite `tol`,
+    /// [`SetError::Solver`] if an LP fails.
+    pub fn remove_redundant(&self, tol: f64) -> Result<HPolytope, SetError> {
+        check_tolerance("HPolytope::remove_redundant", tol)?;
+        let n = self.dim();
+        if self.is_empty()? {
+            return Ok(Self::empty(n));
+        }
+        let mut normals: Vec<DVector<f64>> = Vec::new();
+        let mut offsets: Vec<f64> = Vec::new();
+        for (row, &bj) in self.a.row_iter().zip(self.b.iter()) {
+            let norm = row.norm();
+            // Nonemptiness was established above, so a zero row here has b_j >= 0.
+            if norm == 0.0 {
+                continue;
+            }
+            let normal = row.transpose() / norm;
+            let offset = bj / norm;
+            match normals
+                .iter()
+                .position(|existing| (existing - &normal).amax() <= DUPLICATE_NORMAL_TOL)
+            {
+                Some(k) => offsets[k] = offsets[k].min(offset),
+                None => {
+                    normals.push(normal);
+                    offsets.push(offset);
+                }
+            }
+        }
+
+        let mut kept = vec![true; normals.len()];
+        for j in 0..normals.len() {
+            let others: Vec<usize> = (0..normals.len()).filter(|&k| k != j && kept[k]).collect();
+            let rows = others.len() + 1;
+            let mut a = DMatrix::<f64>::zeros(rows, n);
+            let mut b = DVector::<f64>::zeros(rows);
+            for (r, &k) in others.iter().enumerate() {
+                a.row_mut(r).copy_from(&normals[k].transpose());
+                b[r] = offsets[k];
+            }
+            // The shifted copy of row j keeps the LP bounded without hiding redundancy.
+            a.row_mut(rows - 1).copy_from(&normals[j].transpose());
+            b[rows - 1] = offsets[j] + 1.0;
+            match solve_lp(&(-&normals[j]), &a, &b)? {
+                LpOutcome::Optimal { value, .. } => {
+                    if -value <= offsets[j] + tol {
+                        kept[j] = false;
+                    }
+                }
+                other => {
+                    return Err(SetError::Solver {
+                        reason: format!(
+                            "redundancy LP for row {j} (feasible and bounded by construction) returned {other:?}"
+                        ),
+                    })
+                }
+            }
+        }
+
+        let rows: Vec<usize> = (0..normals.len()).filter(|&k| kept[k]).collect();
+        let mut a = DMatrix::<f64>::zeros(rows.len(), n);
+        let mut b = DVector::<f64>::zeros(rows.len());
+        for (r, &k) in rows.iter().enumerate() {
+            a.row_mut(r).copy_from(&normals[k].transpose());
+            b[r] = offsets[k];
+        }
+        Ok(Self::from_parts_unchecked(a, b))
+    }
+
+    /// Smallest axis-aligned box containing the set: `upper_i = sigma(e_i)`,
+    /// `lower_i = -sigma(-e_i)` by `2n` LPs.
+    ///
+    /// # Errors
+    /// [`SetError::Empty`] for an empty set, [`SetError::Unbounded`] (with the offending
+    /// coordinate direction) for an unbounded one, [`SetError::Solver`] if an LP fails.
+    pub fn bounding_box(&self) -> Result<BoxSet, SetError> {
+        if self.is_empty()? {
+            return Err(SetError::Empty);
+        }
+        let n = self.dim();
+        let mut lower = DVector::<f64>::zeros(n);
+        let mut upper = DVector::<f64>::zeros(n);
+        for i in 0..n {
+            let mut e = DVector::<f64>::zeros(n);
+            e[i] = 1.0;
+            let hi = self.support(&e)?;
+            let lo = -self.support(&(-e))?;
+            // For a set that is flat in coordinate i the two LP optima can cross by the
+            // solver tolerance; the midpoint is then the best estimate of both bounds.
+            if lo > hi {
+                let mid = 0.5 * (lo + hi);
+                lower[i] = mid;
+                upper[i] = mid;
+            } else {
+                lower[i] = lo;
+                upper[i] = hi;
+            }
+        }
+        BoxSet::new(lower, upper)
+    }
+
+    /// Exact Pontryagin difference `P - Y = {x : x + Y subset of P}
+    /// = {x : a_j'x <= b_j - sigma_Y(a_j)}`, one support evaluation per row of A.
+    ///
+    /// If `Y` is unbounded along some row normal, no translate of `Y` fits and the result
+    /// is the empty set `{x : 0'x <= -1}`. The result may be empty in other cases too;
+    /// check with [`HPolytope::is_empty`].
+    ///
+    /// # Errors
+    /// [`SetError::DimensionMismatch`], [`SetError::Empty`] if `Y` is empty (the difference
+    /// would be all of R^n, which almost certainly signals a modelling error), and errors
+    /// of `Y`'s support function.
+    pub fn pontryagin_difference(&self, y: &dyn SupportFunction) -> Result<HPolytope, SetError> {
+        check_same_dim("dimension of the subtracted set", self.dim(), y.dim())?;
+        let mut b = self.b.clone();
+        for (j, row) in self.a.row_iter().enumerate() {
+            match y.support(&row.transpose()) {
+                Ok(s) => b[j] -= s,
+                Err(SetError::Unbounded { .. }) => return Ok(Self::empty(self.dim())),
+                Err(e) => return Err(e),
+            }
+        }
+        Self::new(self.a.clone(), b)
+    }
+}
+
+fn split_center(z: &DVector<f64>, n: usize) -> (DVector<f64>, f64) {
+    // The LP enforces r >= 0 only up to its feasibility tolerance.
+    (z.rows(0, n).into_owned(), z[n].max(0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(data: &[f64]) -> DVector<f64> {
+        DVector::from_row_slice(data)
+    }
+
+    fn mat(rows: usize, cols: usize, data: &[f64]) -> DMatrix<f64> {
+        DMatrix::from_row_slice(rows, cols, data)
+    }
+
+    fn unit_box(n: usize) -> HPolytope {
+        BoxSet::symmetric(DVector::from_element(n, 1.0))
+            .unwrap()
+            .to_polytope()
+    }
+
+    #[test]
+    fn construction_validates_data() {
+        assert!(matches!(
+            HPolytope::new(mat(2, 1, &[1.0, -1.0]), v(&[1.0])),
+            Err(SetError::DimensionMismatch { .. })
+        ));
+        assert!(matches!(
+            HPolytope::new(DMatrix::zeros(1, 0), v(&[1.0])),
+            Err(SetError::ZeroDimension { .. })
+        ));
+        assert!(matches!(
+            HPolytope::new(mat(1, 1, &[f64::NAN]), v(&[1.0])),
+            Err(SetError::NonFinite { what: "A" })
+        ));
+        assert!(matches!(
+            HPolytope::new(mat(1, 1, &[1.0]), v(&[f64::INFINITY])),
+            Err(SetError::NonFinite { what: "b" })
+        ));
+        // Zero rows and zero-row matrices are valid data.
+        let p = HPolytope::new(mat(1, 2, &[0.0, 0.0]), v(&[-1.0])).unwrap();
+        assert_eq!((p.dim(), p.n_constraints()), (2, 1));
+        assert!(HPolytope::new(DMatrix::zeros(0, 3), DVector::zeros(0)).is_ok());
+    }
+
+    #[test]
+    fn membership_and_intersection() {
+        let triangle = HPolytope::new(
+            mat(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 1.0]),
+            v(&[0.0, 0.0, 1.0]),
+        )
+        .unwrap();
+        assert!(triangle.contains(&v(&[0.2, 0.3]), 0.0).unwrap());
+        assert!(!triangle.contains(&v(&[0.6, 0.6]), 0.0).unwrap());
+        assert!(triangle.contains(&v(&[0.6, 0.6]), 0.25).unwrap());
+        assert!(triangle.contains(&v(&[0.6]), 0.0).is_err());
+        let both = triangle.intersect(&unit_box(2)).unwrap();
+        assert_eq!(both.n_constraints(), 7);
+        assert_eq!(both.a().row(3), unit_box(2).a().row(0));
+        assert!(triangle.intersect(&unit_box(3)).is_err());
+    }
+
+    #[test]
+    fn chebyshev_center_of_unit_box() {
+        let (center, radius) = unit_box(3).chebyshev_center().unwrap().unwrap();
+        assert!(center.amax() < 1e-8);
+        assert!((radius - 1.0).abs() < 1e-8);
+    }
+
+    #[test]
+    fn chebyshev_center_of_triangle_and_flat_set() {
+        // Right triangle with legs 1: inradius (2 - sqrt 2) / 2 at (r, r).
+        let triangle = HPolytope::new(
+            mat(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 1.0]),
+            v(&[0.0, 0.0, 1.0]),
+        )
+        .unwrap();
+        let (center, radius) = triangle.chebyshev_center().unwrap().unwrap();
+        let r = (2.0 - 2.0_f64.sqrt()) / 2.0;
+        assert!((radius - r).abs() < 1e-8);
+        assert!((center - v(&[r, r])).amax() < 1e-8);
+        // A segment in the plane has no interior but is not empty.
+        let segment = HPolytope::new(
+            mat(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]),
+            v(&[1.0, 0.0, 0.0, 0.0]),
+        )
+        .unwrap();
+        let (center, radius) = segment.chebyshev_center().unwrap().unwrap();
+        assert!(radius < 1e-8);
+        assert!(segment.contains(&center, 1e-8).unwrap());
+        assert!(!segment.is_empty().unwrap());
+    }
+
+    #[test]
+    fn halfspace_has_unbounded_radius_and_is_unbounded() {
+        let half = HPolytope::new(mat(1, 2, &[1.0, 1.0]), v(&[2.0])).unwrap();
+        let (center, radius) = half.chebyshev_center().unwrap().unwrap();
+        assert_eq!(radius, f64::INFINITY);
+        // The returned point is the center of an inscribed unit ball.
+        assert!(center.sum() <= 2.0 - 2.0_f64.sqrt() + 1e-8);
+        assert!(!half.is_bounded().unwrap());
+        assert!(!half.is_empty().unwrap());
+        assert!(matches!(
+            half.bounding_box(),
+            Err(SetError::Unbounded { .. })
+        ));
+        let whole_space = HPolytope::new(DMatrix::zeros(0, 2), DVector::zeros(0)).unwrap();
+        assert!(!whole_space.is_bounded().unwrap());
+        // A slab is unbounded along its face although its Chebyshev radius is finite.
+        let slab = HPolytope::new(mat(2, 2, &[1.0, 0.0, -1.0, 0.0]), v(&[1.0, 1.0])).unwrap();
+        let (_, radius) = slab.chebyshev_center().unwrap().unwrap();
+        assert!((radius - 1.0).abs() < 1e-8);
+        assert!(!slab.is_bounded().unwrap());
+    }
+
+    #[test]
+    fn contradicting_halfspaces_are_empty() {
+        let p = HPolytope::new(mat(2, 2, &[1.0, 1.0, -1.0, -1.0]), v(&[1.0, -2.0])).unwrap();
+        assert!(p.is_empty().unwrap());
+        assert_eq!(p.chebyshev_center().unwrap(), None);
+        assert!(p.is_bounded().unwrap());
+        assert_eq!(p.bounding_box(), Err(SetError::Empty));
+        let by_zero_row = HPolytope::new(mat(2, 1, &[0.0, 1.0]), v(&[-1.0, 1.0])).unwrap();
+        assert!(by_zero_row.is_empty().unwrap());
+        assert!(!unit_box(2).is_empty().unwrap());
+    }
+
+    #[test]
+    fn boundedness_of_box_and_triangle() {
+        assert!(unit_box(3).is_bounded().unwrap());
+        let triangle = HPolytope::new(
+            mat(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 1.0]),
+            v(&[0.0, 0.0, 1.0]),
+        )
+        .unwrap();
+        assert!(triangle.is_bounded().unwrap());
+        let wedge = HPolytope::new(mat(2, 2, &[-1.0, 0.0, 0.0, -1.0]), v(&[0.0, 0.0])).unwrap();
+        assert!(!wedge.is_bounded().unwrap());
+    }
+
+    #[test]
+    fn redundant_rows_are_removed() {
+        // Unit box plus x + y <= 3 (redundant), 2x <= 2 (duplicate of x <= 1 after scaling)
+        // and the zero row 0 <= 5.
+        let bx = unit_box(2);
+        let extra = HPolytope::new(
+            mat(3, 2, &[1.0, 1.0, 2.0, 0.0, 0.0, 0.0]),
+            v(&[3.0, 2.0, 5.0]),
+        )
+        .unwrap();
+        let p = bx.intersect(&extra).unwrap();
+        let reduced = p.remove_redundant(1e-9).unwrap();
+        assert_eq!(reduced.n_constraints(), 4);
+        let mut rows: Vec<(Vec<f64>, f64)> = reduced
+            .a()
+            .row_iter()
+            .zip(reduced.b().iter())
+            .map(|(r, &b)| (r.iter().copied().collect(), b))
+            .collect();
+        rows.sort_by(|x, y| x.partial_cmp(y).unwrap());
+        let expected = vec![
+            (vec![-1.0, 0.0], 1.0),
+            (vec![0.0, -1.0], 1.0),
+            (vec![0.0, 1.0], 1.0),
+            (vec![1.0, 0.0], 1.0),
+        ];
+        assert_eq!(rows, expected);
+    }
+
+    #[test]
+    fn weakly_redundant_row_through_a_vertex_is_removed() {
+        // x + y <= 2 touches the unit box only at the vertex (1, 1).
+        let p = unit_box(2)
+            .intersect(&HPolytope::new(mat(1, 2, &[1.0, 1.0]), v(&[2.0])).unwrap())
+            .unwrap();
+        assert_eq!(p.remove_redundant(1e-9).unwrap().n_constraints(), 4);
+        // x + y <= 1.5 cuts a corner and must stay.
+        let cut = unit_box(2)
+            .intersect(&HPolytope::new(mat(1, 2, &[1.0, 1.0]), v(&[1.5])).unwrap())
+            .unwrap();
+        assert_eq!(cut.remove_redundant(1e-9).unwrap().n_constraints(), 5);
+    }
+
+    #[test]
+    fn redundancy_removal_of_degenerate_inputs() {
+        let empty = HPolytope::new(mat(2, 1, &[1.0, -1.0]), v(&[0.0, -1.0])).unwrap();
+        let reduced = empty.remove_redundant(1e-9).unwrap();
+        assert_eq!(reduced, HPolytope::empty(1));
+        assert!(reduced.is_empty().unwrap());
+        let trivial = HPolytope::new(mat(1, 2, &[0.0, 0.0]), v(&[1.0])).unwrap();
+        assert_eq!(trivial.remove_redundant(1e-9).unwrap().n_constraints(), 0);
+        assert!(matches!(
+            unit_box(2).remove_redundant(-1.0),
+            Err(SetError::InvalidTolerance { .. })
+        ));
+    }
+
+    #[test]
+    fn bounding_box_of_triangle() {
+        let triangle = HPolytope::new(
+            mat(3, 2, &[-1.0, -1.0, 1.0, 0.0, 0.0, 1.0]),
+            v(&[0.0, 2.0, 3.0]),
+        )
+        .unwrap();
+        // Vertices (2, -2), (2, 3) and (-3, 3).
+        let bb = triangle.bounding_box().unwrap();
+        assert!((bb.lower() - v(&[-3.0, -2.0])).amax() < 1e-8);
+        assert!((bb.upper() - v(&[2.0, 3.0])).amax() < 1e-8);
+    }
+
+    #[test]
+    fn pontryagin_difference_of_boxes() {
+        let x = BoxSet::new(v(&[-2.0, -1.0]), v(&[3.0, 1.0]))
+            .unwrap()
+            .to_polytope();
+        let y = BoxSet::new(v(&[-0.5, -0.25]), v(&[1.0, 0.25])).unwrap();
+        let d = x.pontryagin_difference(&y).unwrap();
+        // [l_x - l_y, u_x - u_y] = [-1.5, -0.75] x [2, 0.75].
+        let bb = d.bounding_box().unwrap();
+        assert!((bb.lower() - v(&[-1.5, -0.75])).amax() < 1e-8);
+        assert!((bb.upper() - v(&[2.0, 0.75])).amax() < 1e-8);
+        assert_eq!(d.b(), &v(&[2.0, 0.75, 1.5, 0.75]));
+        // Subtracting the same box as a polytope (support by LP) gives the same offsets.
+        let d_lp = x.pontryagin_difference(&y.to_polytope()).unwrap();
+        assert!((d_lp.b() - d.b()).amax() < 1e-8);
+        // Subtracting a box wider than X leaves nothing.
+        let wide = BoxSet::symmetric(v(&[3.0, 0.1])).unwrap();
+        assert!(x.pontryagin_difference(&wide).unwrap().is_empty().unwrap());
+    }
+
+    #[test]
+    fn pontryagin_difference_with_unbounded_or_empty_operand() {
+        let x = unit_box(2);
+        let half = HPolytope::new(mat(1, 2, &[1.0, 0.0]), v(&[0.0])).unwrap();
+        let d = x.pontryagin_difference(&half).unwrap();
+        assert!(d.is_empty().unwrap());
+        let empty = HPolytope::empty(2);
+        assert_eq!(x.pontryagin_difference(&empty), Err(SetError::Empty));
+        assert!(matches!(
+            x.pontryagin_difference(&unit_box(3)),
+            Err(SetError::DimensionMismatch { .. })
+        ));
+    }
+}

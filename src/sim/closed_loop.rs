@@ -1,0 +1,114 @@
+//! One closed-loop realization.
+
+use std::time::Duration;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::controller::{Controller, ControllerError, StepStatus};
+use crate::plant::{schedule_value, Plant, ScheduleEntry};
+
+/// Settings of a simulation (scenario table `[simulation]`).
+#[derive(Debug, Clone)]
+pub struct SimulationSettings {
+    /// x_0.
+    pub x0: DVector<f64>,
+    /// Steps T per realization.
+    pub steps: usize,
+    /// Number of realizations.
+    pub runs: usize,
+    /// Base seed; realization r draws from a ChaCha8 stream (seed, r).
+    pub seed: u64,
+    /// The desired setpoint s_k^des (piecewise constant; zero before the first entry).
+    pub reference: Vec<ScheduleEntry>,
+}
+
+impl SimulationSettings {
+    /// s_k^des at step k, written into `out`.
+    pub fn setpoint_into(&self, k: usize, out: &mut DVector<f64>) {
+        match schedule_value(&self.reference, k) {
+            Some(v) => {
+                for (o, x) in out.iter_mut().zip(v.iter()) {
+                    *o = *x;
+                }
+            }
+            None => out.fill(0.0),
+        }
+    }
+}
+
+/// One realization's trajectories.
+#[derive(Debug, Clone)]
+pub struct Realization {
+    /// x_0..x_T (T+1 columns of an n × (T+1) matrix).
+    pub states: DMatrix<f64>,
+    /// u_0..u_{T−1} (m × T).
+    pub inputs: DMatrix<f64>,
+    /// y_k = C x_k + D u_k for k < T, and y_T = C x_T + D u_{T−1} (p × (T+1)).
+    pub outputs: DMatrix<f64>,
+    /// Desired setpoints s_k^des (p × (T+1)).
+    pub setpoints: DMatrix<f64>,
+    /// Whether step k used the fallback policy.
+    pub fallback: Vec<bool>,
+    /// Step times.
+    pub step_times: Vec<Duration>,
+}
+
+/// Runs one closed loop of `steps` steps with the disturbance sequence `w` (n × steps) on the
+/// true plant, the controller seeing only the state.
+pub fn simulate(
+    controller: &mut dyn Controller,
+    plant: &Plant,
+    c: &DMatrix<f64>,
+    d: &DMatrix<f64>,
+    settings: &SimulationSettings,
+    w: &DMatrix<f64>,
+) -> Result<Realization, ControllerError> {
+    let n = plant.a.nrows();
+    let m = plant.b.ncols();
+    let p = c.nrows();
+    let t = settings.steps;
+    let mut states = DMatrix::zeros(n, t + 1);
+    let mut inputs = DMatrix::zeros(m, t);
+    let mut outputs = DMatrix::zeros(p, t + 1);
+    let mut setpoints = DMatrix::zeros(p, t + 1);
+    let mut fallback = Vec::with_capacity(t);
+    let mut step_times = Vec::with_capacity(t);
+    let mut x = settings.x0.clone();
+    let mut xn = DVector::zeros(n);
+    let mut u = DVector::zeros(m);
+    let mut s = DVector::zeros(p);
+    let mut wk = DVector::zeros(n);
+    let mut y = DVector::zeros(p);
+    controller.reset(&x);
+    for k in 0..t {
+        states.set_column(k, &x);
+        settings.setpoint_into(k, &mut s);
+        setpoints.set_column(k, &s);
+        let rep = controller.step(&x, &s, &mut u)?;
+        fallback.push(rep.status == StepStatus::Fallback);
+        step_times.push(rep.solve_time);
+        inputs.set_column(k, &u);
+        y.gemv(1.0, c, &x, 0.0);
+        y.gemv(1.0, d, &u, 1.0);
+        outputs.set_column(k, &y);
+        wk.copy_from(&w.column(k));
+        plant.step(&x, &u, k, &wk, &mut xn);
+        std::mem::swap(&mut x, &mut xn);
+    }
+    states.set_column(t, &x);
+    settings.setpoint_into(t, &mut s);
+    setpoints.set_column(t, &s);
+    y.gemv(1.0, c, &x, 0.0);
+    if t > 0 {
+        y.gemv(1.0, d, &u, 1.0);
+    }
+    outputs.set_column(t, &y);
+    Ok(Realization {
+        states,
+        inputs,
+        outputs,
+        setpoints,
+        fallback,
+        step_times,
+    })
+}

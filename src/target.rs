@@ -1,0 +1,159 @@
+//! The target calculator (7)/(8): steady states `(x̄, ū) = M_θ θ`, outputs `s = N_θ θ`.
+
+use nalgebra::{DMatrix, DVector};
+use thiserror::Error;
+
+use crate::linalg::null_space;
+use crate::model::LinearModel;
+
+/// Why the target calculator could not be built.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum TargetError {
+    /// The steady-state manifold does not have the expected dimension m.
+    #[error("target calculator (7): the steady states of (A, B) form a space of dimension {found}, expected m = {expected}")]
+    ManifoldDimension {
+        /// Dimension expected (m).
+        expected: usize,
+        /// Dimension found.
+        found: usize,
+    },
+    /// The KKT system of (7) is singular.
+    #[error("target calculator (7): the KKT system is singular")]
+    Singular,
+}
+
+/// The parametrization (8) of the solutions of (7), after Limón et al. (2008).
+///
+/// `M_θ` spans the steady states `{(x, u) : (A − I)x + Bu = 0}` (dimension `n_θ = m`);
+/// `N_θ = [C D] M_θ`. When `p = m` the basis is normalized so that `N_θ = I` and `θ = s`;
+/// when `p < m` the map `θ = Θ s` solves (7) with the weight `R̄`.
+#[derive(Debug, Clone)]
+pub struct TargetCalculator {
+    mx: DMatrix<f64>,
+    mu: DMatrix<f64>,
+    n_theta: DMatrix<f64>,
+    theta_of_setpoint: DMatrix<f64>,
+}
+
+impl TargetCalculator {
+    /// Builds (8) for `model`, with `r_bar` (m×m, positive definite) the input weight of (7).
+    pub fn new(model: &LinearModel, r_bar: &DMatrix<f64>) -> Result<Self, TargetError> {
+        let (n, m, p) = (model.n_states(), model.n_inputs(), model.n_outputs());
+        let mut ab = DMatrix::zeros(n, n + m);
+        ab.view_mut((0, 0), (n, n))
+            .copy_from(&(model.a() - DMatrix::identity(n, n)));
+        ab.view_mut((0, n), (n, m)).copy_from(model.b());
+        let mut basis = null_space(&ab, 1e-10);
+        if basis.ncols() != m {
+            return Err(TargetError::ManifoldDimension {
+                expected: m,
+                found: basis.ncols(),
+            });
+        }
+        let mut cd = DMatrix::zeros(p, n + m);
+        cd.view_mut((0, 0), (p, n)).copy_from(model.c());
+        cd.view_mut((0, n), (p, m)).copy_from(model.d());
+        let mut n_theta = &cd * &basis;
+        let theta_of_setpoint;
+        if p == m {
+            let inv = n_theta.clone().try_inverse().ok_or(TargetError::Singular)?;
+            basis = &basis * inv;
+            n_theta = DMatrix::identity(p, p);
+            theta_of_setpoint = DMatrix::identity(p, p);
+        } else {
+            // KKT of min θ'M_u'R̄M_uθ s.t. N_θ θ = s; the pseudo-inverse picks a minimizer even
+            // when M_u'R̄M_u is singular on the null space of N_θ.
+            let mu = basis.rows(n, m).into_owned();
+            let h = mu.transpose() * r_bar * &mu * 2.0;
+            let nt = m + p;
+            let mut kkt = DMatrix::zeros(nt, nt);
+            kkt.view_mut((0, 0), (m, m)).copy_from(&h);
+            kkt.view_mut((0, m), (m, p)).copy_from(&n_theta.transpose());
+            kkt.view_mut((m, 0), (p, m)).copy_from(&n_theta);
+            let pinv = kkt
+                .pseudo_inverse(1e-12)
+                .map_err(|_| TargetError::Singular)?;
+            theta_of_setpoint = pinv.view((0, m), (m, p)).into_owned();
+        }
+        Ok(Self {
+            mx: basis.rows(0, n).into_owned(),
+            mu: basis.rows(n, m).into_owned(),
+            n_theta,
+            theta_of_setpoint,
+        })
+    }
+
+    /// `M_x`: the state part of `M_θ` (n × n_θ).
+    pub fn mx(&self) -> &DMatrix<f64> {
+        &self.mx
+    }
+    /// `M_u`: the input part of `M_θ` (m × n_θ).
+    pub fn mu(&self) -> &DMatrix<f64> {
+        &self.mu
+    }
+    /// `N_θ` (p × n_θ).
+    pub fn n_theta(&self) -> &DMatrix<f64> {
+        &self.n_theta
+    }
+    /// Dimension of θ.
+    pub fn dim(&self) -> usize {
+        self.mx.ncols()
+    }
+    /// `θ` solving (7) for the setpoint `s` (writes into `theta`, no allocation).
+    pub fn theta_into(&self, s: &DVector<f64>, theta: &mut DVector<f64>) {
+        theta.gemv(1.0, &self.theta_of_setpoint, s, 0.0);
+    }
+    /// The map `s ↦ θ` (n_θ × p).
+    pub fn theta_of_setpoint(&self) -> &DMatrix<f64> {
+        &self.theta_of_setpoint
+    }
+    /// `(x̄, ū) = M_θ θ`.
+    pub fn steady_state(&self, theta: &DVector<f64>) -> (DVector<f64>, DVector<f64>) {
+        (&self.mx * theta, &self.mu * theta)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dcdc_steady_state_is_consistent() {
+        let model = LinearModel::new(
+            DMatrix::from_row_slice(2, 2, &[0.98, 0.0075, -0.143, 0.976]),
+            DMatrix::from_row_slice(2, 1, &[4.778, 0.115]),
+            DMatrix::from_row_slice(1, 2, &[0.0, 1.0]),
+            DMatrix::zeros(1, 1),
+        )
+        .unwrap();
+        let t = TargetCalculator::new(&model, &DMatrix::identity(1, 1)).unwrap();
+        let s = DVector::from_vec(vec![0.7]);
+        let mut theta = DVector::zeros(1);
+        t.theta_into(&s, &mut theta);
+        let (x, u) = t.steady_state(&theta);
+        let res = (model.a() - DMatrix::identity(2, 2)) * &x + model.b() * &u;
+        assert!(res.norm() < 1e-12);
+        assert!((x[1] - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn two_inputs_one_output_minimizes_input() {
+        // x⁺ = 0.5x + u1 + u2, y = x: the cheapest steady input splits evenly under R̄ = I.
+        let model = LinearModel::new(
+            DMatrix::from_row_slice(1, 1, &[0.5]),
+            DMatrix::from_row_slice(1, 2, &[1.0, 1.0]),
+            DMatrix::from_row_slice(1, 1, &[1.0]),
+            DMatrix::zeros(1, 2),
+        )
+        .unwrap();
+        let t = TargetCalculator::new(&model, &DMatrix::identity(2, 2)).unwrap();
+        let mut theta = DVector::zeros(2);
+        t.theta_into(&DVector::from_vec(vec![2.0]), &mut theta);
+        let (x, u) = t.steady_state(&theta);
+        assert!((x[0] - 2.0).abs() < 1e-10);
+        assert!(
+            (u[0] - 0.5).abs() < 1e-10 && (u[1] - 0.5).abs() < 1e-10,
+            "{u}"
+        );
+    }
+}

@@ -1,0 +1,283 @@
+//! The terminal set for tracking `Z_f^e` (Section 4.3): an inner approximation of the maximal
+//! admissible set of `(z_N, θ̃)` under mode-2 predictions, with η_{N+j}, μ_{N+j} replaced by the
+//! bounds η̄, μ̄ from j = N̂ on, finitely determined by the LPs of Gilbert and Tan (1991).
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::sets::{solve_lp, HPolytope, LpOutcome};
+
+/// Settings of the terminal set (the paper leaves N̂, the bound for N* and the margin open).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TerminalSettings {
+    /// N̂: the exact tubes η_{N+j}, μ_{N+j} are used for j < N̂, the bounds η̄, μ̄ after.
+    /// Default 10.
+    pub terminal_horizon: usize,
+    /// λ ∈ (0, 1): admissible artificial steady states satisfy `H x̃ ≤ λ (f − η̄)`,
+    /// `G ũ ≤ λ (g − μ̄)` (Limón et al. 2008), which makes the set finitely determined.
+    /// Default 0.99.
+    pub lambda: f64,
+    /// The largest N* searched before giving up. Default 1000.
+    pub max_n_star: usize,
+    /// Remove redundant rows (by LPs) before handing the set to the QP. Default true.
+    pub remove_redundant: bool,
+}
+
+impl Default for TerminalSettings {
+    fn default() -> Self {
+        Self {
+            terminal_horizon: 10,
+            lambda: 0.99,
+            max_n_star: 1000,
+            remove_redundant: true,
+        }
+    }
+}
+
+/// Why the terminal set could not be computed.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum TerminalError {
+    /// A setting is out of range.
+    #[error("{key}: {reason}")]
+    Settings {
+        /// Scenario key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+    /// The tightened steady-state constraint does not contain the origin in its interior.
+    #[error("{key}: the tightening leaves no margin for steady states: {bound} - {tightening} = {margin} <= 0 (the λ-scaled steady-state set needs the origin inside the tightened constraints)")]
+    NoSteadyStateMargin {
+        /// The constraint's key.
+        key: String,
+        /// f_j or g_j.
+        bound: f64,
+        /// η̄_j or μ̄_j.
+        tightening: f64,
+        /// The difference.
+        margin: f64,
+    },
+    /// No N* up to the cap made the next constraints redundant.
+    #[error("the terminal set for tracking is not finitely determined within N* <= {0} (controller.max_n_star)")]
+    NotFinitelyDetermined(usize),
+    /// The terminal set is empty.
+    #[error("the terminal set for tracking is empty")]
+    Empty,
+    /// An LP failed.
+    #[error("terminal set LP: {0}")]
+    Lp(String),
+}
+
+/// `Z_f^e = {(z, θ̃) : A_f (z, θ̃) ≤ b_f}`.
+#[derive(Debug, Clone, Serialize)]
+pub struct TerminalSet {
+    /// Constraint matrix over (z_N, θ̃).
+    pub a: DMatrix<f64>,
+    /// Right-hand side.
+    pub b: DVector<f64>,
+    /// N*: the constraints j = 0..=N̂ + N* define the set.
+    pub n_star: usize,
+    /// N̂.
+    pub n_hat: usize,
+    /// λ.
+    pub lambda: f64,
+    /// Rows before redundancy removal.
+    pub rows_before_reduction: usize,
+}
+
+/// What the terminal set depends on.
+pub struct TerminalInput<'a> {
+    /// Φ = A + BK.
+    pub phi: &'a DMatrix<f64>,
+    /// K.
+    pub k: &'a DMatrix<f64>,
+    /// State constraint rows H and bounds f.
+    pub h: &'a DMatrix<f64>,
+    /// f.
+    pub f: &'a DVector<f64>,
+    /// Input constraint rows G.
+    pub g: &'a DMatrix<f64>,
+    /// g.
+    pub g_rhs: &'a DVector<f64>,
+    /// M_x, M_u of the target calculator.
+    pub mx: &'a DMatrix<f64>,
+    /// M_u.
+    pub mu: &'a DMatrix<f64>,
+    /// State tightening for prediction step N + j, j = 0..N̂ (length ≥ N̂).
+    pub eta_mode2: &'a [DVector<f64>],
+    /// Input tightening for prediction step N + j, j = 0..N̂.
+    pub mu_mode2: &'a [DVector<f64>],
+    /// η̄.
+    pub eta_bar: &'a DVector<f64>,
+    /// μ̄.
+    pub mu_bar: &'a DVector<f64>,
+}
+
+/// Rows of the mode-2 constraints at prediction step N + j over (z_N, θ̃), right-hand sides
+/// `rhs_x`, `rhs_u`.
+fn mode2_rows(
+    inp: &TerminalInput<'_>,
+    phi_j: &DMatrix<f64>,
+    rhs_x: &DVector<f64>,
+    rhs_u: &DVector<f64>,
+) -> (DMatrix<f64>, DVector<f64>) {
+    let n = inp.phi.nrows();
+    let nt = inp.mx.ncols();
+    let (r, q) = (inp.h.nrows(), inp.g.nrows());
+    let mut a = DMatrix::zeros(r + q, n + nt);
+    let eye = DMatrix::<f64>::identity(n, n);
+    // z_{N+j} = Φ^j z + (I − Φ^j) M_x θ̃
+    a.view_mut((0, 0), (r, n)).copy_from(&(inp.h * phi_j));
+    a.view_mut((0, n), (r, nt))
+        .copy_from(&(inp.h * (&eye - phi_j) * inp.mx));
+    // v_{N+j} = K Φ^j z + (M_u − K Φ^j M_x) θ̃
+    let kphi = inp.k * phi_j;
+    a.view_mut((r, 0), (q, n)).copy_from(&(inp.g * &kphi));
+    a.view_mut((r, n), (q, nt))
+        .copy_from(&(inp.g * (inp.mu - &kphi * inp.mx)));
+    let mut b = DVector::zeros(r + q);
+    b.rows_mut(0, r).copy_from(rhs_x);
+    b.rows_mut(r, q).copy_from(rhs_u);
+    (a, b)
+}
+
+fn stack(blocks: &[(DMatrix<f64>, DVector<f64>)], cols: usize) -> (DMatrix<f64>, DVector<f64>) {
+    let rows: usize = blocks.iter().map(|(a, _)| a.nrows()).sum();
+    let mut a = DMatrix::zeros(rows, cols);
+    let mut b = DVector::zeros(rows);
+    let mut o = 0;
+    for (ab, bb) in blocks {
+        a.rows_mut(o, ab.nrows()).copy_from(ab);
+        b.rows_mut(o, ab.nrows()).copy_from(bb);
+        o += ab.nrows();
+    }
+    (a, b)
+}
+
+/// Computes `Z_f^e`.
+///
+/// The constraints for j ≥ N̂ are those of the autonomous system ξ⁺ = diag(Φ, I) ξ in
+/// (z − M_x θ̃, θ̃) with time-invariant bounds, so the maximal output admissible set of that
+/// system (with the λ-scaled steady-state rows, which make it finitely determined) is found by
+/// Gilbert and Tan's test: N* is the smallest t such that the rows at t + 1 are implied by
+/// those at 0..=t (one LP per row). The set is then the j < N̂ rows with the exact tubes plus the
+/// rows j = N̂..=N̂ + N* with the bounds, plus the steady-state rows.
+pub fn terminal_set(
+    inp: &TerminalInput<'_>,
+    settings: &TerminalSettings,
+) -> Result<TerminalSet, TerminalError> {
+    if !(settings.lambda > 0.0 && settings.lambda < 1.0) {
+        return Err(TerminalError::Settings {
+            key: "controller.terminal.lambda".into(),
+            reason: format!("must lie in (0, 1), got {}", settings.lambda),
+        });
+    }
+    let n = inp.phi.nrows();
+    let nt = inp.mx.ncols();
+    let cols = n + nt;
+    let (r, q) = (inp.h.nrows(), inp.g.nrows());
+    let xbar = inp.f - inp.eta_bar;
+    let ubar = inp.g_rhs - inp.mu_bar;
+    for j in 0..r {
+        if xbar[j] <= 0.0 {
+            return Err(TerminalError::NoSteadyStateMargin {
+                key: format!("constraints.state[{j}]"),
+                bound: inp.f[j],
+                tightening: inp.eta_bar[j],
+                margin: xbar[j],
+            });
+        }
+    }
+    for j in 0..q {
+        if ubar[j] <= 0.0 {
+            return Err(TerminalError::NoSteadyStateMargin {
+                key: format!("constraints.input row {j}"),
+                bound: inp.g_rhs[j],
+                tightening: inp.mu_bar[j],
+                margin: ubar[j],
+            });
+        }
+    }
+    // Steady-state rows: H M_x θ̃ ≤ λ(f − η̄), G M_u θ̃ ≤ λ(g − μ̄).
+    let mut ss_a = DMatrix::zeros(r + q, cols);
+    ss_a.view_mut((0, n), (r, nt)).copy_from(&(inp.h * inp.mx));
+    ss_a.view_mut((r, n), (q, nt)).copy_from(&(inp.g * inp.mu));
+    let mut ss_b = DVector::zeros(r + q);
+    ss_b.rows_mut(0, r).copy_from(&(&xbar * settings.lambda));
+    ss_b.rows_mut(r, q).copy_from(&(&ubar * settings.lambda));
+
+    // Gilbert–Tan on the time-invariant part, in shifted time j' = j − N̂.
+    let mut blocks = vec![(ss_a.clone(), ss_b.clone())];
+    let mut phi_j = DMatrix::<f64>::identity(n, n);
+    blocks.push(mode2_rows(inp, &phi_j, inp.eta_bar, inp.mu_bar));
+    let mut n_star = None;
+    for t in 0..=settings.max_n_star {
+        let (a_t, b_t) = stack(&blocks, cols);
+        let phi_next = &phi_j * inp.phi;
+        let (a_n, b_n) = mode2_rows(inp, &phi_next, inp.eta_bar, inp.mu_bar);
+        let mut redundant = true;
+        for row in 0..a_n.nrows() {
+            let c: DVector<f64> = -a_n.row(row).transpose();
+            match solve_lp(&c, &a_t, &b_t).map_err(|e| TerminalError::Lp(e.to_string()))? {
+                LpOutcome::Optimal { value, .. } => {
+                    if -value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
+                        redundant = false;
+                        break;
+                    }
+                }
+                LpOutcome::Unbounded => {
+                    redundant = false;
+                    break;
+                }
+                LpOutcome::Infeasible => return Err(TerminalError::Empty),
+            }
+        }
+        if redundant {
+            n_star = Some(t);
+            break;
+        }
+        blocks.push((a_n, b_n));
+        phi_j = phi_next;
+    }
+    let n_star = n_star.ok_or(TerminalError::NotFinitelyDetermined(settings.max_n_star))?;
+
+    // The full set in the original time j = 0..=N̂ + N*.
+    let n_hat = settings.terminal_horizon;
+    let mut full = vec![(ss_a, ss_b)];
+    let mut phi_j = DMatrix::<f64>::identity(n, n);
+    for j in 0..=(n_hat + n_star) {
+        let (ex, eu) = if j < n_hat {
+            (&inp.eta_mode2[j], &inp.mu_mode2[j])
+        } else {
+            (inp.eta_bar, inp.mu_bar)
+        };
+        let rx = inp.f - ex;
+        let ru = inp.g_rhs - eu;
+        full.push(mode2_rows(inp, &phi_j, &rx, &ru));
+        phi_j = &phi_j * inp.phi;
+    }
+    let (a, b) = stack(&full, cols);
+    let rows_before = a.nrows();
+    let poly = HPolytope::new(a, b).map_err(|e| TerminalError::Lp(e.to_string()))?;
+    match poly.is_empty() {
+        Ok(true) => return Err(TerminalError::Empty),
+        Ok(false) => {}
+        Err(e) => return Err(TerminalError::Lp(e.to_string())),
+    }
+    let poly = if settings.remove_redundant {
+        poly.remove_redundant(1e-9)
+            .map_err(|e| TerminalError::Lp(e.to_string()))?
+    } else {
+        poly
+    };
+    Ok(TerminalSet {
+        a: poly.a().clone(),
+        b: poly.b().clone(),
+        n_star,
+        n_hat,
+        lambda: settings.lambda,
+        rows_before_reduction: rows_before,
+    })
+}

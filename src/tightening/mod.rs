@@ -1,0 +1,159 @@
+//! Constraint tightening: the probabilistic tubes of Proposition 2 (η_i = η_i^d + η_i^w) and
+//! (15) (μ_i = μ_i^d + μ_i^w), and their bounds η̄, μ̄ used beyond the terminal horizon.
+
+mod probabilistic;
+pub mod scenario_count;
+
+pub use probabilistic::{probabilistic_tubes, TubeInput};
+
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// How η^w and μ^w are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StochasticMethod {
+    /// Empirical quantiles of sampled error trajectories, with the sample count and the number
+    /// of discarded samples from the scenario approach (Lorenzen et al. 2015; Campi & Garatti
+    /// 2011): each η_{i,j}^w is an upper bound of the exact quantile with confidence `1 − β`.
+    #[default]
+    Scenario,
+    /// The Chebyshev bound (14): `κ (h'P_i h)^{1/2}`, `κ² = (1 − ε)/ε` — conservative, sample-free.
+    Chebyshev,
+}
+
+/// Settings of the tightening (the paper leaves these open; defaults documented here and in
+/// `docs/method.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TighteningSettings {
+    /// Scenario approach or Chebyshev bound (14) for the stochastic part.
+    pub method: StochasticMethod,
+    /// The probability β that a scenario quantile is *not* an upper bound of the true one
+    /// (per constraint row and step). Default 1e-6.
+    pub beta: f64,
+    /// The relative slack γ of the sample count: S is the smallest count for which discarding
+    /// `floor((1 − γ) ε S)` samples keeps `P[V > ε] ≤ β`. Smaller γ: more samples, less
+    /// conservatism. Default 0.1.
+    pub sample_slack: f64,
+    /// Fixes the sample count instead of deriving it (the number discarded is still derived).
+    pub samples: Option<usize>,
+    /// The largest sample count accepted (protects from ε or β far too small). Default 2e6.
+    pub max_samples: usize,
+    /// The tails `Σ_{t ≥ L} σ(Φ'^t h)` added to η̄ and μ̄ are made smaller than this (absolute).
+    /// Default 1e-6.
+    pub tail_tolerance: f64,
+    /// Seed of the scenario samples (the design is reproducible).
+    pub seed: u64,
+}
+
+impl Default for TighteningSettings {
+    fn default() -> Self {
+        Self {
+            method: StochasticMethod::Scenario,
+            beta: 1e-6,
+            sample_slack: 0.1,
+            samples: None,
+            max_samples: 2_000_000,
+            tail_tolerance: 1e-6,
+            seed: 20_170_101,
+        }
+    }
+}
+
+impl TighteningSettings {
+    /// Checks ranges; `key` is the scenario table these came from.
+    pub fn validate(&self, key: &str) -> Result<(), TighteningError> {
+        let bad = |k: &str, r: &str| {
+            Err(TighteningError::Settings {
+                key: format!("{key}.{k}"),
+                reason: r.to_string(),
+            })
+        };
+        if !(self.beta > 0.0 && self.beta < 1.0) {
+            return bad("beta", "must lie in (0, 1)");
+        }
+        if !(self.sample_slack > 0.0 && self.sample_slack < 1.0) {
+            return bad("sample_slack", "must lie in (0, 1)");
+        }
+        if self.samples == Some(0) {
+            return bad("samples", "must be positive");
+        }
+        if !(self.tail_tolerance > 0.0 && self.tail_tolerance.is_finite()) {
+            return bad("tail_tolerance", "must be positive and finite");
+        }
+        Ok(())
+    }
+}
+
+/// Why the tightening failed.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum TighteningError {
+    /// A setting is out of range.
+    #[error("{key}: {reason}")]
+    Settings {
+        /// Scenario key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+    /// The scenario approach needs more samples than allowed.
+    #[error("{key}: the scenario approach needs more than {cap} samples for epsilon = {eps} and beta = {beta}; raise max_samples, beta or epsilon")]
+    TooManySamples {
+        /// Scenario key of the offending ε.
+        key: String,
+        /// ε.
+        eps: f64,
+        /// β.
+        beta: f64,
+        /// The cap.
+        cap: usize,
+    },
+    /// Φ is not strictly stable, so the tubes do not converge.
+    #[error("the closed loop Φ = A + BK has spectral radius {0} >= 1: tubes do not converge")]
+    Unstable(f64),
+    /// The tails did not fall below the tolerance within the step cap.
+    #[error("the tubes did not converge to within tail_tolerance in {0} steps")]
+    NoConvergence(usize),
+    /// A support function could not be evaluated.
+    #[error("support function: {0}")]
+    Set(String),
+}
+
+/// The tubes for every constraint row, step by step (`i = 0..=last`, with η_0 = μ_0 = 0).
+#[derive(Debug, Clone, Serialize)]
+pub struct Tubes {
+    /// η_i^d: worst case of `h_j'(Φ^{i−1}d + … + d)` over D (exact sums of support functions).
+    pub eta_d: Vec<DVector<f64>>,
+    /// η_i^w: the (1 − ε_j)-quantile of `h_j'(Φ^{i−1}w + … + w)`.
+    pub eta_w: Vec<DVector<f64>>,
+    /// η_i = η_i^d + η_i^w (11).
+    pub eta: Vec<DVector<f64>>,
+    /// μ_i^d for the rows of G (with the directions K'Φ'^t g_j).
+    pub mu_d: Vec<DVector<f64>>,
+    /// μ_i^w.
+    pub mu_w: Vec<DVector<f64>>,
+    /// μ_i = μ_i^d + μ_i^w (15).
+    pub mu: Vec<DVector<f64>>,
+    /// η̄ ≥ η_i for all i ≥ `exact_steps` (η̄^d + η̄^w).
+    pub eta_bar: DVector<f64>,
+    /// μ̄ ≥ μ_i for all i ≥ `exact_steps`.
+    pub mu_bar: DVector<f64>,
+    /// η̄^d.
+    pub eta_bar_d: DVector<f64>,
+    /// η̄^w.
+    pub eta_bar_w: DVector<f64>,
+    /// μ̄^d.
+    pub mu_bar_d: DVector<f64>,
+    /// μ̄^w.
+    pub mu_bar_w: DVector<f64>,
+    /// The step L at which the tails were bounded.
+    pub tail_steps: usize,
+    /// The bounds η̄, μ̄ hold from this step on (N + N̂).
+    pub exact_steps: usize,
+    /// Scenario sample count S (0 for Chebyshev).
+    pub samples: usize,
+    /// Samples discarded per state row then input row (scenario only).
+    pub discarded: Vec<usize>,
+}

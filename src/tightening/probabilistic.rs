@@ -1,0 +1,383 @@
+//! Probabilistic tubes (Proposition 2, (14), (15)).
+
+use nalgebra::{DMatrix, DVector};
+use rand_chacha::rand_core::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::scenario_count::{max_discarded, required_samples};
+use super::{StochasticMethod, TighteningError, TighteningSettings, Tubes};
+use crate::linalg::{solve_discrete_lyapunov, spectral_radius};
+use crate::sets::SupportFunction;
+use crate::uncertainty::StochasticDisturbance;
+
+/// Everything the tubes depend on.
+pub struct TubeInput<'a> {
+    /// Φ = A + BK.
+    pub phi: &'a DMatrix<f64>,
+    /// K (u = Kx).
+    pub k: &'a DMatrix<f64>,
+    /// Rows h_j' of the state chance constraints (r × n).
+    pub h: &'a DMatrix<f64>,
+    /// ε_j of each state row.
+    pub eps_x: &'a [f64],
+    /// Rows of G (q × m).
+    pub g: &'a DMatrix<f64>,
+    /// ε_u of (15).
+    pub eps_u: f64,
+    /// The set D (support function).
+    pub d_set: &'a dyn SupportFunction,
+    /// An upper bound of max_{d ∈ D} ‖d‖₂ (for the tail bound).
+    pub d_radius: f64,
+    /// The stochastic disturbance.
+    pub w: &'a StochasticDisturbance,
+    /// The tubes are stored for i = 0..=exact_steps; η̄, μ̄ bound every i ≥ exact_steps.
+    pub exact_steps: usize,
+}
+
+/// The largest number of steps the tails may need (ρ(Φ) = 0.999 needs about 14 000).
+const MAX_TAIL_STEPS: usize = 200_000;
+
+/// Computes η_i^d, η_i^w, μ_i^d, μ_i^w for i = 0..=exact_steps and their bounds η̄, μ̄.
+///
+/// η_{i,j}^d = Σ_{t<i} σ_D(Φ'^t h_j) exactly (Proposition 2); μ uses the directions
+/// Φ'^t K' g_j since the input error is K e_i. The bounds: for i ≥ L,
+/// η_i ≤ η_L + Σ_{t≥L} σ(Φ'^t h) ≤ η_L + r Σ_{t≥L} ‖Φ'^t h‖₂, and the geometric tail is bounded
+/// through a power M with ‖Φ^M‖_F ≤ 1/2; between `exact_steps` and L the computed values are
+/// maximized directly, so no monotonicity is assumed.
+pub fn probabilistic_tubes(
+    input: &TubeInput<'_>,
+    settings: &TighteningSettings,
+) -> Result<Tubes, TighteningError> {
+    let n = input.phi.nrows();
+    let rho = spectral_radius(input.phi);
+    if !(rho < 1.0) {
+        return Err(TighteningError::Unstable(rho));
+    }
+    let r = input.h.nrows();
+    let q = input.g.nrows();
+    // All rows in one matrix: state rows, then input rows mapped through K.
+    let gk = input.g * input.k;
+    let mut rows = DMatrix::zeros(r + q, n);
+    rows.rows_mut(0, r).copy_from(input.h);
+    rows.rows_mut(r, q).copy_from(&gk);
+    let nr = r + q;
+    let eps: Vec<f64> = input
+        .eps_x
+        .iter()
+        .copied()
+        .chain(std::iter::repeat_n(input.eps_u, q))
+        .collect();
+
+    // Power M with ‖Φ^M‖_F ≤ 1/2, for the geometric tail bound.
+    let mut pm = input.phi.clone();
+    let mut m_pow = 1usize;
+    while pm.norm() > 0.5 {
+        pm = &pm * input.phi;
+        m_pow += 1;
+        if m_pow > MAX_TAIL_STEPS {
+            return Err(TighteningError::NoConvergence(MAX_TAIL_STEPS));
+        }
+    }
+    let geo = 1.0 / (1.0 - pm.norm());
+    let w_radius = {
+        let bb = input
+            .w
+            .set()
+            .bounding_box()
+            .map_err(|e| TighteningError::Set(e.to_string()))?;
+        bb.lower()
+            .iter()
+            .zip(bb.upper().iter())
+            .map(|(l, u)| l.abs().max(u.abs()).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+
+    // Row directions R Φ^t, as rows, with their norms; extended lazily.
+    let mut dirs: Vec<DMatrix<f64>> = vec![rows.clone()];
+    let mut norms: Vec<Vec<f64>> = vec![row_norms(&rows)];
+    let extend_to = |t: usize, dirs: &mut Vec<DMatrix<f64>>, norms: &mut Vec<Vec<f64>>| {
+        while dirs.len() <= t {
+            let next = dirs
+                .last()
+                .map(|d| d * input.phi)
+                .unwrap_or_else(|| rows.clone());
+            norms.push(row_norms(&next));
+            dirs.push(next);
+        }
+    };
+
+    // Scenario set-up.
+    let (samples, discarded) = match settings.method {
+        StochasticMethod::Chebyshev => (0usize, vec![]),
+        StochasticMethod::Scenario => {
+            let s = match settings.samples {
+                Some(s) => s,
+                None => {
+                    let mut s = 0usize;
+                    for (j, &e) in eps.iter().enumerate() {
+                        let need = required_samples(
+                            e,
+                            settings.beta,
+                            settings.sample_slack,
+                            settings.max_samples,
+                        )
+                        .ok_or_else(|| {
+                            TighteningError::TooManySamples {
+                                key: eps_key(j, r),
+                                eps: e,
+                                beta: settings.beta,
+                                cap: settings.max_samples,
+                            }
+                        })?;
+                        s = s.max(need);
+                    }
+                    s
+                }
+            };
+            let mut ks = Vec::with_capacity(nr);
+            for (j, &e) in eps.iter().enumerate() {
+                ks.push(max_discarded(s, e, settings.beta).ok_or_else(|| {
+                    TighteningError::TooManySamples {
+                        key: eps_key(j, r),
+                        eps: e,
+                        beta: settings.beta,
+                        cap: s,
+                    }
+                })?);
+            }
+            (s, ks)
+        }
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+    let mut paths = DMatrix::<f64>::zeros(n, samples);
+    let mut next_paths = DMatrix::<f64>::zeros(n, samples);
+    let mut proj = DMatrix::<f64>::zeros(nr, samples);
+    let mut wbuf = DVector::<f64>::zeros(n);
+    let mut sorted = vec![0.0; samples];
+    let mut cov = DMatrix::<f64>::zeros(n, n);
+    let kappa: Vec<f64> = eps.iter().map(|e| ((1.0 - e) / e).sqrt()).collect();
+
+    let mut ed = DVector::<f64>::zeros(nr);
+    let mut ew = DVector::<f64>::zeros(nr);
+    let mut hist_d = vec![DVector::<f64>::zeros(nr)];
+    let mut hist_w = vec![DVector::<f64>::zeros(nr)];
+    let mut max_d = DVector::from_element(nr, f64::NEG_INFINITY);
+    let mut max_w = DVector::from_element(nr, f64::NEG_INFINITY);
+    if input.exact_steps == 0 {
+        max_d.fill(0.0);
+        max_w.fill(0.0);
+    }
+    let mut i = 0usize;
+    let (bar_d, bar_w, tail_steps) = loop {
+        // Step i → i+1: add the support along Φ'^i r_j and propagate the error samples.
+        extend_to(i + m_pow + 1, &mut dirs, &mut norms);
+        for j in 0..nr {
+            let dir: DVector<f64> = dirs[i].row(j).transpose();
+            ed[j] += input
+                .d_set
+                .support(&dir)
+                .map_err(|e| TighteningError::Set(e.to_string()))?;
+        }
+        match settings.method {
+            StochasticMethod::Scenario => {
+                next_paths.gemm(1.0, input.phi, &paths, 0.0);
+                for s in 0..samples {
+                    input.w.sample(&mut rng, &mut wbuf);
+                    let mut col = next_paths.column_mut(s);
+                    col += &wbuf;
+                }
+                std::mem::swap(&mut paths, &mut next_paths);
+                proj.gemm(1.0, &rows, &paths, 0.0);
+                for j in 0..nr {
+                    for (dst, src) in sorted.iter_mut().zip(proj.row(j).iter()) {
+                        *dst = *src;
+                    }
+                    let idx = samples - 1 - discarded[j];
+                    let (_, v, _) = sorted.select_nth_unstable_by(idx, |a, b| a.total_cmp(b));
+                    ew[j] = *v;
+                }
+            }
+            StochasticMethod::Chebyshev => {
+                cov = input.phi * &cov * input.phi.transpose() + input.w.second_moment();
+                for j in 0..nr {
+                    let rj = rows.row(j);
+                    let v = (rj * &cov * rj.transpose())[(0, 0)].max(0.0);
+                    ew[j] = kappa[j] * v.sqrt();
+                }
+            }
+        }
+        i += 1;
+        if i <= input.exact_steps {
+            hist_d.push(ed.clone());
+            hist_w.push(ew.clone());
+        }
+        if i >= input.exact_steps {
+            for j in 0..nr {
+                max_d[j] = max_d[j].max(ed[j]);
+                max_w[j] = max_w[j].max(ew[j]);
+            }
+            // Tail bound from step i on.
+            let mut worst = 0.0f64;
+            let mut tails = vec![0.0; nr];
+            for (j, tail) in tails.iter_mut().enumerate() {
+                let s: f64 = (0..m_pow).map(|t| norms[i + t][j]).sum::<f64>() * geo;
+                *tail = s;
+                worst = worst.max(s * (input.d_radius + w_radius));
+            }
+            if worst <= settings.tail_tolerance {
+                let mut bd = DVector::zeros(nr);
+                let mut bw = DVector::zeros(nr);
+                for j in 0..nr {
+                    bd[j] = max_d[j].max(ed[j] + tails[j] * input.d_radius);
+                    bw[j] = max_w[j].max(ew[j] + tails[j] * w_radius);
+                }
+                if settings.method == StochasticMethod::Chebyshev {
+                    // P_i ≤ P_∞ exactly, so the Chebyshev bound has a closed-form limit.
+                    let p_inf =
+                        solve_discrete_lyapunov(&input.phi.transpose(), input.w.second_moment())
+                            .map_err(|e| TighteningError::Set(e.to_string()))?;
+                    for j in 0..nr {
+                        let rj = rows.row(j);
+                        let v = (rj * &p_inf * rj.transpose())[(0, 0)].max(0.0);
+                        bw[j] = kappa[j] * v.sqrt();
+                    }
+                }
+                break (bd, bw, i);
+            }
+        }
+        if i > MAX_TAIL_STEPS {
+            return Err(TighteningError::NoConvergence(MAX_TAIL_STEPS));
+        }
+    };
+
+    let split = |v: &DVector<f64>| (v.rows(0, r).into_owned(), v.rows(r, q).into_owned());
+    let mut t = Tubes {
+        eta_d: vec![],
+        eta_w: vec![],
+        eta: vec![],
+        mu_d: vec![],
+        mu_w: vec![],
+        mu: vec![],
+        eta_bar: DVector::zeros(r),
+        mu_bar: DVector::zeros(q),
+        eta_bar_d: DVector::zeros(r),
+        eta_bar_w: DVector::zeros(r),
+        mu_bar_d: DVector::zeros(q),
+        mu_bar_w: DVector::zeros(q),
+        tail_steps,
+        exact_steps: input.exact_steps,
+        samples,
+        discarded,
+    };
+    for (d, w) in hist_d.iter().zip(hist_w.iter()) {
+        let (dx, du) = split(d);
+        let (wx, wu) = split(w);
+        t.eta.push(&dx + &wx);
+        t.mu.push(&du + &wu);
+        t.eta_d.push(dx);
+        t.eta_w.push(wx);
+        t.mu_d.push(du);
+        t.mu_w.push(wu);
+    }
+    let (bdx, bdu) = split(&bar_d);
+    let (bwx, bwu) = split(&bar_w);
+    t.eta_bar = &bdx + &bwx;
+    t.mu_bar = &bdu + &bwu;
+    t.eta_bar_d = bdx;
+    t.eta_bar_w = bwx;
+    t.mu_bar_d = bdu;
+    t.mu_bar_w = bwu;
+    Ok(t)
+}
+
+fn eps_key(j: usize, r: usize) -> String {
+    if j < r {
+        format!("constraints.state[{j}].epsilon")
+    } else {
+        "constraints.input.epsilon".to_string()
+    }
+}
+
+fn row_norms(m: &DMatrix<f64>) -> Vec<f64> {
+    (0..m.nrows()).map(|j| m.row(j).norm()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sets::BoxSet;
+    use crate::uncertainty::{DisturbanceSet, StochasticKind};
+
+    fn scalar_case(method: StochasticMethod) -> Tubes {
+        // x⁺ = 0.5 x + d + w, K = 0 (m = 1, B irrelevant), D = [-0.1, 0.2], w ~ U[-1, 1].
+        let phi = DMatrix::from_element(1, 1, 0.5);
+        let k = DMatrix::zeros(1, 1);
+        let h = DMatrix::from_element(1, 1, 1.0);
+        let g = DMatrix::from_row_slice(2, 1, &[1.0, -1.0]);
+        let d = BoxSet::new(
+            DVector::from_element(1, -0.1),
+            DVector::from_element(1, 0.2),
+        )
+        .unwrap();
+        let wset = BoxSet::new(
+            DVector::from_element(1, -1.0),
+            DVector::from_element(1, 1.0),
+        )
+        .unwrap();
+        let w = StochasticDisturbance::new(DisturbanceSet::Box(wset), StochasticKind::Uniform, "w")
+            .unwrap();
+        let input = TubeInput {
+            phi: &phi,
+            k: &k,
+            h: &h,
+            eps_x: &[0.2],
+            g: &g,
+            eps_u: 0.2,
+            d_set: &d,
+            d_radius: 0.2,
+            w: &w,
+            exact_steps: 6,
+        };
+        let settings = TighteningSettings {
+            method,
+            ..Default::default()
+        };
+        probabilistic_tubes(&input, &settings).unwrap()
+    }
+
+    #[test]
+    fn deterministic_part_is_exact_geometric_sum() {
+        let t = scalar_case(StochasticMethod::Scenario);
+        for i in 0..=6 {
+            let expect = 0.2 * (1.0 - 0.5f64.powi(i as i32)) / 0.5;
+            assert!((t.eta_d[i][0] - expect).abs() < 1e-12, "i={i}");
+        }
+        assert!(t.eta_bar_d[0] >= 0.4 - 1e-12 && t.eta_bar_d[0] <= 0.4 + 1e-6);
+        // K = 0: the input rows see no error.
+        assert!(t.mu_d.iter().all(|v| v.norm() == 0.0));
+        assert_eq!(t.eta[0][0], 0.0);
+    }
+
+    #[test]
+    fn scenario_quantile_upper_bounds_exact_one_step_quantile() {
+        let t = scalar_case(StochasticMethod::Scenario);
+        // i = 1: e = w ~ U[-1, 1], 0.8-quantile = 0.6. The scenario value is an upper bound
+        // with high confidence, and with S ~ 9000 samples within a few hundredths.
+        let v = t.eta_w[1][0];
+        assert!((0.595..0.65).contains(&v), "{v}");
+        assert!(t.eta_bar_w[0] >= t.eta_w[6][0]);
+    }
+
+    #[test]
+    fn chebyshev_matches_formula() {
+        let t = scalar_case(StochasticMethod::Chebyshev);
+        // Var(w) = 1/3, P_i = (1/3) Σ_{t<i} 0.25^t, κ = 2.
+        for i in 1..=6usize {
+            let p: f64 = (0..i as i32).map(|t| 0.25f64.powi(t)).sum::<f64>() / 3.0;
+            assert!((t.eta_w[i][0] - 2.0 * p.sqrt()).abs() < 1e-12);
+        }
+        let p_inf = (1.0 / 3.0) / 0.75;
+        assert!((t.eta_bar_w[0] - 2.0 * f64::sqrt(p_inf)).abs() < 1e-9);
+    }
+}

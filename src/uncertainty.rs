@@ -1,0 +1,527 @@
+//! The uncertainty of (1): the deterministic set `D` and the stochastic disturbance `w ∈ W`
+//! with its distribution.
+
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+use rand_chacha::rand_core::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use thiserror::Error;
+
+use crate::linalg::{all_finite, is_symmetric, min_symmetric_eigenvalue};
+use crate::sets::{BoxSet, HPolytope, SetError, SupportFunction};
+
+/// Why an uncertainty description was rejected. `key` names the scenario key.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum UncertaintyError {
+    /// A generic invalid value, with the key and the reason.
+    #[error("{key}: {reason}")]
+    Invalid {
+        /// Scenario key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn invalid(key: &str, reason: impl Into<String>) -> UncertaintyError {
+    UncertaintyError::Invalid {
+        key: key.to_string(),
+        reason: reason.into(),
+    }
+}
+
+/// A bounded convex disturbance set: a box or an H-polytope.
+#[derive(Debug, Clone)]
+pub enum DisturbanceSet {
+    /// `{x : lower ≤ x ≤ upper}`.
+    Box(BoxSet),
+    /// `{x : H x ≤ h}` (checked bounded and nonempty).
+    Polytope(HPolytope),
+}
+
+impl DisturbanceSet {
+    /// Builds a polytope set after checking that it is nonempty and bounded; `key` names it in
+    /// errors.
+    pub fn polytope(p: HPolytope, key: &str) -> Result<Self, UncertaintyError> {
+        match p.is_empty() {
+            Ok(false) => {}
+            Ok(true) => return Err(invalid(key, "the polytope H x <= h is empty")),
+            Err(e) => return Err(invalid(key, e.to_string())),
+        }
+        match p.is_bounded() {
+            Ok(true) => {}
+            Ok(false) => return Err(invalid(key, "the polytope H x <= h is unbounded")),
+            Err(e) => return Err(invalid(key, e.to_string())),
+        }
+        Ok(Self::Polytope(p))
+    }
+
+    /// The smallest box containing the set.
+    pub fn bounding_box(&self) -> Result<BoxSet, SetError> {
+        match self {
+            Self::Box(b) => Ok(b.clone()),
+            Self::Polytope(p) => p.bounding_box(),
+        }
+    }
+
+    /// Whether `x` lies in the set (with tolerance `tol`).
+    pub fn contains(&self, x: &DVector<f64>, tol: f64) -> bool {
+        match self {
+            Self::Box(b) => b.contains(x, tol).unwrap_or(false),
+            Self::Polytope(p) => p.contains(x, tol).unwrap_or(false),
+        }
+    }
+
+    /// Whether the set equals its reflection `−S` (so that a symmetric density on it has zero
+    /// mean).
+    pub fn is_centrally_symmetric(&self, tol: f64) -> Result<bool, SetError> {
+        match self {
+            Self::Box(b) => Ok(b.is_symmetric_about_origin(tol)),
+            Self::Polytope(p) => {
+                // S ⊆ −S  iff  σ_S(−a_j) ≤ b_j for every row; for S = −S that is all we need,
+                // since the converse inclusion is the same statement reflected.
+                for j in 0..p.n_constraints() {
+                    let row: DVector<f64> = -p.a().row(j).transpose();
+                    if p.support(&row)? > p.b()[j] + tol * (1.0 + p.b()[j].abs()) {
+                        return Ok(false);
+                    }
+                }
+                Ok(true)
+            }
+        }
+    }
+}
+
+impl SupportFunction for DisturbanceSet {
+    fn dim(&self) -> usize {
+        match self {
+            Self::Box(b) => b.dim(),
+            Self::Polytope(p) => p.dim(),
+        }
+    }
+    fn support(&self, direction: &DVector<f64>) -> Result<f64, SetError> {
+        match self {
+            Self::Box(b) => b.support(direction),
+            Self::Polytope(p) => p.support(direction),
+        }
+    }
+}
+
+/// A bound on the plant–model mismatch `d = ΔA x + ΔB u + p` over an operating region, from
+/// which `D` is derived by interval arithmetic (Section 5 and the notes: "bound the stated
+/// mismatch over a stated operating region of states and inputs, plus the range of p").
+#[derive(Debug, Clone)]
+pub struct MismatchBound {
+    /// ΔA (n×n): the mismatch on A.
+    pub delta_a: DMatrix<f64>,
+    /// ΔB (n×m): the mismatch on B.
+    pub delta_b: DMatrix<f64>,
+    /// The range of the persistent disturbance p (a box in R^n).
+    pub persistent: BoxSet,
+    /// The operating region of the states (a box in R^n).
+    pub state_region: BoxSet,
+    /// The operating region of the inputs (a box in R^m).
+    pub input_region: BoxSet,
+}
+
+impl MismatchBound {
+    /// The tightest box containing `{ΔA x + ΔB u + p : x, u, p in their boxes}`; exact, since each
+    /// component is a sum of independent scalar intervals.
+    pub fn to_box(&self) -> Result<BoxSet, SetError> {
+        let n = self.delta_a.nrows();
+        let mut lo = self.persistent.lower().clone();
+        let mut hi = self.persistent.upper().clone();
+        for i in 0..n {
+            for (mat, region) in [
+                (&self.delta_a, &self.state_region),
+                (&self.delta_b, &self.input_region),
+            ] {
+                for j in 0..mat.ncols() {
+                    let c = mat[(i, j)];
+                    let (a, b) = (c * region.lower()[j], c * region.upper()[j]);
+                    lo[i] += a.min(b);
+                    hi[i] += a.max(b);
+                }
+            }
+        }
+        BoxSet::new(lo, hi)
+    }
+}
+
+/// The distribution of w.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StochasticKind {
+    /// A zero-mean Gaussian with the given covariance, truncated to W (sampled by rejection).
+    TruncatedGaussian {
+        /// Covariance of the Gaussian before truncation.
+        covariance: DMatrix<f64>,
+    },
+    /// Uniform on W.
+    Uniform,
+}
+
+/// Rejection sampling gives up on a realization after this many proposals and returns the
+/// set's centre (the mean). Construction refuses distributions whose acceptance rate is below
+/// [`MIN_ACCEPTANCE`], so reaching the cap has probability below `(1 − 1e-4)^(1e7) ≈ e^-1000`.
+pub const MAX_REJECTION_ATTEMPTS: usize = 10_000_000;
+/// The smallest acceptance rate of the rejection sampler that construction accepts.
+pub const MIN_ACCEPTANCE: f64 = 1e-4;
+/// Samples used to estimate E[ww'] when no closed form applies (fixed seed, reproducible).
+pub const SECOND_MOMENT_SAMPLES: usize = 200_000;
+
+/// The stochastic disturbance: a zero-mean random vector w with realizations in W.
+#[derive(Debug, Clone)]
+pub struct StochasticDisturbance {
+    set: DisturbanceSet,
+    kind: StochasticKind,
+    bbox: BoxSet,
+    /// Lower Cholesky factor of the covariance (Gaussian only).
+    chol: Option<DMatrix<f64>>,
+    /// Gaussian with diagonal covariance on a box: coordinates are independent, so each is
+    /// sampled by its own rejection loop (acceptance per coordinate instead of the product).
+    independent: bool,
+    second_moment: DMatrix<f64>,
+}
+
+impl StochasticDisturbance {
+    /// Validates and builds the disturbance. `key` is the scenario table, used in errors.
+    ///
+    /// Requires W to be centrally symmetric (so that both distributions have zero mean, as the
+    /// paper assumes), a symmetric positive definite covariance, and an acceptance rate of the
+    /// rejection sampler of at least [`MIN_ACCEPTANCE`].
+    pub fn new(
+        set: DisturbanceSet,
+        kind: StochasticKind,
+        key: &str,
+    ) -> Result<Self, UncertaintyError> {
+        let n = set.dim();
+        let sym = set
+            .is_centrally_symmetric(1e-9)
+            .map_err(|e| invalid(key, e.to_string()))?;
+        if !sym {
+            return Err(invalid(
+                key,
+                "W must be symmetric about the origin so that w has zero mean (the mean must lie in W and be 0); shift the model instead",
+            ));
+        }
+        let bbox = set
+            .bounding_box()
+            .map_err(|e| invalid(key, e.to_string()))?;
+        let mut chol = None;
+        let mut independent = false;
+        if let StochasticKind::TruncatedGaussian { covariance } = &kind {
+            let ck = format!("{key}.covariance");
+            if covariance.nrows() != n || covariance.ncols() != n {
+                return Err(invalid(
+                    &ck,
+                    format!(
+                        "expected a {n}x{n} matrix, found {}x{}",
+                        covariance.nrows(),
+                        covariance.ncols()
+                    ),
+                ));
+            }
+            if !all_finite(covariance) {
+                return Err(invalid(&ck, "contains a NaN or infinite entry"));
+            }
+            if !is_symmetric(covariance, 1e-12) {
+                return Err(invalid(&ck, "is not symmetric"));
+            }
+            if min_symmetric_eigenvalue(covariance) <= 0.0 {
+                return Err(invalid(&ck, "is not positive definite"));
+            }
+            let l = covariance
+                .clone()
+                .cholesky()
+                .ok_or_else(|| invalid(&ck, "is not positive definite"))?
+                .l();
+            independent = matches!(set, DisturbanceSet::Box(_))
+                && (0..n).all(|i| (0..n).all(|j| i == j || covariance[(i, j)] == 0.0));
+            chol = Some(l);
+        }
+        let mut me = Self {
+            set,
+            kind,
+            bbox,
+            chol,
+            independent,
+            second_moment: DMatrix::zeros(n, n),
+        };
+        // A pilot run measures the acceptance rate, so that sampling never spins for ever.
+        let acceptance = me.acceptance_rate(20_000);
+        if acceptance < MIN_ACCEPTANCE {
+            return Err(invalid(
+                key,
+                format!(
+                    "the rejection sampler accepts only {acceptance:.2e} of its proposals (minimum {MIN_ACCEPTANCE:e}); W is too small for this distribution"
+                ),
+            ));
+        }
+        me.second_moment = me.compute_second_moment();
+        Ok(me)
+    }
+
+    /// Dimension of w.
+    pub fn dim(&self) -> usize {
+        self.set.dim()
+    }
+
+    /// The support set W.
+    pub fn set(&self) -> &DisturbanceSet {
+        &self.set
+    }
+
+    /// The distribution.
+    pub fn kind(&self) -> &StochasticKind {
+        &self.kind
+    }
+
+    /// E[w w'] of the (truncated) distribution, used by the Chebyshev bound (14).
+    pub fn second_moment(&self) -> &DMatrix<f64> {
+        &self.second_moment
+    }
+
+    fn propose<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut DVector<f64>) {
+        match &self.chol {
+            Some(l) => {
+                let n = out.len();
+                for i in 0..n {
+                    out[i] = StandardNormal.sample(rng);
+                }
+                // out ← L z in place: row i needs z_0..z_i, so go from the last row up.
+                for i in (0..n).rev() {
+                    let mut s = 0.0;
+                    for j in 0..=i {
+                        s += l[(i, j)] * out[j];
+                    }
+                    out[i] = s;
+                }
+            }
+            None => {
+                for i in 0..out.len() {
+                    let (lo, hi) = (self.bbox.lower()[i], self.bbox.upper()[i]);
+                    out[i] = lo + (hi - lo) * rng.random::<f64>();
+                }
+            }
+        }
+    }
+
+    /// Draws one realization of w into `out` (length [`Self::dim`]). No allocation.
+    pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut DVector<f64>) {
+        if self.independent {
+            // Diagonal covariance on a box: the truncated density factorizes.
+            if let Some(l) = &self.chol {
+                for i in 0..out.len() {
+                    let (lo, hi) = (self.bbox.lower()[i], self.bbox.upper()[i]);
+                    let mut v = 0.0;
+                    for _ in 0..MAX_REJECTION_ATTEMPTS {
+                        let z: f64 = StandardNormal.sample(rng);
+                        let c = l[(i, i)] * z;
+                        if c >= lo && c <= hi {
+                            v = c;
+                            break;
+                        }
+                    }
+                    out[i] = v;
+                }
+                return;
+            }
+        }
+        if matches!(self.kind, StochasticKind::Uniform)
+            && matches!(self.set, DisturbanceSet::Box(_))
+        {
+            self.propose(rng, out);
+            return;
+        }
+        for _ in 0..MAX_REJECTION_ATTEMPTS {
+            self.propose(rng, out);
+            if self.set.contains(out, 0.0) {
+                return;
+            }
+        }
+        out.fill(0.0);
+    }
+
+    fn acceptance_rate(&self, trials: usize) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed);
+        let n = self.dim();
+        let mut x = DVector::zeros(n);
+        if self.independent {
+            // Per-coordinate acceptance: the worst coordinate decides.
+            let mut worst: f64 = 1.0;
+            if let Some(l) = &self.chol {
+                for i in 0..n {
+                    let (lo, hi) = (self.bbox.lower()[i], self.bbox.upper()[i]);
+                    let mut acc = 0usize;
+                    for _ in 0..trials {
+                        let z: f64 = StandardNormal.sample(&mut rng);
+                        let c = l[(i, i)] * z;
+                        if c >= lo && c <= hi {
+                            acc += 1;
+                        }
+                    }
+                    worst = worst.min(acc as f64 / trials as f64);
+                }
+            }
+            return worst;
+        }
+        let mut acc = 0usize;
+        for _ in 0..trials {
+            self.propose(&mut rng, &mut x);
+            if self.set.contains(&x, 0.0) {
+                acc += 1;
+            }
+        }
+        acc as f64 / trials as f64
+    }
+
+    fn compute_second_moment(&self) -> DMatrix<f64> {
+        let n = self.dim();
+        let is_box = matches!(self.set, DisturbanceSet::Box(_));
+        match (&self.kind, is_box) {
+            (StochasticKind::Uniform, true) => {
+                let mut m = DMatrix::zeros(n, n);
+                for i in 0..n {
+                    let w = self.bbox.upper()[i] - self.bbox.lower()[i];
+                    m[(i, i)] = w * w / 12.0;
+                }
+                m
+            }
+            (StochasticKind::TruncatedGaussian { covariance }, true) if self.independent => {
+                let mut m = DMatrix::zeros(n, n);
+                for i in 0..n {
+                    m[(i, i)] = truncated_normal_second_moment(
+                        covariance[(i, i)].sqrt(),
+                        self.bbox.lower()[i],
+                        self.bbox.upper()[i],
+                    );
+                }
+                m
+            }
+            _ => {
+                let mut rng = ChaCha8Rng::seed_from_u64(0x2d0e);
+                let mut x = DVector::zeros(n);
+                let mut m = DMatrix::zeros(n, n);
+                for _ in 0..SECOND_MOMENT_SAMPLES {
+                    self.sample(&mut rng, &mut x);
+                    m.ger(1.0, &x, &x, 1.0);
+                }
+                m /= SECOND_MOMENT_SAMPLES as f64;
+                // Symmetric by construction up to rounding; enforce it exactly.
+                (&m + m.transpose()) * 0.5
+            }
+        }
+    }
+}
+
+/// E[x²] for x ~ N(0, σ²) truncated to [lo, hi], by composite Simpson quadrature (4000
+/// panels; the integrands are smooth, so the error is far below 1e-12 relative).
+pub fn truncated_normal_second_moment(sigma: f64, lo: f64, hi: f64) -> f64 {
+    let panels = 4000usize;
+    let h = (hi - lo) / panels as f64;
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in 0..=panels {
+        let x = lo + h * k as f64;
+        let wgt = if k == 0 || k == panels {
+            1.0
+        } else if k % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
+        let phi = (-0.5 * (x / sigma).powi(2)).exp();
+        num += wgt * x * x * phi;
+        den += wgt * phi;
+    }
+    num / den
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dcdc_w() -> StochasticDisturbance {
+        let b = BoxSet::new(
+            DVector::from_vec(vec![-0.1, -0.1]),
+            DVector::from_vec(vec![0.1, 0.1]),
+        )
+        .unwrap();
+        StochasticDisturbance::new(
+            DisturbanceSet::Box(b),
+            StochasticKind::TruncatedGaussian {
+                covariance: DMatrix::identity(2, 2) * 0.2,
+            },
+            "uncertainty.stochastic",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn mismatch_box_of_dcdc() {
+        let mb = MismatchBound {
+            delta_a: DMatrix::identity(2, 2) * 0.02,
+            delta_b: DMatrix::from_row_slice(2, 1, &[0.02, 0.0]),
+            persistent: BoxSet::new(DVector::zeros(2), DVector::from_vec(vec![0.1, 0.1])).unwrap(),
+            state_region: BoxSet::new(
+                DVector::from_vec(vec![-3.0, -3.0]),
+                DVector::from_vec(vec![3.0, 3.0]),
+            )
+            .unwrap(),
+            input_region: BoxSet::new(DVector::from_vec(vec![-0.8]), DVector::from_vec(vec![0.8]))
+                .unwrap(),
+        };
+        let d = mb.to_box().unwrap();
+        approx::assert_abs_diff_eq!(d.lower()[0], -0.076, epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(d.upper()[0], 0.176, epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(d.lower()[1], -0.06, epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(d.upper()[1], 0.16, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn samples_stay_in_w_and_moment_matches() {
+        let w = dcdc_w();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut x = DVector::zeros(2);
+        let mut m = 0.0;
+        let n = 100_000;
+        for _ in 0..n {
+            w.sample(&mut rng, &mut x);
+            assert!(x.iter().all(|v| v.abs() <= 0.1));
+            m += x[0] * x[0];
+        }
+        m /= n as f64;
+        // sigma^2 = 0.2 on [-0.1, 0.1] is nearly uniform: E[x^2] slightly below 0.01/3.
+        let exact = w.second_moment()[(0, 0)];
+        assert!(exact < 0.01 / 3.0 && exact > 0.0033, "{exact}");
+        assert!(
+            (m - exact).abs() < 4.0 * 0.003 / (n as f64).sqrt() * 3.0,
+            "{m} vs {exact}"
+        );
+    }
+
+    #[test]
+    fn asymmetric_w_is_rejected() {
+        let b = BoxSet::new(DVector::from_vec(vec![-0.1]), DVector::from_vec(vec![0.2])).unwrap();
+        let e = StochasticDisturbance::new(DisturbanceSet::Box(b), StochasticKind::Uniform, "w")
+            .unwrap_err();
+        assert!(e.to_string().contains("symmetric"), "{e}");
+    }
+
+    #[test]
+    fn tiny_acceptance_is_rejected() {
+        let b = BoxSet::new(
+            DVector::from_vec(vec![-1e-6, -1e-6]),
+            DVector::from_vec(vec![1e-6, 1e-6]),
+        )
+        .unwrap();
+        let cov = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.5, 1.0]);
+        let e = StochasticDisturbance::new(
+            DisturbanceSet::Box(b),
+            StochasticKind::TruncatedGaussian { covariance: cov },
+            "w",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("accepts only"), "{e}");
+    }
+}

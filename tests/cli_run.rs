@@ -1,0 +1,78 @@
+//! `dsmpc run` writes the summary and the trajectories with the interface keys.
+
+mod common;
+
+use common::dsmpc;
+
+#[test]
+fn run_writes_summary_and_trajectories() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("run_out");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = dsmpc(&[
+        "run",
+        "--runs",
+        "8",
+        "--steps",
+        "12",
+        "--seed",
+        "3",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("dsrmpc"), "{stdout}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(v["scenario"], "dcdc");
+    assert_eq!(v["runs"], 8);
+    assert_eq!(v["steps"], 12);
+    assert_eq!(v["seed"], 3);
+    let c = &v["controllers"]["dsrmpc"];
+    for key in [
+        "violation_rate",
+        "violation_rate_any",
+        "mean_state",
+        "mean_output",
+        "mean_input",
+        "input_violations",
+        "infeasible_steps",
+        "solve_time_us",
+        "mean_cost",
+    ] {
+        assert!(c.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(c["violation_rate"].as_array().unwrap().len(), 2);
+    assert_eq!(c["violation_rate"][0].as_array().unwrap().len(), 13);
+    assert_eq!(c["mean_state"].as_array().unwrap().len(), 13);
+    assert!(c["solve_time_us"]["median"].is_number() && c["solve_time_us"]["p99"].is_number());
+    let csv = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "controller,run,step,x1,x2,u1,y1,setpoint1,fallback"
+    );
+    assert_eq!(lines.count(), 8 * 13);
+}
+
+#[test]
+fn same_seed_same_trajectories() {
+    let base = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let mut csvs = vec![];
+    for (i, threads) in ["1", "2"].iter().enumerate() {
+        let dir = base.join(format!("repro_{i}"));
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
+            .args(["run", "--runs", "6", "--steps", "10", "--quiet", "--out"])
+            .arg(&dir)
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        csvs.push(std::fs::read_to_string(dir.join("trajectories.csv")).unwrap());
+    }
+    assert_eq!(csvs[0], csvs[1]);
+}
