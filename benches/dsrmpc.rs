@@ -5,16 +5,17 @@ use std::sync::Arc;
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::DVector;
 
-use dsmpc::controller::{Controller, Dsrmpc, DsrmpcDesign};
+use dsmpc::controller::{Controller, ControllerKind, TrackingDesign, TrackingMpc};
 use dsmpc::scenario::Scenario;
 
 fn bench(c: &mut Criterion) {
     let scenario = Scenario::default_dcdc().expect("embedded scenario is valid");
     c.bench_function("dsrmpc_offline_design_dcdc", |b| {
-        b.iter(|| DsrmpcDesign::new(&scenario.problem).expect("design"))
+        b.iter(|| TrackingDesign::new(&scenario.problem, ControllerKind::Dsrmpc).expect("design"))
     });
-    let design = Arc::new(DsrmpcDesign::new(&scenario.problem).expect("design"));
-    let mut ctrl = Dsrmpc::new(design).expect("controller");
+    let design =
+        Arc::new(TrackingDesign::new(&scenario.problem, ControllerKind::Dsrmpc).expect("design"));
+    let mut ctrl = TrackingMpc::new(design).expect("controller");
     // A fixed cycle of states from the operating region, so that the solver does real work.
     let states: Vec<DVector<f64>> = (0..16)
         .map(|i| {

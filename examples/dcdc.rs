@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use dsmpc::controller::{Controller, Dsrmpc, DsrmpcDesign};
+use dsmpc::controller::{Controller, ControllerKind, TrackingDesign, TrackingMpc};
 use dsmpc::design::{Constraints, ControllerSettings, Feedback, FeedbackName, Problem};
 use dsmpc::model::LinearModel;
 use dsmpc::plant::{Plant, ScheduleEntry};
@@ -62,11 +62,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             tightening: Default::default(),
             terminal: Default::default(),
             offset_correction: Default::default(),
+            rpi: Default::default(),
         },
     };
-    let design = Arc::new(DsrmpcDesign::new(&problem)?);
+    let design = Arc::new(TrackingDesign::new(&problem, ControllerKind::Dsrmpc)?);
     println!("K = {}", design.feedback.k);
-    let mut ctrl = Dsrmpc::new(design)?;
+    let mut ctrl = TrackingMpc::new(design)?;
     let plant = Plant {
         a: DMatrix::from_row_slice(2, 2, &[1.0, 0.0075, -0.143, 0.996]),
         b: DMatrix::from_row_slice(2, 1, &[4.798, 0.115]),

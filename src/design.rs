@@ -11,7 +11,7 @@ use crate::model::LinearModel;
 use crate::sets::SetError;
 use crate::target::TargetError;
 use crate::terminal::{TerminalError, TerminalSettings};
-use crate::tightening::{TighteningError, TighteningSettings};
+use crate::tightening::{RpiError, RpiSettings, TighteningError, TighteningSettings};
 use crate::uncertainty::{DisturbanceSet, StochasticDisturbance};
 
 /// Why a design failed.
@@ -34,6 +34,9 @@ pub enum DesignError {
     /// The target calculator failed.
     #[error(transparent)]
     Target(#[from] TargetError),
+    /// The RPI set failed.
+    #[error(transparent)]
+    Rpi(#[from] RpiError),
     /// A set operation failed.
     #[error("{context}: {source}")]
     Set {
@@ -122,6 +125,8 @@ pub struct ControllerSettings {
     pub terminal: TerminalSettings,
     /// The gain in the setpoint shift (20).
     pub offset_correction: OffsetCorrection,
+    /// The RPI approximation of robust tube MPC.
+    pub rpi: RpiSettings,
 }
 
 /// The chance constraints (2a) and hard input constraints (2b).

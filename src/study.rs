@@ -1,76 +1,152 @@
 //! A Monte Carlo study of one or more controllers on a scenario: the library entry point
 //! behind `dsmpc run`.
 
+use std::fmt::Write as _;
 use std::sync::Arc;
 
-use crate::controller::{Controller, Dsrmpc, DsrmpcDesign};
+use nalgebra::DVector;
+
+use crate::controller::{
+    robust_tightening, Controller, ControllerKind, TrackingDesign, TrackingMpc,
+};
+use crate::design::{feedback_design, DesignError};
 use crate::error::Error;
 use crate::plant::schedule_value;
+use crate::qp::{ClarabelQp, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
+use crate::sets::SupportFunction;
 use crate::sim::{monte_carlo, ControllerFactory, ControllerStatistics, MonteCarloResult};
-
-/// Names of the controllers this build provides.
-pub const CONTROLLER_NAMES: &[&str] = &["dsrmpc"];
+use crate::terminal::TerminalError;
+use crate::tightening::{disturbance_sum, mrpi_outer};
 
 /// Steps averaged at the end of the horizon for the reported mean output offset.
 pub const OFFSET_TAIL_STEPS: usize = 10;
 
-/// A designed controller, ready to be instantiated per realization.
-#[derive(Debug, Clone)]
-pub enum DesignedController {
-    /// DS-RMPC.
-    Dsrmpc(Arc<DsrmpcDesign>),
+/// Parses controller names (`dsrmpc`, `rtmpc`, `smpc`, `nominal`); empty means all.
+pub fn parse_controllers(names: &[String]) -> Result<Vec<ControllerKind>, Error> {
+    if names.is_empty() {
+        return Ok(ControllerKind::ALL.to_vec());
+    }
+    names
+        .iter()
+        .map(|n| {
+            ControllerKind::from_name(n).ok_or_else(|| {
+                Error::from(ScenarioError::Invalid {
+                    key: "--controller".into(),
+                    reason: format!(
+                        "unknown controller \"{n}\"; available: dsrmpc, rtmpc, smpc, nominal"
+                    ),
+                })
+            })
+        })
+        .collect()
 }
 
-impl DesignedController {
-    /// Designs the controller `name` for the scenario.
-    pub fn design(name: &str, scenario: &Scenario) -> Result<Self, Error> {
-        match name {
-            "dsrmpc" => Ok(Self::Dsrmpc(Arc::new(DsrmpcDesign::new(
-                &scenario.problem,
-            )?))),
-            other => Err(ScenarioError::Invalid {
-                key: "--controller".into(),
-                reason: format!(
-                    "unknown controller \"{other}\"; available: {}",
-                    CONTROLLER_NAMES.join(", ")
-                ),
-            }
-            .into()),
-        }
+/// A factory of fresh controller instances for a design.
+pub fn factory(design: &Arc<TrackingDesign>) -> ControllerFactory {
+    let d = design.clone();
+    ControllerFactory {
+        name: design.kind.name().into(),
+        make: Arc::new(move || Ok(Box::new(TrackingMpc::new(d.clone())?) as Box<dyn Controller>)),
     }
+}
 
-    /// The controller's name.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::Dsrmpc(_) => "dsrmpc",
-        }
-    }
+/// Whether the OCP of `design` is feasible at the scenario's x_0 and first setpoint.
+pub fn initially_feasible(design: &TrackingDesign, scenario: &Scenario) -> Result<bool, Error> {
+    let mut qp = ClarabelQp::new(&design.qp.hessian, &design.qp.a)
+        .map_err(|e| DesignError::Qp(e.to_string()))?;
+    let p_out = scenario.problem.model.n_outputs();
+    let mut s = DVector::zeros(p_out);
+    scenario.simulation.setpoint_into(0, &mut s);
+    let mut theta = DVector::zeros(design.target().dim());
+    design.target().theta_into(&s, &mut theta);
+    let n = scenario.problem.model.n_states();
+    let mut p = DVector::zeros(n + theta.len());
+    p.rows_mut(0, n).copy_from(&scenario.simulation.x0);
+    p.rows_mut(n, theta.len()).copy_from(&theta);
+    let mut q = DVector::zeros(design.qp.n_variables());
+    let mut b = DVector::zeros(design.qp.n_constraints());
+    design.qp.online_data(&p, &mut q, &mut b);
+    let mut y = DVector::zeros(design.qp.n_variables());
+    Ok(qp.solve(&q, &b, &mut y) == QpStatus::Solved)
+}
 
-    /// A factory of fresh instances.
-    pub fn factory(&self) -> ControllerFactory {
-        match self {
-            Self::Dsrmpc(d) => {
-                let d = d.clone();
-                ControllerFactory {
-                    name: "dsrmpc".into(),
-                    make: Arc::new(move || {
-                        Ok(Box::new(Dsrmpc::new(d.clone())?) as Box<dyn Controller>)
-                    }),
-                }
-            }
-        }
+/// A plain account of the robust tube's extent against each constraint (for when robust
+/// tube MPC cannot be used).
+pub fn tube_extent_report(scenario: &Scenario) -> String {
+    let pr = &scenario.problem;
+    let mut out = String::new();
+    let Ok(fb) = feedback_design(pr) else {
+        return "the feedback design failed".into();
+    };
+    let e = match disturbance_sum(&pr.d_set, pr.w.set())
+        .map_err(|e| e.to_string())
+        .and_then(|delta| {
+            let c = &pr.constraints;
+            let mut extra = nalgebra::DMatrix::zeros(c.h.nrows(), c.h.ncols());
+            extra.copy_from(&c.h);
+            mrpi_outer(&fb.phi, &delta, &extra, &pr.controller.rpi).map_err(|e| e.to_string())
+        }) {
+        Ok(e) => e,
+        Err(msg) => return format!("the RPI set E could not be computed: {msg}"),
+    };
+    let Ok((sx, su)) = robust_tightening(pr, &fb, &e) else {
+        return "the supports of E could not be computed".into();
+    };
+    let c = &pr.constraints;
+    let _ = writeln!(
+        out,
+        "  E (s = {}, alpha = {:.2e}) has bounding box lower = {:?}, upper = {:?}",
+        e.s,
+        e.alpha,
+        e.bounding_box.lower().as_slice(),
+        e.bounding_box.upper().as_slice()
+    );
+    for j in 0..c.h.nrows() {
+        let _ = writeln!(
+            out,
+            "  constraints.state[{j}]: f = {:.4}, support of E along h = {:.4}, left for the nominal state: {:.4}{}",
+            c.f[j],
+            sx[j],
+            c.f[j] - sx[j],
+            if c.f[j] - sx[j] <= 0.0 { "  <- no room" } else { "" }
+        );
     }
+    let gk = &c.g * &fb.k;
+    for j in 0..c.g.nrows() {
+        let _ = gk.row(j);
+        let _ = writeln!(
+            out,
+            "  constraints.input row {j}: g = {:.4}, support of KE = {:.4}, left for the nominal input: {:.4}{}",
+            c.g_rhs[j],
+            su[j],
+            c.g_rhs[j] - su[j],
+            if c.g_rhs[j] - su[j] <= 0.0 { "  <- no room" } else { "" }
+        );
+    }
+    let _ = e.delta().support(&DVector::zeros(pr.model.n_states()));
+    out
+}
+
+/// A controller that was not run, and why.
+#[derive(Debug, Clone)]
+pub struct Skipped {
+    /// The controller.
+    pub kind: ControllerKind,
+    /// Why, in plain words.
+    pub reason: String,
 }
 
 /// The result of a study.
 #[derive(Debug, Clone)]
 pub struct Study {
-    /// The designed controllers.
-    pub controllers: Vec<DesignedController>,
+    /// The designs of the controllers that ran.
+    pub designs: Vec<Arc<TrackingDesign>>,
+    /// Controllers that could not run (robust tube MPC when its tubes leave no room).
+    pub skipped: Vec<Skipped>,
     /// All realizations.
     pub result: MonteCarloResult,
-    /// Statistics per controller, in the order of `controllers`.
+    /// Statistics per controller, in the order of `designs`.
     pub statistics: Vec<(String, ControllerStatistics)>,
 }
 
@@ -90,6 +166,72 @@ pub fn persistent_switch_step(scenario: &Scenario) -> Option<usize> {
     })
 }
 
+/// Whether a design error means "this controller's tightening leaves no room" (so the
+/// controller is reported as not applicable instead of failing the whole study).
+fn is_conservatism(e: &DesignError) -> bool {
+    matches!(
+        e,
+        DesignError::TighteningEmpties { .. }
+            | DesignError::Terminal(TerminalError::NoSteadyStateMargin { .. })
+            | DesignError::Terminal(TerminalError::Empty)
+    )
+}
+
+/// Designs the controllers. Robust tube MPC is skipped with a plain reason when its tubes
+/// leave no room or its OCP is infeasible at x_0, unless it is the only one requested; any other
+/// design failure is an error. A controller whose OCP is infeasible at x_0 is an error when it
+/// was asked for by name, and skipped otherwise.
+pub fn design_all(
+    scenario: &Scenario,
+    kinds: &[ControllerKind],
+    explicit: bool,
+) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
+    let mut designs = Vec::new();
+    let mut skipped = Vec::new();
+    for &k in kinds {
+        match TrackingDesign::new(&scenario.problem, k) {
+            Ok(d) => {
+                if initially_feasible(&d, scenario)? {
+                    designs.push(Arc::new(d));
+                } else {
+                    let mut reason = format!(
+                        "the OCP of {} is infeasible at the initial state x0 = {:?}",
+                        k.name(),
+                        scenario.simulation.x0.as_slice()
+                    );
+                    if k == ControllerKind::Rtmpc {
+                        reason.push_str(":\n");
+                        reason.push_str(&tube_extent_report(scenario));
+                    }
+                    if explicit {
+                        return Err(ScenarioError::Invalid {
+                            key: "simulation.x0".into(),
+                            reason,
+                        }
+                        .into());
+                    }
+                    skipped.push(Skipped { kind: k, reason });
+                }
+            }
+            Err(e)
+                if k == ControllerKind::Rtmpc
+                    && is_conservatism(&e)
+                    && !(explicit && kinds.len() == 1) =>
+            {
+                skipped.push(Skipped {
+                    kind: k,
+                    reason: format!(
+                        "robust tube MPC is not applicable: {e}\n{}",
+                        tube_extent_report(scenario)
+                    ),
+                });
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok((designs, skipped))
+}
+
 /// Designs the named controllers and runs the scenario's Monte Carlo study (with the
 /// scenario's `runs`, `steps` and `seed`, which the caller may have overridden).
 pub fn run_study(
@@ -97,11 +239,9 @@ pub fn run_study(
     names: &[String],
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, Error> {
-    let controllers: Vec<DesignedController> = names
-        .iter()
-        .map(|n| DesignedController::design(n, scenario))
-        .collect::<Result<_, _>>()?;
-    let factories: Vec<ControllerFactory> = controllers.iter().map(|c| c.factory()).collect();
+    let kinds = parse_controllers(names)?;
+    let (designs, skipped) = design_all(scenario, &kinds, !names.is_empty())?;
+    let factories: Vec<ControllerFactory> = designs.iter().map(factory).collect();
     let pr = &scenario.problem;
     let result = monte_carlo(
         &factories,
@@ -112,11 +252,8 @@ pub fn run_study(
         &scenario.simulation,
         progress,
     )?;
-    let target = match controllers.first() {
-        Some(DesignedController::Dsrmpc(d)) => d.target().clone(),
-        None => crate::target::TargetCalculator::new(&pr.model, &pr.controller.r)
-            .map_err(crate::design::DesignError::from)?,
-    };
+    let target = crate::target::TargetCalculator::new(&pr.model, &pr.controller.r)
+        .map_err(DesignError::from)?;
     let statistics = result
         .controllers
         .iter()
@@ -135,7 +272,8 @@ pub fn run_study(
         })
         .collect();
     Ok(Study {
-        controllers,
+        designs,
+        skipped,
         result,
         statistics,
     })

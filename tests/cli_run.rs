@@ -56,7 +56,9 @@ fn run_writes_summary_and_trajectories() {
         lines.next().unwrap(),
         "controller,run,step,x1,x2,u1,y1,setpoint1,fallback"
     );
-    assert_eq!(lines.count(), 8 * 13);
+    // Three controllers run on the DC-DC scenario (robust tube MPC is not applicable there).
+    assert_eq!(lines.count(), 3 * 8 * 13);
+    assert!(v["skipped"]["rtmpc"].as_str().unwrap().contains("no room"));
 }
 
 #[test]

@@ -3,7 +3,7 @@
 mod common;
 
 use common::dsmpc;
-use dsmpc::controller::DsrmpcDesign;
+use dsmpc::controller::{ControllerKind, TrackingDesign};
 use dsmpc::linalg::spectral_radius;
 use dsmpc::scenario::Scenario;
 
@@ -24,7 +24,7 @@ fn derived_d_is_the_interval_bound() {
 #[test]
 fn design_quantities_are_consistent() {
     let s = Scenario::default_dcdc().unwrap();
-    let d = DsrmpcDesign::new(&s.problem).unwrap();
+    let d = TrackingDesign::new(&s.problem, ControllerKind::Dsrmpc).unwrap();
     let fb = &d.feedback;
     // LQR: Φ stable, P solves the Lyapunov equation of Section 4.1.
     assert!(fb.spectral_radius < 1.0);
@@ -34,7 +34,7 @@ fn design_quantities_are_consistent() {
     let res = &fb.p - fb.phi.transpose() * &fb.p * &fb.phi - q - fb.k.transpose() * r * &fb.k;
     assert!(res.norm() < 1e-9 * fb.p.norm());
     // η_0 = 0, μ_0 = 0; η^d increasing, bounded by η̄^d.
-    let t = &d.tubes;
+    let t = d.tubes.as_ref().unwrap();
     assert!(t.eta[0].norm() == 0.0 && t.mu[0].norm() == 0.0);
     for i in 1..t.eta_d.len() {
         for j in 0..2 {

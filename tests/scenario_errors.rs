@@ -10,7 +10,10 @@ use dsmpc::scenario::Scenario;
 fn rejects(name: &str, text: &str, needles: &[&str]) {
     let err = match Scenario::from_toml_str(text, name) {
         Err(e) => dsmpc::Error::from(e),
-        Ok(s) => match dsmpc::controller::DsrmpcDesign::new(&s.problem) {
+        Ok(s) => match dsmpc::controller::TrackingDesign::new(
+            &s.problem,
+            dsmpc::controller::ControllerKind::Dsrmpc,
+        ) {
             Err(e) => dsmpc::Error::from(e),
             Ok(_) => panic!("{name}: scenario was accepted"),
         },
@@ -21,7 +24,12 @@ fn rejects(name: &str, text: &str, needles: &[&str]) {
     }
     assert!(err.is_invalid_input());
     let path = write_temp(name, text);
-    let out = dsmpc(&["design", path.to_str().expect("utf-8 path")]);
+    let out = dsmpc(&[
+        "design",
+        "--controller",
+        "dsrmpc",
+        path.to_str().expect("utf-8 path"),
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{name}: stderr: {stderr}");
     assert!(!stderr.contains("panicked"), "{name}: {stderr}");

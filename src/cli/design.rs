@@ -1,11 +1,11 @@
-//! `dsmpc design [SCENARIO] [--json]`.
+//! `dsmpc design [SCENARIO] [--json] [--controller NAME]`.
 
 use std::path::PathBuf;
 
 use clap::Args;
 
 use dsmpc::report::{design_json, design_text};
-use dsmpc::study::DesignedController;
+use dsmpc::study::{design_all, parse_controllers};
 
 /// Arguments of `dsmpc design`.
 #[derive(Debug, Args)]
@@ -15,19 +15,32 @@ pub struct DesignArgs {
     /// Print the design as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Controllers to design (repeatable); all when omitted.
+    #[arg(long = "controller", value_name = "NAME")]
+    pub controllers: Vec<String>,
 }
 
 /// Runs the subcommand.
 pub fn design(args: DesignArgs) -> anyhow::Result<()> {
     let scenario = super::load_scenario(&args.scenario)?;
-    let DesignedController::Dsrmpc(d) = DesignedController::design("dsrmpc", &scenario)?;
+    let kinds = parse_controllers(&args.controllers)?;
+    let (designs, skipped) = design_all(&scenario, &kinds, !args.controllers.is_empty())?;
+    let refs: Vec<_> = designs.iter().map(|d| d.as_ref()).collect();
+    let notes: Vec<String> = skipped
+        .iter()
+        .map(|s| format!("{} not designed: {}", s.kind.name(), s.reason))
+        .collect();
     if args.json {
+        let note = skipped
+            .iter()
+            .find(|s| s.kind == dsmpc::controller::ControllerKind::Rtmpc)
+            .map(|s| s.reason.as_str());
         println!(
             "{}",
-            serde_json::to_string_pretty(&design_json(&scenario, &d))?
+            serde_json::to_string_pretty(&design_json(&scenario, &refs, note))?
         );
     } else {
-        print!("{}", design_text(&scenario, &d));
+        print!("{}", design_text(&scenario, &refs, &notes));
     }
     Ok(())
 }

@@ -8,7 +8,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use dsmpc::report::{summary_json, summary_table, write_trajectories_csv};
-use dsmpc::study::{persistent_switch_step, run_study, CONTROLLER_NAMES};
+use dsmpc::study::{persistent_switch_step, run_study};
 
 /// Arguments of `dsmpc run`.
 #[derive(Debug, Args)]
@@ -61,11 +61,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(s) = args.seed {
         scenario.simulation.seed = s;
     }
-    let names: Vec<String> = if args.controllers.is_empty() {
-        CONTROLLER_NAMES.iter().map(|s| s.to_string()).collect()
-    } else {
-        args.controllers.clone()
-    };
+    let names = args.controllers.clone();
     let runs = scenario.simulation.runs;
     let bar = if args.quiet || !std::io::stderr().is_terminal() {
         ProgressBar::hidden()
@@ -82,7 +78,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the output directory {}", args.out.display()))?;
     let eps = scenario.problem.constraints.eps_x.clone();
-    let summary = summary_json(
+    let mut summary = summary_json(
         &scenario.name,
         runs,
         scenario.simulation.steps,
@@ -90,6 +86,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         &study.statistics,
         &eps,
     );
+    if !study.skipped.is_empty() {
+        let mut sk = serde_json::Map::new();
+        for s in &study.skipped {
+            sk.insert(
+                s.kind.name().into(),
+                serde_json::Value::from(s.reason.clone()),
+            );
+        }
+        summary["skipped"] = serde_json::Value::Object(sk);
+    }
     let sp = args.out.join("summary.json");
     std::fs::write(&sp, serde_json::to_string_pretty(&summary)?)
         .with_context(|| format!("writing {}", sp.display()))?;
@@ -105,6 +111,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             "{}",
             summary_table(&study.statistics, runs, persistent_switch_step(&scenario))
         );
+        for s in &study.skipped {
+            println!("{} was not run: {}", s.kind.name(), s.reason);
+        }
         println!("wrote {} and {}", sp.display(), tp.display());
     }
     Ok(())

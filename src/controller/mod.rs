@@ -2,9 +2,14 @@
 
 mod dsrmpc;
 mod fallback;
+mod nominal;
+mod rtmpc;
+mod smpc;
+mod tracking;
 
-pub use dsrmpc::{Dsrmpc, DsrmpcDesign};
 pub use fallback::InputProjector;
+pub use rtmpc::robust_tightening;
+pub use tracking::{ControllerKind, TrackingDesign, TrackingMpc, TrackingSpec};
 
 use std::time::Duration;
 

@@ -5,14 +5,105 @@ use std::fmt::Write;
 use serde_json::{json, Value};
 
 use super::{matrix_json, matrix_text, vector_json, vector_text, vectors_json};
-use crate::controller::DsrmpcDesign;
+use crate::controller::{ControllerKind, TrackingDesign};
 use crate::scenario::{DeterministicSource, Scenario};
+use crate::tightening::RpiSet;
 use crate::uncertainty::DisturbanceSet;
 
-/// `dsmpc design --json`. Keys `K`, `P`, `spectral_radius`, `D`, `eta`, `eta_d`, `eta_w`, `mu`,
-/// `terminal` are an interface; the tubes are arrays over the prediction step i = 0..N+N̂ with
-/// one value per constraint row.
-pub fn design_json(scenario: &Scenario, d: &DsrmpcDesign) -> Value {
+/// The RPI set as JSON: `{"s", "alpha", "M", "H", "h", "bounding_box": {"lower", "upper"}}`.
+pub fn rpi_json(e: &RpiSet) -> Value {
+    json!({
+        "s": e.s,
+        "alpha": e.alpha,
+        "M": e.m,
+        "H": matrix_json(&e.h_mat),
+        "h": vector_json(&e.h_vec),
+        "exact_h": e.exact_h,
+        "bounding_box": {
+            "lower": vector_json(e.bounding_box.lower()),
+            "upper": vector_json(e.bounding_box.upper()),
+        },
+    })
+}
+
+/// One controller's offline quantities as JSON (back-offs per step, terminal set, QP).
+pub fn controller_json(d: &TrackingDesign) -> Value {
+    let mut v = json!({
+        "kind": d.kind.name(),
+        "state_backoff": vectors_json(&d.state_backoff),
+        "input_backoff": vectors_json(&d.input_backoff),
+        "state_backoff_bar": vector_json(&d.state_bar),
+        "input_backoff_bar": vector_json(&d.input_bar),
+        "first_step_constraint": d.first_step,
+        "z0_free": d.c_offset > 0,
+        "offset_gain": matrix_json(&d.offset_gain),
+        "unconstrained_gain": matrix_json(&d.unconstrained_gain),
+        "terminal": {
+            "constraints": {
+                "H": matrix_json(&d.terminal.a),
+                "h": vector_json(&d.terminal.b),
+                "variables": "(z_N, theta_tilde)",
+            },
+            "rows": d.terminal.a.nrows(),
+            "rows_before_reduction": d.terminal.rows_before_reduction,
+            "n_star": d.terminal.n_star,
+            "n_hat": d.terminal.n_hat,
+            "lambda": d.terminal.lambda,
+        },
+        "qp": {
+            "variables": d.qp.n_variables(),
+            "constraints": d.qp.n_constraints(),
+            "H": matrix_json(&d.qp.hessian),
+            "F": matrix_json(&d.qp.f),
+            "A": matrix_json(&d.qp.a),
+            "b0": vector_json(&d.qp.b0),
+            "E": matrix_json(&d.qp.e),
+        },
+    });
+    if let Some(e) = &d.rpi {
+        v["rpi"] = rpi_json(e);
+    }
+    v
+}
+
+/// `dsmpc design --json`: the DS-RMPC design at the top level (keys `K`, `P`,
+/// `spectral_radius`, `D`, `eta`, `eta_d`, `eta_w`, `mu`, `terminal` are an interface; the tubes
+/// are arrays over the prediction step i = 0..N+N̂ with one value per constraint row), robust
+/// tube MPC's `rpi` and `robust_tightening`, and every controller under `controllers`.
+pub fn design_json(
+    scenario: &Scenario,
+    designs: &[&TrackingDesign],
+    rtmpc_note: Option<&str>,
+) -> Value {
+    let mut ctrls = serde_json::Map::new();
+    for d in designs {
+        ctrls.insert(d.kind.name().into(), controller_json(d));
+    }
+    let main = designs
+        .iter()
+        .find(|d| d.kind == ControllerKind::Dsrmpc)
+        .or(designs.first());
+    let mut v = match main {
+        Some(d) => dsrmpc_json(scenario, d),
+        None => json!({ "scenario": scenario.name }),
+    };
+    if let Some(rt) = designs.iter().find(|d| d.kind == ControllerKind::Rtmpc) {
+        if let Some(e) = &rt.rpi {
+            v["rpi"] = rpi_json(e);
+        }
+        v["robust_tightening"] = json!({
+            "state": vector_json(&rt.state_bar),
+            "input": vector_json(&rt.input_bar),
+        });
+    }
+    if let Some(note) = rtmpc_note {
+        v["rtmpc_status"] = Value::from(note);
+    }
+    v["controllers"] = Value::Object(ctrls);
+    v
+}
+
+fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
     let pr = &scenario.problem;
     let dset = match &pr.d_set {
         DisturbanceSet::Box(b) => json!({
@@ -31,35 +122,67 @@ pub fn design_json(scenario: &Scenario, d: &DsrmpcDesign) -> Value {
             "source": "polytope",
         }),
     };
-    let t = &d.tubes;
+    let zero: Vec<nalgebra::DVector<f64>> = vec![];
+    let zb = nalgebra::DVector::<f64>::zeros(0);
+    let (eta_d, eta_w, mu_d, mu_w, ebd, ebw, mbd, mbw, samples, discarded, exact, tail) =
+        match &d.tubes {
+            Some(t) => (
+                &t.eta_d,
+                &t.eta_w,
+                &t.mu_d,
+                &t.mu_w,
+                &t.eta_bar_d,
+                &t.eta_bar_w,
+                &t.mu_bar_d,
+                &t.mu_bar_w,
+                t.samples,
+                t.discarded.clone(),
+                t.exact_steps,
+                t.tail_steps,
+            ),
+            None => (
+                &zero,
+                &zero,
+                &zero,
+                &zero,
+                &zb,
+                &zb,
+                &zb,
+                &zb,
+                0,
+                vec![],
+                0,
+                0,
+            ),
+        };
     json!({
         "scenario": scenario.name,
-        "controller": "dsrmpc",
+        "controller": d.kind.name(),
         "K": matrix_json(&d.feedback.k),
         "P": matrix_json(&d.feedback.p),
         "Phi": matrix_json(&d.feedback.phi),
         "spectral_radius": d.feedback.spectral_radius,
         "D": dset,
         "W_second_moment": matrix_json(pr.w.second_moment()),
-        "eta": vectors_json(&t.eta),
-        "eta_d": vectors_json(&t.eta_d),
-        "eta_w": vectors_json(&t.eta_w),
-        "mu": vectors_json(&t.mu),
-        "mu_d": vectors_json(&t.mu_d),
-        "mu_w": vectors_json(&t.mu_w),
-        "eta_bar": vector_json(&t.eta_bar),
-        "mu_bar": vector_json(&t.mu_bar),
-        "eta_bar_d": vector_json(&t.eta_bar_d),
-        "eta_bar_w": vector_json(&t.eta_bar_w),
-        "mu_bar_d": vector_json(&t.mu_bar_d),
-        "mu_bar_w": vector_json(&t.mu_bar_w),
+        "eta": vectors_json(&d.state_backoff),
+        "eta_d": vectors_json(eta_d),
+        "eta_w": vectors_json(eta_w),
+        "mu": vectors_json(&d.input_backoff),
+        "mu_d": vectors_json(mu_d),
+        "mu_w": vectors_json(mu_w),
+        "eta_bar": vector_json(&d.state_bar),
+        "mu_bar": vector_json(&d.input_bar),
+        "eta_bar_d": vector_json(ebd),
+        "eta_bar_w": vector_json(ebw),
+        "mu_bar_d": vector_json(mbd),
+        "mu_bar_w": vector_json(mbw),
         "tightening": {
             "method": pr.controller.tightening.method,
-            "samples": t.samples,
-            "discarded": t.discarded,
+            "samples": samples,
+            "discarded": discarded,
             "beta": pr.controller.tightening.beta,
-            "exact_steps": t.exact_steps,
-            "tail_steps": t.tail_steps,
+            "exact_steps": exact,
+            "tail_steps": tail,
         },
         "target": {
             "M_x": matrix_json(d.target().mx()),
@@ -93,8 +216,70 @@ pub fn design_json(scenario: &Scenario, d: &DsrmpcDesign) -> Value {
     })
 }
 
-/// The design as readable text.
-pub fn design_text(scenario: &Scenario, d: &DsrmpcDesign) -> String {
+/// The designs as readable text: DS-RMPC in full, then what differs for the others.
+pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[String]) -> String {
+    let mut s = String::new();
+    if let Some(d) = designs.iter().find(|d| d.kind == ControllerKind::Dsrmpc) {
+        s.push_str(&dsrmpc_text(scenario, d));
+    }
+    for d in designs.iter().filter(|d| d.kind != ControllerKind::Dsrmpc) {
+        let _ = writeln!(s, "\n== {} ({}) ==", d.kind.label(), d.kind.name());
+        if let Some(e) = &d.rpi {
+            let _ = writeln!(
+                s,
+                "RPI set E (Rakovic et al. 2005): s = {}, alpha = {:.3e}, M(s) = {:.4}, {} rows ({})",
+                e.s,
+                e.alpha,
+                e.m,
+                e.h_mat.nrows(),
+                if e.exact_h { "exact H-representation" } else { "invariant outer template" }
+            );
+            let _ = writeln!(
+                s,
+                "  bounding box: lower = {}, upper = {}",
+                vector_text(e.bounding_box.lower()),
+                vector_text(e.bounding_box.upper())
+            );
+            let _ = writeln!(
+                s,
+                "  robust tightening: support of E along state rows = {}, of KE along input rows = {}",
+                vector_text(&d.state_bar),
+                vector_text(&d.input_bar)
+            );
+        } else if let Some(t) = &d.tubes {
+            let _ = writeln!(
+                s,
+                "tubes for w alone: eta_1 = {}, eta_bar = {}, mu_1 = {}, mu_bar = {}",
+                vector_text(&t.eta[1]),
+                vector_text(&t.eta_bar),
+                vector_text(&t.mu[1]),
+                vector_text(&t.mu_bar)
+            );
+        } else {
+            let _ = writeln!(s, "no tightening");
+        }
+        if d.first_step {
+            let _ = writeln!(
+                s,
+                "first-step constraint: on (robust one-step feasibility of the shifted plan)"
+            );
+        }
+        let _ = writeln!(
+            s,
+            "terminal set: N* = {}, {} rows; QP: {} variables, {} rows",
+            d.terminal.n_star,
+            d.terminal.a.nrows(),
+            d.qp.n_variables(),
+            d.qp.n_constraints()
+        );
+    }
+    for n in notes {
+        let _ = writeln!(s, "\n{n}");
+    }
+    s
+}
+
+fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
     let pr = &scenario.problem;
     let mut s = String::new();
     let _ = writeln!(s, "scenario: {}", scenario.name);
@@ -129,8 +314,10 @@ pub fn design_text(scenario: &Scenario, d: &DsrmpcDesign) -> String {
         }
     }
     let _ = writeln!(s, "E[w w'] =\n{}", matrix_text(pr.w.second_moment()));
-    let t = &d.tubes;
-    let _ = writeln!(s, "\n== Tubes (Proposition 2, (15)) ==");
+    let Some(t) = &d.tubes else {
+        return s;
+    };
+    let _ = writeln!(s, "\n== DS-RMPC tubes (Proposition 2, (15)) ==");
     let _ = writeln!(
         s,
         "method: {:?}, samples S = {}, discarded per row = {:?}, beta = {:e}",
@@ -182,7 +369,7 @@ pub fn design_text(scenario: &Scenario, d: &DsrmpcDesign) -> String {
         d.terminal.a.nrows(),
         d.terminal.rows_before_reduction
     );
-    let _ = writeln!(s, "\n== OCP (17) as a QP ==");
+    let _ = writeln!(s, "\n== DS-RMPC OCP (17) as a QP ==");
     let _ = writeln!(
         s,
         "{} variables (c_0..c_{{N-1}}, theta_tilde), {} inequality rows",

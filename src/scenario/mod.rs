@@ -18,6 +18,7 @@ use crate::model::LinearModel;
 use crate::plant::{Plant, ScheduleEntry};
 use crate::sets::{BoxSet, HPolytope};
 use crate::sim::SimulationSettings;
+use crate::tightening::RpiSettings;
 use crate::uncertainty::{DisturbanceSet, MismatchBound, StochasticDisturbance, StochasticKind};
 use raw::Rows;
 
@@ -554,6 +555,17 @@ impl Scenario {
             ));
         }
 
+        let rpi_eps = rctl.rpi_epsilon.unwrap_or(RpiSettings::default().epsilon);
+        if !(rpi_eps > 0.0 && rpi_eps.is_finite()) {
+            return Err(invalid(
+                "controller.rpi_epsilon",
+                format!("must be positive and finite, got {rpi_eps}"),
+            ));
+        }
+        if rctl.rpi_max_s == Some(0) {
+            return Err(invalid("controller.rpi_max_s", "must be at least 1"));
+        }
+
         // Simulation.
         let rsim = &raw.simulation;
         let x0 = vector("simulation.x0", &rsim.x0, Some(n))?;
@@ -589,6 +601,10 @@ impl Scenario {
                     tightening: rctl.tightening.clone(),
                     terminal: rctl.terminal.clone(),
                     offset_correction: rctl.offset_correction,
+                    rpi: RpiSettings {
+                        epsilon: rpi_eps,
+                        max_s: rctl.rpi_max_s.unwrap_or(RpiSettings::default().max_s),
+                    },
                 },
             },
             plant,

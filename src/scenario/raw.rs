@@ -197,6 +197,10 @@ pub struct RawController {
     /// Terminal set settings.
     #[serde(default)]
     pub terminal: TerminalSettings,
+    /// ε of the RPI outer approximation (Raković et al. 2005) for robust tube MPC.
+    pub rpi_epsilon: Option<f64>,
+    /// The cap on s of the RPI approximation.
+    pub rpi_max_s: Option<usize>,
 }
 
 /// `[simulation]`.

@@ -2,9 +2,11 @@
 //! (15) (μ_i = μ_i^d + μ_i^w), and their bounds η̄, μ̄ used beyond the terminal horizon.
 
 mod probabilistic;
+mod robust;
 pub mod scenario_count;
 
 pub use probabilistic::{probabilistic_tubes, TubeInput};
+pub use robust::{disturbance_sum, mrpi_outer, RpiError, RpiSet, RpiSettings};
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,79 @@
+//! Robust tube MPC for tracking (Alvarado et al. 2007; Limón et al. 2010): the nominal initial
+//! state z_0 is a decision variable with x_k − z_0 ∈ E, the constraints are X ⊖ E and U ⊖ KE
+//! (10), the terminal set is the invariant set for tracking with λ-scaled steady states, and
+//! the cost has the offset term. Every state constraint then holds for every disturbance.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::tracking::{ControllerKind, TrackingSpec};
+use crate::design::{DesignError, FeedbackDesign, Problem};
+use crate::tightening::{disturbance_sum, mrpi_outer, RpiSet};
+
+/// E for Δ = D ⊕ W (Raković et al. 2005).
+pub(crate) fn rpi(problem: &Problem, fb: &FeedbackDesign) -> Result<RpiSet, DesignError> {
+    let delta = disturbance_sum(&problem.d_set, problem.w.set()).map_err(|e| DesignError::Set {
+        context: "Δ = D ⊕ W".into(),
+        source: e,
+    })?;
+    let c = &problem.constraints;
+    let gk = &c.g * &fb.k;
+    let mut extra = DMatrix::zeros(c.h.nrows() + gk.nrows(), fb.phi.nrows());
+    extra.rows_mut(0, c.h.nrows()).copy_from(&c.h);
+    extra.rows_mut(c.h.nrows(), gk.nrows()).copy_from(&gk);
+    mrpi_outer(&fb.phi, &delta, &extra, &problem.controller.rpi).map_err(DesignError::from)
+}
+
+/// The support of E along each state row and of KE along each input row (the robust
+/// tightening of (10)), computed from the H-representation used in the QP.
+pub fn robust_tightening(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+    e: &RpiSet,
+) -> Result<(DVector<f64>, DVector<f64>), DesignError> {
+    let c = &problem.constraints;
+    let poly = e.polytope().map_err(|err| DesignError::Set {
+        context: "H-representation of E".into(),
+        source: err,
+    })?;
+    use crate::sets::SupportFunction;
+    let mut sx = DVector::zeros(c.h.nrows());
+    for j in 0..c.h.nrows() {
+        sx[j] = poly
+            .support(&c.h.row(j).transpose())
+            .map_err(|err| DesignError::Set {
+                context: "support of E".into(),
+                source: err,
+            })?;
+    }
+    let mut su = DVector::zeros(c.g.nrows());
+    for j in 0..c.g.nrows() {
+        su[j] = poly
+            .support(&(fb.k.transpose() * c.g.row(j).transpose()))
+            .map_err(|err| DesignError::Set {
+                context: "support of KE".into(),
+                source: err,
+            })?;
+    }
+    Ok((sx, su))
+}
+
+/// The robust tube MPC specification: constant back-offs σ_E(h_j), σ_{KE}(g_j), z_0 free.
+pub(crate) fn spec(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+    e: &RpiSet,
+) -> Result<TrackingSpec, DesignError> {
+    let (sx, su) = robust_tightening(problem, fb, e)?;
+    let s = &problem.controller;
+    let steps = s.horizon + s.terminal.terminal_horizon + 1;
+    Ok(TrackingSpec {
+        kind: ControllerKind::Rtmpc,
+        state_backoff: vec![sx.clone(); steps],
+        input_backoff: vec![su.clone(); steps],
+        state_bar: sx,
+        input_bar: su,
+        initial_set: Some((e.h_mat.clone(), e.h_vec.clone())),
+        first_step: false,
+        estimate_disturbance: false,
+    })
+}

@@ -1,0 +1,688 @@
+//! The tracking MPC core shared by every controller: the OCP (17) with per-step constraint
+//! back-offs (η_i, μ_i), an artificial steady state θ̃ with the offset cost of (16), a terminal
+//! set for tracking (Section 4.3), optionally a free nominal initial state (tube MPC) and a
+//! first-step constraint (stochastic MPC), and the setpoint shift (20) with an estimator.
+//! The controllers differ only in how the back-offs and options are chosen (see
+//! `dsrmpc.rs`, `rtmpc.rs`, `smpc.rs`, `nominal.rs`).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::{Controller, ControllerError, InputProjector, StepReport, StepStatus};
+use crate::design::{
+    feedback_design, offset_matrix, DesignError, FeedbackDesign, OffsetCorrection, Problem,
+};
+use crate::estimator::{
+    DisturbanceEstimator, Estimator, EstimatorSettings, FilterEstimator, KalmanEstimator,
+    NoEstimator,
+};
+use crate::qp::{Affine, ClarabelQp, CondensedQp, QpSolver, QpStatus};
+use crate::sets::{solve_lp, LpOutcome, SupportFunction};
+use crate::target::TargetCalculator;
+use crate::terminal::{terminal_set, TerminalInput, TerminalSet};
+use crate::tightening::RpiSet;
+use crate::tightening::Tubes;
+
+/// Checks that `{z : H z ≤ rhs}` is nonempty, by the Chebyshev-ball LP
+/// `max t s.t. H z + t ‖h_j‖ ≤ rhs, t ≤ 1`; a negative optimum is the distance by which the
+/// constraints would have to be relaxed.
+pub(crate) fn check_nonempty(
+    name: &str,
+    h: &DMatrix<f64>,
+    rhs: &DVector<f64>,
+    row_names: &dyn Fn(usize) -> String,
+) -> Result<(), DesignError> {
+    let (r, n) = (h.nrows(), h.ncols());
+    if r == 0 {
+        return Ok(());
+    }
+    let mut a = DMatrix::zeros(r + 1, n + 1);
+    let mut b = DVector::zeros(r + 1);
+    for j in 0..r {
+        a.view_mut((j, 0), (1, n)).copy_from(&h.row(j));
+        a[(j, n)] = h.row(j).norm();
+        b[j] = rhs[j];
+    }
+    a[(r, n)] = 1.0;
+    b[r] = 1.0;
+    let mut c = DVector::zeros(n + 1);
+    c[n] = -1.0;
+    let out = solve_lp(&c, &a, &b).map_err(|e| DesignError::Set {
+        context: format!("emptiness check of {name}"),
+        source: e,
+    })?;
+    let t = match out {
+        LpOutcome::Optimal { value, .. } => -value,
+        LpOutcome::Infeasible => f64::NEG_INFINITY,
+        LpOutcome::Unbounded => 1.0,
+    };
+    if t < 0.0 {
+        // Name the rows whose right-hand side is most negative relative to the others: for
+        // the usual pairs of opposite rows the culprit is a pair whose bounds cross.
+        let mut detail = String::new();
+        for j in 0..r {
+            for k in (j + 1)..r {
+                let s = h.row(j) + h.row(k);
+                if s.norm() < 1e-12 * (1.0 + h.row(j).norm()) && rhs[j] + rhs[k] < 0.0 {
+                    detail.push_str(&format!(
+                        "{} and {} cross by {:.6}; ",
+                        row_names(j),
+                        row_names(k),
+                        -(rhs[j] + rhs[k]) / h.row(j).norm()
+                    ));
+                }
+            }
+        }
+        detail.push_str(&format!(
+            "the constraints would have to be relaxed by {:.6} (Euclidean distance) to admit a point",
+            -t
+        ));
+        return Err(DesignError::TighteningEmpties {
+            set: name.to_string(),
+            detail,
+        });
+    }
+    Ok(())
+}
+
+/// Which controller a [`TrackingDesign`] implements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// The deterministic-stochastic robust MPC of the paper.
+    Dsrmpc,
+    /// Robust tube MPC for tracking (Alvarado et al. 2007; Limón et al. 2010).
+    Rtmpc,
+    /// Stochastic MPC (Lorenzen et al. 2015/2017).
+    Smpc,
+    /// Nominal tracking MPC (no tightening).
+    Nominal,
+}
+
+impl ControllerKind {
+    /// Every controller, in report order.
+    pub const ALL: [ControllerKind; 4] = [Self::Dsrmpc, Self::Rtmpc, Self::Smpc, Self::Nominal];
+
+    /// The short name (`dsrmpc`, `rtmpc`, `smpc`, `nominal`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dsrmpc => "dsrmpc",
+            Self::Rtmpc => "rtmpc",
+            Self::Smpc => "smpc",
+            Self::Nominal => "nominal",
+        }
+    }
+
+    /// A readable label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Dsrmpc => "DS-RMPC (proposed)",
+            Self::Rtmpc => "Robust tube MPC",
+            Self::Smpc => "Stochastic MPC",
+            Self::Nominal => "Nominal MPC",
+        }
+    }
+
+    /// Parses a short name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// The per-step constraint back-offs of a tracking MPC and the options that distinguish the
+/// controllers.
+#[derive(Debug, Clone)]
+pub struct TrackingSpec {
+    /// Which controller.
+    pub kind: ControllerKind,
+    /// State back-offs for prediction steps i = 0..=N + N̂ (index i); i = 0 is unused.
+    pub state_backoff: Vec<DVector<f64>>,
+    /// Input back-offs for i = 0..=N + N̂.
+    pub input_backoff: Vec<DVector<f64>>,
+    /// State back-off bound for i ≥ N + N̂.
+    pub state_bar: DVector<f64>,
+    /// Input back-off bound for i ≥ N + N̂.
+    pub input_bar: DVector<f64>,
+    /// Tube MPC: the nominal initial state z_0 is a decision variable with
+    /// `H_E (x_k − z_0) ≤ h_E`.
+    pub initial_set: Option<(DMatrix<f64>, DVector<f64>)>,
+    /// Stochastic MPC: the first-step constraint, robust against w ∈ W.
+    pub first_step: bool,
+    /// Estimate d and shift the setpoint (20).
+    pub estimate_disturbance: bool,
+}
+
+/// Everything a tracking MPC computes offline.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackingDesign {
+    /// Which controller.
+    pub kind: ControllerKind,
+    /// K, Φ, P, ρ(Φ).
+    pub feedback: FeedbackDesign,
+    /// The probabilistic tubes (DS-RMPC, SMPC).
+    pub tubes: Option<Tubes>,
+    /// The RPI set E (robust tube MPC).
+    pub rpi: Option<RpiSet>,
+    /// State back-offs used for i = 0..=N + N̂.
+    pub state_backoff: Vec<DVector<f64>>,
+    /// Input back-offs used for i = 0..=N + N̂.
+    pub input_backoff: Vec<DVector<f64>>,
+    /// Bound of the state back-offs beyond.
+    pub state_bar: DVector<f64>,
+    /// Bound of the input back-offs beyond.
+    pub input_bar: DVector<f64>,
+    /// Z_f^e over (z_N, θ̃).
+    pub terminal: TerminalSet,
+    /// The condensed OCP; y = ([z_0,] c_0, …, c_{N−1}, θ̃), p = (x_k, θ_k).
+    pub qp: CondensedQp,
+    /// T of (16).
+    pub offset_weight: DMatrix<f64>,
+    /// The gain F of the unconstrained OCP, u = F x + F_θ θ (for the offset correction).
+    pub unconstrained_gain: DMatrix<f64>,
+    /// G_off of the setpoint shift s = s_des − G_off d̂ (20) (zero without estimation).
+    pub offset_gain: DMatrix<f64>,
+    /// N.
+    pub horizon: usize,
+    /// Offset of c_0 in y (n when z_0 is a decision variable, else 0).
+    pub c_offset: usize,
+    /// Whether the first-step constraint is imposed.
+    pub first_step: bool,
+    #[serde(skip)]
+    target: TargetCalculator,
+    #[serde(skip)]
+    problem: Problem,
+    #[serde(skip)]
+    estimator_proto: Estimator,
+}
+
+/// The row names used in emptiness messages.
+fn xname(j: usize) -> String {
+    format!("constraints.state[{j}]")
+}
+fn uname(j: usize) -> String {
+    format!("constraints.input row {j}")
+}
+
+impl TrackingDesign {
+    /// The offline design of the controller `kind` for `problem`.
+    pub fn new(problem: &Problem, kind: ControllerKind) -> Result<Self, DesignError> {
+        if problem.controller.horizon == 0 {
+            return Err(DesignError::Settings {
+                key: "controller.horizon".into(),
+                reason: "must be at least 1".into(),
+            });
+        }
+        let fb = feedback_design(problem)?;
+        let (spec, tubes, rpi) = match kind {
+            ControllerKind::Dsrmpc => {
+                let t = super::dsrmpc::tubes(problem, &fb)?;
+                (super::dsrmpc::spec(&t), Some(t), None)
+            }
+            ControllerKind::Smpc => {
+                let t = super::smpc::tubes(problem, &fb)?;
+                (super::smpc::spec(&t), Some(t), None)
+            }
+            ControllerKind::Rtmpc => {
+                let e = super::rtmpc::rpi(problem, &fb)?;
+                (super::rtmpc::spec(problem, &fb, &e)?, None, Some(e))
+            }
+            ControllerKind::Nominal => (super::nominal::spec(problem), None, None),
+        };
+        Self::from_spec(problem, fb, spec, tubes, rpi)
+    }
+
+    /// Builds the design from a specification (back-offs and options).
+    pub fn from_spec(
+        problem: &Problem,
+        fb: FeedbackDesign,
+        spec: TrackingSpec,
+        tubes: Option<Tubes>,
+        rpi: Option<RpiSet>,
+    ) -> Result<Self, DesignError> {
+        let s = &problem.controller;
+        let model = &problem.model;
+        let (n, m) = (model.n_states(), model.n_inputs());
+        let n_horizon = s.horizon;
+        let n_hat = s.terminal.terminal_horizon;
+        let target = TargetCalculator::new(model, &s.r)?;
+        let nt = target.dim();
+        let c = &problem.constraints;
+        let need = n_horizon + n_hat + 1;
+        if spec.state_backoff.len() < need || spec.input_backoff.len() < need {
+            return Err(DesignError::Settings {
+                key: "controller".into(),
+                reason: format!("internal: back-offs for {need} steps needed"),
+            });
+        }
+        // Every tightened set must keep a point.
+        let first_state = 1;
+        for i in first_state..need {
+            check_nonempty(
+                &format!("Z_{i} = {{z : H z <= f - eta_{i}}}"),
+                &c.h,
+                &(&c.f - &spec.state_backoff[i]),
+                &xname,
+            )?;
+            check_nonempty(
+                &format!("V_{i} = {{v : G v <= g - mu_{i}}}"),
+                &c.g,
+                &(&c.g_rhs - &spec.input_backoff[i]),
+                &uname,
+            )?;
+        }
+        check_nonempty(
+            "V_0 = {v : G v <= g - mu_0}",
+            &c.g,
+            &(&c.g_rhs - &spec.input_backoff[0]),
+            &uname,
+        )?;
+        check_nonempty(
+            "Z_bar = {z : H z <= f - eta_bar}",
+            &c.h,
+            &(&c.f - &spec.state_bar),
+            &xname,
+        )?;
+        check_nonempty(
+            "V_bar = {v : G v <= g - mu_bar}",
+            &c.g,
+            &(&c.g_rhs - &spec.input_bar),
+            &uname,
+        )?;
+        let eta_mode2: Vec<DVector<f64>> = (0..n_hat)
+            .map(|j| spec.state_backoff[n_horizon + j].clone())
+            .collect();
+        let mu_mode2: Vec<DVector<f64>> = (0..n_hat)
+            .map(|j| spec.input_backoff[n_horizon + j].clone())
+            .collect();
+        let terminal = terminal_set(
+            &TerminalInput {
+                phi: &fb.phi,
+                k: &fb.k,
+                h: &c.h,
+                f: &c.f,
+                g: &c.g,
+                g_rhs: &c.g_rhs,
+                mx: target.mx(),
+                mu: target.mu(),
+                eta_mode2: &eta_mode2,
+                mu_mode2: &mu_mode2,
+                eta_bar: &spec.state_bar,
+                mu_bar: &spec.input_bar,
+            },
+            &s.terminal,
+        )?;
+        let t_weight = match &s.offset_weight {
+            Some(t) => t.clone(),
+            None => &fb.p * 100.0,
+        };
+
+        // Condensed OCP (17).
+        let nz0 = if spec.initial_set.is_some() { n } else { 0 };
+        let ny = nz0 + n_horizon * m + nt;
+        let np = n + nt;
+        let x = Affine::p_block(0, n, ny, np);
+        let theta = Affine::p_block(n, nt, ny, np);
+        let theta_t = Affine::y_block(nz0 + n_horizon * m, nt, ny, np);
+        let x_t = theta_t.premul(target.mx());
+        let u_t = theta_t.premul(target.mu());
+        let x_bar = theta.premul(target.mx());
+        let mut residuals = Vec::new();
+        let mut constraints = Vec::new();
+        let mut z = match &spec.initial_set {
+            Some((he, hv)) => {
+                let z0 = Affine::y_block(0, n, ny, np);
+                constraints.push((x.sub(&z0).premul(he), hv.clone()));
+                z0
+            }
+            None => x.clone(),
+        };
+        let mut zs = vec![z.clone()];
+        let mut vs = Vec::new();
+        for i in 0..n_horizon {
+            let ci = Affine::y_block(nz0 + i * m, m, ny, np);
+            let v = z.premul(&fb.k).add(&ci);
+            residuals.push((z.sub(&x_t), s.q.clone()));
+            residuals.push((v.sub(&u_t), s.r.clone()));
+            if i >= 1 {
+                constraints.push((z.premul(&c.h), &c.f - &spec.state_backoff[i]));
+            }
+            constraints.push((v.premul(&c.g), &c.g_rhs - &spec.input_backoff[i]));
+            vs.push(v);
+            z = z.premul(&fb.phi).add(&ci.premul(model.b()));
+            zs.push(z.clone());
+        }
+        residuals.push((z.sub(&x_t), fb.p.clone()));
+        residuals.push((x_bar.sub(&x_t), t_weight.clone()));
+        let zt = Affine::vstack(&[z.clone(), theta_t.clone()], ny, np);
+        constraints.push((zt.premul(&terminal.a), terminal.b.clone()));
+        if spec.first_step {
+            first_step_constraints(
+                problem,
+                &fb,
+                &target,
+                &spec,
+                &terminal,
+                (&zs, &vs, &x_t, &u_t, &theta_t),
+                &mut constraints,
+            )?;
+        }
+        let qp = CondensedQp::build(&residuals, &constraints, ny, np);
+
+        // The unconstrained closed-loop gain u = F x + F_θ θ, for the offset correction.
+        let umap = qp
+            .unconstrained_map()
+            .ok_or_else(|| DesignError::Settings {
+                key: "controller".into(),
+                reason: "the OCP Hessian is singular (check R > 0 and T > 0)".into(),
+            })?;
+        // u = K(x − z_0) + v_0 = K x + c_0 also when z_0 is free, so F = K + ∂c_0/∂x.
+        let mut unconstrained_gain = fb.k.clone();
+        unconstrained_gain += umap.view((nz0, 0), (m, n));
+        let offset_gain = if spec.estimate_disturbance {
+            match s.offset_correction {
+                OffsetCorrection::ClosedLoop => offset_matrix(model, &unconstrained_gain)?,
+                OffsetCorrection::Lqr => offset_matrix(model, &fb.k)?,
+            }
+        } else {
+            DMatrix::zeros(model.n_outputs(), n)
+        };
+        let estimator_proto = if spec.estimate_disturbance {
+            build_estimator(problem)?
+        } else {
+            Estimator::None(NoEstimator::new(n))
+        };
+        Ok(Self {
+            kind: spec.kind,
+            feedback: fb,
+            tubes,
+            rpi,
+            state_backoff: spec.state_backoff,
+            input_backoff: spec.input_backoff,
+            state_bar: spec.state_bar,
+            input_bar: spec.input_bar,
+            terminal,
+            qp,
+            offset_weight: t_weight,
+            unconstrained_gain,
+            offset_gain,
+            horizon: n_horizon,
+            c_offset: nz0,
+            first_step: spec.first_step,
+            target,
+            problem: problem.clone(),
+            estimator_proto,
+        })
+    }
+
+    /// The target calculator (8).
+    pub fn target(&self) -> &TargetCalculator {
+        &self.target
+    }
+
+    /// The problem this design was made for.
+    pub fn problem(&self) -> &Problem {
+        &self.problem
+    }
+
+    /// A fresh estimator for one closed loop.
+    pub fn estimator(&self) -> Estimator {
+        self.estimator_proto.clone()
+    }
+}
+
+/// The first-step constraint of the stochastic MPC: the shifted candidate
+/// (c_1, …, c_{N−1}, ũ − Kx̃; θ̃) must satisfy every constraint of the next OCP for every
+/// realization w_k ∈ W of the first step. With x_{k+1} = z_1 + w the candidate's predictions are
+/// z_{i+1} + Φ^i w and v_{i+1} + KΦ^i w, so each row is tightened by the support of Φ^i W.
+fn first_step_constraints(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+    target: &TargetCalculator,
+    spec: &TrackingSpec,
+    terminal: &TerminalSet,
+    pred: (&[Affine], &[Affine], &Affine, &Affine, &Affine),
+    out: &mut Vec<(Affine, DVector<f64>)>,
+) -> Result<(), DesignError> {
+    let (zs, vs, x_t, u_t, theta_t) = pred;
+    let c = &problem.constraints;
+    let w = problem.w.set();
+    let n = fb.phi.nrows();
+    let nh = vs.len();
+    let sup = |d: DVector<f64>| -> Result<f64, DesignError> {
+        w.support(&d).map_err(|e| DesignError::Set {
+            context: "first-step constraint (support of W)".into(),
+            source: e,
+        })
+    };
+    let mut phi_i = DMatrix::<f64>::identity(n, n);
+    let kt = fb.k.transpose();
+    // Candidate step i at k+1 is nominal step i+1 at k, shifted by Φ^i w.
+    for i in 0..nh {
+        let zi_next = &zs[i + 1];
+        let v_next = if i + 1 < nh {
+            vs[i + 1].clone()
+        } else {
+            // mode-2 input at N: ũ + K(z_N − x̃)
+            u_t.add(&zs[nh].sub(x_t).premul(&fb.k))
+        };
+        if i >= 1 {
+            let mut rhs = &c.f - &spec.state_backoff[i];
+            for j in 0..c.h.nrows() {
+                rhs[j] -= sup(phi_i.transpose() * c.h.row(j).transpose())?;
+            }
+            out.push((zi_next.premul(&c.h), rhs));
+        }
+        let mut rhs = &c.g_rhs - &spec.input_backoff[i];
+        for j in 0..c.g.nrows() {
+            rhs[j] -= sup(phi_i.transpose() * &kt * c.g.row(j).transpose())?;
+        }
+        out.push((v_next.premul(&c.g), rhs));
+        phi_i = &phi_i * &fb.phi;
+    }
+    // Terminal: (x̃ + Φ(z_N − x̃) + Φ^N w, θ̃) ∈ Z_f^e.
+    let z_next_n = x_t.add(&zs[nh].sub(x_t).premul(&fb.phi));
+    let nt = target.dim();
+    let az = terminal.a.columns(0, n).into_owned();
+    let ath = terminal.a.columns(n, nt).into_owned();
+    let expr = z_next_n.premul(&az).add(&theta_t.premul(&ath));
+    let mut rhs = terminal.b.clone();
+    for j in 0..az.nrows() {
+        rhs[j] -= sup(phi_i.transpose() * az.row(j).transpose())?;
+    }
+    out.push((expr, rhs));
+    Ok(())
+}
+
+/// Builds the estimator chosen in the settings.
+fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
+    let model = &problem.model;
+    Ok(match &problem.controller.estimator {
+        EstimatorSettings::Kalman {
+            disturbance_variance,
+            measurement_variance,
+        } => Estimator::Kalman(
+            KalmanEstimator::new(
+                model.a(),
+                model.b(),
+                problem.w.second_moment(),
+                *disturbance_variance,
+                *measurement_variance,
+            )
+            .map_err(|e| DesignError::Linalg {
+                context: "Kalman gains of the estimator (21)".into(),
+                source: e,
+            })?,
+        ),
+        EstimatorSettings::Filter { lambda } => {
+            Estimator::Filter(FilterEstimator::new(model.a(), model.b(), *lambda))
+        }
+        EstimatorSettings::None => Estimator::None(NoEstimator::new(model.n_states())),
+    })
+}
+
+/// The online controller: the law (18) `u_k = K x_k + c*_{0|k}` (for tube MPC this equals
+/// `K(x_k − z_0*) + v_0*`).
+pub struct TrackingMpc {
+    design: Arc<TrackingDesign>,
+    solver: Box<dyn QpSolver>,
+    estimator: Estimator,
+    projector: InputProjector,
+    p: DVector<f64>,
+    q: DVector<f64>,
+    b: DVector<f64>,
+    y: DVector<f64>,
+    y_prev: DVector<f64>,
+    has_prev: bool,
+    s: DVector<f64>,
+    theta: DVector<f64>,
+    tail: DVector<f64>,
+}
+
+impl TrackingMpc {
+    /// A controller instance with the Clarabel backend.
+    pub fn new(design: Arc<TrackingDesign>) -> Result<Self, ControllerError> {
+        let solver = ClarabelQp::new(&design.qp.hessian, &design.qp.a)
+            .map_err(|e| ControllerError::Setup(e.to_string()))?;
+        Self::with_solver(design, Box::new(solver))
+    }
+
+    /// A controller instance with the given QP backend (set up for `design.qp`).
+    pub fn with_solver(
+        design: Arc<TrackingDesign>,
+        solver: Box<dyn QpSolver>,
+    ) -> Result<Self, ControllerError> {
+        let estimator = design.estimator();
+        let c = &design.problem.constraints;
+        let projector = InputProjector::new(&c.g, &c.g_rhs)
+            .map_err(|e| ControllerError::Setup(e.to_string()))?;
+        let (ny, nc) = (design.qp.n_variables(), design.qp.n_constraints());
+        let np = design.qp.f.ncols();
+        let (p_out, m) = (
+            design.problem.model.n_outputs(),
+            design.problem.model.n_inputs(),
+        );
+        let nt = design.target.dim();
+        Ok(Self {
+            solver,
+            estimator,
+            projector,
+            p: DVector::zeros(np),
+            q: DVector::zeros(ny),
+            b: DVector::zeros(nc),
+            y: DVector::zeros(ny),
+            y_prev: DVector::zeros(ny),
+            has_prev: false,
+            s: DVector::zeros(p_out),
+            theta: DVector::zeros(nt),
+            tail: DVector::zeros(m),
+            design,
+        })
+    }
+
+    /// The design.
+    pub fn design(&self) -> &TrackingDesign {
+        &self.design
+    }
+
+    /// The last optimal (or shifted) decision vector (c_0, …, c_{N−1}, θ̃).
+    pub fn plan(&self) -> &DVector<f64> {
+        &self.y_prev
+    }
+}
+
+impl Controller for TrackingMpc {
+    fn name(&self) -> &'static str {
+        self.design.kind.name()
+    }
+
+    fn reset(&mut self, x0: &DVector<f64>) {
+        self.estimator.reset(x0);
+        self.has_prev = false;
+        self.y_prev.fill(0.0);
+    }
+
+    fn step(
+        &mut self,
+        x: &DVector<f64>,
+        setpoint: &DVector<f64>,
+        u: &mut DVector<f64>,
+    ) -> Result<StepReport, ControllerError> {
+        let t0 = Instant::now();
+        let d = &self.design;
+        let model = &d.problem.model;
+        let (n, m) = (model.n_states(), model.n_inputs());
+        if x.len() != n {
+            return Err(ControllerError::Dimension {
+                what: "state",
+                expected: n,
+                found: x.len(),
+            });
+        }
+        if setpoint.len() != self.s.len() {
+            return Err(ControllerError::Dimension {
+                what: "setpoint",
+                expected: self.s.len(),
+                found: setpoint.len(),
+            });
+        }
+        if u.len() != m {
+            return Err(ControllerError::Dimension {
+                what: "input",
+                expected: m,
+                found: u.len(),
+            });
+        }
+        // (20): shift the setpoint by the estimated disturbance's effect on the mean output.
+        let d_hat = self.estimator.observe(x);
+        self.s.copy_from(setpoint);
+        self.s.gemv(-1.0, &d.offset_gain, d_hat, 1.0);
+        d.target.theta_into(&self.s, &mut self.theta);
+        self.p.rows_mut(0, n).copy_from(x);
+        self.p.rows_mut(n, self.theta.len()).copy_from(&self.theta);
+        d.qp.online_data(&self.p, &mut self.q, &mut self.b);
+        let qp_status = self.solver.solve(&self.q, &self.b, &mut self.y);
+        let status = if qp_status == QpStatus::Solved {
+            u.gemv(1.0, &d.feedback.k, x, 0.0);
+            *u += self.y.rows(d.c_offset, m);
+            self.y_prev.copy_from(&self.y);
+            self.has_prev = true;
+            StepStatus::Optimal
+        } else {
+            // Fallback: the shifted previous plan with the tube feedback, projected onto U.
+            let nh = d.horizon;
+            let nt = self.theta.len();
+            let co = d.c_offset;
+            if self.has_prev {
+                let theta_prev = self.y_prev.rows(co + nh * m, nt).into_owned();
+                let (xt, ut) = d.target.steady_state(&theta_prev);
+                // mode-2 input offset c_N = ũ − K x̃
+                self.tail.copy_from(&ut);
+                self.tail.gemv(-1.0, &d.feedback.k, &xt, 1.0);
+                for i in 0..nh.saturating_sub(1) {
+                    let next = self.y_prev.rows(co + (i + 1) * m, m).into_owned();
+                    self.y_prev.rows_mut(co + i * m, m).copy_from(&next);
+                }
+                self.y_prev
+                    .rows_mut(co + (nh - 1) * m, m)
+                    .copy_from(&self.tail);
+                u.gemv(1.0, &d.feedback.k, x, 0.0);
+                *u += self.y_prev.rows(co, m);
+            } else {
+                let (xb, ub) = d.target.steady_state(&self.theta);
+                u.copy_from(&ub);
+                u.gemv(1.0, &d.feedback.k, &(x - xb), 1.0);
+            }
+            self.projector.project(u);
+            StepStatus::Fallback
+        };
+        self.estimator.apply(u);
+        Ok(StepReport {
+            status,
+            qp_status,
+            solve_time: t0.elapsed(),
+        })
+    }
+}
