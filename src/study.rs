@@ -12,7 +12,7 @@ use crate::controller::{
 use crate::design::{feedback_design, DesignError};
 use crate::error::Error;
 use crate::plant::schedule_value;
-use crate::qp::{ClarabelQp, QpSolver, QpStatus};
+use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sets::SupportFunction;
 use crate::sim::{monte_carlo, ControllerFactory, ControllerStatistics, MonteCarloResult};
@@ -42,12 +42,14 @@ pub fn parse_controllers(names: &[String]) -> Result<Vec<ControllerKind>, Error>
         .collect()
 }
 
-/// A factory of fresh controller instances for a design.
-pub fn factory(design: &Arc<TrackingDesign>) -> ControllerFactory {
+/// A factory of fresh controller instances for a design, with the given QP backend.
+pub fn factory(design: &Arc<TrackingDesign>, backend: QpBackend) -> ControllerFactory {
     let d = design.clone();
     ControllerFactory {
         name: design.kind.name().into(),
-        make: Arc::new(move || Ok(Box::new(TrackingMpc::new(d.clone())?) as Box<dyn Controller>)),
+        make: Arc::new(move || {
+            Ok(Box::new(TrackingMpc::with_backend(d.clone(), backend)?) as Box<dyn Controller>)
+        }),
     }
 }
 
@@ -239,9 +241,19 @@ pub fn run_study(
     names: &[String],
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, Error> {
+    run_study_with(scenario, names, QpBackend::default(), progress)
+}
+
+/// [`run_study`] with a chosen QP backend.
+pub fn run_study_with(
+    scenario: &Scenario,
+    names: &[String],
+    backend: QpBackend,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Study, Error> {
     let kinds = parse_controllers(names)?;
     let (designs, skipped) = design_all(scenario, &kinds, !names.is_empty())?;
-    let factories: Vec<ControllerFactory> = designs.iter().map(factory).collect();
+    let factories: Vec<ControllerFactory> = designs.iter().map(|d| factory(d, backend)).collect();
     let pr = &scenario.problem;
     let result = monte_carlo(
         &factories,

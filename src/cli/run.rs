@@ -7,8 +7,9 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use dsmpc::report::{summary_json, summary_table, write_trajectories_csv};
-use dsmpc::study::{persistent_switch_step, run_study};
+use dsmpc::qp::QpBackend;
+use dsmpc::report::{summary_json, summary_table, write_figures, write_trajectories_csv};
+use dsmpc::study::{persistent_switch_step, run_study_with};
 
 /// Arguments of `dsmpc run`.
 #[derive(Debug, Args)]
@@ -33,6 +34,9 @@ pub struct RunArgs {
     /// No progress bar and no table.
     #[arg(long)]
     pub quiet: bool,
+    /// QP backend: `active-set` (the project's solver, default) or `clarabel`.
+    #[arg(long, default_value = "active-set")]
+    pub solver: String,
 }
 
 /// Runs the subcommand.
@@ -73,7 +77,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         );
         b
     };
-    let study = run_study(&scenario, &names, &|| bar.inc(1))?;
+    let backend = QpBackend::from_name(&args.solver).ok_or_else(|| {
+        dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+            key: "--solver".into(),
+            reason: format!(
+                "unknown solver \"{}\"; expected \"active-set\" or \"clarabel\"",
+                args.solver
+            ),
+        })
+    })?;
+    let study = run_study_with(&scenario, &names, backend, &|| bar.inc(1))?;
     bar.finish_and_clear();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the output directory {}", args.out.display()))?;
@@ -102,6 +115,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let tp = args.out.join("trajectories.csv");
     write_trajectories_csv(&tp, &study.result)
         .with_context(|| format!("writing {}", tp.display()))?;
+    write_figures(&args.out, &scenario, &study)
+        .with_context(|| format!("writing the figures into {}", args.out.display()))?;
     if !args.quiet {
         println!(
             "scenario {}: {} realizations x {} steps, seed {}",
@@ -114,7 +129,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         for s in &study.skipped {
             println!("{} was not run: {}", s.kind.name(), s.reason);
         }
-        println!("wrote {} and {}", sp.display(), tp.display());
+        println!(
+            "wrote {}, {} and fig1.svg, violation.svg, phase.svg in {}",
+            sp.display(),
+            tp.display(),
+            args.out.display()
+        );
     }
     Ok(())
 }

@@ -19,7 +19,9 @@ use crate::estimator::{
     DisturbanceEstimator, Estimator, EstimatorSettings, FilterEstimator, KalmanEstimator,
     NoEstimator,
 };
-use crate::qp::{Affine, ClarabelQp, CondensedQp, QpSolver, QpStatus};
+use crate::qp::{
+    ActiveSetQp, ActiveSetSettings, Affine, ClarabelQp, CondensedQp, QpBackend, QpSolver, QpStatus,
+};
 use crate::sets::{solve_lp, LpOutcome, SupportFunction};
 use crate::target::TargetCalculator;
 use crate::terminal::{terminal_set, TerminalInput, TerminalSet};
@@ -528,6 +530,7 @@ fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
 pub struct TrackingMpc {
     design: Arc<TrackingDesign>,
     solver: Box<dyn QpSolver>,
+    backup: Option<Box<dyn QpSolver>>,
     estimator: Estimator,
     projector: InputProjector,
     p: DVector<f64>,
@@ -544,9 +547,32 @@ pub struct TrackingMpc {
 impl TrackingMpc {
     /// A controller instance with the Clarabel backend.
     pub fn new(design: Arc<TrackingDesign>) -> Result<Self, ControllerError> {
-        let solver = ClarabelQp::new(&design.qp.hessian, &design.qp.a)
-            .map_err(|e| ControllerError::Setup(e.to_string()))?;
-        Self::with_solver(design, Box::new(solver))
+        Self::with_backend(design, QpBackend::default())
+    }
+
+    /// A controller instance with the chosen backend. With the active-set backend, a solve that
+    /// fails (iteration cap or numerical trouble, not certified infeasibility) is repeated with
+    /// Clarabel before the fallback policy is used.
+    pub fn with_backend(
+        design: Arc<TrackingDesign>,
+        backend: QpBackend,
+    ) -> Result<Self, ControllerError> {
+        let setup = |e: crate::qp::QpError| ControllerError::Setup(e.to_string());
+        let clarabel = ClarabelQp::new(&design.qp.hessian, &design.qp.a).map_err(setup)?;
+        match backend {
+            QpBackend::Clarabel => Self::with_solver(design, Box::new(clarabel)),
+            QpBackend::ActiveSet => {
+                let fast = ActiveSetQp::new(
+                    &design.qp.hessian,
+                    &design.qp.a,
+                    ActiveSetSettings::default(),
+                )
+                .map_err(setup)?;
+                let mut me = Self::with_solver(design, Box::new(fast))?;
+                me.backup = Some(Box::new(clarabel));
+                Ok(me)
+            }
+        }
     }
 
     /// A controller instance with the given QP backend (set up for `design.qp`).
@@ -567,6 +593,7 @@ impl TrackingMpc {
         let nt = design.target.dim();
         Ok(Self {
             solver,
+            backup: None,
             estimator,
             projector,
             p: DVector::zeros(np),
@@ -643,7 +670,12 @@ impl Controller for TrackingMpc {
         self.p.rows_mut(0, n).copy_from(x);
         self.p.rows_mut(n, self.theta.len()).copy_from(&self.theta);
         d.qp.online_data(&self.p, &mut self.q, &mut self.b);
-        let qp_status = self.solver.solve(&self.q, &self.b, &mut self.y);
+        let mut qp_status = self.solver.solve(&self.q, &self.b, &mut self.y);
+        if qp_status == QpStatus::Failed {
+            if let Some(b) = self.backup.as_mut() {
+                qp_status = b.solve(&self.q, &self.b, &mut self.y);
+            }
+        }
         let status = if qp_status == QpStatus::Solved {
             u.gemv(1.0, &d.feedback.k, x, 0.0);
             *u += self.y.rows(d.c_offset, m);

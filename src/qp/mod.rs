@@ -1,8 +1,10 @@
 //! Quadratic programs: the condensed form of the OCPs, the [`QpSolver`] trait and backends.
 
+mod active_set;
 mod clarabel_backend;
 mod condensed;
 
+pub use active_set::{ActiveSetQp, ActiveSetSettings};
 pub use clarabel_backend::ClarabelQp;
 pub use condensed::{Affine, CondensedQp};
 
@@ -53,9 +55,30 @@ pub trait QpSolver {
 
 /// The QP backends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "kebab-case")]
 pub enum QpBackend {
-    /// Clarabel's interior-point method (pure Rust).
+    /// The project's dense dual active-set solver (Goldfarb–Idnani), warm-started; the default.
     #[default]
+    ActiveSet,
+    /// Clarabel's interior-point method (pure Rust): the reference, and the backup of the
+    /// active-set solver.
     Clarabel,
+}
+
+impl QpBackend {
+    /// Parses `active-set` or `clarabel`.
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "active-set" | "fast" => Some(Self::ActiveSet),
+            "clarabel" => Some(Self::Clarabel),
+            _ => None,
+        }
+    }
+    /// The name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::ActiveSet => "active-set",
+            Self::Clarabel => "clarabel",
+        }
+    }
 }

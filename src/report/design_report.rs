@@ -26,6 +26,35 @@ pub fn rpi_json(e: &RpiSet) -> Value {
     })
 }
 
+/// The terminal set: `{"constraints": {"H", "h"}, "n_star", ...}`.
+fn terminal_json(d: &TrackingDesign) -> Value {
+    json!({
+        "constraints": {
+            "H": matrix_json(&d.terminal.a),
+            "h": vector_json(&d.terminal.b),
+            "variables": "(z_N, theta_tilde)",
+        },
+        "rows": d.terminal.a.nrows(),
+        "rows_before_reduction": d.terminal.rows_before_reduction,
+        "n_star": d.terminal.n_star,
+        "n_hat": d.terminal.n_hat,
+        "lambda": d.terminal.lambda,
+    })
+}
+
+/// The condensed QP's data.
+fn qp_json(d: &TrackingDesign) -> Value {
+    json!({
+        "variables": d.qp.n_variables(),
+        "constraints": d.qp.n_constraints(),
+        "H": matrix_json(&d.qp.hessian),
+        "F": matrix_json(&d.qp.f),
+        "A": matrix_json(&d.qp.a),
+        "b0": vector_json(&d.qp.b0),
+        "E": matrix_json(&d.qp.e),
+    })
+}
+
 /// One controller's offline quantities as JSON (back-offs per step, terminal set, QP).
 pub fn controller_json(d: &TrackingDesign) -> Value {
     let mut v = json!({
@@ -38,27 +67,8 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
         "z0_free": d.c_offset > 0,
         "offset_gain": matrix_json(&d.offset_gain),
         "unconstrained_gain": matrix_json(&d.unconstrained_gain),
-        "terminal": {
-            "constraints": {
-                "H": matrix_json(&d.terminal.a),
-                "h": vector_json(&d.terminal.b),
-                "variables": "(z_N, theta_tilde)",
-            },
-            "rows": d.terminal.a.nrows(),
-            "rows_before_reduction": d.terminal.rows_before_reduction,
-            "n_star": d.terminal.n_star,
-            "n_hat": d.terminal.n_hat,
-            "lambda": d.terminal.lambda,
-        },
-        "qp": {
-            "variables": d.qp.n_variables(),
-            "constraints": d.qp.n_constraints(),
-            "H": matrix_json(&d.qp.hessian),
-            "F": matrix_json(&d.qp.f),
-            "A": matrix_json(&d.qp.a),
-            "b0": vector_json(&d.qp.b0),
-            "E": matrix_json(&d.qp.e),
-        },
+        "terminal": terminal_json(d),
+        "qp": qp_json(d),
     });
     if let Some(e) = &d.rpi {
         v["rpi"] = rpi_json(e);
@@ -192,27 +202,8 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
         "T": matrix_json(&d.offset_weight),
         "unconstrained_gain": matrix_json(&d.unconstrained_gain),
         "offset_gain": matrix_json(&d.offset_gain),
-        "terminal": {
-            "constraints": {
-                "H": matrix_json(&d.terminal.a),
-                "h": vector_json(&d.terminal.b),
-                "variables": "(z_N, theta_tilde)",
-            },
-            "rows": d.terminal.a.nrows(),
-            "rows_before_reduction": d.terminal.rows_before_reduction,
-            "n_star": d.terminal.n_star,
-            "n_hat": d.terminal.n_hat,
-            "lambda": d.terminal.lambda,
-        },
-        "qp": {
-            "variables": d.qp.n_variables(),
-            "constraints": d.qp.n_constraints(),
-            "H": matrix_json(&d.qp.hessian),
-            "F": matrix_json(&d.qp.f),
-            "A": matrix_json(&d.qp.a),
-            "b0": vector_json(&d.qp.b0),
-            "E": matrix_json(&d.qp.e),
-        },
+        "terminal": terminal_json(d),
+        "qp": qp_json(d),
     })
 }
 

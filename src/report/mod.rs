@@ -1,9 +1,12 @@
 //! Reports: `summary.json`, `trajectories.csv`, the design as JSON and as text.
 
 mod design_report;
+mod figures;
+pub mod plots;
 mod summary;
 
 pub use design_report::{design_json, design_text};
+pub use figures::{figure_data, projected_polygon, write_figures};
 pub use summary::{summary_json, summary_table, write_trajectories_csv};
 
 use nalgebra::{DMatrix, DVector};

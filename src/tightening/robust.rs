@@ -286,14 +286,21 @@ pub fn mrpi_outer(
         a.set_row(i, &nv.transpose());
         b[i] = set.support_exact(nv)?;
     }
-    // Make the template polytope invariant: raise offsets to σ_Ê(Φ'n) + σ_Δ̂(n) until fixed.
-    let max_iter = if n <= 2 { 3 } else { 200 };
+    // Make the template polytope invariant: raise offsets to σ_Ê(Φ'n) + σ_Δ̂(n) for a few
+    // rounds (in 2-D the offsets are E's exact supports, so this only absorbs LP round-off);
+    // if that has not converged, scale: with λ = max σ_Ê(Φ'n_i)/c_i < 1 (Ê is λ-contractive)
+    // and μ = max σ_Δ̂(n_i)/c_i, the set γÊ with γ = max(1, μ/(1 − λ)) is invariant, since
+    // Φ γÊ ⊕ Δ̂ ⊆ (γλ + μ) Ê ⊆ γÊ.
+    let rounds = if n <= 2 { 3 } else { 30 };
+    // For n > 2 the raises shrink roughly like ρ(Φ)^round; extrapolating them by the geometric
+    // series ρ/(1 − ρ) reaches an invariant (slightly larger) set in a few rounds instead of
+    // hundreds for slow loops.
+    let extrapolate = if n <= 2 { 0.0 } else { rho / (1.0 - rho) };
     let mut invariant = false;
-    // In 2-D the offsets are E's supports, up to LP accuracy (raises of ~1e-8 along some
-    // normals); they count as exact below this.
+    // In 2-D, raises of ~1e-8 along some normals come from LP accuracy; they count as exact.
     let mut max_raise = 0.0f64;
     let scale = b.amax().max(1e-300);
-    for _ in 0..max_iter {
+    for _ in 0..rounds {
         let poly = HPolytope::new(a.clone(), b.clone())?;
         let mut changed = false;
         for i in 0..k {
@@ -301,7 +308,7 @@ pub fn mrpi_outer(
             let need = poly.support(&(&pt * nv))? + delta.support(nv)?;
             if need > b[i] + 1e-9 * (1.0 + b[i].abs()) {
                 max_raise = max_raise.max(need - b[i]);
-                b[i] = need;
+                b[i] = need + (need - b[i]) * extrapolate;
                 changed = true;
             }
         }
@@ -310,13 +317,28 @@ pub fn mrpi_outer(
             break;
         }
     }
+    if !invariant {
+        let poly = HPolytope::new(a.clone(), b.clone())?;
+        let (mut lam, mut mu) = (0.0f64, 0.0f64);
+        for i in 0..k {
+            let nv = &normals[i];
+            lam = lam.max(poly.support(&(&pt * nv))? / b[i]);
+            mu = mu.max(delta.support(nv)? / b[i]);
+        }
+        if lam < 1.0 {
+            let gamma = (mu / (1.0 - lam)).max(1.0);
+            b *= gamma * (1.0 + 1e-9);
+            max_raise = f64::INFINITY;
+            invariant = true;
+        }
+    }
     if max_raise > 1e-6 * scale {
         set.exact_h = false;
     }
     if !invariant {
         return Err(RpiError::NotInvariant {
             normals: k,
-            iterations: max_iter,
+            iterations: rounds,
         });
     }
     let poly = HPolytope::new(a, b)?.remove_redundant(1e-10)?;
@@ -426,6 +448,41 @@ mod tests {
             let nv: DVector<f64> = poly.a().row(i).transpose();
             let lhs = poly.support(&(phi.transpose() * &nv)).unwrap() + delta.support(&nv).unwrap();
             assert!(lhs <= poly.b()[i] + 1e-7);
+            assert!(e.support_exact(&nv).unwrap() <= poly.b()[i] + 1e-9);
+        }
+    }
+
+    #[test]
+    fn ten_states_slow_closed_loop() {
+        // Upper-triangular, eigenvalues 0.98 down to 0.62, with coupling: ρ(Φ) = 0.98, n = 10.
+        let n = 10;
+        let mut phi = DMatrix::zeros(n, n);
+        for i in 0..n {
+            phi[(i, i)] = 0.98 - 0.04 * i as f64;
+            if i + 1 < n {
+                phi[(i, i + 1)] = 0.05;
+            }
+        }
+        let rho = crate::linalg::spectral_radius(&phi);
+        assert!((rho - 0.98).abs() < 1e-3, "{rho}");
+        let delta = DisturbanceSet::Box(
+            BoxSet::new(
+                DVector::from_element(n, -0.1),
+                DVector::from_element(n, 0.1),
+            )
+            .unwrap(),
+        );
+        let st = RpiSettings {
+            epsilon: 1e-3,
+            max_s: 10_000,
+        };
+        let e = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, n), &st).unwrap();
+        assert!(e.s > 100, "{}", e.s);
+        let poly = e.polytope().unwrap();
+        for i in 0..poly.n_constraints() {
+            let nv: DVector<f64> = poly.a().row(i).transpose();
+            let lhs = poly.support(&(phi.transpose() * &nv)).unwrap() + delta.support(&nv).unwrap();
+            assert!(lhs <= poly.b()[i] * (1.0 + 1e-7) + 1e-9, "row {i}");
             assert!(e.support_exact(&nv).unwrap() <= poly.b()[i] + 1e-9);
         }
     }
