@@ -14,6 +14,7 @@
 // let through.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod bench;
 pub mod controller;
 pub mod design;
 pub mod error;

@@ -1,5 +1,6 @@
 //! Subcommands of `dsmpc`.
 
+mod bench;
 mod design;
 mod run;
 
@@ -24,6 +25,8 @@ enum Command {
     Run(run::RunArgs),
     /// The offline design (K, P, tubes, terminal set), readable or as JSON.
     Design(design::DesignArgs),
+    /// Per-step solve times of every controller with both QP backends, and design times.
+    Bench(bench::BenchArgs),
 }
 
 /// Loads the scenario file, or the embedded DC-DC scenario when none is given.
@@ -54,6 +57,7 @@ pub fn main() -> ExitCode {
     let res = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Design(a) => design::design(a),
+        Command::Bench(a) => bench::bench(a),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

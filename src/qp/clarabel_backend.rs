@@ -14,6 +14,8 @@ use crate::linalg::{dense_to_csc, dense_to_csc_upper};
 /// Clarabel as a [`QpSolver`].
 pub struct ClarabelQp {
     solver: DefaultSolver<f64>,
+    /// Dense copies of H and A, kept only when polishing.
+    polish: Option<(DMatrix<f64>, DMatrix<f64>)>,
     q: Vec<f64>,
     b: Vec<f64>,
     n: usize,
@@ -29,16 +31,18 @@ impl std::fmt::Debug for ClarabelQp {
     }
 }
 
-fn settings() -> DefaultSettings<f64> {
-    // Tolerances tighter than Clarabel's defaults (1e-8) so that solutions agree with other
-    // backends to about 1e-7 in the minimizer.
+/// The default tolerance of the online backend: tighter than Clarabel's defaults (1e-8).
+pub const DEFAULT_TOLERANCE: f64 = 1e-10;
+
+fn settings(tol: f64) -> DefaultSettings<f64> {
     DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
-        .tol_gap_abs(1e-10)
-        .tol_gap_rel(1e-10)
-        .tol_feas(1e-10)
-        .max_iter(200)
+        .tol_gap_abs(tol)
+        .tol_gap_rel(tol)
+        .tol_feas(tol)
+        .tol_ktratio(tol.max(1e-12))
+        .max_iter(400)
         .build()
         .unwrap_or_default()
 }
@@ -46,6 +50,15 @@ fn settings() -> DefaultSettings<f64> {
 impl ClarabelQp {
     /// Sets up `min ½ yᵀHy + qᵀy s.t. A y ≤ b` for fixed `hessian` (symmetric PSD) and `a`.
     pub fn new(hessian: &DMatrix<f64>, a: &DMatrix<f64>) -> Result<Self, QpError> {
+        Self::with_tolerance(hessian, a, DEFAULT_TOLERANCE)
+    }
+
+    /// As [`Self::new`] with the gap and feasibility tolerances set to `tol`.
+    pub fn with_tolerance(
+        hessian: &DMatrix<f64>,
+        a: &DMatrix<f64>,
+        tol: f64,
+    ) -> Result<Self, QpError> {
         let n = hessian.nrows();
         if hessian.ncols() != n || a.ncols() != n {
             return Err(QpError::Setup(format!(
@@ -64,9 +77,79 @@ impl ClarabelQp {
         let q = vec![0.0; n];
         let b = vec![0.0; m];
         let cones = [NonnegativeConeT(m)];
-        let solver = DefaultSolver::new(&p, &q, &acsc, &b, &cones, settings())
+        let solver = DefaultSolver::new(&p, &q, &acsc, &b, &cones, settings(tol))
             .map_err(|e| QpError::Setup(e.to_string()))?;
-        Ok(Self { solver, q, b, n, m })
+        Ok(Self {
+            solver,
+            polish: None,
+            q,
+            b,
+            n,
+            m,
+        })
+    }
+
+    /// Enables polishing (as OSQP does): after each solve, the rows with slack below
+    /// 1e-4 (1 + |b_i|) are the candidate active set, the equality-constrained KKT system is
+    /// solved directly, and rows with a negative multiplier are dropped one at a time; the polished point is kept when it is feasible, its multipliers nonnegative
+    /// and its objective no worse. It removes the ~1e-5 minimizer error that an interior-point
+    /// gap tolerance leaves on badly scaled QPs. Allocates per solve: for references and
+    /// offline use, not for the online loop.
+    pub fn polished(mut self, hessian: &DMatrix<f64>, a: &DMatrix<f64>) -> Self {
+        self.polish = Some((hessian.clone(), a.clone()));
+        self
+    }
+
+    fn polish_solution(&self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) {
+        let Some((h, a)) = &self.polish else {
+            return;
+        };
+        let sl = &self.solver.solution.s;
+        // Nearly tight rows form the candidate active set; rows with a negative multiplier
+        // in the KKT solution are dropped one at a time.
+        let mut act: Vec<usize> = (0..self.m)
+            .filter(|&i| sl[i] < 1e-4 * (1.0 + b[i].abs()))
+            .collect();
+        let n = self.n;
+        let obj = |v: &DVector<f64>| 0.5 * (v.transpose() * h * v)[(0, 0)] + q.dot(v);
+        for _ in 0..=self.m.min(8) {
+            let k = act.len();
+            let mut kkt = DMatrix::zeros(n + k, n + k);
+            let mut rhs = DVector::zeros(n + k);
+            kkt.view_mut((0, 0), (n, n)).copy_from(h);
+            for (r, &i) in act.iter().enumerate() {
+                for c in 0..n {
+                    kkt[(n + r, c)] = a[(i, c)];
+                    kkt[(c, n + r)] = a[(i, c)];
+                }
+                rhs[n + r] = b[i];
+            }
+            for c in 0..n {
+                rhs[c] = -q[c];
+            }
+            let Some(sol) = kkt.lu().solve(&rhs) else {
+                return;
+            };
+            let lam = sol.rows(n, k).into_owned();
+            if let Some((pos, l)) = lam
+                .iter()
+                .enumerate()
+                .min_by(|x, y| x.1.total_cmp(y.1))
+                .map(|(p, l)| (p, *l))
+            {
+                if l < -1e-9 {
+                    act.remove(pos);
+                    continue;
+                }
+            }
+            let yp = sol.rows(0, n).into_owned();
+            let feasible =
+                (0..self.m).all(|i| (a.row(i) * &yp)[(0, 0)] - b[i] <= 1e-9 * (1.0 + b[i].abs()));
+            if feasible && obj(&yp) <= obj(y) + 1e-12 * (1.0 + obj(y).abs()) {
+                y.copy_from(&yp);
+            }
+            return;
+        }
     }
 }
 
@@ -84,6 +167,7 @@ impl QpSolver for ClarabelQp {
         match self.solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 y.copy_from_slice(&self.solver.solution.x);
+                self.polish_solution(q, b, y);
                 QpStatus::Solved
             }
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {

@@ -1,0 +1,246 @@
+//! `dsmpc bench`: per-step solve times of every controller with both QP backends on the same
+//! recorded sequence of QPs, and the offline design times — in one process, side by side.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use crate::controller::{ControllerKind, TrackingDesign, TrackingMpc};
+use crate::error::Error;
+use crate::qp::{ActiveSetQp, ActiveSetSettings, ClarabelQp, QpError, QpSolver, QpStatus};
+use crate::scenario::Scenario;
+use crate::sim::{realization_rng, simulate};
+use crate::study::design_all;
+
+/// Timing statistics of one backend, in microseconds.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct BackendTiming {
+    /// Median per-solve time.
+    pub median_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+}
+
+/// One controller's timings.
+#[derive(Debug, Clone, Serialize)]
+pub struct ControllerTiming {
+    /// The active-set backend.
+    pub fast: BackendTiming,
+    /// Clarabel.
+    pub clarabel: BackendTiming,
+    /// clarabel median / fast median.
+    pub ratio: f64,
+    /// QPs in the recorded sequence.
+    pub qps: usize,
+    /// Largest difference between the two backends' minimizers over the sequence.
+    pub max_difference: f64,
+}
+
+/// The result of `dsmpc bench`.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Per controller.
+    pub controllers: std::collections::BTreeMap<String, ControllerTiming>,
+    /// Offline design time per controller, in milliseconds.
+    pub design_ms: std::collections::BTreeMap<String, f64>,
+    /// DS-RMPC's median over the nominal MPC's, with the fast backend.
+    pub dsrmpc_over_nominal: Option<f64>,
+}
+
+/// The online data (q, b) of one QP.
+type QpData = (DVector<f64>, DVector<f64>);
+
+/// Records the (q, b) of every solve while delegating to Clarabel.
+struct Recorder {
+    inner: ClarabelQp,
+    log: Rc<RefCell<Vec<QpData>>>,
+}
+
+impl QpSolver for Recorder {
+    fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus {
+        self.log.borrow_mut().push((q.clone(), b.clone()));
+        self.inner.solve(q, b, y)
+    }
+    fn n_variables(&self) -> usize {
+        self.inner.n_variables()
+    }
+    fn n_constraints(&self) -> usize {
+        self.inner.n_constraints()
+    }
+}
+
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn time_backend(
+    solver: &mut dyn QpSolver,
+    seq: &[QpData],
+    repeats: usize,
+    y: &mut DVector<f64>,
+) -> (BackendTiming, Vec<DVector<f64>>) {
+    let mut times = Vec::with_capacity(seq.len() * repeats);
+    let mut sols = Vec::with_capacity(seq.len());
+    for r in 0..repeats {
+        for (q, b) in seq {
+            let t0 = Instant::now();
+            let st = solver.solve(q, b, y);
+            times.push(t0.elapsed().as_secs_f64() * 1e6);
+            if r == 0 {
+                sols.push(if st == QpStatus::Solved {
+                    y.clone()
+                } else {
+                    DVector::from_element(y.len(), f64::NAN)
+                });
+            }
+        }
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    (
+        BackendTiming {
+            median_us: quantile(&times, 0.5),
+            p99_us: quantile(&times, 0.99),
+        },
+        sols,
+    )
+}
+
+/// Runs the benchmark: for each controller, `runs` closed loops of the scenario (Clarabel)
+/// record the QPs; both backends then solve that sequence in order `repeats` times.
+pub fn run_bench(scenario: &Scenario, runs: usize, repeats: usize) -> Result<BenchReport, Error> {
+    let mut design_ms = std::collections::BTreeMap::new();
+    for k in ControllerKind::ALL {
+        let t0 = Instant::now();
+        let ok = TrackingDesign::new(&scenario.problem, k).is_ok();
+        if ok {
+            design_ms.insert(k.name().to_string(), t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let (designs, _) = design_all(scenario, &ControllerKind::ALL, false)?;
+    let pr = &scenario.problem;
+    let n = pr.model.n_states();
+    let mut controllers = std::collections::BTreeMap::new();
+    for d in &designs {
+        let seq = record(d, scenario, runs, n)?;
+        let qe = |e: QpError| Error::from(crate::design::DesignError::Qp(e.to_string()));
+        let mut fast =
+            ActiveSetQp::new(&d.qp.hessian, &d.qp.a, ActiveSetSettings::default()).map_err(qe)?;
+        let mut cl = ClarabelQp::new(&d.qp.hessian, &d.qp.a).map_err(qe)?;
+        let mut y = DVector::zeros(d.qp.n_variables());
+        let (tf, sf) = time_backend(&mut fast, &seq, repeats, &mut y);
+        let (tc, sc) = time_backend(&mut cl, &seq, 1.max(repeats / 10), &mut y);
+        let max_difference = sf
+            .iter()
+            .zip(sc.iter())
+            .map(|(a, b)| {
+                if a.iter().any(|v| v.is_nan()) || b.iter().any(|v| v.is_nan()) {
+                    0.0
+                } else {
+                    (a - b).amax()
+                }
+            })
+            .fold(0.0, f64::max);
+        controllers.insert(
+            d.kind.name().to_string(),
+            ControllerTiming {
+                fast: tf,
+                clarabel: tc,
+                ratio: tc.median_us / tf.median_us,
+                qps: seq.len(),
+                max_difference,
+            },
+        );
+    }
+    let dsrmpc_over_nominal = match (controllers.get("dsrmpc"), controllers.get("nominal")) {
+        (Some(a), Some(b)) => Some(a.fast.median_us / b.fast.median_us),
+        _ => None,
+    };
+    Ok(BenchReport {
+        controllers,
+        design_ms,
+        dsrmpc_over_nominal,
+    })
+}
+
+fn record(
+    d: &Arc<TrackingDesign>,
+    scenario: &Scenario,
+    runs: usize,
+    n: usize,
+) -> Result<Vec<QpData>, Error> {
+    let log = Rc::new(RefCell::new(Vec::new()));
+    let pr = &scenario.problem;
+    for r in 0..runs {
+        let inner = ClarabelQp::new(&d.qp.hessian, &d.qp.a)
+            .map_err(|e| crate::design::DesignError::Qp(e.to_string()))?;
+        let rec = Recorder {
+            inner,
+            log: log.clone(),
+        };
+        let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(rec))?;
+        let mut rng = realization_rng(scenario.simulation.seed, r as u64);
+        let mut ws = DMatrix::zeros(n, scenario.simulation.steps);
+        let mut wk = DVector::zeros(n);
+        for k in 0..scenario.simulation.steps {
+            pr.w.sample(&mut rng, &mut wk);
+            ws.set_column(k, &wk);
+        }
+        simulate(
+            &mut ctrl,
+            &scenario.plant,
+            pr.model.c(),
+            pr.model.d(),
+            &scenario.simulation,
+            &ws,
+        )?;
+    }
+    let out = log.borrow().clone();
+    Ok(out)
+}
+
+/// The report as a table.
+pub fn bench_table(r: &BenchReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<9} {:>14} {:>14} {:>16} {:>16} {:>9} {:>7} {:>11}",
+        "controller",
+        "fast med. us",
+        "fast p99 us",
+        "clarabel med. us",
+        "clarabel p99 us",
+        "ratio",
+        "QPs",
+        "max |dy|"
+    );
+    for (name, t) in &r.controllers {
+        let _ = writeln!(
+            s,
+            "{:<9} {:>14.3} {:>14.3} {:>16.1} {:>16.1} {:>8.0}x {:>7} {:>11.1e}",
+            name,
+            t.fast.median_us,
+            t.fast.p99_us,
+            t.clarabel.median_us,
+            t.clarabel.p99_us,
+            t.ratio,
+            t.qps,
+            t.max_difference
+        );
+    }
+    for (name, ms) in &r.design_ms {
+        let _ = writeln!(s, "design {name}: {ms:.1} ms");
+    }
+    if let Some(x) = r.dsrmpc_over_nominal {
+        let _ = writeln!(s, "DS-RMPC / nominal (fast, median): {x:.2}");
+    }
+    s
+}

@@ -1,0 +1,119 @@
+//! Cross-validation of the active-set solver against Clarabel on every controller's QPs along
+//! Monte Carlo trajectories: same minimizer and objective within 1e-7, same infeasibility verdict.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+use std::sync::Arc;
+
+use nalgebra::{DMatrix, DVector};
+
+use dsmpc::controller::{ControllerKind, TrackingDesign, TrackingMpc};
+use dsmpc::qp::{ActiveSetQp, ClarabelQp, QpSolver, QpStatus};
+use dsmpc::scenario::Scenario;
+use dsmpc::sim::{realization_rng, simulate};
+
+#[derive(Default)]
+struct Log {
+    solved: usize,
+    infeasible: usize,
+    max_dy: f64,
+    max_dobj: f64,
+    mismatched_status: usize,
+}
+
+/// Solves with both backends, compares, and hands the active-set result to the controller.
+struct CrossCheck {
+    fast: ActiveSetQp,
+    reference: ClarabelQp,
+    h: DMatrix<f64>,
+    log: Rc<RefCell<Log>>,
+    y_ref: DVector<f64>,
+}
+
+impl QpSolver for CrossCheck {
+    fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus {
+        let s1 = self.fast.solve(q, b, y);
+        let s2 = self.reference.solve(q, b, &mut self.y_ref);
+        let mut log = self.log.borrow_mut();
+        if s1 != s2 {
+            log.mismatched_status += 1;
+        } else if s1 == QpStatus::Solved {
+            log.solved += 1;
+            let obj = |v: &DVector<f64>| 0.5 * (v.transpose() * &self.h * v)[(0, 0)] + q.dot(v);
+            let scale = 1.0 + y.amax();
+            log.max_dy = log.max_dy.max((&*y - &self.y_ref).amax() / scale);
+            log.max_dobj = log
+                .max_dobj
+                .max((obj(y) - obj(&self.y_ref)).abs() / (1.0 + obj(&self.y_ref).abs()));
+        } else {
+            log.infeasible += 1;
+        }
+        s1
+    }
+    fn n_variables(&self) -> usize {
+        self.fast.n_variables()
+    }
+    fn n_constraints(&self) -> usize {
+        self.fast.n_constraints()
+    }
+}
+
+fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
+    let d = Arc::new(TrackingDesign::new(&scenario.problem, kind).unwrap());
+    let log = Rc::new(RefCell::new(Log::default()));
+    let pr = &scenario.problem;
+    let n = pr.model.n_states();
+    for r in 0..runs {
+        let cc = CrossCheck {
+            fast: ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap(),
+            reference: ClarabelQp::new(&d.qp.hessian, &d.qp.a)
+                .unwrap()
+                .polished(&d.qp.hessian, &d.qp.a),
+            h: d.qp.hessian.clone(),
+            log: log.clone(),
+            y_ref: DVector::zeros(d.qp.n_variables()),
+        };
+        let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(cc)).unwrap();
+        let mut rng = realization_rng(7, r as u64);
+        let mut ws = DMatrix::zeros(n, scenario.simulation.steps);
+        let mut wk = DVector::zeros(n);
+        for k in 0..scenario.simulation.steps {
+            pr.w.sample(&mut rng, &mut wk);
+            ws.set_column(k, &wk);
+        }
+        simulate(
+            &mut ctrl,
+            &scenario.plant,
+            pr.model.c(),
+            pr.model.d(),
+            &scenario.simulation,
+            &ws,
+        )
+        .unwrap();
+    }
+    let l = log.borrow();
+    assert_eq!(
+        l.mismatched_status, 0,
+        "{kind:?}: backends disagree on feasibility"
+    );
+    assert!(l.solved > 0, "{kind:?}");
+    assert!(l.max_dy < 1e-7, "{kind:?}: max |dy| = {:e}", l.max_dy);
+    assert!(l.max_dobj < 1e-7, "{kind:?}: max |dobj| = {:e}", l.max_dobj);
+}
+
+#[test]
+fn every_controller_agrees_with_clarabel_along_trajectories() {
+    let dcdc = Scenario::default_dcdc().unwrap();
+    for k in [
+        ControllerKind::Dsrmpc,
+        ControllerKind::Smpc,
+        ControllerKind::Nominal,
+    ] {
+        check(&dcdc, k, 40);
+    }
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_small_d.toml");
+    let small = Scenario::from_file(std::path::Path::new(path)).unwrap();
+    for k in ControllerKind::ALL {
+        check(&small, k, 40);
+    }
+}
