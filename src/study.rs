@@ -15,7 +15,10 @@ use crate::plant::schedule_value;
 use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sets::SupportFunction;
-use crate::sim::{monte_carlo, ControllerFactory, ControllerStatistics, MonteCarloResult};
+use crate::sim::{
+    monte_carlo, ControllerFactory, ControllerStatistics, MonteCarloOptions, MonteCarloResult,
+    StatsContext,
+};
 use crate::terminal::TerminalError;
 use crate::tightening::{disturbance_sum, mrpi_outer};
 
@@ -190,8 +193,14 @@ pub fn design_all(
 ) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
     let mut designs = Vec::new();
     let mut skipped = Vec::new();
-    for &k in kinds {
-        match TrackingDesign::new(&scenario.problem, k) {
+    // The designs are independent: compute them in parallel, then handle them in order.
+    use rayon::prelude::*;
+    let results: Vec<Result<TrackingDesign, DesignError>> = kinds
+        .par_iter()
+        .map(|&k| TrackingDesign::new(&scenario.problem, k))
+        .collect();
+    for (&k, res) in kinds.iter().zip(results) {
+        match res {
             Ok(d) => {
                 if initially_feasible(&d, scenario)? {
                     designs.push(Arc::new(d));
@@ -251,10 +260,41 @@ pub fn run_study_with(
     backend: QpBackend,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, Error> {
+    run_study_opts(
+        scenario,
+        names,
+        backend,
+        &MonteCarloOptions::default(),
+        progress,
+    )
+}
+
+/// The statistics context of a scenario.
+pub fn stats_context(scenario: &Scenario) -> Result<StatsContext, Error> {
+    let pr = &scenario.problem;
+    Ok(StatsContext {
+        constraints: pr.constraints.clone(),
+        q: pr.controller.q.clone(),
+        r: pr.controller.r.clone(),
+        target: crate::target::TargetCalculator::new(&pr.model, &pr.controller.r)
+            .map_err(DesignError::from)?,
+        tail_steps: OFFSET_TAIL_STEPS,
+    })
+}
+
+/// [`run_study`] with a chosen QP backend and Monte Carlo options (kept realizations, shard).
+pub fn run_study_opts(
+    scenario: &Scenario,
+    names: &[String],
+    backend: QpBackend,
+    options: &MonteCarloOptions,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Study, Error> {
     let kinds = parse_controllers(names)?;
     let (designs, skipped) = design_all(scenario, &kinds, !names.is_empty())?;
     let factories: Vec<ControllerFactory> = designs.iter().map(|d| factory(d, backend)).collect();
     let pr = &scenario.problem;
+    let ctx = stats_context(scenario)?;
     let result = monte_carlo(
         &factories,
         &scenario.plant,
@@ -262,26 +302,14 @@ pub fn run_study_with(
         pr.model.d(),
         &pr.w,
         &scenario.simulation,
+        &ctx,
+        options,
         progress,
     )?;
-    let target = crate::target::TargetCalculator::new(&pr.model, &pr.controller.r)
-        .map_err(DesignError::from)?;
     let statistics = result
-        .controllers
+        .accumulators
         .iter()
-        .map(|(name, reals)| {
-            (
-                name.clone(),
-                ControllerStatistics::compute(
-                    reals,
-                    &pr.constraints,
-                    &pr.controller.q,
-                    &pr.controller.r,
-                    &target,
-                    OFFSET_TAIL_STEPS,
-                ),
-            )
-        })
+        .map(|(name, acc)| (name.clone(), acc.finish()))
         .collect();
     Ok(Study {
         designs,

@@ -2,6 +2,7 @@
 
 mod bench;
 mod design;
+mod merge;
 mod run;
 
 use std::path::PathBuf;
@@ -27,6 +28,8 @@ enum Command {
     Design(design::DesignArgs),
     /// Per-step solve times of every controller with both QP backends, and design times.
     Bench(bench::BenchArgs),
+    /// Merges the output directories of `run --shard I/N` into one summary.
+    Merge(merge::MergeArgs),
 }
 
 /// Loads the scenario file, or the embedded DC-DC scenario when none is given.
@@ -58,6 +61,7 @@ pub fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Design(a) => design::design(a),
         Command::Bench(a) => bench::bench(a),
+        Command::Merge(a) => merge::merge(a),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

@@ -8,8 +8,10 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use dsmpc::qp::QpBackend;
-use dsmpc::report::{summary_json, summary_table, write_figures, write_trajectories_csv};
-use dsmpc::study::{persistent_switch_step, run_study_with};
+use dsmpc::report::{part_summary, StudyPart, ACCUMULATORS_FILE};
+use dsmpc::report::{summary_table, write_figures, write_trajectories_csv};
+use dsmpc::sim::MonteCarloOptions;
+use dsmpc::study::{persistent_switch_step, run_study_opts};
 
 /// Arguments of `dsmpc run`.
 #[derive(Debug, Args)]
@@ -37,6 +39,38 @@ pub struct RunArgs {
     /// QP backend: `active-set` (the project's solver, default) or `clarabel`.
     #[arg(long, default_value = "active-set")]
     pub solver: String,
+    /// Run only shard I of N (realizations r with r mod N = I), e.g. `--shard 0/4`; merge the
+    /// shards' output directories with `dsmpc merge`.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Realizations kept whole for trajectories.csv and the figures (the statistics use all).
+    #[arg(long, default_value_t = 1000)]
+    pub keep: usize,
+}
+
+fn invalid(key: &str, reason: String) -> anyhow::Error {
+    dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+        key: key.into(),
+        reason,
+    })
+    .into()
+}
+
+/// Parses `I/N` with I < N.
+fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
+    let bad = || {
+        invalid(
+            "--shard",
+            format!("expected I/N with 0 <= I < N, got \"{s}\""),
+        )
+    };
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let i: usize = i.trim().parse().map_err(|_| bad())?;
+    let n: usize = n.trim().parse().map_err(|_| bad())?;
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
 }
 
 /// Runs the subcommand.
@@ -86,29 +120,37 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             ),
         })
     })?;
-    let study = run_study_with(&scenario, &names, backend, &|| bar.inc(1))?;
+    let shard = match &args.shard {
+        Some(s) => Some(parse_shard(s)?),
+        None => None,
+    };
+    let options = MonteCarloOptions {
+        keep: args.keep,
+        shard,
+    };
+    let study = run_study_opts(&scenario, &names, backend, &options, &|| bar.inc(1))?;
     bar.finish_and_clear();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the output directory {}", args.out.display()))?;
-    let eps = scenario.problem.constraints.eps_x.clone();
-    let mut summary = summary_json(
-        &scenario.name,
+    let part = StudyPart {
+        scenario: scenario.name.clone(),
         runs,
-        scenario.simulation.steps,
-        scenario.simulation.seed,
-        &study.statistics,
-        &eps,
-    );
-    if !study.skipped.is_empty() {
-        let mut sk = serde_json::Map::new();
-        for s in &study.skipped {
-            sk.insert(
-                s.kind.name().into(),
-                serde_json::Value::from(s.reason.clone()),
-            );
-        }
-        summary["skipped"] = serde_json::Value::Object(sk);
-    }
+        steps: scenario.simulation.steps,
+        seed: scenario.simulation.seed,
+        epsilon: scenario.problem.constraints.eps_x.clone(),
+        shard: shard.unwrap_or((0, 1)),
+        controllers: study.result.accumulators.iter().cloned().collect(),
+        skipped: study
+            .skipped
+            .iter()
+            .map(|s| (s.kind.name().to_string(), s.reason.clone()))
+            .collect(),
+    };
+    let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
+    let summary = part_summary(&part, &order);
+    let ap = args.out.join(ACCUMULATORS_FILE);
+    std::fs::write(&ap, serde_json::to_string(&part)?)
+        .with_context(|| format!("writing {}", ap.display()))?;
     let sp = args.out.join("summary.json");
     std::fs::write(&sp, serde_json::to_string_pretty(&summary)?)
         .with_context(|| format!("writing {}", sp.display()))?;

@@ -530,9 +530,13 @@ fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
 pub struct TrackingMpc {
     design: Arc<TrackingDesign>,
     solver: Box<dyn QpSolver>,
+    /// Clarabel as the backup of the active-set solver, built on first use (its setup costs
+    /// ~100 µs, more than thousands of fast solves).
     backup: Option<Box<dyn QpSolver>>,
+    use_backup: bool,
     estimator: Estimator,
-    projector: InputProjector,
+    /// Built on first use by the fallback policy.
+    projector: Option<InputProjector>,
     p: DVector<f64>,
     q: DVector<f64>,
     b: DVector<f64>,
@@ -558,9 +562,11 @@ impl TrackingMpc {
         backend: QpBackend,
     ) -> Result<Self, ControllerError> {
         let setup = |e: crate::qp::QpError| ControllerError::Setup(e.to_string());
-        let clarabel = ClarabelQp::new(&design.qp.hessian, &design.qp.a).map_err(setup)?;
         match backend {
-            QpBackend::Clarabel => Self::with_solver(design, Box::new(clarabel)),
+            QpBackend::Clarabel => {
+                let clarabel = ClarabelQp::new(&design.qp.hessian, &design.qp.a).map_err(setup)?;
+                Self::with_solver(design, Box::new(clarabel))
+            }
             QpBackend::ActiveSet => {
                 let fast = ActiveSetQp::new(
                     &design.qp.hessian,
@@ -569,7 +575,7 @@ impl TrackingMpc {
                 )
                 .map_err(setup)?;
                 let mut me = Self::with_solver(design, Box::new(fast))?;
-                me.backup = Some(Box::new(clarabel));
+                me.use_backup = true;
                 Ok(me)
             }
         }
@@ -582,8 +588,8 @@ impl TrackingMpc {
     ) -> Result<Self, ControllerError> {
         let estimator = design.estimator();
         let c = &design.problem.constraints;
-        let projector = InputProjector::new(&c.g, &c.g_rhs)
-            .map_err(|e| ControllerError::Setup(e.to_string()))?;
+        // Checked here so that the lazy construction in the fallback cannot fail later.
+        InputProjector::new(&c.g, &c.g_rhs).map_err(|e| ControllerError::Setup(e.to_string()))?;
         let (ny, nc) = (design.qp.n_variables(), design.qp.n_constraints());
         let np = design.qp.f.ncols();
         let (p_out, m) = (
@@ -594,8 +600,9 @@ impl TrackingMpc {
         Ok(Self {
             solver,
             backup: None,
+            use_backup: false,
             estimator,
-            projector,
+            projector: None,
             p: DVector::zeros(np),
             q: DVector::zeros(ny),
             b: DVector::zeros(nc),
@@ -629,6 +636,8 @@ impl Controller for TrackingMpc {
         self.estimator.reset(x0);
         self.has_prev = false;
         self.y_prev.fill(0.0);
+        // A reset instance behaves exactly like a fresh one (reproducibility).
+        self.solver.reset_warm_start();
     }
 
     fn step(
@@ -671,7 +680,12 @@ impl Controller for TrackingMpc {
         self.p.rows_mut(n, self.theta.len()).copy_from(&self.theta);
         d.qp.online_data(&self.p, &mut self.q, &mut self.b);
         let mut qp_status = self.solver.solve(&self.q, &self.b, &mut self.y);
-        if qp_status == QpStatus::Failed {
+        if qp_status == QpStatus::Failed && self.use_backup {
+            if self.backup.is_none() {
+                if let Ok(c) = ClarabelQp::new(&d.qp.hessian, &d.qp.a) {
+                    self.backup = Some(Box::new(c));
+                }
+            }
             if let Some(b) = self.backup.as_mut() {
                 qp_status = b.solve(&self.q, &self.b, &mut self.y);
             }
@@ -707,7 +721,13 @@ impl Controller for TrackingMpc {
                 u.copy_from(&ub);
                 u.gemv(1.0, &d.feedback.k, &(x - xb), 1.0);
             }
-            self.projector.project(u);
+            if self.projector.is_none() {
+                let c = &d.problem.constraints;
+                self.projector = InputProjector::new(&c.g, &c.g_rhs).ok();
+            }
+            if let Some(p) = self.projector.as_mut() {
+                p.project(u);
+            }
             StepStatus::Fallback
         };
         self.estimator.apply(u);

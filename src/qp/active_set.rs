@@ -132,8 +132,7 @@ impl ActiveSetQp {
         self.iterations
     }
 
-    /// Forgets the warm start.
-    pub fn reset_warm_start(&mut self) {
+    fn forget(&mut self) {
         self.was_active.iter_mut().for_each(|w| *w = false);
     }
 
@@ -409,7 +408,7 @@ impl QpSolver for ActiveSetQp {
                 self.was_active[i] = self.is_active[i];
             }
         } else {
-            self.reset_warm_start();
+            self.forget();
         }
         st
     }
@@ -418,6 +417,9 @@ impl QpSolver for ActiveSetQp {
     }
     fn n_constraints(&self) -> usize {
         self.m
+    }
+    fn reset_warm_start(&mut self) {
+        self.forget();
     }
 }
 

@@ -51,6 +51,8 @@ pub trait QpSolver {
     fn n_variables(&self) -> usize;
     /// Number of inequality constraints.
     fn n_constraints(&self) -> usize;
+    /// Forgets any warm start, so that the next solve is as from a fresh instance.
+    fn reset_warm_start(&mut self) {}
 }
 
 /// The QP backends.

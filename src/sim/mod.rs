@@ -2,8 +2,13 @@
 
 mod closed_loop;
 mod monte_carlo;
+pub mod sketch;
 mod statistics;
 
 pub use closed_loop::{simulate, Realization, SimulationSettings};
-pub use monte_carlo::{monte_carlo, realization_rng, ControllerFactory, MonteCarloResult};
-pub use statistics::{ControllerStatistics, SolveTimeStats, HARD_INPUT_TOLERANCE};
+pub use monte_carlo::{
+    monte_carlo, realization_rng, ControllerFactory, MonteCarloOptions, MonteCarloResult,
+};
+pub use statistics::{
+    ControllerAccumulator, ControllerStatistics, SolveTimeStats, StatsContext, HARD_INPUT_TOLERANCE,
+};

@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::closed_loop::{simulate, Realization, SimulationSettings};
+use super::statistics::{ControllerAccumulator, StatsContext};
 use crate::controller::{Controller, ControllerError};
 use crate::plant::Plant;
 use crate::uncertainty::StochasticDisturbance;
@@ -30,11 +31,34 @@ impl std::fmt::Debug for ControllerFactory {
     }
 }
 
-/// All realizations of every controller, in realization order.
+/// What a Monte Carlo study keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MonteCarloOptions {
+    /// Realizations with index below this are kept whole (for trajectories.csv and figures);
+    /// all others only enter the streaming statistics.
+    pub keep: usize,
+    /// Run only realizations r with r mod count = index: `(index, count)`.
+    pub shard: Option<(usize, usize)>,
+}
+
+impl Default for MonteCarloOptions {
+    fn default() -> Self {
+        Self {
+            keep: 1000,
+            shard: None,
+        }
+    }
+}
+
+/// The result of a Monte Carlo study.
 #[derive(Debug, Clone)]
 pub struct MonteCarloResult {
-    /// (controller name, realizations).
+    /// (controller name, kept realizations in realization order).
     pub controllers: Vec<(String, Vec<Realization>)>,
+    /// (controller name, streaming statistics of every realization run).
+    pub accumulators: Vec<(String, ControllerAccumulator)>,
+    /// Indices of the kept realizations.
+    pub kept_runs: Vec<usize>,
 }
 
 /// The generator of realization `run`: ChaCha8 seeded with `seed`, on stream `run`.
@@ -44,9 +68,14 @@ pub fn realization_rng(seed: u64, run: u64) -> ChaCha8Rng {
     rng
 }
 
-/// Runs `settings.runs` realizations of every controller on the same disturbance sequences
-/// (realization r draws its w_0..w_{T−1} from [`realization_rng`]`(seed, r)`), in parallel.
+type Partial = (Vec<ControllerAccumulator>, Vec<(usize, Vec<Realization>)>);
+
+/// Runs the realizations of every controller on the same disturbance sequences
+/// (realization r draws its w_0..w_{T−1} from [`realization_rng`]`(seed, r)`), in parallel,
+/// folding each into streaming statistics (exact under regrouping, so the result does not
+/// depend on the number of threads) and keeping the first `options.keep` whole.
 /// `progress` is called once per finished realization.
+#[allow(clippy::too_many_arguments)]
 pub fn monte_carlo(
     factories: &[ControllerFactory],
     plant: &Plant,
@@ -54,37 +83,75 @@ pub fn monte_carlo(
     d: &DMatrix<f64>,
     w: &StochasticDisturbance,
     settings: &SimulationSettings,
+    ctx: &StatsContext,
+    options: &MonteCarloOptions,
     progress: &(dyn Fn() + Sync),
 ) -> Result<MonteCarloResult, ControllerError> {
     let n = plant.a.nrows();
-    let per_run: Result<Vec<Vec<Realization>>, ControllerError> = (0..settings.runs)
+    let nf = factories.len();
+    let (si, sn) = options.shard.unwrap_or((0, 1));
+    let empty = || -> Partial { (vec![ControllerAccumulator::default(); nf], Vec::new()) };
+    // Controllers are made once per rayon job and reset per realization (a reset instance
+    // behaves exactly like a fresh one), so their setup cost is not paid per realization.
+    type Slots = Vec<Option<Box<dyn Controller>>>;
+    let partial: Result<Partial, ControllerError> = (0..settings.runs)
         .into_par_iter()
-        .map(|r| {
-            let mut rng = realization_rng(settings.seed, r as u64);
-            let mut ws = DMatrix::zeros(n, settings.steps);
-            let mut wk = DVector::zeros(n);
-            for k in 0..settings.steps {
-                w.sample(&mut rng, &mut wk);
-                ws.set_column(k, &wk);
+        .filter(|r| r % sn.max(1) == si)
+        .map_init(
+            || -> Slots { (0..nf).map(|_| None).collect() },
+            |slots: &mut Slots, r| -> Result<(usize, Vec<Realization>), ControllerError> {
+                let mut rng = realization_rng(settings.seed, r as u64);
+                let mut ws = DMatrix::zeros(n, settings.steps);
+                let mut wk = DVector::zeros(n);
+                for k in 0..settings.steps {
+                    w.sample(&mut rng, &mut wk);
+                    ws.set_column(k, &wk);
+                }
+                let mut out = Vec::with_capacity(nf);
+                for (f, slot) in factories.iter().zip(slots.iter_mut()) {
+                    if slot.is_none() {
+                        *slot = Some((f.make)()?);
+                    }
+                    if let Some(ctrl) = slot.as_mut() {
+                        out.push(simulate(ctrl.as_mut(), plant, c, d, settings, &ws)?);
+                    }
+                }
+                progress();
+                Ok((r, out))
+            },
+        )
+        .try_fold(empty, |mut acc, item| {
+            let (r, reals) = item?;
+            for (a, real) in acc.0.iter_mut().zip(reals.iter()) {
+                a.add(real, ctx);
             }
-            let mut out = Vec::with_capacity(factories.len());
-            for f in factories {
-                let mut ctrl = (f.make)()?;
-                out.push(simulate(ctrl.as_mut(), plant, c, d, settings, &ws)?);
+            if r < options.keep {
+                acc.1.push((r, reals));
             }
-            progress();
-            Ok(out)
+            Ok(acc)
         })
-        .collect();
-    let per_run = per_run?;
+        .try_reduce(empty, |mut a, b| {
+            for (x, y) in a.0.iter_mut().zip(b.0.iter()) {
+                x.merge(y);
+            }
+            a.1.extend(b.1);
+            Ok(a)
+        });
+    let (accs, mut kept) = partial?;
+    kept.sort_by_key(|(r, _)| *r);
     let mut controllers: Vec<(String, Vec<Realization>)> = factories
         .iter()
-        .map(|f| (f.name.clone(), Vec::with_capacity(settings.runs)))
+        .map(|f| (f.name.clone(), Vec::with_capacity(kept.len())))
         .collect();
-    for run in per_run {
+    let kept_runs = kept.iter().map(|(r, _)| *r).collect();
+    for (_, run) in kept {
         for (i, real) in run.into_iter().enumerate() {
             controllers[i].1.push(real);
         }
     }
-    Ok(MonteCarloResult { controllers })
+    Ok(MonteCarloResult {
+        controllers,
+        accumulators: factories.iter().map(|f| f.name.clone()).zip(accs).collect(),
+        kept_runs,
+    })
 }

@@ -1,9 +1,10 @@
 //! Statistics of a Monte Carlo study, per controller.
 
 use nalgebra::{DMatrix, DVector};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::closed_loop::Realization;
+use super::sketch::{FixedSum, QuantileSketch};
 use crate::design::Constraints;
 use crate::target::TargetCalculator;
 
@@ -11,8 +12,11 @@ use crate::target::TargetCalculator;
 /// solvers satisfy constraints to about 1e-10).
 pub const HARD_INPUT_TOLERANCE: f64 = 1e-8;
 
-/// Median and 99th percentile of the step times, in microseconds.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+/// Per-step series: one vector per step.
+type Series = Vec<Vec<f64>>;
+
+/// Median and 99th percentile of the step times, in microseconds (streaming, 0.5%).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct SolveTimeStats {
     /// Median.
     pub median: f64,
@@ -21,7 +25,7 @@ pub struct SolveTimeStats {
 }
 
 /// What `summary.json` reports for one controller (keys are an interface).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ControllerStatistics {
     /// Per state constraint j, per step k = 0..T: the fraction of realizations with h_j'x_k > f_j.
     pub violation_rate: Vec<Vec<f64>>,
@@ -33,7 +37,7 @@ pub struct ControllerStatistics {
     pub mean_output: Vec<Vec<f64>>,
     /// Mean input per step k = 0..T−1.
     pub mean_input: Vec<Vec<f64>>,
-    /// 5% quantile of the states per step.
+    /// 5% quantile of the states per step (streaming, relative accuracy 0.5%).
     pub q05_state: Vec<Vec<f64>>,
     /// 95% quantile of the states per step.
     pub q95_state: Vec<Vec<f64>>,
@@ -59,153 +63,242 @@ pub struct ControllerStatistics {
     pub mean_output_offset: Vec<f64>,
     /// The number of final steps averaged in `mean_output_offset`.
     pub tail_steps: usize,
+    /// State entries that were NaN or infinite (a diverging closed loop); they are left out
+    /// of the means and quantiles.
+    pub non_finite_states: usize,
 }
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    // Linear interpolation between order statistics (type 7).
-    let h = (sorted.len() - 1) as f64 * q;
-    let lo = h.floor() as usize;
-    let hi = h.ceil() as usize;
-    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+/// What the statistics of a realization depend on.
+#[derive(Debug, Clone)]
+pub struct StatsContext {
+    /// The constraints.
+    pub constraints: Constraints,
+    /// Q of the closed-loop cost.
+    pub q: DMatrix<f64>,
+    /// R of the closed-loop cost.
+    pub r: DMatrix<f64>,
+    /// The target calculator (steady state of the desired setpoint).
+    pub target: TargetCalculator,
+    /// Final steps averaged for the output offset.
+    pub tail_steps: usize,
 }
 
-/// Per-step mean and 5/95% quantiles of a family of trajectories (`get(r)` is realization r's
-/// matrix, one column per step).
-/// Per-step series: one vector per step.
-type Series = Vec<Vec<f64>>;
+/// Per-step streaming statistics of one quantity (a vector per step).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct SeriesAccumulator {
+    sums: Vec<Vec<FixedSum>>,
+    sketches: Vec<Vec<QuantileSketch>>,
+    counts: Vec<u64>,
+}
 
-fn per_step(
-    reals: &[Realization],
-    get: &dyn Fn(&Realization) -> &DMatrix<f64>,
-) -> (Series, Series, Series) {
-    let Some(first) = reals.first() else {
-        return (vec![], vec![], vec![]);
-    };
-    let (dim, steps) = get(first).shape();
-    let mut mean = vec![vec![0.0; dim]; steps];
-    let mut q05 = vec![vec![0.0; dim]; steps];
-    let mut q95 = vec![vec![0.0; dim]; steps];
-    let mut buf = Vec::with_capacity(reals.len());
-    for k in 0..steps {
-        for i in 0..dim {
-            buf.clear();
-            buf.extend(reals.iter().map(|r| get(r)[(i, k)]));
-            mean[k][i] = buf.iter().sum::<f64>() / buf.len() as f64;
-            buf.sort_by(|a, b| a.total_cmp(b));
-            q05[k][i] = quantile(&buf, 0.05);
-            q95[k][i] = quantile(&buf, 0.95);
+impl SeriesAccumulator {
+    fn add(&mut self, m: &DMatrix<f64>) {
+        let (dim, steps) = m.shape();
+        if self.sums.is_empty() {
+            self.sums = vec![vec![FixedSum::default(); dim]; steps];
+            self.sketches = vec![vec![QuantileSketch::default(); dim]; steps];
+            self.counts = vec![0; steps];
+        }
+        for k in 0..steps.min(self.sums.len()) {
+            self.counts[k] += 1;
+            for i in 0..dim.min(self.sums[k].len()) {
+                self.sums[k][i].add(m[(i, k)]);
+                self.sketches[k][i].add(m[(i, k)]);
+            }
         }
     }
-    (mean, q05, q95)
+    fn merge(&mut self, o: &Self) {
+        if self.sums.is_empty() {
+            *self = o.clone();
+            return;
+        }
+        for k in 0..self.sums.len().min(o.sums.len()) {
+            self.counts[k] += o.counts[k];
+            for i in 0..self.sums[k].len().min(o.sums[k].len()) {
+                self.sums[k][i].merge(&o.sums[k][i]);
+                self.sketches[k][i].merge(&o.sketches[k][i]);
+            }
+        }
+    }
+    fn mean(&self) -> Series {
+        self.sums
+            .iter()
+            .zip(self.counts.iter())
+            .map(|(row, c)| row.iter().map(|s| s.value() / (*c).max(1) as f64).collect())
+            .collect()
+    }
+    fn quantile(&self, q: f64) -> Series {
+        self.sketches
+            .iter()
+            .map(|row| row.iter().map(|s| s.quantile(q)).collect())
+            .collect()
+    }
+}
+
+/// Streaming statistics of one controller: memory independent of the number of realizations,
+/// exact under merging (integer counts, fixed-point sums, DDSketch buckets), so that results do
+/// not depend on threads or on how a study is split into shards.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct ControllerAccumulator {
+    runs: u64,
+    violations: Vec<Vec<u64>>,
+    violations_any: Vec<u64>,
+    states: SeriesAccumulator,
+    outputs: SeriesAccumulator,
+    inputs: SeriesAccumulator,
+    input_violations: u64,
+    infeasible_steps: u64,
+    step_times_us: QuantileSketch,
+    cost: FixedSum,
+    offset: Vec<FixedSum>,
+    tail_steps: usize,
+    non_finite: u64,
+}
+
+impl ControllerAccumulator {
+    /// Adds one realization.
+    pub fn add(&mut self, real: &Realization, ctx: &StatsContext) {
+        let c = &ctx.constraints;
+        let steps = real.states.ncols();
+        if self.runs == 0 {
+            self.violations = vec![vec![0; steps]; c.h.nrows()];
+            self.violations_any = vec![0; steps];
+            self.offset = vec![FixedSum::default(); real.outputs.nrows()];
+            self.tail_steps = ctx.tail_steps.min(steps);
+        }
+        self.runs += 1;
+        for k in 0..steps.min(self.violations_any.len()) {
+            let x = real.states.column(k);
+            let mut any = false;
+            for (j, counts) in self.violations.iter_mut().enumerate() {
+                if (c.h.row(j) * x)[(0, 0)] > c.f[j] {
+                    counts[k] += 1;
+                    any = true;
+                }
+            }
+            if any {
+                self.violations_any[k] += 1;
+            }
+        }
+        self.non_finite += real.states.iter().filter(|v| !v.is_finite()).count() as u64;
+        self.states.add(&real.states);
+        self.outputs.add(&real.outputs);
+        self.inputs.add(&real.inputs);
+        let mut theta = DVector::zeros(ctx.target.dim());
+        let mut cost = 0.0;
+        for k in 0..real.inputs.ncols() {
+            let u = real.inputs.column(k);
+            let gu = &c.g * u;
+            if gu
+                .iter()
+                .zip(c.g_rhs.iter())
+                .any(|(a, b)| *a > b + HARD_INPUT_TOLERANCE || !a.is_finite())
+            {
+                self.input_violations += 1;
+            }
+            let sp: DVector<f64> = real.setpoints.column(k).into_owned();
+            ctx.target.theta_into(&sp, &mut theta);
+            let (xs, us) = ctx.target.steady_state(&theta);
+            let dx = real.states.column(k) - xs;
+            let du = u - us;
+            cost +=
+                (dx.transpose() * &ctx.q * &dx)[(0, 0)] + (du.transpose() * &ctx.r * &du)[(0, 0)];
+        }
+        self.cost.add(cost);
+        self.infeasible_steps += real.fallback.iter().filter(|f| **f).count() as u64;
+        for t in &real.step_times {
+            self.step_times_us.add(t.as_secs_f64() * 1e6);
+        }
+        let tail = self.tail_steps;
+        for k in steps.saturating_sub(tail)..steps {
+            for (i, o) in self.offset.iter_mut().enumerate() {
+                o.add(real.outputs[(i, k)] - real.setpoints[(i, k)]);
+            }
+        }
+    }
+
+    /// Adds everything counted by `other`.
+    pub fn merge(&mut self, other: &Self) {
+        if self.runs == 0 {
+            *self = other.clone();
+            return;
+        }
+        if other.runs == 0 {
+            return;
+        }
+        self.runs += other.runs;
+        for (a, b) in self.violations.iter_mut().zip(other.violations.iter()) {
+            for (x, y) in a.iter_mut().zip(b.iter()) {
+                *x += y;
+            }
+        }
+        for (x, y) in self
+            .violations_any
+            .iter_mut()
+            .zip(other.violations_any.iter())
+        {
+            *x += y;
+        }
+        self.states.merge(&other.states);
+        self.outputs.merge(&other.outputs);
+        self.inputs.merge(&other.inputs);
+        self.input_violations += other.input_violations;
+        self.infeasible_steps += other.infeasible_steps;
+        self.step_times_us.merge(&other.step_times_us);
+        self.cost.merge(&other.cost);
+        for (a, b) in self.offset.iter_mut().zip(other.offset.iter()) {
+            a.merge(b);
+        }
+        self.non_finite += other.non_finite;
+    }
+
+    /// Number of realizations added.
+    pub fn runs(&self) -> u64 {
+        self.runs
+    }
+
+    /// The statistics.
+    pub fn finish(&self) -> ControllerStatistics {
+        let runs = self.runs.max(1) as f64;
+        let rate = |v: &Vec<u64>| v.iter().map(|c| *c as f64 / runs).collect::<Vec<f64>>();
+        let tail = self.tail_steps.max(1) as f64;
+        ControllerStatistics {
+            violation_rate: self.violations.iter().map(rate).collect(),
+            violation_rate_any: rate(&self.violations_any),
+            mean_state: self.states.mean(),
+            mean_output: self.outputs.mean(),
+            mean_input: self.inputs.mean(),
+            q05_state: self.states.quantile(0.05),
+            q95_state: self.states.quantile(0.95),
+            q05_output: self.outputs.quantile(0.05),
+            q95_output: self.outputs.quantile(0.95),
+            q05_input: self.inputs.quantile(0.05),
+            q95_input: self.inputs.quantile(0.95),
+            input_violations: self.input_violations as usize,
+            infeasible_steps: self.infeasible_steps as usize,
+            solve_time_us: SolveTimeStats {
+                median: self.step_times_us.quantile(0.5),
+                p99: self.step_times_us.quantile(0.99),
+            },
+            mean_cost: self.cost.value() / runs,
+            mean_output_offset: self
+                .offset
+                .iter()
+                .map(|o| o.value() / (runs * tail))
+                .collect(),
+            tail_steps: self.tail_steps,
+            non_finite_states: self.non_finite as usize,
+        }
+    }
 }
 
 impl ControllerStatistics {
-    /// Computes the statistics of `reals` for the constraints, the stage weights (Q, R) and the
-    /// target calculator (for the cost's steady state).
-    pub fn compute(
-        reals: &[Realization],
-        constraints: &Constraints,
-        q: &DMatrix<f64>,
-        r: &DMatrix<f64>,
-        target: &TargetCalculator,
-        tail_steps: usize,
-    ) -> Self {
-        let runs = reals.len().max(1) as f64;
-        let nrows = constraints.h.nrows();
-        let steps = reals.first().map(|r| r.states.ncols()).unwrap_or(0);
-        let mut violation_rate = vec![vec![0.0; steps]; nrows];
-        let mut violation_rate_any = vec![0.0; steps];
-        let mut input_violations = 0usize;
-        let mut infeasible_steps = 0usize;
-        let mut times: Vec<f64> = Vec::new();
-        let mut cost_total = 0.0;
-        let mut theta = DVector::zeros(target.dim());
-        for real in reals {
-            for k in 0..steps {
-                let x = real.states.column(k);
-                let mut any = false;
-                for (j, rate) in violation_rate.iter_mut().enumerate() {
-                    if (constraints.h.row(j) * x)[(0, 0)] > constraints.f[j] {
-                        rate[k] += 1.0;
-                        any = true;
-                    }
-                }
-                if any {
-                    violation_rate_any[k] += 1.0;
-                }
-            }
-            for k in 0..real.inputs.ncols() {
-                let u = real.inputs.column(k);
-                let gu = &constraints.g * u;
-                if gu
-                    .iter()
-                    .zip(constraints.g_rhs.iter())
-                    .any(|(a, b)| *a > b + HARD_INPUT_TOLERANCE)
-                {
-                    input_violations += 1;
-                }
-                let s: DVector<f64> = real.setpoints.column(k).into_owned();
-                target.theta_into(&s, &mut theta);
-                let (xs, us) = target.steady_state(&theta);
-                let dx = real.states.column(k) - xs;
-                let du = u - us;
-                cost_total +=
-                    (dx.transpose() * q * &dx)[(0, 0)] + (du.transpose() * r * &du)[(0, 0)];
-            }
-            infeasible_steps += real.fallback.iter().filter(|f| **f).count();
-            times.extend(real.step_times.iter().map(|t| t.as_secs_f64() * 1e6));
+    /// Computes the statistics of `reals` (through a [`ControllerAccumulator`]).
+    pub fn compute(reals: &[Realization], ctx: &StatsContext) -> Self {
+        let mut acc = ControllerAccumulator::default();
+        for r in reals {
+            acc.add(r, ctx);
         }
-        for rate in violation_rate.iter_mut() {
-            for v in rate.iter_mut() {
-                *v /= runs;
-            }
-        }
-        for v in violation_rate_any.iter_mut() {
-            *v /= runs;
-        }
-        times.sort_by(|a, b| a.total_cmp(b));
-        let (mean_state, q05_state, q95_state) = per_step(reals, &|r| &r.states);
-        let (mean_output, q05_output, q95_output) = per_step(reals, &|r| &r.outputs);
-        let (mean_input, q05_input, q95_input) = per_step(reals, &|r| &r.inputs);
-        let p = reals.first().map(|r| r.outputs.nrows()).unwrap_or(0);
-        let tail = tail_steps.min(steps);
-        let mut mean_output_offset = vec![0.0; p];
-        if tail > 0 {
-            for real in reals {
-                for k in (steps - tail)..steps {
-                    for (i, o) in mean_output_offset.iter_mut().enumerate() {
-                        *o += real.outputs[(i, k)] - real.setpoints[(i, k)];
-                    }
-                }
-            }
-            for o in mean_output_offset.iter_mut() {
-                *o /= runs * tail as f64;
-            }
-        }
-        Self {
-            violation_rate,
-            violation_rate_any,
-            mean_state,
-            mean_output,
-            mean_input,
-            q05_state,
-            q95_state,
-            q05_output,
-            q95_output,
-            q05_input,
-            q95_input,
-            input_violations,
-            infeasible_steps,
-            solve_time_us: SolveTimeStats {
-                median: quantile(&times, 0.5),
-                p99: quantile(&times, 0.99),
-            },
-            mean_cost: cost_total / runs,
-            mean_output_offset,
-            tail_steps: tail,
-        }
+        acc.finish()
     }
 }
