@@ -32,5 +32,6 @@ pub mod target;
 pub mod terminal;
 pub mod tightening;
 pub mod uncertainty;
+pub mod verify;
 
 pub use error::Error;

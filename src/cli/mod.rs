@@ -4,6 +4,7 @@ mod bench;
 mod design;
 mod merge;
 mod run;
+mod verify;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -30,6 +31,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Merges the output directories of `run --shard I/N` into one summary.
     Merge(merge::MergeArgs),
+    /// Runs the Monte Carlo study and checks each controller's promise (exit 1 if broken).
+    Verify(verify::VerifyArgs),
 }
 
 /// Loads the scenario file, or the embedded DC-DC scenario when none is given.
@@ -58,13 +61,14 @@ fn report(err: anyhow::Error) -> ExitCode {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let res = match cli.command {
-        Command::Run(a) => run::run(a),
-        Command::Design(a) => design::design(a),
-        Command::Bench(a) => bench::bench(a),
-        Command::Merge(a) => merge::merge(a),
+        Command::Run(a) => run::run(a).map(|_| ExitCode::SUCCESS),
+        Command::Design(a) => design::design(a).map(|_| ExitCode::SUCCESS),
+        Command::Bench(a) => bench::bench(a).map(|_| ExitCode::SUCCESS),
+        Command::Merge(a) => merge::merge(a).map(|_| ExitCode::SUCCESS),
+        Command::Verify(a) => verify::run(a),
     };
     match res {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => report(e),
     }
 }

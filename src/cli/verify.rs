@@ -1,0 +1,50 @@
+//! `dsmpc verify [SCENARIO] [--runs N] [--controller NAME]`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Args;
+
+use dsmpc::verify::verify;
+
+/// Arguments of `dsmpc verify`.
+#[derive(Debug, Args)]
+pub struct VerifyArgs {
+    /// Scenario file (TOML); the embedded DC-DC scenario when omitted.
+    pub scenario: Option<PathBuf>,
+    /// Number of realizations (overrides simulation.runs).
+    #[arg(long)]
+    pub runs: Option<usize>,
+    /// Controllers to check (repeatable); all when omitted.
+    #[arg(long = "controller", value_name = "NAME")]
+    pub controllers: Vec<String>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the subcommand: exit status 0 if every promise holds, 1 otherwise.
+pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
+    let mut scenario = super::load_scenario(&args.scenario)?;
+    if let Some(r) = args.runs {
+        if r == 0 {
+            return Err(dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+                key: "--runs".into(),
+                reason: "must be at least 1".into(),
+            })
+            .into());
+        }
+        scenario.simulation.runs = r;
+    }
+    let report = verify(&scenario, &args.controllers)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.text());
+    }
+    Ok(if report.all_hold() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

@@ -1,0 +1,194 @@
+//! `dsmpc verify`: runs the Monte Carlo study and checks each controller's promise.
+//!
+//! - Robust tube MPC: no state constraint is violated at any step k ≥ 1.
+//! - Chance-constrained controllers (DS-RMPC, stochastic MPC): at each step k ≥ 1 and for each
+//!   state constraint, the number of violating realizations is consistent with a probability of
+//!   at most ε: the exact binomial tail P[Bin(runs, ε) ≥ count] must not fall below
+//!   δ/(T·r) (Bonferroni over the T steps and r constraints, family-wise level δ = 1%).
+//! - Every controller: no hard input violation, no unhandled failure (the study would error).
+//!   Infeasible OCPs handled by the fallback policy are reported, not counted as broken.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::controller::ControllerKind;
+use crate::error::Error;
+use crate::qp::QpBackend;
+use crate::scenario::Scenario;
+use crate::sim::MonteCarloOptions;
+use crate::study::run_study_opts;
+use crate::tightening::scenario_count::ln_binomial_cdf;
+
+/// Family-wise level of the chance-constraint check.
+pub const VERIFY_DELTA: f64 = 0.01;
+
+/// One checked promise.
+#[derive(Debug, Clone, Serialize)]
+pub struct Promise {
+    /// Controller.
+    pub controller: String,
+    /// What is promised.
+    pub promise: String,
+    /// Whether it held.
+    pub holds: bool,
+    /// The evidence.
+    pub detail: String,
+}
+
+/// The report.
+#[derive(Debug, Clone, Serialize)]
+pub struct VerifyReport {
+    /// Realizations.
+    pub runs: usize,
+    /// The checks.
+    pub promises: Vec<Promise>,
+    /// Controllers not run, and why.
+    pub skipped: Vec<(String, String)>,
+}
+
+impl VerifyReport {
+    /// Whether every promise held.
+    pub fn all_hold(&self) -> bool {
+        self.promises.iter().all(|p| p.holds)
+    }
+
+    /// As text.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "verify: {} realizations", self.runs);
+        for p in &self.promises {
+            let _ = writeln!(
+                s,
+                "  [{}] {:<8} {}: {}",
+                if p.holds { "ok" } else { "BROKEN" },
+                p.controller,
+                p.promise,
+                p.detail
+            );
+        }
+        for (c, r) in &self.skipped {
+            let first = r.lines().next().unwrap_or("");
+            let _ = writeln!(s, "  [skipped] {c}: {first}");
+        }
+        let _ = writeln!(
+            s,
+            "{}",
+            if self.all_hold() {
+                "every promise holds"
+            } else {
+                "some promise is broken"
+            }
+        );
+        s
+    }
+}
+
+/// `P[Bin(n, eps) ≥ c]`.
+pub fn binomial_upper_tail(c: usize, n: usize, eps: f64) -> f64 {
+    if c == 0 {
+        return 1.0;
+    }
+    (1.0 - ln_binomial_cdf(c - 1, n, eps).exp()).max(0.0)
+}
+
+/// Runs the study and checks the promises.
+pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Error> {
+    let study = run_study_opts(
+        scenario,
+        names,
+        QpBackend::default(),
+        &MonteCarloOptions {
+            keep: 0,
+            shard: None,
+        },
+        &|| {},
+    )?;
+    let runs = scenario.simulation.runs;
+    let c = &scenario.problem.constraints;
+    let steps = scenario.simulation.steps;
+    let threshold = VERIFY_DELTA / (steps.max(1) * c.h.nrows().max(1)) as f64;
+    let mut promises = Vec::new();
+    for (design, (name, st)) in study.designs.iter().zip(study.statistics.iter()) {
+        promises.push(Promise {
+            controller: name.clone(),
+            promise: "no hard input violation".into(),
+            holds: st.input_violations == 0,
+            detail: format!(
+                "{} violating steps; {} infeasible OCPs handled by the fallback policy",
+                st.input_violations, st.infeasible_steps
+            ),
+        });
+        match design.kind {
+            ControllerKind::Rtmpc => {
+                let worst = st
+                    .violation_rate
+                    .iter()
+                    .flat_map(|r| r.iter().skip(1))
+                    .copied()
+                    .fold(0.0, f64::max);
+                promises.push(Promise {
+                    controller: name.clone(),
+                    promise: "no state constraint violated at any k >= 1".into(),
+                    holds: worst == 0.0,
+                    detail: format!("largest per-step violation rate {:.4}", worst),
+                });
+            }
+            ControllerKind::Dsrmpc | ControllerKind::Smpc => {
+                let mut worst: Option<(usize, usize, usize, f64)> = None;
+                for (j, rates) in st.violation_rate.iter().enumerate() {
+                    let eps = c.eps_x[j];
+                    for (k, r) in rates.iter().enumerate().skip(1) {
+                        let count = (r * runs as f64).round() as usize;
+                        let tail = binomial_upper_tail(count, runs, eps);
+                        if worst.map(|w| tail < w.3).unwrap_or(true) {
+                            worst = Some((j, k, count, tail));
+                        }
+                    }
+                }
+                let (holds, detail) = match worst {
+                    Some((j, k, count, tail)) => (
+                        tail >= threshold,
+                        format!(
+                            "least likely: constraints.state[{j}] at k = {k}, {count}/{runs} violations (rate {:.3}, epsilon {}), P[Bin >= count] = {:.2e} vs threshold {:.2e}",
+                            count as f64 / runs as f64,
+                            c.eps_x[j],
+                            tail,
+                            threshold
+                        ),
+                    ),
+                    None => (true, "no steps".into()),
+                };
+                promises.push(Promise {
+                    controller: name.clone(),
+                    promise: "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1"
+                        .into(),
+                    holds,
+                    detail,
+                });
+            }
+            ControllerKind::Nominal => {}
+        }
+    }
+    Ok(VerifyReport {
+        runs,
+        promises,
+        skipped: study
+            .skipped
+            .iter()
+            .map(|s| (s.kind.name().to_string(), s.reason.clone()))
+            .collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn upper_tail_matches_direct_sum() {
+        // P[Bin(10, 0.3) >= 3] = 1 − 0.3827827864.
+        assert!((binomial_upper_tail(3, 10, 0.3) - (1.0 - 0.382_782_786_4)).abs() < 1e-9);
+        assert_eq!(binomial_upper_tail(0, 10, 0.3), 1.0);
+    }
+}
