@@ -15,7 +15,7 @@ use dsmpc::uncertainty::{DisturbanceSet, StochasticDisturbance, StochasticKind};
 fn scaled(entries: &[f64], rho: f64) -> Option<DMatrix<f64>> {
     let m = DMatrix::from_row_slice(2, 2, entries);
     let r = spectral_radius(&m);
-    if !(r > 1e-3) {
+    if r.is_nan() || r <= 1e-3 {
         return None;
     }
     Some(m * (rho / r))
