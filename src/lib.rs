@@ -19,6 +19,8 @@ pub mod controller;
 pub mod design;
 pub mod error;
 pub mod estimator;
+#[doc(hidden)]
+pub mod fuzz;
 pub mod linalg;
 pub mod model;
 pub mod plant;
