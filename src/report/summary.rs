@@ -49,11 +49,12 @@ pub fn summary_table(
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<9} {:>10} {:>12} {:>12} {:>14} {:>8} {:>10} {:>11} {:>10} {:>10}",
+        "{:<9} {:>10} {:>12} {:>12} {:>11} {:>14} {:>8} {:>10} {:>11} {:>10} {:>10}",
         "controller",
         "max viol.",
         "viol. k>=1",
         "viol. after",
+        "ever k<=8",
         "offset (last)",
         "hard u",
         "infeasible",
@@ -73,11 +74,18 @@ pub fn summary_table(
             .join(",");
         let _ = writeln!(
             s,
-            "{:<9} {:>9.1}% {:>11.1}% {:>11.1}% {:>14} {:>8} {:>10} {:>11.3} {:>10.1} {:>10.1}",
+            "{:<9} {:>9.1}% {:>11.1}% {:>11.1}% {:>10.1}% {:>14} {:>8} {:>10} {:>11.3} {:>10.1} {:>10.1}",
             name,
             100.0 * max_v,
             100.0 * mean_from(any, 1),
             100.0 * after,
+            100.0
+                * st
+                    .violated_by_step
+                    .get(8)
+                    .or(st.violated_by_step.last())
+                    .copied()
+                    .unwrap_or(0.0),
             offset,
             st.input_violations,
             st.infeasible_steps,
@@ -88,7 +96,7 @@ pub fn summary_table(
     }
     let _ = writeln!(
         s,
-        "({runs} realizations; violation = any state chance constraint; 'after' averages from the step the persistent disturbance starts; offset = mean output minus setpoint over the last {} steps)",
+        "({runs} realizations; violation = any state chance constraint at a step; 'viol. k>=1' and 'viol. after' average the per-step rate over k >= 1 and from the step the persistent disturbance starts; 'ever k<=8' = realizations violating at least once in steps 1..8; offset = mean output minus setpoint over the last {} steps)",
         stats.first().map(|(_, s)| s.tail_steps).unwrap_or(0)
     );
     s

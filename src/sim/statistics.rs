@@ -31,6 +31,9 @@ pub struct ControllerStatistics {
     pub violation_rate: Vec<Vec<f64>>,
     /// Per step: the fraction violating any state constraint.
     pub violation_rate_any: Vec<f64>,
+    /// Per step k: the fraction of realizations that violated some state constraint at least
+    /// once in steps 1..=k (the paper's "95% in the first 8 steps" reads as this at k = 8).
+    pub violated_by_step: Vec<f64>,
     /// Mean state per step k = 0..T.
     pub mean_state: Vec<Vec<f64>>,
     /// Mean output per step k = 0..T.
@@ -153,6 +156,9 @@ pub struct ControllerAccumulator {
     offset: Vec<FixedSum>,
     tail_steps: usize,
     non_finite: u64,
+    /// Realizations whose first state-constraint violation at k ≥ 1 is at step k.
+    #[serde(default)]
+    first_violation: Vec<u64>,
 }
 
 impl ControllerAccumulator {
@@ -163,10 +169,12 @@ impl ControllerAccumulator {
         if self.runs == 0 {
             self.violations = vec![vec![0; steps]; c.h.nrows()];
             self.violations_any = vec![0; steps];
+            self.first_violation = vec![0; steps];
             self.offset = vec![FixedSum::default(); real.outputs.nrows()];
             self.tail_steps = ctx.tail_steps.min(steps);
         }
         self.runs += 1;
+        let mut seen_violation = false;
         for k in 0..steps.min(self.violations_any.len()) {
             let x = real.states.column(k);
             let mut any = false;
@@ -178,6 +186,12 @@ impl ControllerAccumulator {
             }
             if any {
                 self.violations_any[k] += 1;
+                if k >= 1 && !seen_violation {
+                    seen_violation = true;
+                    if let Some(f) = self.first_violation.get_mut(k) {
+                        *f += 1;
+                    }
+                }
             }
         }
         self.non_finite += real.states.iter().filter(|v| !v.is_finite()).count() as u64;
@@ -239,6 +253,13 @@ impl ControllerAccumulator {
         {
             *x += y;
         }
+        for (x, y) in self
+            .first_violation
+            .iter_mut()
+            .zip(other.first_violation.iter())
+        {
+            *x += y;
+        }
         self.states.merge(&other.states);
         self.outputs.merge(&other.outputs);
         self.inputs.merge(&other.inputs);
@@ -265,6 +286,16 @@ impl ControllerAccumulator {
         ControllerStatistics {
             violation_rate: self.violations.iter().map(rate).collect(),
             violation_rate_any: rate(&self.violations_any),
+            violated_by_step: {
+                let mut acc = 0u64;
+                self.first_violation
+                    .iter()
+                    .map(|c| {
+                        acc += c;
+                        acc as f64 / runs
+                    })
+                    .collect()
+            },
             mean_state: self.states.mean(),
             mean_output: self.outputs.mean(),
             mean_input: self.inputs.mean(),
@@ -300,5 +331,75 @@ impl ControllerStatistics {
             acc.add(r, ctx);
         }
         acc.finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::LinearModel;
+    use std::time::Duration;
+
+    fn ctx() -> StatsContext {
+        let model = LinearModel::new(
+            DMatrix::from_element(1, 1, 0.5),
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::zeros(1, 1),
+        )
+        .unwrap();
+        StatsContext {
+            constraints: Constraints {
+                h: DMatrix::from_element(1, 1, 1.0),
+                f: DVector::from_element(1, 1.0),
+                eps_x: vec![0.2],
+                g: DMatrix::from_row_slice(2, 1, &[1.0, -1.0]),
+                g_rhs: DVector::from_element(2, 1.0),
+                eps_u: 0.2,
+            },
+            q: DMatrix::identity(1, 1),
+            r: DMatrix::identity(1, 1),
+            target: TargetCalculator::new(&model, &DMatrix::identity(1, 1)).unwrap(),
+            tail_steps: 2,
+        }
+    }
+
+    fn real(seed: u64) -> Realization {
+        let t = 6;
+        let f = |k: usize| ((seed * 31 + k as u64 * 17) % 23) as f64 / 10.0 - 0.5;
+        Realization {
+            states: DMatrix::from_fn(1, t + 1, |_, k| f(k)),
+            inputs: DMatrix::from_fn(1, t, |_, k| f(k + 3) - 0.5),
+            outputs: DMatrix::from_fn(1, t + 1, |_, k| f(k)),
+            setpoints: DMatrix::zeros(1, t + 1),
+            fallback: (0..t).map(|k| (seed + k as u64).is_multiple_of(5)).collect(),
+            step_times: (0..t)
+                .map(|k| Duration::from_nanos(100 + seed * k as u64))
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn merging_equals_adding_everything_to_one() {
+        let c = ctx();
+        let mut whole = ControllerAccumulator::default();
+        let (mut a, mut b) = (
+            ControllerAccumulator::default(),
+            ControllerAccumulator::default(),
+        );
+        for s in 0..20 {
+            whole.add(&real(s), &c);
+            if s.is_multiple_of(3) {
+                a.add(&real(s), &c);
+            } else {
+                b.add(&real(s), &c);
+            }
+        }
+        b.merge(&a);
+        assert_eq!(whole.finish(), b.finish());
+        let st = whole.finish();
+        // Some realization violates x <= 1, and the cumulative fraction is monotone.
+        assert!(st.violated_by_step.last().copied().unwrap_or(0.0) > 0.0);
+        assert!(st.violated_by_step.windows(2).all(|w| w[0] <= w[1]));
     }
 }
