@@ -18,12 +18,12 @@ use crate::uncertainty::{DisturbanceSet, StochasticDisturbance};
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum DesignError {
     /// A linear-algebra routine failed.
-    #[error("{context}: {source}")]
+    #[error("{context}: {cause}")]
     Linalg {
         /// What was being computed.
         context: String,
         /// The failure.
-        source: LinalgError,
+        cause: LinalgError,
     },
     /// The tightening failed.
     #[error(transparent)]
@@ -38,12 +38,12 @@ pub enum DesignError {
     #[error(transparent)]
     Rpi(#[from] RpiError),
     /// A set operation failed.
-    #[error("{context}: {source}")]
+    #[error("{context}: {cause}")]
     Set {
         /// What was being computed.
         context: String,
         /// The failure.
-        source: SetError,
+        cause: SetError,
     },
     /// A tightened constraint set is empty.
     #[error("{set} is empty after tightening: {detail}")]
@@ -183,7 +183,7 @@ pub fn feedback_design(problem: &Problem) -> Result<FeedbackDesign, DesignError>
             solve_dare(model.a(), model.b(), &s.q, &s.r)
                 .map_err(|e| DesignError::Linalg {
                     context: "LQR gain (DARE for controller.Q, controller.R)".into(),
-                    source: e,
+                    cause: e,
                 })?
                 .k
         }
@@ -212,7 +212,7 @@ pub fn feedback_design(problem: &Problem) -> Result<FeedbackDesign, DesignError>
     let qk = &s.q + k.transpose() * &s.r * &k;
     let p = solve_discrete_lyapunov(&phi, &qk).map_err(|e| DesignError::Linalg {
         context: "terminal weight P (Lyapunov equation of Section 4.1)".into(),
-        source: e,
+        cause: e,
     })?;
     Ok(FeedbackDesign {
         k,

@@ -38,7 +38,7 @@ pub enum ModelError {
     #[error("model.A, model.B: the pair (A, B) is not stabilizable (PBH test fails for an eigenvalue with |λ| >= 1)")]
     NotStabilizable,
     /// The target calculator (7) has no unique solution.
-    #[error("model.C, model.D: rank condition of the target calculator (7) fails: rank [A-I B; C D] = {rank}, needs {needed} (n + p, with p = {p} outputs <= m = {m} inputs)")]
+    #[error("model.C, model.D: rank condition of the target calculator (7) fails: rank [A-I B; C D] = {rank}, needs n + p = {needed} and p <= m (p = {p} outputs, m = {m} inputs)")]
     RankCondition {
         /// Rank found.
         rank: usize,

@@ -292,6 +292,17 @@ pub fn run_study_opts(
 ) -> Result<Study, Error> {
     let kinds = parse_controllers(names)?;
     let (designs, skipped) = design_all(scenario, &kinds, !names.is_empty())?;
+    if designs.is_empty() {
+        let why: Vec<String> = skipped
+            .iter()
+            .map(|s| format!("{}: {}", s.kind.name(), s.reason))
+            .collect();
+        return Err(ScenarioError::Invalid {
+            key: "simulation.x0".into(),
+            reason: format!("no controller can be run:\n{}", why.join("\n")),
+        }
+        .into());
+    }
     let factories: Vec<ControllerFactory> = designs.iter().map(|d| factory(d, backend)).collect();
     let pr = &scenario.problem;
     let ctx = stats_context(scenario)?;

@@ -60,7 +60,7 @@ pub enum TerminalError {
         margin: f64,
     },
     /// No N* up to the cap made the next constraints redundant.
-    #[error("the terminal set for tracking is not finitely determined within N* <= {0} (controller.max_n_star)")]
+    #[error("controller.terminal.max_n_star: the terminal set for tracking is not finitely determined within N* <= {0}; raise max_n_star or lower lambda")]
     NotFinitelyDetermined(usize),
     /// The terminal set is empty.
     #[error("the terminal set for tracking is empty")]

@@ -1,35 +1,30 @@
-//! Bad scenario input: each case gives an error naming the key and the reason, exit status 2,
-//! and no panic.
+//! Bad input: one test per entry of the catalogue in `docs/errors.md`, named after the entry.
+//! Each case gives an error naming the key and the reason, through the library and through the
+//! binary (exit status 2, the message on stderr, no panic).
 
 mod common;
 
-use common::{dcdc_with, dsmpc, write_temp};
-use dsmpc::scenario::Scenario;
+use std::process::Output;
 
-/// Checks the library error and the CLI (`dsmpc design FILE`: exit 2, message on stderr).
-fn rejects(name: &str, text: &str, needles: &[&str]) {
-    let err = match Scenario::from_toml_str(text, name) {
+use common::{dcdc_with, dsmpc, write_temp};
+use dsmpc::controller::ControllerKind;
+use dsmpc::scenario::{Scenario, ScenarioError};
+use dsmpc::study::{design_all, parse_controllers};
+
+/// The library's error for `text`: validation, then the design of DS-RMPC requested by name
+/// (as `--controller dsrmpc` does: an OCP infeasible at x0 is an error).
+fn library_error(name: &str, text: &str) -> dsmpc::Error {
+    match Scenario::from_toml_str(text, name) {
         Err(e) => dsmpc::Error::from(e),
-        Ok(s) => match dsmpc::controller::TrackingDesign::new(
-            &s.problem,
-            dsmpc::controller::ControllerKind::Dsrmpc,
-        ) {
-            Err(e) => dsmpc::Error::from(e),
+        Ok(s) => match design_all(&s, &[ControllerKind::Dsrmpc], true) {
+            Err(e) => e,
             Ok(_) => panic!("{name}: scenario was accepted"),
         },
-    };
-    let msg = err.to_string();
-    for n in needles {
-        assert!(msg.contains(n), "{name}: '{msg}' does not mention '{n}'");
     }
-    assert!(err.is_invalid_input());
-    let path = write_temp(name, text);
-    let out = dsmpc(&[
-        "design",
-        "--controller",
-        "dsrmpc",
-        path.to_str().expect("utf-8 path"),
-    ]);
+}
+
+/// Exit status 2, no panic, and every needle on stderr.
+fn check_cli(name: &str, out: &Output, needles: &[&str]) {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{name}: stderr: {stderr}");
     assert!(!stderr.contains("panicked"), "{name}: {stderr}");
@@ -38,12 +33,143 @@ fn rejects(name: &str, text: &str, needles: &[&str]) {
     }
 }
 
+/// Checks the library error and `dsmpc <args> FILE` (`args` default: `design --controller
+/// dsrmpc`).
+fn rejects_with(name: &str, text: &str, args: &[&str], needles: &[&str]) {
+    let err = library_error(name, text);
+    let msg = err.to_string();
+    for n in needles {
+        assert!(msg.contains(n), "{name}: '{msg}' does not mention '{n}'");
+    }
+    assert!(err.is_invalid_input(), "{name}: {msg}");
+    let path = write_temp(name, text);
+    let mut all: Vec<&str> = args.to_vec();
+    all.push(path.to_str().expect("utf-8 path"));
+    check_cli(name, &dsmpc(&all), needles);
+}
+
+fn rejects(name: &str, text: &str, needles: &[&str]) {
+    rejects_with(name, text, &["design", "--controller", "dsrmpc"], needles);
+}
+
+/// The DC-DC scenario with its `from_mismatch` line (the set D) replaced by `d`.
+fn with_d(d: &str) -> String {
+    let start = dsmpc::scenario::DEFAULT_SCENARIO
+        .find("from_mismatch = {")
+        .expect("scenario has from_mismatch");
+    let end = start
+        + dsmpc::scenario::DEFAULT_SCENARIO[start..]
+            .find('\n')
+            .expect("line end");
+    let line = &dsmpc::scenario::DEFAULT_SCENARIO[start..end];
+    dcdc_with(line, d)
+}
+
+/// An output directory for `dsmpc run` under the target directory (removed first), so that a
+/// run that wrongly succeeds writes nothing into the working directory.
+fn scratch_out(name: &str) -> String {
+    let p = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("{name}_out"));
+    let _ = std::fs::remove_dir_all(&p);
+    p.to_str().expect("utf-8 path").to_string()
+}
+
+const W_BOX: &str = "lower = [-0.1, -0.1]\nupper = [0.1, 0.1]";
+const ESTIMATOR: &str = "estimator = { kind = \"kalman\" }";
+
+// ---- Reading and parsing -------------------------------------------------------------------
+
+#[test]
+fn missing_file() {
+    let err = Scenario::from_file(std::path::Path::new("/nonexistent/scenario.toml"))
+        .expect_err("no such file");
+    assert!(matches!(err, ScenarioError::Io { .. }), "{err}");
+    assert!(dsmpc::Error::from(err).is_invalid_input());
+    check_cli(
+        "missing_file",
+        &dsmpc(&["design", "/nonexistent/scenario.toml"]),
+        &[
+            "/nonexistent/scenario.toml",
+            "cannot read the scenario file",
+        ],
+    );
+}
+
+#[test]
+fn not_toml_gives_line_and_column() {
+    rejects(
+        "not_toml",
+        &dcdc_with("horizon = 5", "horizon = = 5"),
+        &["not_toml", "line 43, column 11", "invalid string"],
+    );
+}
+
+#[test]
+fn unknown_key() {
+    rejects(
+        "unknown_key",
+        &dcdc_with("horizon = 5", "horizon = 5\nhorizn = 6"),
+        &[
+            "line 44, column 1",
+            "controller.horizn: unknown field `horizn`",
+            "expected one of `horizon`",
+        ],
+    );
+}
+
+#[test]
+fn missing_key() {
+    rejects(
+        "missing_key",
+        &dcdc_with("x0 = [2.5, 2.8]\n", ""),
+        &["line 49, column 1", "simulation.x0: missing field `x0`"],
+    );
+}
+
+#[test]
+fn wrong_value_type() {
+    rejects(
+        "wrong_value_type",
+        &dcdc_with("horizon = 5", "horizon = -1"),
+        &[
+            "line 43, column 11",
+            "controller.horizon: invalid value: integer `-1`, expected usize",
+        ],
+    );
+}
+
+#[test]
+fn unknown_estimator_kind() {
+    rejects(
+        "unknown_estimator_kind",
+        &dcdc_with(ESTIMATOR, "estimator = { kind = \"luenberger\" }"),
+        &[
+            "line 47",
+            "controller.estimator.kind: unknown variant `luenberger`",
+            "expected one of `kalman`, `filter`, `none`",
+        ],
+    );
+}
+
+#[test]
+fn unknown_feedback() {
+    rejects(
+        "unknown_feedback",
+        &dcdc_with("feedback = \"lqr\"", "feedback = \"pole_placement\""),
+        &[
+            "controller.feedback: unknown feedback \"pole_placement\"",
+            "expected \"lqr\" or a gain matrix K",
+        ],
+    );
+}
+
+// ---- Values --------------------------------------------------------------------------------
+
 #[test]
 fn wrong_dimensions() {
     rejects(
         "wrong_dimensions",
         &dcdc_with("B = [[4.778], [0.115]]", "B = [[4.778]]"),
-        &["model.B", "expected 2 rows"],
+        &["model.B", "expected 2 rows (one per state), found 1"],
     );
 }
 
@@ -55,7 +181,19 @@ fn ragged_rows() {
             "A = [[0.98, 0.0075], [-0.143, 0.976]]",
             "A = [[0.98, 0.0075], [-0.143]]",
         ),
-        &["model.A", "ragged"],
+        &[
+            "model.A",
+            "ragged rows: row 2 has 1 entries but row 1 has 2",
+        ],
+    );
+}
+
+#[test]
+fn empty_matrix() {
+    rejects(
+        "empty_matrix",
+        &dcdc_with("G = [[1.0], [-1.0]]\ng = [0.8, 0.8]", "G = []\ng = []"),
+        &["constraints.input.G", "must have at least one row"],
     );
 }
 
@@ -67,7 +205,62 @@ fn non_finite_number() {
             "A = [[0.98, 0.0075], [-0.143, 0.976]]",
             "A = [[0.98, nan], [-0.143, 0.976]]",
         ),
-        &["model.A", "not a finite number"],
+        &["model.A", "entry (1, 2) is not a finite number"],
+    );
+}
+
+#[test]
+fn q_not_symmetric() {
+    rejects(
+        "q_not_symmetric",
+        &dcdc_with(
+            "Q = [[1.0, 0.0], [0.0, 10.0]]",
+            "Q = [[1.0, 0.5], [0.0, 10.0]]",
+        ),
+        &[
+            "controller.Q",
+            "must be symmetric",
+            "entry (2, 1) = 0 but entry (1, 2) = 0.5",
+        ],
+    );
+}
+
+#[test]
+fn q_not_positive_semidefinite() {
+    rejects(
+        "q_not_psd",
+        &dcdc_with(
+            "Q = [[1.0, 0.0], [0.0, 10.0]]",
+            "Q = [[-1.0, 0.0], [0.0, 10.0]]",
+        ),
+        &["controller.Q", "must be positive semidefinite", "-1.000e0"],
+    );
+}
+
+#[test]
+fn r_not_positive_definite() {
+    rejects(
+        "r_not_pd",
+        &dcdc_with("R = [[1.0]]", "R = [[0.0]]"),
+        &[
+            "controller.R",
+            "must be positive definite (smallest eigenvalue 0.000e0)",
+        ],
+    );
+}
+
+#[test]
+fn covariance_not_positive_definite() {
+    rejects(
+        "covariance_not_pd",
+        &dcdc_with(
+            "covariance = [[0.2, 0.0], [0.0, 0.2]]",
+            "covariance = [[0.2, 0.0], [0.0, -0.2]]",
+        ),
+        &[
+            "uncertainty.stochastic.covariance",
+            "must be positive definite (smallest eigenvalue -2.000e-1)",
+        ],
     );
 }
 
@@ -76,7 +269,19 @@ fn probability_outside_unit_interval() {
     rejects(
         "probability",
         &dcdc_with("f = 3.0\nepsilon = 0.2", "f = 3.0\nepsilon = 1.5"),
-        &["constraints.state[1].epsilon", "(0, 1)"],
+        &[
+            "constraints.state[1].epsilon",
+            "a probability must lie in the open interval (0, 1), got 1.5",
+        ],
+    );
+}
+
+#[test]
+fn setting_out_of_range() {
+    rejects(
+        "setting_out_of_range",
+        &dcdc_with(ESTIMATOR, "estimator = { kind = \"filter\", lambda = 1.0 }"),
+        &["controller.estimator.lambda", "must lie in [0, 1), got 1"],
     );
 }
 
@@ -85,7 +290,14 @@ fn empty_set() {
     let text = with_d(
         "H = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]\nh = [-1.0, -1.0, 1.0, 1.0]",
     );
-    rejects("empty_set", &text, &["uncertainty.deterministic", "empty"]);
+    rejects(
+        "empty_set",
+        &text,
+        &[
+            "uncertainty.deterministic",
+            "the polytope H x <= h is empty",
+        ],
+    );
 }
 
 #[test]
@@ -94,20 +306,239 @@ fn unbounded_set() {
     rejects(
         "unbounded_set",
         &text,
-        &["uncertainty.deterministic", "unbounded"],
+        &[
+            "uncertainty.deterministic",
+            "the polytope H x <= h is unbounded",
+        ],
     );
 }
 
-fn with_d(d: &str) -> String {
-    let start = dsmpc::scenario::DEFAULT_SCENARIO
-        .find("from_mismatch = {")
-        .expect("scenario has from_mismatch");
-    let end = start
-        + dsmpc::scenario::DEFAULT_SCENARIO[start..]
-            .find('\n')
-            .expect("line end");
-    let line = &dsmpc::scenario::DEFAULT_SCENARIO[start..end];
-    dcdc_with(line, d)
+#[test]
+fn set_description_ambiguous() {
+    let text = with_d("lower = [0.0, 0.0]\nupper = [0.1, 0.1]\nH = [[1.0, 0.0]]\nh = [1.0]");
+    rejects(
+        "set_ambiguous",
+        &text,
+        &[
+            "uncertainty.deterministic",
+            "give exactly one of: lower/upper (a box), H/h (a polytope), from_mismatch",
+        ],
+    );
+}
+
+#[test]
+fn w_does_not_contain_its_mean() {
+    rejects(
+        "w_no_mean",
+        &dcdc_with(W_BOX, "lower = [0.05, -0.1]\nupper = [0.1, 0.1]"),
+        &[
+            "uncertainty.stochastic",
+            "W does not contain the mean of w (which must be 0)",
+            "lower[1] = 0.05",
+        ],
+    );
+}
+
+#[test]
+fn w_not_symmetric_about_its_mean() {
+    rejects(
+        "w_asymmetric",
+        &dcdc_with(
+            W_BOX,
+            "H = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]\nh = [0.1, 0.05, 0.1, 0.1]",
+        ),
+        &[
+            "uncertainty.stochastic",
+            "W is not symmetric about the mean of w (which must be 0)",
+            "violates row 2 of H w <= h by 0.050000",
+        ],
+    );
+}
+
+#[test]
+fn w_too_small_for_distribution() {
+    // W = {0}: no Gaussian proposal ever lands in it.
+    rejects(
+        "w_too_small",
+        &dcdc_with(W_BOX, "lower = [0.0, 0.0]\nupper = [0.0, 0.0]"),
+        &[
+            "uncertainty.stochastic",
+            "the rejection sampler accepts only 0.00e0 of its proposals (minimum 1e-4)",
+            "W is too small for this distribution",
+        ],
+    );
+}
+
+#[test]
+fn unknown_distribution() {
+    rejects(
+        "unknown_distribution",
+        &dcdc_with(
+            "distribution = \"truncated_gaussian\"",
+            "distribution = \"laplace\"",
+        ),
+        &[
+            "uncertainty.stochastic.distribution",
+            "unknown distribution \"laplace\"",
+            "expected \"truncated_gaussian\" or \"uniform\"",
+        ],
+    );
+}
+
+#[test]
+fn distribution_option_mismatch() {
+    rejects(
+        "distribution_option",
+        &dcdc_with("covariance = [[0.2, 0.0], [0.0, 0.2]]\n", ""),
+        &[
+            "uncertainty.stochastic.covariance",
+            "required for truncated_gaussian",
+        ],
+    );
+}
+
+#[test]
+fn horizon_zero() {
+    rejects(
+        "horizon_zero",
+        &dcdc_with("horizon = 5", "horizon = 0"),
+        &["controller.horizon", "must be at least 1"],
+    );
+}
+
+#[test]
+fn horizon_too_large() {
+    rejects(
+        "horizon_too_large",
+        &dcdc_with("horizon = 5", "horizon = 100000000"),
+        &[
+            "controller.horizon",
+            "N = 100000000 is too large: at most 1000",
+        ],
+    );
+}
+
+#[test]
+fn sample_count_too_large() {
+    rejects(
+        "sample_count_too_large",
+        &dcdc_with(
+            ESTIMATOR,
+            "estimator = { kind = \"kalman\" }\ntightening = { samples = 1000000000000 }",
+        ),
+        &[
+            "controller.tightening.samples",
+            "1000000000000 samples exceed controller.tightening.max_samples = 2000000",
+        ],
+    );
+}
+
+#[test]
+fn feedback_wrong_shape() {
+    rejects(
+        "feedback_wrong_shape",
+        &dcdc_with("feedback = \"lqr\"", "feedback = [[-0.28]]"),
+        &["controller.feedback", "K must be a 1x2 matrix", "found 1x1"],
+    );
+}
+
+#[test]
+fn schedule_value_wrong_length() {
+    rejects(
+        "schedule_value_wrong_length",
+        &dcdc_with(
+            "reference = [{ from_step = 0, value = [0.0] }]",
+            "reference = [{ from_step = 0, value = [0.0, 1.0] }]",
+        ),
+        &[
+            "simulation.reference[0].value",
+            "expected 1 entries, found 2",
+        ],
+    );
+}
+
+#[test]
+fn steps_or_runs_zero() {
+    rejects(
+        "steps_zero",
+        &dcdc_with("steps = 40", "steps = 0"),
+        &["simulation.steps", "must be at least 1"],
+    );
+}
+
+#[test]
+fn study_too_large() {
+    rejects(
+        "study_too_large",
+        &dcdc_with("steps = 40", "steps = 100000000000"),
+        &[
+            "simulation.steps",
+            "100 realizations of 100000000000 steps would need about",
+            "GiB for the trajectories (at most 4 GiB)",
+        ],
+    );
+}
+
+// ---- Design ------------------------------------------------------------------------------
+
+#[test]
+fn non_stabilizable_pair() {
+    rejects(
+        "not_stabilizable",
+        &dcdc_with(
+            "A = [[0.98, 0.0075], [-0.143, 0.976]]\nB = [[4.778], [0.115]]",
+            "A = [[1.2, 0.0], [0.0, 0.5]]\nB = [[0.0], [1.0]]",
+        ),
+        &["model.A, model.B", "the pair (A, B) is not stabilizable"],
+    );
+}
+
+#[test]
+fn failed_rank_condition() {
+    rejects(
+        "rank_condition",
+        &dcdc_with(
+            "C = [[0.0, 1.0]]\nD = [[0.0]]",
+            "C = [[1.0, 0.0], [0.0, 1.0]]\nD = [[0.0], [0.0]]",
+        ),
+        &[
+            "model.C, model.D",
+            "rank condition of the target calculator (7) fails",
+        ],
+    );
+}
+
+#[test]
+fn lqr_design_fails() {
+    // The mode at 1 of A is not seen by Q: the Riccati equation has no stabilizing solution.
+    rejects(
+        "lqr_design_fails",
+        &dcdc_with(
+            "A = [[0.98, 0.0075], [-0.143, 0.976]]\nB = [[4.778], [0.115]]\nC = [[0.0, 1.0]]",
+            "A = [[1.0, 0.0], [0.0, 0.5]]\nB = [[1.0], [1.0]]\nC = [[1.0, 0.0]]",
+        )
+        .replace(
+            "Q = [[1.0, 0.0], [0.0, 10.0]]",
+            "Q = [[0.0, 0.0], [0.0, 1.0]]",
+        ),
+        &[
+            "LQR gain (DARE for controller.Q, controller.R)",
+            "the Riccati solution is not stabilizing",
+        ],
+    );
+}
+
+#[test]
+fn feedback_not_stabilizing() {
+    rejects(
+        "feedback_not_stabilizing",
+        &dcdc_with("feedback = \"lqr\"", "feedback = [[0.0, 5.0]]"),
+        &[
+            "controller.feedback",
+            "spectral radius 2.222009 >= 1",
+            "K must stabilize (A, B)",
+        ],
+    );
 }
 
 #[test]
@@ -126,68 +557,113 @@ fn tightening_empties_a_constraint_set() {
 }
 
 #[test]
-fn failed_rank_condition() {
+fn tightening_leaves_no_steady_state_margin() {
+    // x1 <= -0.5: the tightened set is a nonempty half-plane that excludes the origin.
     rejects(
-        "rank_condition",
-        &dcdc_with(
-            "C = [[0.0, 1.0]]\nD = [[0.0]]",
-            "C = [[1.0, 0.0], [0.0, 1.0]]\nD = [[0.0], [0.0]]",
-        ),
-        &["rank condition", "(7)"],
+        "no_steady_state_margin",
+        &dcdc_with("h = [1.0, 0.0]\nf = 2.0", "h = [1.0, 0.0]\nf = -0.5"),
+        &[
+            "constraints.state[0]",
+            "the tightening leaves no margin for steady states: -0.5 - ",
+            "<= 0",
+        ],
     );
 }
 
 #[test]
-fn non_stabilizable_pair() {
+fn scenario_approach_needs_too_many_samples() {
     rejects(
-        "not_stabilizable",
-        &dcdc_with(
-            "A = [[0.98, 0.0075], [-0.143, 0.976]]\nB = [[4.778], [0.115]]",
-            "A = [[1.2, 0.0], [0.0, 0.5]]\nB = [[0.0], [1.0]]",
-        ),
-        &["not stabilizable"],
+        "too_many_samples",
+        &dcdc_with("f = 2.0\nepsilon = 0.2", "f = 2.0\nepsilon = 0.0000001"),
+        &[
+            "constraints.state[0].epsilon",
+            "the scenario approach needs more than 2000000 samples",
+        ],
     );
 }
 
 #[test]
-fn unknown_key() {
-    rejects(
-        "unknown_key",
-        &dcdc_with("horizon = 5", "horizon = 5\nhorizn = 6"),
-        &["unknown field `horizn`", "line"],
+fn initial_state_infeasible() {
+    let text = dcdc_with("x0 = [2.5, 2.8]", "x0 = [10.0, 10.0]");
+    let out = scratch_out("initial_state_infeasible");
+    rejects_with(
+        "initial_state_infeasible",
+        &text,
+        &[
+            "run",
+            "--controller",
+            "dsrmpc",
+            "--runs",
+            "1",
+            "--quiet",
+            "--out",
+            &out,
+        ],
+        &[
+            "simulation.x0",
+            "the OCP of dsrmpc is infeasible at the initial state x0 = [10.0, 10.0]",
+        ],
+    );
+    assert!(
+        !std::path::Path::new(&out).join("summary.json").exists(),
+        "no study may be written"
     );
 }
 
-#[test]
-fn not_toml_gives_line_and_column() {
-    rejects(
-        "not_toml",
-        &dcdc_with("horizon = 5", "horizon = = 5"),
-        &["line 43", "column"],
-    );
-}
-
-#[test]
-fn missing_file() {
-    let out = dsmpc(&["design", "/nonexistent/scenario.toml"]);
-    assert_eq!(out.status.code(), Some(2));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("/nonexistent/scenario.toml") && stderr.contains("cannot read"));
-}
+// ---- Command line ------------------------------------------------------------------------
 
 #[test]
 fn unknown_controller_name() {
-    let out = dsmpc(&["run", "--controller", "mpc9000", "--runs", "1", "--quiet"]);
-    assert_eq!(out.status.code(), Some(2));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("--controller") && stderr.contains("mpc9000"),
-        "{stderr}"
+    let err = parse_controllers(&["mpc9000".to_string()]).expect_err("unknown name");
+    assert!(err.is_invalid_input());
+    assert!(err.to_string().contains("--controller"), "{err}");
+    check_cli(
+        "unknown_controller_name",
+        &dsmpc(&[
+            "run",
+            "--controller",
+            "mpc9000",
+            "--runs",
+            "1",
+            "--quiet",
+            "--out",
+            &scratch_out("unknown_controller_name"),
+        ]),
+        &[
+            "--controller",
+            "unknown controller \"mpc9000\"",
+            "available: dsrmpc, rtmpc, smpc, nominal",
+        ],
+    );
+}
+
+#[test]
+fn unknown_solver_name() {
+    check_cli(
+        "unknown_solver_name",
+        &dsmpc(&[
+            "run",
+            "--solver",
+            "cplex",
+            "--runs",
+            "1",
+            "--quiet",
+            "--out",
+            &scratch_out("unknown_solver_name"),
+        ]),
+        &[
+            "--solver",
+            "unknown solver \"cplex\"",
+            "expected \"active-set\" or \"clarabel\"",
+        ],
     );
 }
 
 #[test]
 fn usage_error_exits_2() {
-    let out = dsmpc(&["run", "--runs", "many"]);
-    assert_eq!(out.status.code(), Some(2));
+    check_cli(
+        "usage_error",
+        &dsmpc(&["run", "--runs", "many"]),
+        &["--runs", "invalid value 'many'"],
+    );
 }

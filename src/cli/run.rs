@@ -77,28 +77,31 @@ fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let mut scenario = super::load_scenario(&args.scenario)?;
     if let Some(r) = args.runs {
-        if r == 0 {
-            return Err(dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
-                key: "--runs".into(),
-                reason: "must be at least 1".into(),
-            })
-            .into());
-        }
         scenario.simulation.runs = r;
     }
     if let Some(t) = args.steps {
-        if t == 0 {
-            return Err(dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
-                key: "--steps".into(),
-                reason: "must be at least 1".into(),
-            })
-            .into());
-        }
         scenario.simulation.steps = t;
     }
     if let Some(s) = args.seed {
         scenario.simulation.seed = s;
     }
+    scenario
+        .check_simulation(
+            (
+                if args.runs.is_some() {
+                    "--runs"
+                } else {
+                    "simulation.runs"
+                },
+                if args.steps.is_some() {
+                    "--steps"
+                } else {
+                    "simulation.steps"
+                },
+            ),
+            args.keep,
+        )
+        .map_err(dsmpc::Error::from)?;
     let names = args.controllers.clone();
     let runs = scenario.simulation.runs;
     let bar = if args.quiet || !std::io::stderr().is_terminal() {

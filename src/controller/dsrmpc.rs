@@ -29,11 +29,11 @@ pub(crate) fn tubes_for(
         e[i] = 1.0;
         let hi = d_set.support(&e).map_err(|e| DesignError::Set {
             context: "bounding box of D".into(),
-            source: e,
+            cause: e,
         })?;
         let lo = d_set.support(&(-&e)).map_err(|e| DesignError::Set {
             context: "bounding box of D".into(),
-            source: e,
+            cause: e,
         })?;
         r2 += hi.abs().max(lo.abs()).powi(2);
     }

@@ -13,7 +13,7 @@ use crate::tightening::{disturbance_sum, mrpi_outer, RpiSet};
 pub(crate) fn rpi(problem: &Problem, fb: &FeedbackDesign) -> Result<RpiSet, DesignError> {
     let delta = disturbance_sum(&problem.d_set, problem.w.set()).map_err(|e| DesignError::Set {
         context: "Δ = D ⊕ W".into(),
-        source: e,
+        cause: e,
     })?;
     let c = &problem.constraints;
     let gk = &c.g * &fb.k;
@@ -33,7 +33,7 @@ pub fn robust_tightening(
     let c = &problem.constraints;
     let poly = e.polytope().map_err(|err| DesignError::Set {
         context: "H-representation of E".into(),
-        source: err,
+        cause: err,
     })?;
     use crate::sets::SupportFunction;
     let mut sx = DVector::zeros(c.h.nrows());
@@ -42,7 +42,7 @@ pub fn robust_tightening(
             .support(&c.h.row(j).transpose())
             .map_err(|err| DesignError::Set {
                 context: "support of E".into(),
-                source: err,
+                cause: err,
             })?;
     }
     let mut su = DVector::zeros(c.g.nrows());
@@ -51,7 +51,7 @@ pub fn robust_tightening(
             .support(&(fb.k.transpose() * c.g.row(j).transpose()))
             .map_err(|err| DesignError::Set {
                 context: "support of KE".into(),
-                source: err,
+                cause: err,
             })?;
     }
     Ok((sx, su))

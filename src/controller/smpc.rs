@@ -14,7 +14,7 @@ pub(crate) fn tubes(problem: &Problem, fb: &FeedbackDesign) -> Result<Tubes, Des
     let n = fb.phi.nrows();
     let zero = BoxSet::new(DVector::zeros(n), DVector::zeros(n)).map_err(|e| DesignError::Set {
         context: "D = {0}".into(),
-        source: e,
+        cause: e,
     })?;
     super::dsrmpc::tubes_for(problem, fb, &zero)
 }

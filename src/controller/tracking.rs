@@ -54,7 +54,7 @@ pub(crate) fn check_nonempty(
     c[n] = -1.0;
     let out = solve_lp(&c, &a, &b).map_err(|e| DesignError::Set {
         context: format!("emptiness check of {name}"),
-        source: e,
+        cause: e,
     })?;
     let t = match out {
         LpOutcome::Optimal { value, .. } => -value,
@@ -456,7 +456,7 @@ fn first_step_constraints(
     let sup = |d: DVector<f64>| -> Result<f64, DesignError> {
         w.support(&d).map_err(|e| DesignError::Set {
             context: "first-step constraint (support of W)".into(),
-            source: e,
+            cause: e,
         })
     };
     let mut phi_i = DMatrix::<f64>::identity(n, n);
@@ -515,7 +515,7 @@ fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
             )
             .map_err(|e| DesignError::Linalg {
                 context: "Kalman gains of the estimator (21)".into(),
-                source: e,
+                cause: e,
             })?,
         ),
         EstimatorSettings::Filter { lambda } => {

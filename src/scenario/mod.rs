@@ -11,12 +11,13 @@ use std::path::Path;
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
-use crate::design::{Constraints, ControllerSettings, Problem};
+use crate::controller::ControllerKind;
+use crate::design::{Constraints, ControllerSettings, Feedback, Problem};
 use crate::estimator::EstimatorSettings;
 use crate::linalg::{is_symmetric, min_symmetric_eigenvalue};
 use crate::model::LinearModel;
 use crate::plant::{Plant, ScheduleEntry};
-use crate::sets::{BoxSet, HPolytope};
+use crate::sets::{BoxSet, HPolytope, SupportFunction};
 use crate::sim::SimulationSettings;
 use crate::tightening::RpiSettings;
 use crate::uncertainty::{DisturbanceSet, MismatchBound, StochasticDisturbance, StochasticKind};
@@ -36,8 +37,9 @@ pub enum ScenarioError {
         /// Why.
         reason: String,
     },
-    /// Not valid TOML, or not the scenario layout.
-    #[error("{source_name}: line {line}, column {column}: {message}")]
+    /// Not valid TOML, or not the scenario layout (an unknown or missing key, a value of the
+    /// wrong type, an unknown name).
+    #[error("{source_name}: line {line}, column {column}: {}{message}", key_prefix(.key))]
     Parse {
         /// File name (or `<embedded>`).
         source_name: String,
@@ -45,6 +47,8 @@ pub enum ScenarioError {
         line: usize,
         /// 1-based column.
         column: usize,
+        /// The key the error is about (e.g. `controller.estimator.kind`), when it is known.
+        key: Option<String>,
         /// The parser's message.
         message: String,
     },
@@ -57,6 +61,26 @@ pub enum ScenarioError {
         reason: String,
     },
 }
+
+fn key_prefix(key: &Option<String>) -> String {
+    key.as_ref().map(|k| format!("{k}: ")).unwrap_or_default()
+}
+
+/// The largest prediction horizon N accepted (the condensed QP is dense).
+pub const MAX_HORIZON: usize = 1000;
+/// The largest terminal horizon N̂ accepted.
+pub const MAX_TERMINAL_HORIZON: usize = 10_000;
+/// The largest `controller.terminal.max_n_star` accepted.
+pub const MAX_N_STAR: usize = 100_000;
+/// The largest number of entries of the dense constraint matrix of the condensed QP accepted
+/// (an estimate made before the design: (N m + n + m) variables by (N + 1)(r + q) rows).
+pub const MAX_QP_ENTRIES: u128 = 50_000_000;
+/// The largest `controller.tightening.max_samples` (and `samples`) accepted.
+pub const MAX_SAMPLES: usize = 10_000_000;
+/// The largest `controller.rpi_max_s` accepted.
+pub const MAX_RPI_S: usize = 1_000_000;
+/// The largest memory the stored trajectories of a study may take (estimate, all controllers).
+pub const MAX_TRAJECTORY_BYTES: u128 = 4 << 30;
 
 fn invalid(key: &str, reason: impl Into<String>) -> ScenarioError {
     ScenarioError::Invalid {
@@ -104,6 +128,12 @@ fn matrix(
         return Err(invalid(key, "must have at least one row"));
     }
     let c = rows[0].len();
+    if c == 0 {
+        return Err(invalid(
+            key,
+            "must have at least one column (row 1 is empty)",
+        ));
+    }
     for (i, row) in rows.iter().enumerate() {
         if row.len() != c {
             return Err(invalid(
@@ -179,7 +209,91 @@ fn polytope(key: &str, h: &Rows, rhs: &[f64], n: usize) -> Result<DisturbanceSet
     }
     let hv = vector(&format!("{key}.h"), rhs, Some(hm.nrows()))?;
     let p = HPolytope::new(hm, hv).map_err(|e| invalid(key, e.to_string()))?;
-    DisturbanceSet::polytope(p, key).map_err(|e| invalid(key, e.to_string()))
+    DisturbanceSet::polytope(p, key).map_err(|e| keyed(key, e.to_string()))
+}
+
+/// An error message of the form `key: reason` from another module, as a scenario error (the
+/// key is `fallback` when the message has none).
+fn keyed(fallback: &str, message: String) -> ScenarioError {
+    match message.split_once(": ") {
+        Some((k, r)) if looks_like_key(k) => invalid(k, r),
+        _ => invalid(fallback, message),
+    }
+}
+
+/// Whether `s` is a scenario key or a list of keys (`model.A`, `model.C, model.D`).
+fn looks_like_key(s: &str) -> bool {
+    !s.is_empty()
+        && s.split(", ").all(|k| {
+            !k.is_empty()
+                && k.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "._[]-".contains(c))
+        })
+}
+
+/// W must contain the mean of w, 0, and be symmetric about it (both distributions are
+/// symmetric on W, so their mean is the centre of W; the model (1) takes E[w] = 0).
+fn check_w_mean(key: &str, w: &DisturbanceSet) -> Result<(), ScenarioError> {
+    const TOL: f64 = 1e-9;
+    let shift = "; give W centred at 0 and move a nonzero mean into the model (e.g. into the persistent disturbance or D)";
+    match w {
+        DisturbanceSet::Box(b) => {
+            let (lo, hi) = (b.lower(), b.upper());
+            if let Some(i) = (0..lo.len()).find(|&i| lo[i] > 0.0 || hi[i] < 0.0) {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "W does not contain the mean of w (which must be 0): lower[{0}] = {1}, upper[{0}] = {2} excludes w = 0{shift}",
+                        i + 1,
+                        lo[i],
+                        hi[i]
+                    ),
+                ));
+            }
+            if let Some(i) = (0..lo.len()).find(|&i| (lo[i] + hi[i]).abs() > TOL) {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "W is not symmetric about the mean of w (which must be 0): lower[{0}] = {1} but upper[{0}] = {2}, need lower = -upper{shift}",
+                        i + 1,
+                        lo[i],
+                        hi[i]
+                    ),
+                ));
+            }
+        }
+        DisturbanceSet::Polytope(p) => {
+            if let Some(j) = (0..p.n_constraints()).find(|&j| p.b()[j] < 0.0) {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "W does not contain the mean of w (which must be 0): row {} of H w <= h has h = {} < 0, which excludes w = 0{shift}",
+                        j + 1,
+                        p.b()[j]
+                    ),
+                ));
+            }
+            for j in 0..p.n_constraints() {
+                let row: DVector<f64> = -p.a().row(j).transpose();
+                let s = p.support(&row).map_err(|e| invalid(key, e.to_string()))?;
+                let bj = p.b()[j];
+                if s > bj + TOL * (1.0 + bj.abs()) {
+                    return Err(invalid(
+                        key,
+                        format!(
+                            "W is not symmetric about the mean of w (which must be 0): its reflection -W violates row {} of H w <= h by {:.6} (the largest -H_{} w over W is {:.6} > h = {:.6}){shift}",
+                            j + 1,
+                            s - bj,
+                            j + 1,
+                            s,
+                            bj
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 fn probability(key: &str, p: f64) -> Result<f64, ScenarioError> {
@@ -194,17 +308,43 @@ fn probability(key: &str, p: f64) -> Result<f64, ScenarioError> {
 
 fn weight(key: &str, rows: &Rows, n: usize, definite: bool) -> Result<DMatrix<f64>, ScenarioError> {
     let m = matrix(key, rows, Some((n, n)))?;
-    if !is_symmetric(&m, 1e-12 * (1.0 + m.amax())) {
-        return Err(invalid(key, "must be symmetric"));
+    let tol = 1e-12 * (1.0 + m.amax());
+    if !is_symmetric(&m, tol) {
+        let (i, j) = (0..n)
+            .flat_map(|i| (0..n).map(move |j| (i, j)))
+            .max_by(|&(a, b), &(c, d)| {
+                (m[(a, b)] - m[(b, a)])
+                    .abs()
+                    .total_cmp(&(m[(c, d)] - m[(d, c)]).abs())
+            })
+            .unwrap_or((0, 0));
+        return Err(invalid(
+            key,
+            format!(
+                "must be symmetric: entry ({}, {}) = {} but entry ({}, {}) = {}",
+                i + 1,
+                j + 1,
+                m[(i, j)],
+                j + 1,
+                i + 1,
+                m[(j, i)]
+            ),
+        ));
     }
     let e = min_symmetric_eigenvalue(&m);
+    if e.is_nan() {
+        return Err(invalid(
+            key,
+            "the eigenvalue computation failed; cannot check definiteness",
+        ));
+    }
     if definite && e <= 0.0 {
         return Err(invalid(
             key,
             format!("must be positive definite (smallest eigenvalue {e:.3e})"),
         ));
     }
-    if !definite && e < -1e-12 * (1.0 + m.amax()) {
+    if !definite && e < -tol {
         return Err(invalid(
             key,
             format!("must be positive semidefinite (smallest eigenvalue {e:.3e})"),
@@ -220,9 +360,72 @@ fn schedule(key: &str, s: &[ScheduleEntry], len: usize) -> Result<(), ScenarioEr
     Ok(())
 }
 
+/// The memory the trajectories of a study take, in bytes (an estimate over all controllers):
+/// per realization and controller, x, y and s_des (n + 2p values) for T + 1 steps, u (m values)
+/// and the per-step flags and times for T steps, and the sampled w (n values per step).
+pub fn study_bytes(n: usize, m: usize, p: usize, runs: usize, steps: usize) -> u128 {
+    let (n, m, p) = (n as u128, m as u128, p as u128);
+    let (runs, steps) = (runs as u128, steps as u128);
+    let controllers = ControllerKind::ALL.len() as u128;
+    // Saturating: runs and steps may each be near u64::MAX.
+    let per_controller = (8 * (n + 2 * p))
+        .saturating_mul(steps + 1)
+        .saturating_add((8 * m + 17).saturating_mul(steps));
+    let per_run = controllers
+        .saturating_mul(per_controller)
+        .saturating_add((8 * n).saturating_mul(steps));
+    runs.saturating_mul(per_run)
+}
+
+/// Realizations a Monte Carlo study keeps whole by default (`dsmpc run --keep`); the others
+/// only enter the streaming statistics.
+pub const DEFAULT_KEPT_REALIZATIONS: usize = 1000;
+
+/// Realizations held in memory at once: those kept whole plus at most one in flight per
+/// worker thread (64 bounds the thread count generously).
+pub fn stored_realizations(runs: usize, keep: usize) -> usize {
+    runs.min(keep.saturating_add(64))
+}
+
+/// Rejects a study whose stored trajectories would take more than [`MAX_TRAJECTORY_BYTES`]
+/// (an allocation that large aborts the process). `keys` names the runs and steps settings
+/// (`simulation.runs`, `simulation.steps`, or the command-line overrides), `dims` is (n, m, p).
+pub fn check_study_size(
+    keys: (&str, &str),
+    dims: (usize, usize, usize),
+    runs: usize,
+    steps: usize,
+) -> Result<(), ScenarioError> {
+    let (n, m, p) = dims;
+    let bytes = study_bytes(n, m, p, runs, steps);
+    if bytes <= MAX_TRAJECTORY_BYTES {
+        return Ok(());
+    }
+    // Name steps when one realization alone is too large, runs otherwise.
+    let key = if study_bytes(n, m, p, 1, steps) > MAX_TRAJECTORY_BYTES {
+        keys.1
+    } else {
+        keys.0
+    };
+    Err(invalid(
+        key,
+        format!(
+            "{runs} realizations of {steps} steps would need about {:.1} GiB for the trajectories (at most {} GiB); lower {} or {}",
+            bytes as f64 / (1u128 << 30) as f64,
+            MAX_TRAJECTORY_BYTES >> 30,
+            keys.0,
+            keys.1
+        ),
+    ))
+}
+
 /// Line and column (1-based) of a byte offset.
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
+    let mut end = offset.min(text.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let before = &text[..end];
     let line = before.matches('\n').count() + 1;
     let col = before
         .rsplit('\n')
@@ -252,14 +455,56 @@ impl Scenario {
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ScenarioError> {
         let raw: RawScenario = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+            let message = e.message().trim_end().replace('\n', "; ");
+            // A missing key is reported at the table that lacks it (the top-level table when
+            // no key or value has that span), an unknown key of an inline table at the table:
+            // name the key itself.
+            let field = ["missing field `", "unknown field `"]
+                .iter()
+                .find_map(|pre| {
+                    message
+                        .strip_prefix(pre)
+                        .and_then(|r| r.split_once('`'))
+                        .map(|(f, _)| f.to_string())
+                });
+            let missing = message.starts_with("missing field `");
+            let mut key = e.span().and_then(|s| raw::key_at(text, s, missing));
+            if let Some(field) = field {
+                key = Some(match key {
+                    Some(k) if k == field || k.ends_with(&format!(".{field}")) => k,
+                    Some(table) => format!("{table}.{field}"),
+                    None => field,
+                });
+            }
             ScenarioError::Parse {
                 source_name: source_name.to_string(),
                 line,
                 column,
-                message: e.message().to_string(),
+                key,
+                message,
             }
         })?;
         Self::from_raw(raw)
+    }
+
+    /// Checks `simulation.runs` and `simulation.steps` after they were overridden (e.g. by
+    /// `--runs`, `--steps`): both at least 1 and a study whose trajectories fit in memory.
+    /// `keys` names the two settings in errors.
+    pub fn check_simulation(&self, keys: (&str, &str), keep: usize) -> Result<(), ScenarioError> {
+        let sim = &self.simulation;
+        if sim.runs == 0 {
+            return Err(invalid(keys.0, "must be at least 1"));
+        }
+        if sim.steps == 0 {
+            return Err(invalid(keys.1, "must be at least 1"));
+        }
+        let model = &self.problem.model;
+        check_study_size(
+            keys,
+            (model.n_states(), model.n_inputs(), model.n_outputs()),
+            stored_realizations(sim.runs, keep),
+            sim.steps,
+        )
     }
 
     /// Validates a parsed scenario.
@@ -293,13 +538,8 @@ impl Scenario {
             Some(rows) => matrix("model.D", rows, Some((p, m)))?,
             None => DMatrix::zeros(p, m),
         };
-        let model = LinearModel::new(a.clone(), b.clone(), c, d).map_err(|e| {
-            let s = e.to_string();
-            match s.split_once(": ") {
-                Some((k, r)) => invalid(k, r),
-                None => invalid("model", s),
-            }
-        })?;
+        let model = LinearModel::new(a.clone(), b.clone(), c, d)
+            .map_err(|e| keyed("model", e.to_string()))?;
 
         // Plant.
         let plant = match &raw.plant {
@@ -430,13 +670,9 @@ impl Scenario {
                 ))
             }
         };
-        let w = StochasticDisturbance::new(w_set, kind, wkey).map_err(|e| {
-            let s = e.to_string();
-            match s.split_once(": ") {
-                Some((k, r)) => invalid(k, r),
-                None => invalid(wkey, s),
-            }
-        })?;
+        check_w_mean(wkey, &w_set)?;
+        let w = StochasticDisturbance::new(w_set, kind, wkey)
+            .map_err(|e| keyed(wkey, e.to_string()))?;
 
         // Constraints.
         let rc = &raw.constraints;
@@ -504,6 +740,62 @@ impl Scenario {
         if rctl.horizon == 0 {
             return Err(invalid("controller.horizon", "must be at least 1"));
         }
+        if rctl.horizon > MAX_HORIZON {
+            return Err(invalid(
+                "controller.horizon",
+                format!(
+                    "N = {} is too large: at most {MAX_HORIZON} (the condensed QP is dense)",
+                    rctl.horizon
+                ),
+            ));
+        }
+        {
+            let rows = (rctl.horizon as u128 + 1) * (r as u128 + g.nrows() as u128);
+            let cols = rctl.horizon as u128 * m as u128 + (n + m) as u128;
+            if rows * cols > MAX_QP_ENTRIES {
+                return Err(invalid(
+                    "controller.horizon",
+                    format!(
+                        "N = {} gives a condensed QP of about {cols} variables and {rows} constraint rows ({} dense entries, at most {MAX_QP_ENTRIES}); lower the horizon",
+                        rctl.horizon,
+                        rows * cols
+                    ),
+                ));
+            }
+        }
+        let nhat = rctl.terminal.terminal_horizon;
+        if nhat > MAX_TERMINAL_HORIZON {
+            return Err(invalid(
+                "controller.terminal.terminal_horizon",
+                format!("must be at most {MAX_TERMINAL_HORIZON}, got {nhat}"),
+            ));
+        }
+        if rctl.terminal.max_n_star > MAX_N_STAR {
+            return Err(invalid(
+                "controller.terminal.max_n_star",
+                format!(
+                    "must be at most {MAX_N_STAR}, got {}",
+                    rctl.terminal.max_n_star
+                ),
+            ));
+        }
+        let feedback = match &rctl.feedback {
+            Feedback::Matrix(rows) => {
+                let k = matrix("controller.feedback", rows, None)?;
+                if k.shape() != (m, n) {
+                    return Err(invalid(
+                        "controller.feedback",
+                        format!(
+                            "K must be a {m}x{n} matrix (one row per input, one column per state), found {}x{}",
+                            k.nrows(),
+                            k.ncols()
+                        ),
+                    ));
+                }
+                Feedback::Matrix(rows.clone())
+            }
+            named => named.clone(),
+        };
         let q = weight("controller.Q", &rctl.Q, n, false)?;
         let rw = weight("controller.R", &rctl.R, m, true)?;
         let t = match &rctl.T {
@@ -540,13 +832,25 @@ impl Scenario {
         }
         rctl.tightening
             .validate("controller.tightening")
-            .map_err(|e| {
-                let s = e.to_string();
-                match s.split_once(": ") {
-                    Some((k, r)) => invalid(k, r),
-                    None => invalid("controller.tightening", s),
-                }
-            })?;
+            .map_err(|e| keyed("controller.tightening", e.to_string()))?;
+        let ts = &rctl.tightening;
+        if ts.max_samples == 0 || ts.max_samples > MAX_SAMPLES {
+            return Err(invalid(
+                "controller.tightening.max_samples",
+                format!("must lie in [1, {MAX_SAMPLES}], got {}", ts.max_samples),
+            ));
+        }
+        if let Some(sc) = ts.samples {
+            if sc > ts.max_samples {
+                return Err(invalid(
+                    "controller.tightening.samples",
+                    format!(
+                        "{sc} samples exceed controller.tightening.max_samples = {}; lower samples or raise max_samples (at most {MAX_SAMPLES})",
+                        ts.max_samples
+                    ),
+                ));
+            }
+        }
         let lam = rctl.terminal.lambda;
         if !(lam > 0.0 && lam < 1.0) {
             return Err(invalid(
@@ -562,8 +866,13 @@ impl Scenario {
                 format!("must be positive and finite, got {rpi_eps}"),
             ));
         }
-        if rctl.rpi_max_s == Some(0) {
-            return Err(invalid("controller.rpi_max_s", "must be at least 1"));
+        if let Some(s) = rctl.rpi_max_s {
+            if s == 0 || s > MAX_RPI_S {
+                return Err(invalid(
+                    "controller.rpi_max_s",
+                    format!("must lie in [1, {MAX_RPI_S}], got {s}"),
+                ));
+            }
         }
 
         // Simulation.
@@ -575,6 +884,12 @@ impl Scenario {
         if rsim.runs == 0 {
             return Err(invalid("simulation.runs", "must be at least 1"));
         }
+        check_study_size(
+            ("simulation.runs", "simulation.steps"),
+            (n, m, p),
+            stored_realizations(rsim.runs, DEFAULT_KEPT_REALIZATIONS),
+            rsim.steps,
+        )?;
         schedule("simulation.reference", &rsim.reference, p)?;
 
         Ok(Self {
@@ -596,7 +911,7 @@ impl Scenario {
                     q,
                     r: rw,
                     offset_weight: t,
-                    feedback: rctl.feedback.clone(),
+                    feedback,
                     estimator: rctl.estimator.clone(),
                     tightening: rctl.tightening.clone(),
                     terminal: rctl.terminal.clone(),

@@ -1,8 +1,11 @@
 //! The TOML layout of a scenario file (see `docs/scenario.md`); unknown keys are errors.
 
+use std::ops::Range;
+
+use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde::Deserialize;
 
-use crate::design::{Feedback, OffsetCorrection};
+use crate::design::{Feedback, FeedbackName, OffsetCorrection};
 use crate::estimator::EstimatorSettings;
 use crate::plant::ScheduleEntry;
 use crate::terminal::TerminalSettings;
@@ -166,7 +169,38 @@ pub struct RawInputConstraints {
 }
 
 fn default_feedback() -> Feedback {
-    Feedback::Named(crate::design::FeedbackName::Lqr)
+    Feedback::Named(FeedbackName::Lqr)
+}
+
+/// What `controller.feedback` accepts, in error messages.
+const FEEDBACK_EXPECTED: &str = "\"lqr\" or a gain matrix K (m x n, as an array of rows)";
+
+/// `controller.feedback`: `"lqr"` or an array of rows, with a message that says so (the derived
+/// untagged enum only says "data did not match any variant").
+fn deserialize_feedback<'de, D: Deserializer<'de>>(d: D) -> Result<Feedback, D::Error> {
+    struct FeedbackVisitor;
+    impl<'de> Visitor<'de> for FeedbackVisitor {
+        type Value = Feedback;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str(FEEDBACK_EXPECTED)
+        }
+        fn visit_str<E: de::Error>(self, s: &str) -> Result<Feedback, E> {
+            match s {
+                "lqr" => Ok(Feedback::Named(FeedbackName::Lqr)),
+                other => Err(E::custom(format!(
+                    "unknown feedback \"{other}\"; expected {FEEDBACK_EXPECTED}"
+                ))),
+            }
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Feedback, A::Error> {
+            let mut rows = Vec::new();
+            while let Some(row) = seq.next_element::<Vec<f64>>()? {
+                rows.push(row);
+            }
+            Ok(Feedback::Matrix(rows))
+        }
+    }
+    d.deserialize_any(FeedbackVisitor)
 }
 
 /// `[controller]`.
@@ -183,7 +217,10 @@ pub struct RawController {
     /// T of (16) (defaults to 100 P).
     pub T: Option<Rows>,
     /// `"lqr"` or a matrix K.
-    #[serde(default = "default_feedback")]
+    #[serde(
+        default = "default_feedback",
+        deserialize_with = "deserialize_feedback"
+    )]
     pub feedback: Feedback,
     /// The estimator.
     #[serde(default)]
@@ -219,4 +256,254 @@ pub struct RawSimulation {
     /// Desired setpoint schedule.
     #[serde(default)]
     pub reference: Vec<ScheduleEntry>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Key paths of parse errors.
+//
+// The TOML parser reports where an error is (a byte span) but not which key it belongs to. To
+// name the key, the text is read a second time into a tree of keys and values with their spans
+// (through the span protocol of `toml::Spanned`, tolerating values the parser has no span for,
+// such as the implicit table `uncertainty` of `[uncertainty.stochastic]`), and the innermost key
+// or value around the error is looked up.
+
+const SPANNED_NAME: &str = "$__serde_spanned_private_Spanned";
+const SPANNED_START: &str = "$__serde_spanned_private_start";
+const SPANNED_END: &str = "$__serde_spanned_private_end";
+const SPANNED_VALUE: &str = "$__serde_spanned_private_value";
+const SPANNED_FIELDS: &[&str] = &[SPANNED_START, SPANNED_END, SPANNED_VALUE];
+
+/// A value and, when the parser knows it, its byte span.
+struct MaybeSpanned<T> {
+    span: Option<Range<usize>>,
+    value: T,
+}
+
+/// A TOML value reduced to its structure.
+enum Node {
+    Table(Vec<(MaybeSpanned<String>, MaybeSpanned<Node>)>),
+    Array(Vec<MaybeSpanned<Node>>),
+    Leaf,
+}
+
+/// Reads the rest of the span protocol after its first key (`start`) was taken.
+fn finish_spanned<'de, A: MapAccess<'de>, T: Deserialize<'de>>(
+    map: &mut A,
+) -> Result<MaybeSpanned<T>, A::Error> {
+    let start: usize = map.next_value()?;
+    let _: Option<String> = map.next_key()?;
+    let end: usize = map.next_value()?;
+    let _: Option<String> = map.next_key()?;
+    let value: T = map.next_value()?;
+    Ok(MaybeSpanned {
+        span: Some(start..end),
+        value,
+    })
+}
+
+impl<'de> Deserialize<'de> for MaybeSpanned<String> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct KeyVisitor;
+        impl<'de> Visitor<'de> for KeyVisitor {
+            type Value = MaybeSpanned<String>;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a key")
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> Result<Self::Value, E> {
+                Ok(MaybeSpanned {
+                    span: None,
+                    value: s.to_string(),
+                })
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+                let _: Option<String> = map.next_key()?;
+                finish_spanned(&mut map)
+            }
+        }
+        d.deserialize_struct(SPANNED_NAME, SPANNED_FIELDS, KeyVisitor)
+    }
+}
+
+fn leaf<E>() -> Result<MaybeSpanned<Node>, E> {
+    Ok(MaybeSpanned {
+        span: None,
+        value: Node::Leaf,
+    })
+}
+
+/// Reads any value; a map that is the span protocol gives the spanned value inside.
+struct NodeVisitor;
+
+impl<'de> Visitor<'de> for NodeVisitor {
+    type Value = MaybeSpanned<Node>;
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a TOML value")
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<Self::Value, E> {
+        leaf()
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<Self::Value, E> {
+        leaf()
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<Self::Value, E> {
+        leaf()
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<Self::Value, E> {
+        leaf()
+    }
+    fn visit_str<E>(self, _: &str) -> Result<Self::Value, E> {
+        leaf()
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        let mut items = Vec::new();
+        while let Some(item) = seq.next_element::<MaybeSpanned<Node>>()? {
+            items.push(item);
+        }
+        Ok(MaybeSpanned {
+            span: None,
+            value: Node::Array(items),
+        })
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+        let Some(first) = map.next_key::<MaybeSpanned<String>>()? else {
+            return Ok(MaybeSpanned {
+                span: None,
+                value: Node::Table(Vec::new()),
+            });
+        };
+        if first.span.is_none() && first.value == SPANNED_START {
+            return finish_spanned(&mut map);
+        }
+        let mut entries = vec![(first, map.next_value::<MaybeSpanned<Node>>()?)];
+        while let Some(k) = map.next_key::<MaybeSpanned<String>>()? {
+            entries.push((k, map.next_value::<MaybeSpanned<Node>>()?));
+        }
+        Ok(MaybeSpanned {
+            span: None,
+            value: Node::Table(entries),
+        })
+    }
+}
+
+impl<'de> Deserialize<'de> for MaybeSpanned<Node> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_struct(SPANNED_NAME, SPANNED_FIELDS, NodeVisitor)
+    }
+}
+
+impl<'de> Deserialize<'de> for Node {
+    /// The value inside the span protocol: read as is (asking for a span again would recurse).
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(d.deserialize_any(NodeVisitor)?.value)
+    }
+}
+
+/// One key or array element of the document: its path, depth and spans.
+struct Entry {
+    path: String,
+    depth: usize,
+    key: Option<Range<usize>>,
+    value: Option<Range<usize>>,
+}
+
+fn flatten(node: &Node, path: &str, depth: usize, out: &mut Vec<Entry>) {
+    let mut push = |p: String, key: Option<Range<usize>>, v: &MaybeSpanned<Node>| {
+        out.push(Entry {
+            path: p.clone(),
+            depth: depth + 1,
+            key,
+            value: v.span.clone(),
+        });
+        flatten(&v.value, &p, depth + 1, out);
+    };
+    match node {
+        Node::Table(entries) => {
+            for (k, v) in entries {
+                let p = if path.is_empty() {
+                    k.value.clone()
+                } else {
+                    format!("{path}.{}", k.value)
+                };
+                push(p, k.span.clone(), v);
+            }
+        }
+        Node::Array(items) => {
+            for (i, v) in items.iter().enumerate() {
+                push(format!("{path}[{i}]"), None, v);
+            }
+        }
+        Node::Leaf => {}
+    }
+}
+
+/// The key an error at byte span `span` of `text` is about, as a dotted path with 0-based
+/// array indices (`controller.estimator.kind`, `constraints.state[1].epsilon`, `model.A[0][1]`):
+/// the value whose span is exactly `span`, else (unless `exact`) the innermost key whose name
+/// contains the start of `span`, else the innermost value that does. `None` when the text is
+/// not TOML or nothing matches (an error about the top-level table).
+pub(super) fn key_at(text: &str, span: Range<usize>, exact: bool) -> Option<String> {
+    let root: Node = toml::from_str(text).ok()?;
+    let mut entries = Vec::new();
+    flatten(&root, "", 0, &mut entries);
+    let contains = |r: &Option<Range<usize>>| {
+        r.as_ref()
+            .map(|r| r.start <= span.start && span.start < r.end)
+            .unwrap_or(false)
+    };
+    // Deepest first, then narrowest.
+    let deepest = |it: &mut dyn Iterator<Item = &Entry>, len: &dyn Fn(&Entry) -> usize| {
+        it.max_by(|a, b| a.depth.cmp(&b.depth).then(len(b).cmp(&len(a))))
+            .map(|e| e.path.clone())
+    };
+    let vlen = |e: &Entry| e.value.as_ref().map_or(usize::MAX, |r| r.len());
+    let klen = |e: &Entry| e.key.as_ref().map_or(usize::MAX, |r| r.len());
+    if let Some(p) = deepest(
+        &mut entries.iter().filter(|e| e.value.as_ref() == Some(&span)),
+        &vlen,
+    ) {
+        return Some(p);
+    }
+    if exact {
+        return None;
+    }
+    deepest(&mut entries.iter().filter(|e| contains(&e.key)), &klen)
+        .or_else(|| deepest(&mut entries.iter().filter(|e| contains(&e.value)), &vlen))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::key_at;
+
+    fn at(text: &str, needle: &str, exact: bool) -> Option<String> {
+        let start = text.find(needle).expect("needle");
+        key_at(text, start..start + needle.len(), exact)
+    }
+
+    #[test]
+    fn names_nested_keys() {
+        let text = "name = \"x\"\n[model]\nA = [[1.0, 2.0], [3.0, \"q\"]]\n\n[uncertainty.stochastic]\ndistribution = \"u\"\n\n[[constraints.state]]\nh = [1.0]\n\n[[constraints.state]]\nepsilon = 7\n\n[controller]\nestimator = { kind = \"k\" }\n";
+        assert_eq!(at(text, "\"q\"", false).as_deref(), Some("model.A[1][1]"));
+        assert_eq!(
+            at(text, "\"u\"", false).as_deref(),
+            Some("uncertainty.stochastic.distribution")
+        );
+        assert_eq!(
+            at(text, "7", false).as_deref(),
+            Some("constraints.state[1].epsilon")
+        );
+        assert_eq!(
+            at(text, "\"k\"", false).as_deref(),
+            Some("controller.estimator.kind")
+        );
+        assert_eq!(
+            at(text, "distribution", false).as_deref(),
+            Some("uncertainty.stochastic.distribution")
+        );
+        assert_eq!(
+            at(text, "{ kind = \"k\" }", true).as_deref(),
+            Some("controller.estimator")
+        );
+        assert_eq!(key_at(text, 0..0, true), None);
+        assert_eq!(key_at("a = = 1", 4..5, false), None);
+    }
 }

@@ -372,7 +372,9 @@ mod tests {
             inputs: DMatrix::from_fn(1, t, |_, k| f(k + 3) - 0.5),
             outputs: DMatrix::from_fn(1, t + 1, |_, k| f(k)),
             setpoints: DMatrix::zeros(1, t + 1),
-            fallback: (0..t).map(|k| (seed + k as u64).is_multiple_of(5)).collect(),
+            fallback: (0..t)
+                .map(|k| (seed + k as u64).is_multiple_of(5))
+                .collect(),
             step_times: (0..t)
                 .map(|k| Duration::from_nanos(100 + seed * k as u64))
                 .collect(),

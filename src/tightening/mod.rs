@@ -113,10 +113,10 @@ pub enum TighteningError {
         cap: usize,
     },
     /// Φ is not strictly stable, so the tubes do not converge.
-    #[error("the closed loop Φ = A + BK has spectral radius {0} >= 1: tubes do not converge")]
+    #[error("controller.feedback: the closed loop Φ = A + BK has spectral radius {0} >= 1: tubes do not converge")]
     Unstable(f64),
     /// The tails did not fall below the tolerance within the step cap.
-    #[error("the tubes did not converge to within tail_tolerance in {0} steps")]
+    #[error("controller.tightening.tail_tolerance: the tubes did not converge to within tail_tolerance in {0} steps")]
     NoConvergence(usize),
     /// A support function could not be evaluated.
     #[error("support function: {0}")]
