@@ -31,7 +31,7 @@
 //! `cargo bench --bench size_sweep`, `DSMPC_SWEEP=quick cargo bench --bench size_sweep`.
 
 use std::cell::RefCell;
-use std::io::Read;
+use std::io::{Read, Write};
 use std::process::{Command, Stdio};
 use std::rc::Rc;
 use std::sync::Arc;
@@ -88,7 +88,9 @@ fn env_f64(key: &str, default: f64) -> f64 {
 }
 
 fn combos() -> Vec<Combo> {
-    let mode = std::env::var("DSMPC_SWEEP").unwrap_or_else(|_| "full".into());
+    // `quick` by default so that a plain `cargo bench` stays short; `DSMPC_SWEEP=full` runs the
+    // whole sweep (about 16 minutes on 2 cores).
+    let mode = std::env::var("DSMPC_SWEEP").unwrap_or_else(|_| "quick".into());
     let (ns, hs): (&[usize], &[usize]) = match mode.as_str() {
         "quick" => (&[2, 4], &[5, 10]),
         "full" => (&[2, 4, 8, 16], &[5, 10, 20, 40]),
@@ -230,6 +232,7 @@ fn probe(spec: &str) {
             for r in rejected {
                 println!("note {}", r.replace('\n', " "));
             }
+            let _ = std::io::stdout().flush();
             (draw, p)
         }
         Err(why) => {
@@ -280,16 +283,15 @@ fn probe_in_child(c: Combo, budget: Duration) -> Probe {
         .spawn()
         .expect("spawn the design probe");
     let t0 = Instant::now();
+    let mut killed = false;
     loop {
         match child.try_wait().expect("wait for the design probe") {
             Some(_) => break,
             None if t0.elapsed() > budget => {
                 let _ = child.kill();
                 let _ = child.wait();
-                return Probe::Skip(format!(
-                    "the design takes more than {:.0} s (killed)",
-                    budget.as_secs_f64()
-                ));
+                killed = true;
+                break;
             }
             None => std::thread::sleep(Duration::from_millis(20)),
         }
@@ -313,6 +315,12 @@ fn probe_in_child(c: Combo, budget: Duration) -> Probe {
             notes.len(),
             summarize(&notes)
         );
+    }
+    if killed {
+        return Probe::Skip(format!(
+            "the design takes more than {:.1} s (killed)",
+            budget.as_secs_f64()
+        ));
     }
     let line = out.lines().last().unwrap_or("").trim().to_string();
     if let Some(t) = line.strip_prefix("ok ") {
@@ -460,7 +468,7 @@ fn sweep(crit: &mut Criterion) {
     let bench_limit = env_f64("DSMPC_SWEEP_DESIGN_BENCH_S", 2.0);
     let mut accepted = Vec::new();
     println!(
-        "size sweep: design probes (budget {:.0} s each)",
+        "size sweep: design probes (budget {:.1} s each)",
         budget.as_secs_f64()
     );
     for c in combos() {

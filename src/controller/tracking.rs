@@ -549,7 +549,8 @@ pub struct TrackingMpc {
 }
 
 impl TrackingMpc {
-    /// A controller instance with the Clarabel backend.
+    /// A controller instance with the default backend (the active-set solver, Clarabel as its
+    /// backup).
     pub fn new(design: Arc<TrackingDesign>) -> Result<Self, ControllerError> {
         Self::with_backend(design, QpBackend::default())
     }

@@ -94,6 +94,50 @@ mod tests {
     use super::*;
 
     #[test]
+    fn gains_exist_for_a_system_with_repeated_unit_eigenvalues_in_the_augmented_model() {
+        // [A I; 0 I] has the eigenvalue 1 three times; the Schur iteration needs a looser
+        // tolerance here, which used to make the PBH test fail.
+        let a = DMatrix::from_column_slice(
+            3,
+            3,
+            &[
+                0.06913160032186694,
+                0.3784923125240329,
+                0.7938313548893888,
+                1.531758687195419,
+                -0.569968141247028,
+                0.06512572227775648,
+                -1.073134447724339,
+                0.5211169532670185,
+                -0.5580579260406449,
+            ],
+        );
+        let b = DMatrix::from_column_slice(
+            3,
+            1,
+            &[-1.3084582909020703, 1.2091095022764238, 0.9861838036428177],
+        );
+        let w = DMatrix::identity(3, 3) * (1e-4 / 3.0);
+        assert!(KalmanEstimator::new(&a, &b, &w, 1e-3, 1e-6).is_ok());
+    }
+
+    #[test]
+    fn gains_exist_for_random_systems() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for n in [3usize, 4, 8, 16] {
+            for _ in 0..25 {
+                let a =
+                    DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0) / (n as f64).sqrt());
+                let b = DMatrix::from_fn(n, 1, |_, _| rng.random_range(-1.0..1.0));
+                let w = DMatrix::identity(n, n) * 1e-3;
+                let e = KalmanEstimator::new(&a, &b, &w, 1e-3, 1e-6);
+                assert!(e.is_ok(), "n = {n}: {:?}", e.err());
+            }
+        }
+    }
+
+    #[test]
     fn estimates_constant_disturbance_without_bias() {
         let a = DMatrix::from_row_slice(2, 2, &[0.98, 0.0075, -0.143, 0.976]);
         let b = DMatrix::from_row_slice(2, 1, &[4.778, 0.115]);

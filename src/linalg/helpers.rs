@@ -76,13 +76,29 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
     if m.is_empty() {
         return 0.0;
     }
-    match Schur::try_new(m.clone(), f64::EPSILON, iteration_budget(m.nrows())) {
-        Some(schur) => schur
-            .complex_eigenvalues()
-            .iter()
-            .fold(0.0_f64, |acc, z| acc.max(z.norm())),
+    match eigenvalues(m) {
+        Some(ev) => ev.iter().fold(0.0_f64, |acc, z| acc.max(z.norm())),
         None => f64::NAN,
     }
+}
+
+/// The complex eigenvalues of a square finite matrix from a real Schur decomposition.
+///
+/// nalgebra's Schur iteration with the tolerance `f64::EPSILON` can fail to converge on
+/// matrices with repeated eigenvalues (e.g. the estimator's `[A I; 0 I]`, whose eigenvalue 1
+/// has multiplicity n), so looser deflation tolerances and larger budgets are tried in turn;
+/// `None` only if all fail.
+pub fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<nalgebra::Complex<f64>>> {
+    if !m.is_square() || !all_finite(m) {
+        return None;
+    }
+    let n = m.nrows();
+    for (eps, factor) in [(f64::EPSILON, 1), (1e-14, 4), (1e-12, 16), (1e-10, 64)] {
+        if let Some(schur) = Schur::try_new(m.clone(), eps, iteration_budget(n) * factor) {
+            return Some(schur.complex_eigenvalues().iter().copied().collect());
+        }
+    }
+    None
 }
 
 /// Singular values of `m` in descending order, or `None` for empty/non-finite input or
@@ -169,10 +185,10 @@ pub fn is_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
         return false;
     }
     let m = b.ncols();
-    let Some(schur) = Schur::try_new(a.clone(), f64::EPSILON, iteration_budget(n)) else {
+    let Some(eigs) = eigenvalues(a) else {
         return false;
     };
-    for lambda in schur.complex_eigenvalues().iter() {
+    for lambda in eigs.iter() {
         if lambda.norm() < 1.0 - PBH_UNIT_CIRCLE_MARGIN {
             continue;
         }
