@@ -6,14 +6,14 @@ use std::rc::Rc;
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use serde::Serialize;
 
 use crate::controller::{ControllerKind, TrackingDesign, TrackingMpc};
 use crate::error::Error;
 use crate::qp::{ActiveSetQp, ActiveSetSettings, ClarabelQp, QpError, QpSolver, QpStatus};
 use crate::scenario::Scenario;
-use crate::sim::{realization_rng, simulate};
+use crate::sim::{disturbance_sequence, simulate};
 use crate::study::design_all;
 
 /// Timing statistics of one backend, in microseconds.
@@ -125,11 +125,9 @@ pub fn run_bench(scenario: &Scenario, runs: usize, repeats: usize) -> Result<Ben
         }
     }
     let (designs, _) = design_all(scenario, &ControllerKind::ALL, false)?;
-    let pr = &scenario.problem;
-    let n = pr.model.n_states();
     let mut controllers = std::collections::BTreeMap::new();
     for d in &designs {
-        let seq = record(d, scenario, runs, n)?;
+        let seq = record(d, scenario, runs)?;
         let qe = |e: QpError| Error::from(crate::design::DesignError::Qp(e.to_string()));
         let mut fast =
             ActiveSetQp::new(&d.qp.hessian, &d.qp.a, ActiveSetSettings::default()).map_err(qe)?;
@@ -170,12 +168,7 @@ pub fn run_bench(scenario: &Scenario, runs: usize, repeats: usize) -> Result<Ben
     })
 }
 
-fn record(
-    d: &Arc<TrackingDesign>,
-    scenario: &Scenario,
-    runs: usize,
-    n: usize,
-) -> Result<Vec<QpData>, Error> {
+fn record(d: &Arc<TrackingDesign>, scenario: &Scenario, runs: usize) -> Result<Vec<QpData>, Error> {
     let log = Rc::new(RefCell::new(Vec::new()));
     let pr = &scenario.problem;
     for r in 0..runs {
@@ -186,13 +179,12 @@ fn record(
             log: log.clone(),
         };
         let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(rec))?;
-        let mut rng = realization_rng(scenario.simulation.seed, r as u64);
-        let mut ws = DMatrix::zeros(n, scenario.simulation.steps);
-        let mut wk = DVector::zeros(n);
-        for k in 0..scenario.simulation.steps {
-            pr.w.sample(&mut rng, &mut wk);
-            ws.set_column(k, &wk);
-        }
+        let ws = disturbance_sequence(
+            &pr.w,
+            scenario.simulation.seed,
+            r as u64,
+            scenario.simulation.steps,
+        );
         simulate(
             &mut ctrl,
             &scenario.plant,

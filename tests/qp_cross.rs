@@ -10,7 +10,7 @@ use nalgebra::{DMatrix, DVector};
 use dsmpc::controller::{ControllerKind, TrackingDesign, TrackingMpc};
 use dsmpc::qp::{ActiveSetQp, ClarabelQp, QpSolver, QpStatus};
 use dsmpc::scenario::Scenario;
-use dsmpc::sim::{realization_rng, simulate};
+use dsmpc::sim::{disturbance_sequence, simulate};
 
 #[derive(Default)]
 struct Log {
@@ -62,7 +62,6 @@ fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
     let d = Arc::new(TrackingDesign::new(&scenario.problem, kind).unwrap());
     let log = Rc::new(RefCell::new(Log::default()));
     let pr = &scenario.problem;
-    let n = pr.model.n_states();
     for r in 0..runs {
         let cc = CrossCheck {
             fast: ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap(),
@@ -74,13 +73,7 @@ fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
             y_ref: DVector::zeros(d.qp.n_variables()),
         };
         let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(cc)).unwrap();
-        let mut rng = realization_rng(7, r as u64);
-        let mut ws = DMatrix::zeros(n, scenario.simulation.steps);
-        let mut wk = DVector::zeros(n);
-        for k in 0..scenario.simulation.steps {
-            pr.w.sample(&mut rng, &mut wk);
-            ws.set_column(k, &wk);
-        }
+        let ws = disturbance_sequence(&pr.w, 7, r as u64, scenario.simulation.steps);
         simulate(
             &mut ctrl,
             &scenario.plant,

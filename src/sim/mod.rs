@@ -7,7 +7,8 @@ mod statistics;
 
 pub use closed_loop::{simulate, Realization, SimulationSettings};
 pub use monte_carlo::{
-    monte_carlo, realization_rng, ControllerFactory, MonteCarloOptions, MonteCarloResult,
+    disturbance_sequence, monte_carlo, realization_rng, ControllerFactory, MonteCarloOptions,
+    MonteCarloResult,
 };
 pub use statistics::{
     ControllerAccumulator, ControllerStatistics, SolveTimeStats, StatsContext, HARD_INPUT_TOLERANCE,

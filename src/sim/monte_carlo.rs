@@ -68,6 +68,25 @@ pub fn realization_rng(seed: u64, run: u64) -> ChaCha8Rng {
     rng
 }
 
+/// The disturbance sequence w_0..w_{T−1} (n × steps) of realization `run`: drawn from
+/// [`realization_rng`]`(seed, run)`, the same for every controller.
+pub fn disturbance_sequence(
+    w: &StochasticDisturbance,
+    seed: u64,
+    run: u64,
+    steps: usize,
+) -> DMatrix<f64> {
+    let n = w.dim();
+    let mut rng = realization_rng(seed, run);
+    let mut ws = DMatrix::zeros(n, steps);
+    let mut wk = DVector::zeros(n);
+    for k in 0..steps {
+        w.sample(&mut rng, &mut wk);
+        ws.set_column(k, &wk);
+    }
+    ws
+}
+
 type Partial = (Vec<ControllerAccumulator>, Vec<(usize, Vec<Realization>)>);
 
 /// Runs the realizations of every controller on the same disturbance sequences
@@ -87,7 +106,6 @@ pub fn monte_carlo(
     options: &MonteCarloOptions,
     progress: &(dyn Fn() + Sync),
 ) -> Result<MonteCarloResult, ControllerError> {
-    let n = plant.a.nrows();
     let nf = factories.len();
     let (si, sn) = options.shard.unwrap_or((0, 1));
     let empty = || -> Partial { (vec![ControllerAccumulator::default(); nf], Vec::new()) };
@@ -100,13 +118,7 @@ pub fn monte_carlo(
         .map_init(
             || -> Slots { (0..nf).map(|_| None).collect() },
             |slots: &mut Slots, r| -> Result<(usize, Vec<Realization>), ControllerError> {
-                let mut rng = realization_rng(settings.seed, r as u64);
-                let mut ws = DMatrix::zeros(n, settings.steps);
-                let mut wk = DVector::zeros(n);
-                for k in 0..settings.steps {
-                    w.sample(&mut rng, &mut wk);
-                    ws.set_column(k, &wk);
-                }
+                let ws = disturbance_sequence(w, settings.seed, r as u64, settings.steps);
                 let mut out = Vec::with_capacity(nf);
                 for (f, slot) in factories.iter().zip(slots.iter_mut()) {
                     if slot.is_none() {
