@@ -6,21 +6,17 @@ use std::sync::Arc;
 
 use nalgebra::DVector;
 
-use crate::controller::{
-    robust_tightening, Controller, ControllerKind, TrackingDesign, TrackingMpc,
-};
-use crate::design::{feedback_design, DesignError};
+use crate::controller::{robust_tube, Controller, ControllerKind, TrackingDesign, TrackingMpc};
+use crate::design::DesignError;
 use crate::error::Error;
 use crate::plant::schedule_value;
 use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
-use crate::sets::SupportFunction;
 use crate::sim::{
     monte_carlo, ControllerFactory, ControllerStatistics, MonteCarloOptions, MonteCarloResult,
     StatsContext,
 };
 use crate::terminal::TerminalError;
-use crate::tightening::{disturbance_sum, mrpi_outer};
 
 /// Steps averaged at the end of the horizon for the reported mean output offset.
 pub const OFFSET_TAIL_STEPS: usize = 10;
@@ -81,22 +77,9 @@ pub fn initially_feasible(design: &TrackingDesign, scenario: &Scenario) -> Resul
 pub fn tube_extent_report(scenario: &Scenario) -> String {
     let pr = &scenario.problem;
     let mut out = String::new();
-    let Ok(fb) = feedback_design(pr) else {
-        return "the feedback design failed".into();
-    };
-    let e = match disturbance_sum(&pr.d_set, pr.w.set())
-        .map_err(|e| e.to_string())
-        .and_then(|delta| {
-            let c = &pr.constraints;
-            let mut extra = nalgebra::DMatrix::zeros(c.h.nrows(), c.h.ncols());
-            extra.copy_from(&c.h);
-            mrpi_outer(&fb.phi, &delta, &extra, &pr.controller.rpi).map_err(|e| e.to_string())
-        }) {
-        Ok(e) => e,
-        Err(msg) => return format!("the RPI set E could not be computed: {msg}"),
-    };
-    let Ok((sx, su)) = robust_tightening(pr, &fb, &e) else {
-        return "the supports of E could not be computed".into();
+    let (e, sx, su) = match robust_tube(pr) {
+        Ok(t) => t,
+        Err(err) => return format!("the RPI set E could not be computed: {err}"),
     };
     let c = &pr.constraints;
     let _ = writeln!(
@@ -117,9 +100,7 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
             if c.f[j] - sx[j] <= 0.0 { "  <- no room" } else { "" }
         );
     }
-    let gk = &c.g * &fb.k;
     for j in 0..c.g.nrows() {
-        let _ = gk.row(j);
         let _ = writeln!(
             out,
             "  constraints.input row {j}: g = {:.4}, support of KE = {:.4}, left for the nominal input: {:.4}{}",
@@ -129,7 +110,6 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
             if c.g_rhs[j] - su[j] <= 0.0 { "  <- no room" } else { "" }
         );
     }
-    let _ = e.delta().support(&DVector::zeros(pr.model.n_states()));
     out
 }
 

@@ -8,7 +8,7 @@ mod smpc;
 mod tracking;
 
 pub use fallback::InputProjector;
-pub use rtmpc::robust_tightening;
+pub use rtmpc::{robust_tightening, robust_tube};
 pub use tracking::{ControllerKind, TrackingDesign, TrackingMpc, TrackingSpec};
 
 use std::time::Duration;

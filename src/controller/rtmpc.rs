@@ -57,6 +57,15 @@ pub fn robust_tightening(
     Ok((sx, su))
 }
 
+/// E and the robust tightening (support of E along each state row, of KE along each input
+/// row) for the problem's feedback, also when robust tube MPC itself is not applicable.
+pub fn robust_tube(problem: &Problem) -> Result<(RpiSet, DVector<f64>, DVector<f64>), DesignError> {
+    let fb = crate::design::feedback_design(problem)?;
+    let e = rpi(problem, &fb)?;
+    let (sx, su) = robust_tightening(problem, &fb, &e)?;
+    Ok((e, sx, su))
+}
+
 /// The robust tube MPC specification: constant back-offs σ_E(h_j), σ_{KE}(g_j), z_0 free.
 pub(crate) fn spec(
     problem: &Problem,

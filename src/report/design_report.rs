@@ -108,6 +108,16 @@ pub fn design_json(
     }
     if let Some(note) = rtmpc_note {
         v["rtmpc_status"] = Value::from(note);
+        // E and its tightening are still shown: they are why the controller cannot run.
+        if v.get("rpi").is_none() {
+            if let Ok((e, sx, su)) = crate::controller::robust_tube(&scenario.problem) {
+                v["rpi"] = rpi_json(&e);
+                v["robust_tightening"] = json!({
+                    "state": vector_json(&sx),
+                    "input": vector_json(&su),
+                });
+            }
+        }
     }
     v["controllers"] = Value::Object(ctrls);
     v
