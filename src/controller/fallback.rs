@@ -11,6 +11,8 @@ pub struct InputProjector {
     g_rhs: DVector<f64>,
     solver: ClarabelQp,
     q: DVector<f64>,
+    out: DVector<f64>,
+    gu: DVector<f64>,
 }
 
 impl std::fmt::Debug for InputProjector {
@@ -28,12 +30,21 @@ impl InputProjector {
             g_rhs: g_rhs.clone(),
             solver: ClarabelQp::new(&DMatrix::identity(m, m), g)?,
             q: DVector::zeros(m),
+            out: DVector::zeros(m),
+            gu: DVector::zeros(g.nrows()),
         })
     }
 
     /// Whether `u` satisfies G u ≤ g (to 1e-9).
-    pub fn admissible(&self, u: &DVector<f64>) -> bool {
-        (&self.g * u - &self.g_rhs).iter().all(|v| *v <= 1e-9)
+    pub fn admissible(&mut self, u: &DVector<f64>) -> bool {
+        self.max_violation(u) <= 1e-9
+    }
+
+    /// max_i (G u − g)_i.
+    fn max_violation(&mut self, u: &DVector<f64>) -> f64 {
+        self.gu.copy_from(&self.g_rhs);
+        self.gu.gemv(1.0, &self.g, u, -1.0);
+        self.gu.max()
     }
 
     /// Replaces `u` by its projection onto U when it is outside; returns false if U is empty
@@ -44,21 +55,11 @@ impl InputProjector {
         }
         self.q.copy_from(u);
         self.q.neg_mut();
-        let cand = u.clone();
-        let mut out = cand.clone();
-        match self.solver.solve(&self.q, &self.g_rhs, &mut out) {
+        match self.solver.solve(&self.q, &self.g_rhs, &mut self.out) {
             QpStatus::Solved => {
-                u.copy_from(&out);
-                // Interior-point solutions sit within the solver tolerance of the boundary;
-                // pull them onto the feasible side along the segment towards the candidate's
-                // projection if needed.
-                if !self.admissible(u) {
-                    let viol = (&self.g * &*u - &self.g_rhs).max();
-                    if viol > 1e-7 {
-                        return false;
-                    }
-                }
-                true
+                u.copy_from(&self.out);
+                // Interior-point solutions sit within the solver tolerance of the boundary.
+                self.max_violation(u) <= 1e-7
             }
             _ => false,
         }

@@ -546,6 +546,7 @@ pub struct TrackingMpc {
     s: DVector<f64>,
     theta: DVector<f64>,
     tail: DVector<f64>,
+    xs: DVector<f64>,
 }
 
 impl TrackingMpc {
@@ -613,6 +614,7 @@ impl TrackingMpc {
             s: DVector::zeros(p_out),
             theta: DVector::zeros(nt),
             tail: DVector::zeros(m),
+            xs: DVector::zeros(design.problem.model.n_states()),
             design,
         })
     }
@@ -703,24 +705,27 @@ impl Controller for TrackingMpc {
             let nt = self.theta.len();
             let co = d.c_offset;
             if self.has_prev {
-                let theta_prev = self.y_prev.rows(co + nh * m, nt).into_owned();
-                let (xt, ut) = d.target.steady_state(&theta_prev);
+                // The previous artificial steady state: x̃ = M_x θ̃, ũ = M_u θ̃.
+                let theta_prev = self.y_prev.rows(co + nh * m, nt);
+                self.xs.gemv(1.0, d.target.mx(), &theta_prev, 0.0);
                 // mode-2 input offset c_N = ũ − K x̃
-                self.tail.copy_from(&ut);
-                self.tail.gemv(-1.0, &d.feedback.k, &xt, 1.0);
-                for i in 0..nh.saturating_sub(1) {
-                    let next = self.y_prev.rows(co + (i + 1) * m, m).into_owned();
-                    self.y_prev.rows_mut(co + i * m, m).copy_from(&next);
-                }
+                self.tail.gemv(1.0, d.target.mu(), &theta_prev, 0.0);
+                self.tail.gemv(-1.0, &d.feedback.k, &self.xs, 1.0);
+                // Shift c_1..c_{N−1} to the front and append c_N.
+                self.y_prev
+                    .as_mut_slice()
+                    .copy_within(co + m..co + nh * m, co);
                 self.y_prev
                     .rows_mut(co + (nh - 1) * m, m)
                     .copy_from(&self.tail);
                 u.gemv(1.0, &d.feedback.k, x, 0.0);
                 *u += self.y_prev.rows(co, m);
             } else {
-                let (xb, ub) = d.target.steady_state(&self.theta);
-                u.copy_from(&ub);
-                u.gemv(1.0, &d.feedback.k, &(x - xb), 1.0);
+                // u = ū + K(x − x̄) for the current target.
+                self.xs.copy_from(x);
+                self.xs.gemv(-1.0, d.target.mx(), &self.theta, 1.0);
+                u.gemv(1.0, d.target.mu(), &self.theta, 0.0);
+                u.gemv(1.0, &d.feedback.k, &self.xs, 1.0);
             }
             if self.projector.is_none() {
                 let c = &d.problem.constraints;
