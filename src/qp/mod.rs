@@ -18,16 +18,6 @@ pub enum QpError {
     /// The backend rejected the problem data.
     #[error("QP setup: {0}")]
     Setup(String),
-    /// Vector lengths do not match the problem.
-    #[error("QP data: expected length {expected}, found {found} for {what}")]
-    Dimension {
-        /// Which vector.
-        what: &'static str,
-        /// Expected length.
-        expected: usize,
-        /// Found length.
-        found: usize,
-    },
 }
 
 /// Outcome of one solve.
