@@ -2,11 +2,13 @@
 //! admissible set of `(z_N, θ̃)` under mode-2 predictions, with η_{N+j}, μ_{N+j} replaced by the
 //! bounds η̄, μ̄ from j = N̂ on, finitely determined by the LPs of Gilbert and Tan (1991).
 
+use std::time::Instant;
+
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::sets::{solve_lp, HPolytope, LpOutcome};
+use crate::sets::{HPolytope, LpOutcome, PreparedLp};
 
 /// Settings of the terminal set (the paper leaves N̂, the bound for N* and the margin open).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -85,6 +87,10 @@ pub struct TerminalSet {
     pub lambda: f64,
     /// Rows before redundancy removal.
     pub rows_before_reduction: usize,
+    /// Seconds spent finding N* (the Gilbert–Tan LPs).
+    pub n_star_seconds: f64,
+    /// Seconds spent on the emptiness check and the redundancy removal.
+    pub reduction_seconds: f64,
 }
 
 /// What the terminal set depends on.
@@ -156,6 +162,171 @@ fn stack(blocks: &[(DMatrix<f64>, DVector<f64>)], cols: usize) -> (DMatrix<f64>,
     (a, b)
 }
 
+/// The Gilbert–Tan test on the time-invariant rows (shifted time t = j − N̂), with two
+/// economies that leave N* unchanged:
+///
+/// * Rows whose hyperplane misses an outer box of the set of t = 0 (steady-state rows and
+///   block 0) can never bind, since every later set is a subset of it; they are dropped
+///   before any LP (for large t the rows converge to the λ-scaled steady-state rows and
+///   nearly all of them go).
+/// * The test "block t + 1 is implied by blocks 0..=t" is monotone in t (once true, true for
+///   every later t, Gilbert and Tan 1991, Thm. 4.1), so N* is found by doubling t and then
+///   bisecting: O(log N*) tests instead of N* + 1. The t returned has passed its test.
+struct GilbertTan<'a> {
+    inp: &'a TerminalInput<'a>,
+    cols: usize,
+    /// Steady-state rows and block 0.
+    base: (DMatrix<f64>, DVector<f64>),
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    /// Φ^t for t = 0..
+    powers: Vec<DMatrix<f64>>,
+    /// Rows of block t that may bind, t = 1.. (index t − 1).
+    blocks: Vec<(DMatrix<f64>, DVector<f64>)>,
+}
+
+impl<'a> GilbertTan<'a> {
+    fn new(
+        inp: &'a TerminalInput<'a>,
+        ss_a: &DMatrix<f64>,
+        ss_b: &DVector<f64>,
+    ) -> Result<Self, TerminalError> {
+        let n = inp.phi.nrows();
+        let cols = n + inp.mx.ncols();
+        let eye = DMatrix::<f64>::identity(n, n);
+        let block0 = mode2_rows(inp, &eye, inp.eta_bar, inp.mu_bar);
+        let base = stack(&[(ss_a.clone(), ss_b.clone()), block0], cols);
+        let lp_err = |e: crate::sets::SetError| TerminalError::Lp(e.to_string());
+        let Some(mut lp) = PreparedLp::new(&base.0, &base.1).map_err(lp_err)? else {
+            return Err(TerminalError::Empty);
+        };
+        let mut lower = vec![f64::NEG_INFINITY; cols];
+        let mut upper = vec![f64::INFINITY; cols];
+        for i in 0..cols {
+            for sign in [1.0, -1.0] {
+                let mut c = DVector::<f64>::zeros(cols);
+                c[i] = -sign;
+                match lp.minimize(&c).map_err(lp_err)? {
+                    LpOutcome::Optimal { value, .. } => {
+                        if sign > 0.0 {
+                            upper[i] = -value;
+                        } else {
+                            lower[i] = value;
+                        }
+                    }
+                    LpOutcome::Unbounded => {}
+                    LpOutcome::Infeasible => return Err(TerminalError::Empty),
+                }
+            }
+        }
+        Ok(Self {
+            inp,
+            cols,
+            base,
+            lower,
+            upper,
+            powers: vec![eye],
+            blocks: Vec::new(),
+        })
+    }
+
+    /// The rows of block t that can bind (t ≥ 1).
+    fn block(&mut self, t: usize) -> &(DMatrix<f64>, DVector<f64>) {
+        while self.blocks.len() < t {
+            let next = self.powers.len();
+            let phi_t = &self.powers[next - 1] * self.inp.phi;
+            let (a, b) = mode2_rows(self.inp, &phi_t, self.inp.eta_bar, self.inp.mu_bar);
+            self.powers.push(phi_t);
+            let keep: Vec<usize> = (0..a.nrows())
+                .filter(|&j| {
+                    let over_box: f64 = (0..self.cols)
+                        .map(|i| {
+                            let v = a[(j, i)];
+                            if v > 0.0 {
+                                v * self.upper[i]
+                            } else if v < 0.0 {
+                                v * self.lower[i]
+                            } else {
+                                0.0
+                            }
+                        })
+                        .sum();
+                    over_box >= b[j] - 1e-9 * (1.0 + b[j].abs())
+                })
+                .collect();
+            let mut ka = DMatrix::zeros(keep.len(), self.cols);
+            let mut kb = DVector::zeros(keep.len());
+            for (r, &j) in keep.iter().enumerate() {
+                ka.row_mut(r).copy_from(&a.row(j));
+                kb[r] = b[j];
+            }
+            self.blocks.push((ka, kb));
+        }
+        &self.blocks[t - 1]
+    }
+
+    /// Whether the rows of block t + 1 are implied by those of blocks 0..=t.
+    fn passes(&mut self, t: usize) -> Result<bool, TerminalError> {
+        let next = self.block(t + 1).clone();
+        if next.0.nrows() == 0 {
+            return Ok(true);
+        }
+        let mut parts = vec![self.base.clone()];
+        for s in 1..=t {
+            parts.push(self.block(s).clone());
+        }
+        let (a_t, b_t) = stack(&parts, self.cols);
+        let lp_err = |e: crate::sets::SetError| TerminalError::Lp(e.to_string());
+        let Some(mut lp) = PreparedLp::new(&a_t, &b_t).map_err(lp_err)? else {
+            return Err(TerminalError::Empty);
+        };
+        let (a_n, b_n) = next;
+        for row in 0..a_n.nrows() {
+            let c: DVector<f64> = -a_n.row(row).transpose();
+            match lp.minimize(&c).map_err(lp_err)? {
+                LpOutcome::Optimal { value, .. } => {
+                    if -value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
+                        return Ok(false);
+                    }
+                }
+                LpOutcome::Unbounded => return Ok(false),
+                LpOutcome::Infeasible => return Err(TerminalError::Empty),
+            }
+        }
+        Ok(true)
+    }
+
+    /// The smallest t ≤ `cap` that passes, by doubling and bisection.
+    fn smallest_n_star(&mut self, cap: usize) -> Result<usize, TerminalError> {
+        if self.passes(0)? {
+            return Ok(0);
+        }
+        let (mut failing, mut passing) = (0usize, None);
+        let mut t = 1usize;
+        while passing.is_none() {
+            let probe = t.min(cap);
+            if self.passes(probe)? {
+                passing = Some(probe);
+            } else if probe == cap {
+                return Err(TerminalError::NotFinitelyDetermined(cap));
+            } else {
+                failing = probe;
+                t = t.saturating_mul(2);
+            }
+        }
+        let mut passing = passing.unwrap_or(cap);
+        while passing - failing > 1 {
+            let mid = failing + (passing - failing) / 2;
+            if self.passes(mid)? {
+                passing = mid;
+            } else {
+                failing = mid;
+            }
+        }
+        Ok(passing)
+    }
+}
+
 /// Computes `Z_f^e`.
 ///
 /// The constraints for j ≥ N̂ are those of the autonomous system ξ⁺ = diag(Φ, I) ξ in
@@ -209,39 +380,11 @@ pub fn terminal_set(
     ss_b.rows_mut(r, q).copy_from(&(&ubar * settings.lambda));
 
     // Gilbert–Tan on the time-invariant part, in shifted time j' = j − N̂.
-    let mut blocks = vec![(ss_a.clone(), ss_b.clone())];
-    let mut phi_j = DMatrix::<f64>::identity(n, n);
-    blocks.push(mode2_rows(inp, &phi_j, inp.eta_bar, inp.mu_bar));
-    let mut n_star = None;
-    for t in 0..=settings.max_n_star {
-        let (a_t, b_t) = stack(&blocks, cols);
-        let phi_next = &phi_j * inp.phi;
-        let (a_n, b_n) = mode2_rows(inp, &phi_next, inp.eta_bar, inp.mu_bar);
-        let mut redundant = true;
-        for row in 0..a_n.nrows() {
-            let c: DVector<f64> = -a_n.row(row).transpose();
-            match solve_lp(&c, &a_t, &b_t).map_err(|e| TerminalError::Lp(e.to_string()))? {
-                LpOutcome::Optimal { value, .. } => {
-                    if -value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
-                        redundant = false;
-                        break;
-                    }
-                }
-                LpOutcome::Unbounded => {
-                    redundant = false;
-                    break;
-                }
-                LpOutcome::Infeasible => return Err(TerminalError::Empty),
-            }
-        }
-        if redundant {
-            n_star = Some(t);
-            break;
-        }
-        blocks.push((a_n, b_n));
-        phi_j = phi_next;
-    }
-    let n_star = n_star.ok_or(TerminalError::NotFinitelyDetermined(settings.max_n_star))?;
+    let started = Instant::now();
+    let n_star = {
+        let mut gt = GilbertTan::new(inp, &ss_a, &ss_b)?;
+        gt.smallest_n_star(settings.max_n_star)?
+    };
 
     // The full set in the original time j = 0..=N̂ + N*.
     let n_hat = settings.terminal_horizon;
@@ -259,6 +402,8 @@ pub fn terminal_set(
         phi_j = &phi_j * inp.phi;
     }
     let (a, b) = stack(&full, cols);
+    let n_star_seconds = started.elapsed().as_secs_f64();
+    let started = Instant::now();
     let rows_before = a.nrows();
     let poly = HPolytope::new(a, b).map_err(|e| TerminalError::Lp(e.to_string()))?;
     match poly.is_empty() {
@@ -279,5 +424,7 @@ pub fn terminal_set(
         n_hat,
         lambda: settings.lambda,
         rows_before_reduction: rows_before,
+        n_star_seconds,
+        reduction_seconds: started.elapsed().as_secs_f64(),
     })
 }

@@ -415,7 +415,7 @@ impl StochasticDisturbance {
     }
 }
 
-/// E[x²] for x ~ N(0, σ²) truncated to [lo, hi], by composite Simpson quadrature (4000
+/// E\[x²\] for x ~ N(0, σ²) truncated to \[lo, hi\], by composite Simpson quadrature (4000
 /// panels; the integrands are smooth, so the error is far below 1e-12 relative).
 pub fn truncated_normal_second_moment(sigma: f64, lo: f64, hi: f64) -> f64 {
     let panels = 4000usize;

@@ -9,7 +9,7 @@ mod tracking;
 
 pub use fallback::InputProjector;
 pub use rtmpc::{robust_tightening, robust_tube};
-pub use tracking::{ControllerKind, TrackingDesign, TrackingMpc, TrackingSpec};
+pub use tracking::{ControllerKind, DesignTimings, TrackingDesign, TrackingMpc, TrackingSpec};
 
 use std::time::Duration;
 

@@ -157,6 +157,26 @@ pub struct TrackingSpec {
     pub estimate_disturbance: bool,
 }
 
+/// Wall-clock seconds of the parts of an offline design (printed by `dsmpc design`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct DesignTimings {
+    /// K, P (DARE and Lyapunov).
+    pub feedback: f64,
+    /// The tubes η_i, μ_i (DS-RMPC, SMPC) or the RPI set E and its tightening (robust tube
+    /// MPC).
+    pub tightening: f64,
+    /// The nonemptiness checks of the tightened sets.
+    pub checks: f64,
+    /// N* by the Gilbert–Tan LPs.
+    pub terminal_n_star: f64,
+    /// The emptiness check and redundancy removal of the terminal set.
+    pub terminal_reduction: f64,
+    /// Condensing the OCP into the QP, and the offset correction.
+    pub qp: f64,
+    /// The whole design.
+    pub total: f64,
+}
+
 /// Everything a tracking MPC computes offline.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrackingDesign {
@@ -178,7 +198,7 @@ pub struct TrackingDesign {
     pub input_bar: DVector<f64>,
     /// Z_f^e over (z_N, θ̃).
     pub terminal: TerminalSet,
-    /// The condensed OCP; y = ([z_0,] c_0, …, c_{N−1}, θ̃), p = (x_k, θ_k).
+    /// The condensed OCP; y = (\[z_0,\] c_0, …, c_{N−1}, θ̃), p = (x_k, θ_k).
     pub qp: CondensedQp,
     /// T of (16).
     pub offset_weight: DMatrix<f64>,
@@ -192,6 +212,8 @@ pub struct TrackingDesign {
     pub c_offset: usize,
     /// Whether the first-step constraint is imposed.
     pub first_step: bool,
+    /// Where the design's time went.
+    pub timings: DesignTimings,
     #[serde(skip)]
     target: TargetCalculator,
     #[serde(skip)]
@@ -217,7 +239,9 @@ impl TrackingDesign {
                 reason: "must be at least 1".into(),
             });
         }
+        let started = Instant::now();
         let fb = feedback_design(problem)?;
+        let feedback = started.elapsed().as_secs_f64();
         let (spec, tubes, rpi) = match kind {
             ControllerKind::Dsrmpc => {
                 let t = super::dsrmpc::tubes(problem, &fb)?;
@@ -233,7 +257,12 @@ impl TrackingDesign {
             }
             ControllerKind::Nominal => (super::nominal::spec(problem), None, None),
         };
-        Self::from_spec(problem, fb, spec, tubes, rpi)
+        let tightening = started.elapsed().as_secs_f64() - feedback;
+        let mut design = Self::from_spec(problem, fb, spec, tubes, rpi)?;
+        design.timings.feedback = feedback;
+        design.timings.tightening = tightening;
+        design.timings.total = started.elapsed().as_secs_f64();
+        Ok(design)
     }
 
     /// Builds the design from a specification (back-offs and options).
@@ -259,6 +288,7 @@ impl TrackingDesign {
                 reason: format!("internal: back-offs for {need} steps needed"),
             });
         }
+        let started = Instant::now();
         // Every tightened set must keep a point.
         let first_state = 1;
         for i in first_state..need {
@@ -293,6 +323,7 @@ impl TrackingDesign {
             &(&c.g_rhs - &spec.input_bar),
             &uname,
         )?;
+        let checks = started.elapsed().as_secs_f64();
         let eta_mode2: Vec<DVector<f64>> = (0..n_hat)
             .map(|j| spec.state_backoff[n_horizon + j].clone())
             .collect();
@@ -316,6 +347,7 @@ impl TrackingDesign {
             },
             &s.terminal,
         )?;
+        let after_terminal = started.elapsed().as_secs_f64();
         let t_weight = match &s.offset_weight {
             Some(t) => t.clone(),
             None => &fb.p * 100.0,
@@ -405,7 +437,6 @@ impl TrackingDesign {
             input_backoff: spec.input_backoff,
             state_bar: spec.state_bar,
             input_bar: spec.input_bar,
-            terminal,
             qp,
             offset_weight: t_weight,
             unconstrained_gain,
@@ -413,6 +444,15 @@ impl TrackingDesign {
             horizon: n_horizon,
             c_offset: nz0,
             first_step: spec.first_step,
+            timings: DesignTimings {
+                checks,
+                terminal_n_star: terminal.n_star_seconds,
+                terminal_reduction: terminal.reduction_seconds,
+                qp: started.elapsed().as_secs_f64() - after_terminal,
+                total: started.elapsed().as_secs_f64(),
+                ..DesignTimings::default()
+            },
+            terminal,
             target,
             problem: problem.clone(),
             estimator_proto,

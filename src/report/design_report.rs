@@ -69,6 +69,7 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
         "unconstrained_gain": matrix_json(&d.unconstrained_gain),
         "terminal": terminal_json(d),
         "qp": qp_json(d),
+        "design_seconds": serde_json::to_value(&d.timings).unwrap_or(Value::Null),
     });
     if let Some(e) = &d.rpi {
         v["rpi"] = rpi_json(e);
@@ -274,9 +275,42 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
             d.qp.n_constraints()
         );
     }
+    let _ = writeln!(s, "\n{}", timings_text(designs));
     for n in notes {
         let _ = writeln!(s, "\n{n}");
     }
+    s
+}
+
+/// Where each design's time went, in milliseconds, and the process's LP counters.
+fn timings_text(designs: &[&TrackingDesign]) -> String {
+    let mut s = String::from("== Design time (ms) ==\n");
+    let _ = writeln!(
+        s,
+        "{:<8} {:>9} {:>10} {:>8} {:>12} {:>13} {:>8} {:>9}",
+        "", "feedback", "tightening", "checks", "terminal N*", "terminal red.", "QP", "total"
+    );
+    for d in designs {
+        let t = &d.timings;
+        let _ = writeln!(
+            s,
+            "{:<8} {:>9.2} {:>10.2} {:>8.2} {:>12.2} {:>13.2} {:>8.2} {:>9.2}",
+            d.kind.name(),
+            t.feedback * 1e3,
+            t.tightening * 1e3,
+            t.checks * 1e3,
+            t.terminal_n_star * 1e3,
+            t.terminal_reduction * 1e3,
+            t.qp * 1e3,
+            t.total * 1e3
+        );
+    }
+    let lp = crate::sets::lp_statistics();
+    let _ = write!(
+        s,
+        "LPs solved: {} ({} simplex pivots, {} fell back to Clarabel)",
+        lp.solved, lp.pivots, lp.fallbacks
+    );
     s
 }
 

@@ -1,4 +1,7 @@
-//! A small linear-programming facade over Clarabel.
+//! The LP facade of the set computations: the dense simplex method by default, Clarabel as
+//! the fallback and the cross-check reference.
+
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -9,6 +12,8 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::{all_finite, dense_to_csc};
 use crate::sets::error::SetError;
+use crate::sets::simplex::{DenseSimplex, SimplexOutcome};
+use serde::Serialize;
 
 /// Clarabel's default gap and feasibility tolerances (1e-8) leave support values accurate
 /// to only about 1e-8 relative; set operations compare such values, so ask for more.
@@ -30,16 +35,16 @@ pub enum LpOutcome {
     Unbounded,
 }
 
-/// Solves `min c'x subject to A x <= b`.
+/// Solves `min c'x subject to A x <= b` by the dense simplex method of
+/// the module `sets::simplex` (an exact vertex), falling back to Clarabel only if the simplex
+/// method reports numerical failure (counted in [`lp_statistics`]).
 ///
 /// Rows of `A` that are exactly zero are decided here (`0 <= b_i` either holds or makes the
-/// problem infeasible) and are not passed to the solver. An `Unbounded` report from the
-/// solver is confirmed by a feasibility solve, so a problem that is both infeasible and
-/// dual infeasible is reported as `Infeasible`.
+/// problem infeasible) and are not passed to the solver.
 ///
 /// # Errors
 /// [`SetError::DimensionMismatch`] / [`SetError::NonFinite`] for malformed data and
-/// [`SetError::Solver`] when Clarabel stops without a solution or certificate.
+/// [`SetError::Solver`] when both the simplex method and Clarabel fail.
 pub fn solve_lp(
     c: &DVector<f64>,
     a: &DMatrix<f64>,
@@ -49,7 +54,7 @@ pub fn solve_lp(
     solve_lp_eq(c, a, b, &DMatrix::zeros(0, n), &DVector::zeros(0))
 }
 
-/// Solves `min c'x subject to A x <= b, A_eq x = b_eq`.
+/// Solves `min c'x subject to A x <= b, A_eq x = b_eq` (as [`solve_lp`]).
 ///
 /// Exactly-zero rows are handled as in [`solve_lp`]; a zero equality row is infeasible
 /// unless its right-hand side is exactly zero.
@@ -57,6 +62,177 @@ pub fn solve_lp(
 /// # Errors
 /// As for [`solve_lp`].
 pub fn solve_lp_eq(
+    c: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    a_eq: &DMatrix<f64>,
+    b_eq: &DVector<f64>,
+) -> Result<LpOutcome, SetError> {
+    match PreparedLp::new_eq(a, b, a_eq, b_eq)? {
+        Some(mut lp) => lp.minimize(c),
+        None => Ok(LpOutcome::Infeasible),
+    }
+}
+
+/// Cumulative counts of the LPs solved in this process (all threads), for design reports.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct LpStatistics {
+    /// LPs solved (any outcome).
+    pub solved: u64,
+    /// Simplex pivots over all of them.
+    pub pivots: u64,
+    /// LPs the simplex method could not finish, solved by Clarabel instead.
+    pub fallbacks: u64,
+}
+
+static LP_SOLVED: AtomicU64 = AtomicU64::new(0);
+static LP_PIVOTS: AtomicU64 = AtomicU64::new(0);
+static LP_FALLBACKS: AtomicU64 = AtomicU64::new(0);
+
+/// The LP counters since the process started.
+pub fn lp_statistics() -> LpStatistics {
+    LpStatistics {
+        solved: LP_SOLVED.load(Ordering::Relaxed),
+        pivots: LP_PIVOTS.load(Ordering::Relaxed),
+        fallbacks: LP_FALLBACKS.load(Ordering::Relaxed),
+    }
+}
+
+/// An LP over fixed rows, solved for several objectives; each solve after the first starts
+/// from the previous optimal vertex (a warm start of the primal simplex method).
+pub(crate) struct PreparedLp {
+    simplex: Option<DenseSimplex>,
+    /// Kept for the Clarabel fallback.
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    a_eq: DMatrix<f64>,
+    b_eq: DVector<f64>,
+    n: usize,
+}
+
+impl PreparedLp {
+    /// Prepares `A x <= b`. `Ok(None)` if a zero row makes the LP infeasible.
+    pub(crate) fn new(a: &DMatrix<f64>, b: &DVector<f64>) -> Result<Option<Self>, SetError> {
+        let n = a.ncols();
+        Self::new_eq(a, b, &DMatrix::zeros(0, n), &DVector::zeros(0))
+    }
+
+    /// Prepares `A x <= b, A_eq x = b_eq`. `Ok(None)` if a zero row makes the LP infeasible.
+    pub(crate) fn new_eq(
+        a: &DMatrix<f64>,
+        b: &DVector<f64>,
+        a_eq: &DMatrix<f64>,
+        b_eq: &DVector<f64>,
+    ) -> Result<Option<Self>, SetError> {
+        let n = a.ncols();
+        check_dim("length of b (rows of A)", a.nrows(), b.len())?;
+        check_dim("columns of A_eq", n, a_eq.ncols())?;
+        check_dim("length of b_eq (rows of A_eq)", a_eq.nrows(), b_eq.len())?;
+        for (what, finite) in [
+            ("A", all_finite(a)),
+            ("b", b.iter().all(|v| v.is_finite())),
+            ("A_eq", all_finite(a_eq)),
+            ("b_eq", b_eq.iter().all(|v| v.is_finite())),
+        ] {
+            if !finite {
+                return Err(SetError::NonFinite { what });
+            }
+        }
+        let Some(ineq_rows) = nonzero_rows(a, b, |rhs| rhs >= 0.0) else {
+            return Ok(None);
+        };
+        let Some(eq_rows) = nonzero_rows(a_eq, b_eq, |rhs| rhs == 0.0) else {
+            return Ok(None);
+        };
+        let pick = |m: &DMatrix<f64>, v: &DVector<f64>, rows: &[usize]| {
+            let mut out = DMatrix::<f64>::zeros(rows.len(), n);
+            let mut rhs = DVector::<f64>::zeros(rows.len());
+            for (k, &i) in rows.iter().enumerate() {
+                out.row_mut(k).copy_from(&m.row(i));
+                rhs[k] = v[i];
+            }
+            (out, rhs)
+        };
+        let (a, b) = pick(a, b, &ineq_rows);
+        let (a_eq, b_eq) = pick(a_eq, b_eq, &eq_rows);
+        let simplex = (n > 0).then(|| DenseSimplex::new(&a, b.as_slice(), &a_eq, b_eq.as_slice()));
+        Ok(Some(Self {
+            simplex,
+            a,
+            b,
+            a_eq,
+            b_eq,
+            n,
+        }))
+    }
+
+    /// Minimizes `c'x` over the prepared rows.
+    pub(crate) fn minimize(&mut self, c: &DVector<f64>) -> Result<LpOutcome, SetError> {
+        check_dim("length of c (columns of A)", self.n, c.len())?;
+        if !c.iter().all(|v| v.is_finite()) {
+            return Err(SetError::NonFinite { what: "c" });
+        }
+        LP_SOLVED.fetch_add(1, Ordering::Relaxed);
+        let Some(simplex) = self.simplex.as_mut() else {
+            return Ok(LpOutcome::Optimal {
+                x: DVector::zeros(0),
+                value: 0.0,
+            });
+        };
+        if self.a.nrows() + self.a_eq.nrows() == 0 {
+            return Ok(if c.iter().all(|&v| v == 0.0) {
+                LpOutcome::Optimal {
+                    x: DVector::zeros(self.n),
+                    value: 0.0,
+                }
+            } else {
+                LpOutcome::Unbounded
+            });
+        }
+        let result = simplex.minimize(c.as_slice());
+        LP_PIVOTS.fetch_add(simplex.pivots as u64, Ordering::Relaxed);
+        match result {
+            Ok(SimplexOutcome::Optimal(x)) => {
+                let x = DVector::from_vec(x);
+                let value = c.dot(&x);
+                Ok(LpOutcome::Optimal { x, value })
+            }
+            Ok(SimplexOutcome::Infeasible) => Ok(LpOutcome::Infeasible),
+            Ok(SimplexOutcome::Unbounded) => Ok(LpOutcome::Unbounded),
+            Err(failure) => {
+                LP_FALLBACKS.fetch_add(1, Ordering::Relaxed);
+                solve_lp_eq_clarabel(c, &self.a, &self.b, &self.a_eq, &self.b_eq).map_err(|e| {
+                    SetError::Solver {
+                        reason: format!(
+                            "the simplex method failed ({failure:?}) and so did Clarabel: {e}"
+                        ),
+                    }
+                })
+            }
+        }
+    }
+}
+
+/// Solves `min c'x subject to A x <= b` with Clarabel (interior point, tolerances 1e-10):
+/// the independent reference that tests cross-check the simplex method against.
+///
+/// # Errors
+/// As for [`solve_lp`]; [`SetError::Solver`] when Clarabel stops without a solution or
+/// certificate.
+pub fn solve_lp_clarabel(
+    c: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+) -> Result<LpOutcome, SetError> {
+    let n = c.len();
+    solve_lp_eq_clarabel(c, a, b, &DMatrix::zeros(0, n), &DVector::zeros(0))
+}
+
+/// [`solve_lp_clarabel`] with equality rows `A_eq x = b_eq`.
+///
+/// # Errors
+/// As for [`solve_lp_clarabel`].
+pub fn solve_lp_eq_clarabel(
     c: &DVector<f64>,
     a: &DMatrix<f64>,
     b: &DVector<f64>,
@@ -338,5 +514,97 @@ mod tests {
             solve_lp(&v(&[1.0, 1.0]), &a, &v(&[f64::INFINITY])),
             Err(SetError::NonFinite { what: "b" })
         ));
+    }
+}
+
+#[cfg(test)]
+mod cross_check {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+
+    /// A random LP: `rows` random normals (some repeated, some scaled), offsets that make it
+    /// feasible, infeasible or unbounded depending on the draw, and data spanning `scale`.
+    fn random_lp(
+        rng: &mut ChaCha8Rng,
+        n: usize,
+        rows: usize,
+        scale: f64,
+    ) -> (DVector<f64>, DMatrix<f64>, DVector<f64>) {
+        let mut a = DMatrix::<f64>::zeros(rows, n);
+        let mut b = DVector::<f64>::zeros(rows);
+        let center: Vec<f64> = (0..n)
+            .map(|_| rng.random_range(-1.0..1.0) * scale)
+            .collect();
+        for i in 0..rows {
+            if i > 0 && rng.random_bool(0.1) {
+                // A duplicate (possibly rescaled) row: degeneracy.
+                let k = rng.random_range(0..i);
+                let s = rng.random_range(0.1..10.0);
+                let row = a.row(k) * s;
+                a.row_mut(i).copy_from(&row);
+                b[i] = b[k] * s;
+                continue;
+            }
+            let row_scale = 10f64.powf(rng.random_range(-3.0..3.0));
+            for j in 0..n {
+                a[(i, j)] = rng.random_range(-1.0..1.0) * row_scale;
+            }
+            let at_center: f64 = (0..n).map(|j| a[(i, j)] * center[j]).sum();
+            let norm = a.row(i).norm();
+            b[i] = at_center + norm * scale * rng.random_range(-0.05..1.0);
+        }
+        let c = DVector::from_fn(n, |_, _| rng.random_range(-1.0..1.0));
+        (c, a, b)
+    }
+
+    #[test]
+    fn simplex_agrees_with_clarabel_on_random_lps() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut counts = [0usize; 3];
+        let mut clarabel_failures = 0;
+        for case in 0..600 {
+            let n = rng.random_range(1..7);
+            let rows = rng.random_range(1..40);
+            let scale = 10f64.powf(rng.random_range(-3.0..4.0));
+            let (c, a, b) = random_lp(&mut rng, n, rows, scale);
+            let ours = solve_lp(&c, &a, &b).unwrap();
+            let Ok(reference) = solve_lp_clarabel(&c, &a, &b) else {
+                // Clarabel itself fails on some degenerate draws; the reference is missing.
+                clarabel_failures += 1;
+                continue;
+            };
+            match (&ours, &reference) {
+                (
+                    LpOutcome::Optimal { x, value },
+                    LpOutcome::Optimal {
+                        value: reference, ..
+                    },
+                ) => {
+                    counts[0] += 1;
+                    let tol = 1e-7 * (1.0 + reference.abs()) + 1e-7 * scale * c.amax();
+                    assert!(
+                        (value - reference).abs() <= tol,
+                        "case {case}: value {value} vs Clarabel {reference}"
+                    );
+                    for i in 0..a.nrows() {
+                        let r = a.row(i).dot(&x.transpose()) - b[i];
+                        assert!(
+                            r <= 1e-9 * a.row(i).norm() * (1.0 + scale),
+                            "case {case}: row {i} violated by {r}"
+                        );
+                    }
+                }
+                (LpOutcome::Infeasible, LpOutcome::Infeasible) => counts[1] += 1,
+                (LpOutcome::Unbounded, LpOutcome::Unbounded) => counts[2] += 1,
+                _ => panic!("case {case}: simplex {ours:?} vs Clarabel {reference:?}"),
+            }
+        }
+        eprintln!("optimal/infeasible/unbounded {counts:?}, Clarabel failures {clarabel_failures}");
+        // The generator must exercise every outcome.
+        assert!(counts.iter().all(|&k| k > 20), "{counts:?}");
+        assert!(clarabel_failures < 30, "{clarabel_failures}");
+        assert_eq!(lp_statistics().fallbacks, 0);
     }
 }

@@ -1,11 +1,12 @@
 //! Convex sets for robust MPC: boxes, H-polytopes, support functions and the set
-//! operations (Minkowski sum, Pontryagin difference, redundancy removal) built on an LP
-//! facade over Clarabel.
+//! operations (Minkowski sum, Pontryagin difference, redundancy removal) built on a dense
+//! simplex method for small LPs (Clarabel as fallback and cross-check).
 
 mod box_set;
 mod error;
 mod lp;
 mod polytope;
+mod simplex;
 mod support;
 mod validate;
 
@@ -14,6 +15,10 @@ mod proptests;
 
 pub use box_set::BoxSet;
 pub use error::SetError;
-pub use lp::{solve_lp, solve_lp_eq, LpOutcome};
+pub(crate) use lp::PreparedLp;
+pub use lp::{
+    lp_statistics, solve_lp, solve_lp_clarabel, solve_lp_eq, solve_lp_eq_clarabel, LpOutcome,
+    LpStatistics,
+};
 pub use polytope::HPolytope;
 pub use support::{minkowski_sum, minkowski_sum_outer, LinearImage, MinkowskiSum, SupportFunction};

@@ -1,11 +1,13 @@
 //! Polyhedra in halfspace form `{x : A x <= b}`.
 
+use std::collections::HashMap;
+
 use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::all_finite;
 use crate::sets::box_set::BoxSet;
 use crate::sets::error::SetError;
-use crate::sets::lp::{solve_lp, LpOutcome};
+use crate::sets::lp::{solve_lp, LpOutcome, PreparedLp};
 use crate::sets::support::SupportFunction;
 use crate::sets::validate::{check_point, check_same_dim, check_tolerance};
 
@@ -92,6 +94,11 @@ impl HPolytope {
         check_tolerance("HPolytope::contains", tol)?;
         let ax = &self.a * x;
         Ok(ax.iter().zip(self.b.iter()).all(|(&l, &r)| l <= r + tol))
+    }
+
+    /// The set's rows prepared for several LPs (support values in many directions).
+    pub(crate) fn prepared(&self) -> Result<PreparedLp, SetError> {
+        PreparedLp::new(&self.a, &self.b)?.ok_or(SetError::Empty)
     }
 
     /// Intersection `{x : A1 x <= b1, A2 x <= b2}` (rows stacked, no simplification).
@@ -182,11 +189,17 @@ impl HPolytope {
             b[m + i] = 1.0;
             b[m + n + i] = 1.0;
         }
+        // One LP per signed coordinate over the same rows: warm-started.
+        let Some(mut lp) = PreparedLp::new(&a, &b)? else {
+            return Err(SetError::Solver {
+                reason: "recession-cone LP has a zero row with a negative offset".to_string(),
+            });
+        };
         for i in 0..n {
             for sign in [1.0, -1.0] {
                 let mut c = DVector::<f64>::zeros(n);
                 c[i] = -sign;
-                match solve_lp(&c, &a, &b)? {
+                match lp.minimize(&c)? {
                     LpOutcome::Optimal { value, .. } => {
                         if -value > RECESSION_THRESHOLD {
                             return Ok(false);
@@ -208,12 +221,20 @@ impl HPolytope {
     /// An equivalent representation without redundant rows.
     ///
     /// Rows are first scaled to unit Euclidean norm (so `tol` is a distance), zero rows are
-    /// dropped and rows with the same normal are merged keeping the smallest offset. Then
-    /// each remaining row j is tested by the LP `max a_j'x` subject to the other rows still
-    /// kept and `a_j'x <= b_j + 1`; it is redundant if the maximum is `<= b_j + tol`.
-    /// Rows are removed one at a time, so the result describes the same set up to `tol` per
-    /// removed row. An empty set is returned as `{x : 0'x <= -1}`, a set with no
-    /// constraints left as a polytope with zero rows (`R^n`).
+    /// dropped and rows with the same normal are merged keeping the smallest offset. A row j
+    /// is redundant if `max a_j'x` over the other rows is `<= b_j + tol`; rows are removed one
+    /// at a time, so the result describes the same set up to `tol` per removed row. An empty
+    /// set is returned as `{x : 0'x <= -1}`, a set with no constraints left as a polytope with
+    /// zero rows (`R^n`).
+    ///
+    /// The method is output-sensitive (Clarkson 1994; Fukuda's FAQ on polyhedral
+    /// computation): after the Chebyshev ball gives an interior point z and the bounding box
+    /// an outer box, rows that hold on the whole box are dropped without an LP. Each other
+    /// row j is tested against the rows R already known to be irredundant only (an LP with
+    /// |R| + 1 rows); if the maximizer x* violates row j, the first row hit by the ray from z
+    /// through x* is irredundant and joins R, and row j is tested again. A final pass removes
+    /// from R the rows that are only weakly irredundant (ties of the ray shooting). Sets
+    /// without interior fall back to one LP per row against all others.
     ///
     /// # Errors
     /// [`SetError::InvalidTolerance`] for a negative or non-finite `tol`,
@@ -221,68 +242,198 @@ impl HPolytope {
     pub fn remove_redundant(&self, tol: f64) -> Result<HPolytope, SetError> {
         check_tolerance("HPolytope::remove_redundant", tol)?;
         let n = self.dim();
-        if self.is_empty()? {
+        let Some((normals, offsets)) = self.normalized_rows() else {
             return Ok(Self::empty(n));
+        };
+        let m = offsets.len();
+        if m == 0 {
+            return Ok(Self::from_parts_unchecked(
+                DMatrix::zeros(0, n),
+                DVector::zeros(0),
+            ));
         }
-        let mut normals: Vec<DVector<f64>> = Vec::new();
+        let unit = Self::from_parts_unchecked(normals, DVector::from_vec(offsets));
+        let Some((center, radius)) = unit.chebyshev_center()? else {
+            return Ok(Self::empty(n));
+        };
+        // With unit rows the radius is a distance; a ball this small gives no interior point
+        // to shoot rays from.
+        let scale = unit.b.amax().max(f64::MIN_POSITIVE);
+        let keep = if radius > 1e-9 * scale.max(1e-300) && radius > 0.0 {
+            unit.clarkson(&center, tol)?
+        } else {
+            unit.one_lp_per_row(tol, &vec![true; m])?
+        };
+        Ok(unit.select_rows(&keep))
+    }
+
+    /// Unit-norm rows, zero rows dropped, duplicate normals merged (smallest offset kept);
+    /// `None` if a zero row makes the set empty.
+    fn normalized_rows(&self) -> Option<(DMatrix<f64>, Vec<f64>)> {
+        let n = self.dim();
+        let mut index: HashMap<Vec<i64>, usize> = HashMap::new();
+        let mut rows: Vec<f64> = Vec::new();
         let mut offsets: Vec<f64> = Vec::new();
         for (row, &bj) in self.a.row_iter().zip(self.b.iter()) {
             let norm = row.norm();
-            // Nonemptiness was established above, so a zero row here has b_j >= 0.
             if norm == 0.0 {
+                if bj < 0.0 {
+                    return None;
+                }
                 continue;
             }
-            let normal = row.transpose() / norm;
-            let offset = bj / norm;
-            match normals
+            // Normals equal to within the rounding of the normalization share a key.
+            let key: Vec<i64> = row
                 .iter()
-                .position(|existing| (existing - &normal).amax() <= DUPLICATE_NORMAL_TOL)
-            {
-                Some(k) => offsets[k] = offsets[k].min(offset),
+                .map(|v| (v / norm / DUPLICATE_NORMAL_TOL).round() as i64)
+                .collect();
+            let offset = bj / norm;
+            match index.get(&key) {
+                Some(&k) => offsets[k] = offsets[k].min(offset),
                 None => {
-                    normals.push(normal);
+                    index.insert(key, offsets.len());
+                    rows.extend(row.iter().map(|v| v / norm));
                     offsets.push(offset);
                 }
             }
         }
+        let a = DMatrix::from_row_slice(offsets.len(), n, &rows);
+        Some((a, offsets))
+    }
 
-        let mut kept = vec![true; normals.len()];
-        for j in 0..normals.len() {
-            let others: Vec<usize> = (0..normals.len()).filter(|&k| k != j && kept[k]).collect();
-            let rows = others.len() + 1;
-            let mut a = DMatrix::<f64>::zeros(rows, n);
-            let mut b = DVector::<f64>::zeros(rows);
-            for (r, &k) in others.iter().enumerate() {
-                a.row_mut(r).copy_from(&normals[k].transpose());
-                b[r] = offsets[k];
-            }
-            // The shifted copy of row j keeps the LP bounded without hiding redundancy.
-            a.row_mut(rows - 1).copy_from(&normals[j].transpose());
-            b[rows - 1] = offsets[j] + 1.0;
-            match solve_lp(&(-&normals[j]), &a, &b)? {
-                LpOutcome::Optimal { value, .. } => {
-                    if -value <= offsets[j] + tol {
-                        kept[j] = false;
-                    }
-                }
-                other => {
-                    return Err(SetError::Solver {
-                        reason: format!(
-                            "redundancy LP for row {j} (feasible and bounded by construction) returned {other:?}"
-                        ),
-                    })
-                }
-            }
-        }
-
-        let rows: Vec<usize> = (0..normals.len()).filter(|&k| kept[k]).collect();
-        let mut a = DMatrix::<f64>::zeros(rows.len(), n);
+    fn select_rows(&self, keep: &[bool]) -> HPolytope {
+        let rows: Vec<usize> = (0..keep.len()).filter(|&k| keep[k]).collect();
+        let mut a = DMatrix::<f64>::zeros(rows.len(), self.dim());
         let mut b = DVector::<f64>::zeros(rows.len());
         for (r, &k) in rows.iter().enumerate() {
-            a.row_mut(r).copy_from(&normals[k].transpose());
-            b[r] = offsets[k];
+            a.row_mut(r).copy_from(&self.a.row(k));
+            b[r] = self.b[k];
         }
-        Ok(Self::from_parts_unchecked(a, b))
+        Self::from_parts_unchecked(a, b)
+    }
+
+    /// `max a_j'x` over the rows `others` plus the cap `a_j'x <= b_j + 1` (which keeps the LP
+    /// bounded without hiding redundancy): the value and the maximizer.
+    fn max_over(&self, j: usize, others: &[usize]) -> Result<(f64, DVector<f64>), SetError> {
+        let n = self.dim();
+        let rows = others.len() + 1;
+        let mut a = DMatrix::<f64>::zeros(rows, n);
+        let mut b = DVector::<f64>::zeros(rows);
+        for (r, &k) in others.iter().enumerate() {
+            a.row_mut(r).copy_from(&self.a.row(k));
+            b[r] = self.b[k];
+        }
+        a.row_mut(rows - 1).copy_from(&self.a.row(j));
+        b[rows - 1] = self.b[j] + 1.0;
+        let c: DVector<f64> = -self.a.row(j).transpose();
+        match solve_lp(&c, &a, &b)? {
+            LpOutcome::Optimal { x, value } => Ok((-value, x)),
+            other => Err(SetError::Solver {
+                reason: format!(
+                    "redundancy LP for row {j} (feasible and bounded by construction) returned {other:?}"
+                ),
+            }),
+        }
+    }
+
+    /// The plain method on unit rows: each candidate row against all rows still kept.
+    fn one_lp_per_row(&self, tol: f64, candidate: &[bool]) -> Result<Vec<bool>, SetError> {
+        let m = self.n_constraints();
+        let mut kept = candidate.to_vec();
+        for j in 0..m {
+            if !kept[j] {
+                continue;
+            }
+            let others: Vec<usize> = (0..m).filter(|&k| k != j && kept[k]).collect();
+            let (value, _) = self.max_over(j, &others)?;
+            if value <= self.b[j] + tol {
+                kept[j] = false;
+            }
+        }
+        Ok(kept)
+    }
+
+    /// Clarkson's method on unit rows with the interior point `z`; returns the rows kept.
+    fn clarkson(&self, z: &DVector<f64>, tol: f64) -> Result<Vec<bool>, SetError> {
+        let m = self.n_constraints();
+        let n = self.dim();
+        // Pre-filter: rows whose hyperplane misses an outer box of the set need no LP.
+        let mut lp = self.prepared()?;
+        let mut lower = vec![f64::NEG_INFINITY; n];
+        let mut upper = vec![f64::INFINITY; n];
+        for i in 0..n {
+            let mut e = DVector::<f64>::zeros(n);
+            e[i] = 1.0;
+            if let Some(v) = finite(support_of(&mut lp, &e))? {
+                upper[i] = v;
+            }
+            if let Some(v) = finite(support_of(&mut lp, &(-e)))? {
+                lower[i] = -v;
+            }
+        }
+        let mut alive = vec![true; m];
+        for (j, alive_j) in alive.iter_mut().enumerate() {
+            let mut over_box = 0.0;
+            for i in 0..n {
+                let aij = self.a[(j, i)];
+                over_box += if aij > 0.0 {
+                    aij * upper[i]
+                } else if aij < 0.0 {
+                    aij * lower[i]
+                } else {
+                    0.0
+                };
+            }
+            // Strictly inside: the hyperplane of a facet touches the set, hence the box, so a
+            // row whose hyperplane misses the box is redundant. (A row that only touches the
+            // box may be a facet that the box itself came from.)
+            if over_box < self.b[j] - 1e-9 * (1.0 + self.b[j].abs()) {
+                *alive_j = false;
+            }
+        }
+        let slack_z: Vec<f64> = (0..m)
+            .map(|k| self.b[k] - self.a.row(k).transpose().dot(z))
+            .collect();
+        let mut in_r = vec![false; m];
+        let mut r_rows: Vec<usize> = Vec::new();
+        for j in 0..m {
+            // Each round either proves j redundant or adds a row to R (at most m rounds).
+            while alive[j] && !in_r[j] {
+                let (value, x) = self.max_over(j, &r_rows)?;
+                if value <= self.b[j] + tol {
+                    alive[j] = false;
+                    break;
+                }
+                let d = &x - z;
+                let mut hit: Option<(usize, f64)> = None;
+                for k in 0..m {
+                    if !alive[k] || in_r[k] {
+                        continue;
+                    }
+                    let ad = self.a.row(k).transpose().dot(&d);
+                    if ad > 0.0 {
+                        let t = slack_z[k] / ad;
+                        if hit.is_none_or(|(_, tb)| t < tb) {
+                            hit = Some((k, t));
+                        }
+                    }
+                }
+                // x* violates row j, so the ray leaves the set before x*: some row is hit.
+                let Some((k, _)) = hit else {
+                    return Err(SetError::Solver {
+                        reason: format!("ray shooting for row {j} found no boundary"),
+                    });
+                };
+                in_r[k] = true;
+                r_rows.push(k);
+            }
+        }
+        // Ties of the ray shooting can admit weakly redundant rows: test R against itself.
+        let mut keep = vec![false; m];
+        for &k in &r_rows {
+            keep[k] = true;
+        }
+        self.one_lp_per_row(tol, &keep)
     }
 
     /// Smallest axis-aligned box containing the set: `upper_i = sigma(e_i)`,
@@ -298,11 +449,12 @@ impl HPolytope {
         let n = self.dim();
         let mut lower = DVector::<f64>::zeros(n);
         let mut upper = DVector::<f64>::zeros(n);
+        let mut lp = self.prepared()?;
         for i in 0..n {
             let mut e = DVector::<f64>::zeros(n);
             e[i] = 1.0;
-            let hi = self.support(&e)?;
-            let lo = -self.support(&(-e))?;
+            let hi = support_of(&mut lp, &e)?;
+            let lo = -support_of(&mut lp, &(-e))?;
             // For a set that is flat in coordinate i the two LP optima can cross by the
             // solver tolerance; the midpoint is then the best estimate of both bounds.
             if lo > hi {
@@ -339,6 +491,26 @@ impl HPolytope {
             }
         }
         Self::new(self.a.clone(), b)
+    }
+}
+
+/// `sigma(d)` by a prepared (warm-started) LP over the set's rows.
+pub(crate) fn support_of(lp: &mut PreparedLp, d: &DVector<f64>) -> Result<f64, SetError> {
+    match lp.minimize(&(-d))? {
+        LpOutcome::Optimal { value, .. } => Ok(-value),
+        LpOutcome::Infeasible => Err(SetError::Empty),
+        LpOutcome::Unbounded => Err(SetError::Unbounded {
+            direction: d.iter().copied().collect(),
+        }),
+    }
+}
+
+/// `Some(value)` for a finite support value, `None` for an unbounded direction.
+fn finite(value: Result<f64, SetError>) -> Result<Option<f64>, SetError> {
+    match value {
+        Ok(v) => Ok(Some(v)),
+        Err(SetError::Unbounded { .. }) => Ok(None),
+        Err(e) => Err(e),
     }
 }
 
