@@ -343,6 +343,49 @@ impl StochasticDisturbance {
         out.fill(0.0);
     }
 
+    /// Draws one realization of w from the same distribution as [`Self::sample`], faster
+    /// where the truncation is narrow: for independent coordinates (diagonal covariance on a
+    /// box, which is symmetric, so each interval contains 0) with a half-width below 1.25 σ,
+    /// z is proposed uniformly on the interval and accepted with probability exp(−z²/2σ²)
+    /// (Robert 1995; exact, acceptance ≥ 0.46), with the squeeze 1 − z²/2σ² ≤ exp(−z²/2σ²)
+    /// saving most exponentials. Otherwise it is [`Self::sample`]. Its random stream differs
+    /// from `sample`'s, so it is used for the design's scenario samples only; the simulator
+    /// keeps `sample` and thereby the streams of earlier studies. No allocation.
+    pub fn sample_fast<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut DVector<f64>) {
+        let narrow = |l: &DMatrix<f64>, i: usize, lo: f64, hi: f64| {
+            let sd = l[(i, i)];
+            sd > 0.0 && lo.abs().max(hi.abs()) < 1.25 * sd
+        };
+        if self.independent {
+            if let Some(l) = &self.chol {
+                for i in 0..out.len() {
+                    let (lo, hi) = (self.bbox.lower()[i], self.bbox.upper()[i]);
+                    if !narrow(l, i, lo, hi) {
+                        self.sample(rng, out);
+                        return;
+                    }
+                }
+                for i in 0..out.len() {
+                    let (lo, hi) = (self.bbox.lower()[i], self.bbox.upper()[i]);
+                    let inv_two_var = 0.5 / (l[(i, i)] * l[(i, i)]);
+                    let mut v = 0.0;
+                    for _ in 0..MAX_REJECTION_ATTEMPTS {
+                        let z = rng.random_range(lo..=hi);
+                        let a = z * z * inv_two_var;
+                        let u: f64 = rng.random();
+                        if u <= 1.0 - a || u <= (-a).exp() {
+                            v = z;
+                            break;
+                        }
+                    }
+                    out[i] = v;
+                }
+                return;
+            }
+        }
+        self.sample(rng, out);
+    }
+
     fn acceptance_rate(&self, trials: usize) -> f64 {
         let mut rng = ChaCha8Rng::seed_from_u64(0x5eed);
         let n = self.dim();
@@ -498,6 +541,47 @@ mod tests {
             (m - exact).abs() < 4.0 * 0.003 / (n as f64).sqrt() * 3.0,
             "{m} vs {exact}"
         );
+    }
+
+    #[test]
+    fn fast_sampler_has_the_same_distribution() {
+        let w = dcdc_w();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut x = DVector::zeros(2);
+        let n = 200_000;
+        let (mut m2, mut m4) = (0.0, 0.0);
+        for _ in 0..n {
+            w.sample_fast(&mut rng, &mut x);
+            assert!(x.iter().all(|v| v.abs() <= 0.1));
+            m2 += x[0] * x[0];
+            m4 += x[1].powi(4);
+        }
+        m2 /= n as f64;
+        m4 /= n as f64;
+        let exact = w.second_moment()[(0, 0)];
+        // Var(x²) ≤ 1e-4 on [−0.1, 0.1]: 5 standard errors.
+        assert!(
+            (m2 - exact).abs() < 5.0 * 1e-2 / (n as f64).sqrt(),
+            "{m2} vs {exact}"
+        );
+        // The fourth moment of the truncated Gaussian lies below the uniform's 1e-4 / 5.
+        assert!(m4 < 1e-4 / 5.0 && m4 > 0.9 * 1e-4 / 5.0, "{m4}");
+        // A wide truncation falls back to the plain sampler's rejection of full Gaussians.
+        let wide = StochasticDisturbance::new(
+            DisturbanceSet::Box(BoxSet::symmetric(DVector::from_vec(vec![3.0])).unwrap()),
+            StochasticKind::TruncatedGaussian {
+                covariance: DMatrix::from_row_slice(1, 1, &[1.0]),
+            },
+            "w",
+        )
+        .unwrap();
+        let mut y = DVector::zeros(1);
+        let mut a = ChaCha8Rng::seed_from_u64(9);
+        let mut b = ChaCha8Rng::seed_from_u64(9);
+        wide.sample_fast(&mut a, &mut y);
+        let fast = y[0];
+        wide.sample(&mut b, &mut y);
+        assert_eq!(fast, y[0]);
     }
 
     #[test]

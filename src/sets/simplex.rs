@@ -40,6 +40,8 @@ const PERTURBATION: f64 = 1e-7;
 const RELATIVE_PIVOT_TOL: f64 = 1e-7;
 /// Smallest pivot element accepted in a ratio test.
 const PIVOT_TOL: f64 = 1e-9;
+/// Steps of iterative refinement of the vertex and the multipliers after each pivot.
+const REFINE_STEPS: usize = 1;
 /// The explicit inverse is rebuilt from scratch after this many rank-one updates.
 const REFACTOR_EVERY: usize = 40;
 /// Iterations without a change of the objective before Bland's rule takes over.
@@ -73,6 +75,18 @@ pub(crate) enum SimplexFailure {
     /// The final check failed repeatedly (residual, multiplier).
     Unverified(f64, f64),
 }
+
+/// The kind of a pivot.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Step {
+    None,
+    Primal,
+    Dual,
+}
+
+/// Repairs of a state that is neither primal nor dual feasible (bound or cost shifts) per
+/// call before the method falls back to a cold restart.
+const MAX_REPAIRS: usize = 50;
 
 /// Row `i` of the extended row set: a data row, or a box row `±e_j ≤ M`.
 #[derive(Clone, Copy)]
@@ -109,8 +123,17 @@ pub(crate) struct DenseSimplex {
     /// The caller's objective, scaled.
     c_true: Vec<f64>,
     perturbed: bool,
+    /// Bound shifts of the rows (extended row set): `rhs_of(i)` includes them. A primal step
+    /// whose ratio test skips a row with a tiny `a_i'd` may leave that row violated by
+    /// roundoff; the row's bound is then shifted to its activity (Gill et al.'s EXPAND / Harris
+    /// bound shifting) and the shifts are removed, followed by dual simplex steps, at the end.
+    shift: Vec<f64>,
+    shifted: bool,
     work_w: Vec<f64>,
     work_d: Vec<f64>,
+    /// Residuals of the iterative refinement (primal per basic position, dual per variable).
+    work_rb: Vec<f64>,
+    work_rc: Vec<f64>,
     /// Whether the basis is a vertex of the current rows (usable for a warm start).
     warm: bool,
     /// Pivots done in the last call (diagnostics).
@@ -186,8 +209,12 @@ impl DenseSimplex {
             c: vec![0.0; n],
             c_true: vec![0.0; n],
             perturbed: false,
+            shift: vec![0.0; m + 2 * n],
+            shifted: false,
             work_w: vec![0.0; n],
             work_d: vec![0.0; n],
+            work_rb: vec![0.0; n],
+            work_rc: vec![0.0; n],
             warm: false,
             pivots: 0,
         }
@@ -217,11 +244,8 @@ impl DenseSimplex {
     }
 
     fn rhs_of(&self, i: usize) -> f64 {
-        if i < self.m {
-            self.rhs[i]
-        } else {
-            self.big_m
-        }
+        let base = if i < self.m { self.rhs[i] } else { self.big_m };
+        base + self.shift[i]
     }
 
     /// Feasibility tolerance of row i (a distance: rows have unit norm): relative to the
@@ -254,6 +278,7 @@ impl DenseSimplex {
         }
         self.c_true.copy_from_slice(&self.c);
         self.perturbed = false;
+        self.clear_shifts();
         let was_warm = self.warm;
         if !was_warm {
             self.cold_start()?;
@@ -287,6 +312,7 @@ impl DenseSimplex {
     fn cold_start(&mut self) -> Result<(), SimplexFailure> {
         let n = self.n;
         self.perturb_objective();
+        self.clear_shifts();
         self.in_basis.iter_mut().for_each(|v| *v = false);
         self.binv.iter_mut().for_each(|v| *v = 0.0);
         for j in 0..n {
@@ -472,8 +498,50 @@ impl DenseSimplex {
             }
             self.lam[k] = lk;
         }
+        // One step of iterative refinement each: x and λ from the explicit inverse alone have
+        // residuals `A_B x − b_B` of order cond(A_B)·ε, and a nonbasic row nearly parallel to a
+        // basic one (successive blocks of the Gilbert–Tan LPs differ by O(ρ^t)) inherits them
+        // as an apparent violation. Refinement makes the basic residuals O(ε), so the
+        // residuals of the nonbasic rows are determined by the data.
+        for _ in 0..REFINE_STEPS {
+            self.refine_primal_dual();
+        }
         let xmax = self.x.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         self.tol_x = 1e-13 * xmax;
+    }
+
+    /// `x += A_B⁻¹ (b_B − A_B x)` and `λ += A_B⁻ᵀ (−c − A_Bᵀ λ)`.
+    fn refine_primal_dual(&mut self) {
+        let n = self.n;
+        let mut rc = std::mem::take(&mut self.work_rc);
+        for (j, v) in rc.iter_mut().enumerate() {
+            *v = -self.c[j];
+        }
+        let mut rb = std::mem::take(&mut self.work_rb);
+        for (k, rbk) in rb.iter_mut().enumerate() {
+            let i = self.basis[k];
+            *rbk = self.rhs_of(i) - self.dot_row(i, &self.x);
+            let lk = self.lam[k];
+            match self.row(i) {
+                Row::Data(r) => {
+                    for (v, a) in rc.iter_mut().zip(&self.rows[r * n..(r + 1) * n]) {
+                        *v -= lk * a;
+                    }
+                }
+                Row::Box { var, sign } => rc[var] -= lk * sign,
+            }
+        }
+        for (k, &rbk) in rb.iter().enumerate() {
+            let beta = &self.binv[k * n..(k + 1) * n];
+            let mut dl = 0.0;
+            for ((xj, &bj), &rj) in self.x.iter_mut().zip(beta).zip(rc.iter()) {
+                *xj += bj * rbk;
+                dl += bj * rj;
+            }
+            self.lam[k] += dl;
+        }
+        self.work_rc = rc;
+        self.work_rb = rb;
     }
 
     /// The most violated nonbasic row (or, in Bland mode, the violated one of smallest index).
@@ -521,6 +589,56 @@ impl DenseSimplex {
         best
     }
 
+    fn clear_shifts(&mut self) {
+        if self.shifted {
+            self.shift.iter_mut().for_each(|v| *v = 0.0);
+            self.shifted = false;
+        }
+    }
+
+    /// Shifts the bound of every violated nonbasic row to its activity (primal feasibility
+    /// restored without moving the vertex).
+    fn shift_violated_bounds(&mut self) {
+        for i in 0..self.m + 2 * self.n {
+            if self.in_basis[i] {
+                continue;
+            }
+            let r = self.dot_row(i, &self.x) - self.rhs_of(i);
+            let bad = if self.is_equality(i) {
+                r.abs() > self.row_tol(i)
+            } else {
+                r > self.row_tol(i)
+            };
+            if bad {
+                self.shift[i] += r;
+                self.shifted = true;
+            }
+        }
+    }
+
+    /// Shifts the objective so that every negative multiplier of a basic inequality becomes
+    /// zero (`c += λ_k a_{B_k}` sets λ_k to 0 and leaves the others): dual feasibility restored
+    /// without moving the basis. The true objective is restored at the shifted optimum.
+    fn shift_negative_costs(&mut self) {
+        let n = self.n;
+        for k in 0..n {
+            let lk = self.lam[k];
+            if self.is_equality(self.basis[k]) || lk >= -DUAL_TOL {
+                continue;
+            }
+            match self.row(self.basis[k]) {
+                Row::Data(r) => {
+                    for j in 0..n {
+                        self.c[j] += lk * self.rows[r * n + j];
+                    }
+                }
+                Row::Box { var, sign } => self.c[var] += lk * sign,
+            }
+        }
+        self.perturbed = true;
+        self.update_primal_dual();
+    }
+
     fn objective(&self) -> f64 {
         self.c.iter().zip(&self.x).map(|(a, b)| a * b).sum()
     }
@@ -532,6 +650,10 @@ impl DenseSimplex {
         let mut stall = 0usize;
         let mut last_obj = f64::NAN;
         let mut checks = 0usize;
+        // The kind of the last pivot (to repair a state that is neither primal nor dual
+        // feasible) and the number of such repairs.
+        let mut last_step = Step::None;
+        let mut repairs = 0usize;
         self.update_primal_dual();
         for _ in 0..cap {
             let obj = self.objective();
@@ -563,9 +685,17 @@ impl DenseSimplex {
                                 let row = &mut self.rows[i * n..(i + 1) * n];
                                 row.iter_mut().for_each(|v| *v = -*v);
                                 self.rhs[i] = -self.rhs[i];
+                                self.shift[i] = -self.shift[i];
                                 self.work_w.iter_mut().for_each(|v| *v = -*v);
                             }
-                            self.pivot(k, i)?
+                            self.pivot(k, i)?;
+                            last_step = Step::Dual;
+                        }
+                        None if self.shifted => {
+                            // The shifted bounds may be what is infeasible: remove them.
+                            self.clear_shifts();
+                            self.update_primal_dual();
+                            last_step = Step::None;
                         }
                         None => {
                             // Farkas ray y = (1 at i, −orient·w on the basis). If it uses a box
@@ -592,6 +722,7 @@ impl DenseSimplex {
                         Some(i) => {
                             self.compute_w(i);
                             self.pivot(k, i)?;
+                            last_step = Step::Primal;
                         }
                         None => {
                             // Only possible if d vanished numerically: rebuild and retry.
@@ -600,6 +731,19 @@ impl DenseSimplex {
                             bland = true;
                         }
                     }
+                }
+                (Some(_), Some(_)) if repairs < MAX_REPAIRS && last_step != Step::None => {
+                    // Neither primal nor dual feasible after a pivot: the pivot's ratio test
+                    // left a row violated (a primal step) or a multiplier negative (a dual
+                    // step) by roundoff. Restarting would retrace the same path; shifting the
+                    // offending bounds or costs keeps the basis and the current phase.
+                    repairs += 1;
+                    if last_step == Step::Primal {
+                        self.shift_violated_bounds();
+                    } else {
+                        self.shift_negative_costs();
+                    }
+                    last_step = Step::None;
                 }
                 (Some(_), Some(_)) => {
                     // Neither primal nor dual feasible (roundoff after many updates, or a warm
@@ -614,6 +758,15 @@ impl DenseSimplex {
                     self.update_primal_dual();
                     stall = 0;
                     bland = false;
+                }
+                (None, None) if self.shifted => {
+                    // Optimal for the shifted bounds: remove the shifts; λ stays dual
+                    // feasible and dual simplex steps restore primal feasibility.
+                    self.clear_shifts();
+                    self.update_primal_dual();
+                    stall = 0;
+                    bland = false;
+                    last_step = Step::None;
                 }
                 (None, None) => {
                     // Optimal for the boxed problem. Box rows with a positive multiplier mean
@@ -795,6 +948,247 @@ mod tests {
         match solve(&[&[-1.0], &[1.0]], &[-1e8, 2e8], &[1.0]) {
             SimplexOutcome::Optimal(x) => assert!((x[0] - 1e8).abs() < 1e-3),
             other => panic!("{other:?}"),
+        }
+    }
+
+    /// A Gilbert–Tan LP (blocks of nearly parallel rows, ρ ≈ 0.9) on which the method used to
+    /// cycle: after the objective perturbation is removed a primal step left a nearly parallel
+    /// row violated by roundoff, the cold restart retraced the same path, and so on until the
+    /// iteration cap. It must finish in a few pivots at a verified vertex.
+    #[test]
+    fn nearly_parallel_rows_do_not_cycle() {
+        let rows: [[f64; 3]; 44] = [
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -1.0],
+            [1.0, 0.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, -1.0, 0.0],
+            [-0.5391638660171921, -0.6469966392206306, 0.5391638660171921],
+            [0.5391638660171921, 0.6469966392206306, -0.5391638660171921],
+            [
+                -0.14370331115323112,
+                -0.03456758118660252,
+                0.9890169061722379,
+            ],
+            [
+                0.14370331115323112,
+                0.03456758118660252,
+                -0.9890169061722379,
+            ],
+            [-0.706890928892997, -0.024706867417619332, 0.706890928892997],
+            [0.706890928892997, 0.024706867417619332, -0.706890928892997],
+            [0.7063820609899273, 0.04526331652945169, -0.7063820609899273],
+            [
+                -0.7063820609899273,
+                -0.04526331652945169,
+                0.7063820609899273,
+            ],
+            [0.06821419588961665, 0.00871717818832116, 0.9976326148856433],
+            [
+                -0.06821419588961665,
+                -0.00871717818832116,
+                -0.9976326148856433,
+            ],
+            [
+                -0.017582436581012967,
+                -0.0028117403056602853,
+                0.9998414634532458,
+            ],
+            [
+                0.017582436581012967,
+                0.0028117403056602853,
+                -0.9998414634532458,
+            ],
+            [
+                0.005530330851650224,
+                0.0008223743529444222,
+                0.9999843694483904,
+            ],
+            [
+                -0.005530330851650224,
+                -0.0008223743529444222,
+                -0.9999843694483904,
+            ],
+            [
+                -0.0016343223772811405,
+                -0.0002490405234768777,
+                0.9999986334836587,
+            ],
+            [
+                0.0016343223772811405,
+                0.0002490405234768777,
+                -0.9999986334836587,
+            ],
+            [
+                0.0004926425160578999,
+                7.446228706035221e-05,
+                0.9999998758793519,
+            ],
+            [
+                -0.0004926425160578999,
+                -7.446228706035221e-05,
+                -0.9999998758793519,
+            ],
+            [
+                -0.0001475682187626923,
+                -2.23652813832447e-05,
+                0.9999999888617075,
+            ],
+            [
+                0.0001475682187626923,
+                2.23652813832447e-05,
+                -0.9999999888617075,
+            ],
+            [
+                4.4291961646541674e-05,
+                6.706782473559817e-06,
+                0.9999999989966206,
+            ],
+            [
+                -4.4291961646541674e-05,
+                -6.706782473559817e-06,
+                -0.9999999989966206,
+            ],
+            [
+                -1.3285523491321164e-05,
+                -2.012327827741308e-06,
+                0.9999999999097228,
+            ],
+            [
+                1.3285523491321164e-05,
+                2.012327827741308e-06,
+                -0.9999999999097228,
+            ],
+            [
+                3.985855886951444e-06,
+                6.036678818468413e-07,
+                0.9999999999918744,
+            ],
+            [
+                -3.985855886951444e-06,
+                -6.036678818468413e-07,
+                -0.9999999999918744,
+            ],
+            [
+                -1.1957375702090803e-06,
+                -1.811035154861663e-07,
+                0.9999999999992687,
+            ],
+            [
+                1.1957375702090803e-06,
+                1.811035154861663e-07,
+                -0.9999999999992687,
+            ],
+            [
+                3.5872312868221367e-07,
+                5.433073016929069e-08,
+                0.9999999999999343,
+            ],
+            [
+                -3.5872312868221367e-07,
+                -5.433073016929069e-08,
+                -0.9999999999999343,
+            ],
+            [
+                -1.0761675841863157e-07,
+                -1.6299252343014423e-08,
+                0.9999999999999941,
+            ],
+            [
+                1.0761675841863157e-07,
+                1.6299252343014423e-08,
+                -0.9999999999999941,
+            ],
+            [
+                3.2285045042324124e-08,
+                4.8897722976723465e-09,
+                0.9999999999999996,
+            ],
+            [
+                -3.2285045042324124e-08,
+                -4.8897722976723465e-09,
+                -0.9999999999999996,
+            ],
+            [-9.685511806190874e-09, -1.4669320366658016e-09, 1.0],
+            [9.685511806190874e-09, 1.4669320366658016e-09, -1.0],
+            [2.9056537084428283e-09, 4.400795756476519e-10, 1.0],
+            [-2.9056537084428283e-09, -4.400795756476519e-10, -1.0],
+        ];
+        let b = [
+            13.555858367877743,
+            13.555858367877743,
+            0.34721376982046015,
+            0.34721376982046015,
+            0.45305589936886387,
+            0.45305589936886387,
+            0.4302240964154073,
+            0.4302240964154073,
+            0.29350452000703514,
+            0.29350452000703514,
+            0.3731197346158932,
+            0.3731197346158932,
+            0.4697127705014425,
+            0.4697127705014425,
+            0.37007668922039266,
+            0.37007668922039266,
+            0.3410538596604846,
+            0.3410538596604846,
+            0.34912854970106727,
+            0.34912854970106727,
+            0.346645836113452,
+            0.346645836113452,
+            0.3473847789892363,
+            0.3473847789892363,
+            0.34716252823554933,
+            0.34716252823554933,
+            0.347229148251049,
+            0.347229148251049,
+            0.3472091568724192,
+            0.3472091568724192,
+            0.34721515376168727,
+            0.34721515376168727,
+            0.34721335464365677,
+            0.34721335464365677,
+            0.34721389437404715,
+            0.34721389437404715,
+            0.3472137324544377,
+            0.3472137324544377,
+            0.3472137810302722,
+            0.3472137810302722,
+            0.34721376645751706,
+            0.34721376645751706,
+            0.3472137708293431,
+            0.3472137708293431,
+        ];
+        let c = [8.716960962401474e-10, 1.320238762849156e-10, -1.0];
+        let mut a = DMatrix::zeros(44, 3);
+        for (i, row) in rows.iter().enumerate() {
+            for j in 0..3 {
+                a[(i, j)] = row[j];
+            }
+        }
+        let mut s = DenseSimplex::new(&a, &b, &DMatrix::zeros(0, 3), &[]);
+        let out = s.minimize(&c).expect("the simplex method must not give up");
+        assert!(s.pivots < 200, "{} pivots", s.pivots);
+        let SimplexOutcome::Optimal(x) = out else {
+            panic!("{out:?}");
+        };
+        for (row, bi) in rows.iter().zip(&b) {
+            let ax: f64 = row.iter().zip(&x).map(|(p, q)| p * q).sum();
+            assert!(ax <= bi + 1e-9, "{ax} > {bi}");
+        }
+        let value: f64 = c.iter().zip(&x).map(|(p, q)| p * q).sum();
+        let reference = crate::sets::lp::solve_lp_clarabel(
+            &nalgebra::DVector::from_column_slice(&c),
+            &a,
+            &nalgebra::DVector::from_column_slice(&b),
+        );
+        match reference {
+            Ok(crate::sets::LpOutcome::Optimal { value: r, .. }) => {
+                assert!((value - r).abs() < 1e-8, "{value} vs Clarabel {r}");
+            }
+            other => panic!("Clarabel: {other:?}"),
         }
     }
 }

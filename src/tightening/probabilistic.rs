@@ -183,7 +183,7 @@ pub fn probabilistic_tubes(
             StochasticMethod::Scenario => {
                 next_paths.gemm(1.0, input.phi, &paths, 0.0);
                 for s in 0..samples {
-                    input.w.sample(&mut rng, &mut wbuf);
+                    input.w.sample_fast(&mut rng, &mut wbuf);
                     let mut col = next_paths.column_mut(s);
                     col += &wbuf;
                 }
