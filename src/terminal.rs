@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::sets::{HPolytope, LpOutcome, PreparedLp};
+use crate::sets::{row_misses_box, HPolytope, LpOutcome, PreparedLp};
 
 /// Settings of the terminal set (the paper leaves N̂, the bound for N* and the margin open).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -239,19 +239,7 @@ impl<'a> GilbertTan<'a> {
             self.powers.push(phi_t);
             let keep: Vec<usize> = (0..a.nrows())
                 .filter(|&j| {
-                    let over_box: f64 = (0..self.cols)
-                        .map(|i| {
-                            let v = a[(j, i)];
-                            if v > 0.0 {
-                                v * self.upper[i]
-                            } else if v < 0.0 {
-                                v * self.lower[i]
-                            } else {
-                                0.0
-                            }
-                        })
-                        .sum();
-                    over_box >= b[j] - 1e-9 * (1.0 + b[j].abs())
+                    !row_misses_box(a.row(j).iter().copied(), b[j], &self.lower, &self.upper)
                 })
                 .collect();
             let mut ka = DMatrix::zeros(keep.len(), self.cols);

@@ -8,7 +8,7 @@ use crate::linalg::all_finite;
 use crate::sets::box_set::BoxSet;
 use crate::sets::error::SetError;
 use crate::sets::lp::{solve_lp, LpOutcome, PreparedLp};
-use crate::sets::support::SupportFunction;
+use crate::sets::support::{finite_support, SupportFunction};
 use crate::sets::validate::{check_point, check_same_dim, check_tolerance};
 
 /// Two unit normals closer than this (max-norm) are treated as the same normal when
@@ -364,30 +364,16 @@ impl HPolytope {
         for i in 0..n {
             let mut e = DVector::<f64>::zeros(n);
             e[i] = 1.0;
-            if let Some(v) = finite(support_of(&mut lp, &e))? {
+            if let Some(v) = finite_support(support_of(&mut lp, &e))? {
                 upper[i] = v;
             }
-            if let Some(v) = finite(support_of(&mut lp, &(-e)))? {
+            if let Some(v) = finite_support(support_of(&mut lp, &(-e)))? {
                 lower[i] = -v;
             }
         }
         let mut alive = vec![true; m];
         for (j, alive_j) in alive.iter_mut().enumerate() {
-            let mut over_box = 0.0;
-            for i in 0..n {
-                let aij = self.a[(j, i)];
-                over_box += if aij > 0.0 {
-                    aij * upper[i]
-                } else if aij < 0.0 {
-                    aij * lower[i]
-                } else {
-                    0.0
-                };
-            }
-            // Strictly inside: the hyperplane of a facet touches the set, hence the box, so a
-            // row whose hyperplane misses the box is redundant. (A row that only touches the
-            // box may be a facet that the box itself came from.)
-            if over_box < self.b[j] - 1e-9 * (1.0 + self.b[j].abs()) {
+            if row_misses_box(self.a.row(j).iter().copied(), self.b[j], &lower, &upper) {
                 *alive_j = false;
             }
         }
@@ -505,13 +491,29 @@ pub(crate) fn support_of(lp: &mut PreparedLp, d: &DVector<f64>) -> Result<f64, S
     }
 }
 
-/// `Some(value)` for a finite support value, `None` for an unbounded direction.
-fn finite(value: Result<f64, SetError>) -> Result<Option<f64>, SetError> {
-    match value {
-        Ok(v) => Ok(Some(v)),
-        Err(SetError::Unbounded { .. }) => Ok(None),
-        Err(e) => Err(e),
-    }
+/// Whether the hyperplane of `a'x <= b` misses the box `[lower, upper]` (bounds may be
+/// infinite) with a margin of 1e-9 (1 + |b|): then the row is redundant for every set inside
+/// the box. Strictly: the hyperplane of a facet touches the set, hence the box, while a row
+/// that only touches the box may be the facet the box itself came from.
+pub(crate) fn row_misses_box(
+    row: impl Iterator<Item = f64>,
+    b: f64,
+    lower: &[f64],
+    upper: &[f64],
+) -> bool {
+    let over_box: f64 = row
+        .zip(lower.iter().zip(upper))
+        .map(|(v, (&l, &u))| {
+            if v > 0.0 {
+                v * u
+            } else if v < 0.0 {
+                v * l
+            } else {
+                0.0
+            }
+        })
+        .sum();
+    over_box < b - 1e-9 * (1.0 + b.abs())
 }
 
 fn split_center(z: &DVector<f64>, n: usize) -> (DVector<f64>, f64) {

@@ -239,7 +239,7 @@ pub fn minkowski_sum_outer(
 }
 
 /// `Some(value)` for a finite support value, `None` for `+inf`, other errors passed on.
-fn finite_support(value: Result<f64, SetError>) -> Result<Option<f64>, SetError> {
+pub(crate) fn finite_support(value: Result<f64, SetError>) -> Result<Option<f64>, SetError> {
     match value {
         Ok(v) => Ok(Some(v)),
         Err(SetError::Unbounded { .. }) => Ok(None),
