@@ -45,11 +45,19 @@ pub struct ControllerTiming {
 pub struct BenchReport {
     /// Per controller.
     pub controllers: std::collections::BTreeMap<String, ControllerTiming>,
-    /// Offline design time per controller, in milliseconds.
+    /// Offline design time per controller, designed alone, in milliseconds (median of
+    /// [`DESIGN_REPEATS`]).
     pub design_ms: std::collections::BTreeMap<String, f64>,
+    /// Wall time of designing every controller together ([`TrackingDesign::new_many`]: in
+    /// parallel, with the scenario samples shared), in milliseconds (median of
+    /// [`DESIGN_REPEATS`]).
+    pub design_all_ms: f64,
     /// DS-RMPC's median over the nominal MPC's, with the fast backend.
     pub dsrmpc_over_nominal: Option<f64>,
 }
+
+/// Repetitions of each design timing (the median is reported).
+pub const DESIGN_REPEATS: usize = 5;
 
 /// The online data (q, b) of one QP.
 type QpData = (DVector<f64>, DVector<f64>);
@@ -117,13 +125,28 @@ fn time_backend(
 /// record the QPs; both backends then solve that sequence in order `repeats` times.
 pub fn run_bench(scenario: &Scenario, runs: usize, repeats: usize) -> Result<BenchReport, Error> {
     let mut design_ms = std::collections::BTreeMap::new();
+    let median_ms = |f: &dyn Fn() -> bool| -> Option<f64> {
+        let mut t = Vec::with_capacity(DESIGN_REPEATS);
+        for _ in 0..DESIGN_REPEATS {
+            let t0 = Instant::now();
+            if !f() {
+                return None;
+            }
+            t.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        t.sort_by(f64::total_cmp);
+        Some(t[t.len() / 2])
+    };
     for k in ControllerKind::ALL {
-        let t0 = Instant::now();
-        let ok = TrackingDesign::new(&scenario.problem, k).is_ok();
-        if ok {
-            design_ms.insert(k.name().to_string(), t0.elapsed().as_secs_f64() * 1e3);
+        if let Some(ms) = median_ms(&|| TrackingDesign::new(&scenario.problem, k).is_ok()) {
+            design_ms.insert(k.name().to_string(), ms);
         }
     }
+    let design_all_ms = median_ms(&|| {
+        let _ = TrackingDesign::new_many(&scenario.problem, &ControllerKind::ALL);
+        true
+    })
+    .unwrap_or(f64::NAN);
     let (designs, _) = design_all(scenario, &ControllerKind::ALL, false)?;
     let mut controllers = std::collections::BTreeMap::new();
     for d in &designs {
@@ -164,6 +187,7 @@ pub fn run_bench(scenario: &Scenario, runs: usize, repeats: usize) -> Result<Ben
     Ok(BenchReport {
         controllers,
         design_ms,
+        design_all_ms,
         dsrmpc_over_nominal,
     })
 }
@@ -231,6 +255,11 @@ pub fn bench_table(r: &BenchReport) -> String {
     for (name, ms) in &r.design_ms {
         let _ = writeln!(s, "design {name}: {ms:.1} ms");
     }
+    let _ = writeln!(
+        s,
+        "design of all controllers together (parallel, shared samples): {:.1} ms",
+        r.design_all_ms
+    );
     if let Some(x) = r.dsrmpc_over_nominal {
         let _ = writeln!(s, "DS-RMPC / nominal (fast, median): {x:.2}");
     }

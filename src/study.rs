@@ -173,12 +173,10 @@ pub fn design_all(
 ) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
     let mut designs = Vec::new();
     let mut skipped = Vec::new();
-    // The designs are independent: compute them in parallel, then handle them in order.
-    use rayon::prelude::*;
-    let results: Vec<Result<TrackingDesign, DesignError>> = kinds
-        .par_iter()
-        .map(|&k| TrackingDesign::new(&scenario.problem, k))
-        .collect();
+    // The designs are independent (but for shared scenario samples): compute them in
+    // parallel, then handle them in order.
+    let results: Vec<Result<TrackingDesign, DesignError>> =
+        TrackingDesign::new_many(&scenario.problem, kinds);
     for (&k, res) in kinds.iter().zip(results) {
         match res {
             Ok(d) => {

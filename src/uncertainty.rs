@@ -370,7 +370,8 @@ impl StochasticDisturbance {
                     let inv_two_var = 0.5 / (l[(i, i)] * l[(i, i)]);
                     let mut v = 0.0;
                     for _ in 0..MAX_REJECTION_ATTEMPTS {
-                        let z = rng.random_range(lo..=hi);
+                        // [lo, hi) instead of [lo, hi]: the endpoint has probability zero.
+                        let z = lo + (hi - lo) * rng.random::<f64>();
                         let a = z * z * inv_two_var;
                         let u: f64 = rng.random();
                         if u <= 1.0 - a || u <= (-a).exp() {

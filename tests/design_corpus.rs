@@ -83,8 +83,9 @@ impl Outcome {
 
 /// Substrings that mark an LP or solver failure in errors whose cause was turned into a
 /// string on the way up (`RpiError::Set`, `TighteningError::Set`, scenario errors), and the
-/// robust tube's heuristic H-representation for n ≥ 3 that fails to become invariant (a known
-/// bug).
+/// robust tube's half-space template for n ≥ 3 that fails to become invariant (with the
+/// default `rpi_representation = "auto"` the generator form takes over, so it must not
+/// surface).
 const SOLVER_MARKERS: [&str; 4] = [
     "LP solver failed",
     "Clarabel",
@@ -346,12 +347,6 @@ fn every_design_succeeds_or_is_not_applicable() {
         wall.as_secs_f64()
     );
 
-    // Known and tracked: robust tube MPC's invariant H-template for n >= 3 (issue 8, item 4:
-    // an RPI representation that always exists is still to come). Listed, not hidden.
-    let known = |r: &Row| {
-        r.kind == ControllerKind::Rtmpc
-            && matches!(&r.outcome, Outcome::SolverFailure(d) if d.contains("did not become invariant"))
-    };
     let describe = |r: &Row| {
         format!(
             "  {} / {}: {}: {}",
@@ -361,17 +356,6 @@ fn every_design_succeeds_or_is_not_applicable() {
             r.outcome.detail().replace('\n', " ")
         )
     };
-    let tracked: Vec<String> = rows
-        .iter()
-        .filter(|r| r.outcome.is_failure() && known(r))
-        .map(describe)
-        .collect();
-    if !tracked.is_empty() {
-        eprintln!(
-            "\nknown robust-tube RPI template failures (n >= 3, tracked in issue 8 item 4):\n{}",
-            tracked.join("\n")
-        );
-    }
     let lp = dsmpc::sets::lp_statistics();
     eprintln!(
         "LPs: {} solved, {} pivots, {} fell back to Clarabel",
@@ -379,7 +363,7 @@ fn every_design_succeeds_or_is_not_applicable() {
     );
     let failures: Vec<String> = rows
         .iter()
-        .filter(|r| r.outcome.is_failure() && !known(r))
+        .filter(|r| r.outcome.is_failure())
         .map(describe)
         .collect();
     assert!(

@@ -32,7 +32,7 @@ proptest! {
             DVector::from_vec(vec![-w1 * (1.0 - off), -w2]),
             DVector::from_vec(vec![w1 * (1.0 + off), w2]),
         ).unwrap());
-        let set = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 2), &RpiSettings { epsilon: 1e-3, max_s: 5000 }).unwrap();
+        let set = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 2), &RpiSettings { epsilon: 1e-3, max_s: 5000, ..RpiSettings::default() }).unwrap();
         let poly = set.polytope().unwrap();
         for k in 0..24 {
             let t = k as f64 / 24.0 * std::f64::consts::TAU;

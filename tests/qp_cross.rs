@@ -14,6 +14,10 @@ use dsmpc::sim::{disturbance_sequence, simulate};
 
 #[derive(Default)]
 struct Log {
+    /// Entries of y before c_0: z_0, or E's generator weights (compared separately: the
+    /// weights of one z_0 are told apart only by a small ridge, so they are ill-determined).
+    skip: usize,
+    max_dweights: f64,
     solved: usize,
     infeasible: usize,
     max_dy: f64,
@@ -41,7 +45,14 @@ impl QpSolver for CrossCheck {
             log.solved += 1;
             let obj = |v: &DVector<f64>| 0.5 * (v.transpose() * &self.h * v)[(0, 0)] + q.dot(v);
             let scale = 1.0 + y.amax();
-            log.max_dy = log.max_dy.max((&*y - &self.y_ref).amax() / scale);
+            let k = log.skip;
+            let tail = y.len() - k;
+            let dy = (y.rows(k, tail) - self.y_ref.rows(k, tail)).amax() / scale;
+            log.max_dy = log.max_dy.max(dy);
+            if k > 0 {
+                let dw = (y.rows(0, k) - self.y_ref.rows(0, k)).amax() / scale;
+                log.max_dweights = log.max_dweights.max(dw);
+            }
             log.max_dobj = log
                 .max_dobj
                 .max((obj(y) - obj(&self.y_ref)).abs() / (1.0 + obj(&self.y_ref).abs()));
@@ -60,7 +71,14 @@ impl QpSolver for CrossCheck {
 
 fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
     let d = Arc::new(TrackingDesign::new(&scenario.problem, kind).unwrap());
-    let log = Rc::new(RefCell::new(Log::default()));
+    let log = Rc::new(RefCell::new(Log {
+        skip: if d.rpi.as_ref().is_some_and(|e| e.generators.is_some()) {
+            d.c_offset
+        } else {
+            0
+        },
+        ..Log::default()
+    }));
     let pr = &scenario.problem;
     for r in 0..runs {
         let cc = CrossCheck {
@@ -90,6 +108,10 @@ fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
         "{kind:?}: backends disagree on feasibility"
     );
     assert!(l.solved > 0, "{kind:?}");
+    eprintln!(
+        "{} {kind:?}: {} solved, {} infeasible, max |dy| = {:e}, max |dobj| = {:e}, max |d weights| = {:e}",
+        scenario.name, l.solved, l.infeasible, l.max_dy, l.max_dobj, l.max_dweights
+    );
     assert!(l.max_dy < 1e-7, "{kind:?}: max |dy| = {:e}", l.max_dy);
     assert!(l.max_dobj < 1e-7, "{kind:?}: max |dobj| = {:e}", l.max_dobj);
 }
@@ -109,4 +131,12 @@ fn every_controller_agrees_with_clarabel_along_trajectories() {
     for k in ControllerKind::ALL {
         check(&small, k, 40);
     }
+}
+
+/// Robust tube MPC with E in generator form (n = 3, where the half-space template fails).
+#[test]
+fn generator_form_tube_agrees_with_clarabel() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/tube_n3.toml");
+    let s = Scenario::from_file(std::path::Path::new(path)).unwrap();
+    check(&s, ControllerKind::Rtmpc, 2);
 }

@@ -105,3 +105,111 @@ fn design_says_plainly_when_robust_tubes_leave_no_room() {
         "{s}"
     );
 }
+
+fn scenario_file(name: &str) -> Scenario {
+    let path = format!("{}/scenarios/{name}", env!("CARGO_MANIFEST_DIR"));
+    Scenario::from_file(std::path::Path::new(&path)).unwrap()
+}
+
+/// Issue 8, item 4: for n ≥ 3 a half-space template of E may not become invariant; `auto` then
+/// keeps E in generator form, which is exact, so robust tube MPC exists for every n.
+#[test]
+fn generator_form_when_the_template_fails_n3() {
+    use dsmpc::design::DesignError;
+    use dsmpc::tightening::{RpiError, RpiRepresentation};
+    let mut s = scenario_file("tube_n3.toml");
+    s.problem.controller.rpi.representation = RpiRepresentation::Halfspaces;
+    let err = TrackingDesign::new(&s.problem, ControllerKind::Rtmpc).unwrap_err();
+    assert!(
+        matches!(err, DesignError::Rpi(RpiError::NotInvariant { .. })),
+        "{err}"
+    );
+    assert!(err.to_string().contains("generators"), "{err}");
+
+    s.problem.controller.rpi.representation = RpiRepresentation::Auto;
+    let d = TrackingDesign::new(&s.problem, ControllerKind::Rtmpc).unwrap();
+    let e = d.rpi.as_ref().unwrap();
+    assert_eq!(e.representation, RpiRepresentation::Generators);
+    assert!(e
+        .generator_reason
+        .as_deref()
+        .unwrap()
+        .contains("did not become invariant"));
+    let g = e.generators.as_ref().unwrap();
+    let (n, m) = (3, 1);
+    assert_eq!(g.n_weights(), e.s * n);
+    // The weights replace z_0: y = (ξ, c_0..c_{N-1}, θ̃), and Ξ's rows (a box: 2n) per block.
+    assert_eq!(d.c_offset, e.s * n);
+    let nt = d.target().dim();
+    assert_eq!(d.qp.n_variables(), e.s * n + d.horizon * m + nt);
+    // The tightening is E's exact support.
+    use dsmpc::sets::SupportFunction;
+    let c = &s.problem.constraints;
+    for j in 0..c.h.nrows() {
+        let exact = e.support_exact(&c.h.row(j).transpose()).unwrap();
+        assert!(
+            (d.state_bar[j] - exact).abs() <= 1e-12 * (1.0 + exact),
+            "row {j}"
+        );
+        assert_eq!(e.support(&c.h.row(j).transpose()).unwrap(), exact);
+    }
+    // Closed loop on the true plant (d = p_k ∈ D): the state constraints hold at every step of
+    // every realization, and every OCP is feasible.
+    s.simulation.runs = 8;
+    let study = dsmpc::study::run_study(&s, &["rtmpc".to_string()], &|| {}).unwrap();
+    let (_, st) = &study.statistics[0];
+    assert_eq!(st.infeasible_steps, 0);
+    assert_eq!(st.input_violations, 0);
+    for (k, r) in st.violation_rate_any.iter().enumerate().skip(1) {
+        assert_eq!(*r, 0.0, "step {k}");
+    }
+}
+
+/// In 2-D both representations are exact: the generator form gives the same tightening and,
+/// up to its ridge, the same closed loop as the half-space form.
+#[test]
+fn generator_form_matches_halfspaces_in_2d() {
+    use dsmpc::controller::{Controller, TrackingMpc};
+    use dsmpc::tightening::RpiRepresentation;
+    use std::sync::Arc;
+    let mut s = scenario_file("dcdc_small_d.toml");
+    let h = TrackingDesign::new(&s.problem, ControllerKind::Rtmpc).unwrap();
+    assert_eq!(
+        h.rpi.as_ref().unwrap().representation,
+        RpiRepresentation::Halfspaces
+    );
+    s.problem.controller.rpi.representation = RpiRepresentation::Generators;
+    let g = TrackingDesign::new(&s.problem, ControllerKind::Rtmpc).unwrap();
+    assert!(g.rpi.as_ref().unwrap().generators.is_some());
+    for (a, b) in h.state_bar.iter().zip(g.state_bar.iter()) {
+        assert!((a - b).abs() <= 1e-7 * (1.0 + a.abs()), "{a} vs {b}");
+    }
+    for (a, b) in h.input_bar.iter().zip(g.input_bar.iter()) {
+        assert!((a - b).abs() <= 1e-7 * (1.0 + a.abs()), "{a} vs {b}");
+    }
+    // Same first input from a grid of states inside the feasible region.
+    let mut ch = TrackingMpc::new(Arc::new(h)).unwrap();
+    let mut cg = TrackingMpc::new(Arc::new(g)).unwrap();
+    let sp = nalgebra::DVector::from_element(1, 0.0);
+    let (mut uh, mut ug) = (nalgebra::DVector::zeros(1), nalgebra::DVector::zeros(1));
+    let mut compared = 0;
+    for x1 in [-0.5, 0.0, 0.5, 1.0] {
+        for x2 in [-1.0, 0.0, 1.0, 2.0] {
+            let x = nalgebra::DVector::from_vec(vec![x1, x2]);
+            ch.reset(&x);
+            cg.reset(&x);
+            let rh = ch.step(&x, &sp, &mut uh).unwrap();
+            let rg = cg.step(&x, &sp, &mut ug).unwrap();
+            assert_eq!(rh.qp_status, rg.qp_status, "x = {x}");
+            if rh.qp_status == dsmpc::qp::QpStatus::Solved {
+                // Measured: at most 1.1e-7; the ridge (1e-6 relative) bounds the difference.
+                assert!(
+                    (uh[0] - ug[0]).abs() <= 1e-6 * (1.0 + uh[0].abs()),
+                    "x = {x}: {uh} vs {ug}"
+                );
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared >= 8, "{compared}");
+}

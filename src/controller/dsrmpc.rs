@@ -5,11 +5,54 @@
 use super::tracking::{ControllerKind, TrackingSpec};
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::sets::SupportFunction;
-use crate::tightening::{probabilistic_tubes, TubeInput, Tubes};
+use crate::tightening::{
+    probabilistic_tubes_with, scenario_quantiles, ScenarioQuantiles, TubeInput, Tubes,
+};
 
-/// The tubes η_i = η_i^d + η_i^w and μ_i for D and W.
-pub(crate) fn tubes(problem: &Problem, fb: &FeedbackDesign) -> Result<Tubes, DesignError> {
-    tubes_for(problem, fb, &problem.d_set as &dyn SupportFunction)
+/// The tubes η_i = η_i^d + η_i^w and μ_i for D and W (`shared`: the scenario samples'
+/// quantiles, when computed beforehand for this problem and gain).
+pub(crate) fn tubes(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+    shared: Option<&ScenarioQuantiles>,
+) -> Result<Tubes, DesignError> {
+    tubes_for(problem, fb, &problem.d_set as &dyn SupportFunction, shared)
+}
+
+/// The scenario samples' quantiles η_i^w of the problem (`None` for the Chebyshev method):
+/// the part of the tubes that DS-RMPC and stochastic MPC have in common.
+pub(crate) fn shared_quantiles(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+) -> Result<Option<ScenarioQuantiles>, DesignError> {
+    let s = &problem.controller;
+    s.tightening.validate("controller.tightening")?;
+    Ok(scenario_quantiles(
+        &tube_input(problem, fb, &problem.d_set, 0.0),
+        &s.tightening,
+    )?)
+}
+
+/// The tubes' input for the problem, its gain and a deterministic set with its radius bound.
+fn tube_input<'a>(
+    problem: &'a Problem,
+    fb: &'a FeedbackDesign,
+    d_set: &'a dyn SupportFunction,
+    d_radius: f64,
+) -> TubeInput<'a> {
+    let (s, c) = (&problem.controller, &problem.constraints);
+    TubeInput {
+        phi: &fb.phi,
+        k: &fb.k,
+        h: &c.h,
+        eps_x: &c.eps_x,
+        g: &c.g,
+        eps_u: c.eps_u,
+        d_set,
+        d_radius,
+        w: &problem.w,
+        exact_steps: s.horizon + s.terminal.terminal_horizon,
+    }
 }
 
 /// The tubes for a given deterministic set (D for DS-RMPC, {0} for stochastic MPC).
@@ -17,9 +60,9 @@ pub(crate) fn tubes_for(
     problem: &Problem,
     fb: &FeedbackDesign,
     d_set: &dyn SupportFunction,
+    shared: Option<&ScenarioQuantiles>,
 ) -> Result<Tubes, DesignError> {
     let s = &problem.controller;
-    let c = &problem.constraints;
     s.tightening.validate("controller.tightening")?;
     let n = fb.phi.nrows();
     // max_{d ∈ D} ‖d‖₂ ≤ ‖(max(|l_i|, |u_i|))_i‖ over the bounding box, by support functions.
@@ -37,20 +80,10 @@ pub(crate) fn tubes_for(
         })?;
         r2 += hi.abs().max(lo.abs()).powi(2);
     }
-    Ok(probabilistic_tubes(
-        &TubeInput {
-            phi: &fb.phi,
-            k: &fb.k,
-            h: &c.h,
-            eps_x: &c.eps_x,
-            g: &c.g,
-            eps_u: c.eps_u,
-            d_set,
-            d_radius: r2.sqrt(),
-            w: &problem.w,
-            exact_steps: s.horizon + s.terminal.terminal_horizon,
-        },
+    Ok(probabilistic_tubes_with(
+        &tube_input(problem, fb, d_set, r2.sqrt()),
         &s.tightening,
+        shared,
     )?)
 }
 

@@ -9,7 +9,10 @@ mod tracking;
 
 pub use fallback::InputProjector;
 pub use rtmpc::{robust_tightening, robust_tube};
-pub use tracking::{ControllerKind, DesignTimings, TrackingDesign, TrackingMpc, TrackingSpec};
+pub use tracking::{
+    ControllerKind, DesignTimings, InitialSet, TrackingDesign, TrackingMpc, TrackingSpec,
+    GENERATOR_RIDGE,
+};
 
 use std::time::Duration;
 

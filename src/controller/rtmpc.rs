@@ -5,7 +5,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::tracking::{ControllerKind, TrackingSpec};
+use super::tracking::{ControllerKind, InitialSet, TrackingSpec};
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::tightening::{disturbance_sum, mrpi_outer, RpiSet};
 
@@ -24,17 +24,15 @@ pub(crate) fn rpi(problem: &Problem, fb: &FeedbackDesign) -> Result<RpiSet, Desi
 }
 
 /// The support of E along each state row and of KE along each input row (the robust
-/// tightening of (10)), computed from the H-representation used in the QP.
+/// tightening of (10)), computed from the representation used in the QP (the H-representation
+/// by LPs, the generator form exactly).
 pub fn robust_tightening(
     problem: &Problem,
     fb: &FeedbackDesign,
     e: &RpiSet,
 ) -> Result<(DVector<f64>, DVector<f64>), DesignError> {
     let c = &problem.constraints;
-    let poly = e.polytope().map_err(|err| DesignError::Set {
-        context: "H-representation of E".into(),
-        cause: err,
-    })?;
+    let poly = e;
     use crate::sets::SupportFunction;
     let mut sx = DVector::zeros(c.h.nrows());
     for j in 0..c.h.nrows() {
@@ -81,7 +79,17 @@ pub(crate) fn spec(
         input_backoff: vec![su.clone(); steps],
         state_bar: sx,
         input_bar: su,
-        initial_set: Some((e.h_mat.clone(), e.h_vec.clone())),
+        initial_set: Some(match &e.generators {
+            Some(g) => InitialSet::Generators {
+                matrix: g.matrix.clone(),
+                block_a: g.block_a.clone(),
+                block_b: g.block_b.clone(),
+            },
+            None => InitialSet::Halfspaces {
+                h: e.h_mat.clone(),
+                rhs: e.h_vec.clone(),
+            },
+        }),
         first_step: false,
         estimate_disturbance: false,
     })

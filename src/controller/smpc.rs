@@ -7,16 +7,20 @@ use nalgebra::DVector;
 use super::tracking::{ControllerKind, TrackingSpec};
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::sets::BoxSet;
-use crate::tightening::Tubes;
+use crate::tightening::{ScenarioQuantiles, Tubes};
 
 /// The tubes η_i^w, μ_i^w (D = {0}).
-pub(crate) fn tubes(problem: &Problem, fb: &FeedbackDesign) -> Result<Tubes, DesignError> {
+pub(crate) fn tubes(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+    shared: Option<&ScenarioQuantiles>,
+) -> Result<Tubes, DesignError> {
     let n = fb.phi.nrows();
     let zero = BoxSet::new(DVector::zeros(n), DVector::zeros(n)).map_err(|e| DesignError::Set {
         context: "D = {0}".into(),
         cause: e,
     })?;
-    super::dsrmpc::tubes_for(problem, fb, &zero)
+    super::dsrmpc::tubes_for(problem, fb, &zero, shared)
 }
 
 /// The stochastic MPC specification.

@@ -148,14 +148,54 @@ pub struct TrackingSpec {
     pub state_bar: DVector<f64>,
     /// Input back-off bound for i ≥ N + N̂.
     pub input_bar: DVector<f64>,
-    /// Tube MPC: the nominal initial state z_0 is a decision variable with
-    /// `H_E (x_k − z_0) ≤ h_E`.
-    pub initial_set: Option<(DMatrix<f64>, DVector<f64>)>,
+    /// Tube MPC: the nominal initial state z_0 is free with x_k − z_0 ∈ E.
+    pub initial_set: Option<InitialSet>,
     /// Stochastic MPC: the first-step constraint, robust against w ∈ W.
     pub first_step: bool,
     /// Estimate d and shift the setpoint (20).
     pub estimate_disturbance: bool,
 }
+
+/// How tube MPC's constraint x_k − z_0 ∈ E enters the OCP.
+#[derive(Debug, Clone)]
+pub enum InitialSet {
+    /// z_0 ∈ R^n is a decision variable with `H (x_k − z_0) ≤ rhs`.
+    Halfspaces {
+        /// H (rows × n).
+        h: DMatrix<f64>,
+        /// The right-hand side.
+        rhs: DVector<f64>,
+    },
+    /// E = {Σ_i G_i ξ_i : A_Ξ ξ_i ≤ b_Ξ}: the weights ξ (the columns of `matrix`) replace z_0 as
+    /// decision variables, z_0 = x_k − Σ_i G_i ξ_i. The weights that give the same z_0 are
+    /// told apart by the ridge [`GENERATOR_RIDGE`], which keeps the QP Hessian positive
+    /// definite.
+    Generators {
+        /// [G_0, …, G_{s−1}] (n × s·n).
+        matrix: DMatrix<f64>,
+        /// A_Ξ (rows × n), imposed on every block ξ_i.
+        block_a: DMatrix<f64>,
+        /// b_Ξ.
+        block_b: DVector<f64>,
+    },
+}
+
+impl InitialSet {
+    /// The decision variables it puts in place of z_0's n (n, or s·n weights).
+    pub fn n_variables(&self, n: usize) -> usize {
+        match self {
+            Self::Halfspaces { .. } => n,
+            Self::Generators { matrix, .. } => matrix.ncols(),
+        }
+    }
+}
+
+/// The weight of ½ρ‖ξ‖² added for the generator weights of [`InitialSet::Generators`], relative
+/// to the largest diagonal entry of the Hessian's ξ block. The weights of one z_0 form an affine
+/// set; the ridge picks the smallest of them and changes the optimal cost by at most
+/// ρ·s·n·max‖ξ_i‖², a fraction of about 1e-6 of the cost of moving z_0 by one generator. It
+/// never affects feasibility: every z_0 with x_k − z_0 ∈ E stays available.
+pub const GENERATOR_RIDGE: f64 = 1e-6;
 
 /// Wall-clock seconds of the parts of an offline design (printed by `dsmpc design`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -175,6 +215,10 @@ pub struct DesignTimings {
     pub qp: f64,
     /// The whole design.
     pub total: f64,
+    /// The scenario samples shared with another design of the same problem
+    /// ([`TrackingDesign::new_many`]: DS-RMPC and stochastic MPC), drawn once before both and
+    /// not included in `tightening` or `total`; 0 when not shared.
+    pub shared_samples: f64,
 }
 
 /// Everything a tracking MPC computes offline.
@@ -198,7 +242,7 @@ pub struct TrackingDesign {
     pub input_bar: DVector<f64>,
     /// Z_f^e over (z_N, θ̃).
     pub terminal: TerminalSet,
-    /// The condensed OCP; y = (\[z_0,\] c_0, …, c_{N−1}, θ̃), p = (x_k, θ_k).
+    /// The condensed OCP; y = (\[z_0 or ξ,\] c_0, …, c_{N−1}, θ̃), p = (x_k, θ_k).
     pub qp: CondensedQp,
     /// T of (16).
     pub offset_weight: DMatrix<f64>,
@@ -208,7 +252,8 @@ pub struct TrackingDesign {
     pub offset_gain: DMatrix<f64>,
     /// N.
     pub horizon: usize,
-    /// Offset of c_0 in y (n when z_0 is a decision variable, else 0).
+    /// Offset of c_0 in y: n when z_0 is a decision variable, s·n when the generator weights
+    /// of E replace it ([`InitialSet`]), else 0.
     pub c_offset: usize,
     /// Whether the first-step constraint is imposed.
     pub first_step: bool,
@@ -233,6 +278,45 @@ fn uname(j: usize) -> String {
 impl TrackingDesign {
     /// The offline design of the controller `kind` for `problem`.
     pub fn new(problem: &Problem, kind: ControllerKind) -> Result<Self, DesignError> {
+        Self::new_shared(problem, kind, None)
+    }
+
+    /// The designs of several controllers for one problem, in parallel, in the order of
+    /// `kinds`. DS-RMPC and stochastic MPC share their scenario samples (the quantiles η_i^w
+    /// do not depend on D), which are drawn once, before both; each result equals that of
+    /// [`TrackingDesign::new`].
+    pub fn new_many(problem: &Problem, kinds: &[ControllerKind]) -> Vec<Result<Self, DesignError>> {
+        use rayon::prelude::*;
+        let tubes_of =
+            |k: &ControllerKind| matches!(k, ControllerKind::Dsrmpc | ControllerKind::Smpc);
+        let started = Instant::now();
+        // Errors here are left to the designs themselves, which report them in context.
+        let shared = if kinds.iter().filter(|k| tubes_of(k)).count() >= 2 {
+            feedback_design(problem)
+                .ok()
+                .and_then(|fb| super::dsrmpc::shared_quantiles(problem, &fb).ok().flatten())
+        } else {
+            None
+        };
+        let shared_seconds = started.elapsed().as_secs_f64();
+        kinds
+            .par_iter()
+            .map(|&k| {
+                let s = if tubes_of(&k) { shared.as_ref() } else { None };
+                let mut d = Self::new_shared(problem, k, s)?;
+                if s.is_some() {
+                    d.timings.shared_samples = shared_seconds;
+                }
+                Ok(d)
+            })
+            .collect()
+    }
+
+    fn new_shared(
+        problem: &Problem,
+        kind: ControllerKind,
+        shared: Option<&crate::tightening::ScenarioQuantiles>,
+    ) -> Result<Self, DesignError> {
         if problem.controller.horizon == 0 {
             return Err(DesignError::Settings {
                 key: "controller.horizon".into(),
@@ -244,11 +328,11 @@ impl TrackingDesign {
         let feedback = started.elapsed().as_secs_f64();
         let (spec, tubes, rpi) = match kind {
             ControllerKind::Dsrmpc => {
-                let t = super::dsrmpc::tubes(problem, &fb)?;
+                let t = super::dsrmpc::tubes(problem, &fb, shared)?;
                 (super::dsrmpc::spec(&t), Some(t), None)
             }
             ControllerKind::Smpc => {
-                let t = super::smpc::tubes(problem, &fb)?;
+                let t = super::smpc::tubes(problem, &fb, shared)?;
                 (super::smpc::spec(&t), Some(t), None)
             }
             ControllerKind::Rtmpc => {
@@ -354,7 +438,7 @@ impl TrackingDesign {
         };
 
         // Condensed OCP (17).
-        let nz0 = if spec.initial_set.is_some() { n } else { 0 };
+        let nz0 = spec.initial_set.as_ref().map_or(0, |s0| s0.n_variables(n));
         let ny = nz0 + n_horizon * m + nt;
         let np = n + nt;
         let x = Affine::p_block(0, n, ny, np);
@@ -366,9 +450,24 @@ impl TrackingDesign {
         let mut residuals = Vec::new();
         let mut constraints = Vec::new();
         let mut z = match &spec.initial_set {
-            Some((he, hv)) => {
+            Some(InitialSet::Halfspaces { h, rhs }) => {
                 let z0 = Affine::y_block(0, n, ny, np);
-                constraints.push((x.sub(&z0).premul(he), hv.clone()));
+                constraints.push((x.sub(&z0).premul(h), rhs.clone()));
+                z0
+            }
+            Some(InitialSet::Generators {
+                matrix,
+                block_a,
+                block_b,
+            }) => {
+                for i in 0..nz0 / n {
+                    constraints.push((
+                        Affine::y_block(i * n, n, ny, np).premul(block_a),
+                        block_b.clone(),
+                    ));
+                }
+                let mut z0 = x.clone();
+                z0.y.columns_mut(0, nz0).copy_from(&(-matrix));
                 z0
             }
             None => x.clone(),
@@ -403,7 +502,14 @@ impl TrackingDesign {
                 &mut constraints,
             )?;
         }
-        let qp = CondensedQp::build(&residuals, &constraints, ny, np);
+        let mut qp = CondensedQp::build(&residuals, &constraints, ny, np);
+        if let Some(InitialSet::Generators { .. }) = &spec.initial_set {
+            let top = (0..nz0).map(|j| qp.hessian[(j, j)]).fold(0.0, f64::max);
+            let ridge = GENERATOR_RIDGE * top.max(f64::MIN_POSITIVE);
+            for j in 0..nz0 {
+                qp.hessian[(j, j)] += ridge;
+            }
+        }
 
         // The unconstrained closed-loop gain u = F x + F_θ θ, for the offset correction.
         let umap = qp

@@ -10,7 +10,10 @@ use crate::scenario::{DeterministicSource, Scenario};
 use crate::tightening::RpiSet;
 use crate::uncertainty::DisturbanceSet;
 
-/// The RPI set as JSON: `{"s", "alpha", "M", "H", "h", "bounding_box": {"lower", "upper"}}`.
+/// The RPI set as JSON: `{"s", "alpha", "M", "H", "h", "exact_h", "representation",
+/// "generators": {"G", "block_A", "block_b", "scale", "weights"} or null, "generator_reason",
+/// "bounding_box": {"lower", "upper"}}`; in the generator form E = {Σ_i G_i ξ_i : block_A ξ_i ≤
+/// block_b}, G = [G_0, …, G_{s−1}], and H, h are empty.
 pub fn rpi_json(e: &RpiSet) -> Value {
     json!({
         "s": e.s,
@@ -19,6 +22,15 @@ pub fn rpi_json(e: &RpiSet) -> Value {
         "H": matrix_json(&e.h_mat),
         "h": vector_json(&e.h_vec),
         "exact_h": e.exact_h,
+        "representation": e.representation.name(),
+        "generators": e.generators.as_ref().map(|g| json!({
+            "G": matrix_json(&g.matrix),
+            "block_A": matrix_json(&g.block_a),
+            "block_b": vector_json(&g.block_b),
+            "scale": vector_json(&g.scale),
+            "weights": g.n_weights(),
+        })),
+        "generator_reason": e.generator_reason,
         "bounding_box": {
             "lower": vector_json(e.bounding_box.lower()),
             "upper": vector_json(e.bounding_box.upper()),
@@ -227,14 +239,27 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
     for d in designs.iter().filter(|d| d.kind != ControllerKind::Dsrmpc) {
         let _ = writeln!(s, "\n== {} ({}) ==", d.kind.label(), d.kind.name());
         if let Some(e) = &d.rpi {
+            let form = match &e.generators {
+                Some(g) => format!(
+                    "generator form, exact: {} weights xi replace z_0 in the QP, with {} rows; {}",
+                    g.n_weights(),
+                    g.n_rows(),
+                    e.generator_reason.as_deref().unwrap_or("")
+                ),
+                None => format!(
+                    "{} rows, {}",
+                    e.h_mat.nrows(),
+                    if e.exact_h {
+                        "exact H-representation"
+                    } else {
+                        "invariant outer template"
+                    }
+                ),
+            };
             let _ = writeln!(
                 s,
-                "RPI set E (Rakovic et al. 2005): s = {}, alpha = {:.3e}, M(s) = {:.4}, {} rows ({})",
-                e.s,
-                e.alpha,
-                e.m,
-                e.h_mat.nrows(),
-                if e.exact_h { "exact H-representation" } else { "invariant outer template" }
+                "RPI set E (Rakovic et al. 2005): s = {}, alpha = {:.3e}, M(s) = {:.4}, {form}",
+                e.s, e.alpha, e.m,
             );
             let _ = writeln!(
                 s,
@@ -303,6 +328,19 @@ fn timings_text(designs: &[&TrackingDesign]) -> String {
             t.terminal_reduction * 1e3,
             t.qp * 1e3,
             t.total * 1e3
+        );
+    }
+    let sharing: Vec<&str> = designs
+        .iter()
+        .filter(|d| d.timings.shared_samples > 0.0)
+        .map(|d| d.kind.name())
+        .collect();
+    if let Some(d) = designs.iter().find(|d| d.timings.shared_samples > 0.0) {
+        let _ = writeln!(
+            s,
+            "scenario samples drawn once for {}: {:.2} ms (not in their rows)",
+            sharing.join(" and "),
+            d.timings.shared_samples * 1e3
         );
     }
     let lp = crate::sets::lp_statistics();

@@ -53,6 +53,31 @@ pub fn projected_polygon(a: &DMatrix<f64>, b: &DVector<f64>) -> Vec<[f64; 2]> {
     pts
 }
 
+/// The projection of E in generator form onto (x1, x2), as the polygon cut out by its exact
+/// supports along `OUTLINE_DIRECTIONS` directions of the plane.
+fn generator_outline(e: &crate::tightening::RpiSet) -> Vec<[f64; 2]> {
+    use crate::sets::SupportFunction;
+    let n = e.bounding_box.lower().len();
+    if n < 2 {
+        return vec![];
+    }
+    let mut a = DMatrix::zeros(OUTLINE_DIRECTIONS, 2);
+    let mut b = DVector::zeros(OUTLINE_DIRECTIONS);
+    for k in 0..OUTLINE_DIRECTIONS {
+        let t = k as f64 / OUTLINE_DIRECTIONS as f64 * std::f64::consts::TAU;
+        let mut d = DVector::zeros(n);
+        d[0] = t.cos();
+        d[1] = t.sin();
+        match e.support(&d) {
+            Ok(v) => b[k] = v,
+            Err(_) => return vec![],
+        }
+        a[(k, 0)] = d[0];
+        a[(k, 1)] = d[1];
+    }
+    projected_polygon(&a, &b)
+}
+
 fn halfplanes(h: &DMatrix<f64>, rhs: &DVector<f64>) -> Vec<Halfplane> {
     (0..h.nrows())
         .map(|j| Halfplane {
@@ -152,6 +177,7 @@ pub fn figure_data(scenario: &Scenario, study: &Study) -> FigureData {
             vec![(label, halfplanes(&c.h, &(&c.f - &design.state_bar)))]
         };
         let tube = match &design.rpi {
+            Some(e) if e.generators.is_some() => generator_outline(e),
             Some(e) => projected_polygon(&e.h_mat, &e.h_vec),
             None => vec![],
         };

@@ -919,6 +919,7 @@ impl Scenario {
                     rpi: RpiSettings {
                         epsilon: rpi_eps,
                         max_s: rctl.rpi_max_s.unwrap_or(RpiSettings::default().max_s),
+                        representation: rctl.rpi_representation.unwrap_or_default(),
                     },
                 },
             },

@@ -238,6 +238,8 @@ pub struct RawController {
     pub rpi_epsilon: Option<f64>,
     /// The cap on s of the RPI approximation.
     pub rpi_max_s: Option<usize>,
+    /// How E enters robust tube MPC's OCP (`auto`, `halfspaces`, `generators`).
+    pub rpi_representation: Option<crate::tightening::RpiRepresentation>,
 }
 
 /// `[simulation]`.

@@ -20,6 +20,6 @@ pub use lp::{
     lp_statistics, solve_lp, solve_lp_clarabel, solve_lp_eq, solve_lp_eq_clarabel, LpOutcome,
     LpStatistics,
 };
-pub(crate) use polytope::row_misses_box;
 pub use polytope::HPolytope;
+pub(crate) use polytope::{row_misses_box, support_of};
 pub use support::{minkowski_sum, minkowski_sum_outer, LinearImage, MinkowskiSum, SupportFunction};

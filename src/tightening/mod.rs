@@ -5,8 +5,12 @@ mod probabilistic;
 mod robust;
 pub mod scenario_count;
 
-pub use probabilistic::{probabilistic_tubes, TubeInput};
-pub use robust::{disturbance_sum, mrpi_outer, RpiError, RpiSet, RpiSettings};
+pub use probabilistic::{
+    probabilistic_tubes, probabilistic_tubes_with, scenario_quantiles, ScenarioQuantiles, TubeInput,
+};
+pub use robust::{
+    disturbance_sum, mrpi_outer, RpiError, RpiGenerators, RpiRepresentation, RpiSet, RpiSettings,
+};
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};

@@ -40,13 +40,150 @@ const MAX_TAIL_STEPS: usize = 200_000;
 /// Computes η_i^d, η_i^w, μ_i^d, μ_i^w for i = 0..=exact_steps and their bounds η̄, μ̄.
 ///
 /// η_{i,j}^d = Σ_{t<i} σ_D(Φ'^t h_j) exactly (Proposition 2); μ uses the directions
-/// Φ'^t K' g_j since the input error is K e_i. The bounds: for i ≥ L,
-/// η_i ≤ η_L + Σ_{t≥L} σ(Φ'^t h) ≤ η_L + r Σ_{t≥L} ‖Φ'^t h‖₂, and the geometric tail is bounded
-/// through a power M with ‖Φ^M‖_F ≤ 1/2; between `exact_steps` and L the computed values are
-/// maximized directly, so no monotonicity is assumed.
+/// Φ'^t K' g_j since the input error is K e_i. The bounds for i ≥ L = `exact_steps`:
+/// - deterministic part: η_i^d ≤ max over the computed steps of η^d, plus
+///   Σ_{t≥T} σ_D(Φ'^t h) ≤ r_D Σ_{t≥T} ‖Φ'^t h‖₂ beyond the last computed step T, the geometric
+///   tail bounded through a power M with ‖Φ^M‖_F ≤ 1/2 (no monotonicity assumed);
+/// - stochastic part (scenario method): e_i = e'_L + Σ_{L≤t<i} Φ^t w with e'_L distributed as
+///   e_L, so h'e_i ≤ h'e'_L + Σ_{t≥L} σ_W(Φ'^t h) surely and the (1 − ε)-quantile of h'e_i is at
+///   most η_L^w + Σ_{t≥L} σ_W(Φ'^t h) for every i ≥ L, under the one confidence event of step
+///   L; the samples are therefore propagated only to step L (the sum is taken exactly to T,
+///   bounded beyond as above);
+/// - stochastic part (Chebyshev): the closed form with P_∞ (P_i ≤ P_∞).
 pub fn probabilistic_tubes(
     input: &TubeInput<'_>,
     settings: &TighteningSettings,
+) -> Result<Tubes, TighteningError> {
+    probabilistic_tubes_with(input, settings, None)
+}
+
+/// The rows r_j of the tubes (state rows, then the input rows mapped through K) and their ε_j.
+fn tube_rows(input: &TubeInput<'_>) -> (DMatrix<f64>, Vec<f64>) {
+    let (n, r, q) = (input.phi.nrows(), input.h.nrows(), input.g.nrows());
+    let gk = input.g * input.k;
+    let mut rows = DMatrix::zeros(r + q, n);
+    rows.rows_mut(0, r).copy_from(input.h);
+    rows.rows_mut(r, q).copy_from(&gk);
+    let eps = input
+        .eps_x
+        .iter()
+        .copied()
+        .chain(std::iter::repeat_n(input.eps_u, q))
+        .collect();
+    (rows, eps)
+}
+
+/// The sampled part of the scenario method: η_i^w (state rows, then input rows) for
+/// i = 0..=L, the sample count and the discards. It does not depend on D, so DS-RMPC and
+/// stochastic MPC of one problem share it ([`probabilistic_tubes_with`]).
+#[derive(Debug, Clone)]
+pub struct ScenarioQuantiles {
+    /// η_i^w for i = 0..=L (index i; i = 0 is zero).
+    pub per_step: Vec<DVector<f64>>,
+    /// S.
+    pub samples: usize,
+    /// Samples discarded per row.
+    pub discarded: Vec<usize>,
+}
+
+impl ScenarioQuantiles {
+    fn matches(&self, rows: usize, steps: usize) -> bool {
+        self.per_step.len() == steps + 1
+            && self.discarded.len() == rows
+            && self.per_step.iter().all(|v| v.len() == rows)
+    }
+}
+
+/// Draws the scenario samples and propagates them to step L = `exact_steps` (`None` for the
+/// Chebyshev method, which needs no samples).
+pub fn scenario_quantiles(
+    input: &TubeInput<'_>,
+    settings: &TighteningSettings,
+) -> Result<Option<ScenarioQuantiles>, TighteningError> {
+    if settings.method != StochasticMethod::Scenario {
+        return Ok(None);
+    }
+    let rho = spectral_radius(input.phi);
+    if !(rho < 1.0) {
+        return Err(TighteningError::Unstable(rho));
+    }
+    let n = input.phi.nrows();
+    let r = input.h.nrows();
+    let (rows, eps) = tube_rows(input);
+    let nr = rows.nrows();
+    // Scenario set-up.
+    let (samples, discarded) = {
+        {
+            let s = match settings.samples {
+                Some(s) => s,
+                None => {
+                    let mut s = 0usize;
+                    for (j, &e) in eps.iter().enumerate() {
+                        if eps[..j].contains(&e) {
+                            continue;
+                        }
+                        let need = required_samples(
+                            e,
+                            settings.beta,
+                            settings.sample_slack,
+                            settings.max_samples,
+                        )
+                        .ok_or_else(|| {
+                            TighteningError::TooManySamples {
+                                key: eps_key(j, r),
+                                eps: e,
+                                beta: settings.beta,
+                                cap: settings.max_samples,
+                            }
+                        })?;
+                        s = s.max(need);
+                    }
+                    s
+                }
+            };
+            let mut ks: Vec<usize> = Vec::with_capacity(nr);
+            for (j, &e) in eps.iter().enumerate() {
+                // Rows usually share ε: each distinct value is searched once.
+                if let Some(i) = eps[..j].iter().position(|&f| f == e) {
+                    ks.push(ks[i]);
+                    continue;
+                }
+                ks.push(max_discarded(s, e, settings.beta).ok_or_else(|| {
+                    TighteningError::TooManySamples {
+                        key: eps_key(j, r),
+                        eps: e,
+                        beta: settings.beta,
+                        cap: s,
+                    }
+                })?);
+            }
+            (s, ks)
+        }
+    };
+    let mut chunks = SampleChunks::new(settings.seed, samples, n, nr);
+    let mut sorted = vec![vec![0.0; samples]; nr];
+    let mut per_step = vec![DVector::zeros(nr)];
+    let mut ew = DVector::zeros(nr);
+    let rows_t = rows.transpose();
+    for _ in 0..input.exact_steps {
+        chunks.step(input.phi, &rows_t, input.w);
+        chunks.quantiles(&discarded, &mut sorted, &mut ew);
+        per_step.push(ew.clone());
+    }
+    Ok(Some(ScenarioQuantiles {
+        per_step,
+        samples,
+        discarded,
+    }))
+}
+
+/// [`probabilistic_tubes`] with the scenario samples' quantiles computed beforehand (`shared`,
+/// from [`scenario_quantiles`] for the same Φ, K, rows, ε, W, L and settings), or drawn here
+/// when `None`.
+pub fn probabilistic_tubes_with(
+    input: &TubeInput<'_>,
+    settings: &TighteningSettings,
+    shared: Option<&ScenarioQuantiles>,
 ) -> Result<Tubes, TighteningError> {
     let n = input.phi.nrows();
     let rho = spectral_radius(input.phi);
@@ -55,18 +192,8 @@ pub fn probabilistic_tubes(
     }
     let r = input.h.nrows();
     let q = input.g.nrows();
-    // All rows in one matrix: state rows, then input rows mapped through K.
-    let gk = input.g * input.k;
-    let mut rows = DMatrix::zeros(r + q, n);
-    rows.rows_mut(0, r).copy_from(input.h);
-    rows.rows_mut(r, q).copy_from(&gk);
+    let (rows, eps) = tube_rows(input);
     let nr = r + q;
-    let eps: Vec<f64> = input
-        .eps_x
-        .iter()
-        .copied()
-        .chain(std::iter::repeat_n(input.eps_u, q))
-        .collect();
 
     // Power M with ‖Φ^M‖_F ≤ 1/2, for the geometric tail bound.
     let mut pm = input.phi.clone();
@@ -107,54 +234,17 @@ pub fn probabilistic_tubes(
         }
     };
 
-    // Scenario set-up.
-    let (samples, discarded) = match settings.method {
-        StochasticMethod::Chebyshev => (0usize, vec![]),
-        StochasticMethod::Scenario => {
-            let s = match settings.samples {
-                Some(s) => s,
-                None => {
-                    let mut s = 0usize;
-                    for (j, &e) in eps.iter().enumerate() {
-                        let need = required_samples(
-                            e,
-                            settings.beta,
-                            settings.sample_slack,
-                            settings.max_samples,
-                        )
-                        .ok_or_else(|| {
-                            TighteningError::TooManySamples {
-                                key: eps_key(j, r),
-                                eps: e,
-                                beta: settings.beta,
-                                cap: settings.max_samples,
-                            }
-                        })?;
-                        s = s.max(need);
-                    }
-                    s
-                }
-            };
-            let mut ks = Vec::with_capacity(nr);
-            for (j, &e) in eps.iter().enumerate() {
-                ks.push(max_discarded(s, e, settings.beta).ok_or_else(|| {
-                    TighteningError::TooManySamples {
-                        key: eps_key(j, r),
-                        eps: e,
-                        beta: settings.beta,
-                        cap: s,
-                    }
-                })?);
-            }
-            (s, ks)
+    let quantiles = match (settings.method, shared) {
+        (StochasticMethod::Chebyshev, _) => None,
+        (StochasticMethod::Scenario, Some(q)) if q.matches(nr, input.exact_steps) => {
+            Some(q.clone())
         }
+        (StochasticMethod::Scenario, _) => scenario_quantiles(input, settings)?,
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
-    let mut paths = DMatrix::<f64>::zeros(n, samples);
-    let mut next_paths = DMatrix::<f64>::zeros(n, samples);
-    let mut proj = DMatrix::<f64>::zeros(nr, samples);
-    let mut wbuf = DVector::<f64>::zeros(n);
-    let mut sorted = vec![0.0; samples];
+    let (samples, discarded) = match &quantiles {
+        Some(q) => (q.samples, q.discarded.clone()),
+        None => (0, vec![]),
+    };
     let mut cov = DMatrix::<f64>::zeros(n, n);
     let kappa: Vec<f64> = eps.iter().map(|e| ((1.0 - e) / e).sqrt()).collect();
 
@@ -164,6 +254,8 @@ pub fn probabilistic_tubes(
     let mut hist_w = vec![DVector::<f64>::zeros(nr)];
     let mut max_d = DVector::from_element(nr, f64::NEG_INFINITY);
     let mut max_w = DVector::from_element(nr, f64::NEG_INFINITY);
+    // Σ_{L ≤ t < i} σ_W(Φ'^t r_j): the sure bound on what the steps after L add.
+    let mut w_tail = DVector::<f64>::zeros(nr);
     if input.exact_steps == 0 {
         max_d.fill(0.0);
         max_w.fill(0.0);
@@ -180,22 +272,20 @@ pub fn probabilistic_tubes(
                 .map_err(|e| TighteningError::Set(e.to_string()))?;
         }
         match settings.method {
-            StochasticMethod::Scenario => {
-                next_paths.gemm(1.0, input.phi, &paths, 0.0);
-                for s in 0..samples {
-                    input.w.sample_fast(&mut rng, &mut wbuf);
-                    let mut col = next_paths.column_mut(s);
-                    col += &wbuf;
+            // Steps 1..=L are sampled; beyond L the bound needs only E's exact supports.
+            StochasticMethod::Scenario if i < input.exact_steps => {
+                if let Some(q) = &quantiles {
+                    ew.copy_from(&q.per_step[i + 1]);
                 }
-                std::mem::swap(&mut paths, &mut next_paths);
-                proj.gemm(1.0, &rows, &paths, 0.0);
+            }
+            StochasticMethod::Scenario => {
                 for j in 0..nr {
-                    for (dst, src) in sorted.iter_mut().zip(proj.row(j).iter()) {
-                        *dst = *src;
-                    }
-                    let idx = samples - 1 - discarded[j];
-                    let (_, v, _) = sorted.select_nth_unstable_by(idx, |a, b| a.total_cmp(b));
-                    ew[j] = *v;
+                    let dir: DVector<f64> = dirs[i].row(j).transpose();
+                    w_tail[j] += input
+                        .w
+                        .set()
+                        .support(&dir)
+                        .map_err(|e| TighteningError::Set(e.to_string()))?;
                 }
             }
             StochasticMethod::Chebyshev => {
@@ -230,7 +320,11 @@ pub fn probabilistic_tubes(
                 let mut bw = DVector::zeros(nr);
                 for j in 0..nr {
                     bd[j] = max_d[j].max(ed[j] + tails[j] * input.d_radius);
-                    bw[j] = max_w[j].max(ew[j] + tails[j] * w_radius);
+                    bw[j] = match settings.method {
+                        // ew is still η_L^w here.
+                        StochasticMethod::Scenario => ew[j] + w_tail[j] + tails[j] * w_radius,
+                        StochasticMethod::Chebyshev => max_w[j].max(ew[j] + tails[j] * w_radius),
+                    };
                 }
                 if settings.method == StochasticMethod::Chebyshev {
                     // P_i ≤ P_∞ exactly, so the Chebyshev bound has a closed-form limit.
@@ -289,6 +383,83 @@ pub fn probabilistic_tubes(
     t.mu_bar_d = bdu;
     t.mu_bar_w = bwu;
     Ok(t)
+}
+
+/// Samples per chunk of [`SampleChunks`] (fixed, so that the samples do not depend on the
+/// number of threads).
+const SAMPLE_CHUNK: usize = 1024;
+
+/// The error samples e^(s)_i of the scenario method, propagated in chunks of
+/// [`SAMPLE_CHUNK`] in parallel; chunk c draws from the ChaCha8 stream (seed, c).
+struct SampleChunks {
+    chunks: Vec<SampleChunk>,
+}
+
+struct SampleChunk {
+    rng: ChaCha8Rng,
+    paths: DMatrix<f64>,
+    next: DMatrix<f64>,
+    /// (rows · paths)ᵀ (chunk size × nr): each row's projections contiguous.
+    proj_t: DMatrix<f64>,
+    wbuf: DVector<f64>,
+}
+
+impl SampleChunks {
+    fn new(seed: u64, samples: usize, n: usize, nr: usize) -> Self {
+        let chunks = (0..samples.div_ceil(SAMPLE_CHUNK))
+            .map(|c| {
+                let len = SAMPLE_CHUNK.min(samples - c * SAMPLE_CHUNK);
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                rng.set_stream(c as u64);
+                SampleChunk {
+                    rng,
+                    paths: DMatrix::zeros(n, len),
+                    next: DMatrix::zeros(n, len),
+                    proj_t: DMatrix::zeros(len, nr),
+                    wbuf: DVector::zeros(n),
+                }
+            })
+            .collect();
+        Self { chunks }
+    }
+
+    /// e ← Φ e + w for every sample, then the projections onto the rows.
+    fn step(&mut self, phi: &DMatrix<f64>, rows_t: &DMatrix<f64>, w: &StochasticDisturbance) {
+        use rayon::prelude::*;
+        self.chunks.par_iter_mut().for_each(|c| {
+            c.next.gemm(1.0, phi, &c.paths, 0.0);
+            for s in 0..c.next.ncols() {
+                w.sample_fast(&mut c.rng, &mut c.wbuf);
+                let mut col = c.next.column_mut(s);
+                col += &c.wbuf;
+            }
+            std::mem::swap(&mut c.paths, &mut c.next);
+            c.proj_t.gemm_tr(1.0, &c.paths, rows_t, 0.0);
+        });
+    }
+
+    /// For each row j the (discarded_j + 1)-th largest projection, into `out[j]`.
+    fn quantiles(&self, discarded: &[usize], scratch: &mut [Vec<f64>], out: &mut DVector<f64>) {
+        use rayon::prelude::*;
+        let values: Vec<f64> = scratch
+            .par_iter_mut()
+            .enumerate()
+            .map(|(j, buf)| {
+                let mut o = 0;
+                for c in &self.chunks {
+                    let col = c.proj_t.column(j);
+                    let len = col.len();
+                    buf[o..o + len].copy_from_slice(col.as_slice());
+                    o += len;
+                }
+                let idx = buf.len() - 1 - discarded[j];
+                *buf.select_nth_unstable_by(idx, |a, b| a.total_cmp(b)).1
+            })
+            .collect();
+        for (o, v) in out.iter_mut().zip(values) {
+            *o = v;
+        }
+    }
 }
 
 fn eps_key(j: usize, r: usize) -> String {
@@ -363,9 +534,20 @@ mod tests {
     fn scenario_quantile_upper_bounds_exact_one_step_quantile() {
         let t = scalar_case(StochasticMethod::Scenario);
         // i = 1: e = w ~ U[-1, 1], 0.8-quantile = 0.6. The scenario value is an upper bound
-        // with high confidence, and with S ~ 9000 samples within a few hundredths.
+        // with high confidence: the (k+1)-th largest of S samples, an empirical quantile at
+        // level p = 1 − (k + 1)/S ≈ 0.82, whose value 2p − 1 it matches within four standard
+        // deviations 2·sqrt(p(1 − p)/S) (≈ 0.008 for S ≈ 9000).
         let v = t.eta_w[1][0];
-        assert!((0.595..0.65).contains(&v), "{v}");
+        let s = t.samples as f64;
+        let p = 1.0 - (t.discarded[0] as f64 + 1.0) / s;
+        let sd = 2.0 * (p * (1.0 - p) / s).sqrt();
+        assert!(v >= 0.6, "{v}");
+        assert!(
+            (v - (2.0 * p - 1.0)).abs() <= 4.0 * sd,
+            "{v} vs {} ± {}",
+            2.0 * p - 1.0,
+            4.0 * sd
+        );
         assert!(t.eta_bar_w[0] >= t.eta_w[6][0]);
     }
 

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::sets::{minkowski_sum, BoxSet, HPolytope, SetError, SupportFunction};
+use crate::sets::{minkowski_sum, support_of, BoxSet, HPolytope, SetError, SupportFunction};
 use crate::uncertainty::DisturbanceSet;
 
 /// Settings of the RPI approximation.
@@ -17,6 +17,9 @@ pub struct RpiSettings {
     pub epsilon: f64,
     /// The largest s searched. Default 10 000.
     pub max_s: usize,
+    /// How E enters the OCP of robust tube MPC. Scenario key `controller.rpi_representation`.
+    /// Default [`RpiRepresentation::Auto`].
+    pub representation: RpiRepresentation,
 }
 
 impl Default for RpiSettings {
@@ -24,7 +27,64 @@ impl Default for RpiSettings {
         Self {
             epsilon: 1e-4,
             max_s: 10_000,
+            representation: RpiRepresentation::Auto,
         }
+    }
+}
+
+/// The representation of E used by the OCP's constraint x_k − z_0 ∈ E and by the tightening.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RpiRepresentation {
+    /// Half-spaces (exact for n ≤ 2; for n ≥ 3 the invariant template, which keeps the QP
+    /// small), and the generator form when the template does not become invariant — so a
+    /// representation always exists.
+    #[default]
+    Auto,
+    /// An H-representation: exact for n ≤ 2; for n ≥ 3 the smallest invariant polytope with
+    /// template normals (±e_i, the constraint rows, Δ̂'s normals and their images), which may
+    /// not exist ([`RpiError::NotInvariant`]). The QP gets n variables for z_0 and one row per
+    /// half-space.
+    Halfspaces,
+    /// E = {Σ_{i<s} G_i ξ_i : ξ_i ∈ Ξ} with G_i = (1 − α)⁻¹ Φ^i diag(r) and Ξ = diag(r)⁻¹ Δ̂
+    /// (r: the half-widths of Δ̂'s bounding box): exact for every n. The QP gets the s·n
+    /// weights ξ instead of z_0 and s·rows(Δ̂) rows.
+    Generators,
+}
+
+impl RpiRepresentation {
+    /// The short name used in scenarios and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Halfspaces => "halfspaces",
+            Self::Generators => "generators",
+        }
+    }
+}
+
+/// E in generator form: E = {Σ_{i<s} G_i ξ_i : A_Ξ ξ_i ≤ b_Ξ for every i}.
+#[derive(Debug, Clone, Serialize)]
+pub struct RpiGenerators {
+    /// [G_0, …, G_{s−1}] (n × s·n), G_i = (1 − α)⁻¹ Φ^i diag(r).
+    pub matrix: DMatrix<f64>,
+    /// The rows of Ξ, the same for every block ξ_i.
+    pub block_a: DMatrix<f64>,
+    /// Their right-hand side.
+    pub block_b: DVector<f64>,
+    /// r: the scaling of ξ (half-widths of Δ̂'s bounding box, made symmetric about 0).
+    pub scale: DVector<f64>,
+}
+
+impl RpiGenerators {
+    /// Number of weights ξ (s·n).
+    pub fn n_weights(&self) -> usize {
+        self.matrix.ncols()
+    }
+
+    /// Number of rows A_Ξ ξ_i ≤ b_Ξ over all blocks.
+    pub fn n_rows(&self) -> usize {
+        self.block_a.nrows() * (self.matrix.ncols() / self.block_a.ncols().max(1))
     }
 }
 
@@ -53,7 +113,7 @@ pub enum RpiError {
     #[error("Φ is not strictly stable (spectral radius {0}); no bounded RPI set exists")]
     Unstable(f64),
     /// The H-representation could not be made invariant.
-    #[error("the H-representation of E with {normals} normals did not become invariant in {iterations} iterations")]
+    #[error("controller.rpi_representation = \"halfspaces\": the template H-representation of E with {normals} normals did not become invariant in {iterations} iterations; use \"generators\" (or \"auto\"), which is exact for every n")]
     NotInvariant {
         /// Normals in the template.
         normals: usize,
@@ -83,14 +143,22 @@ pub struct RpiSet {
     pub alpha: f64,
     /// M(s).
     pub m: f64,
+    /// The representation used ([`RpiRepresentation::Halfspaces`] or
+    /// [`RpiRepresentation::Generators`], never `Auto`).
+    pub representation: RpiRepresentation,
     /// H-representation {e : H e ≤ h} of E (or of an invariant outer approximation of it
-    /// when n > 2; see `exact_h`).
+    /// when n > 2; see `exact_h`). Empty (0 rows) in the generator form.
     pub h_mat: DMatrix<f64>,
     /// Right-hand side.
     pub h_vec: DVector<f64>,
     /// True when the H-representation equals E (n ≤ 2), false when it is the smallest
-    /// invariant polytope with the template normals containing E.
+    /// invariant polytope with the template normals containing E, or when E is in generator
+    /// form (then `generators` is exact).
     pub exact_h: bool,
+    /// E in generator form (for [`RpiRepresentation::Generators`]).
+    pub generators: Option<RpiGenerators>,
+    /// Why the generator form is used (the setting, or the template's failure under `auto`).
+    pub generator_reason: Option<String>,
     /// The bounding box of E.
     #[serde(skip)]
     pub bounding_box: BoxSet,
@@ -118,9 +186,25 @@ impl RpiSet {
         &self.delta
     }
 
-    /// The H-representation as a polytope.
+    /// The H-representation as a polytope (empty in the generator form: use
+    /// [`SupportFunction::support`] of the set itself).
     pub fn polytope(&self) -> Result<HPolytope, SetError> {
         HPolytope::new(self.h_mat.clone(), self.h_vec.clone())
+    }
+}
+
+/// The support of the representation the OCP uses: of the H-representation (an LP), or of the
+/// generator form (exactly, [`RpiSet::support_exact`]).
+impl SupportFunction for RpiSet {
+    fn dim(&self) -> usize {
+        self.phi.nrows()
+    }
+
+    fn support(&self, direction: &DVector<f64>) -> Result<f64, SetError> {
+        match self.representation {
+            RpiRepresentation::Generators => self.support_exact(direction),
+            _ => self.polytope()?.support(direction),
+        }
     }
 }
 
@@ -143,6 +227,41 @@ pub fn disturbance_sum(d: &DisturbanceSet, w: &DisturbanceSet) -> Result<Disturb
             &as_polytope(w),
         )?)),
     }
+}
+
+/// The generator form of E = (1 − α)⁻¹ ⊕_{i<s} Φ^i Δ̂ with Δ̂ = {δ : H δ ≤ h}: δ_i = diag(r) ξ_i,
+/// r_j = max(−lo_j, hi_j) over Δ̂'s bounding box, so that ξ is of order one in every
+/// coordinate whatever the units, and Ξ's rows are normalized.
+fn generators(
+    phi: &DMatrix<f64>,
+    delta_h: &HPolytope,
+    s: usize,
+    alpha: f64,
+) -> Result<RpiGenerators, RpiError> {
+    let n = phi.nrows();
+    let bb = delta_h.bounding_box()?;
+    let scale = DVector::from_fn(n, |j, _| (-bb.lower()[j]).max(bb.upper()[j]));
+    let mut block_a = delta_h.a() * DMatrix::from_diagonal(&scale);
+    let mut block_b = delta_h.b().clone();
+    for i in 0..block_a.nrows() {
+        let nr = block_a.row(i).norm();
+        if nr > 0.0 {
+            block_a.row_mut(i).scale_mut(1.0 / nr);
+            block_b[i] /= nr;
+        }
+    }
+    let mut matrix = DMatrix::zeros(n, s * n);
+    let mut gi = DMatrix::from_diagonal(&scale) / (1.0 - alpha);
+    for i in 0..s {
+        matrix.columns_mut(i * n, n).copy_from(&gi);
+        gi = phi * gi;
+    }
+    Ok(RpiGenerators {
+        matrix,
+        block_a,
+        block_b,
+        scale,
+    })
 }
 
 fn rot90(v: &DVector<f64>) -> DVector<f64> {
@@ -227,14 +346,70 @@ pub fn mrpi_outer(
         s,
         alpha,
         m,
+        representation: RpiRepresentation::Halfspaces,
         h_mat: DMatrix::zeros(0, n),
         h_vec: DVector::zeros(0),
         exact_h: n <= 2,
+        generators: None,
+        generator_reason: None,
         bounding_box: BoxSet::new(DVector::zeros(n), DVector::zeros(n))?,
         phi: phi.clone(),
         delta: delta.clone(),
     };
+    match settings.representation {
+        RpiRepresentation::Generators => {
+            set.generator_reason = Some("controller.rpi_representation = \"generators\"".into());
+        }
+        RpiRepresentation::Halfspaces => {
+            halfspace_form(&mut set, &rows, extra_normals, rho)?;
+            return Ok(set);
+        }
+        RpiRepresentation::Auto => match halfspace_form(&mut set, &rows, extra_normals, rho) {
+            Ok(()) => return Ok(set),
+            Err(e @ RpiError::NotInvariant { .. }) => {
+                set.generator_reason = Some(format!(
+                    "the half-space template with {} normals did not become invariant",
+                    match e {
+                        RpiError::NotInvariant { normals, .. } => normals,
+                        _ => 0,
+                    }
+                ));
+            }
+            Err(e) => return Err(e),
+        },
+    }
+    set.representation = RpiRepresentation::Generators;
+    set.exact_h = false;
+    set.h_mat = DMatrix::zeros(0, n);
+    set.h_vec = DVector::zeros(0);
+    set.generators = Some(generators(phi, &delta_h, s, alpha)?);
+    let mut lo = DVector::zeros(n);
+    let mut hi = DVector::zeros(n);
+    for j in 0..n {
+        let mut e = DVector::zeros(n);
+        e[j] = 1.0;
+        hi[j] = set.support_exact(&e)?;
+        e[j] = -1.0;
+        lo[j] = -set.support_exact(&e)?;
+    }
+    set.bounding_box = BoxSet::new(lo, hi)?;
+    Ok(set)
+}
 
+/// Writes the H-representation of E into `set`: exact in 2-D, the invariant template for
+/// n ≥ 3 (or [`RpiError::NotInvariant`]).
+fn halfspace_form(
+    set: &mut RpiSet,
+    rows: &DMatrix<f64>,
+    extra_normals: &DMatrix<f64>,
+    rho: f64,
+) -> Result<(), RpiError> {
+    let phi = set.phi.clone();
+    let phi = &phi;
+    let delta = set.delta.clone();
+    let delta = &delta;
+    let pt = phi.transpose();
+    let (n, s) = (phi.nrows(), set.s);
     // Normals.
     let mut normals: Vec<DVector<f64>> = Vec::new();
     // Unit normals, both signs, without (near-)duplicates: for large i the edges Φ^i t align
@@ -301,11 +476,12 @@ pub fn mrpi_outer(
     let mut max_raise = 0.0f64;
     let scale = b.amax().max(1e-300);
     for _ in 0..rounds {
-        let poly = HPolytope::new(a.clone(), b.clone())?;
+        // The k LPs of a round share their rows: each starts from the previous vertex.
+        let mut lp = HPolytope::new(a.clone(), b.clone())?.prepared()?;
         let mut changed = false;
         for i in 0..k {
             let nv = &normals[i];
-            let need = poly.support(&(&pt * nv))? + delta.support(nv)?;
+            let need = support_of(&mut lp, &(&pt * nv))? + delta.support(nv)?;
             if need > b[i] + 1e-9 * (1.0 + b[i].abs()) {
                 max_raise = max_raise.max(need - b[i]);
                 b[i] = need + (need - b[i]) * extrapolate;
@@ -318,11 +494,11 @@ pub fn mrpi_outer(
         }
     }
     if !invariant {
-        let poly = HPolytope::new(a.clone(), b.clone())?;
+        let mut lp = HPolytope::new(a.clone(), b.clone())?.prepared()?;
         let (mut lam, mut mu) = (0.0f64, 0.0f64);
         for i in 0..k {
             let nv = &normals[i];
-            lam = lam.max(poly.support(&(&pt * nv))? / b[i]);
+            lam = lam.max(support_of(&mut lp, &(&pt * nv))? / b[i]);
             mu = mu.max(delta.support(nv)? / b[i]);
         }
         if lam < 1.0 {
@@ -345,7 +521,7 @@ pub fn mrpi_outer(
     set.bounding_box = poly.bounding_box()?;
     set.h_mat = poly.a().clone();
     set.h_vec = poly.b().clone();
-    Ok(set)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -395,6 +571,7 @@ mod tests {
         let st = RpiSettings {
             epsilon: 1e-3,
             max_s: 100,
+            ..RpiSettings::default()
         };
         let e = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 1), &st).unwrap();
         // Stopping rule: smallest s with 0.5^s <= ε/(ε + 2(1 − 0.5^s)).
@@ -441,7 +618,11 @@ mod tests {
             )
             .unwrap(),
         );
-        let e = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 3), &RpiSettings::default()).unwrap();
+        let st = RpiSettings {
+            representation: RpiRepresentation::Halfspaces,
+            ..RpiSettings::default()
+        };
+        let e = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 3), &st).unwrap();
         let poly = e.polytope().unwrap();
         // Invariance of the H-representation along its own normals (LPs) and containment of E.
         for i in 0..poly.n_constraints() {
@@ -452,10 +633,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn ten_states_slow_closed_loop() {
-        // Upper-triangular, eigenvalues 0.98 down to 0.62, with coupling: ρ(Φ) = 0.98, n = 10.
-        let n = 10;
+    /// Upper-triangular, eigenvalues 0.98 down to 0.62, with coupling: ρ(Φ) = 0.98, and
+    /// Δ = [−0.1, 0.1]^n.
+    fn slow_chain(n: usize) -> (DMatrix<f64>, DisturbanceSet) {
         let mut phi = DMatrix::zeros(n, n);
         for i in 0..n {
             phi[(i, i)] = 0.98 - 0.04 * i as f64;
@@ -463,8 +643,6 @@ mod tests {
                 phi[(i, i + 1)] = 0.05;
             }
         }
-        let rho = crate::linalg::spectral_radius(&phi);
-        assert!((rho - 0.98).abs() < 1e-3, "{rho}");
         let delta = DisturbanceSet::Box(
             BoxSet::new(
                 DVector::from_element(n, -0.1),
@@ -472,9 +650,19 @@ mod tests {
             )
             .unwrap(),
         );
+        (phi, delta)
+    }
+
+    #[test]
+    fn ten_states_slow_closed_loop() {
+        let n = 10;
+        let (phi, delta) = slow_chain(n);
+        let rho = crate::linalg::spectral_radius(&phi);
+        assert!((rho - 0.98).abs() < 1e-3, "{rho}");
         let st = RpiSettings {
             epsilon: 1e-3,
             max_s: 10_000,
+            representation: RpiRepresentation::Halfspaces,
         };
         let e = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, n), &st).unwrap();
         assert!(e.s > 100, "{}", e.s);
@@ -507,8 +695,90 @@ mod tests {
             &RpiSettings {
                 epsilon: 1e-4,
                 max_s: 50,
+                ..RpiSettings::default()
             },
         );
         assert!(matches!(capped, Err(RpiError::SCap { cap: 50, .. })));
+    }
+
+    /// The generator form's support, Σ_i σ_Ξ(G_iᵀ d) by LPs over the blocks, against the
+    /// exact support of E, and E's invariance Φ E ⊕ Δ̂ ⊆ E along random directions.
+    fn check_generators(phi: &DMatrix<f64>, e: &RpiSet, seed: u64) {
+        use rand::{Rng, SeedableRng};
+        let g = e.generators.as_ref().expect("generator form");
+        let n = phi.nrows();
+        assert_eq!(g.n_weights(), e.s * n);
+        assert_eq!(e.h_mat.nrows(), 0);
+        let xi = HPolytope::new(g.block_a.clone(), g.block_b.clone()).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        for _ in 0..20 {
+            let d = DVector::from_fn(n, |_, _| rng.random_range(-1.0..1.0));
+            let mut by_blocks = 0.0;
+            for i in 0..e.s {
+                let gi = g.matrix.columns(i * n, n);
+                by_blocks += xi.support(&(gi.transpose() * &d)).unwrap();
+            }
+            let exact = e.support_exact(&d).unwrap();
+            assert!(
+                (by_blocks - exact).abs() <= 1e-9 * (1.0 + exact.abs()),
+                "{by_blocks} vs {exact}"
+            );
+            assert_eq!(e.support(&d).unwrap(), exact);
+            let lhs =
+                e.support_exact(&(phi.transpose() * &d)).unwrap() + e.delta().support(&d).unwrap();
+            assert!(lhs <= exact + 1e-9 * (1.0 + exact.abs()), "{lhs} > {exact}");
+        }
+    }
+
+    #[test]
+    fn generator_form_is_exact_and_invariant_for_any_n() {
+        // Badly scaled, asymmetric Δ̂ (the generator form exists for every stable Φ; the
+        // corpus holds the systems whose half-space template fails).
+        let phi = DMatrix::from_row_slice(3, 3, &[0.6, 0.2, 0.0, -0.1, 0.7, 0.1, 0.0, 0.2, 0.5]);
+        let gen = RpiSettings {
+            representation: RpiRepresentation::Generators,
+            ..RpiSettings::default()
+        };
+        let delta = DisturbanceSet::Box(
+            BoxSet::new(
+                DVector::from_vec(vec![-0.1, -2.0, -0.001]),
+                DVector::from_vec(vec![0.3, 1.0, 0.002]),
+            )
+            .unwrap(),
+        );
+        let e = mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 3), &gen).unwrap();
+        assert_eq!(e.representation, RpiRepresentation::Generators);
+        check_generators(&phi, &e, 1);
+        // Ξ is scaled to order one: the box [-0.1, 0.3] × … becomes [-1/3, 1] × [-1, 1/2] × ….
+        let g = e.generators.as_ref().unwrap();
+        assert_eq!(g.scale.as_slice(), &[0.3, 2.0, 0.002]);
+        // The bounding box comes from exact supports.
+        for j in 0..3 {
+            let mut u = DVector::zeros(3);
+            u[j] = 1.0;
+            assert_eq!(e.bounding_box.upper()[j], e.support_exact(&u).unwrap());
+        }
+        // Polytopic Δ̂: a triangle-like set in 3-D (a simplex around the origin).
+        let a = DMatrix::from_row_slice(
+            4,
+            3,
+            &[
+                1.0, 1.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0,
+            ],
+        );
+        let b = DVector::from_vec(vec![0.3, 0.1, 0.1, 0.1]);
+        let poly = DisturbanceSet::Polytope(HPolytope::new(a, b).unwrap());
+        let e2 = mrpi_outer(&phi, &poly, &DMatrix::zeros(0, 3), &gen).unwrap();
+        check_generators(&phi, &e2, 2);
+        // n = 10 with a slow loop: s > 100, every support exact without an LP.
+        let n = 10;
+        let (phi10, box10) = slow_chain(n);
+        let st = RpiSettings {
+            epsilon: 1e-3,
+            ..gen.clone()
+        };
+        let e3 = mrpi_outer(&phi10, &box10, &DMatrix::zeros(0, n), &st).unwrap();
+        assert!(e3.s > 100);
+        check_generators(&phi10, &e3, 3);
     }
 }

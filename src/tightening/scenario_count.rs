@@ -5,25 +5,34 @@
 //! (one decision variable, so one support constraint), the violation probability V of the
 //! solution satisfies `P[V > ε] ≤ Σ_{i=0}^{k} C(S,i) ε^i (1−ε)^{S−i}` — the binomial CDF at k.
 
-/// `ln P[Bin(s, eps) ≤ k]`, summed in log space (stable for s up to ~1e8).
+/// `ln P[Bin(s, eps) ≤ k]`, stable for s up to ~1e8.
+///
+/// The terms t_i = C(s,i) eps^i (1−eps)^(s−i) are summed in linear scale relative to
+/// t_0 = (1−eps)^s, by the ratio t_{i+1}/t_i = (s−i)/(i+1) · eps/(1−eps), with the running sum
+/// and term rescaled by 2^−600 whenever the sum passes 2^600 (the scale goes into the
+/// logarithm). One multiplication and one addition per term, no transcendental function but the
+/// final logarithms: the sample-count searches call this thousands of times.
 pub fn ln_binomial_cdf(k: usize, s: usize, eps: f64) -> f64 {
     if k >= s {
         return 0.0;
     }
-    let (le, l1e) = (eps.ln(), (1.0 - eps).ln());
-    // term_i = C(s,i) eps^i (1-eps)^(s-i), built by the ratio term_{i+1}/term_i.
-    let mut ln_term = s as f64 * l1e;
-    let mut acc = ln_term;
+    let odds = eps / (1.0 - eps);
+    const BIG: f64 = 4.149515568880993e180; // 2^600
+    let ln_big = 600.0 * std::f64::consts::LN_2;
+    let mut term = 1.0f64;
+    let mut acc = 1.0f64;
+    let mut shifts = 0.0f64;
     for i in 0..k {
-        ln_term += ((s - i) as f64).ln() - ((i + 1) as f64).ln() + le - l1e;
-        let (hi, lo) = if acc > ln_term {
-            (acc, ln_term)
-        } else {
-            (ln_term, acc)
-        };
-        acc = hi + (lo - hi).exp().ln_1p();
+        term *= (s - i) as f64 / (i + 1) as f64 * odds;
+        acc += term;
+        if acc > BIG {
+            acc /= BIG;
+            term /= BIG;
+            shifts += 1.0;
+        }
     }
-    acc
+    let ln = s as f64 * (-eps).ln_1p() + shifts * ln_big + acc.ln();
+    ln.min(0.0)
 }
 
 /// The largest number of samples k that may be discarded from `s` samples so that the
@@ -84,6 +93,46 @@ mod tests {
         let v = ln_binomial_cdf(2, 10, 0.3).exp();
         assert!((v - 0.382_782_786_4).abs() < 1e-9, "{v}");
         assert_eq!(ln_binomial_cdf(10, 10, 0.3), 0.0);
+    }
+
+    /// The log-space sum the linear-scale recursion replaced, as the reference.
+    fn ln_cdf_log_space(k: usize, s: usize, eps: f64) -> f64 {
+        let (le, l1e) = (eps.ln(), (1.0 - eps).ln());
+        let mut ln_term = s as f64 * l1e;
+        let mut acc = ln_term;
+        for i in 0..k {
+            ln_term += ((s - i) as f64).ln() - ((i + 1) as f64).ln() + le - l1e;
+            let (hi, lo) = if acc > ln_term {
+                (acc, ln_term)
+            } else {
+                (ln_term, acc)
+            };
+            acc = hi + (lo - hi).exp().ln_1p();
+        }
+        acc
+    }
+
+    #[test]
+    fn linear_scale_sum_matches_log_space_sum() {
+        // Including sums far past 2^600 (s = 1e6, k near the mode) and tiny tails.
+        for &(k, s, eps) in &[
+            (0usize, 62usize, 0.2),
+            (1500, 8814, 0.2),
+            (1762, 8814, 0.2),
+            (5000, 8814, 0.2),
+            (150_000, 1_000_000, 0.2),
+            (210_000, 1_000_000, 0.2),
+            (3, 100_000, 1e-4),
+            (40, 1_000, 0.05),
+        ] {
+            let a = ln_binomial_cdf(k, s, eps);
+            let b = ln_cdf_log_space(k, s, eps).min(0.0);
+            // Near the top (CDF ≈ 1) the log-space sum carries ~1e-9 of rounding itself.
+            assert!(
+                (a - b).abs() <= 1e-8 + 1e-9 * b.abs(),
+                "k={k} s={s} eps={eps}: {a} vs {b}"
+            );
+        }
     }
 
     #[test]
