@@ -171,12 +171,22 @@ pub fn design_all(
     kinds: &[ControllerKind],
     explicit: bool,
 ) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
+    design_all_observed(scenario, kinds, explicit, &|_, _| {})
+}
+
+/// [`design_all`], calling `done(kind, seconds since the start)` as each design finishes.
+pub fn design_all_observed(
+    scenario: &Scenario,
+    kinds: &[ControllerKind],
+    explicit: bool,
+    done: &(dyn Fn(ControllerKind, f64) + Sync),
+) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
     let mut designs = Vec::new();
     let mut skipped = Vec::new();
     // The designs are independent (but for shared scenario samples): compute them in
     // parallel, then handle them in order.
     let results: Vec<Result<TrackingDesign, DesignError>> =
-        TrackingDesign::new_many(&scenario.problem, kinds);
+        TrackingDesign::new_many_observed(&scenario.problem, kinds, done);
     for (&k, res) in kinds.iter().zip(results) {
         match res {
             Ok(d) => {
@@ -268,8 +278,20 @@ pub fn run_study_opts(
     options: &MonteCarloOptions,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, Error> {
+    run_study_observed(scenario, names, backend, options, progress, &|_, _| {})
+}
+
+/// [`run_study_opts`], calling `designed(kind, seconds)` as each offline design finishes.
+pub fn run_study_observed(
+    scenario: &Scenario,
+    names: &[String],
+    backend: QpBackend,
+    options: &MonteCarloOptions,
+    progress: &(dyn Fn() + Sync),
+    designed: &(dyn Fn(ControllerKind, f64) + Sync),
+) -> Result<Study, Error> {
     let kinds = parse_controllers(names)?;
-    let (designs, skipped) = design_all(scenario, &kinds, !names.is_empty())?;
+    let (designs, skipped) = design_all_observed(scenario, &kinds, !names.is_empty(), designed)?;
     if designs.is_empty() {
         let why: Vec<String> = skipped
             .iter()

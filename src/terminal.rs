@@ -183,6 +183,8 @@ struct GilbertTan<'a> {
     powers: Vec<DMatrix<f64>>,
     /// Rows of block t that may bind, t = 1.. (index t − 1).
     blocks: Vec<(DMatrix<f64>, DVector<f64>)>,
+    /// Rows (indices into base, block 1, block 2, … stacked) that some LP needed.
+    working: std::collections::BTreeSet<usize>,
 }
 
 impl<'a> GilbertTan<'a> {
@@ -227,6 +229,7 @@ impl<'a> GilbertTan<'a> {
             upper,
             powers: vec![eye],
             blocks: Vec::new(),
+            working: std::collections::BTreeSet::new(),
         })
     }
 
@@ -264,21 +267,74 @@ impl<'a> GilbertTan<'a> {
             parts.push(self.block(s).clone());
         }
         let (a_t, b_t) = stack(&parts, self.cols);
+        let total = a_t.nrows();
+        let nb = self.base.0.nrows();
+        // Row generation: the LPs run over the base rows and the rows found binding so far
+        // (global indices are stable, since block s always follows blocks < s); a maximizer
+        // that satisfies every row is optimal for all of them. Most of the (t + 1)·rows rows
+        // never bind, and the simplex method's pricing scans every row of its LP per pivot.
+        let mut working: Vec<usize> = (0..nb)
+            .chain(
+                self.working
+                    .iter()
+                    .copied()
+                    .filter(|&w| w >= nb && w < total),
+            )
+            .collect();
         let lp_err = |e: crate::sets::SetError| TerminalError::Lp(e.to_string());
-        let Some(mut lp) = PreparedLp::new(&a_t, &b_t).map_err(lp_err)? else {
+        let build = |rows: &[usize]| -> Result<Option<PreparedLp>, TerminalError> {
+            let mut a = DMatrix::zeros(rows.len(), a_t.ncols());
+            let mut b = DVector::zeros(rows.len());
+            for (r, &i) in rows.iter().enumerate() {
+                a.row_mut(r).copy_from(&a_t.row(i));
+                b[r] = b_t[i];
+            }
+            PreparedLp::new(&a, &b).map_err(lp_err)
+        };
+        let Some(mut lp) = build(&working)? else {
             return Err(TerminalError::Empty);
         };
         let (a_n, b_n) = next;
         for row in 0..a_n.nrows() {
             let c: DVector<f64> = -a_n.row(row).transpose();
-            match lp.minimize(&c).map_err(lp_err)? {
-                LpOutcome::Optimal { value, .. } => {
-                    if -value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
-                        return Ok(false);
+            let value = loop {
+                let out = lp.minimize(&c).map_err(lp_err)?;
+                let x = match out {
+                    LpOutcome::Optimal { value, x } => {
+                        if working.len() == total {
+                            break value;
+                        }
+                        (value, x)
                     }
+                    LpOutcome::Infeasible => return Err(TerminalError::Empty),
+                    LpOutcome::Unbounded if working.len() == total => return Ok(false),
+                    LpOutcome::Unbounded => {
+                        // Only when the base rows do not bound the set: take every row.
+                        working = (0..total).collect();
+                        lp = build(&working)?.ok_or(TerminalError::Empty)?;
+                        continue;
+                    }
+                };
+                let (value, x) = x;
+                let slack = &b_t - &a_t * &x;
+                let mut violated: Vec<(f64, usize)> = (0..total)
+                    .filter(|&i| slack[i] < -1e-10 * (1.0 + b_t[i].abs()))
+                    .map(|i| (slack[i], i))
+                    .collect();
+                if violated.is_empty() {
+                    break value;
                 }
-                LpOutcome::Unbounded => return Ok(false),
-                LpOutcome::Infeasible => return Err(TerminalError::Empty),
+                violated.sort_by(|p, q| p.0.total_cmp(&q.0));
+                for &(_, i) in violated.iter().take(2 * self.cols) {
+                    working.push(i);
+                    self.working.insert(i);
+                }
+                working.sort_unstable();
+                working.dedup();
+                lp = build(&working)?.ok_or(TerminalError::Empty)?;
+            };
+            if -value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
+                return Ok(false);
             }
         }
         Ok(true)

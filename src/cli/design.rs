@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use dsmpc::report::{design_json, design_text};
-use dsmpc::study::{design_all, parse_controllers};
+use dsmpc::study::{design_all_observed, parse_controllers};
 
 /// Arguments of `dsmpc design`.
 #[derive(Debug, Args)]
@@ -24,7 +24,12 @@ pub struct DesignArgs {
 pub fn design(args: DesignArgs) -> anyhow::Result<()> {
     let scenario = super::load_scenario(&args.scenario)?;
     let kinds = parse_controllers(&args.controllers)?;
-    let (designs, skipped) = design_all(&scenario, &kinds, !args.controllers.is_empty())?;
+    let progress = super::progress::DesignProgress::start(&kinds, false);
+    let result = design_all_observed(&scenario, &kinds, !args.controllers.is_empty(), &|k, s| {
+        progress.done(k, s)
+    });
+    progress.finish();
+    let (designs, skipped) = result?;
     let refs: Vec<_> = designs.iter().map(|d| d.as_ref()).collect();
     let notes: Vec<String> = skipped
         .iter()

@@ -3,6 +3,7 @@
 mod bench;
 mod design;
 mod merge;
+mod progress;
 mod run;
 mod verify;
 

@@ -11,7 +11,7 @@ use dsmpc::qp::QpBackend;
 use dsmpc::report::{part_summary, StudyPart, ACCUMULATORS_FILE};
 use dsmpc::report::{summary_table, write_figures, write_trajectories_csv};
 use dsmpc::sim::MonteCarloOptions;
-use dsmpc::study::{persistent_switch_step, run_study_opts};
+use dsmpc::study::{parse_controllers, persistent_switch_step, run_study_observed};
 
 /// Arguments of `dsmpc run`.
 #[derive(Debug, Args)]
@@ -131,7 +131,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         keep: args.keep,
         shard,
     };
-    let study = run_study_opts(&scenario, &names, backend, &options, &|| bar.inc(1))?;
+    let design_progress =
+        super::progress::DesignProgress::start(&parse_controllers(&names)?, args.quiet);
+    let study = run_study_observed(
+        &scenario,
+        &names,
+        backend,
+        &options,
+        &|| bar.inc(1),
+        &|k, s| design_progress.done(k, s),
+    );
+    design_progress.finish();
+    let study = study?;
     bar.finish_and_clear();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the output directory {}", args.out.display()))?;

@@ -286,6 +286,16 @@ impl TrackingDesign {
     /// do not depend on D), which are drawn once, before both; each result equals that of
     /// [`TrackingDesign::new`].
     pub fn new_many(problem: &Problem, kinds: &[ControllerKind]) -> Vec<Result<Self, DesignError>> {
+        Self::new_many_observed(problem, kinds, &|_, _| {})
+    }
+
+    /// [`TrackingDesign::new_many`], calling `done(kind, seconds)` as each design finishes (from
+    /// the thread that made it), e.g. for progress output.
+    pub fn new_many_observed(
+        problem: &Problem,
+        kinds: &[ControllerKind],
+        done: &(dyn Fn(ControllerKind, f64) + Sync),
+    ) -> Vec<Result<Self, DesignError>> {
         use rayon::prelude::*;
         let tubes_of =
             |k: &ControllerKind| matches!(k, ControllerKind::Dsrmpc | ControllerKind::Smpc);
@@ -303,7 +313,9 @@ impl TrackingDesign {
             .par_iter()
             .map(|&k| {
                 let s = if tubes_of(&k) { shared.as_ref() } else { None };
-                let mut d = Self::new_shared(problem, k, s)?;
+                let res = Self::new_shared(problem, k, s);
+                done(k, started.elapsed().as_secs_f64());
+                let mut d = res?;
                 if s.is_some() {
                     d.timings.shared_samples = shared_seconds;
                 }
