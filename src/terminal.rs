@@ -8,7 +8,9 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::sets::{row_misses_box, HPolytope, LpOutcome, PreparedLp};
+use crate::sets::{
+    row_misses_box, HPolytope, LpOutcome, PreparedLp, RowGenerationLp, RowGenerationOutcome,
+};
 
 /// Settings of the terminal set (the paper leaves N̂, the bound for N* and the margin open).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -269,75 +271,37 @@ impl<'a> GilbertTan<'a> {
         let (a_t, b_t) = stack(&parts, self.cols);
         let total = a_t.nrows();
         let nb = self.base.0.nrows();
-        // Row generation: the LPs run over the base rows and the rows found binding so far
-        // (global indices are stable, since block s always follows blocks < s); a maximizer
-        // that satisfies every row is optimal for all of them. Most of the (t + 1)·rows rows
-        // never bind, and the simplex method's pricing scans every row of its LP per pivot.
-        let mut working: Vec<usize> = (0..nb)
-            .chain(
-                self.working
-                    .iter()
-                    .copied()
-                    .filter(|&w| w >= nb && w < total),
-            )
-            .collect();
+        // Row generation (`RowGenerationLp`): the LPs run over the base rows and the rows
+        // found binding so far (global indices are stable, since block s always follows the
+        // blocks before it); most of the (t + 1)·rows rows never bind.
         let lp_err = |e: crate::sets::SetError| TerminalError::Lp(e.to_string());
-        let build = |rows: &[usize]| -> Result<Option<PreparedLp>, TerminalError> {
-            let mut a = DMatrix::zeros(rows.len(), a_t.ncols());
-            let mut b = DVector::zeros(rows.len());
-            for (r, &i) in rows.iter().enumerate() {
-                a.row_mut(r).copy_from(&a_t.row(i));
-                b[r] = b_t[i];
-            }
-            PreparedLp::new(&a, &b).map_err(lp_err)
-        };
-        let Some(mut lp) = build(&working)? else {
-            return Err(TerminalError::Empty);
-        };
+        let seed = (0..nb).chain(
+            self.working
+                .iter()
+                .copied()
+                .filter(|&w| w >= nb && w < total),
+        );
+        let mut lp = RowGenerationLp::new(&a_t, &b_t, seed);
         let (a_n, b_n) = next;
+        let mut passed = true;
         for row in 0..a_n.nrows() {
-            let c: DVector<f64> = -a_n.row(row).transpose();
-            let value = loop {
-                let out = lp.minimize(&c).map_err(lp_err)?;
-                let x = match out {
-                    LpOutcome::Optimal { value, x } => {
-                        if working.len() == total {
-                            break value;
-                        }
-                        (value, x)
+            let d: DVector<f64> = a_n.row(row).transpose();
+            match lp.maximize(&d).map_err(lp_err)? {
+                RowGenerationOutcome::Optimal(value) => {
+                    if value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
+                        passed = false;
+                        break;
                     }
-                    LpOutcome::Infeasible => return Err(TerminalError::Empty),
-                    LpOutcome::Unbounded if working.len() == total => return Ok(false),
-                    LpOutcome::Unbounded => {
-                        // Only when the base rows do not bound the set: take every row.
-                        working = (0..total).collect();
-                        lp = build(&working)?.ok_or(TerminalError::Empty)?;
-                        continue;
-                    }
-                };
-                let (value, x) = x;
-                let slack = &b_t - &a_t * &x;
-                let mut violated: Vec<(f64, usize)> = (0..total)
-                    .filter(|&i| slack[i] < -1e-10 * (1.0 + b_t[i].abs()))
-                    .map(|i| (slack[i], i))
-                    .collect();
-                if violated.is_empty() {
-                    break value;
                 }
-                violated.sort_by(|p, q| p.0.total_cmp(&q.0));
-                for &(_, i) in violated.iter().take(2 * self.cols) {
-                    working.push(i);
-                    self.working.insert(i);
+                RowGenerationOutcome::Unbounded => {
+                    passed = false;
+                    break;
                 }
-                working.sort_unstable();
-                working.dedup();
-                lp = build(&working)?.ok_or(TerminalError::Empty)?;
-            };
-            if -value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
-                return Ok(false);
+                RowGenerationOutcome::Infeasible => return Err(TerminalError::Empty),
             }
         }
-        Ok(true)
+        self.working.extend(lp.working().iter().copied());
+        Ok(passed)
     }
 
     /// The smallest t ≤ `cap` that passes, by doubling and bisection.

@@ -6,6 +6,7 @@ mod box_set;
 mod error;
 mod lp;
 mod polytope;
+mod rowgen;
 mod simplex;
 mod support;
 mod validate;
@@ -22,4 +23,5 @@ pub use lp::{
 };
 pub use polytope::HPolytope;
 pub(crate) use polytope::{row_misses_box, support_of};
+pub(crate) use rowgen::{RowGenerationLp, RowGenerationOutcome};
 pub use support::{minkowski_sum, minkowski_sum_outer, LinearImage, MinkowskiSum, SupportFunction};
