@@ -467,13 +467,41 @@ fn steps_or_runs_zero() {
 }
 
 #[test]
-fn study_too_large() {
+fn steps_or_runs_beyond_their_bound() {
     rejects(
-        "study_too_large",
+        "steps_too_many",
         &dcdc_with("steps = 40", "steps = 100000000000"),
         &[
             "simulation.steps",
-            "100 realizations of 100000000000 steps would need about",
+            "must be at most 10000000, got 100000000000",
+        ],
+    );
+    rejects(
+        "runs_too_many",
+        &dcdc_with("runs = 100", "runs = 1000000000"),
+        &["simulation.runs", "must be at most 100000000, got 1000000000"],
+    );
+    // Beyond TOML's integers (i64) the text does not parse at all; the key is still named.
+    rejects(
+        "runs_beyond_i64",
+        &dcdc_with("runs = 100", "runs = 18446744073709551615"),
+        &["simulation.runs", "number too large"],
+    );
+    rejects(
+        "seed_beyond_i64",
+        &dcdc_with("seed = 0", "seed = 18446744073709551615"),
+        &["simulation.seed", "number too large"],
+    );
+}
+
+#[test]
+fn study_too_large() {
+    rejects(
+        "study_too_large",
+        &dcdc_with("steps = 40", "steps = 10000000"),
+        &[
+            "simulation.runs",
+            "100 realizations of 10000000 steps would need about",
             "GiB for the trajectories (at most 4 GiB)",
         ],
     );

@@ -14,22 +14,24 @@ pub struct BenchArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Closed loops recorded per controller.
-    #[arg(long, default_value_t = 20)]
-    pub runs: usize,
-    /// Times the recorded sequence is solved by the fast backend (Clarabel: a tenth).
-    #[arg(long, default_value_t = 50)]
-    pub repeats: usize,
+    /// Closed loops recorded per controller (1 to 10000).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub runs: u64,
+    /// Times the recorded sequence is solved by the fast backend (Clarabel: a tenth; 1 to
+    /// 10000).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub repeats: u64,
 }
 
 /// Runs the subcommand.
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     let scenario = super::load_scenario(&args.scenario)?;
-    let r = run_bench(&scenario, args.runs.max(1), args.repeats.max(1))?;
+    // Both are at most 10 000 (checked by the parser), so they fit a usize.
+    let r = run_bench(&scenario, args.runs as usize, args.repeats as usize)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        super::out(&format!("{}\n", serde_json::to_string_pretty(&r)?))?;
     } else {
-        print!("{}", bench_table(&r));
+        super::out(&bench_table(&r))?;
     }
     Ok(())
 }

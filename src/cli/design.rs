@@ -40,12 +40,12 @@ pub fn design(args: DesignArgs) -> anyhow::Result<()> {
             .iter()
             .find(|s| s.kind == dsmpc::controller::ControllerKind::Rtmpc)
             .map(|s| s.reason.as_str());
-        println!(
-            "{}",
+        super::out(&format!(
+            "{}\n",
             serde_json::to_string_pretty(&design_json(&scenario, &refs, note))?
-        );
+        ))?;
     } else {
-        print!("{}", design_text(&scenario, &refs, &notes));
+        super::out(&design_text(&scenario, &refs, &notes))?;
     }
     Ok(())
 }

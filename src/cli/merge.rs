@@ -20,6 +20,18 @@ pub struct MergeArgs {
 
 /// Runs the subcommand.
 pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
+    // The output must not overwrite a shard (`merge a b --out a` once replaced a's
+    // accumulators.json with the merged one).
+    let out_abs = std::fs::canonicalize(&args.out).ok();
+    for d in &args.dirs {
+        if out_abs.is_some() && std::fs::canonicalize(d).ok() == out_abs {
+            return Err(dsmpc::report::MergeError::Inconsistent(format!(
+                "--out {} is one of the shards being merged; choose another directory",
+                args.out.display()
+            ))
+            .into());
+        }
+    }
     let parts = args
         .dirs
         .iter()
@@ -53,12 +65,12 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
     let ap = args.out.join(ACCUMULATORS_FILE);
     std::fs::write(&ap, serde_json::to_string(&merged)?)
         .with_context(|| format!("writing {}", ap.display()))?;
-    println!(
-        "merged {} shards of {} ({} realizations) into {}",
+    super::out(&format!(
+        "merged {} shards of {} ({} realizations) into {}\n",
         parts.len(),
         merged.scenario,
         merged.runs,
         sp.display()
-    );
+    ))?;
     Ok(())
 }

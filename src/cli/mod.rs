@@ -44,13 +44,39 @@ pub(crate) fn load_scenario(path: &Option<PathBuf>) -> Result<Scenario, dsmpc::E
     })
 }
 
+/// Standard output was closed by the reader (`dsmpc design | head`).
+#[derive(Debug, thiserror::Error)]
+#[error("standard output closed by the reader")]
+pub(crate) struct BrokenPipe;
+
+/// The exit status after a closed standard output: 128 + SIGPIPE, as the shell reports for a
+/// program the signal ended (the rest of the output is dropped quietly).
+pub(crate) const BROKEN_PIPE_EXIT: u8 = 141;
+
+/// Writes `text` to standard output; a reader that closed the pipe ends the command quietly
+/// (exit [`BROKEN_PIPE_EXIT`]) instead of a panic in `print!`.
+pub(crate) fn out(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut lock = std::io::stdout().lock();
+    match lock.write_all(text.as_bytes()).and_then(|_| lock.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(BrokenPipe.into()),
+        Err(e) => Err(anyhow::Error::new(e).context("writing to standard output")),
+    }
+}
+
 /// Exit status 2 for invalid input (usage, scenario, design), 1 for other failures.
 fn report(err: anyhow::Error) -> ExitCode {
+    if err.downcast_ref::<BrokenPipe>().is_some() {
+        return ExitCode::from(BROKEN_PIPE_EXIT);
+    }
     eprintln!("error: {err:#}");
+    // Shards that do not form one study are the user's input, like a bad scenario.
     let invalid = err
         .downcast_ref::<dsmpc::Error>()
         .map(|e| e.is_invalid_input())
-        .unwrap_or(false);
+        .unwrap_or(false)
+        || err.downcast_ref::<dsmpc::report::MergeError>().is_some();
     if invalid {
         ExitCode::from(2)
     } else {

@@ -57,7 +57,8 @@ fn invalid(key: &str, reason: String) -> anyhow::Error {
 }
 
 /// Parses `I/N` with I < N.
-fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
+/// `I/N` with 0 ≤ I < N ≤ runs (every shard gets a realization; N ≤ `MAX_RUNS` follows).
+fn parse_shard(s: &str, runs: usize) -> anyhow::Result<(usize, usize)> {
     let bad = || {
         invalid(
             "--shard",
@@ -69,6 +70,14 @@ fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
     let n: usize = n.trim().parse().map_err(|_| bad())?;
     if n == 0 || i >= n {
         return Err(bad());
+    }
+    if n > runs {
+        return Err(invalid(
+            "--shard",
+            format!(
+                "N = {n} shards exceed the {runs} realizations: shard {runs} would be empty (N <= runs)"
+            ),
+        ));
     }
     Ok((i, n))
 }
@@ -124,7 +133,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         })
     })?;
     let shard = match &args.shard {
-        Some(s) => Some(parse_shard(s)?),
+        Some(s) => Some(parse_shard(s, runs)?),
         None => None,
     };
     let options = MonteCarloOptions {
@@ -159,6 +168,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .iter()
             .map(|s| (s.kind.name().to_string(), s.reason.clone()))
             .collect(),
+        fingerprint: dsmpc::report::scenario_fingerprint(&scenario),
     };
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
     let summary = part_summary(&part, &order);
@@ -171,26 +181,46 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let tp = args.out.join("trajectories.csv");
     write_trajectories_csv(&tp, &study.result)
         .with_context(|| format!("writing {}", tp.display()))?;
-    write_figures(&args.out, &scenario, &study)
-        .with_context(|| format!("writing the figures into {}", args.out.display()))?;
+    // Figures of an earlier run must not pass for this one's.
+    for f in ["fig1.svg", "violation.svg", "phase.svg"] {
+        let p = args.out.join(f);
+        if p.exists() {
+            std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
+        }
+    }
+    let figures = match write_figures(&args.out, &scenario, &study) {
+        Ok(()) => "fig1.svg, violation.svg, phase.svg".to_string(),
+        // A diverging closed loop has nothing to draw; its numbers are in the summary
+        // (diverged_runs, values_not_summed), which is complete.
+        Err(dsmpc::report::plots::PlotError::Invalid(why)) => {
+            eprintln!("warning: no figures written: {why}");
+            "no figures".to_string()
+        }
+        Err(e) => {
+            return Err(anyhow::Error::new(e)
+                .context(format!("writing the figures into {}", args.out.display())))
+        }
+    };
     if !args.quiet {
-        println!(
-            "scenario {}: {} realizations x {} steps, seed {}",
+        let mut text = format!(
+            "scenario {}: {} realizations x {} steps, seed {}\n",
             scenario.name, runs, scenario.simulation.steps, scenario.simulation.seed
         );
-        print!(
-            "{}",
-            summary_table(&study.statistics, runs, persistent_switch_step(&scenario))
-        );
+        text.push_str(&summary_table(
+            &study.statistics,
+            runs,
+            persistent_switch_step(&scenario),
+        ));
         for s in &study.skipped {
-            println!("{} was not run: {}", s.kind.name(), s.reason);
+            text.push_str(&format!("{} was not run: {}\n", s.kind.name(), s.reason));
         }
-        println!(
-            "wrote {}, {} and fig1.svg, violation.svg, phase.svg in {}",
+        text.push_str(&format!(
+            "wrote {}, {} and {figures} in {}\n",
             sp.display(),
             tp.display(),
             args.out.display()
-        );
+        ));
+        super::out(&text)?;
     }
     Ok(())
 }

@@ -27,20 +27,16 @@ pub struct VerifyArgs {
 pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
     let mut scenario = super::load_scenario(&args.scenario)?;
     if let Some(r) = args.runs {
-        if r == 0 {
-            return Err(dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
-                key: "--runs".into(),
-                reason: "must be at least 1".into(),
-            })
-            .into());
-        }
         scenario.simulation.runs = r;
+        scenario
+            .check_simulation(("--runs", "simulation.steps"), 0)
+            .map_err(dsmpc::Error::from)?;
     }
     let report = verify(&scenario, &args.controllers)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        super::out(&format!("{}\n", serde_json::to_string_pretty(&report)?))?;
     } else {
-        print!("{}", report.text());
+        super::out(&report.text())?;
     }
     Ok(if report.all_hold() {
         ExitCode::SUCCESS

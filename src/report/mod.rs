@@ -8,7 +8,10 @@ mod summary;
 
 pub use design_report::{design_json, design_text};
 pub use figures::{figure_data, projected_polygon, write_figures};
-pub use shards::{merge_parts, part_summary, read_part, MergeError, StudyPart, ACCUMULATORS_FILE};
+pub use shards::{
+    merge_parts, part_summary, read_part, scenario_fingerprint, MergeError, StudyPart,
+    ACCUMULATORS_FILE,
+};
 pub use summary::{summary_json, summary_table, write_trajectories_csv};
 
 use nalgebra::{DMatrix, DVector};

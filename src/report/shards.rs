@@ -32,6 +32,26 @@ pub struct StudyPart {
     pub controllers: BTreeMap<String, ControllerAccumulator>,
     /// Controllers not run, and why.
     pub skipped: BTreeMap<String, String>,
+    /// [`scenario_fingerprint`] of the scenario as run (with its overrides); shards merge only
+    /// when these agree (empty in files of earlier versions, which then merge only with each
+    /// other).
+    #[serde(default)]
+    pub fingerprint: String,
+}
+
+/// A content hash (64-bit FNV-1a, hex) of everything a study's numbers depend on: the problem
+/// (model, D, W, constraints, controller settings), the true plant and the simulation settings.
+pub fn scenario_fingerprint(scenario: &crate::scenario::Scenario) -> String {
+    let text = format!(
+        "{:?}|{:?}|{:?}|{}",
+        scenario.problem, scenario.plant, scenario.simulation, scenario.name
+    );
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
 }
 
 /// Why parts could not be merged.
@@ -71,8 +91,25 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
         .first()
         .ok_or_else(|| MergeError::Inconsistent("no parts given".into()))?;
     let count = first.shard.1;
+    // Checked before anything is allocated by it (a tampered count once aborted the merge).
+    if count == 0 || count > first.runs || first.runs > crate::scenario::MAX_RUNS {
+        return Err(MergeError::Inconsistent(format!(
+            "shard count {count} with {} realizations (need 1 <= count <= runs <= {})",
+            first.runs,
+            crate::scenario::MAX_RUNS
+        )));
+    }
     let mut seen = vec![false; count];
     for p in parts {
+        if p.fingerprint != first.fingerprint || p.epsilon != first.epsilon {
+            return Err(MergeError::Inconsistent(format!(
+                "shard {}/{} ran a different scenario or settings than shard {}/{} (fingerprint {} vs {}, epsilon {:?} vs {:?})",
+                p.shard.0, p.shard.1, first.shard.0, first.shard.1,
+                if p.fingerprint.is_empty() { "none" } else { &p.fingerprint },
+                if first.fingerprint.is_empty() { "none" } else { &first.fingerprint },
+                p.epsilon, first.epsilon
+            )));
+        }
         if p.scenario != first.scenario
             || p.runs != first.runs
             || p.steps != first.steps
@@ -92,6 +129,15 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
             )));
         }
         seen[p.shard.0] = true;
+        let share = shard_runs(p.runs, p.shard.0, count);
+        for (name, acc) in &p.controllers {
+            acc.check(p.steps, share).map_err(|why| {
+                MergeError::Inconsistent(format!(
+                    "shard {}/{}, controller {name}: {why}",
+                    p.shard.0, count
+                ))
+            })?;
+        }
         if p.controllers.keys().ne(first.controllers.keys()) {
             return Err(MergeError::Inconsistent(
                 "the shards ran different controllers".into(),
@@ -113,6 +159,11 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
         }
     }
     Ok(out)
+}
+
+/// Realizations of shard i of n: r ≡ i (mod n).
+fn shard_runs(runs: usize, i: usize, n: usize) -> usize {
+    runs / n + usize::from(i < runs % n)
 }
 
 /// `summary.json` of a (merged) part.

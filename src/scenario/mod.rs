@@ -79,6 +79,11 @@ pub const MAX_QP_ENTRIES: u128 = 50_000_000;
 pub const MAX_SAMPLES: usize = 10_000_000;
 /// The largest `controller.rpi_max_s` accepted.
 pub const MAX_RPI_S: usize = 1_000_000;
+/// The most realizations a study may have (`simulation.runs`, `--runs`, and so the shard count
+/// N of `--shard I/N`): 1e8 realizations of the DC-DC study take about a day on two cores.
+pub const MAX_RUNS: usize = 100_000_000;
+/// The most steps per realization (`simulation.steps`, `--steps`).
+pub const MAX_STEPS: usize = 10_000_000;
 /// The largest memory the stored trajectories of a study may take (estimate, all controllers).
 pub const MAX_TRAJECTORY_BYTES: u128 = 4 << 30;
 
@@ -387,6 +392,19 @@ pub fn stored_realizations(runs: usize, keep: usize) -> usize {
     runs.min(keep.saturating_add(64))
 }
 
+/// runs in [1, MAX_RUNS], steps in [1, MAX_STEPS].
+fn check_counts(keys: (&str, &str), runs: usize, steps: usize) -> Result<(), ScenarioError> {
+    for (key, v, max) in [(keys.0, runs, MAX_RUNS), (keys.1, steps, MAX_STEPS)] {
+        if v == 0 {
+            return Err(invalid(key, "must be at least 1"));
+        }
+        if v > max {
+            return Err(invalid(key, format!("must be at most {max}, got {v}")));
+        }
+    }
+    Ok(())
+}
+
 /// Rejects a study whose stored trajectories would take more than [`MAX_TRAJECTORY_BYTES`]
 /// (an allocation that large aborts the process). `keys` names the runs and steps settings
 /// (`simulation.runs`, `simulation.steps`, or the command-line overrides), `dims` is (n, m, p).
@@ -468,7 +486,14 @@ impl Scenario {
                         .map(|(f, _)| f.to_string())
                 });
             let missing = message.starts_with("missing field `");
-            let mut key = e.span().and_then(|s| raw::key_at(text, s, missing));
+            let mut key = e.span().and_then(|s| {
+                raw::key_at(text, s.clone(), missing).or_else(|| {
+                    // Text that is not TOML at all (no tree to search): read the line.
+                    (!missing && toml::from_str::<toml::Value>(text).is_err())
+                        .then(|| raw::key_by_line(text, s.start))
+                        .flatten()
+                })
+            });
             if let Some(field) = field {
                 key = Some(match key {
                     Some(k) if k == field || k.ends_with(&format!(".{field}")) => k,
@@ -492,12 +517,7 @@ impl Scenario {
     /// `keys` names the two settings in errors.
     pub fn check_simulation(&self, keys: (&str, &str), keep: usize) -> Result<(), ScenarioError> {
         let sim = &self.simulation;
-        if sim.runs == 0 {
-            return Err(invalid(keys.0, "must be at least 1"));
-        }
-        if sim.steps == 0 {
-            return Err(invalid(keys.1, "must be at least 1"));
-        }
+        check_counts(keys, sim.runs, sim.steps)?;
         let model = &self.problem.model;
         check_study_size(
             keys,
@@ -878,12 +898,11 @@ impl Scenario {
         // Simulation.
         let rsim = &raw.simulation;
         let x0 = vector("simulation.x0", &rsim.x0, Some(n))?;
-        if rsim.steps == 0 {
-            return Err(invalid("simulation.steps", "must be at least 1"));
-        }
-        if rsim.runs == 0 {
-            return Err(invalid("simulation.runs", "must be at least 1"));
-        }
+        check_counts(
+            ("simulation.runs", "simulation.steps"),
+            rsim.runs,
+            rsim.steps,
+        )?;
         check_study_size(
             ("simulation.runs", "simulation.steps"),
             (n, m, p),

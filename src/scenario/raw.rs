@@ -472,9 +472,59 @@ pub(super) fn key_at(text: &str, span: Range<usize>, exact: bool) -> Option<Stri
         .or_else(|| deepest(&mut entries.iter().filter(|e| contains(&e.value)), &vlen))
 }
 
+/// The key of `key = value` on the line of byte `offset`, under the nearest table header above
+/// it (`[a.b]` → `a.b.key`, the i-th `[[a.b]]` → `a.b[i].key`), read from the text alone: for
+/// errors where the text does not parse as TOML at all (an integer beyond i64), so that
+/// [`key_at`] has no tree to search.
+pub(super) fn key_by_line(text: &str, offset: usize) -> Option<String> {
+    let offset = offset.min(text.len());
+    let line_start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
+    let line = &text[line_start..line_end];
+    let (key, _) = line.split_once('=')?;
+    let key = key.trim().trim_matches('"');
+    if key.is_empty() || key.contains(['{', '[', '#']) {
+        return None;
+    }
+    let mut table = String::new();
+    let mut seen: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
+    for l in text[..line_start].lines() {
+        let t = l.trim();
+        if let Some(name) = t
+            .strip_prefix("[[")
+            .and_then(|r| r.split_once("]]"))
+            .map(|(n, _)| n.trim())
+        {
+            let c = seen.entry(name.to_string()).or_insert(0);
+            table = format!("{name}[{c}]");
+            *c += 1;
+        } else if let Some(name) = t
+            .strip_prefix('[')
+            .and_then(|r| r.split_once(']'))
+            .map(|(n, _)| n.trim())
+        {
+            table = name.to_string();
+        }
+    }
+    Some(if table.is_empty() {
+        key.to_string()
+    } else {
+        format!("{table}.{key}")
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::key_at;
+
+    #[test]
+    fn key_by_line_reads_tables_and_arrays_of_tables() {
+        let text = "name = \"x\"\n[simulation]\nruns = 99999999999999999999\n[[constraints.state]]\nf = 1\n[[constraints.state]]\nf = 1e999x\n";
+        let at = |needle: &str| super::key_by_line(text, text.find(needle).unwrap());
+        assert_eq!(at("9999").as_deref(), Some("simulation.runs"));
+        assert_eq!(at("1e999x").as_deref(), Some("constraints.state[1].f"));
+        assert_eq!(at("\"x\"").as_deref(), Some("name"));
+    }
 
     fn at(text: &str, needle: &str, exact: bool) -> Option<String> {
         let start = text.find(needle).expect("needle");

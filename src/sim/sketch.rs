@@ -131,37 +131,72 @@ impl QuantileSketch {
 /// Resolution of [`FixedSum`]: values are rounded to multiples of 2^-40 (about 9.1e-13).
 pub const FIXED_SCALE: f64 = 1_099_511_627_776.0;
 
+/// The largest magnitude a [`FixedSum`] adds exactly (2^87 / 2^40 ≈ 1.4e14 would overflow only
+/// after ~1e9 such values; 1e20 · 2^40 ≈ 1.1e32 < i128::MAX / 1e6).
+pub const FIXED_SUM_LIMIT: f64 = 1e20;
+
 /// An exact sum of values rounded to multiples of 2^-40, in 128-bit integers: the result does not
-/// depend on the order of additions, so parallel and sharded runs agree bit for bit.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct FixedSum(#[serde(with = "i128_as_string")] i128);
+/// depend on the order of additions, so parallel and sharded runs agree bit for bit. Values it
+/// cannot hold (non-finite, or of magnitude ≥ [`FIXED_SUM_LIMIT`]) are counted, and the sum
+/// then reads as NaN: a mean over them is not a number, never a silently smaller one.
+///
+/// Serialized as the decimal string of the integer sum, with `!N` appended when N values were
+/// not held (the plain string of earlier files reads as N = 0).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FixedSum {
+    sum: i128,
+    dropped: u64,
+}
 
-mod i128_as_string {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &i128, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(&v.to_string())
+impl Serialize for FixedSum {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        if self.dropped == 0 {
+            s.serialize_str(&self.sum.to_string())
+        } else {
+            s.serialize_str(&format!("{}!{}", self.sum, self.dropped))
+        }
     }
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<i128, D::Error> {
-        let s = String::deserialize(d)?;
-        s.parse().map_err(serde::de::Error::custom)
+}
+
+impl<'de> Deserialize<'de> for FixedSum {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(d)?;
+        let (sum, dropped) = match text.split_once('!') {
+            Some((a, b)) => (a, b.parse().map_err(serde::de::Error::custom)?),
+            None => (text.as_str(), 0),
+        };
+        Ok(Self {
+            sum: sum.parse().map_err(serde::de::Error::custom)?,
+            dropped,
+        })
     }
 }
 
 impl FixedSum {
-    /// Adds a finite value (non-finite values are ignored; callers count them separately).
+    /// Adds a value; one it cannot hold is counted instead (see the type's doc).
     pub fn add(&mut self, x: f64) {
-        if x.is_finite() && x.abs() < 1e20 {
-            self.0 += (x * FIXED_SCALE).round() as i128;
+        if x.is_finite() && x.abs() < FIXED_SUM_LIMIT {
+            self.sum = self.sum.saturating_add((x * FIXED_SCALE).round() as i128);
+        } else {
+            self.dropped = self.dropped.saturating_add(1);
         }
     }
     /// Adds another sum.
     pub fn merge(&mut self, other: &Self) {
-        self.0 += other.0;
+        self.sum = self.sum.saturating_add(other.sum);
+        self.dropped = self.dropped.saturating_add(other.dropped);
     }
-    /// The sum as a float.
+    /// The sum as a float: NaN when some value could not be held.
     pub fn value(&self) -> f64 {
-        self.0 as f64 / FIXED_SCALE
+        if self.dropped > 0 {
+            f64::NAN
+        } else {
+            self.sum as f64 / FIXED_SCALE
+        }
+    }
+    /// How many values were not held.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
     }
 }
 

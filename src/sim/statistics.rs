@@ -66,9 +66,16 @@ pub struct ControllerStatistics {
     pub mean_output_offset: Vec<f64>,
     /// The number of final steps averaged in `mean_output_offset`.
     pub tail_steps: usize,
-    /// State entries that were NaN or infinite (a diverging closed loop); they are left out
-    /// of the means and quantiles.
+    /// State entries that were NaN or infinite (a diverging closed loop). They count as
+    /// violations of every state constraint, and a mean over them (or over values of magnitude
+    /// ≥ `FIXED_SUM_LIMIT`) is NaN, never a sum with them left out.
     pub non_finite_states: usize,
+    /// Realizations whose state became non-finite or reached magnitude `FIXED_SUM_LIMIT`
+    /// (1e20): the closed loop diverged.
+    pub diverged_runs: usize,
+    /// Values (costs, offsets, states, outputs, inputs) too large or not finite for the exact
+    /// sums; every mean over one of them is NaN (`null` in JSON), not a sum without it.
+    pub values_not_summed: usize,
 }
 
 /// What the statistics of a realization depend on.
@@ -130,6 +137,32 @@ impl SeriesAccumulator {
             .map(|(row, c)| row.iter().map(|s| s.value() / (*c).max(1) as f64).collect())
             .collect()
     }
+    /// The shape of a merged-in file: `len` steps, counts ≤ runs, rows of one width.
+    fn check(&self, what: &str, len: usize, runs: u64) -> Result<(), String> {
+        if self.counts.len() != len || self.sums.len() != len || self.sketches.len() != len {
+            return Err(format!(
+                "{what}: {} / {} / {} steps, expected {len}",
+                self.counts.len(),
+                self.sums.len(),
+                self.sketches.len()
+            ));
+        }
+        let width = self.sums.first().map_or(0, |r| r.len());
+        if self.sums.iter().any(|r| r.len() != width)
+            || self.sketches.iter().any(|r| r.len() != width)
+        {
+            return Err(format!("{what}: rows of different lengths"));
+        }
+        if let Some(c) = self.counts.iter().find(|&&c| c > runs) {
+            return Err(format!(
+                "{what}: a count {c} exceeds the {runs} realizations"
+            ));
+        }
+        Ok(())
+    }
+    fn dropped(&self) -> u64 {
+        self.sums.iter().flatten().map(|s| s.dropped()).sum()
+    }
     fn quantile(&self, q: f64) -> Series {
         self.sketches
             .iter()
@@ -156,6 +189,9 @@ pub struct ControllerAccumulator {
     offset: Vec<FixedSum>,
     tail_steps: usize,
     non_finite: u64,
+    /// Realizations with a state that is not finite or of magnitude ≥ `FIXED_SUM_LIMIT`.
+    #[serde(default)]
+    diverged: u64,
     /// Realizations whose first state-constraint violation at k ≥ 1 is at step k.
     #[serde(default)]
     first_violation: Vec<u64>,
@@ -179,7 +215,8 @@ impl ControllerAccumulator {
             let x = real.states.column(k);
             let mut any = false;
             for (j, counts) in self.violations.iter_mut().enumerate() {
-                if (c.h.row(j) * x)[(0, 0)] > c.f[j] {
+                // `!(v <= f)`: a NaN state violates, as the input checks treat it.
+                if !((c.h.row(j) * x)[(0, 0)] <= c.f[j]) {
                     counts[k] += 1;
                     any = true;
                 }
@@ -195,6 +232,13 @@ impl ControllerAccumulator {
             }
         }
         self.non_finite += real.states.iter().filter(|v| !v.is_finite()).count() as u64;
+        if real
+            .states
+            .iter()
+            .any(|v| !(v.abs() < crate::sim::sketch::FIXED_SUM_LIMIT))
+        {
+            self.diverged += 1;
+        }
         self.states.add(&real.states);
         self.outputs.add(&real.outputs);
         self.inputs.add(&real.inputs);
@@ -271,6 +315,59 @@ impl ControllerAccumulator {
             a.merge(b);
         }
         self.non_finite += other.non_finite;
+        self.diverged += other.diverged;
+    }
+
+    /// Checks a merged-in accumulator (read from a file) against the study it claims to be
+    /// part of: `steps` per realization and `runs` realizations in its shard. Every array has
+    /// the study's length and every count fits, so a truncated or tampered file is refused
+    /// instead of merged into numbers such as a violation fraction of 2.5.
+    pub fn check(&self, steps: usize, runs: usize) -> Result<(), String> {
+        let runs = runs as u64;
+        if self.runs != runs {
+            return Err(format!(
+                "{} realizations, expected {runs} for this shard",
+                self.runs
+            ));
+        }
+        let len = steps + 1;
+        let counts_ok = |name: &str, v: &[u64], allow_empty: bool| -> Result<(), String> {
+            if !(v.len() == len || (allow_empty && v.is_empty())) {
+                return Err(format!("{name}: {} steps, expected {len}", v.len()));
+            }
+            if let Some(c) = v.iter().find(|&&c| c > runs) {
+                return Err(format!(
+                    "{name}: a count {c} exceeds the {runs} realizations"
+                ));
+            }
+            Ok(())
+        };
+        for (j, v) in self.violations.iter().enumerate() {
+            counts_ok(&format!("violations[{j}]"), v, false)?;
+        }
+        counts_ok("violations_any", &self.violations_any, false)?;
+        // Files of earlier versions have no first_violation.
+        counts_ok("first_violation", &self.first_violation, true)?;
+        if self.first_violation.iter().sum::<u64>() > runs {
+            return Err("first_violation: more first violations than realizations".into());
+        }
+        let cells = runs.saturating_mul(steps as u64);
+        if self.input_violations > cells || self.infeasible_steps > cells {
+            return Err(format!(
+                "input_violations {} / infeasible_steps {} exceed runs x steps = {cells}",
+                self.input_violations, self.infeasible_steps
+            ));
+        }
+        if self.diverged > runs || self.tail_steps > len {
+            return Err(format!(
+                "diverged {} / tail_steps {} out of range",
+                self.diverged, self.tail_steps
+            ));
+        }
+        self.states.check("states", len, runs)?;
+        self.outputs.check("outputs", len, runs)?;
+        self.inputs.check("inputs", steps, runs)?;
+        Ok(())
     }
 
     /// Number of realizations added.
@@ -319,6 +416,12 @@ impl ControllerAccumulator {
                 .collect(),
             tail_steps: self.tail_steps,
             non_finite_states: self.non_finite as usize,
+            diverged_runs: self.diverged as usize,
+            values_not_summed: (self.cost.dropped()
+                + self.offset.iter().map(|o| o.dropped()).sum::<u64>()
+                + self.states.dropped()
+                + self.outputs.dropped()
+                + self.inputs.dropped()) as usize,
         }
     }
 }

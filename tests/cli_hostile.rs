@@ -1,0 +1,299 @@
+//! Hostile inputs through the binary (issue 9): each case is an exact input that once panicked,
+//! aborted or printed a silently wrong number.
+
+use std::io::Read;
+use std::process::{Command, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_dsmpc"))
+}
+
+/// `dsmpc design --json | head -c 10`: a reader that closes the pipe early ends the command
+/// quietly (141 = 128 + SIGPIPE, or 0 if everything fitted into the pipe), never a panic.
+#[test]
+fn closed_stdout_is_not_a_panic() {
+    for args in [&["design", "--json"][..], &["design"][..]] {
+        let mut child = bin()
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut first = [0u8; 10];
+        child.stdout.take().unwrap().read_exact(&mut first).unwrap();
+        // The read end is dropped here: later writes see EPIPE.
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        let code = out.status.code();
+        assert!(
+            matches!(code, Some(0) | Some(141)),
+            "{args:?}: {code:?} {stderr}"
+        );
+    }
+}
+
+fn run_code(args: &[&str]) -> (Option<i32>, String) {
+    let out = bin().args(args).output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Every count argument is bounded where it is parsed, with the bound in the message (these
+/// once overflowed, aborted allocating terabytes, or ran without end).
+#[test]
+fn count_arguments_are_bounded_where_parsed() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hostile_counts");
+    let out = dir.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["run", "--shard", "0/18446744073709551615", "--out", out],
+            "--shard",
+        ),
+        (
+            &["run", "--shard", "0/1000000000000", "--out", out],
+            "--shard",
+        ),
+        (
+            &["run", "--runs", "2", "--shard", "2/3", "--out", out],
+            "would be empty",
+        ),
+        (
+            &["run", "--runs", "18446744073709551615", "--out", out],
+            "at most 100000000",
+        ),
+        (
+            &["run", "--steps", "100000000000", "--out", out],
+            "at most 10000000",
+        ),
+        (&["verify", "--runs", "1000000000000"], "at most 100000000"),
+        (&["verify", "--runs", "0"], "at least 1"),
+        (&["bench", "--repeats", "1000000000"], "1..=10000"),
+        (&["bench", "--repeats", "18446744073709551615"], "1..=10000"),
+        (&["bench", "--runs", "0"], "1..=10000"),
+    ];
+    for (args, needle) in cases {
+        let (code, stderr) = run_code(args);
+        assert_eq!(code, Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+    assert!(!dir.join("summary.json").exists());
+}
+
+fn dcdc_with_plant_a(a: &str) -> String {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc.toml"))
+        .unwrap();
+    let mut out = String::new();
+    let mut in_plant = false;
+    for line in text.lines() {
+        if line.starts_with('[') {
+            in_plant = line.starts_with("[plant]");
+        }
+        if in_plant && line.starts_with("A = ") {
+            out.push_str(&format!("A = {a}\n"));
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out
+}
+
+fn summary_of(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// A diverging plant: values the exact sums cannot hold make the means NaN (`null`) and are
+/// counted, NaN states count as violations, the divergence is reported per controller, and the
+/// study still ends with a complete summary (no figures, said on stderr).
+#[test]
+fn diverging_closed_loops_are_counted_not_dropped() {
+    let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    // A = 1.5 I, 58 steps: states reach ~1e10, costs ~1e21 exceed what the sums hold.
+    let f = tmp.join("hostile_a15.toml");
+    std::fs::write(&f, dcdc_with_plant_a("[[1.5, 0.0], [0.0, 1.5]]")).unwrap();
+    let out = tmp.join("hostile_a15_out");
+    let (code, stderr) = run_code(&[
+        "run",
+        f.to_str().unwrap(),
+        "--steps",
+        "58",
+        "--runs",
+        "6",
+        "--out",
+        out.to_str().unwrap(),
+        "--controller",
+        "dsrmpc",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let v = summary_of(&out);
+    let c = &v["controllers"]["dsrmpc"];
+    assert!(c["mean_cost"].is_null(), "{}", c["mean_cost"]);
+    assert!(c["values_not_summed"].as_u64().unwrap() >= 6);
+
+    // A = 3 I, 1000 steps: states overflow to inf and NaN from step ~650 on; every step still
+    // counts as violated, and every realization as diverged.
+    let f3 = tmp.join("hostile_a3.toml");
+    std::fs::write(&f3, dcdc_with_plant_a("[[3.0, 0.0], [0.0, 3.0]]")).unwrap();
+    let out3 = tmp.join("hostile_a3_out");
+    // Stale figures of an earlier run must not survive.
+    std::fs::create_dir_all(&out3).unwrap();
+    std::fs::write(out3.join("fig1.svg"), "stale").unwrap();
+    let (code, stderr) = run_code(&[
+        "run",
+        f3.to_str().unwrap(),
+        "--steps",
+        "1000",
+        "--runs",
+        "4",
+        "--out",
+        out3.to_str().unwrap(),
+        "--controller",
+        "dsrmpc",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stderr.contains("no figures written"), "{stderr}");
+    assert!(!out3.join("fig1.svg").exists());
+    let v = summary_of(&out3);
+    let c = &v["controllers"]["dsrmpc"];
+    assert_eq!(c["diverged_runs"].as_u64(), Some(4));
+    assert!(c["non_finite_states"].as_u64().unwrap() > 0);
+    let rates = c["violation_rate_any"].as_array().unwrap();
+    assert!(
+        rates[1..].iter().all(|r| r.as_f64() == Some(1.0)),
+        "{rates:?}"
+    );
+}
+
+/// `merge` refuses (exit 2, naming the difference) shards of different scenarios or settings,
+/// tampered accumulators, and an output directory that is one of the shards.
+#[test]
+fn merge_refuses_what_does_not_form_one_study() {
+    let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hostile_merge");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).unwrap();
+    let shard = |name: &str, extra: &[&str], i: usize| -> std::path::PathBuf {
+        let d = tmp.join(name);
+        let mut args = vec![
+            "run",
+            "--runs",
+            "4",
+            "--steps",
+            "6",
+            "--controller",
+            "nominal",
+        ];
+        let s = format!("{i}/2");
+        args.extend_from_slice(&["--shard", &s, "--quiet", "--out", d.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        let (code, stderr) = run_code(&args);
+        assert_eq!(code, Some(0), "{stderr}");
+        d
+    };
+    let a = shard("a", &[], 0);
+    let b = shard("b", &[], 1);
+    let merged = tmp.join("m");
+    let (code, stderr) = run_code(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+
+    // Same name, runs, steps, seed; another x0: a different study.
+    let scen = tmp.join("other_x0.toml");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc.toml"))
+        .unwrap()
+        .replace("x0 = [2.5, 2.8]", "x0 = [2.4, 2.8]");
+    std::fs::write(&scen, text).unwrap();
+    let other = tmp.join("c");
+    let args = [
+        "run",
+        scen.to_str().unwrap(),
+        "--runs",
+        "4",
+        "--steps",
+        "6",
+        "--controller",
+        "nominal",
+        "--shard",
+        "1/2",
+        "--quiet",
+        "--out",
+        other.to_str().unwrap(),
+    ];
+    let (code, stderr) = run_code(&args);
+    assert_eq!(code, Some(0), "{stderr}");
+    let (code, stderr) = run_code(&[
+        "merge",
+        a.to_str().unwrap(),
+        other.to_str().unwrap(),
+        "--out",
+        tmp.join("m2").to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("fingerprint"), "{stderr}");
+
+    // Tampered accumulators: an impossible realization count, a truncated array.
+    let acc = std::fs::read_to_string(b.join("accumulators.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&acc).unwrap();
+    v["controllers"]["nominal"]["runs"] = serde_json::json!(u64::MAX);
+    let bad = tmp.join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::write(bad.join("accumulators.json"), v.to_string()).unwrap();
+    let (code, stderr) = run_code(&[
+        "merge",
+        a.to_str().unwrap(),
+        bad.to_str().unwrap(),
+        "--out",
+        tmp.join("m3").to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("realizations"), "{stderr}");
+    let mut v: serde_json::Value = serde_json::from_str(&acc).unwrap();
+    v["controllers"]["nominal"]["violations_any"]
+        .as_array_mut()
+        .unwrap()
+        .pop();
+    std::fs::write(bad.join("accumulators.json"), v.to_string()).unwrap();
+    let (code, stderr) = run_code(&[
+        "merge",
+        a.to_str().unwrap(),
+        bad.to_str().unwrap(),
+        "--out",
+        tmp.join("m4").to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("violations_any"), "{stderr}");
+    let mut v: serde_json::Value = serde_json::from_str(&acc).unwrap();
+    v["shard"] = serde_json::json!([1, u64::MAX]);
+    std::fs::write(bad.join("accumulators.json"), v.to_string()).unwrap();
+    let (code, stderr) = run_code(&[
+        "merge",
+        bad.to_str().unwrap(),
+        "--out",
+        tmp.join("m5").to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+
+    // The output may not be one of the inputs.
+    let before = std::fs::read_to_string(a.join("accumulators.json")).unwrap();
+    let (code, stderr) = run_code(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert_eq!(
+        std::fs::read_to_string(a.join("accumulators.json")).unwrap(),
+        before
+    );
+}
