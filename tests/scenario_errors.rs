@@ -479,7 +479,10 @@ fn steps_or_runs_beyond_their_bound() {
     rejects(
         "runs_too_many",
         &dcdc_with("runs = 100", "runs = 1000000000"),
-        &["simulation.runs", "must be at most 100000000, got 1000000000"],
+        &[
+            "simulation.runs",
+            "must be at most 100000000, got 1000000000",
+        ],
     );
     // Beyond TOML's integers (i64) the text does not parse at all; the key is still named.
     rejects(
