@@ -92,8 +92,45 @@ pub fn binomial_upper_tail(c: usize, n: usize, eps: f64) -> f64 {
     (1.0 - ln_binomial_cdf(c - 1, n, eps).exp()).max(0.0)
 }
 
+/// The fewest realizations with which the chance-constraint check can fail at all: with fewer,
+/// even every realization violating at every step has P[Bin(runs, ε) ≥ runs] = ε^runs at or
+/// above the threshold δ/(T·r), so the check would pass whatever the controller does.
+pub fn minimum_runs(eps: &[f64], steps: usize) -> usize {
+    let threshold = VERIFY_DELTA / (steps.max(1) * eps.len().max(1)) as f64;
+    let worst = eps.iter().copied().fold(0.0f64, f64::max);
+    if !(worst > 0.0 && worst < 1.0) {
+        return 1;
+    }
+    // Smallest n with n ln ε < ln threshold.
+    (threshold.ln() / worst.ln()).floor() as usize + 1
+}
+
 /// Runs the study and checks the promises.
+///
+/// # Errors
+/// A study too small to test ε ([`minimum_runs`]) when a chance-constrained controller
+/// (DS-RMPC, stochastic MPC) is among those checked, as `simulation.runs`.
 pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Error> {
+    let chance = crate::study::parse_controllers(names)?
+        .iter()
+        .any(|k| matches!(k, ControllerKind::Dsrmpc | ControllerKind::Smpc));
+    let need = minimum_runs(
+        &scenario.problem.constraints.eps_x,
+        scenario.simulation.steps,
+    );
+    if chance && scenario.simulation.runs < need {
+        return Err(crate::scenario::ScenarioError::Invalid {
+            key: "simulation.runs (or --runs)".into(),
+            reason: format!(
+                "{} realizations cannot test the chance constraints: even a violation at every step of every realization would be consistent with epsilon = {} at the level {VERIFY_DELTA} over {} steps and {} rows; use at least {need}",
+                scenario.simulation.runs,
+                scenario.problem.constraints.eps_x.iter().copied().fold(0.0f64, f64::max),
+                scenario.simulation.steps,
+                scenario.problem.constraints.eps_x.len(),
+            ),
+        }
+        .into());
+    }
     let study = run_study_opts(
         scenario,
         names,
@@ -184,6 +221,15 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn minimum_runs_is_where_a_full_violation_becomes_detectable() {
+        // ε = 0.2, T = 40, r = 2: threshold 1.25e-4, 0.2^5 = 3.2e-4 ≥ it, 0.2^6 = 6.4e-5 < it.
+        assert_eq!(minimum_runs(&[0.2, 0.2], 40), 6);
+        let t = VERIFY_DELTA / 80.0;
+        assert!(binomial_upper_tail(5, 5, 0.2) >= t);
+        assert!(binomial_upper_tail(6, 6, 0.2) < t);
+    }
 
     #[test]
     fn upper_tail_matches_direct_sum() {

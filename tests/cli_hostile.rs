@@ -70,6 +70,8 @@ fn count_arguments_are_bounded_where_parsed() {
         ),
         (&["verify", "--runs", "1000000000000"], "at most 100000000"),
         (&["verify", "--runs", "0"], "at least 1"),
+        // 1 realization cannot fail the chance-constraint check, whatever happens.
+        (&["verify", "--runs", "1"], "use at least 6"),
         (&["bench", "--repeats", "1000000000"], "1..=10000"),
         (&["bench", "--repeats", "18446744073709551615"], "1..=10000"),
         (&["bench", "--runs", "0"], "1..=10000"),
