@@ -299,3 +299,23 @@ fn merge_refuses_what_does_not_form_one_study() {
         before
     );
 }
+
+/// Only regular scenario files of at most 16 MiB are read: `/dev/zero` once grew to 2 GB in a
+/// second, a FIFO without writer blocked forever.
+#[test]
+fn scenario_files_are_regular_and_bounded() {
+    let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let (code, stderr) = run_code(&["design", "/dev/zero"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("not a regular file"), "{stderr}");
+    let big = tmp.join("hostile_big.toml");
+    std::fs::write(&big, vec![b'#'; (16 << 20) + 1]).unwrap();
+    let (code, stderr) = run_code(&["design", big.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("at most 16777216"), "{stderr}");
+    let _ = std::fs::remove_file(&big);
+    let dir = tmp.join("hostile_dir.toml");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (code, stderr) = run_code(&["design", dir.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{stderr}");
+}

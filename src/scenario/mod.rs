@@ -82,6 +82,8 @@ pub const MAX_RPI_S: usize = 1_000_000;
 /// The most realizations a study may have (`simulation.runs`, `--runs`, and so the shard count
 /// N of `--shard I/N`): 1e8 realizations of the DC-DC study take about a day on two cores.
 pub const MAX_RUNS: usize = 100_000_000;
+/// The largest scenario file read (16 MiB; the DC-DC scenario has 2 KiB).
+pub const MAX_SCENARIO_BYTES: u64 = 16 << 20;
 /// The most steps per realization (`simulation.steps`, `--steps`).
 pub const MAX_STEPS: usize = 10_000_000;
 /// The largest memory the stored trajectories of a study may take (estimate, all controllers).
@@ -461,10 +463,41 @@ impl Scenario {
     }
 
     /// Reads and validates a scenario file.
+    ///
+    /// Only a regular file of at most [`MAX_SCENARIO_BYTES`] is read (a device such as
+    /// `/dev/zero` or a FIFO without writer would otherwise fill the memory or block).
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+        use std::io::Read;
+        let io = |reason: String| ScenarioError::Io {
             path: path.display().to_string(),
-            reason: e.to_string(),
+            reason,
+        };
+        let meta = std::fs::metadata(path).map_err(|e| io(e.to_string()))?;
+        if !meta.is_file() {
+            return Err(io("not a regular file (a scenario is a TOML file)".into()));
+        }
+        if meta.len() > MAX_SCENARIO_BYTES {
+            return Err(io(format!(
+                "{} bytes; a scenario file may have at most {MAX_SCENARIO_BYTES}",
+                meta.len()
+            )));
+        }
+        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+        let mut bytes = Vec::new();
+        // The file may grow after the check: read one byte past the limit at most.
+        file.take(MAX_SCENARIO_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| io(e.to_string()))?;
+        if bytes.len() as u64 > MAX_SCENARIO_BYTES {
+            return Err(io(format!(
+                "more than {MAX_SCENARIO_BYTES} bytes; a scenario file may have at most that"
+            )));
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            io(format!(
+                "not UTF-8 text (byte {})",
+                e.utf8_error().valid_up_to()
+            ))
         })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
