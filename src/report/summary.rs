@@ -65,7 +65,10 @@ pub fn summary_table(
     for (name, st) in stats {
         let any = &st.violation_rate_any;
         let max_v = any.iter().skip(1).copied().fold(0.0f64, f64::max);
-        let after = switch_step.map(|k| mean_from(any, k)).unwrap_or(f64::NAN);
+        // Without a persistent disturbance there is no "after": a dash, not NaN %.
+        let after = switch_step
+            .map(|k| format!("{:.1}%", 100.0 * mean_from(any, k)))
+            .unwrap_or_else(|| "-".into());
         let offset = st
             .mean_output_offset
             .iter()
@@ -74,11 +77,11 @@ pub fn summary_table(
             .join(",");
         let _ = writeln!(
             s,
-            "{:<9} {:>9.1}% {:>11.1}% {:>11.1}% {:>10.1}% {:>14} {:>8} {:>10} {:>11.3} {:>10.1} {:>10.1}",
+            "{:<9} {:>9.1}% {:>11.1}% {:>12} {:>10.1}% {:>14} {:>8} {:>10} {:>11.3} {:>10.1} {:>10.1}",
             name,
             100.0 * max_v,
             100.0 * mean_from(any, 1),
-            100.0 * after,
+            after,
             100.0
                 * st
                     .violated_by_step
