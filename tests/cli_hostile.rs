@@ -319,3 +319,35 @@ fn scenario_files_are_regular_and_bounded() {
     let (code, stderr) = run_code(&["design", dir.to_str().unwrap()]);
     assert_eq!(code, Some(2), "{stderr}");
 }
+
+/// A scenario name with control characters (\u0000) still gives well-formed SVG text.
+#[test]
+fn control_characters_do_not_break_the_figures() {
+    let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc.toml"))
+        .unwrap()
+        .replace("name = \"dcdc\"", "name = \"dc\\u0000dc\\u001b\"");
+    let f = tmp.join("hostile_nul.toml");
+    std::fs::write(&f, text).unwrap();
+    let out = tmp.join("hostile_nul_out");
+    let (code, stderr) = run_code(&[
+        "run",
+        f.to_str().unwrap(),
+        "--runs",
+        "3",
+        "--steps",
+        "5",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    for fig in ["fig1.svg", "violation.svg", "phase.svg"] {
+        let svg = std::fs::read_to_string(out.join(fig)).unwrap();
+        assert!(
+            !svg.chars()
+                .any(|c| c.is_control() && !matches!(c, '\t' | '\n' | '\r')),
+            "{fig} holds a control character"
+        );
+    }
+}

@@ -78,6 +78,20 @@ fn generator_outline(e: &crate::tightening::RpiSet) -> Vec<[f64; 2]> {
     projected_polygon(&a, &b)
 }
 
+/// Text that XML 1.0 can hold: control characters (other than tab, newline, carriage return),
+/// which a scenario name may contain, become U+FFFD.
+fn svg_safe(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() && !matches!(c, '\t' | '\n' | '\r') {
+                '\u{FFFD}'
+            } else {
+                c
+            }
+        })
+        .collect()
+}
+
 fn halfplanes(h: &DMatrix<f64>, rhs: &DVector<f64>) -> Vec<Halfplane> {
     (0..h.nrows())
         .map(|j| Halfplane {
@@ -193,7 +207,7 @@ pub fn figure_data(scenario: &Scenario, study: &Study) -> FigureData {
     let eps = c.eps_x.first().copied().unwrap_or(0.0);
     let runs = scenario.simulation.runs as f64;
     FigureData {
-        title: scenario.name.clone(),
+        title: svg_safe(&scenario.name),
         controllers,
         state_constraints: halfplanes(&c.h, &c.f),
         epsilon: eps,
