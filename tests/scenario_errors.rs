@@ -467,6 +467,19 @@ fn steps_or_runs_zero() {
 }
 
 #[test]
+fn constraint_row_too_small_to_normalize() {
+    // Not "the zero vector" (it is not), and not a division by zero later.
+    rejects(
+        "constraint_row_too_small_to_normalize",
+        &dcdc_with("h = [1.0, 0.0]", "h = [1e-300, 0.0]"),
+        &[
+            "constraints.state[0].h",
+            "largest entry 1e-300 is too small",
+        ],
+    );
+}
+
+#[test]
 fn steps_or_runs_beyond_their_bound() {
     rejects(
         "steps_too_many",

@@ -736,8 +736,21 @@ impl Scenario {
         for (j, sc) in rc.state.iter().enumerate() {
             let key = format!("constraints.state[{j}]");
             let hv = vector(&format!("{key}.h"), &sc.h, Some(n))?;
-            if hv.norm() == 0.0 {
+            if hv.amax() == 0.0 {
                 return Err(invalid(&format!("{key}.h"), "must not be the zero vector"));
+            }
+            // The set computations normalize rows; a norm that underflows (or overflows)
+            // would divide by zero (or infinity).
+            let norm = hv.norm();
+            if !(norm > f64::MIN_POSITIVE.sqrt() && norm < f64::MAX.sqrt()) {
+                return Err(invalid(
+                    &format!("{key}.h"),
+                    format!(
+                        "its largest entry {:e} is too {} for the row to be normalized (its length must lie in [1e-154, 1e154]); scale h and f by the same positive number",
+                        hv.amax(),
+                        if norm < 1.0 { "small" } else { "large" }
+                    ),
+                ));
             }
             if !sc.f.is_finite() {
                 return Err(invalid(&format!("{key}.f"), "is not a finite number"));
