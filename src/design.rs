@@ -71,6 +71,27 @@ pub enum DesignError {
     Qp(String),
 }
 
+impl DesignError {
+    /// Whether the error says that the controller cannot be built for this (well-posed)
+    /// system — a set computation that is genuinely impossible, reported with its numbers —
+    /// rather than that the input is wrong or a computation failed:
+    /// a tightened set that is empty ([`DesignError::TighteningEmpties`]), no steady-state
+    /// margin, an empty or not finitely determined terminal set ([`TerminalError`]), Δ without
+    /// the origin inside, or an RPI approximation needing s beyond its cap ([`RpiError`]).
+    pub fn is_not_applicable(&self) -> bool {
+        matches!(
+            self,
+            Self::TighteningEmpties { .. }
+                | Self::Terminal(
+                    TerminalError::NoSteadyStateMargin { .. }
+                        | TerminalError::NotFinitelyDetermined(_)
+                        | TerminalError::Empty
+                )
+                | Self::Rpi(RpiError::OriginNotInterior { .. } | RpiError::SCap { .. })
+        )
+    }
+}
+
 /// How K is chosen.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]

@@ -97,6 +97,15 @@ const SOLVER_MARKERS: [&str; 4] = [
 /// their types first, then by [`SOLVER_MARKERS`] in the message; the not-applicable reasons
 /// are matched by enum variant only.
 fn classify(err: &DesignError) -> Outcome {
+    let out = classify_inner(err);
+    // The corpus' list and the library's `DesignError::is_not_applicable` must agree.
+    if matches!(out, Outcome::NotApplicable(_)) && !err.is_not_applicable() {
+        return Outcome::Unexpected(format!("not applicable by the corpus only: {err}"));
+    }
+    out
+}
+
+fn classify_inner(err: &DesignError) -> Outcome {
     let msg = err.to_string();
     match err {
         DesignError::Terminal(TerminalError::Lp(_))
@@ -142,6 +151,10 @@ fn classify(err: &DesignError) -> Outcome {
         DesignError::Rpi(RpiError::SCap { .. }) => {
             Outcome::NotApplicable(format!("RpiSCap: {msg}"))
         }
+        // The library's own list must not hold more than the corpus accepts.
+        e if e.is_not_applicable() => Outcome::Unexpected(format!(
+            "is_not_applicable() but not classified by the corpus: {msg}"
+        )),
         _ => Outcome::Unexpected(msg),
     }
 }
