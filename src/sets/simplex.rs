@@ -21,9 +21,20 @@
 //! * **Scale.** Rows are equilibrated: columns scaled to unit max-norm, then rows to unit
 //!   Euclidean norm, so the residuals are distances and the feasibility tolerance is relative
 //!   to the data (`1e-10 · max_i |b_i|`); `c` is scaled to unit max-norm.
-//! * **Degeneracy.** Harris' two-pass ratio test picks the largest pivot among near-ties; after
-//!   a run of iterations without progress the method switches to Bland's rule (smallest index),
-//!   which cannot cycle. The inverse is refactorized every `REFACTOR_EVERY` pivots and before
+//! * **Pricing.** The dual simplex enters the most violated row (a distance, rows have unit
+//!   norm). The primal simplex uses exact steepest-edge pricing: the basic row whose edge
+//!   `d = −β_k` decreases the objective fastest per unit length, `max λ_k² / ‖β_k‖²`; the norms
+//!   cost O(n²) per pivot, next to the O(mn) ratio test. Dantzig's rule (most negative λ_k) is
+//!   scale-dependent and fails badly on bases with nearly parallel rows, where multipliers of
+//!   10³…10⁶ belong to long edges along which the objective hardly changes.
+//! * **Degeneracy.** Harris' two-pass ratio test picks the largest pivot among near-ties,
+//!   relaxing the bounds by half the feasibility tolerance (so that a row it lets go slightly
+//!   past its bound is still feasible after roundoff); after a run of iterations without
+//!   progress the method switches to Bland's rule (smallest index; in the primal simplex only
+//!   for the leaving row, the entering one stays the largest Harris pivot), and back as soon
+//!   as the objective moves again. Rows that a pivot leaves violated by roundoff (or
+//!   multipliers left negative) get their bound (or cost) shifted, EXPAND-style, and the shifts
+//!   are removed at the end. The inverse is refactorized every `REFACTOR_EVERY` pivots and before
 //!   the final check, which recomputes the vertex and multipliers from a fresh factorization
 //!   and tests primal and dual feasibility again.
 
@@ -40,6 +51,11 @@ const PERTURBATION: f64 = 1e-7;
 const RELATIVE_PIVOT_TOL: f64 = 1e-7;
 /// Smallest pivot element accepted in a ratio test.
 const PIVOT_TOL: f64 = 1e-9;
+/// Fraction of the feasibility tolerances by which Harris' ratio tests relax the bounds. It
+/// must be below 1: a row (or multiplier) the test lets go up to the full tolerance past its
+/// bound is pushed beyond it by the roundoff of the pivot, and each such row then needs a
+/// bound shift.
+const HARRIS_FRACTION: f64 = 0.5;
 /// Steps of iterative refinement of the vertex and the multipliers after each pivot.
 const REFINE_STEPS: usize = 1;
 /// The explicit inverse is rebuilt from scratch after this many rank-one updates.
@@ -74,6 +90,8 @@ pub(crate) enum SimplexFailure {
     SingularBasis,
     /// The final check failed repeatedly (residual, multiplier).
     Unverified(f64, f64),
+    /// Neither repairs nor cold restarts restored a primal or dual feasible state.
+    NoProgress,
 }
 
 /// The kind of a pivot.
@@ -85,8 +103,15 @@ enum Step {
 }
 
 /// Repairs of a state that is neither primal nor dual feasible (bound or cost shifts) per
-/// call before the method falls back to a cold restart.
+/// call before the method falls back to a cold restart: at least this many, and one per
+/// `REPAIRS_PER_ROWS` rows more. On bases with nearly parallel rows (cond(A_B) of 10⁶…10⁸,
+/// the Gilbert–Tan LPs) roundoff leaves a row violated after many primal pivots, so the
+/// number of shifts needed grows with the length of the walk, i.e. with the number of rows.
 const MAX_REPAIRS: usize = 50;
+const REPAIRS_PER_ROWS: usize = 4;
+/// Cold restarts per call (after the repairs ran out) before the method gives up. Each uses a
+/// ten times larger objective perturbation, so that it does not retrace the previous path.
+const MAX_RESTARTS: usize = 3;
 
 /// Row `i` of the extended row set: a data row, or a box row `±e_j ≤ M`.
 #[derive(Clone, Copy)]
@@ -281,12 +306,12 @@ impl DenseSimplex {
         self.clear_shifts();
         let was_warm = self.warm;
         if !was_warm {
-            self.cold_start()?;
+            self.cold_start(1.0)?;
         }
         match self.iterate() {
             Err(_) if was_warm => {
                 // A warm start that went wrong is retried cold once.
-                self.cold_start()?;
+                self.cold_start(1.0)?;
                 self.iterate()
             }
             other => other,
@@ -299,19 +324,20 @@ impl DenseSimplex {
     /// by deterministic amounts of relative size 1e-7 ... 2e-7 while the dual simplex runs
     /// (Wolfe's / Harris's cost shifting, as in production dual simplex codes); at the
     /// perturbed optimum the true objective is restored and primal simplex steps finish.
-    fn perturb_objective(&mut self) {
+    /// `growth` scales the perturbation (1 except on cold restarts).
+    fn perturb_objective(&mut self, growth: f64) {
         for j in 0..self.n {
             // A fixed low-discrepancy sequence: reproducible, distinct per coordinate.
             let frac = ((j as f64 + 1.0) * 0.618_033_988_749_894_9).fract();
-            let delta = PERTURBATION * (1.0 + frac);
+            let delta = growth * PERTURBATION * (1.0 + frac);
             self.c[j] = self.c_true[j] + if self.c_true[j] < 0.0 { -delta } else { delta };
         }
         self.perturbed = true;
     }
 
-    fn cold_start(&mut self) -> Result<(), SimplexFailure> {
+    fn cold_start(&mut self, growth: f64) -> Result<(), SimplexFailure> {
         let n = self.n;
-        self.perturb_objective();
+        self.perturb_objective(growth);
         self.clear_shifts();
         self.in_basis.iter_mut().for_each(|v| *v = false);
         self.binv.iter_mut().for_each(|v| *v = 0.0);
@@ -393,7 +419,11 @@ impl DenseSimplex {
             let wk = orient * self.work_w[k];
             if wk > piv_tol && !self.is_equality(self.basis[k]) {
                 let lk = self.lam[k].max(0.0);
-                let bound = if bland { lk / wk } else { (lk + DUAL_TOL) / wk };
+                let bound = if bland {
+                    lk / wk
+                } else {
+                    (lk + HARRIS_FRACTION * DUAL_TOL) / wk
+                };
                 theta_max = theta_max.min(bound);
             }
         }
@@ -567,26 +597,28 @@ impl DenseSimplex {
         best.map(|(i, _)| i)
     }
 
-    /// The basic inequality with the most negative multiplier (Bland: smallest row index).
+    /// The basic inequality with a negative multiplier that leaves in a primal step: by
+    /// steepest edge, the largest `λ_k² / ‖β_k‖²` (the objective's rate of decrease per unit
+    /// step along the edge `d = −β_k`); in Bland mode the smallest row index.
     fn most_negative_multiplier(&self, bland: bool) -> Option<usize> {
-        let mut best: Option<usize> = None;
-        for k in 0..self.n {
-            if self.is_equality(self.basis[k]) || self.lam[k] >= -DUAL_TOL {
+        let n = self.n;
+        let mut best: Option<(usize, f64)> = None;
+        for k in 0..n {
+            let lk = self.lam[k];
+            if self.is_equality(self.basis[k]) || lk >= -DUAL_TOL {
                 continue;
             }
-            best = match best {
-                None => Some(k),
-                Some(kb) => {
-                    let better = if bland {
-                        self.basis[k] < self.basis[kb]
-                    } else {
-                        self.lam[k] < self.lam[kb]
-                    };
-                    Some(if better { k } else { kb })
-                }
+            let score = if bland {
+                -(self.basis[k] as f64)
+            } else {
+                let norm2: f64 = self.binv[k * n..(k + 1) * n].iter().map(|v| v * v).sum();
+                lk * lk / norm2.max(f64::MIN_POSITIVE)
             };
+            if best.is_none_or(|(_, sb)| score > sb) {
+                best = Some((k, score));
+            }
         }
-        best
+        best.map(|(k, _)| k)
     }
 
     fn clear_shifts(&mut self) {
@@ -651,9 +683,11 @@ impl DenseSimplex {
         let mut last_obj = f64::NAN;
         let mut checks = 0usize;
         // The kind of the last pivot (to repair a state that is neither primal nor dual
-        // feasible) and the number of such repairs.
+        // feasible), the number of such repairs and of cold restarts.
         let mut last_step = Step::None;
         let mut repairs = 0usize;
+        let max_repairs = MAX_REPAIRS + (self.m + 2 * n) / REPAIRS_PER_ROWS;
+        let mut restarts = 0usize;
         self.update_primal_dual();
         for _ in 0..cap {
             let obj = self.objective();
@@ -663,7 +697,11 @@ impl DenseSimplex {
                     bland = true;
                 }
             } else {
+                // Bland's rule is only needed within a run of degenerate pivots (a cycle never
+                // changes the objective); it is far too slow to keep (thousands of pivots for
+                // the dual simplex on a few hundred rows).
                 stall = 0;
+                bland = false;
             }
             last_obj = obj;
 
@@ -718,7 +756,7 @@ impl DenseSimplex {
                     for j in 0..n {
                         self.work_d[j] = -self.binv[k * n + j];
                     }
-                    match self.ratio_primal(bland) {
+                    match self.ratio_primal() {
                         Some(i) => {
                             self.compute_w(i);
                             self.pivot(k, i)?;
@@ -732,24 +770,34 @@ impl DenseSimplex {
                         }
                     }
                 }
-                (Some(_), Some(_)) if repairs < MAX_REPAIRS && last_step != Step::None => {
+                (Some(_), Some(_)) if repairs < max_repairs && last_step != Step::None => {
                     // Neither primal nor dual feasible after a pivot: the pivot's ratio test
                     // left a row violated (a primal step) or a multiplier negative (a dual
                     // step) by roundoff. Restarting would retrace the same path; shifting the
                     // offending bounds or costs keeps the basis and the current phase.
+                    // `last_step` stays: a cost shift recomputes λ, whose roundoff can leave
+                    // the multiplier slightly negative again, and then it is repeated.
                     repairs += 1;
                     if last_step == Step::Primal {
                         self.shift_violated_bounds();
                     } else {
                         self.shift_negative_costs();
                     }
+                }
+                (Some(_), Some(_)) if restarts < MAX_RESTARTS => {
+                    // Neither primal nor dual feasible and no repair left: restart from the
+                    // dual-feasible box vertex, with a larger perturbation (another path).
+                    // Not with Bland's rule: from the box it takes tens of thousands of pivots.
+                    restarts += 1;
+                    repairs = 0;
+                    self.cold_start(10f64.powi(restarts as i32))?;
+                    bland = false;
+                    stall = 0;
                     last_step = Step::None;
                 }
                 (Some(_), Some(_)) => {
-                    // Neither primal nor dual feasible (roundoff after many updates, or a warm
-                    // start whose rows changed): restart from the dual-feasible box vertex.
-                    self.cold_start()?;
-                    bland = true;
+                    self.warm = false;
+                    return Err(SimplexFailure::NoProgress);
                 }
                 (None, None) if self.perturbed => {
                     // Optimal for the perturbed objective: restore the true one.
@@ -816,8 +864,14 @@ impl DenseSimplex {
         Err(SimplexFailure::IterationLimit(cap))
     }
 
-    /// Harris ratio test of the primal simplex along `work_d` over the nonbasic rows.
-    fn ratio_primal(&self, bland: bool) -> Option<usize> {
+    /// Harris ratio test of the primal simplex along `work_d` over the nonbasic rows: the
+    /// largest pivot among the rows that block within the relaxed bounds. Also in Bland mode
+    /// (which then only chooses the leaving row): the exact ratio test with the smallest index
+    /// among ties takes whatever tiny pivot comes first, and at a degenerate vertex of nearly
+    /// parallel rows a few such pivots made the basis singular to working precision (‖A_B⁻¹‖
+    /// from 10⁷ to 10¹² in eight pivots of a captured LP), after which roundoff violations of
+    /// order one had to be shifted away and the method ran into restarts.
+    fn ratio_primal(&self) -> Option<usize> {
         let mut theta_max = f64::INFINITY;
         let total = self.m + 2 * self.n;
         for i in 0..total {
@@ -827,11 +881,7 @@ impl DenseSimplex {
             let ad = self.dot_row(i, &self.work_d);
             if ad > PIVOT_TOL {
                 let slack = (self.rhs_of(i) - self.dot_row(i, &self.x)).max(0.0);
-                let bound = if bland {
-                    slack / ad
-                } else {
-                    (slack + self.row_tol(i)) / ad
-                };
+                let bound = (slack + HARRIS_FRACTION * self.row_tol(i)) / ad;
                 theta_max = theta_max.min(bound);
             }
         }
@@ -846,20 +896,8 @@ impl DenseSimplex {
             let ad = self.dot_row(i, &self.work_d);
             if ad > PIVOT_TOL {
                 let slack = (self.rhs_of(i) - self.dot_row(i, &self.x)).max(0.0);
-                if slack / ad <= theta_max {
-                    let better = match best {
-                        None => true,
-                        Some((ib, ab)) => {
-                            if bland {
-                                i < ib
-                            } else {
-                                ad > ab
-                            }
-                        }
-                    };
-                    if better {
-                        best = Some((i, ad));
-                    }
+                if slack / ad <= theta_max && best.is_none_or(|(_, ab)| ad > ab) {
+                    best = Some((i, ad));
                 }
             }
         }
