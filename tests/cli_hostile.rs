@@ -351,3 +351,64 @@ fn control_characters_do_not_break_the_figures() {
         );
     }
 }
+
+/// Two commands cannot write into one output directory at once (they once left one study's
+/// summary with the other's figures and a CSV of NUL bytes), and an output path that is a file
+/// fails before the study, not after it.
+#[test]
+fn output_directory_is_locked_and_checked_first() {
+    let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let out = tmp.join("hostile_lock_out");
+    let _ = std::fs::remove_dir_all(&out);
+    let mut first = bin()
+        .args([
+            "run",
+            "--runs",
+            "40000",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the first run holds the lock.
+    let lock = out.join(".dsmpc.lock");
+    let t0 = std::time::Instant::now();
+    while !lock.exists() && t0.elapsed().as_secs() < 30 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let (code, stderr) = run_code(&[
+        "run",
+        "--runs",
+        "4",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let first_status = first.wait().unwrap();
+    assert!(first_status.success());
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("in use by another dsmpc command"),
+        "{stderr}"
+    );
+    // The first run's files are its own: 40000 realizations in the summary.
+    let v = summary_of(&out);
+    assert_eq!(v["runs"].as_u64(), Some(40000), "{v}");
+
+    let file = tmp.join("hostile_out_is_a_file");
+    std::fs::write(&file, "x").unwrap();
+    // Checked before the designs: robust tube MPC named alone on DC-DC fails in its design,
+    // so the error reported shows which check ran first.
+    let (code, stderr) = run_code(&[
+        "run",
+        "--controller",
+        "rtmpc",
+        "--quiet",
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("not a directory"), "{stderr}");
+}

@@ -56,8 +56,7 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
         }
         names
     };
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    let _lock = super::lock_output_dir(&args.out, "--out")?;
     let summary = part_summary(&merged, &order);
     let sp = args.out.join("summary.json");
     std::fs::write(&sp, serde_json::to_string_pretty(&summary)?)

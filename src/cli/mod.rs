@@ -44,6 +44,53 @@ pub(crate) fn load_scenario(path: &Option<PathBuf>) -> Result<Scenario, dsmpc::E
     })
 }
 
+/// The lock file in an output directory (`run --out`, `merge --out`).
+pub(crate) const LOCK_FILE: &str = ".dsmpc.lock";
+
+/// Creates the output directory and takes an exclusive lock on it for the life of the returned
+/// file (the operating system releases it when the process ends, also on a crash), so that two
+/// commands writing into one directory do not mix their files. Done before any work, so that an
+/// output path that is a file, unwritable or in use fails at once, not after the study.
+pub(crate) fn lock_output_dir(
+    dir: &std::path::Path,
+    option: &str,
+) -> anyhow::Result<std::fs::File> {
+    use anyhow::Context;
+    let refuse = |reason: String| -> anyhow::Error {
+        dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+            key: option.into(),
+            reason,
+        })
+        .into()
+    };
+    if dir.exists() && !dir.is_dir() {
+        return Err(refuse(format!(
+            "{} exists and is not a directory",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("creating the output directory {}", dir.display()))?;
+    let path = dir.join(LOCK_FILE);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(refuse(format!(
+            "{} is in use by another dsmpc command (lock {}); choose another directory or wait",
+            dir.display(),
+            path.display()
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
+        }
+    }
+}
+
 /// Standard output was closed by the reader (`dsmpc design | head`).
 #[derive(Debug, thiserror::Error)]
 #[error("standard output closed by the reader")]

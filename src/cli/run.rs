@@ -140,6 +140,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         keep: args.keep,
         shard,
     };
+    let _lock = super::lock_output_dir(&args.out, "--out")?;
     let design_progress =
         super::progress::DesignProgress::start(&parse_controllers(&names)?, args.quiet);
     let study = run_study_observed(
@@ -153,8 +154,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     design_progress.finish();
     let study = study?;
     bar.finish_and_clear();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating the output directory {}", args.out.display()))?;
     let part = StudyPart {
         scenario: scenario.name.clone(),
         runs,
