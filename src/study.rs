@@ -52,10 +52,11 @@ pub fn factory(design: &Arc<TrackingDesign>, backend: QpBackend) -> ControllerFa
     }
 }
 
-/// Whether the OCP of `design` is feasible at the scenario's x_0 and first setpoint.
+/// Whether the OCP of `design` is feasible at the scenario's x_0 and first setpoint: by the
+/// active-set solver (its dual method certifies infeasibility), and by Clarabel only when that
+/// one gives up. Clarabel on the dense condensed QP took 17 s of a 20 s design at N = 1000.
 pub fn initially_feasible(design: &TrackingDesign, scenario: &Scenario) -> Result<bool, Error> {
-    let mut qp = ClarabelQp::new(&design.qp.hessian, &design.qp.a)
-        .map_err(|e| DesignError::Qp(e.to_string()))?;
+    let setup = |e: crate::qp::QpError| Error::from(DesignError::Qp(e.to_string()));
     let p_out = scenario.problem.model.n_outputs();
     let mut s = DVector::zeros(p_out);
     scenario.simulation.setpoint_into(0, &mut s);
@@ -69,7 +70,20 @@ pub fn initially_feasible(design: &TrackingDesign, scenario: &Scenario) -> Resul
     let mut b = DVector::zeros(design.qp.n_constraints());
     design.qp.online_data(&p, &mut q, &mut b);
     let mut y = DVector::zeros(design.qp.n_variables());
-    Ok(qp.solve(&q, &b, &mut y) == QpStatus::Solved)
+    let mut fast = crate::qp::ActiveSetQp::new(
+        &design.qp.hessian,
+        &design.qp.a,
+        crate::qp::ActiveSetSettings::default(),
+    )
+    .map_err(setup)?;
+    match fast.solve(&q, &b, &mut y) {
+        QpStatus::Solved => Ok(true),
+        QpStatus::Infeasible => Ok(false),
+        QpStatus::Failed => {
+            let mut qp = ClarabelQp::new(&design.qp.hessian, &design.qp.a).map_err(setup)?;
+            Ok(qp.solve(&q, &b, &mut y) == QpStatus::Solved)
+        }
+    }
 }
 
 /// A plain account of the robust tube's extent against each constraint (for when robust
