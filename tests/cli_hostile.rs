@@ -104,6 +104,35 @@ fn dcdc_with_plant_a(a: &str) -> String {
     out
 }
 
+/// `dsmpc run TOML --steps S --runs R --out OUT --controller dsrmpc`.
+fn run_dsrmpc(
+    toml: &std::path::Path,
+    steps: &str,
+    runs: &str,
+    out: &std::path::Path,
+) -> (Option<i32>, String) {
+    run_code(&[
+        "run",
+        toml.to_str().unwrap(),
+        "--steps",
+        steps,
+        "--runs",
+        runs,
+        "--out",
+        out.to_str().unwrap(),
+        "--controller",
+        "dsrmpc",
+    ])
+}
+
+/// `dsmpc merge DIRS --out OUT`.
+fn merge(dirs: &[&str], out: &str) -> (Option<i32>, String) {
+    let mut args = vec!["merge"];
+    args.extend_from_slice(dirs);
+    args.extend_from_slice(&["--out", out]);
+    run_code(&args)
+}
+
 fn summary_of(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -118,18 +147,7 @@ fn diverging_closed_loops_are_counted_not_dropped() {
     let f = tmp.join("hostile_a15.toml");
     std::fs::write(&f, dcdc_with_plant_a("[[1.5, 0.0], [0.0, 1.5]]")).unwrap();
     let out = tmp.join("hostile_a15_out");
-    let (code, stderr) = run_code(&[
-        "run",
-        f.to_str().unwrap(),
-        "--steps",
-        "58",
-        "--runs",
-        "6",
-        "--out",
-        out.to_str().unwrap(),
-        "--controller",
-        "dsrmpc",
-    ]);
+    let (code, stderr) = run_dsrmpc(&f, "58", "6", &out);
     assert_eq!(code, Some(0), "{stderr}");
     let v = summary_of(&out);
     let c = &v["controllers"]["dsrmpc"];
@@ -144,18 +162,7 @@ fn diverging_closed_loops_are_counted_not_dropped() {
     // Stale figures of an earlier run must not survive.
     std::fs::create_dir_all(&out3).unwrap();
     std::fs::write(out3.join("fig1.svg"), "stale").unwrap();
-    let (code, stderr) = run_code(&[
-        "run",
-        f3.to_str().unwrap(),
-        "--steps",
-        "1000",
-        "--runs",
-        "4",
-        "--out",
-        out3.to_str().unwrap(),
-        "--controller",
-        "dsrmpc",
-    ]);
+    let (code, stderr) = run_dsrmpc(&f3, "1000", "4", &out3);
     assert_eq!(code, Some(0), "{stderr}");
     assert!(stderr.contains("no figures written"), "{stderr}");
     assert!(!out3.join("fig1.svg").exists());
@@ -198,13 +205,10 @@ fn merge_refuses_what_does_not_form_one_study() {
     let a = shard("a", &[], 0);
     let b = shard("b", &[], 1);
     let merged = tmp.join("m");
-    let (code, stderr) = run_code(&[
-        "merge",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
+    let (code, stderr) = merge(
+        &[a.to_str().unwrap(), b.to_str().unwrap()],
         merged.to_str().unwrap(),
-    ]);
+    );
     assert_eq!(code, Some(0), "{stderr}");
 
     // Same name, runs, steps, seed; another x0: a different study.
@@ -231,13 +235,10 @@ fn merge_refuses_what_does_not_form_one_study() {
     ];
     let (code, stderr) = run_code(&args);
     assert_eq!(code, Some(0), "{stderr}");
-    let (code, stderr) = run_code(&[
-        "merge",
-        a.to_str().unwrap(),
-        other.to_str().unwrap(),
-        "--out",
+    let (code, stderr) = merge(
+        &[a.to_str().unwrap(), other.to_str().unwrap()],
         tmp.join("m2").to_str().unwrap(),
-    ]);
+    );
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("fingerprint"), "{stderr}");
 
@@ -248,13 +249,10 @@ fn merge_refuses_what_does_not_form_one_study() {
     let bad = tmp.join("bad");
     std::fs::create_dir_all(&bad).unwrap();
     std::fs::write(bad.join("accumulators.json"), v.to_string()).unwrap();
-    let (code, stderr) = run_code(&[
-        "merge",
-        a.to_str().unwrap(),
-        bad.to_str().unwrap(),
-        "--out",
+    let (code, stderr) = merge(
+        &[a.to_str().unwrap(), bad.to_str().unwrap()],
         tmp.join("m3").to_str().unwrap(),
-    ]);
+    );
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("realizations"), "{stderr}");
     let mut v: serde_json::Value = serde_json::from_str(&acc).unwrap();
@@ -263,36 +261,25 @@ fn merge_refuses_what_does_not_form_one_study() {
         .unwrap()
         .pop();
     std::fs::write(bad.join("accumulators.json"), v.to_string()).unwrap();
-    let (code, stderr) = run_code(&[
-        "merge",
-        a.to_str().unwrap(),
-        bad.to_str().unwrap(),
-        "--out",
+    let (code, stderr) = merge(
+        &[a.to_str().unwrap(), bad.to_str().unwrap()],
         tmp.join("m4").to_str().unwrap(),
-    ]);
+    );
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("violations_any"), "{stderr}");
     let mut v: serde_json::Value = serde_json::from_str(&acc).unwrap();
     v["shard"] = serde_json::json!([1, u64::MAX]);
     std::fs::write(bad.join("accumulators.json"), v.to_string()).unwrap();
-    let (code, stderr) = run_code(&[
-        "merge",
-        bad.to_str().unwrap(),
-        "--out",
-        tmp.join("m5").to_str().unwrap(),
-    ]);
+    let (code, stderr) = merge(&[bad.to_str().unwrap()], tmp.join("m5").to_str().unwrap());
     assert_eq!(code, Some(2), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 
     // The output may not be one of the inputs.
     let before = std::fs::read_to_string(a.join("accumulators.json")).unwrap();
-    let (code, stderr) = run_code(&[
-        "merge",
+    let (code, stderr) = merge(
+        &[a.to_str().unwrap(), b.to_str().unwrap()],
         a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        a.to_str().unwrap(),
-    ]);
+    );
     assert_eq!(code, Some(2), "{stderr}");
     assert_eq!(
         std::fs::read_to_string(a.join("accumulators.json")).unwrap(),

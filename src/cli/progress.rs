@@ -1,6 +1,7 @@
 //! Progress output for offline designs that take longer than a second.
 
 use std::io::IsTerminal;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -16,7 +17,7 @@ const SHOW_AFTER: Duration = Duration::from_secs(1);
 pub struct DesignProgress {
     bar: ProgressBar,
     pending: Arc<Mutex<Vec<ControllerKind>>>,
-    finished: Arc<Mutex<bool>>,
+    finished: Arc<AtomicBool>,
 }
 
 impl DesignProgress {
@@ -24,12 +25,12 @@ impl DesignProgress {
     pub fn start(kinds: &[ControllerKind], quiet: bool) -> Self {
         let bar = ProgressBar::hidden();
         let pending = Arc::new(Mutex::new(kinds.to_vec()));
-        let finished = Arc::new(Mutex::new(false));
+        let finished = Arc::new(AtomicBool::new(false));
         if !quiet && std::io::stderr().is_terminal() {
             let (bar, pending, finished) = (bar.clone(), pending.clone(), finished.clone());
             std::thread::spawn(move || {
                 std::thread::sleep(SHOW_AFTER);
-                if *finished.lock().unwrap_or_else(|e| e.into_inner()) {
+                if finished.load(Ordering::SeqCst) {
                     return;
                 }
                 bar.set_style(
@@ -69,7 +70,7 @@ impl DesignProgress {
 
     /// Removes the spinner (also when a design failed).
     pub fn finish(&self) {
-        *self.finished.lock().unwrap_or_else(|e| e.into_inner()) = true;
+        self.finished.store(true, Ordering::SeqCst);
         self.bar.finish_and_clear();
     }
 }

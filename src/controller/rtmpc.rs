@@ -32,11 +32,10 @@ pub fn robust_tightening(
     e: &RpiSet,
 ) -> Result<(DVector<f64>, DVector<f64>), DesignError> {
     let c = &problem.constraints;
-    let poly = e;
     use crate::sets::SupportFunction;
     let mut sx = DVector::zeros(c.h.nrows());
     for j in 0..c.h.nrows() {
-        sx[j] = poly
+        sx[j] = e
             .support(&c.h.row(j).transpose())
             .map_err(|err| DesignError::Set {
                 context: "support of E".into(),
@@ -45,7 +44,7 @@ pub fn robust_tightening(
     }
     let mut su = DVector::zeros(c.g.nrows());
     for j in 0..c.g.nrows() {
-        su[j] = poly
+        su[j] = e
             .support(&(fb.k.transpose() * c.g.row(j).transpose()))
             .map_err(|err| DesignError::Set {
                 context: "support of KE".into(),
