@@ -5,6 +5,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::display::Num;
 use crate::estimator::EstimatorSettings;
 use crate::linalg::{solve_dare, solve_discrete_lyapunov, spectral_radius, LinalgError};
 use crate::model::LinearModel;
@@ -55,7 +56,8 @@ pub enum DesignError {
     },
     /// An explicit feedback gain does not stabilize the model.
     #[error(
-        "controller.feedback: Φ = A + BK has spectral radius {0:.6} >= 1; K must stabilize (A, B)"
+        "controller.feedback: Φ = A + BK has spectral radius {:.6} >= 1; K must stabilize (A, B)",
+        Num(*.0)
     )]
     FeedbackNotStabilizing(f64),
     /// An invalid setting.

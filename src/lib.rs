@@ -17,6 +17,7 @@
 pub mod bench;
 pub mod controller;
 pub mod design;
+pub mod display;
 pub mod error;
 pub mod estimator;
 #[doc(hidden)]

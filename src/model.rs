@@ -3,7 +3,11 @@
 use nalgebra::DMatrix;
 use thiserror::Error;
 
-use crate::linalg::{all_finite, is_stabilizable, matrix_rank};
+use crate::display::Num;
+use crate::linalg::{all_finite, equilibrated, matrix_rank, pbh_test};
+
+/// Relative singular-value threshold of the rank condition of (7).
+const TARGET_RANK_TOL: f64 = 1e-10;
 
 /// Why a model was rejected. `what` names the matrix (as the scenario key `model.A`, ...).
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -35,10 +39,17 @@ pub enum ModelError {
         what: String,
     },
     /// (A, B) has an uncontrollable mode on or outside the unit circle.
-    #[error("model.A, model.B: the pair (A, B) is not stabilizable (PBH test fails for an eigenvalue with |λ| >= 1)")]
-    NotStabilizable,
+    #[error("model.A, model.B: the pair (A, B) is not stabilizable: for the eigenvalue λ = {} of A, [A − λI, B] has rank < n to working precision (its n-th singular value is {:.3e} times its largest, below 1e-8){}", complex(*.re, *.im), *.relative_singular_value, SCALE_ADVICE)]
+    NotStabilizable {
+        /// Real part of the eigenvalue at which the PBH test fails.
+        re: f64,
+        /// Its imaginary part.
+        im: f64,
+        /// The n-th singular value of `[A − λI, B]` over its largest.
+        relative_singular_value: f64,
+    },
     /// The target calculator (7) has no unique solution.
-    #[error("model.C, model.D: rank condition of the target calculator (7) fails: rank [A-I B; C D] = {rank}, needs n + p = {needed} and p <= m (p = {p} outputs, m = {m} inputs)")]
+    #[error("model.C, model.D: rank condition of the target calculator (7) fails: rank [A-I B; C D] = {rank}, needs n + p = {needed} and p <= m (p = {p} outputs, m = {m} inputs){}", if *.badly_scaled { BADLY_SCALED } else { "" })]
     RankCondition {
         /// Rank found.
         rank: usize,
@@ -48,7 +59,29 @@ pub enum ModelError {
         p: usize,
         /// Number of inputs.
         m: usize,
+        /// The matrix has full rank after scaling its rows and columns: the data is badly
+        /// scaled rather than singular, and the rank in these units is lost to rounding.
+        badly_scaled: bool,
     },
+}
+
+/// Said with every rank verdict, which depends on the units of the data.
+const SCALE_ADVICE: &str = "; if the entries of A and B span many orders of magnitude, rescale the states and inputs (x' = T x, u' = S u) so that they are of comparable size";
+
+/// Said when the rank is full after equilibration.
+const BADLY_SCALED: &str = "; after scaling its rows and columns it has full rank, so the data is badly scaled rather than singular: the entries of A, B, C and D span too many orders of magnitude for double precision in these units — rescale the states and inputs (x' = T x, u' = S u) so that they are of comparable size";
+
+fn complex(re: f64, im: f64) -> String {
+    if im == 0.0 {
+        Num(re).to_string()
+    } else {
+        format!(
+            "{} {} {}i",
+            Num(re),
+            if im < 0.0 { "-" } else { "+" },
+            Num(im.abs())
+        )
+    }
 }
 
 /// A validated discrete-time linear model (1) of the controlled plant.
@@ -112,16 +145,24 @@ impl LinearModel {
         }
         check_shape("model.C", &c, p, n)?;
         check_shape("model.D", &d, p, m)?;
-        if !is_stabilizable(&a, &b) {
-            return Err(ModelError::NotStabilizable);
+        if let Err(f) = pbh_test(&a, &b) {
+            return Err(ModelError::NotStabilizable {
+                re: f.re,
+                im: f.im,
+                relative_singular_value: f.relative_singular_value,
+            });
         }
-        let rank = matrix_rank(&Self::target_matrix(&a, &b, &c, &d), 1e-10);
+        let target = Self::target_matrix(&a, &b, &c, &d);
+        let rank = matrix_rank(&target, TARGET_RANK_TOL);
         if p > m || rank < n + p {
+            let badly_scaled =
+                p <= m && matrix_rank(&equilibrated(&target), TARGET_RANK_TOL) == n + p;
             return Err(ModelError::RankCondition {
                 rank,
                 needed: n + p,
                 p,
                 m,
+                badly_scaled,
             });
         }
         Ok(Self { a, b, c, d })
@@ -211,10 +252,58 @@ mod tests {
         let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
         let c = DMatrix::from_row_slice(1, 2, &[0.0, 1.0]);
         let d = DMatrix::zeros(1, 1);
-        assert_eq!(
-            LinearModel::new(a, b, c, d).unwrap_err(),
-            ModelError::NotStabilizable
+        match LinearModel::new(a, b, c, d).unwrap_err() {
+            ModelError::NotStabilizable {
+                re,
+                im,
+                relative_singular_value,
+            } => {
+                assert!((re - 1.2).abs() < 1e-12 && im == 0.0);
+                assert!(relative_singular_value < 1e-12);
+            }
+            other => panic!("{other}"),
+        }
+    }
+
+    /// A = diag(1e9, 0.5) with the DC-DC B is controllable, but in these units B's column is
+    /// below A's rounding: the refusal must give the numbers and say to rescale.
+    #[test]
+    fn scale_dependent_verdicts_say_so() {
+        let b = DMatrix::from_row_slice(2, 1, &[4.778, 0.115]);
+        let c = DMatrix::from_row_slice(1, 2, &[0.0, 1.0]);
+        let d = DMatrix::zeros(1, 1);
+        let a = DMatrix::from_row_slice(2, 2, &[1e9, 0.0, 0.0, 0.5]);
+        let msg = LinearModel::new(a, b.clone(), c.clone(), d.clone())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("λ = 1e9") && msg.contains("rescale the states"),
+            "{msg}"
         );
+        // In the states x1' = 1e9 x1 (B's first entry 4.778e9) the PBH test passes.
+        let a = DMatrix::from_row_slice(2, 2, &[1e9, 0.0, 0.0, 0.5]);
+        let b2 = DMatrix::from_row_slice(2, 1, &[4.778e9, 0.115]);
+        assert!(crate::linalg::pbh_test(&a, &b2).is_ok());
+        // A = [[0.98, 1e8], [0, 0.976]]: [A−I B; C D] is nonsingular (det 0.0023) but its
+        // condition number is beyond double precision in these units.
+        let a = DMatrix::from_row_slice(2, 2, &[0.98, 1e8, 0.0, 0.976]);
+        match LinearModel::new(a, b.clone(), c.clone(), d.clone()).unwrap_err() {
+            e @ ModelError::RankCondition {
+                badly_scaled: true, ..
+            } => assert!(e.to_string().contains("badly scaled rather than singular")),
+            other => panic!("{other}"),
+        }
+        // More outputs than inputs is structural, never "badly scaled".
+        let a = DMatrix::from_row_slice(2, 2, &[0.98, 0.0075, -0.143, 0.976]);
+        let c2 = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 1.0]);
+        let d2 = DMatrix::zeros(2, 1);
+        assert!(matches!(
+            LinearModel::new(a, b, c2, d2).unwrap_err(),
+            ModelError::RankCondition {
+                badly_scaled: false,
+                ..
+            }
+        ));
     }
 
     #[test]

@@ -8,6 +8,7 @@ use nalgebra::DVector;
 
 use crate::controller::{robust_tube, Controller, ControllerKind, TrackingDesign, TrackingMpc};
 use crate::design::DesignError;
+use crate::display::{Num, Nums};
 use crate::error::Error;
 use crate::plant::schedule_value;
 use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
@@ -98,19 +99,19 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
     let c = &pr.constraints;
     let _ = writeln!(
         out,
-        "  E (s = {}, alpha = {:.2e}) has bounding box lower = {:?}, upper = {:?}",
+        "  E (s = {}, alpha = {:.2e}) has bounding box lower = {}, upper = {}",
         e.s,
         e.alpha,
-        e.bounding_box.lower().as_slice(),
-        e.bounding_box.upper().as_slice()
+        Nums(e.bounding_box.lower().as_slice()),
+        Nums(e.bounding_box.upper().as_slice())
     );
     for j in 0..c.h.nrows() {
         let _ = writeln!(
             out,
             "  constraints.state[{j}]: f = {:.4}, support of E along h = {:.4}, left for the nominal state: {:.4}{}",
-            c.f[j],
-            sx[j],
-            c.f[j] - sx[j],
+            Num(c.f[j]),
+            Num(sx[j]),
+            Num(c.f[j] - sx[j]),
             if c.f[j] - sx[j] <= 0.0 { "  <- no room" } else { "" }
         );
     }
@@ -118,9 +119,9 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
         let _ = writeln!(
             out,
             "  constraints.input row {j}: g = {:.4}, support of KE = {:.4}, left for the nominal input: {:.4}{}",
-            c.g_rhs[j],
-            su[j],
-            c.g_rhs[j] - su[j],
+            Num(c.g_rhs[j]),
+            Num(su[j]),
+            Num(c.g_rhs[j] - su[j]),
             if c.g_rhs[j] - su[j] <= 0.0 { "  <- no room" } else { "" }
         );
     }

@@ -8,6 +8,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::display::Num;
 use crate::sets::{
     row_misses_box, HPolytope, LpOutcome, PreparedLp, RowGenerationLp, RowGenerationOutcome,
 };
@@ -52,7 +53,7 @@ pub enum TerminalError {
         reason: String,
     },
     /// The tightened steady-state constraint does not contain the origin in its interior.
-    #[error("{key}: the tightening leaves no margin for steady states: {bound} - {tightening} = {margin} <= 0 (the λ-scaled steady-state set needs the origin inside the tightened constraints)")]
+    #[error("{key}: the tightening leaves no margin for steady states: {} - {} = {} <= 0 (the λ-scaled steady-state set needs the origin inside the tightened constraints)", Num(*.bound), Num(*.tightening), Num(*.margin))]
     NoSteadyStateMargin {
         /// The constraint's key.
         key: String,

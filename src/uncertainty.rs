@@ -44,6 +44,8 @@ impl DisturbanceSet {
     /// Builds a polytope set after checking that it is nonempty and bounded; `key` names it in
     /// errors.
     pub fn polytope(p: HPolytope, key: &str) -> Result<Self, UncertaintyError> {
+        // Unit rows: the same set, and the checks below are then independent of H's scale.
+        let p = p.with_unit_rows();
         match p.is_empty() {
             Ok(false) => {}
             Ok(true) => return Err(invalid(key, "the polytope H x <= h is empty")),

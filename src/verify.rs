@@ -13,6 +13,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::controller::ControllerKind;
+use crate::display::Num;
 use crate::error::Error;
 use crate::qp::QpBackend;
 use crate::scenario::Scenario;
@@ -189,7 +190,7 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
                         format!(
                             "least likely: constraints.state[{j}] at k = {k}, {count}/{runs} violations (rate {:.3}, epsilon {}), P[Bin >= count] = {:.2e} vs threshold {:.2e}",
                             count as f64 / runs as f64,
-                            c.eps_x[j],
+                            Num(c.eps_x[j]),
                             tail,
                             threshold
                         ),

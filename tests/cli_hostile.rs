@@ -1,6 +1,8 @@
 //! Hostile inputs through the binary (issue 9): each case is an exact input that once panicked,
 //! aborted or printed a silently wrong number.
 
+mod common;
+
 use std::io::Read;
 use std::process::{Command, Stdio};
 
@@ -398,4 +400,225 @@ fn output_directory_is_locked_and_checked_first() {
     ]);
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("not a directory"), "{stderr}");
+}
+
+/// The DC-DC scenario with `from` replaced by `to` (once; it must occur).
+fn dcdc_edit(edits: &[(&str, &str)]) -> String {
+    let mut text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc.toml"))
+            .unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{from}");
+        text = text.replacen(from, to, 1);
+    }
+    text
+}
+
+/// Writes `text` as `name.toml` and runs `dsmpc design` on it (extra arguments appended),
+/// with a hang detector: a design that does not end within 120 s fails (it used to run
+/// without end on some of these).
+fn design_text(name: &str, text: &str, extra: &[&str]) -> (Option<i32>, String) {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hostile_scale");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join(format!("{name}.toml"));
+    std::fs::write(&file, text).unwrap();
+    let mut args: Vec<&std::ffi::OsStr> = vec!["design".as_ref(), file.as_os_str()];
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    common::dsmpc_within(&args, std::time::Duration::from_secs(120))
+        .unwrap_or_else(|| panic!("{name}: design did not end"))
+}
+
+/// (name, edits of dcdc.toml, expected exit status, pieces the message must contain).
+type ScaleCase<'a> = (&'a str, Vec<(&'a str, &'a str)>, i32, &'a [&'a str]);
+
+/// No message prints a number as hundreds of digits.
+fn assert_short_numbers(name: &str, msg: &str) {
+    let longest = msg
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .map(str::len)
+        .max()
+        .unwrap_or(0);
+    assert!(
+        longest <= 24,
+        "{name}: a number of {longest} characters in {msg}"
+    );
+}
+
+/// Data of extreme scale gets a verdict that is right or a refusal that says what to
+/// rescale, and every number in the message is short (issue 9, "wrong diagnoses from scale",
+/// "messages without a key").
+#[test]
+fn scale_verdicts_and_messages() {
+    let model_a = "A = [[0.98, 0.0075], [-0.143, 0.976]]";
+    let cases: &[ScaleCase] = &[
+        (
+            "a_diag_1e9",
+            vec![(model_a, "A = [[1e9, 0.0], [0.0, 0.5]]")],
+            2,
+            &["model.A, model.B", "λ = 1e9", "rescale the states"],
+        ),
+        (
+            "a_rank_1e8",
+            vec![(model_a, "A = [[0.98, 1e8], [0.0, 0.976]]")],
+            2,
+            &["model.C, model.D", "badly scaled rather than singular"],
+        ),
+        (
+            "f_1e-308",
+            vec![("f = 3.0", "f = 1e-308")],
+            2,
+            &["constraints.state[1]", "1e-308 - 0.7555"],
+        ),
+        (
+            "kalman_extreme",
+            vec![(
+                "estimator = { kind = \"kalman\" }",
+                "estimator = { kind = \"kalman\", disturbance_variance = 1e300, measurement_variance = 1e-300 }",
+            )],
+            2,
+            &["controller.estimator", "must lie in [1e-100, 1e100]"],
+        ),
+        (
+            "samples_1",
+            vec![("[controller]", "[controller]\ntightening = { samples = 1 }")],
+            2,
+            &[
+                "controller.tightening.samples = 1 is too few",
+                "at least 62 samples",
+            ],
+        ),
+        (
+            "no_input_table",
+            vec![(
+                "[constraints.input]          # |u| <= 0.8, hard; epsilon is eps_u of (15)\nG = [[1.0], [-1.0]]\ng = [0.8, 0.8]\nepsilon = 0.2\n",
+                "",
+            )],
+            2,
+            &["constraints.input: missing field `input`"],
+        ),
+        (
+            "g_row_1e308",
+            vec![("G = [[1.0], [-1.0]]", "G = [[1.7976931348623157e308], [-1.0]]")],
+            2,
+            &["constraints.input.G row 1", "too large for the row to be normalized"],
+        ),
+        (
+            "horizon_float_1e308",
+            vec![("horizon = 5", "horizon = 1.7976931348623157e308")],
+            2,
+            &["controller.horizon", "`1.7976931348623157e308`"],
+        ),
+        (
+            // D bounds of 1e19: the emptiness LP once read "relaxed by inf".
+            "delta_a_1e19",
+            vec![(
+                "delta_A = [[0.02, 0.0], [0.0, 0.02]]",
+                "delta_A = [[0.02, 9223372036854775807], [0.0, 0.02]]",
+            )],
+            2,
+            &["is empty after tightening", "cross by"],
+        ),
+    ];
+    for (name, edits, code, pieces) in cases {
+        let (got, err) = design_text(name, &dcdc_edit(edits), &[]);
+        assert_eq!(got, Some(*code), "{name}: {err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("LP solver"),
+            "{name}: {err}"
+        );
+        for p in *pieces {
+            assert!(err.contains(p), "{name}: expected {p:?} in {err}");
+        }
+        assert!(!err.contains("by inf"), "{name}: {err}");
+        assert_short_numbers(name, &err);
+    }
+}
+
+/// A polytope D given at the scale 1e-300 (H = 1e-300·[±I], h = 1e-301) is the box ±0.1: it
+/// was called unbounded.
+#[test]
+fn polytope_of_tiny_scale_is_the_same_set() {
+    let text = dcdc_edit(&[(
+        "from_mismatch = { delta_A",
+        "H = [[1e-300, 0.0], [-1e-300, 0.0], [0.0, 1e-300], [0.0, -1e-300]]\nh = [1e-301, 1e-301, 1e-301, 1e-301]\nunused = { delta_A",
+    )]);
+    // Drop the from_mismatch line's remainder: keep the file valid TOML.
+    let text: String = text
+        .lines()
+        .filter(|l| !l.starts_with("unused = "))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hostile_scale");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("d_tiny.toml");
+    std::fs::write(&file, &text).unwrap();
+    let out = bin()
+        .args(["design", "--json", "--controller", "dsrmpc"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let text = v.to_string();
+    // η_1^d = σ_D(h_j) = 0.1 for both unit rows.
+    let eta_d1 = find_key(&v, "eta_d").expect("eta_d in the design JSON");
+    let first = &eta_d1[1];
+    for j in 0..2 {
+        let e = first[j].as_f64().unwrap_or(f64::NAN);
+        assert!((e - 0.1).abs() < 1e-9, "eta_d[1][{j}] = {e}: {text:.300}");
+    }
+}
+
+fn find_key<'a>(v: &'a serde_json::Value, key: &str) -> Option<&'a serde_json::Value> {
+    match v {
+        serde_json::Value::Object(o) => o
+            .get(key)
+            .or_else(|| o.values().find_map(|x| find_key(x, key))),
+        serde_json::Value::Array(a) => a.iter().find_map(|x| find_key(x, key)),
+        _ => None,
+    }
+}
+
+/// A state row dominated by one huge entry (x1 + 1e9 x2 <= 2, or 9.2e18) made the Gilbert–Tan
+/// row generation re-add a row the LP left violated by its own tolerance, forever. Found by
+/// tests/scenario_mutation.rs.
+#[test]
+fn row_generation_ends_on_badly_scaled_rows() {
+    for (name, h) in [
+        ("h_1e9", "h = [1.0, 1e9]"),
+        ("h_9e18", "h = [1.0, 9223372036854775807]"),
+    ] {
+        let text = dcdc_edit(&[("h = [1.0, 0.0]", h)]);
+        for c in ["nominal", "dsrmpc"] {
+            let (code, err) = design_text(name, &text, &["--controller", c]);
+            assert_eq!(code, Some(2), "{name} {c}: {err}");
+            assert!(
+                !err.contains("panicked") && !err.contains("LP solver"),
+                "{err}"
+            );
+            assert_short_numbers(name, &err);
+        }
+    }
+}
+
+/// `--runs 1000000 --keep 1000000` advised lowering --runs; it is --keep that holds the
+/// trajectories.
+#[test]
+fn keep_is_named_when_it_binds() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hostile_keep");
+    let (code, err) = run_code(&[
+        "run",
+        "--runs",
+        "1000000",
+        "--keep",
+        "1000000",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("error: --keep:") && err.contains("lower --keep"),
+        "{err}"
+    );
 }

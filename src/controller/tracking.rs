@@ -15,6 +15,7 @@ use super::{Controller, ControllerError, InputProjector, StepReport, StepStatus}
 use crate::design::{
     feedback_design, offset_matrix, DesignError, FeedbackDesign, OffsetCorrection, Problem,
 };
+use crate::display::Num;
 use crate::estimator::{
     DisturbanceEstimator, Estimator, EstimatorSettings, FilterEstimator, KalmanEstimator,
     NoEstimator,
@@ -41,12 +42,21 @@ pub(crate) fn check_nonempty(
     if r == 0 {
         return Ok(());
     }
+    // Unit rows and the right-hand side divided by its largest magnitude: the LP then has
+    // data of order 1 whatever the units (its solution is scaled back below), so that a
+    // distance of 1e19 is not mistaken for infeasibility of this always-feasible LP.
+    let scale = rhs.amax().max(f64::MIN_POSITIVE);
     let mut a = DMatrix::zeros(r + 1, n + 1);
     let mut b = DVector::zeros(r + 1);
     for j in 0..r {
-        a.view_mut((j, 0), (1, n)).copy_from(&h.row(j));
-        a[(j, n)] = h.row(j).norm();
-        b[j] = rhs[j];
+        let norm = h.row(j).norm();
+        if norm > 0.0 {
+            a.view_mut((j, 0), (1, n)).copy_from(&(h.row(j) / norm));
+            a[(j, n)] = 1.0;
+            b[j] = rhs[j] / norm / scale;
+        } else {
+            b[j] = rhs[j] / scale;
+        }
     }
     a[(r, n)] = 1.0;
     b[r] = 1.0;
@@ -57,7 +67,7 @@ pub(crate) fn check_nonempty(
         cause: e,
     })?;
     let t = match out {
-        LpOutcome::Optimal { value, .. } => -value,
+        LpOutcome::Optimal { value, .. } => -value * scale,
         LpOutcome::Infeasible => f64::NEG_INFINITY,
         LpOutcome::Unbounded => 1.0,
     };
@@ -73,14 +83,14 @@ pub(crate) fn check_nonempty(
                         "{} and {} cross by {:.6}; ",
                         row_names(j),
                         row_names(k),
-                        -(rhs[j] + rhs[k]) / h.row(j).norm()
+                        Num(-(rhs[j] + rhs[k]) / h.row(j).norm())
                     ));
                 }
             }
         }
         detail.push_str(&format!(
             "the constraints would have to be relaxed by {:.6} (Euclidean distance) to admit a point",
-            -t
+            Num(-t)
         ));
         return Err(DesignError::TighteningEmpties {
             set: name.to_string(),
@@ -672,7 +682,12 @@ fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
                 *measurement_variance,
             )
             .map_err(|e| DesignError::Linalg {
-                context: "Kalman gains of the estimator (21)".into(),
+                context: format!(
+                    "controller.estimator: Kalman gains of the estimator (21) for disturbance_variance = {} and measurement_variance = {} relative to E[ww'] (largest entry {})",
+                    Num(*disturbance_variance),
+                    Num(*measurement_variance),
+                    Num(problem.w.second_moment().amax())
+                ),
                 cause: e,
             })?,
         ),

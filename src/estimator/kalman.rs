@@ -42,11 +42,17 @@ impl KalmanEstimator {
         let mut ca = DMatrix::zeros(n, 2 * n);
         ca.view_mut((0, 0), (n, n))
             .copy_from(&DMatrix::identity(n, n));
+        // The gain depends only on the ratios of the three covariances: dividing by the largest
+        // keeps the Riccati iterates representable for variances of any magnitude.
+        let scale = w_cov
+            .amax()
+            .max(disturbance_variance)
+            .max(measurement_variance);
         let mut qw = DMatrix::zeros(2 * n, 2 * n);
-        qw.view_mut((0, 0), (n, n)).copy_from(w_cov);
+        qw.view_mut((0, 0), (n, n)).copy_from(&(w_cov / scale));
         qw.view_mut((n, n), (n, n))
-            .copy_from(&(DMatrix::identity(n, n) * disturbance_variance));
-        let rv = DMatrix::identity(n, n) * measurement_variance;
+            .copy_from(&(DMatrix::identity(n, n) * (disturbance_variance / scale)));
+        let rv = DMatrix::identity(n, n) * (measurement_variance / scale);
         // Filter DARE by duality with the control DARE: (A_aᵀ, C_aᵀ).
         let sol = solve_dare(&aa.transpose(), &ca.transpose(), &qw, &rv)?;
         // The dual gain is K = −(R_v + C_a Σ C_aᵀ)⁻¹ C_a Σ A_aᵀ, so L = −Kᵀ.

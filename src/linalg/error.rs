@@ -1,5 +1,6 @@
 //! Error type shared by the dense linear-algebra routines.
 
+use crate::display::Num;
 use thiserror::Error;
 
 /// Why a linear-algebra routine could not produce a trustworthy result.
@@ -79,7 +80,8 @@ pub enum LinalgError {
     },
     /// The computed Riccati solution does not stabilize the closed loop.
     #[error(
-        "the Riccati solution is not stabilizing: spectral radius of A + BK is {spectral_radius}"
+        "the Riccati solution is not stabilizing: spectral radius of A + BK is {}",
+        Num(*.spectral_radius)
     )]
     NotStabilizing {
         /// Spectral radius of the closed-loop matrix A + BK.
@@ -96,7 +98,7 @@ pub enum LinalgError {
         threshold: f64,
     },
     /// A matrix required to be Schur stable has spectral radius at least one.
-    #[error("{what} must be Schur stable, but its spectral radius is {spectral_radius}")]
+    #[error("{what} must be Schur stable, but its spectral radius is {}", Num(*.spectral_radius))]
     NotSchurStable {
         /// Which matrix is unstable.
         what: &'static str,

@@ -171,6 +171,18 @@ pub fn null_space(m: &DMatrix<f64>, rel_tol: f64) -> DMatrix<f64> {
     v_t.rows(rank, cols - rank).transpose()
 }
 
+/// An eigenvalue of `A` on or outside the unit circle at which the PBH test fails.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PbhFailure {
+    /// Real part of the eigenvalue λ.
+    pub re: f64,
+    /// Imaginary part of λ.
+    pub im: f64,
+    /// The n-th singular value of `[A − λI, B]` over its largest (NaN if the test could not
+    /// be evaluated: malformed input or a failed eigenvalue or SVD computation).
+    pub relative_singular_value: f64,
+}
+
 /// PBH test for stabilizability of the discrete-time pair `(A, B)`: for every eigenvalue
 /// `lambda` of `A` with `|lambda| >= 1 - 1e-9`, the complex matrix `[A - lambda I, B]` must
 /// have full row rank `n`.
@@ -180,13 +192,27 @@ pub fn null_space(m: &DMatrix<f64>, rel_tol: f64) -> DMatrix<f64> {
 /// `false` for malformed input (non-square `A`, row mismatch, empty `A`, non-finite entries)
 /// or if the eigenvalues cannot be computed.
 pub fn is_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
+    pbh_test(a, b).is_ok()
+}
+
+/// [`is_stabilizable`] with the reason: the first eigenvalue at which the test fails and how
+/// far below the threshold `1e-8` its relative singular value lies.
+///
+/// # Errors
+/// A [`PbhFailure`] naming the eigenvalue (NaN fields for malformed input).
+pub fn pbh_test(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), PbhFailure> {
+    let malformed = PbhFailure {
+        re: f64::NAN,
+        im: f64::NAN,
+        relative_singular_value: f64::NAN,
+    };
     let n = a.nrows();
     if n == 0 || !a.is_square() || b.nrows() != n || !all_finite(a) || !all_finite(b) {
-        return false;
+        return Err(malformed);
     }
     let m = b.ncols();
     let Some(eigs) = eigenvalues(a) else {
-        return false;
+        return Err(malformed);
     };
     for lambda in eigs.iter() {
         if lambda.norm() < 1.0 - PBH_UNIT_CIRCLE_MARGIN {
@@ -207,11 +233,55 @@ pub fn is_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
                 embed[(n + i, n + m + n + j)] = b[(i, j)];
             }
         }
-        if matrix_rank(&embed, PBH_REL_TOL) < 2 * n {
-            return false;
+        let failure = |rel| PbhFailure {
+            re: lambda.re,
+            im: lambda.im,
+            relative_singular_value: rel,
+        };
+        let Some(sv) = singular_values(&embed) else {
+            return Err(failure(f64::NAN));
+        };
+        if rank_from_singular_values(&sv, PBH_REL_TOL) < 2 * n {
+            // The embedding doubles every singular value of the complex matrix.
+            let rel = if sv[0] > 0.0 {
+                sv[2 * n - 1] / sv[0]
+            } else {
+                0.0
+            };
+            return Err(failure(rel));
         }
     }
-    true
+    Ok(())
+}
+
+/// `D_r M D_c` with diagonal power-of-two scalings (so no rounding) that bring every nonzero
+/// row and column to a largest magnitude near 1 (Ruiz equilibration). The rank is unchanged;
+/// a matrix that is full rank only after equilibration is badly scaled, not singular.
+pub fn equilibrated(m: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut e = m.clone();
+    for _ in 0..40 {
+        let mut worst = 0.0_f64;
+        for mut row in e.row_iter_mut() {
+            let amax = row.amax();
+            if amax > 0.0 && amax.is_finite() {
+                let s = (2.0_f64).powi(-(amax.sqrt().log2().round() as i32));
+                row *= s;
+                worst = worst.max((amax.log2()).abs());
+            }
+        }
+        for mut col in e.column_iter_mut() {
+            let amax = col.amax();
+            if amax > 0.0 && amax.is_finite() {
+                let s = (2.0_f64).powi(-(amax.sqrt().log2().round() as i32));
+                col *= s;
+                worst = worst.max((amax.log2()).abs());
+            }
+        }
+        if worst <= 1.0 {
+            break;
+        }
+    }
+    e
 }
 
 /// Smallest eigenvalue of the symmetric part `(M + M') / 2` of a square matrix.

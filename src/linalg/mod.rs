@@ -11,7 +11,7 @@ pub use csc::{dense_to_csc, dense_to_csc_upper};
 pub use dare::{solve_dare, DareSolution};
 pub use error::LinalgError;
 pub use helpers::{
-    all_finite, eigenvalues, is_stabilizable, is_symmetric, matrix_rank, min_symmetric_eigenvalue,
-    null_space, spectral_radius,
+    all_finite, eigenvalues, equilibrated, is_stabilizable, is_symmetric, matrix_rank,
+    min_symmetric_eigenvalue, null_space, pbh_test, spectral_radius, PbhFailure,
 };
 pub use lyapunov::solve_discrete_lyapunov;

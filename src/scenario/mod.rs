@@ -13,6 +13,7 @@ use thiserror::Error;
 
 use crate::controller::ControllerKind;
 use crate::design::{Constraints, ControllerSettings, Feedback, Problem};
+use crate::display::Num;
 use crate::estimator::EstimatorSettings;
 use crate::linalg::{is_symmetric, min_symmetric_eigenvalue};
 use crate::model::LinearModel;
@@ -61,6 +62,51 @@ pub enum ScenarioError {
         reason: String,
     },
 }
+
+/// The TOML parser quotes floats in full decimal (`1797…0.0`, 310 characters): quoted numbers
+/// longer than 24 characters are rewritten in [`Num`]'s short form.
+fn shorten_numbers(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    let mut parts = message.split('`');
+    if let Some(first) = parts.next() {
+        out.push_str(first);
+    }
+    for (k, part) in parts.enumerate() {
+        out.push('`');
+        // Odd pieces (k even here) are inside backticks.
+        match part.parse::<f64>() {
+            Ok(v) if k % 2 == 0 && part.len() > 24 => out.push_str(&Num(v).to_string()),
+            _ => out.push_str(part),
+        }
+    }
+    out
+}
+
+/// A constraint row must be nonzero, and its length within [1e-154, 1e154]: the set
+/// computations normalize rows, and a norm that underflows (or overflows) would divide by
+/// zero (or infinity). `rescale` names what to scale together.
+fn check_row_scale(key: &str, row: &[f64], rescale: &str) -> Result<(), ScenarioError> {
+    let amax = row.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    if amax == 0.0 {
+        return Err(invalid(key, "must not be the zero vector"));
+    }
+    let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !(norm > f64::MIN_POSITIVE.sqrt() && norm < f64::MAX.sqrt()) {
+        return Err(invalid(
+            key,
+            format!(
+                "its largest entry {} is too {} for the row to be normalized (its length must lie in [1e-154, 1e154]); scale {rescale} by the same positive number",
+                Num(amax),
+                if amax < 1.0 { "small" } else { "large" }
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Smallest ratio disturbance_variance / measurement_variance of the Kalman estimator (and
+/// the reciprocal of the largest).
+const MIN_VARIANCE_RATIO: f64 = 1e-100;
 
 fn key_prefix(key: &Option<String>) -> String {
     key.as_ref().map(|k| format!("{k}: ")).unwrap_or_default()
@@ -197,9 +243,9 @@ fn boxset(key: &str, lo: &[f64], hi: &[f64], n: usize) -> Result<BoxSet, Scenari
             format!(
                 "empty box: lower[{}] = {} > upper[{}] = {}",
                 i + 1,
-                l[i],
+                Num(l[i]),
                 i + 1,
-                u[i]
+                Num(u[i])
             ),
         ));
     }
@@ -241,6 +287,7 @@ fn looks_like_key(s: &str) -> bool {
 /// W must contain the mean of w, 0, and be symmetric about it (both distributions are
 /// symmetric on W, so their mean is the centre of W; the model (1) takes E[w] = 0).
 fn check_w_mean(key: &str, w: &DisturbanceSet) -> Result<(), ScenarioError> {
+    // Relative to W's own size, so a W of any scale gets the same verdict.
     const TOL: f64 = 1e-9;
     let shift = "; give W centred at 0 and move a nonzero mean into the model (e.g. into the persistent disturbance or D)";
     match w {
@@ -252,19 +299,20 @@ fn check_w_mean(key: &str, w: &DisturbanceSet) -> Result<(), ScenarioError> {
                     format!(
                         "W does not contain the mean of w (which must be 0): lower[{0}] = {1}, upper[{0}] = {2} excludes w = 0{shift}",
                         i + 1,
-                        lo[i],
-                        hi[i]
+                        Num(lo[i]),
+                        Num(hi[i])
                     ),
                 ));
             }
-            if let Some(i) = (0..lo.len()).find(|&i| (lo[i] + hi[i]).abs() > TOL) {
+            if let Some(i) = (0..lo.len()).find(|&i| (lo[i] + hi[i]).abs() > TOL * (hi[i] - lo[i]))
+            {
                 return Err(invalid(
                     key,
                     format!(
                         "W is not symmetric about the mean of w (which must be 0): lower[{0}] = {1} but upper[{0}] = {2}, need lower = -upper{shift}",
                         i + 1,
-                        lo[i],
-                        hi[i]
+                        Num(lo[i]),
+                        Num(hi[i])
                     ),
                 ));
             }
@@ -276,24 +324,25 @@ fn check_w_mean(key: &str, w: &DisturbanceSet) -> Result<(), ScenarioError> {
                     format!(
                         "W does not contain the mean of w (which must be 0): row {} of H w <= h has h = {} < 0, which excludes w = 0{shift}",
                         j + 1,
-                        p.b()[j]
+                        Num(p.b()[j])
                     ),
                 ));
             }
+            let scale = p.b().amax();
             for j in 0..p.n_constraints() {
                 let row: DVector<f64> = -p.a().row(j).transpose();
                 let s = p.support(&row).map_err(|e| invalid(key, e.to_string()))?;
                 let bj = p.b()[j];
-                if s > bj + TOL * (1.0 + bj.abs()) {
+                if s > bj + TOL * (scale + bj.abs()) {
                     return Err(invalid(
                         key,
                         format!(
                             "W is not symmetric about the mean of w (which must be 0): its reflection -W violates row {} of H w <= h by {:.6} (the largest -H_{} w over W is {:.6} > h = {:.6}){shift}",
                             j + 1,
-                            s - bj,
+                            Num(s - bj),
                             j + 1,
-                            s,
-                            bj
+                            Num(s),
+                            Num(bj)
                         ),
                     ));
                 }
@@ -307,7 +356,10 @@ fn probability(key: &str, p: f64) -> Result<f64, ScenarioError> {
     if !(p > 0.0 && p < 1.0) {
         return Err(invalid(
             key,
-            format!("a probability must lie in the open interval (0, 1), got {p}"),
+            format!(
+                "a probability must lie in the open interval (0, 1), got {}",
+                Num(p)
+            ),
         ));
     }
     Ok(p)
@@ -331,10 +383,10 @@ fn weight(key: &str, rows: &Rows, n: usize, definite: bool) -> Result<DMatrix<f6
                 "must be symmetric: entry ({}, {}) = {} but entry ({}, {}) = {}",
                 i + 1,
                 j + 1,
-                m[(i, j)],
+                Num(m[(i, j)]),
                 j + 1,
                 i + 1,
-                m[(j, i)]
+                Num(m[(j, i)])
             ),
         ));
     }
@@ -506,7 +558,7 @@ impl Scenario {
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ScenarioError> {
         let raw: RawScenario = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
-            let message = e.message().trim_end().replace('\n', "; ");
+            let message = shorten_numbers(&e.message().trim_end().replace('\n', "; "));
             // A missing key is reported at the table that lacks it (the top-level table when
             // no key or value has that span), an unknown key of an inline table at the table:
             // name the key itself.
@@ -552,12 +604,27 @@ impl Scenario {
         let sim = &self.simulation;
         check_counts(keys, sim.runs, sim.steps)?;
         let model = &self.problem.model;
-        check_study_size(
-            keys,
-            (model.n_states(), model.n_inputs(), model.n_outputs()),
-            stored_realizations(sim.runs, keep),
-            sim.steps,
-        )
+        let dims = (model.n_states(), model.n_inputs(), model.n_outputs());
+        let stored = stored_realizations(sim.runs, keep);
+        let too_big = |r| study_bytes(dims.0, dims.1, dims.2, r, sim.steps) > MAX_TRAJECTORY_BYTES;
+        if too_big(stored) && !too_big(1) {
+            // Only the realizations kept whole take this memory (the statistics of every
+            // realization do not), so --keep is what to lower.
+            return Err(invalid(
+                "--keep",
+                format!(
+                    "keeping {} of the {} realizations whole ({} steps each) would need about {:.1} GiB (at most {} GiB); lower --keep (the statistics cover all realizations regardless) or {}",
+                    keep.min(sim.runs),
+                    sim.runs,
+                    sim.steps,
+                    study_bytes(dims.0, dims.1, dims.2, stored, sim.steps) as f64
+                        / (1u128 << 30) as f64,
+                    MAX_TRAJECTORY_BYTES >> 30,
+                    keys.1
+                ),
+            ));
+        }
+        check_study_size(keys, dims, stored, sim.steps)
     }
 
     /// Validates a parsed scenario.
@@ -736,22 +803,7 @@ impl Scenario {
         for (j, sc) in rc.state.iter().enumerate() {
             let key = format!("constraints.state[{j}]");
             let hv = vector(&format!("{key}.h"), &sc.h, Some(n))?;
-            if hv.amax() == 0.0 {
-                return Err(invalid(&format!("{key}.h"), "must not be the zero vector"));
-            }
-            // The set computations normalize rows; a norm that underflows (or overflows)
-            // would divide by zero (or infinity).
-            let norm = hv.norm();
-            if !(norm > f64::MIN_POSITIVE.sqrt() && norm < f64::MAX.sqrt()) {
-                return Err(invalid(
-                    &format!("{key}.h"),
-                    format!(
-                        "its largest entry {:e} is too {} for the row to be normalized (its length must lie in [1e-154, 1e154]); scale h and f by the same positive number",
-                        hv.amax(),
-                        if norm < 1.0 { "small" } else { "large" }
-                    ),
-                ));
-            }
+            check_row_scale(&format!("{key}.h"), hv.as_slice(), "h and f")?;
             if !sc.f.is_finite() {
                 return Err(invalid(&format!("{key}.f"), "is not a finite number"));
             }
@@ -765,6 +817,14 @@ impl Scenario {
                 "constraints.input.G",
                 format!("expected {m} columns (one per input), found {}", g.ncols()),
             ));
+        }
+        for (i, row) in g.row_iter().enumerate() {
+            let row: Vec<f64> = row.iter().copied().collect();
+            check_row_scale(
+                &format!("constraints.input.G row {}", i + 1),
+                &row,
+                "the row and its entry of g",
+            )?;
         }
         let g_rhs = vector("constraints.input.g", &rc.input.g, Some(g.nrows()))?;
         let eps_u = probability("constraints.input.epsilon", rc.input.epsilon)?;
@@ -885,12 +945,26 @@ impl Scenario {
                         "must be positive and finite",
                     ));
                 }
+                // The gain depends on the ratio only and reaches its limit to double precision
+                // long before 1e±100; beyond that the Riccati iterates lose all digits.
+                let ratio = disturbance_variance / measurement_variance;
+                if !(MIN_VARIANCE_RATIO..=1.0 / MIN_VARIANCE_RATIO).contains(&ratio) {
+                    return Err(invalid(
+                        "controller.estimator",
+                        format!(
+                            "disturbance_variance / measurement_variance = {} / {} = {} must lie in [1e-100, 1e100]; the Kalman gain reaches its limit to double precision well inside that range, and beyond it the Riccati iterates lose all digits",
+                            Num(*disturbance_variance),
+                            Num(*measurement_variance),
+                            Num(ratio)
+                        ),
+                    ));
+                }
             }
             EstimatorSettings::Filter { lambda } => {
                 if !(*lambda >= 0.0 && *lambda < 1.0) {
                     return Err(invalid(
                         "controller.estimator.lambda",
-                        format!("must lie in [0, 1), got {lambda}"),
+                        format!("must lie in [0, 1), got {}", Num(*lambda)),
                     ));
                 }
             }
@@ -921,7 +995,7 @@ impl Scenario {
         if !(lam > 0.0 && lam < 1.0) {
             return Err(invalid(
                 "controller.terminal.lambda",
-                format!("must lie in (0, 1), got {lam}"),
+                format!("must lie in (0, 1), got {}", Num(lam)),
             ));
         }
 
@@ -929,7 +1003,7 @@ impl Scenario {
         if !(rpi_eps > 0.0 && rpi_eps.is_finite()) {
             return Err(invalid(
                 "controller.rpi_epsilon",
-                format!("must be positive and finite, got {rpi_eps}"),
+                format!("must be positive and finite, got {}", Num(rpi_eps)),
             ));
         }
         if let Some(s) = rctl.rpi_max_s {

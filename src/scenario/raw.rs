@@ -466,7 +466,12 @@ pub(super) fn key_at(text: &str, span: Range<usize>, exact: bool) -> Option<Stri
         return Some(p);
     }
     if exact {
-        return None;
+        // A table defined only through a dotted header (`[[constraints.state]]` defines
+        // `constraints`) has the header's key as its span.
+        return deepest(
+            &mut entries.iter().filter(|e| e.key.as_ref() == Some(&span)),
+            &klen,
+        );
     }
     deepest(&mut entries.iter().filter(|e| contains(&e.key)), &klen)
         .or_else(|| deepest(&mut entries.iter().filter(|e| contains(&e.value)), &vlen))

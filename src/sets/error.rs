@@ -1,5 +1,6 @@
 //! Error type of the set operations.
 
+use crate::display::Num;
 use thiserror::Error;
 
 /// Why a set construction or set operation failed.
@@ -28,7 +29,7 @@ pub enum SetError {
         what: &'static str,
     },
     /// A box bound pair with `lower > upper`.
-    #[error("invalid box: lower bound {lower} exceeds upper bound {upper} in coordinate {index}")]
+    #[error("invalid box: lower bound {} exceeds upper bound {} in coordinate {index}", Num(*.lower), Num(*.upper))]
     InvalidBox {
         /// Offending coordinate.
         index: usize,
@@ -44,7 +45,7 @@ pub enum SetError {
         what: &'static str,
     },
     /// A tolerance was negative or not finite.
-    #[error("tolerance {value} for {what} must be finite and non-negative")]
+    #[error("tolerance {} for {what} must be finite and non-negative", Num(*.value))]
     InvalidTolerance {
         /// Which operation.
         what: &'static str,

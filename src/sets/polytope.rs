@@ -133,8 +133,17 @@ impl HPolytope {
         let mut b = DVector::<f64>::zeros(m + 2);
         a.view_mut((0, 0), (m, n)).copy_from(&self.a);
         for j in 0..m {
-            a[(j, n)] = self.a.row(j).norm();
-            b[j] = self.b[j];
+            // Unit rows make r a Euclidean radius and keep rows of any scale representable.
+            let (unit, offset) = unit_row(self.a.row(j).iter().copied(), self.b[j]);
+            if unit.iter().all(|&v| v == 0.0) {
+                b[j] = if offset < 0.0 { -1.0 } else { 0.0 };
+                continue;
+            }
+            for (i, &v) in unit.iter().enumerate() {
+                a[(j, i)] = v;
+            }
+            a[(j, n)] = 1.0;
+            b[j] = offset;
         }
         a[(m, n)] = -1.0;
         a[(m + 1, n)] = 1.0;
@@ -178,10 +187,13 @@ impl HPolytope {
         if self.is_empty()? {
             return Ok(true);
         }
+        // The recession cone only depends on the normals' directions: unit rows keep the LP
+        // well scaled whatever the magnitude of the data.
+        let unit = self.with_unit_rows();
         let n = self.dim();
-        let m = self.n_constraints();
+        let m = unit.n_constraints();
         let mut a = DMatrix::<f64>::zeros(m + 2 * n, n);
-        a.view_mut((0, 0), (m, n)).copy_from(&self.a);
+        a.view_mut((0, 0), (m, n)).copy_from(&unit.a);
         let mut b = DVector::<f64>::zeros(m + 2 * n);
         for i in 0..n {
             a[(m + i, i)] = 1.0;
@@ -269,30 +281,60 @@ impl HPolytope {
 
     /// Unit-norm rows, zero rows dropped, duplicate normals merged (smallest offset kept);
     /// `None` if a zero row makes the set empty.
+    /// The same set with unit-norm rows (zero rows kept as `0 <= -1` when they make the set
+    /// empty and dropped otherwise; rows whose offset is beyond `f64`'s range after scaling
+    /// dropped as vacuous). Scale-safe: rows of any magnitude, from `1e-300` to `1e300`, are
+    /// normalized without underflow or overflow.
+    pub fn with_unit_rows(&self) -> HPolytope {
+        let n = self.dim();
+        let mut rows: Vec<f64> = Vec::with_capacity(self.a.len());
+        let mut offsets: Vec<f64> = Vec::with_capacity(self.b.len());
+        for (row, &bj) in self.a.row_iter().zip(self.b.iter()) {
+            let (unit, offset) = unit_row(row.iter().copied(), bj);
+            if offset == f64::INFINITY || (unit.iter().all(|&v| v == 0.0) && offset >= 0.0) {
+                continue;
+            }
+            if unit.iter().all(|&v| v == 0.0) || offset == f64::NEG_INFINITY {
+                return Self::empty(n);
+            }
+            rows.extend(unit);
+            offsets.push(offset);
+        }
+        Self::from_parts_unchecked(
+            DMatrix::from_row_slice(offsets.len(), n, &rows),
+            DVector::from_vec(offsets),
+        )
+    }
+
     fn normalized_rows(&self) -> Option<(DMatrix<f64>, Vec<f64>)> {
         let n = self.dim();
         let mut index: HashMap<Vec<i64>, usize> = HashMap::new();
         let mut rows: Vec<f64> = Vec::new();
         let mut offsets: Vec<f64> = Vec::new();
         for (row, &bj) in self.a.row_iter().zip(self.b.iter()) {
-            let norm = row.norm();
-            if norm == 0.0 {
-                if bj < 0.0 {
+            let (unit, offset) = unit_row(row.iter().copied(), bj);
+            if unit.iter().all(|&v| v == 0.0) {
+                if offset < 0.0 {
                     return None;
                 }
                 continue;
             }
+            if offset == f64::INFINITY {
+                continue;
+            }
+            if offset == f64::NEG_INFINITY {
+                return None;
+            }
             // Normals equal to within the rounding of the normalization share a key.
-            let key: Vec<i64> = row
+            let key: Vec<i64> = unit
                 .iter()
-                .map(|v| (v / norm / DUPLICATE_NORMAL_TOL).round() as i64)
+                .map(|v| (v / DUPLICATE_NORMAL_TOL).round() as i64)
                 .collect();
-            let offset = bj / norm;
             match index.get(&key) {
                 Some(&k) => offsets[k] = offsets[k].min(offset),
                 None => {
                     index.insert(key, offsets.len());
-                    rows.extend(row.iter().map(|v| v / norm));
+                    rows.extend(unit);
                     offsets.push(offset);
                 }
             }
@@ -521,6 +563,20 @@ fn split_center(z: &DVector<f64>, n: usize) -> (DVector<f64>, f64) {
     (z.rows(0, n).into_owned(), z[n].max(0.0))
 }
 
+/// `(a / |a|, b / |a|)` computed through `a / max|a_i|`, so that neither the norm nor the
+/// quotients underflow or overflow for rows of extreme magnitude. A zero row gives a zero
+/// normal and `b` itself (its sign is what matters).
+fn unit_row(a: impl Iterator<Item = f64> + Clone, b: f64) -> (Vec<f64>, f64) {
+    let amax = a.clone().fold(0.0_f64, |m, v| m.max(v.abs()));
+    if amax == 0.0 {
+        return (a.map(|_| 0.0).collect(), b);
+    }
+    let scaled: Vec<f64> = a.map(|v| v / amax).collect();
+    let norm = scaled.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let unit = scaled.iter().map(|v| v / norm).collect();
+    (unit, b / amax / norm)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -713,6 +769,36 @@ mod tests {
             unit_box(2).remove_redundant(-1.0),
             Err(SetError::InvalidTolerance { .. })
         ));
+    }
+
+    /// Rows of magnitude 1e-300 or 1e300 describe the same set as unit rows; the plain norm
+    /// would underflow (or overflow) and call the box ±0.1 unbounded.
+    #[test]
+    fn unit_rows_at_extreme_scales() {
+        for s in [1e-300, 1e-160, 1.0, 1e160, 1e300] {
+            let p = HPolytope::new(
+                mat(4, 2, &[s, 0.0, -s, 0.0, 0.0, s, 0.0, -s]),
+                v(&[0.1 * s, 0.1 * s, 0.2 * s, 0.2 * s]),
+            )
+            .unwrap();
+            let u = p.with_unit_rows();
+            assert_eq!(u.n_constraints(), 4, "scale {s:e}");
+            assert!(
+                (u.b() - v(&[0.1, 0.1, 0.2, 0.2])).amax() < 1e-15,
+                "scale {s:e}"
+            );
+            assert!(
+                p.is_bounded().unwrap() && !p.is_empty().unwrap(),
+                "scale {s:e}"
+            );
+            let (_, r) = p.chebyshev_center().unwrap().unwrap();
+            assert!((r - 0.1).abs() < 1e-9, "scale {s:e}: radius {r}");
+        }
+        // A zero row with a negative offset empties the set; one with offset >= 0 is vacuous.
+        let empty = HPolytope::new(mat(1, 2, &[0.0, 0.0]), v(&[-1.0])).unwrap();
+        assert!(empty.with_unit_rows().is_empty().unwrap());
+        let vacuous = HPolytope::new(mat(1, 2, &[0.0, 0.0]), v(&[1.0])).unwrap();
+        assert_eq!(vacuous.with_unit_rows().n_constraints(), 0);
     }
 
     #[test]

@@ -10,6 +10,10 @@ use nalgebra::{DMatrix, DVector};
 
 use super::{LpOutcome, PreparedLp, SetError};
 
+/// A row outside the working set enters when the maximizer violates it by more than this,
+/// relative to `1 + |a_i| |x| + |b_i|`.
+const ROW_TOL: f64 = 1e-10;
+
 /// `max d'x s.t. A x ≤ b` for several d over fixed rows, with a working set kept across the
 /// objectives (and, through [`RowGenerationLp::working`], across related LPs).
 pub(crate) struct RowGenerationLp<'a> {
@@ -95,9 +99,19 @@ impl<'a> RowGenerationLp<'a> {
                 return Ok(RowGenerationOutcome::Optimal(value));
             }
             let slack = self.b - self.a * &x;
+            let xmax = x.amax();
+            // Only rows outside the working set can enter: a working row that the LP's own
+            // tolerance leaves slightly violated would otherwise re-enter forever. Each round
+            // thus adds a row, and the loop ends within m rounds. The violation is measured
+            // relative to the row's scale (|a_i| |x| + |b_i|), so rows of any magnitude agree
+            // with the LP's tolerance.
             let mut violated: Vec<(f64, usize)> = (0..m)
-                .filter(|&i| slack[i] < -1e-10 * (1.0 + self.b[i].abs()))
-                .map(|i| (slack[i], i))
+                .filter(|&i| self.working.binary_search(&i).is_err())
+                .filter_map(|i| {
+                    let scale = self.a.row(i).amax() * xmax + self.b[i].abs();
+                    let rel = slack[i] / scale.max(f64::MIN_POSITIVE);
+                    (slack[i] < -ROW_TOL * (1.0 + scale)).then_some((rel, i))
+                })
                 .collect();
             if violated.is_empty() {
                 return Ok(RowGenerationOutcome::Optimal(value));

@@ -12,6 +12,7 @@ pub use robust::{
     disturbance_sum, mrpi_outer, RpiError, RpiGenerators, RpiRepresentation, RpiSet, RpiSettings,
 };
 
+use crate::display::Num;
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -105,7 +106,7 @@ pub enum TighteningError {
         reason: String,
     },
     /// The scenario approach needs more samples than allowed.
-    #[error("{key}: the scenario approach needs more than {cap} samples for epsilon = {eps} and beta = {beta}; raise max_samples, beta or epsilon")]
+    #[error("{key}: the scenario approach needs more than {cap} samples for epsilon = {} and beta = {}; raise max_samples, beta or epsilon", Num(*.eps), Num(*.beta))]
     TooManySamples {
         /// Scenario key of the offending ε.
         key: String,
@@ -116,8 +117,23 @@ pub enum TighteningError {
         /// The cap.
         cap: usize,
     },
+    /// A fixed sample count (`controller.tightening.samples`) is too small for any scenario
+    /// guarantee at this ε and β.
+    #[error("controller.tightening.samples = {samples} is too few for {key} = {} with beta = {}: even with no sample discarded the guarantee needs at least {minimum} samples; raise samples (or remove it to have S derived)", Num(*.eps), Num(*.beta))]
+    TooFewSamples {
+        /// Scenario key of the offending ε.
+        key: String,
+        /// ε.
+        eps: f64,
+        /// β.
+        beta: f64,
+        /// The fixed count.
+        samples: usize,
+        /// The smallest count that works, `⌈ln β / ln(1 − ε)⌉`.
+        minimum: usize,
+    },
     /// Φ is not strictly stable, so the tubes do not converge.
-    #[error("controller.feedback: the closed loop Φ = A + BK has spectral radius {0} >= 1: tubes do not converge")]
+    #[error("controller.feedback: the closed loop Φ = A + BK has spectral radius {} >= 1: tubes do not converge", Num(*.0))]
     Unstable(f64),
     /// The tails did not fall below the tolerance within the step cap.
     #[error("controller.tightening.tail_tolerance: the tubes did not converge to within tail_tolerance in {0} steps")]

@@ -149,11 +149,13 @@ pub fn scenario_quantiles(
                     continue;
                 }
                 ks.push(max_discarded(s, e, settings.beta).ok_or_else(|| {
-                    TighteningError::TooManySamples {
+                    TighteningError::TooFewSamples {
                         key: eps_key(j, r),
                         eps: e,
                         beta: settings.beta,
-                        cap: s,
+                        samples: s,
+                        // (1 − ε)^S ≤ β: the probability that no sample exceeds the quantile.
+                        minimum: (settings.beta.ln() / (-e).ln_1p()).ceil() as usize,
                     }
                 })?);
             }

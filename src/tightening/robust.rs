@@ -6,6 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::display::Num;
 use crate::sets::{minkowski_sum, support_of, BoxSet, HPolytope, SetError, SupportFunction};
 use crate::uncertainty::DisturbanceSet;
 
@@ -110,7 +111,7 @@ pub enum RpiError {
         m: f64,
     },
     /// ρ(Φ) ≥ 1.
-    #[error("Φ is not strictly stable (spectral radius {0}); no bounded RPI set exists")]
+    #[error("Φ is not strictly stable (spectral radius {}); no bounded RPI set exists", Num(*.0))]
     Unstable(f64),
     /// The H-representation could not be made invariant.
     #[error("controller.rpi_representation = \"halfspaces\": the template H-representation of E with {normals} normals did not become invariant in {iterations} iterations; use \"generators\" (or \"auto\"), which is exact for every n")]
@@ -124,7 +125,7 @@ pub enum RpiError {
     #[error("RPI set: {0}")]
     Set(String),
     /// Invalid settings.
-    #[error("controller.rpi_epsilon: must be positive and finite, got {0}")]
+    #[error("controller.rpi_epsilon: must be positive and finite, got {}", Num(*.0))]
     Epsilon(f64),
 }
 

@@ -34,3 +34,38 @@ pub fn dsmpc(args: &[&str]) -> Output {
         .output()
         .expect("run dsmpc")
 }
+
+/// Runs the `dsmpc` binary with `args` (stdout discarded) and returns its exit status and
+/// stderr, or `None` if it did not end within `timeout` (it is then killed). A hang detector
+/// for inputs that once ran without end, not a timing assertion.
+pub fn dsmpc_within(
+    args: &[&std::ffi::OsStr],
+    timeout: std::time::Duration,
+) -> Option<(Option<i32>, String)> {
+    use std::io::Read;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run dsmpc");
+    // Drain stderr on a thread so that a chatty child cannot block on a full pipe.
+    let mut pipe = child.stderr.take().expect("stderr");
+    let reader = std::thread::spawn(move || {
+        let mut err = String::new();
+        let _ = pipe.read_to_string(&mut err);
+        err
+    });
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            return Some((status.code(), reader.join().unwrap_or_default()));
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
