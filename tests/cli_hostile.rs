@@ -470,6 +470,13 @@ fn scale_verdicts_and_messages() {
             &["constraints.state[1]", "1e-308 - 0.7555"],
         ),
         (
+            // Once "terminal set LP: b contains NaN or infinite entries".
+            "f_1e308",
+            vec![("f = 3.0", "f = 1e308")],
+            2,
+            &["constraints.state[1].f", "beyond 1e150"],
+        ),
+        (
             "kalman_extreme",
             vec![(
                 "estimator = { kind = \"kalman\" }",

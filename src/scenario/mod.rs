@@ -63,6 +63,27 @@ pub enum ScenarioError {
     },
 }
 
+/// Largest distance `|f_j| / |h_j|` of a constraint's boundary from the origin. The design
+/// multiplies these bounds by gains, scalings and sums of tubes; beyond this they overflow,
+/// and such a bound constrains no state the design can represent anyway.
+const MAX_CONSTRAINT_OFFSET: f64 = 1e150;
+
+fn check_offset(key: &str, bound: f64, norm: f64, what: &str) -> Result<(), ScenarioError> {
+    let distance = bound.abs() / norm;
+    if !(distance <= MAX_CONSTRAINT_OFFSET) {
+        return Err(invalid(
+            key,
+            format!(
+                "{} puts the constraint's boundary {} from the origin, beyond {}: products with it overflow in the design, and a bound this far out constrains nothing representable; remove the row, or rescale the {what}",
+                Num(bound),
+                Num(distance),
+                Num(MAX_CONSTRAINT_OFFSET)
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The TOML parser quotes floats in full decimal (`1797…0.0`, 310 characters): quoted numbers
 /// longer than 24 characters are rewritten in [`Num`]'s short form.
 fn shorten_numbers(message: &str) -> String {
@@ -807,6 +828,7 @@ impl Scenario {
             if !sc.f.is_finite() {
                 return Err(invalid(&format!("{key}.f"), "is not a finite number"));
             }
+            check_offset(&format!("{key}.f"), sc.f, hv.norm(), "states")?;
             h.set_row(j, &hv.transpose());
             f[j] = sc.f;
             eps_x.push(probability(&format!("{key}.epsilon"), sc.epsilon)?);
@@ -827,6 +849,14 @@ impl Scenario {
             )?;
         }
         let g_rhs = vector("constraints.input.g", &rc.input.g, Some(g.nrows()))?;
+        for (i, row) in g.row_iter().enumerate() {
+            check_offset(
+                &format!("constraints.input.g[{}]", i + 1),
+                g_rhs[i],
+                row.norm(),
+                "inputs",
+            )?;
+        }
         let eps_u = probability("constraints.input.epsilon", rc.input.epsilon)?;
         let u_poly = HPolytope::new(g.clone(), g_rhs.clone())
             .map_err(|e| invalid("constraints.input", e.to_string()))?;
