@@ -31,8 +31,12 @@ pub struct Promise {
     pub controller: String,
     /// What is promised.
     pub promise: String,
-    /// Whether it held.
+    /// Whether it held (true for a promise the controller does not make here).
     pub holds: bool,
+    /// Whether the controller makes this promise for this scenario at all. Stochastic MPC
+    /// ignores D, so with D ≠ {0} its chance constraints are not a promise: the row reports
+    /// the evidence but cannot be broken.
+    pub applies: bool,
     /// The evidence.
     pub detail: String,
 }
@@ -49,9 +53,9 @@ pub struct VerifyReport {
 }
 
 impl VerifyReport {
-    /// Whether every promise held.
+    /// Whether every promise made held.
     pub fn all_hold(&self) -> bool {
-        self.promises.iter().all(|p| p.holds)
+        self.promises.iter().all(|p| p.holds || !p.applies)
     }
 
     /// As text.
@@ -62,7 +66,11 @@ impl VerifyReport {
             let _ = writeln!(
                 s,
                 "  [{}] {:<8} {}: {}",
-                if p.holds { "ok" } else { "BROKEN" },
+                match (p.applies, p.holds) {
+                    (false, _) => "no promise (ignores D)",
+                    (true, true) => "ok",
+                    (true, false) => "BROKEN",
+                },
                 p.controller,
                 p.promise,
                 p.detail
@@ -76,7 +84,7 @@ impl VerifyReport {
             s,
             "{}",
             if self.all_hold() {
-                "every promise holds"
+                "every promise made holds"
             } else {
                 "some promise is broken"
             }
@@ -146,12 +154,19 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
     let c = &scenario.problem.constraints;
     let steps = scenario.simulation.steps;
     let threshold = VERIFY_DELTA / (steps.max(1) * c.h.nrows().max(1)) as f64;
+    let d_is_zero = scenario
+        .problem
+        .d_set
+        .bounding_box()
+        .map(|b| b.lower().amax() == 0.0 && b.upper().amax() == 0.0)
+        .unwrap_or(false);
     let mut promises = Vec::new();
     for (design, (name, st)) in study.designs.iter().zip(study.statistics.iter()) {
         promises.push(Promise {
             controller: name.clone(),
             promise: "no hard input violation".into(),
             holds: st.input_violations == 0,
+            applies: true,
             detail: format!(
                 "{} violating steps; {} infeasible OCPs handled by the fallback policy",
                 st.input_violations, st.infeasible_steps
@@ -169,6 +184,7 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
                     controller: name.clone(),
                     promise: "no state constraint violated at any k >= 1".into(),
                     holds: worst == 0.0,
+                    applies: true,
                     detail: format!("largest per-step violation rate {:.4}", worst),
                 });
             }
@@ -197,12 +213,20 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
                     ),
                     None => (true, "no steps".into()),
                 };
+                // Stochastic MPC designs for w alone: with a mismatch D ≠ {0} its tubes do not
+                // cover d, and it promises nothing about the closed loop with d.
+                let applies = design.kind == ControllerKind::Dsrmpc || d_is_zero;
                 promises.push(Promise {
                     controller: name.clone(),
                     promise: "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1"
                         .into(),
-                    holds,
-                    detail,
+                    holds: holds || !applies,
+                    applies,
+                    detail: if applies {
+                        detail
+                    } else {
+                        format!("{detail}; its tubes cover w only, and D is not {{0}}")
+                    },
                 });
             }
             ControllerKind::Nominal => {}

@@ -67,10 +67,30 @@ fn infeasible_steps_are_counted_and_inputs_stay_admissible() {
 
 #[test]
 fn verify_exits_1_when_a_promise_is_broken_and_0_when_all_hold() {
-    // Stochastic MPC ignores the mismatch: its chance constraints break on the DC-DC plant.
+    // Stochastic MPC ignores D: on the shipped scenario (D ≠ {0}) it makes no chance
+    // promise, so its violations are reported but break nothing (issue 10).
     let out = dsmpc(&["verify", "--runs", "300", "--controller", "smpc"]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("BROKEN"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("[no promise (ignores D)] smpc"), "{stdout}");
+    // Declaring D = {0} while the plant still differs from the model: now stochastic MPC
+    // does promise, and the mismatch breaks the promise.
+    let text = dcdc_with(
+        "from_mismatch = { delta_A = [[0.02, 0.0], [0.0, 0.02]], delta_B = [[0.02], [0.0]], persistent_lower = [0.0, 0.0], persistent_upper = [0.1, 0.1], state_lower = [-3.0, -3.0], state_upper = [3.0, 3.0], input_lower = [-0.8], input_upper = [0.8] }",
+        "lower = [0.0, 0.0]\nupper = [0.0, 0.0]",
+    );
+    let zero_d = write_temp("verify_zero_d", &text);
+    let out = dsmpc(&[
+        "verify",
+        zero_d.to_str().unwrap(),
+        "--runs",
+        "300",
+        "--controller",
+        "smpc",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("[BROKEN] smpc"), "{stdout}");
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_small_d.toml");
     let out = dsmpc(&[
         "verify",
