@@ -246,7 +246,13 @@ fn probe(spec: &str) {
     };
     let t0 = Instant::now();
     match design(&p) {
-        Ok(_) => println!("ok {} {draw}", t0.elapsed().as_secs_f64()),
+        Ok(d) => {
+            println!("ok {} {draw}", t0.elapsed().as_secs_f64());
+            // Where the time went, for a probe run by hand (the parent reads the first line).
+            if std::env::var_os("DSMPC_SWEEP_TIMINGS").is_some() {
+                eprintln!("{:?}", d.timings);
+            }
+        }
         Err(e) => println!("skip draw {draw}: {}", e.replace('\n', " ")),
     }
 }

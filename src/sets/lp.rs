@@ -197,7 +197,19 @@ impl PreparedLp {
                 let value = c.dot(&x);
                 Ok(LpOutcome::Optimal { x, value })
             }
-            Ok(SimplexOutcome::Infeasible) => Ok(LpOutcome::Infeasible),
+            Ok(SimplexOutcome::Infeasible) => {
+                // An infeasible verdict ends a design ("empty set"), so it is confirmed: the
+                // dual simplex method's Farkas ray rests on ratio tests with tolerances, and
+                // on one degenerate 1001-row Gilbert–Tan LP it called a feasible LP
+                // infeasible. Rare (a design stops there), so the cost does not matter.
+                match solve_lp_eq_clarabel(c, &self.a, &self.b, &self.a_eq, &self.b_eq) {
+                    Ok(LpOutcome::Infeasible) | Err(_) => Ok(LpOutcome::Infeasible),
+                    Ok(other) => {
+                        LP_FALLBACKS.fetch_add(1, Ordering::Relaxed);
+                        Ok(other)
+                    }
+                }
+            }
             Ok(SimplexOutcome::Unbounded) => Ok(LpOutcome::Unbounded),
             Err(failure) => {
                 LP_FALLBACKS.fetch_add(1, Ordering::Relaxed);
@@ -443,6 +455,84 @@ mod tests {
             solve_lp(&v(&[-1.0]), &mat(1, 1, &[-1.0]), &v(&[0.0])).unwrap(),
             LpOutcome::Unbounded
         );
+    }
+
+    /// A bounded objective over an unbounded set (the cap row of Clarkson's redundancy LP is
+    /// parallel to c, the optimal face is unbounded): optimal, never "unbounded". In 20
+    /// dimensions with rows that bound only some directions, as in the terminal sets where
+    /// roundoff once left box multipliers above the tolerance.
+    #[test]
+    fn bounded_objective_on_an_unbounded_face_is_optimal() {
+        let n = 20;
+        for seed in 0..20u64 {
+            let mut x = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let mut next = || {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((x >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+            };
+            let c: Vec<f64> = (0..n).map(|_| next()).collect();
+            // Rows with a'c < 0 (they do not bound c) plus the cap c'x <= 1.
+            let mut rows = Vec::new();
+            let mut rhs = Vec::new();
+            for _ in 0..30 {
+                let mut r: Vec<f64> = (0..n).map(|_| next()).collect();
+                let rc: f64 = r.iter().zip(&c).map(|(a, b)| a * b).sum();
+                if rc > 0.0 {
+                    r.iter_mut().for_each(|v| *v = -*v);
+                }
+                rows.extend(r);
+                rhs.push(1.0 + next().abs());
+            }
+            rows.extend(c.iter().copied());
+            rhs.push(1.0);
+            let a = DMatrix::from_row_slice(rhs.len(), n, &rows);
+            let cv = DVector::from_vec(c.iter().map(|v| -v).collect());
+            match solve_lp(&cv, &a, &DVector::from_vec(rhs)).unwrap() {
+                LpOutcome::Optimal { value, .. } => {
+                    assert!((value + 1.0).abs() < 1e-7, "seed {seed}: {value}")
+                }
+                other => panic!("seed {seed}: {other:?}"),
+            }
+        }
+    }
+
+    /// The Gilbert–Tan LP of the size sweep's n = 16, m = 4, N = 40 system (1002 rows of the
+    /// row-generation working set, 20 columns) and the six objectives solved on it since it was
+    /// built, in order (tests/data/warm_false_infeasible.txt). The warm-started dual simplex
+    /// method called the sixth infeasible, and the design stopped with "the terminal set for
+    /// tracking is empty"; Clarabel solves it. The infeasible verdict is now confirmed.
+    #[test]
+    fn warm_started_false_infeasibility_is_caught() {
+        let text = include_str!("../../tests/data/warm_false_infeasible.txt");
+        let (rows, objectives) = text.split_once("objectives\n").unwrap();
+        let parse =
+            |l: &str| -> Vec<f64> { l.split_whitespace().map(|v| v.parse().unwrap()).collect() };
+        let rows: Vec<Vec<f64>> = rows.lines().map(parse).collect();
+        let n = 20;
+        let a = DMatrix::from_fn(rows.len(), n, |i, j| rows[i][j]);
+        let b = DVector::from_fn(rows.len(), |i, _| rows[i][n]);
+        let mut lp = PreparedLp::new(&a, &b).unwrap().unwrap();
+        for (k, line) in objectives.lines().enumerate() {
+            let c = DVector::from_vec(parse(line));
+            let out = lp.minimize(&c).unwrap();
+            let LpOutcome::Optimal { value, .. } = out else {
+                panic!("objective {k}: {out:?}");
+            };
+            let LpOutcome::Optimal {
+                value: reference, ..
+            } = solve_lp_clarabel(&c, &a, &b).unwrap()
+            else {
+                panic!("objective {k}: Clarabel found no optimum");
+            };
+            assert!(
+                (value - reference).abs() <= 1e-6 * (1.0 + reference.abs()),
+                "objective {k}: {value} vs Clarabel {reference}"
+            );
+        }
     }
 
     #[test]

@@ -821,6 +821,11 @@ impl DenseSimplex {
                     // the optimum moves with M: unbounded if nothing real blocks that ray.
                     let box_active =
                         (0..n).any(|k| self.is_box(self.basis[k]) && self.lam[k] > DUAL_TOL);
+                    // A box multiplier only means unboundedness if moving the box improves the
+                    // objective: on a bounded objective with an unbounded optimal face (a cap
+                    // row parallel to c) roundoff can leave box multipliers just above the
+                    // tolerance on a ray along which c does not change.
+                    let box_active = box_active && self.box_ray_improves();
                     if box_active {
                         if self.ray_is_free() {
                             return Ok(SimplexOutcome::Unbounded);
@@ -906,6 +911,24 @@ impl DenseSimplex {
 
     /// Whether the ray `d = A_B⁻¹ 1_box` (the vertex's motion as M grows) is blocked by no
     /// data row.
+    /// Whether the objective decreases along the ray on which the vertex moves when the box
+    /// grows (`work_d` as in [`Self::ray_is_free`]) by more than roundoff.
+    fn box_ray_improves(&mut self) -> bool {
+        let n = self.n;
+        self.work_d.iter_mut().for_each(|v| *v = 0.0);
+        for k in 0..n {
+            if self.is_box(self.basis[k]) {
+                for j in 0..n {
+                    self.work_d[j] += self.binv[k * n + j];
+                }
+            }
+        }
+        let norm = self.work_d.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let cmax = self.c.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let cd: f64 = self.c.iter().zip(&self.work_d).map(|(c, d)| c * d).sum();
+        cd < -1e-9 * cmax * norm
+    }
+
     fn ray_is_free(&mut self) -> bool {
         let n = self.n;
         self.work_d.iter_mut().for_each(|v| *v = 0.0);
