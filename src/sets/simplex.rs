@@ -909,11 +909,9 @@ impl DenseSimplex {
         best.map(|(i, _)| i)
     }
 
-    /// Whether the ray `d = A_B⁻¹ 1_box` (the vertex's motion as M grows) is blocked by no
-    /// data row.
-    /// Whether the objective decreases along the ray on which the vertex moves when the box
-    /// grows (`work_d` as in [`Self::ray_is_free`]) by more than roundoff.
-    fn box_ray_improves(&mut self) -> bool {
+    /// The ray `d = A_B⁻¹ 1_box` on which the vertex moves when the box grows, into
+    /// `work_d`; its max-norm.
+    fn box_ray(&mut self) -> f64 {
         let n = self.n;
         self.work_d.iter_mut().for_each(|v| *v = 0.0);
         for k in 0..n {
@@ -923,23 +921,20 @@ impl DenseSimplex {
                 }
             }
         }
-        let norm = self.work_d.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        self.work_d.iter().fold(0.0_f64, |a, v| a.max(v.abs()))
+    }
+
+    /// Whether the objective decreases along [`Self::box_ray`] by more than roundoff.
+    fn box_ray_improves(&mut self) -> bool {
+        let norm = self.box_ray();
         let cmax = self.c.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let cd: f64 = self.c.iter().zip(&self.work_d).map(|(c, d)| c * d).sum();
         cd < -1e-9 * cmax * norm
     }
 
+    /// Whether [`Self::box_ray`] is blocked by no data row.
     fn ray_is_free(&mut self) -> bool {
-        let n = self.n;
-        self.work_d.iter_mut().for_each(|v| *v = 0.0);
-        for k in 0..n {
-            if self.is_box(self.basis[k]) {
-                for j in 0..n {
-                    self.work_d[j] += self.binv[k * n + j];
-                }
-            }
-        }
-        let norm = self.work_d.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let norm = self.box_ray();
         if norm == 0.0 {
             return false;
         }
