@@ -166,6 +166,44 @@ impl PreparedLp {
         }))
     }
 
+    /// Appends the rows `a x ≤ b`, keeping the last basis for a warm start (see
+    /// [`DenseSimplex::add_rows`]). Zero rows with `b ≥ 0` are dropped; a zero row with
+    /// `b < 0` makes the LP infeasible, reported as `Ok(false)`.
+    ///
+    /// # Errors
+    /// Dimension mismatch or non-finite data.
+    pub(crate) fn add_rows(
+        &mut self,
+        a: &DMatrix<f64>,
+        b: &DVector<f64>,
+    ) -> Result<bool, SetError> {
+        check_dim("columns of the added rows", self.n, a.ncols())?;
+        check_dim("length of b (added rows)", a.nrows(), b.len())?;
+        if !a.iter().chain(b.iter()).all(|v| v.is_finite()) {
+            return Err(SetError::NonFinite { what: "added rows" });
+        }
+        let keep: Vec<usize> = (0..a.nrows()).filter(|&i| a.row(i).amax() > 0.0).collect();
+        if (0..a.nrows()).any(|i| a.row(i).amax() == 0.0 && b[i] < 0.0) {
+            return Ok(false);
+        }
+        let ka = a.select_rows(&keep);
+        let kb = b.select_rows(&keep);
+        // Without variables (n = 0) every row is a zero row, handled above.
+        if let Some(simplex) = self.simplex.as_mut() {
+            simplex.add_rows(&ka, kb.as_slice());
+        }
+        let (r0, n) = (self.a.nrows(), self.n);
+        let mut a_all = DMatrix::zeros(r0 + ka.nrows(), n);
+        a_all.rows_mut(0, r0).copy_from(&self.a);
+        a_all.rows_mut(r0, ka.nrows()).copy_from(&ka);
+        self.a = a_all;
+        let mut b_all = DVector::zeros(r0 + kb.len());
+        b_all.rows_mut(0, r0).copy_from(&self.b);
+        b_all.rows_mut(r0, kb.len()).copy_from(&kb);
+        self.b = b_all;
+        Ok(true)
+    }
+
     /// Minimizes `c'x` over the prepared rows.
     pub(crate) fn minimize(&mut self, c: &DVector<f64>) -> Result<LpOutcome, SetError> {
         check_dim("length of c (columns of A)", self.n, c.len())?;
@@ -533,6 +571,36 @@ mod tests {
                 "objective {k}: {value} vs Clarabel {reference}"
             );
         }
+    }
+
+    /// Rows appended to a prepared LP (warm basis kept) give the same optima as the LP
+    /// prepared with all rows at once, and a zero row with b < 0 makes it infeasible.
+    #[test]
+    fn added_rows_match_a_fresh_lp() {
+        // A square |x| ≤ 2, then the cuts x1 + x2 ≤ 1 and x1 − 2 x2 ≤ 0.5.
+        let a1 = mat(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]);
+        let b1 = v(&[2.0, 2.0, 2.0, 2.0]);
+        let a2 = mat(2, 2, &[1.0, 1.0, 1.0, -2.0]);
+        let b2 = v(&[1.0, 0.5]);
+        let mut lp = PreparedLp::new(&a1, &b1).unwrap().unwrap();
+        let c = v(&[-1.0, -0.3]);
+        let _ = lp.minimize(&c).unwrap();
+        assert!(lp.add_rows(&a2, &b2).unwrap());
+        let mut all_a = DMatrix::zeros(6, 2);
+        all_a.rows_mut(0, 4).copy_from(&a1);
+        all_a.rows_mut(4, 2).copy_from(&a2);
+        let all_b = v(&[2.0, 2.0, 2.0, 2.0, 1.0, 0.5]);
+        for c in [
+            v(&[-1.0, -0.3]),
+            v(&[0.2, -1.0]),
+            v(&[1.0, 1.0]),
+            v(&[-1.0, 0.0]),
+        ] {
+            let (_, warm) = optimal(lp.minimize(&c).unwrap());
+            let (_, fresh) = optimal(solve_lp(&c, &all_a, &all_b).unwrap());
+            assert!((warm - fresh).abs() < 1e-9, "{warm} vs {fresh}");
+        }
+        assert!(!lp.add_rows(&mat(1, 2, &[0.0, 0.0]), &v(&[-1.0])).unwrap());
     }
 
     #[test]

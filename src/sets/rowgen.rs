@@ -117,12 +117,23 @@ impl<'a> RowGenerationLp<'a> {
                 return Ok(RowGenerationOutcome::Optimal(value));
             }
             violated.sort_by(|p, q| p.0.total_cmp(&q.0));
-            for &(_, i) in violated.iter().take(self.per_round) {
-                self.working.push(i);
-            }
+            let entering: Vec<usize> = violated
+                .iter()
+                .take(self.per_round)
+                .map(|&(_, i)| i)
+                .collect();
+            // The new rows go into the prepared LP, whose basis stays dual feasible for this
+            // objective: the next solve is a warm start of a few dual simplex steps, not a cold
+            // solve over the whole working set.
+            let a_new = self.a.select_rows(&entering);
+            let b_new = self.b.select_rows(&entering);
+            self.working.extend(entering);
             self.working.sort_unstable();
-            self.working.dedup();
-            self.lp = None;
+            if let Some(lp) = self.lp.as_mut() {
+                if !lp.add_rows(&a_new, &b_new)? {
+                    return Ok(RowGenerationOutcome::Infeasible);
+                }
+            }
         }
     }
 }

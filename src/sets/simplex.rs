@@ -245,6 +245,38 @@ impl DenseSimplex {
         }
     }
 
+    /// Appends inequality rows `a x ≤ b` (nonzero, finite; the caller checks), keeping the
+    /// basis: the new rows are nonbasic, so the last optimal basis stays dual feasible for the
+    /// last objective and the next solve of it starts warm (dual simplex steps on the rows the
+    /// vertex violates). Rows are scaled with the existing column scaling.
+    pub(crate) fn add_rows(&mut self, a: &DMatrix<f64>, b: &[f64]) {
+        let (old_m, k) = (self.m, a.nrows());
+        if k == 0 {
+            return;
+        }
+        for (row, &bi) in a.row_iter().zip(b) {
+            let start = self.rows.len();
+            self.rows
+                .extend(row.iter().zip(&self.col_scale).map(|(v, s)| v * s));
+            let norm = self.rows[start..].iter().map(|v| v * v).sum::<f64>().sqrt();
+            for v in &mut self.rows[start..] {
+                *v /= norm;
+            }
+            self.rhs.push(bi / norm);
+            self.is_eq.push(false);
+        }
+        self.m = old_m + k;
+        // Box rows are indexed after the data rows: move their state up by k.
+        for i in &mut self.basis {
+            if *i >= old_m {
+                *i += k;
+            }
+        }
+        self.in_basis
+            .splice(old_m..old_m, std::iter::repeat_n(false, k));
+        self.shift.splice(old_m..old_m, std::iter::repeat_n(0.0, k));
+    }
+
     fn row(&self, i: usize) -> Row {
         if i < self.m {
             Row::Data(i)
