@@ -183,6 +183,9 @@ pub struct StochasticDisturbance {
     /// Gaussian with diagonal covariance on a box: coordinates are independent, so each is
     /// sampled by its own rejection loop (acceptance per coordinate instead of the product).
     independent: bool,
+    /// Per coordinate (lower bound, width, 1/(2σ²)) when every coordinate is independent and
+    /// narrow enough for [`Self::sample_fast`]'s uniform proposal; computed once.
+    narrow: Option<Vec<(f64, f64, f64)>>,
     second_moment: DMatrix<f64>,
 }
 
@@ -242,12 +245,23 @@ impl StochasticDisturbance {
                 && (0..n).all(|i| (0..n).all(|j| i == j || covariance[(i, j)] == 0.0));
             chol = Some(l);
         }
+        let narrow = match (&chol, independent) {
+            (Some(l), true) => (0..n)
+                .map(|i| {
+                    let (lo, hi, sd) = (bbox.lower()[i], bbox.upper()[i], l[(i, i)]);
+                    (sd > 0.0 && lo.abs().max(hi.abs()) < 1.25 * sd)
+                        .then(|| (lo, hi - lo, 0.5 / (sd * sd)))
+                })
+                .collect::<Option<Vec<_>>>(),
+            _ => None,
+        };
         let mut me = Self {
             set,
             kind,
             bbox,
             chol,
             independent,
+            narrow,
             second_moment: DMatrix::zeros(n, n),
         };
         // A pilot run measures the acceptance rate, so that sampling never spins for ever.
@@ -354,39 +368,24 @@ impl StochasticDisturbance {
     /// from `sample`'s, so it is used for the design's scenario samples only; the simulator
     /// keeps `sample` and thereby the streams of earlier studies. No allocation.
     pub fn sample_fast<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut DVector<f64>) {
-        let narrow = |l: &DMatrix<f64>, i: usize, lo: f64, hi: f64| {
-            let sd = l[(i, i)];
-            sd > 0.0 && lo.abs().max(hi.abs()) < 1.25 * sd
+        let Some(narrow) = &self.narrow else {
+            self.sample(rng, out);
+            return;
         };
-        if self.independent {
-            if let Some(l) = &self.chol {
-                for i in 0..out.len() {
-                    let (lo, hi) = (self.bbox.lower()[i], self.bbox.upper()[i]);
-                    if !narrow(l, i, lo, hi) {
-                        self.sample(rng, out);
-                        return;
-                    }
+        for (o, &(lo, width, inv_two_var)) in out.iter_mut().zip(narrow) {
+            let mut v = 0.0;
+            for _ in 0..MAX_REJECTION_ATTEMPTS {
+                // [lo, hi) instead of [lo, hi]: the endpoint has probability zero.
+                let z = lo + width * rng.random::<f64>();
+                let a = z * z * inv_two_var;
+                let u: f64 = rng.random();
+                if u <= 1.0 - a || u <= (-a).exp() {
+                    v = z;
+                    break;
                 }
-                for i in 0..out.len() {
-                    let (lo, hi) = (self.bbox.lower()[i], self.bbox.upper()[i]);
-                    let inv_two_var = 0.5 / (l[(i, i)] * l[(i, i)]);
-                    let mut v = 0.0;
-                    for _ in 0..MAX_REJECTION_ATTEMPTS {
-                        // [lo, hi) instead of [lo, hi]: the endpoint has probability zero.
-                        let z = lo + (hi - lo) * rng.random::<f64>();
-                        let a = z * z * inv_two_var;
-                        let u: f64 = rng.random();
-                        if u <= 1.0 - a || u <= (-a).exp() {
-                            v = z;
-                            break;
-                        }
-                    }
-                    out[i] = v;
-                }
-                return;
             }
+            *o = v;
         }
-        self.sample(rng, out);
     }
 
     fn acceptance_rate(&self, trials: usize) -> f64 {
