@@ -14,8 +14,8 @@ use crate::plant::schedule_value;
 use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{
-    monte_carlo, ControllerFactory, ControllerStatistics, MonteCarloOptions, MonteCarloResult,
-    StatsContext,
+    monte_carlo, ControllerFactory, ControllerStatistics, MismatchMonitor, MonteCarloOptions,
+    MonteCarloResult, StatsContext,
 };
 use crate::terminal::TerminalError;
 
@@ -282,6 +282,12 @@ pub fn stats_context(scenario: &Scenario) -> Result<StatsContext, Error> {
         target: crate::target::TargetCalculator::new(&pr.model, &pr.controller.r)
             .map_err(DesignError::from)?,
         tail_steps: OFFSET_TAIL_STEPS,
+        mismatch: Some(MismatchMonitor::new(
+            &scenario.plant,
+            pr.model.a(),
+            pr.model.b(),
+            pr.d_set.clone(),
+        )),
     })
 }
 

@@ -67,6 +67,25 @@ impl DisturbanceSet {
         }
     }
 
+    /// How far `x` lies outside the set: the largest violation of a bound of the box, or of
+    /// a row of the polytope (whose rows have unit norm, so it is a distance to that
+    /// half-space); 0 inside. Not finite for a non-finite `x`.
+    pub fn excursion(&self, x: &DVector<f64>) -> f64 {
+        if !x.iter().all(|v| v.is_finite()) {
+            return f64::INFINITY;
+        }
+        match self {
+            Self::Box(b) => x
+                .iter()
+                .zip(b.lower().iter().zip(b.upper().iter()))
+                .map(|(&v, (&lo, &hi))| (lo - v).max(v - hi))
+                .fold(0.0, f64::max),
+            Self::Polytope(p) => (0..p.n_constraints())
+                .map(|j| (p.a().row(j) * x)[(0, 0)] - p.b()[j])
+                .fold(0.0, f64::max),
+        }
+    }
+
     /// Whether `x` lies in the set (with tolerance `tol`).
     pub fn contains(&self, x: &DVector<f64>, tol: f64) -> bool {
         match self {

@@ -33,6 +33,9 @@ pub struct Promise {
     pub promise: String,
     /// Whether it held (true for a promise the controller does not make here).
     pub holds: bool,
+    /// The promise assumes d_k ∈ D, and the true mismatch left D during the study: a failed
+    /// promise is then conditional (reported, not broken).
+    pub conditional: bool,
     /// Whether the controller makes this promise for this scenario at all. Stochastic MPC
     /// ignores D, so with D ≠ {0} its chance constraints are not a promise: the row reports
     /// the evidence but cannot be broken.
@@ -55,7 +58,9 @@ pub struct VerifyReport {
 impl VerifyReport {
     /// Whether every promise made held.
     pub fn all_hold(&self) -> bool {
-        self.promises.iter().all(|p| p.holds || !p.applies)
+        self.promises
+            .iter()
+            .all(|p| p.holds || !p.applies || p.conditional)
     }
 
     /// As text.
@@ -66,10 +71,11 @@ impl VerifyReport {
             let _ = writeln!(
                 s,
                 "  [{}] {:<8} {}: {}",
-                match (p.applies, p.holds) {
-                    (false, _) => "no promise (ignores D)",
-                    (true, true) => "ok",
-                    (true, false) => "BROKEN",
+                match (p.applies, p.holds, p.conditional) {
+                    (false, _, _) => "no promise (ignores D)",
+                    (true, true, _) => "ok",
+                    (true, false, true) => "conditional: d left D",
+                    (true, false, false) => "BROKEN",
                 },
                 p.controller,
                 p.promise,
@@ -83,7 +89,9 @@ impl VerifyReport {
         let _ = writeln!(
             s,
             "{}",
-            if self.all_hold() {
+            if self.all_hold() && self.promises.iter().any(|p| !p.holds && p.conditional) {
+                "no promise broken; some do not hold because the true mismatch left D (their assumption)"
+            } else if self.all_hold() {
                 "every promise made holds"
             } else {
                 "some promise is broken"
@@ -167,11 +175,22 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
             promise: "no hard input violation".into(),
             holds: st.input_violations == 0,
             applies: true,
+            conditional: false,
             detail: format!(
                 "{} violating steps; {} infeasible OCPs handled by the fallback policy",
                 st.input_violations, st.infeasible_steps
             ),
         });
+        let d_left = st.d_outside_rate.iter().any(|&r| r > 0.0);
+        let left_note = if d_left {
+            format!(
+                "; the true mismatch left D (in up to {:.1} % of the realizations per step, largest excursion {})",
+                100.0 * st.d_outside_rate.iter().copied().fold(0.0, f64::max),
+                Num(st.d_max_excursion)
+            )
+        } else {
+            String::new()
+        };
         match design.kind {
             ControllerKind::Rtmpc => {
                 let worst = st
@@ -185,7 +204,8 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
                     promise: "no state constraint violated at any k >= 1".into(),
                     holds: worst == 0.0,
                     applies: true,
-                    detail: format!("largest per-step violation rate {:.4}", worst),
+                    conditional: d_left,
+                    detail: format!("largest per-step violation rate {:.4}{left_note}", worst),
                 });
             }
             ControllerKind::Dsrmpc | ControllerKind::Smpc => {
@@ -222,8 +242,9 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
                         .into(),
                     holds: holds || !applies,
                     applies,
+                    conditional: d_left,
                     detail: if applies {
-                        detail
+                        format!("{detail}{left_note}")
                     } else {
                         format!("{detail}; its tubes cover w only, and D is not {{0}}")
                     },
@@ -246,6 +267,40 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn promise(holds: bool, applies: bool, conditional: bool) -> Promise {
+        Promise {
+            controller: "dsrmpc".into(),
+            promise: "p".into(),
+            holds,
+            conditional,
+            applies,
+            detail: String::new(),
+        }
+    }
+
+    /// Only a promise that is made, fails, and whose assumption d ∈ D held is broken.
+    #[test]
+    fn broken_conditional_and_absent_promises() {
+        let report = |p: Vec<Promise>| VerifyReport {
+            runs: 10,
+            promises: p,
+            skipped: Vec::new(),
+        };
+        assert!(!report(vec![promise(false, true, false)]).all_hold());
+        assert!(report(vec![promise(false, true, false)])
+            .text()
+            .contains("[BROKEN]"));
+        let conditional = report(vec![promise(false, true, true)]);
+        assert!(conditional.all_hold());
+        assert!(conditional.text().contains("[conditional: d left D]"));
+        assert!(conditional.text().contains("no promise broken"));
+        let absent = report(vec![promise(true, false, false)]);
+        assert!(absent.all_hold() && absent.text().contains("[no promise (ignores D)]"));
+        assert!(report(vec![promise(true, true, true)])
+            .text()
+            .contains("every promise made holds"));
+    }
 
     #[test]
     fn minimum_runs_is_where_a_full_violation_becomes_detectable() {

@@ -66,7 +66,7 @@ fn infeasible_steps_are_counted_and_inputs_stay_admissible() {
 }
 
 #[test]
-fn verify_exits_1_when_a_promise_is_broken_and_0_when_all_hold() {
+fn verify_tells_absent_and_conditional_promises_from_broken_ones() {
     // Stochastic MPC ignores D: on the shipped scenario (D ≠ {0}) it makes no chance
     // promise, so its violations are reported but break nothing (issue 10).
     let out = dsmpc(&["verify", "--runs", "300", "--controller", "smpc"]);
@@ -74,7 +74,9 @@ fn verify_exits_1_when_a_promise_is_broken_and_0_when_all_hold() {
     assert_eq!(out.status.code(), Some(0), "{stdout}");
     assert!(stdout.contains("[no promise (ignores D)] smpc"), "{stdout}");
     // Declaring D = {0} while the plant still differs from the model: now stochastic MPC
-    // does promise, and the mismatch breaks the promise.
+    // does promise, its chance constraints fail, and the true mismatch left D = {0}: the
+    // failure is reported as conditional on the assumption that broke, not as a broken
+    // promise (issue 10, item 3).
     let text = dcdc_with(
         "from_mismatch = { delta_A = [[0.02, 0.0], [0.0, 0.02]], delta_B = [[0.02], [0.0]], persistent_lower = [0.0, 0.0], persistent_upper = [0.1, 0.1], state_lower = [-3.0, -3.0], state_upper = [3.0, 3.0], input_lower = [-0.8], input_upper = [0.8] }",
         "lower = [0.0, 0.0]\nupper = [0.0, 0.0]",
@@ -89,8 +91,10 @@ fn verify_exits_1_when_a_promise_is_broken_and_0_when_all_hold() {
         "smpc",
     ]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(out.status.code(), Some(1), "{stdout}");
-    assert!(stdout.contains("[BROKEN] smpc"), "{stdout}");
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("[conditional: d left D] smpc"), "{stdout}");
+    // (A broken promise, exit 1, is checked on the report in src/verify.rs: with d ∈ D no
+    // shipped controller breaks one.)
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_small_d.toml");
     let out = dsmpc(&[
         "verify",
@@ -112,4 +116,65 @@ fn verify_exits_1_when_a_promise_is_broken_and_0_when_all_hold() {
     let bad = write_temp("verify_bad", "name = 1");
     let out = dsmpc(&["verify", bad.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
+}
+
+/// The true mismatch is checked against D (issue 10, item 3): with D = [−0.03, 0.03]² the DC-DC
+/// plant's d_k = 0.02 x_k + [0.02; 0] u_k + p_k leaves D from step 0 (x_0 = [2.5, 2.8]); `run`
+/// warns and reports it per controller, and `verify` calls the failed promises conditional
+/// rather than broken (exit 0). With the shipped (derived) D it never leaves.
+#[test]
+fn mismatch_outside_d_is_reported_and_makes_promises_conditional() {
+    let text = dcdc_with(
+        "from_mismatch = { delta_A = [[0.02, 0.0], [0.0, 0.02]], delta_B = [[0.02], [0.0]], persistent_lower = [0.0, 0.0], persistent_upper = [0.1, 0.1], state_lower = [-3.0, -3.0], state_upper = [3.0, 3.0], input_lower = [-0.8], input_upper = [0.8] }",
+        "lower = [-0.03, -0.03]\nupper = [0.03, 0.03]",
+    );
+    let small = write_temp("d_too_small", &text);
+    let out_dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("d_too_small_run");
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let out = dsmpc(&[
+        "run",
+        small.to_str().unwrap(),
+        "--runs",
+        "20",
+        "--controller",
+        "dsrmpc",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("warning: dsrmpc: the true mismatch d_k left D"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let c = &summary["controllers"]["dsrmpc"];
+    // d_0 = 0.02 x_0 = [0.05, 0.056]: outside by 0.026 in every realization.
+    assert_eq!(c["d_outside_rate"][0].as_f64(), Some(1.0));
+    assert!(c["d_max_excursion"].as_f64().unwrap() > 0.026 - 1e-12);
+
+    let out = dsmpc(&["verify", small.to_str().unwrap(), "--runs", "300"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("[conditional: d left D] dsrmpc"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("BROKEN"), "{stdout}");
+
+    // The shipped scenario: d_k stays in the derived D, nothing to warn about.
+    let out_dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("d_derived_run");
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let out = dsmpc(&["run", "--runs", "20", "--out", out_dir.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("left D"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    for (name, c) in summary["controllers"].as_object().unwrap() {
+        assert_eq!(c["d_max_excursion"].as_f64(), Some(0.0), "{name}");
+    }
 }

@@ -169,6 +169,23 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .collect(),
         fingerprint: dsmpc::report::scenario_fingerprint(&scenario),
     };
+    // The robust and DS-RMPC guarantees assume d_k ∈ D: say so when the true plant left it.
+    for (name, st) in &study.statistics {
+        let worst = st.d_outside_rate.iter().copied().fold(0.0, f64::max);
+        if worst > 0.0 {
+            let k = st
+                .d_outside_rate
+                .iter()
+                .position(|&r| r == worst)
+                .unwrap_or(0);
+            eprintln!(
+                "warning: {name}: the true mismatch d_k left D in up to {:.1} % of the realizations (first at step {}, largest excursion {}); guarantees that assume d_k ∈ D are conditional here (summary.json: d_outside_rate, d_max_excursion)",
+                100.0 * worst,
+                st.d_outside_rate.iter().position(|&r| r > 0.0).unwrap_or(k),
+                dsmpc::display::Num(st.d_max_excursion)
+            );
+        }
+    }
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
     let summary = part_summary(&part, &order);
     let ap = args.out.join(ACCUMULATORS_FILE);

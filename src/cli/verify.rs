@@ -23,7 +23,7 @@ pub struct VerifyArgs {
     pub json: bool,
 }
 
-/// Runs the subcommand: exit status 0 if every promise holds, 1 otherwise.
+/// Runs the subcommand: exit status 0 unless a promise that is made, and whose assumption d ∈ D held, is broken (1).
 pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
     let mut scenario = super::load_scenario(&args.scenario)?;
     if let Some(r) = args.runs {

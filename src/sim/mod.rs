@@ -11,5 +11,6 @@ pub use monte_carlo::{
     MonteCarloResult,
 };
 pub use statistics::{
-    ControllerAccumulator, ControllerStatistics, SolveTimeStats, StatsContext, HARD_INPUT_TOLERANCE,
+    ControllerAccumulator, ControllerStatistics, MismatchMonitor, SolveTimeStats, StatsContext,
+    HARD_INPUT_TOLERANCE, MISMATCH_TOLERANCE,
 };

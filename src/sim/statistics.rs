@@ -6,7 +6,9 @@ use serde::{Deserialize, Serialize};
 use super::closed_loop::Realization;
 use super::sketch::{FixedSum, QuantileSketch};
 use crate::design::Constraints;
+use crate::plant::{schedule_value, ScheduleEntry};
 use crate::target::TargetCalculator;
+use crate::uncertainty::DisturbanceSet;
 
 /// A hard input constraint counts as violated when `G u > g + HARD_INPUT_TOLERANCE` (the QP
 /// solvers satisfy constraints to about 1e-10).
@@ -76,6 +78,75 @@ pub struct ControllerStatistics {
     /// Values (costs, offsets, states, outputs, inputs) too large or not finite for the exact
     /// sums; every mean over one of them is NaN (`null` in JSON), not a sum without it.
     pub values_not_summed: usize,
+    /// Per step k = 0..T−1: the fraction of realizations whose true mismatch
+    /// d_k = (A_p − A) x_k + (B_p − B) u_k + p_k lies outside D (by more than
+    /// [`MISMATCH_TOLERANCE`]). The robust and DS-RMPC guarantees assume d_k ∈ D; where this is
+    /// not 0 they are conditional. Empty when the study has no plant to compare with.
+    #[serde(default)]
+    pub d_outside_rate: Vec<f64>,
+    /// The largest excursion of d_k outside D over all realizations and steps (a distance:
+    /// the largest violation of a bound of D; `f64::MAX` stands for a non-finite d_k).
+    #[serde(default)]
+    pub d_max_excursion: f64,
+}
+
+/// d_k counts as outside D when its excursion exceeds this, relative to 1 + the largest
+/// bound of D (D derived from the mismatch by interval arithmetic is tight, so d_k on its
+/// boundary is common).
+pub const MISMATCH_TOLERANCE: f64 = 1e-9;
+
+/// What the simulator knows and the controller does not: the true mismatch of each step, to
+/// check the assumption d_k ∈ D (paper, (1)–(2)).
+#[derive(Debug, Clone)]
+pub struct MismatchMonitor {
+    /// A_p − A.
+    pub delta_a: DMatrix<f64>,
+    /// B_p − B.
+    pub delta_b: DMatrix<f64>,
+    /// The plant's persistent disturbance p_k.
+    pub persistent: Vec<ScheduleEntry>,
+    /// D.
+    pub set: DisturbanceSet,
+    /// The absolute tolerance: [`MISMATCH_TOLERANCE`] × (1 + the largest bound of D).
+    pub tolerance: f64,
+}
+
+impl MismatchMonitor {
+    /// The monitor for the plant (A_p, B_p, p_k), the model (A, B) and D.
+    pub fn new(
+        plant: &crate::plant::Plant,
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        set: DisturbanceSet,
+    ) -> Self {
+        let scale = set
+            .bounding_box()
+            .map(|bb| bb.lower().amax().max(bb.upper().amax()))
+            .unwrap_or(0.0);
+        Self {
+            delta_a: &plant.a - a,
+            delta_b: &plant.b - b,
+            persistent: plant.persistent.clone(),
+            set,
+            tolerance: MISMATCH_TOLERANCE * (1.0 + scale),
+        }
+    }
+
+    /// The excursion of d_k outside D for the state x_k and input u_k at step k.
+    pub fn excursion(
+        &self,
+        k: usize,
+        x: &nalgebra::DVectorView<'_, f64>,
+        u: &nalgebra::DVectorView<'_, f64>,
+    ) -> f64 {
+        let mut d = &self.delta_a * x + &self.delta_b * u;
+        if let Some(p) = schedule_value(&self.persistent, k) {
+            for (o, v) in d.iter_mut().zip(p.iter()) {
+                *o += v;
+            }
+        }
+        self.set.excursion(&d)
+    }
 }
 
 /// What the statistics of a realization depend on.
@@ -91,6 +162,8 @@ pub struct StatsContext {
     pub target: TargetCalculator,
     /// Final steps averaged for the output offset.
     pub tail_steps: usize,
+    /// The check of d_k ∈ D (none: not reported).
+    pub mismatch: Option<MismatchMonitor>,
 }
 
 /// Per-step streaming statistics of one quantity (a vector per step).
@@ -195,6 +268,13 @@ pub struct ControllerAccumulator {
     /// Realizations whose first state-constraint violation at k ≥ 1 is at step k.
     #[serde(default)]
     first_violation: Vec<u64>,
+    /// Per step k < T: realizations with d_k outside D.
+    #[serde(default)]
+    d_outside: Vec<u64>,
+    /// The largest excursion of d_k outside D (`f64::MAX` for a non-finite one); a maximum,
+    /// so exact under merging in any order.
+    #[serde(default)]
+    d_excursion: f64,
 }
 
 impl ControllerAccumulator {
@@ -208,6 +288,20 @@ impl ControllerAccumulator {
             self.first_violation = vec![0; steps];
             self.offset = vec![FixedSum::default(); real.outputs.nrows()];
             self.tail_steps = ctx.tail_steps.min(steps);
+        }
+        if let Some(mon) = &ctx.mismatch {
+            let t = real.inputs.ncols();
+            if self.d_outside.len() != t {
+                self.d_outside = vec![0; t];
+            }
+            for k in 0..t {
+                let e = mon.excursion(k, &real.states.column(k), &real.inputs.column(k));
+                let e = if e.is_finite() { e } else { f64::MAX };
+                if e > mon.tolerance {
+                    self.d_outside[k] += 1;
+                }
+                self.d_excursion = self.d_excursion.max(e);
+            }
         }
         self.runs += 1;
         let mut seen_violation = false;
@@ -316,6 +410,13 @@ impl ControllerAccumulator {
         }
         self.non_finite += other.non_finite;
         self.diverged += other.diverged;
+        if self.d_outside.len() < other.d_outside.len() {
+            self.d_outside.resize(other.d_outside.len(), 0);
+        }
+        for (x, y) in self.d_outside.iter_mut().zip(other.d_outside.iter()) {
+            *x += y;
+        }
+        self.d_excursion = self.d_excursion.max(other.d_excursion);
     }
 
     /// Checks a merged-in accumulator (read from a file) against the study it claims to be
@@ -363,6 +464,16 @@ impl ControllerAccumulator {
                 "diverged {} / tail_steps {} out of range",
                 self.diverged, self.tail_steps
             ));
+        }
+        // Files of earlier versions (or studies without a plant check) have no d_outside.
+        if !(self.d_outside.is_empty() || self.d_outside.len() == steps) {
+            return Err(format!(
+                "d_outside: {} steps, expected {steps}",
+                self.d_outside.len()
+            ));
+        }
+        if self.d_outside.iter().any(|&c| c > runs) || !(self.d_excursion >= 0.0) {
+            return Err("d_outside / d_excursion out of range".into());
         }
         self.states.check("states", len, runs)?;
         self.outputs.check("outputs", len, runs)?;
@@ -422,6 +533,8 @@ impl ControllerAccumulator {
                 + self.states.dropped()
                 + self.outputs.dropped()
                 + self.inputs.dropped()) as usize,
+            d_outside_rate: rate(&self.d_outside),
+            d_max_excursion: self.d_excursion,
         }
     }
 }
@@ -464,6 +577,24 @@ mod tests {
             r: DMatrix::identity(1, 1),
             target: TargetCalculator::new(&model, &DMatrix::identity(1, 1)).unwrap(),
             tail_steps: 2,
+            // Plant A = 0.6 against the model's 0.5: d_k = 0.1 x_k, D = [−0.05, 0.05], so d_k
+            // leaves D where |x_k| > 0.5.
+            mismatch: Some(MismatchMonitor::new(
+                &crate::plant::Plant {
+                    a: DMatrix::from_element(1, 1, 0.6),
+                    b: DMatrix::from_element(1, 1, 1.0),
+                    persistent: Vec::new(),
+                },
+                model.a(),
+                model.b(),
+                DisturbanceSet::Box(
+                    crate::sets::BoxSet::new(
+                        DVector::from_element(1, -0.05),
+                        DVector::from_element(1, 0.05),
+                    )
+                    .unwrap(),
+                ),
+            )),
         }
     }
 
@@ -506,5 +637,22 @@ mod tests {
         // Some realization violates x <= 1, and the cumulative fraction is monotone.
         assert!(st.violated_by_step.last().copied().unwrap_or(0.0) > 0.0);
         assert!(st.violated_by_step.windows(2).all(|w| w[0] <= w[1]));
+        // d_k = 0.1 x_k leaves D = [−0.05, 0.05] exactly where |x_k| > 0.5.
+        let mut outside = [0usize; 6];
+        let mut worst = 0.0_f64;
+        for s in 0..20 {
+            let r = real(s);
+            for (k, o) in outside.iter_mut().enumerate() {
+                let e = (0.1 * r.states[(0, k)]).abs() - 0.05;
+                if e > MISMATCH_TOLERANCE * 1.05 {
+                    *o += 1;
+                }
+                worst = worst.max(e);
+            }
+        }
+        let expected: Vec<f64> = outside.iter().map(|&c| c as f64 / 20.0).collect();
+        assert_eq!(st.d_outside_rate, expected);
+        assert!(expected.iter().any(|&r| r > 0.0));
+        assert!((st.d_max_excursion - worst).abs() < 1e-15);
     }
 }
