@@ -30,3 +30,53 @@ fn dsrmpc_dcdc_1000_realizations() {
     assert_eq!(st.input_violations, 0);
     assert_eq!(st.infeasible_steps, 0);
 }
+
+/// `scenarios/dcdc_paper.toml` (D = [−0.02, 0.15]², issue 10 item 4): all four controllers of
+/// Fig. 1 run, the true mismatch stays in D, and the numbers are the paper's in kind: DS-RMPC
+/// violates but stays within ε per step, robust tube MPC never violates at k ≥ 1 and keeps an
+/// output offset, stochastic MPC violates in almost every realization in steps 1..8.
+#[test]
+fn paper_scenario_runs_all_four_controllers() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_paper.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut scenario = Scenario::from_toml_str(&text, path).expect("scenario");
+    scenario.simulation.runs = 1000;
+    let study = run_study(&scenario, &[], &|| {}).expect("study");
+    assert!(
+        study.skipped.is_empty(),
+        "skipped: {:?}",
+        study.skipped.iter().map(|s| &s.reason).collect::<Vec<_>>()
+    );
+    let names: Vec<&str> = study.statistics.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["dsrmpc", "rtmpc", "smpc", "nominal"]);
+    let runs = 1000.0;
+    for (name, st) in &study.statistics {
+        assert_eq!(st.d_max_excursion, 0.0, "{name}: d left D");
+        assert_eq!(st.input_violations, 0, "{name}");
+        assert_eq!(st.infeasible_steps, 0, "{name}");
+        let worst = st
+            .violation_rate_any
+            .iter()
+            .skip(1)
+            .copied()
+            .fold(0.0, f64::max);
+        match name.as_str() {
+            "dsrmpc" => {
+                let eps: f64 = 0.2;
+                assert!(worst > 0.05, "dsrmpc is not conservative here: {worst}");
+                assert!(
+                    worst <= eps + 3.0 * (eps * (1.0 - eps) / runs).sqrt(),
+                    "{worst}"
+                );
+            }
+            "rtmpc" => {
+                assert_eq!(worst, 0.0);
+                let t = st.mean_output.len();
+                let offset: f64 = st.mean_output[t - 10..].iter().map(|y| y[0]).sum::<f64>() / 10.0;
+                assert!(offset > 0.3, "rtmpc offset {offset}");
+            }
+            "smpc" => assert!(st.violated_by_step[8] > 0.9, "{}", st.violated_by_step[8]),
+            _ => {}
+        }
+    }
+}
