@@ -189,6 +189,7 @@ fn problem_draw(c: Combo, draw: u64) -> Result<Problem, String> {
             r: DMatrix::identity(m, m),
             offset_weight: None,
             feedback: Feedback::Named(FeedbackName::Lqr),
+            tube_feedback: None,
             estimator,
             tightening: Default::default(),
             terminal: Default::default(),

@@ -58,6 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             r: DMatrix::identity(1, 1),
             offset_weight: None,
             feedback: Feedback::Named(FeedbackName::Lqr),
+            tube_feedback: None,
             estimator: Default::default(),
             tightening: Default::default(),
             terminal: Default::default(),

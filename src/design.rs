@@ -54,6 +54,18 @@ pub enum DesignError {
         /// Which rows and by how much.
         detail: String,
     },
+    /// `feedback = "min_tightening"` found no gain whose tube leaves room in every constraint.
+    #[error("{key} = \"min_tightening\": no stabilizing gain with ρ(A + BK) <= {} keeps the tube inside the constraints: the best one found, K = {gain}, has a tightening ratio of {} >= 1 (support of E or KE over the bound); robust tube MPC is not applicable with this D ⊕ W", Num(*.rho_cap), Num(*.ratio))]
+    TubeDoesNotFit {
+        /// The setting.
+        key: String,
+        /// The best ratio found.
+        ratio: f64,
+        /// The best gain, as text.
+        gain: String,
+        /// The spectral-radius cap of the search.
+        rho_cap: f64,
+    },
     /// An explicit feedback gain does not stabilize the model.
     #[error(
         "controller.feedback: Φ = A + BK has spectral radius {:.6} >= 1; K must stabilize (A, B)",
@@ -90,6 +102,7 @@ impl DesignError {
                         | TerminalError::Empty
                 )
                 | Self::Rpi(RpiError::OriginNotInterior { .. } | RpiError::SCap { .. })
+                | Self::TubeDoesNotFit { .. }
         )
     }
 }
@@ -110,6 +123,10 @@ pub enum Feedback {
 pub enum FeedbackName {
     /// The LQR gain.
     Lqr,
+    /// The stabilizing gain that minimizes the largest ratio of the robust tightening
+    /// (σ_E(h_j), σ_{KE}(g_i) with E the minimal RPI set of D ⊕ W) to the constraint bound,
+    /// found by Nelder–Mead from the LQR gain ([`crate::tube_gain`]).
+    MinTightening,
 }
 
 /// Which gain the setpoint shift (20) uses.
@@ -140,6 +157,9 @@ pub struct ControllerSettings {
     pub offset_weight: Option<DMatrix<f64>>,
     /// The feedback gain.
     pub feedback: Feedback,
+    /// The gain of robust tube MPC (`[controller.rtmpc] feedback`), when it has its own; `None`:
+    /// `feedback`.
+    pub tube_feedback: Option<Feedback>,
     /// The disturbance estimator.
     pub estimator: EstimatorSettings,
     /// The tightening.
@@ -199,28 +219,68 @@ pub struct FeedbackDesign {
 
 /// Designs K (LQR or given) and the infinite-horizon weight P of Section 4.1.
 pub fn feedback_design(problem: &Problem) -> Result<FeedbackDesign, DesignError> {
+    feedback_design_with(problem, &problem.controller.feedback, "controller.feedback")
+}
+
+/// [`feedback_design`] for robust tube MPC: its own gain when the scenario gives one
+/// (`[controller.rtmpc] feedback`).
+pub fn tube_feedback_design(problem: &Problem) -> Result<FeedbackDesign, DesignError> {
+    match &problem.controller.tube_feedback {
+        Some(f) => feedback_design_with(problem, f, "controller.rtmpc.feedback"),
+        None => feedback_design(problem),
+    }
+}
+
+/// [`feedback_design`] for the gain `feedback`; `key` names it in errors.
+pub fn feedback_design_with(
+    problem: &Problem,
+    feedback: &Feedback,
+    key: &str,
+) -> Result<FeedbackDesign, DesignError> {
     let model = &problem.model;
     let s = &problem.controller;
-    let k = match &s.feedback {
-        Feedback::Named(FeedbackName::Lqr) => {
-            solve_dare(model.a(), model.b(), &s.q, &s.r)
-                .map_err(|e| DesignError::Linalg {
-                    context: "LQR gain (DARE for controller.Q, controller.R)".into(),
-                    cause: e,
-                })?
-                .k
+    let lqr = || -> Result<DMatrix<f64>, DesignError> {
+        Ok(solve_dare(model.a(), model.b(), &s.q, &s.r)
+            .map_err(|e| DesignError::Linalg {
+                context: "LQR gain (DARE for controller.Q, controller.R)".into(),
+                cause: e,
+            })?
+            .k)
+    };
+    let k = match feedback {
+        Feedback::Named(FeedbackName::Lqr) => lqr()?,
+        Feedback::Named(FeedbackName::MinTightening) => {
+            let start = lqr()?;
+            let (k, ratio) = crate::tube_gain::min_tightening_gain(problem, &start);
+            // A tube that does not fit ends here: the design would fail on the tightening
+            // anyway, after computing an E for a possibly slow loop.
+            if !(ratio < 1.0) {
+                return Err(DesignError::TubeDoesNotFit {
+                    key: key.into(),
+                    ratio,
+                    gain: format!(
+                        "{:?}",
+                        k.row_iter()
+                            .map(|r| r.iter().copied().collect::<Vec<f64>>())
+                            .collect::<Vec<_>>()
+                    ),
+                    rho_cap: crate::tube_gain::MAX_SPECTRAL_RADIUS
+                        .max(spectral_radius(&(model.a() + model.b() * &start))),
+                });
+            }
+            k
         }
         Feedback::Matrix(rows) => {
             let (n, m) = (model.n_states(), model.n_inputs());
             if rows.len() != m || rows.iter().any(|r| r.len() != n) {
                 return Err(DesignError::Settings {
-                    key: "controller.feedback".into(),
+                    key: key.into(),
                     reason: format!("K must be a {m}x{n} matrix (m inputs by n states)"),
                 });
             }
             if rows.iter().flatten().any(|v| !v.is_finite()) {
                 return Err(DesignError::Settings {
-                    key: "controller.feedback".into(),
+                    key: key.into(),
                     reason: "contains a NaN or infinite entry".into(),
                 });
             }

@@ -34,6 +34,7 @@ pub mod study;
 pub mod target;
 pub mod terminal;
 pub mod tightening;
+pub mod tube_gain;
 pub mod uncertainty;
 pub mod verify;
 

@@ -56,9 +56,13 @@ fn run_writes_summary_and_trajectories() {
         lines.next().unwrap(),
         "controller,run,step,x1,x2,u1,y1,setpoint1,fallback"
     );
-    // Three controllers run on the DC-DC scenario (robust tube MPC is not applicable there).
-    assert_eq!(lines.count(), 3 * 8 * 13);
-    assert!(v["skipped"]["rtmpc"].as_str().unwrap().contains("no room"));
+    // All four controllers run on the DC-DC scenario (robust tube MPC with its own gain).
+    assert_eq!(lines.count(), 4 * 8 * 13);
+    assert!(
+        v["skipped"].as_object().is_none_or(|o| o.is_empty()),
+        "{}",
+        v["skipped"]
+    );
 }
 
 #[test]

@@ -94,14 +94,35 @@ fn design_json_reports_rpi_and_robust_tightening() {
 
 #[test]
 fn design_says_plainly_when_robust_tubes_leave_no_room() {
+    // The shipped scenario without robust tube MPC's own gain: the LQR gain's E leaves no room.
+    let text = dsmpc::scenario::DEFAULT_SCENARIO.replace(
+        "[controller.rtmpc]           # robust tube MPC's own gain: with the LQR gain, E reaches x1 = 2.12 > 2\nfeedback = \"min_tightening\"",
+        "",
+    );
+    assert_ne!(text, dsmpc::scenario::DEFAULT_SCENARIO, "test setup");
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let file = dir.join("dcdc_lqr_tube.toml");
+    std::fs::write(&file, text).unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
-        .args(["design"])
+        .arg("design")
+        .arg(&file)
         .output()
         .unwrap();
     assert!(out.status.success());
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(
         s.contains("rtmpc not designed") && s.contains("no room"),
+        "{s}"
+    );
+    // The shipped scenario: its own gain, printed with the tightening ratio it reaches.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
+        .args(["design", "--controller", "rtmpc"])
+        .output()
+        .unwrap();
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{s}");
+    assert!(
+        s.contains("own tube gain (controller.rtmpc.feedback = min_tightening"),
         "{s}"
     );
 }

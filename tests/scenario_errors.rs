@@ -121,7 +121,7 @@ fn missing_key() {
     rejects(
         "missing_key",
         &dcdc_with("x0 = [2.5, 2.8]\n", ""),
-        &["line 49, column 1", "simulation.x0: missing field `x0`"],
+        &["line 52, column 1", "simulation.x0: missing field `x0`"],
     );
 }
 
@@ -157,7 +157,7 @@ fn unknown_feedback() {
         &dcdc_with("feedback = \"lqr\"", "feedback = \"pole_placement\""),
         &[
             "controller.feedback: unknown feedback \"pole_placement\"",
-            "expected \"lqr\" or a gain matrix K",
+            "expected \"lqr\", \"min_tightening\" or a gain matrix K",
         ],
     );
 }

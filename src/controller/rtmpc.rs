@@ -57,7 +57,7 @@ pub fn robust_tightening(
 /// E and the robust tightening (support of E along each state row, of KE along each input
 /// row) for the problem's feedback, also when robust tube MPC itself is not applicable.
 pub fn robust_tube(problem: &Problem) -> Result<(RpiSet, DVector<f64>, DVector<f64>), DesignError> {
-    let fb = crate::design::feedback_design(problem)?;
+    let fb = crate::design::tube_feedback_design(problem)?;
     let e = rpi(problem, &fb)?;
     let (sx, su) = robust_tightening(problem, &fb, &e)?;
     Ok((e, sx, su))

@@ -346,7 +346,11 @@ impl TrackingDesign {
             });
         }
         let started = Instant::now();
-        let fb = feedback_design(problem)?;
+        let fb = if kind == ControllerKind::Rtmpc {
+            crate::design::tube_feedback_design(problem)?
+        } else {
+            feedback_design(problem)?
+        };
         let feedback = started.elapsed().as_secs_f64();
         let (spec, tubes, rpi) = match kind {
             ControllerKind::Dsrmpc => {

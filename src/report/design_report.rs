@@ -238,6 +238,24 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
     }
     for d in designs.iter().filter(|d| d.kind != ControllerKind::Dsrmpc) {
         let _ = writeln!(s, "\n== {} ({}) ==", d.kind.label(), d.kind.name());
+        if d.kind == ControllerKind::Rtmpc {
+            if let Some(f) = &scenario.problem.controller.tube_feedback {
+                let how = match f {
+                    crate::design::Feedback::Named(crate::design::FeedbackName::MinTightening) => {
+                        "min_tightening (Nelder-Mead from the LQR gain)"
+                    }
+                    crate::design::Feedback::Named(crate::design::FeedbackName::Lqr) => "lqr",
+                    crate::design::Feedback::Matrix(_) => "given",
+                };
+                let _ = writeln!(
+                    s,
+                    "own tube gain (controller.rtmpc.feedback = {how}): K = {}, spectral radius of Phi {:.6}, largest tightening ratio {:.4} (support of E or KE over the bound)",
+                    fmt_matrix_inline(&d.feedback.k),
+                    d.feedback.spectral_radius,
+                    crate::tube_gain::tightening_ratio(&scenario.problem, &d.feedback.k)
+                );
+            }
+        }
         if let Some(e) = &d.rpi {
             let form = match &e.generators {
                 Some(g) => format!(
@@ -450,4 +468,17 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         d.qp.n_constraints()
     );
     s
+}
+
+/// `[[a, b], [c, d]]` with six significant digits.
+fn fmt_matrix_inline(m: &nalgebra::DMatrix<f64>) -> String {
+    let rows: Vec<String> = (0..m.nrows())
+        .map(|i| {
+            let r: Vec<String> = (0..m.ncols())
+                .map(|j| format!("{:.6}", m[(i, j)]))
+                .collect();
+            format!("[{}]", r.join(", "))
+        })
+        .collect();
+    format!("[{}]", rows.join(", "))
 }

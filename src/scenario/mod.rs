@@ -935,22 +935,29 @@ impl Scenario {
                 ),
             ));
         }
-        let feedback = match &rctl.feedback {
-            Feedback::Matrix(rows) => {
-                let k = matrix("controller.feedback", rows, None)?;
-                if k.shape() != (m, n) {
-                    return Err(invalid(
-                        "controller.feedback",
-                        format!(
-                            "K must be a {m}x{n} matrix (one row per input, one column per state), found {}x{}",
-                            k.nrows(),
-                            k.ncols()
-                        ),
-                    ));
+        let check_feedback = |key: &str, fb: &Feedback| -> Result<Feedback, ScenarioError> {
+            match fb {
+                Feedback::Matrix(rows) => {
+                    let k = matrix(key, rows, None)?;
+                    if k.shape() != (m, n) {
+                        return Err(invalid(
+                            key,
+                            format!(
+                                "K must be a {m}x{n} matrix (one row per input, one column per state), found {}x{}",
+                                k.nrows(),
+                                k.ncols()
+                            ),
+                        ));
+                    }
+                    Ok(Feedback::Matrix(rows.clone()))
                 }
-                Feedback::Matrix(rows.clone())
+                named => Ok(named.clone()),
             }
-            named => named.clone(),
+        };
+        let feedback = check_feedback("controller.feedback", &rctl.feedback)?;
+        let tube_feedback = match &rctl.rtmpc {
+            Some(t) => Some(check_feedback("controller.rtmpc.feedback", &t.feedback)?),
+            None => None,
         };
         let q = weight("controller.Q", &rctl.Q, n, false)?;
         let rw = weight("controller.R", &rctl.R, m, true)?;
@@ -1081,6 +1088,7 @@ impl Scenario {
                     r: rw,
                     offset_weight: t,
                     feedback,
+                    tube_feedback,
                     estimator: rctl.estimator.clone(),
                     tightening: rctl.tightening.clone(),
                     terminal: rctl.terminal.clone(),

@@ -173,7 +173,8 @@ fn default_feedback() -> Feedback {
 }
 
 /// What `controller.feedback` accepts, in error messages.
-const FEEDBACK_EXPECTED: &str = "\"lqr\" or a gain matrix K (m x n, as an array of rows)";
+const FEEDBACK_EXPECTED: &str =
+    "\"lqr\", \"min_tightening\" or a gain matrix K (m x n, as an array of rows)";
 
 /// `controller.feedback`: `"lqr"` or an array of rows, with a message that says so (the derived
 /// untagged enum only says "data did not match any variant").
@@ -187,6 +188,7 @@ fn deserialize_feedback<'de, D: Deserializer<'de>>(d: D) -> Result<Feedback, D::
         fn visit_str<E: de::Error>(self, s: &str) -> Result<Feedback, E> {
             match s {
                 "lqr" => Ok(Feedback::Named(FeedbackName::Lqr)),
+                "min_tightening" => Ok(Feedback::Named(FeedbackName::MinTightening)),
                 other => Err(E::custom(format!(
                     "unknown feedback \"{other}\"; expected {FEEDBACK_EXPECTED}"
                 ))),
@@ -240,6 +242,17 @@ pub struct RawController {
     pub rpi_max_s: Option<usize>,
     /// How E enters robust tube MPC's OCP (`auto`, `halfspaces`, `generators`).
     pub rpi_representation: Option<crate::tightening::RpiRepresentation>,
+    /// `[controller.rtmpc]`: settings of robust tube MPC alone.
+    pub rtmpc: Option<RawTubeController>,
+}
+
+/// `[controller.rtmpc]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTubeController {
+    /// Its own gain: `"lqr"`, `"min_tightening"` or a matrix K.
+    #[serde(deserialize_with = "deserialize_feedback")]
+    pub feedback: Feedback,
 }
 
 /// `[simulation]`.
