@@ -5,7 +5,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::display::Num;
+use crate::display::{Num, Nums};
 use crate::estimator::EstimatorSettings;
 use crate::linalg::{solve_dare, solve_discrete_lyapunov, spectral_radius, LinalgError};
 use crate::model::LinearModel;
@@ -259,10 +259,11 @@ pub fn feedback_design_with(
                     key: key.into(),
                     ratio,
                     gain: format!(
-                        "{:?}",
+                        "[{}]",
                         k.row_iter()
-                            .map(|r| r.iter().copied().collect::<Vec<f64>>())
+                            .map(|r| format!("{:.6}", Nums(&r.iter().copied().collect::<Vec<_>>())))
                             .collect::<Vec<_>>()
+                            .join(", ")
                     ),
                     rho_cap: crate::tube_gain::MAX_SPECTRAL_RADIUS
                         .max(spectral_radius(&(model.a() + model.b() * &start))),

@@ -402,18 +402,6 @@ fn output_directory_is_locked_and_checked_first() {
     assert!(stderr.contains("not a directory"), "{stderr}");
 }
 
-/// The DC-DC scenario with `from` replaced by `to` (once; it must occur).
-fn dcdc_edit(edits: &[(&str, &str)]) -> String {
-    let mut text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc.toml"))
-            .unwrap();
-    for (from, to) in edits {
-        assert!(text.contains(from), "{from}");
-        text = text.replacen(from, to, 1);
-    }
-    text
-}
-
 /// Writes `text` as `name.toml` and runs `dsmpc design` on it (extra arguments appended),
 /// with a hang detector: a design that does not end within 120 s fails (it used to run
 /// without end on some of these).
@@ -428,8 +416,8 @@ fn design_text(name: &str, text: &str, extra: &[&str]) -> (Option<i32>, String) 
         .unwrap_or_else(|| panic!("{name}: design did not end"))
 }
 
-/// (name, edits of dcdc.toml, expected exit status, pieces the message must contain).
-type ScaleCase<'a> = (&'a str, Vec<(&'a str, &'a str)>, i32, &'a [&'a str]);
+/// (name, an edit of dcdc.toml, expected exit status, pieces the message must contain).
+type ScaleCase<'a> = (&'a str, (&'a str, &'a str), i32, &'a [&'a str]);
 
 /// No message prints a number as hundreds of digits.
 fn assert_short_numbers(name: &str, msg: &str) {
@@ -453,41 +441,41 @@ fn scale_verdicts_and_messages() {
     let cases: &[ScaleCase] = &[
         (
             "a_diag_1e9",
-            vec![(model_a, "A = [[1e9, 0.0], [0.0, 0.5]]")],
+            (model_a, "A = [[1e9, 0.0], [0.0, 0.5]]"),
             2,
             &["model.A, model.B", "λ = 1e9", "rescale the states"],
         ),
         (
             "a_rank_1e8",
-            vec![(model_a, "A = [[0.98, 1e8], [0.0, 0.976]]")],
+            (model_a, "A = [[0.98, 1e8], [0.0, 0.976]]"),
             2,
             &["model.C, model.D", "badly scaled rather than singular"],
         ),
         (
             "f_1e-308",
-            vec![("f = 3.0", "f = 1e-308")],
+            ("f = 3.0", "f = 1e-308"),
             2,
             &["constraints.state[1]", "1e-308 - 0.7555"],
         ),
         (
             // Once "terminal set LP: b contains NaN or infinite entries".
             "f_1e308",
-            vec![("f = 3.0", "f = 1e308")],
+            ("f = 3.0", "f = 1e308"),
             2,
             &["constraints.state[1].f", "beyond 1e150"],
         ),
         (
             "kalman_extreme",
-            vec![(
+            (
                 "estimator = { kind = \"kalman\" }",
                 "estimator = { kind = \"kalman\", disturbance_variance = 1e300, measurement_variance = 1e-300 }",
-            )],
+            ),
             2,
             &["controller.estimator", "must lie in [1e-100, 1e100]"],
         ),
         (
             "samples_1",
-            vec![("[controller]", "[controller]\ntightening = { samples = 1 }")],
+            ("[controller]", "[controller]\ntightening = { samples = 1 }"),
             2,
             &[
                 "controller.tightening.samples = 1 is too few",
@@ -496,38 +484,38 @@ fn scale_verdicts_and_messages() {
         ),
         (
             "no_input_table",
-            vec![(
+            (
                 "[constraints.input]          # |u| <= 0.8, hard; epsilon is eps_u of (15)\nG = [[1.0], [-1.0]]\ng = [0.8, 0.8]\nepsilon = 0.2\n",
                 "",
-            )],
+            ),
             2,
             &["constraints.input: missing field `input`"],
         ),
         (
             "g_row_1e308",
-            vec![("G = [[1.0], [-1.0]]", "G = [[1.7976931348623157e308], [-1.0]]")],
+            ("G = [[1.0], [-1.0]]", "G = [[1.7976931348623157e308], [-1.0]]"),
             2,
             &["constraints.input.G row 1", "too large for the row to be normalized"],
         ),
         (
             "horizon_float_1e308",
-            vec![("horizon = 5", "horizon = 1.7976931348623157e308")],
+            ("horizon = 5", "horizon = 1.7976931348623157e308"),
             2,
             &["controller.horizon", "`1.7976931348623157e308`"],
         ),
         (
             // D bounds of 1e19: the emptiness LP once read "relaxed by inf".
             "delta_a_1e19",
-            vec![(
+            (
                 "delta_A = [[0.02, 0.0], [0.0, 0.02]]",
                 "delta_A = [[0.02, 9223372036854775807], [0.0, 0.02]]",
-            )],
+            ),
             2,
             &["is empty after tightening", "cross by"],
         ),
     ];
-    for (name, edits, code, pieces) in cases {
-        let (got, err) = design_text(name, &dcdc_edit(edits), &[]);
+    for (name, (from, to), code, pieces) in cases {
+        let (got, err) = design_text(name, &common::dcdc_with(from, to), &[]);
         assert_eq!(got, Some(*code), "{name}: {err}");
         assert!(
             !err.contains("panicked") && !err.contains("LP solver"),
@@ -545,10 +533,10 @@ fn scale_verdicts_and_messages() {
 /// was called unbounded.
 #[test]
 fn polytope_of_tiny_scale_is_the_same_set() {
-    let text = dcdc_edit(&[(
+    let text = common::dcdc_with(
         "from_mismatch = { delta_A",
         "H = [[1e-300, 0.0], [-1e-300, 0.0], [0.0, 1e-300], [0.0, -1e-300]]\nh = [1e-301, 1e-301, 1e-301, 1e-301]\nunused = { delta_A",
-    )]);
+    );
     // Drop the from_mismatch line's remainder: keep the file valid TOML.
     let text: String = text
         .lines()
@@ -596,7 +584,7 @@ fn row_generation_ends_on_badly_scaled_rows() {
         ("h_1e9", "h = [1.0, 1e9]"),
         ("h_9e18", "h = [1.0, 9223372036854775807]"),
     ] {
-        let text = dcdc_edit(&[("h = [1.0, 0.0]", h)]);
+        let text = common::dcdc_with("h = [1.0, 0.0]", h);
         for c in ["nominal", "dsrmpc"] {
             let (code, err) = design_text(name, &text, &["--controller", c]);
             assert_eq!(code, Some(2), "{name} {c}: {err}");

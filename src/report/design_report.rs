@@ -470,15 +470,11 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
     s
 }
 
-/// `[[a, b], [c, d]]` with six significant digits.
+/// `[[a, b], [c, d]]`, rows as [`super::vector_text`] writes them.
 fn fmt_matrix_inline(m: &nalgebra::DMatrix<f64>) -> String {
-    let rows: Vec<String> = (0..m.nrows())
-        .map(|i| {
-            let r: Vec<String> = (0..m.ncols())
-                .map(|j| format!("{:.6}", m[(i, j)]))
-                .collect();
-            format!("[{}]", r.join(", "))
-        })
+    let rows: Vec<String> = m
+        .row_iter()
+        .map(|r| super::vector_text(&r.transpose()))
         .collect();
     format!("[{}]", rows.join(", "))
 }
