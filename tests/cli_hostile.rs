@@ -617,3 +617,20 @@ fn keep_is_named_when_it_binds() {
         "{err}"
     );
 }
+
+/// `g = [1e-300, 0.8]` with robust tube MPC's `min_tightening` gain: the search drove K
+/// towards the open loop and the E of that slow loop took 7 s before the design failed; a
+/// tube that cannot fit is now a typed "not applicable" reason at once. Found by
+/// tests/scenario_mutation.rs.
+#[test]
+fn tube_gain_that_cannot_fit_is_not_applicable() {
+    let text = common::dcdc_with("g = [0.8, 0.8]", "g = [1e-300, 0.8]");
+    let (code, err) = design_text("tube_g_1e-300", &text, &["--controller", "rtmpc"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("controller.rtmpc.feedback = \"min_tightening\": no stabilizing gain")
+            && err.contains("not applicable"),
+        "{err}"
+    );
+    assert_short_numbers("tube_g_1e-300", &err);
+}
