@@ -7,7 +7,8 @@ Each round runs `dsmpc bench SCENARIO --json --qpseq DIR` (the project's active-
 each solve timed on its own, over P passes of the recorded closed-loop QPs) and then
 `../shared/anchors/daqp/run.sh DIR/<controller>.qpseq P` (DAQP warm and cold on exactly those
 instances, in the same order), alternating so that both see the same machine load. The table
-gives, per controller, the median over the rounds of each statistic. DAQP is a measuring
+gives, per controller, the median over the rounds of each statistic (`--stat min`: the
+minimum, which discards rounds slowed by bursts of load from elsewhere on a shared machine). DAQP is a measuring
 instrument in ../shared/anchors/daqp, never linked into the project.
 """
 import argparse
@@ -30,6 +31,9 @@ def main():
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--repeats", type=int, default=50)
     p.add_argument("--binary", default=os.path.join(root, "target", "release", "dsmpc"))
+    p.add_argument("--stat", choices=["median", "min"], default="median",
+                   help="how rounds are combined: the median, or the minimum (the quietest "
+                        "round of each tool, for a machine whose load comes in bursts)")
     a = p.parse_args()
     if not os.path.exists(anchor):
         sys.exit(f"the DAQP anchor is not at {anchor}")
@@ -46,7 +50,7 @@ def main():
                                      check=True, capture_output=True, text=True).stdout
                 theirs.setdefault(name, []).append(json.loads(out))
             print(f"round {r + 1}/{a.rounds} done", file=sys.stderr)
-    med = lambda xs: statistics.median(xs)
+    med = statistics.median if a.stat == "median" else min
     print("| controller (vars x rows) | dsmpc median / p99 / mean us | DAQP warm median / p99 / mean us | iterations dsmpc / DAQP | max abs y diff | ratio of medians |")
     print("|---|---|---|---|---|---|")
     for name in sorted(ours):

@@ -101,7 +101,12 @@ impl TargetCalculator {
     }
     /// `θ` solving (7) for the setpoint `s` (writes into `theta`, no allocation).
     pub fn theta_into(&self, s: &DVector<f64>, theta: &mut DVector<f64>) {
-        theta.gemv(1.0, &self.theta_of_setpoint, s, 0.0);
+        crate::linalg::mat_vec(
+            &self.theta_of_setpoint,
+            s.as_slice(),
+            1.0,
+            theta.as_mut_slice(),
+        );
     }
     /// The map `s ↦ θ` (n_θ × p).
     pub fn theta_of_setpoint(&self) -> &DMatrix<f64> {

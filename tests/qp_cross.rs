@@ -166,3 +166,90 @@ fn generator_form_tube_agrees_with_clarabel() {
     let s = Scenario::from_file(std::path::Path::new(path)).unwrap();
     check(&s, ControllerKind::Rtmpc, 2);
 }
+
+/// The (q, b) of every QP met, in order.
+type Seen = Rc<RefCell<Vec<(DVector<f64>, DVector<f64>)>>>;
+
+/// Records every QP a controller meets, solving it with the active-set solver.
+struct Recorder {
+    fast: ActiveSetQp,
+    seen: Seen,
+}
+
+impl QpSolver for Recorder {
+    fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus {
+        self.seen.borrow_mut().push((q.clone(), b.clone()));
+        self.fast.solve(q, b, y)
+    }
+    fn n_variables(&self) -> usize {
+        self.fast.n_variables()
+    }
+    fn n_constraints(&self) -> usize {
+        self.fast.n_constraints()
+    }
+    fn reset_warm_start(&mut self) {
+        self.fast.reset_warm_start();
+    }
+}
+
+/// A warm chain far longer than one realization (an embedded loop never resets; `bench` and
+/// the criterion benches run 800 QPs in a row): the warm-started solver's J and R are updated
+/// by rotations over hundreds of solves and must stay exact. Regression: the rotation lengths
+/// once came from suffix sums of squares without scaling, and a subnormal square (entries of d
+/// near 1e-161) skewed J by 1e-4 at the 200th solve of DS-RMPC's sequence, after which warm
+/// solutions differed from cold ones by up to 1.8e-5 while both stayed "optimal".
+#[test]
+fn long_warm_chains_match_cold_solves() {
+    let dcdc = Scenario::default_dcdc().unwrap();
+    let pr = &dcdc.problem;
+    for kind in [
+        ControllerKind::Dsrmpc,
+        ControllerKind::Smpc,
+        ControllerKind::Nominal,
+    ] {
+        let d = Arc::new(TrackingDesign::new(pr, kind).unwrap());
+        let seen = Rc::new(RefCell::new(Vec::new()));
+        for r in 0..20u64 {
+            let rec = Recorder {
+                fast: ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap(),
+                seen: seen.clone(),
+            };
+            let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(rec)).unwrap();
+            let ws = disturbance_sequence(&pr.w, dcdc.simulation.seed, r, dcdc.simulation.steps);
+            simulate(
+                &mut ctrl,
+                &dcdc.plant,
+                pr.model.c(),
+                pr.model.d(),
+                &dcdc.simulation,
+                &ws,
+            )
+            .unwrap();
+        }
+        let seen = seen.borrow();
+        let mut warm = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap();
+        let mut cold = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap();
+        let n = d.qp.n_variables();
+        let (mut yw, mut yc) = (DVector::zeros(n), DVector::zeros(n));
+        let mut worst = 0.0f64;
+        for pass in 0..2 {
+            for (i, (q, b)) in seen.iter().enumerate() {
+                cold.reset_warm_start();
+                let sw = warm.solve(q, b, &mut yw);
+                assert_eq!(sw, cold.solve(q, b, &mut yc), "{kind:?} pass {pass} QP {i}");
+                if sw == QpStatus::Solved {
+                    let dy = (&yw - &yc).amax() / (1.0 + yc.amax());
+                    worst = worst.max(dy);
+                    assert!(
+                        dy < 1e-9,
+                        "{kind:?} pass {pass} QP {i}: warm and cold differ by {dy:e}"
+                    );
+                }
+            }
+        }
+        eprintln!(
+            "{kind:?}: {} QPs twice, max |warm - cold| = {worst:e}",
+            seen.len()
+        );
+    }
+}

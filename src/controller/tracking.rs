@@ -21,6 +21,7 @@ use crate::estimator::{
     DisturbanceEstimator, Estimator, EstimatorSettings, FilterEstimator, KalmanEstimator,
     NoEstimator,
 };
+use crate::linalg::add_mat_vec;
 use crate::qp::{
     ActiveSetQp, ActiveSetSettings, Affine, ClarabelQp, CondensedQp, QpBackend, QpSolver, QpStatus,
 };
@@ -1114,8 +1115,20 @@ impl Controller for TrackingMpc {
         }
         // (20): shift the setpoint by the estimated disturbance's effect on the mean output.
         let d_hat = self.estimator.observe(x);
+        if d_hat.len() != d.offset_gain.ncols() {
+            return Err(ControllerError::Dimension {
+                what: "estimated disturbance",
+                expected: d.offset_gain.ncols(),
+                found: d_hat.len(),
+            });
+        }
         self.s.copy_from(setpoint);
-        self.s.gemv(-1.0, &d.offset_gain, d_hat, 1.0);
+        add_mat_vec(
+            &d.offset_gain,
+            d_hat.as_slice(),
+            -1.0,
+            self.s.as_mut_slice(),
+        );
         d.target.theta_into(&self.s, &mut self.theta);
         self.p.rows_mut(0, n).copy_from(x);
         self.p.rows_mut(n, self.theta.len()).copy_from(&self.theta);
@@ -1132,8 +1145,8 @@ impl Controller for TrackingMpc {
             }
         }
         let status = if qp_status == QpStatus::Solved {
-            u.gemv(1.0, &d.feedback.k, x, 0.0);
-            *u += self.y.rows(d.c_offset, m);
+            u.copy_from(&self.y.rows(d.c_offset, m));
+            add_mat_vec(&d.feedback.k, x.as_slice(), 1.0, u.as_mut_slice());
             self.y_prev.copy_from(&self.y);
             self.has_prev = true;
             StepStatus::Optimal

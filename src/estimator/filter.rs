@@ -3,6 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::DisturbanceEstimator;
+use crate::linalg::add_mat_vec;
 
 /// `d̂_k = λ_f d̂_{k−1} + (1 − λ_f)(x_k − A x_{k−1} − B u_{k−1})` (22).
 #[derive(Debug, Clone)]
@@ -43,8 +44,9 @@ impl DisturbanceEstimator for FilterEstimator {
         if self.has_prev {
             // pred = x_k − A x_{k−1} − B u_{k−1}
             self.pred.copy_from(x);
-            self.pred.gemv(-1.0, &self.a, &self.x_prev, 1.0);
-            self.pred.gemv(-1.0, &self.b, &self.u_prev, 1.0);
+            let pred = self.pred.as_mut_slice();
+            add_mat_vec(&self.a, self.x_prev.as_slice(), -1.0, pred);
+            add_mat_vec(&self.b, self.u_prev.as_slice(), -1.0, pred);
             self.d_hat *= self.lambda;
             self.d_hat.axpy(1.0 - self.lambda, &self.pred, 1.0);
         }

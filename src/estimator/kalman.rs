@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::DisturbanceEstimator;
-use crate::linalg::{solve_dare, LinalgError};
+use crate::linalg::{add_mat_vec, mat_vec, solve_dare, LinalgError};
 
 /// The estimator (21): `[x̂; d̂]_{k+1} = A_a [x̂; d̂]_k + B_a u_k + L (x_k − x̂_k)`, with
 /// `A_a = [A I; 0 I]`, `B_a = [B; 0]` and `L = [L_x; L_d]` the steady-state Kalman predictor
@@ -82,15 +82,21 @@ impl DisturbanceEstimator for KalmanEstimator {
         self.d_hat.fill(0.0);
     }
     fn observe(&mut self, x: &DVector<f64>) -> &DVector<f64> {
-        self.innov.copy_from(x);
-        self.innov -= self.state.rows(0, self.n);
-        self.d_hat.copy_from(&self.state.rows(self.n, self.n));
+        debug_assert_eq!(x.len(), self.n);
+        let n = self.n;
+        let state = self.state.as_slice();
+        for ((i, &xi), &si) in self.innov.iter_mut().zip(x.iter()).zip(&state[..n]) {
+            *i = xi - si;
+        }
+        self.d_hat.as_mut_slice().copy_from_slice(&state[n..2 * n]);
         &self.d_hat
     }
     fn apply(&mut self, u: &DVector<f64>) {
-        self.next.gemv(1.0, &self.aa, &self.state, 0.0);
-        self.next.gemv(1.0, &self.ba, u, 1.0);
-        self.next.gemv(1.0, &self.l, &self.innov, 1.0);
+        debug_assert_eq!(u.len(), self.ba.ncols());
+        let next = self.next.as_mut_slice();
+        mat_vec(&self.aa, self.state.as_slice(), 1.0, next);
+        add_mat_vec(&self.ba, u.as_slice(), 1.0, next);
+        add_mat_vec(&self.l, self.innov.as_slice(), 1.0, next);
         std::mem::swap(&mut self.state, &mut self.next);
     }
 }

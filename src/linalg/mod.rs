@@ -6,6 +6,7 @@ mod dare;
 mod error;
 mod helpers;
 mod lyapunov;
+mod small;
 
 pub use csc::{dense_to_csc, dense_to_csc_upper};
 pub use dare::{solve_dare, DareSolution};
@@ -15,3 +16,4 @@ pub use helpers::{
     min_symmetric_eigenvalue, null_space, pbh_test, spectral_radius, PbhFailure,
 };
 pub use lyapunov::solve_discrete_lyapunov;
+pub use small::{add_mat_vec, mat_vec};

@@ -24,6 +24,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::{QpError, QpSolver, QpStatus};
+use crate::linalg::mat_vec;
 
 /// Settings of the active-set solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,42 +45,68 @@ impl Default for ActiveSetSettings {
     }
 }
 
-/// √(c² + s²) for a Givens rotation: the plain formula, which is several times faster than
-/// `hypot`, and `hypot` when squaring would overflow or underflow.
+/// The Givens rotation that maps (a, b) to (h, 0): `Some((a/h, b/h, h))` with h = √(a² + b²),
+/// `None` when a = b = 0. The pair is scaled by its larger entry first, and an entry below
+/// 1e-100 of it counts as zero, so the squares are normal numbers and (c, s) is orthonormal to
+/// rounding even when a or b is subnormal (where `hypot`'s subnormal result carries a few bits
+/// only and the rotation would skew J). Non-finite input gives NaN, which fails the solve.
 #[inline]
-fn givens_norm(c: f64, s: f64) -> f64 {
-    let h2 = c * c + s * s;
-    if h2.is_normal() && h2 < 1e300 {
-        h2.sqrt()
+fn givens(a: f64, b: f64) -> Option<(f64, f64, f64)> {
+    let big = a.abs().max(b.abs());
+    if big == 0.0 {
+        return None;
+    }
+    if !big.is_normal() {
+        if !big.is_finite() {
+            return Some((f64::NAN, f64::NAN, big));
+        }
+        // Subnormal: an exact power-of-two scaling makes both entries normal.
+        let k = 2f64.powi(600);
+        let (ea, eb) = (a * k, b * k);
+        let h = (ea * ea + eb * eb).sqrt();
+        return Some((ea / h, eb / h, h / k));
+    }
+    let inv = 1.0 / big;
+    let (mut ea, mut eb) = (a * inv, b * inv);
+    if ea.abs() < 1e-100 {
+        ea = 0.0;
+    }
+    if eb.abs() < 1e-100 {
+        eb = 0.0;
+    }
+    let hs = (ea * ea + eb * eb).sqrt();
+    let ih = 1.0 / hs;
+    Some((ea * ih, eb * ih, hs * big))
+}
+
+/// Folds d[jj] into d[jj − 1] by the rotation (cc, ss) of length h, with quadprog's sign
+/// convention: the applied rotation has a nonnegative cosine, and d[jj − 1] becomes ±h with the
+/// sign of its old value. Returns the (cosine, sine) to apply to J.
+#[inline]
+fn fold_into(d: &mut [f64], jj: usize, cc: f64, ss: f64, h: f64) -> (f64, f64) {
+    d[jj] = 0.0;
+    if cc < 0.0 {
+        d[jj - 1] = -h;
+        (-cc, -ss)
     } else {
-        c.hypot(s)
+        d[jj - 1] = h;
+        (cc, ss)
     }
 }
 
-/// Applies a Givens rotation (cosine `cc`, sine `ss`, `xny` = ss/(1 + cc)) to the adjacent
-/// columns `c` and `c + 1` of the n-row column-major matrix `j`, as contiguous slices.
+/// Applies the Givens reflection (cosine `cc`, sine `ss`) [t₁, t₂] ← [cc t₁ + ss t₂, ss t₁ − cc t₂]
+/// to the adjacent columns `c` and `c + 1` of the n-row column-major matrix `j`, as contiguous
+/// slices. (quadprog writes the second entry as ss/(1 + cc)·(t₁ + t₁') − t₂, one multiplication
+/// fewer but one division more; at these sizes the division's latency is what costs.)
 #[inline]
-fn rotate_columns(j: &mut DMatrix<f64>, n: usize, c: usize, cc: f64, ss: f64, xny: f64) {
+fn rotate_columns(j: &mut DMatrix<f64>, n: usize, c: usize, cc: f64, ss: f64) {
     let (left, right) = j.as_mut_slice().split_at_mut((c + 1) * n);
     let a_col = &mut left[c * n..];
     let b_col = &mut right[..n];
     for (t1, t2) in a_col.iter_mut().zip(b_col.iter_mut()) {
         let a = *t1 * cc + *t2 * ss;
-        *t2 = xny * (*t1 + a) - *t2;
+        *t2 = ss * *t1 - cc * *t2;
         *t1 = a;
-    }
-}
-
-/// out = alpha · M v for a column-major M (axpy over the columns, which vectorizes).
-#[inline]
-fn mat_vec(m: &DMatrix<f64>, v: &[f64], alpha: f64, out: &mut [f64]) {
-    let rows = m.nrows();
-    out.fill(0.0);
-    for (col, &vk) in m.as_slice().chunks_exact(rows).zip(v) {
-        let f = alpha * vk;
-        for (o, &c) in out.iter_mut().zip(col) {
-            *o += c * f;
-        }
     }
 }
 
@@ -107,6 +134,10 @@ pub struct ActiveSetQp {
     d: DVector<f64>,
     z: DVector<f64>,
     rr: Vec<f64>,
+    /// Suffix sums of squares of d (the lengths of `add_constraint`'s rotations).
+    tail2: Vec<f64>,
+    /// 1 / R_ii for the working set, so that the triangular solves multiply instead of divide.
+    rinv: Vec<f64>,
     u: Vec<f64>,
     active: Vec<usize>,
     is_active: Vec<bool>,
@@ -178,6 +209,8 @@ impl ActiveSetQp {
             d: DVector::zeros(n),
             z: DVector::zeros(n),
             rr: vec![0.0; n],
+            tail2: vec![0.0; n],
+            rinv: vec![0.0; n],
             u: vec![0.0; n + 1],
             active: vec![0; n + 1],
             is_active: vec![false; m],
@@ -229,7 +262,7 @@ impl ActiveSetQp {
                 for jj in 0..i {
                     s -= self.r[(jj, i)] * self.rr[jj];
                 }
-                self.rr[i] = s / self.r[(i, i)];
+                self.rr[i] = s * self.rinv[i];
             }
             // u = R⁻¹ v (back substitution).
             for i in (0..iq).rev() {
@@ -237,13 +270,16 @@ impl ActiveSetQp {
                 for jj in (i + 1)..iq {
                     s -= self.r[(i, jj)] * self.u[jj];
                 }
-                self.u[i] = s / self.r[(i, i)];
+                self.u[i] = s * self.rinv[i];
             }
-            let worst = (0..iq)
-                .map(|i| (i, self.u[i]))
-                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let mut worst: Option<(usize, f64)> = None;
+            for (i, &v) in self.u[..iq].iter().enumerate() {
+                if v < worst.map_or(0.0, |w| w.1) {
+                    worst = Some((i, v));
+                }
+            }
             match worst {
-                Some((pos, v)) if v < 0.0 => {
+                Some((pos, _)) => {
                     // delete_constraint shifts a candidate at position iq: none here.
                     self.active[iq] = self.active[iq - 1];
                     self.delete_constraint(pos, iq);
@@ -304,37 +340,65 @@ impl ActiveSetQp {
             for jj in (i + 1)..iq {
                 s += self.r[(i, jj)] * self.rr[jj];
             }
-            self.rr[i] = (self.d[i] - s) / self.r[(i, i)];
+            self.rr[i] = (self.d[i] - s) * self.rinv[i];
         }
     }
 
     /// Appends n_p to the active set: rotate d so that only its first iq+1 entries are
     /// nonzero (applying the rotations to J), then d[..=iq] is R's new column.
+    ///
+    /// The rotation that folds d[jj] into d[jj−1] has the norm of the tail d[jj−1..] as its
+    /// length. Those norms come from suffix sums of squares, so the square roots and the
+    /// reciprocal of every rotation are independent of each other instead of a chain of
+    /// `hypot` and two divisions per rotation. The tail is scaled by its largest entry first,
+    /// and entries below 1e-100 of it are set to zero: every square is then a normal number,
+    /// so each rotation is orthogonal to rounding. (A subnormal square, or a subnormal length
+    /// from `hypot`, carries a few bits only and would skew J; the entries dropped change n_p
+    /// by less than 1e-100 relative, far below rounding.)
     fn add_constraint(&mut self, iq: usize) -> bool {
         let n = self.n;
-        for jj in ((iq + 1)..n).rev() {
-            let mut cc = self.d[jj - 1];
-            let mut ss = self.d[jj];
-            let h = givens_norm(cc, ss);
-            if h == 0.0 {
-                continue;
+        if iq + 1 < n {
+            let d = &mut self.d.as_mut_slice()[iq..];
+            let big = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if big.is_normal() {
+                let scale = 1.0 / big;
+                let tail2 = &mut self.tail2[iq..];
+                let mut acc = 0.0;
+                for (e, t) in d.iter_mut().zip(tail2.iter_mut()).rev() {
+                    *e *= scale;
+                    if e.abs() < 1e-100 {
+                        *e = 0.0;
+                    }
+                    acc += *e * *e;
+                    *t = acc;
+                }
+                for jj in (1..d.len()).rev() {
+                    let h2 = tail2[jj - 1];
+                    if h2 == 0.0 {
+                        continue;
+                    }
+                    let h = h2.sqrt();
+                    let inv = 1.0 / h;
+                    let (cc, ss) = fold_into(d, jj, d[jj - 1] * inv, d[jj] * inv, h);
+                    rotate_columns(&mut self.j, n, iq + jj - 1, cc, ss);
+                }
+                d[0] *= big;
+            } else if big != 0.0 {
+                // Non-finite (the solve then fails) or subnormal (the degeneracy test below
+                // rejects the row): one rotation at a time.
+                for jj in (1..d.len()).rev() {
+                    let Some((cc, ss, h)) = givens(d[jj - 1], d[jj]) else {
+                        continue;
+                    };
+                    let (cc, ss) = fold_into(d, jj, cc, ss, h);
+                    rotate_columns(&mut self.j, n, iq + jj - 1, cc, ss);
+                }
             }
-            self.d[jj] = 0.0;
-            ss /= h;
-            cc /= h;
-            if cc < 0.0 {
-                cc = -cc;
-                ss = -ss;
-                self.d[jj - 1] = -h;
-            } else {
-                self.d[jj - 1] = h;
-            }
-            let xny = ss / (1.0 + cc);
-            rotate_columns(&mut self.j, n, jj - 1, cc, ss, xny);
         }
         for i in 0..=iq {
             self.r[(i, iq)] = self.d[i];
         }
+        self.rinv[iq] = 1.0 / self.d[iq];
         let rnorm = (0..=iq).map(|i| self.r[(i, i)].abs()).fold(0.0, f64::max);
         self.d[iq].abs() > f64::EPSILON * rnorm.max(1.0) * 100.0
     }
@@ -345,30 +409,19 @@ impl ActiveSetQp {
         let n = self.n;
         let gone = self.active[pos];
         self.is_active[gone] = false;
-        for i in pos..iq - 1 {
-            self.active[i] = self.active[i + 1];
-            self.u[i] = self.u[i + 1];
-            for k in 0..n {
-                self.r[(k, i)] = self.r[(k, i + 1)];
-            }
-        }
-        // The candidate constraint's multiplier sits at position iq; shift it down too.
-        self.active[iq - 1] = self.active[iq];
-        self.u[iq - 1] = self.u[iq];
+        // Shift positions pos+1..=iq down by one; the candidate constraint's multiplier sits
+        // at position iq and moves with them. R's columns are contiguous (column-major).
+        self.active.copy_within(pos + 1..=iq, pos);
+        self.u.copy_within(pos + 1..=iq, pos);
         self.u[iq] = 0.0;
-        for k in 0..n {
-            self.r[(k, iq - 1)] = 0.0;
-        }
+        let rs = self.r.as_mut_slice();
+        rs.copy_within((pos + 1) * n..iq * n, pos * n);
+        rs[(iq - 1) * n..iq * n].fill(0.0);
         let iq = iq - 1;
         for jj in pos..iq {
-            let mut cc = self.r[(jj, jj)];
-            let mut ss = self.r[(jj + 1, jj)];
-            let h = givens_norm(cc, ss);
-            if h == 0.0 {
+            let Some((mut cc, mut ss, h)) = givens(self.r[(jj, jj)], self.r[(jj + 1, jj)]) else {
                 continue;
-            }
-            cc /= h;
-            ss /= h;
+            };
             self.r[(jj + 1, jj)] = 0.0;
             if cc < 0.0 {
                 self.r[(jj, jj)] = -h;
@@ -377,15 +430,16 @@ impl ActiveSetQp {
             } else {
                 self.r[(jj, jj)] = h;
             }
-            let xny = ss / (1.0 + cc);
             for k in (jj + 1)..iq {
                 let t1 = self.r[(jj, k)];
                 let t2 = self.r[(jj + 1, k)];
-                let a = t1 * cc + t2 * ss;
-                self.r[(jj, k)] = a;
-                self.r[(jj + 1, k)] = xny * (t1 + a) - t2;
+                self.r[(jj, k)] = t1 * cc + t2 * ss;
+                self.r[(jj + 1, k)] = ss * t1 - cc * t2;
             }
-            rotate_columns(&mut self.j, n, jj, cc, ss, xny);
+            rotate_columns(&mut self.j, n, jj, cc, ss);
+        }
+        for i in pos..iq {
+            self.rinv[i] = 1.0 / self.r[(i, i)];
         }
     }
 
@@ -402,17 +456,37 @@ impl ActiveSetQp {
                 *si -= aik * xk;
             }
         }
+        let tol = self.settings.feas_tol;
+        // A branch-free first pass (four lanes, so it vectorizes): is any row violated, and is
+        // every slack finite (s·0 is NaN exactly for a non-finite s)? In most solves the answer
+        // is "none violated" and the search below is skipped.
+        let mut lo = [f64::INFINITY; 4];
+        let mut bad = [0.0f64; 4];
+        let (s_body, s_rest) = s_all.split_at(m - m % 4);
+        let (b_body, b_rest) = b.as_slice().split_at(m - m % 4);
+        for (sv, bv) in s_body.chunks_exact(4).zip(b_body.chunks_exact(4)) {
+            for l in 0..4 {
+                let v = sv[l] + tol * (1.0 + bv[l].abs());
+                lo[l] = if v < lo[l] { v } else { lo[l] };
+                bad[l] += sv[l] * 0.0;
+            }
+        }
+        for (&sv, &bv) in s_rest.iter().zip(b_rest) {
+            let v = sv + tol * (1.0 + bv.abs());
+            lo[0] = if v < lo[0] { v } else { lo[0] };
+            bad[0] += sv * 0.0;
+        }
+        if bad.iter().any(|v| v.is_nan()) {
+            return Err(());
+        }
+        if lo.iter().all(|&v| v >= 0.0) {
+            return Ok(None);
+        }
         let mut best: Option<(usize, f64)> = None;
         let mut best_warm: Option<(usize, f64)> = None;
-        let tol = self.settings.feas_tol;
-        let mut finite = true;
-        for i in 0..self.m {
+        for i in 0..m {
             let s = self.s[i];
-            finite &= s.is_finite();
-            if self.is_active[i] {
-                continue;
-            }
-            if s < -tol * (1.0 + b[i].abs()) {
+            if s < -tol * (1.0 + b[i].abs()) && !self.is_active[i] {
                 if best.map(|(_, v)| s < v).unwrap_or(true) {
                     best = Some((i, s));
                 }
@@ -420,9 +494,6 @@ impl ActiveSetQp {
                     best_warm = Some((i, s));
                 }
             }
-        }
-        if !finite {
-            return Err(());
         }
         Ok(best_warm.or(best).map(|(i, _)| i))
     }
@@ -699,6 +770,79 @@ mod tests {
             cold.reset_warm_start();
             assert_eq!(warm.solve(&q, &b, &mut y1), cold.solve(&q, &b, &mut y2));
             assert!((&y1 - &y2).amax() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn givens_is_orthonormal_for_tiny_and_subnormal_pairs() {
+        let pairs = [
+            (1.2622230692834733e-161, -3.318856657824906e-163),
+            (-1.487e-321, -2.1e-322),
+            (0.0, 2.5e-323),
+            (1.0, 1e-200),
+            (3.0, 4.0),
+            (-1e300, 1e300),
+            (1e-310, 1.0),
+        ];
+        for (a, b) in pairs {
+            let (c, s, h) = givens(a, b).unwrap();
+            assert!(
+                (c * c + s * s - 1.0).abs() < 4.0 * f64::EPSILON,
+                "({a:e}, {b:e})"
+            );
+            assert!(
+                (c * a + s * b - h).abs() <= 4.0 * f64::EPSILON * h,
+                "({a:e}, {b:e})"
+            );
+        }
+        assert!(givens(0.0, 0.0).is_none());
+        assert!(givens(f64::INFINITY, 1.0).unwrap().0.is_nan());
+        assert!(givens(f64::NAN, 1.0).unwrap().0.is_nan());
+    }
+
+    /// The exact vectors d = Jᵀn_p met along DC-DC's DS-RMPC sequence when J drifted (see
+    /// tests/qp_cross.rs, `long_warm_chains_match_cold_solves`): entries near 1e-161 and
+    /// subnormal ones. The rotations must keep J Jᵀ = H⁻¹ and the length of d.
+    #[test]
+    fn add_constraint_keeps_j_exact_with_tiny_entries_of_d() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let (h, a) = random_qp(&mut rng, 6, 10);
+        let mut s = ActiveSetQp::new(&h, &a, Default::default()).unwrap();
+        let cases: [(usize, [f64; 6]); 2] = [
+            (
+                0,
+                [
+                    -0.5426934911919923,
+                    0.0,
+                    0.0,
+                    -1.487e-321,
+                    -2.1e-322,
+                    2.5e-323,
+                ],
+            ),
+            (
+                1,
+                [
+                    0.15986200880795207,
+                    -0.5426917233072249,
+                    0.0,
+                    1.2622230692834733e-161,
+                    -3.318856657824906e-163,
+                    0.0,
+                ],
+            ),
+        ];
+        for (iq, d) in cases {
+            s.j.copy_from(&s.j0);
+            s.r.fill(0.0);
+            s.r[(0, 0)] = 1.0;
+            s.d.copy_from_slice(&d);
+            assert!(s.add_constraint(iq));
+            let drift = (&s.j * s.j.transpose() - &s.hinv).amax() / s.hinv.amax();
+            assert!(drift < 1e-14, "iq {iq}: J Jᵀ − H⁻¹ = {drift:e}");
+            assert!(s.d.as_slice()[iq + 1..].iter().all(|v| *v == 0.0));
+            let len0 = d.iter().map(|v| v * v).sum::<f64>().sqrt();
+            assert!((s.d.norm() - len0).abs() < 1e-15 * len0);
         }
     }
 

@@ -5,6 +5,8 @@
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
+use crate::linalg::{add_mat_vec, mat_vec};
+
 /// An affine expression `Y y + P p` (k rows) in the decision vector y and the parameter p.
 #[derive(Debug, Clone)]
 pub struct Affine {
@@ -137,9 +139,9 @@ impl CondensedQp {
 
     /// Writes `q = F p` and `b = b₀ + E p` (no allocation).
     pub fn online_data(&self, p: &DVector<f64>, q: &mut DVector<f64>, b: &mut DVector<f64>) {
-        q.gemv(1.0, &self.f, p, 0.0);
+        mat_vec(&self.f, p.as_slice(), 1.0, q.as_mut_slice());
         b.copy_from(&self.b0);
-        b.gemv(1.0, &self.e, p, 1.0);
+        add_mat_vec(&self.e, p.as_slice(), 1.0, b.as_mut_slice());
     }
 
     /// The unconstrained minimizer as a linear map of p: `y = −H⁻¹ F p`. `None` if H is
