@@ -18,6 +18,15 @@ pub enum Error {
     /// A controller failed online.
     #[error(transparent)]
     Controller(#[from] ControllerError),
+    /// The study was stopped (its [`crate::sim::CancelFlag`] was set, e.g. by Ctrl-C) after
+    /// `done` of its `total` realizations; nothing of it is reported.
+    #[error("interrupted after {done} of {total} realizations; no output written")]
+    Interrupted {
+        /// Realizations finished.
+        done: usize,
+        /// Realizations the study (or shard) had to run.
+        total: usize,
+    },
 }
 
 impl Error {

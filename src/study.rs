@@ -113,7 +113,7 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
     let c = &pr.constraints;
     let _ = writeln!(
         out,
-        "  E (s = {}, alpha = {:.2e}) has bounding box lower = {}, upper = {}",
+        "  E (s = {}, alpha = {:.2e}) has bounding box lower = {:.4}, upper = {:.4}",
         e.s,
         e.alpha,
         Nums(e.bounding_box.lower().as_slice()),
@@ -147,8 +147,21 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
 pub struct Skipped {
     /// The controller.
     pub kind: ControllerKind,
-    /// Why, in plain words.
+    /// Why, in plain words (one line).
     pub reason: String,
+    /// Details that explain the reason, several lines (robust tube MPC: E's extent against
+    /// every constraint), if any.
+    pub report: Option<String>,
+}
+
+impl Skipped {
+    /// The reason and, indented below it, the report.
+    pub fn explained(&self) -> String {
+        match &self.report {
+            Some(r) => format!("{}\n{}", self.reason, r.trim_end()),
+            None => self.reason.clone(),
+        }
+    }
 }
 
 /// The result of a study.
@@ -222,15 +235,11 @@ pub fn design_all_observed(
                 if initially_feasible(&d, scenario)? {
                     designs.push(Arc::new(d));
                 } else {
-                    let mut reason = format!(
-                        "the OCP of {} is infeasible at the initial state x0 = {:?}",
+                    let reason = format!(
+                        "the OCP of {} is infeasible at the initial state x0 = {}",
                         k.name(),
-                        scenario.simulation.x0.as_slice()
+                        Nums(scenario.simulation.x0.as_slice())
                     );
-                    if k == ControllerKind::Rtmpc {
-                        reason.push_str(":\n");
-                        reason.push_str(&tube_extent_report(scenario));
-                    }
                     if explicit {
                         return Err(ScenarioError::Invalid {
                             key: "simulation.x0".into(),
@@ -238,7 +247,12 @@ pub fn design_all_observed(
                         }
                         .into());
                     }
-                    skipped.push(Skipped { kind: k, reason });
+                    let report = (k == ControllerKind::Rtmpc).then(|| tube_extent_report(scenario));
+                    skipped.push(Skipped {
+                        kind: k,
+                        reason,
+                        report,
+                    });
                 }
             }
             Err(e)
@@ -248,10 +262,8 @@ pub fn design_all_observed(
             {
                 skipped.push(Skipped {
                     kind: k,
-                    reason: format!(
-                        "robust tube MPC is not applicable: {e}\n{}",
-                        tube_extent_report(scenario)
-                    ),
+                    reason: format!("robust tube MPC is not applicable: {e}"),
+                    report: Some(tube_extent_report(scenario)),
                 });
             }
             Err(e)
@@ -262,6 +274,7 @@ pub fn design_all_observed(
                 skipped.push(Skipped {
                     kind: k,
                     reason: format!("not applicable: {e}"),
+                    report: None,
                 });
             }
             Err(e) => return Err(e.into()),
@@ -344,7 +357,7 @@ pub fn run_study_observed(
             .collect();
         return Err(ScenarioError::Invalid {
             key: "simulation.x0".into(),
-            reason: format!("no controller can be run:\n{}", why.join("\n")),
+            reason: format!("no controller can be run ({})", why.join("; ")),
         }
         .into());
     }
@@ -362,6 +375,12 @@ pub fn run_study_observed(
         options,
         progress,
     )?;
+    if result.interrupted {
+        return Err(Error::Interrupted {
+            done: result.runs_done,
+            total: result.runs_expected,
+        });
+    }
     let statistics = result
         .accumulators
         .iter()

@@ -156,6 +156,7 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
         &MonteCarloOptions {
             keep: 0,
             shard: None,
+            cancel: None,
         },
         &|| {},
     )?;

@@ -74,9 +74,12 @@ fn count_arguments_are_bounded_where_parsed() {
         (&["verify", "--runs", "0"], "at least 1"),
         // 1 realization cannot fail the chance-constraint check, whatever happens.
         (&["verify", "--runs", "1"], "use at least 6"),
-        (&["bench", "--repeats", "1000000000"], "1..=10000"),
-        (&["bench", "--repeats", "18446744073709551615"], "1..=10000"),
-        (&["bench", "--runs", "0"], "1..=10000"),
+        (&["bench", "--repeats", "1000000000"], "from 1 to 10000"),
+        (
+            &["bench", "--repeats", "18446744073709551615"],
+            "from 1 to 10000",
+        ),
+        (&["bench", "--runs", "0"], "from 1 to 10000"),
     ];
     for (args, needle) in cases {
         let (code, stderr) = run_code(args);
@@ -124,6 +127,8 @@ fn run_dsrmpc(
         out.to_str().unwrap(),
         "--controller",
         "dsrmpc",
+        // These tests rerun into the same directories; the refusal has its own test.
+        "--force",
     ])
 }
 
@@ -131,7 +136,7 @@ fn run_dsrmpc(
 fn merge(dirs: &[&str], out: &str) -> (Option<i32>, String) {
     let mut args = vec!["merge"];
     args.extend_from_slice(dirs);
-    args.extend_from_slice(&["--out", out]);
+    args.extend_from_slice(&["--out", out, "--force"]);
     run_code(&args)
 }
 
@@ -327,6 +332,7 @@ fn control_characters_do_not_break_the_figures() {
         "--steps",
         "5",
         "--quiet",
+        "--force",
         "--out",
         out.to_str().unwrap(),
     ]);

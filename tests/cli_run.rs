@@ -71,6 +71,7 @@ fn same_seed_same_trajectories() {
     let mut csvs = vec![];
     for (i, threads) in ["1", "2"].iter().enumerate() {
         let dir = base.join(format!("repro_{i}"));
+        let _ = std::fs::remove_dir_all(&dir);
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
             .args(["run", "--runs", "6", "--steps", "10", "--quiet", "--out"])
             .arg(&dir)
@@ -99,6 +100,7 @@ fn summary_is_the_same_with_one_and_two_threads() {
     let mut sums = vec![];
     for threads in ["1", "2"] {
         let dir = base.join(format!("threads_{threads}"));
+        let _ = std::fs::remove_dir_all(&dir);
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
             .args(["run", "--runs", "64", "--steps", "20", "--quiet", "--out"])
             .arg(&dir)
@@ -141,11 +143,11 @@ fn merged_shards_equal_the_unsplit_study() {
     let mut args = vec!["merge".to_string()];
     args.extend(dirs.iter().map(|d| d.to_str().unwrap().to_string()));
     args.extend(["--out".to_string(), merged.to_str().unwrap().to_string()]);
-    let out = dsmpc(&args.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    let out_merge = dsmpc(&args.iter().map(|s| s.as_str()).collect::<Vec<_>>());
     assert!(
-        out.status.success(),
+        out_merge.status.success(),
         "{}",
-        String::from_utf8_lossy(&out.stderr)
+        String::from_utf8_lossy(&out_merge.stderr)
     );
     let whole = base.join("whole");
     let out = dsmpc(&[
@@ -163,6 +165,34 @@ fn merged_shards_equal_the_unsplit_study() {
         summary_without_timing(&merged),
         summary_without_timing(&whole)
     );
+    // The merged trajectories are the unsplit run's, byte for byte (realization order).
+    assert_eq!(
+        std::fs::read_to_string(merged.join("trajectories.csv")).unwrap(),
+        std::fs::read_to_string(whole.join("trajectories.csv")).unwrap()
+    );
+    // A shard says what it ran: 15 of the study's 45, with global realization ids.
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dirs[1].join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(v["shard"], "1/3");
+    assert_eq!(v["runs"], 15);
+    assert_eq!(v["study_runs"], 45);
+    let csv = std::fs::read_to_string(dirs[1].join("trajectories.csv")).unwrap();
+    let mut ids: Vec<usize> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    ids.dedup();
+    assert_eq!(&ids[..4], &[1, 4, 7, 10]);
+    assert!(ids.iter().all(|r| r % 3 == 1));
+    // merge prints the table of the whole study.
+    let text = String::from_utf8_lossy(&out_merge.stdout).to_string();
+    assert!(text.contains("45 realizations"), "{text}");
+    assert!(
+        text.contains("dsrmpc") && text.contains("mean cost"),
+        "{text}"
+    );
     // A missing shard is refused.
     let out = dsmpc(&[
         "merge",
@@ -173,4 +203,261 @@ fn merged_shards_equal_the_unsplit_study() {
     ]);
     assert_ne!(out.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing"));
+}
+
+/// A shard output (shard `shard` of 2; 10 realizations of 6 steps unless `extra` says
+/// otherwise).
+fn shard_run(dir: &std::path::Path, shard: &str, extra: &[&str]) {
+    let _ = std::fs::remove_dir_all(dir);
+    let mut args = vec!["run", "--quiet", "--shard", shard, "--out"];
+    args.push(dir.to_str().unwrap());
+    for (key, default) in [("--runs", "10"), ("--steps", "6")] {
+        if !extra.contains(&key) {
+            args.extend_from_slice(&[key, default]);
+        }
+    }
+    args.extend_from_slice(extra);
+    let out = dsmpc(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Shards of different studies are refused with the field that differs, by name.
+#[test]
+fn merge_names_what_differs_between_shards() {
+    let base = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("merge_diff");
+    let a = base.join("a");
+    shard_run(&a, "0/2", &[]);
+    let cases: [(&[&str], &str); 4] = [
+        (&["--seed", "5"], "differ in seed (0 vs 5)"),
+        (&["--controller", "dsrmpc"], "differ in controllers"),
+        (&["--steps", "7"], "differ in steps (6 vs 7)"),
+        (&["--runs", "12"], "differ in total realizations (10 vs 12)"),
+    ];
+    for (i, (extra, needle)) in cases.iter().enumerate() {
+        let b = base.join(format!("b{i}"));
+        shard_run(&b, "1/2", extra);
+        let out = dsmpc(&[
+            "merge",
+            a.to_str().unwrap(),
+            b.to_str().unwrap(),
+            "--out",
+            base.join(format!("m{i}")).to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(needle), "{extra:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+}
+
+/// An output directory with files in it is refused before any work, by `run` and `merge`
+/// alike, unless --force; --force replaces the outputs of the earlier run and nothing else.
+#[test]
+fn a_non_empty_output_directory_needs_force() {
+    let base = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("force");
+    let _ = std::fs::remove_dir_all(&base);
+    let out = base.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("fig1.svg"), "stale").unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "run", "--runs", "200000", "--steps", "40", "--quiet", "--out",
+        ];
+        args.push(out.to_str().unwrap());
+        args.extend_from_slice(extra);
+        dsmpc(&args)
+    };
+    let t0 = std::time::Instant::now();
+    let o = run(&[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("not empty") && err.contains("--force"),
+        "{err}"
+    );
+    assert!(
+        err.contains("fig1.svg") && err.contains("notes.txt"),
+        "{err}"
+    );
+    // Refused before the 200 000 realizations (a generous bound: the study takes ~1 min).
+    assert!(t0.elapsed().as_secs() < 20, "{:?}", t0.elapsed());
+    assert_eq!(
+        std::fs::read_to_string(out.join("fig1.svg")).unwrap(),
+        "stale"
+    );
+    let o = dsmpc(&[
+        "run",
+        "--runs",
+        "4",
+        "--steps",
+        "5",
+        "--quiet",
+        "--force",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_ne!(
+        std::fs::read_to_string(out.join("fig1.svg")).unwrap(),
+        "stale"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    assert!(out.join("summary.json").is_file() && out.join("accumulators.json").is_file());
+    // merge: the default --out of an earlier merge is not overwritten silently.
+    let s0 = base.join("s0");
+    let s1 = base.join("s1");
+    shard_run(&s0, "0/2", &[]);
+    shard_run(&s1, "1/2", &[]);
+    let m = base.join("merged");
+    for (attempt, expect) in [(0, Some(0)), (1, Some(2))] {
+        let o = dsmpc(&[
+            "merge",
+            s0.to_str().unwrap(),
+            s1.to_str().unwrap(),
+            "--quiet",
+            "--out",
+            m.to_str().unwrap(),
+        ]);
+        assert_eq!(
+            o.status.code(),
+            expect,
+            "attempt {attempt}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    let o = dsmpc(&[
+        "merge",
+        s0.to_str().unwrap(),
+        s1.to_str().unwrap(),
+        "--quiet",
+        "--force",
+        "--out",
+        m.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+}
+
+/// Ctrl-C (SIGINT) stops a study: exit status 130, a message, and no output file at all
+/// (a half-written summary.json could pass for a result).
+#[cfg(unix)]
+#[test]
+fn interrupt_stops_the_study_without_output() {
+    let out = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("interrupted");
+    let _ = std::fs::remove_dir_all(&out);
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
+        .args([
+            "run", "--runs", "5000000", "--keep", "0", "--quiet", "--out",
+        ])
+        .arg(&out)
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the study is running (the lock file exists once the output is checked).
+    let t0 = std::time::Instant::now();
+    while !out.join(".dsmpc.lock").exists() && t0.elapsed().as_secs() < 30 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let kill = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(
+        err.contains("interrupted after") && err.contains("no output written"),
+        "{err}"
+    );
+    for f in [
+        "summary.json",
+        "accumulators.json",
+        "trajectories.csv",
+        "fig1.svg",
+    ] {
+        assert!(!out.join(f).exists(), "{f}");
+    }
+}
+
+/// Help and messages a new user reads: negative counts, the controller names, what `run`
+/// writes, and a table whose footnote explains every column.
+#[test]
+fn help_and_table_say_what_they_mean() {
+    for args in [["bench", "--runs", "-5"], ["run", "--runs", "-5"]] {
+        let o = dsmpc(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("must not be negative, got -5"), "{err}");
+        assert!(!err.contains("unexpected argument"), "{err}");
+    }
+    let help = String::from_utf8_lossy(&dsmpc(&["run", "--help"]).stdout).to_string();
+    for piece in [
+        "accumulators.json",
+        "fig1",
+        "--force",
+        "dsrmpc_first_step",
+        "nominal",
+    ] {
+        assert!(help.contains(piece), "{piece}: {help}");
+    }
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("table_out");
+    let _ = std::fs::remove_dir_all(&dir);
+    let o = dsmpc(&[
+        "run",
+        "--runs",
+        "5",
+        "--steps",
+        "6",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let header = text.lines().nth(1).unwrap();
+    // Every column title is separated from the next by at least two spaces.
+    for title in ["u viol.", "infeas. QPs", "mean cost"] {
+        let at = header.find(title).unwrap();
+        assert!(header[..at].ends_with("  "), "{title}: {header}");
+    }
+    for note in [
+        "'max viol.'",
+        "'u viol.'",
+        "'infeas. QPs'",
+        "'mean cost'",
+        "'p99 us'",
+    ] {
+        assert!(text.contains(note), "{note}: {text}");
+    }
+    assert!(
+        text.contains("wrote summary.json, accumulators.json, trajectories.csv"),
+        "{text}"
+    );
+}
+
+/// `design --controller rtmpc` where E does not fit keeps the table of E against the
+/// constraints (stderr) above its one-line error.
+#[test]
+fn a_failing_tube_design_keeps_its_table() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_tight_d.toml");
+    let o = dsmpc(&["design", path, "--controller", "rtmpc"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("support of E along h = 2.0293"), "{err}");
+    assert!(err.contains("<- no room"), "{err}");
+    let last = err.lines().last().unwrap();
+    assert!(
+        last.starts_with("error: ") && last.contains("2 - 2.0293 = -0.0293"),
+        "{last}"
+    );
+    // No full-precision floats in the report.
+    assert!(!err.contains("2.0292801286"), "{err}");
 }

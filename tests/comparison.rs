@@ -70,7 +70,11 @@ fn robust_tube_mpc_with_the_lqr_gain_is_not_applicable() {
         .iter()
         .find(|s| s.kind.name() == "rtmpc")
         .expect("rtmpc skipped");
-    assert!(sk.reason.contains("constraints.state[0]") && sk.reason.contains("no room"));
+    // One line of reason; E's extent against every constraint in the report below it.
+    assert!(sk.reason.contains("constraints.state[0]") && !sk.reason.contains('\n'));
+    let report = sk.report.as_deref().expect("the extent report");
+    assert!(report.contains("constraints.state[0]") && report.contains("no room"));
+    assert!(sk.explained().contains("no room"));
 }
 
 /// The gain `min_tightening` finds: the largest ratio of E's support to the bound drops from

@@ -734,7 +734,7 @@ fn initial_state_infeasible() {
         ],
         &[
             "simulation.x0",
-            "the OCP of dsrmpc is infeasible at the initial state x0 = [10.0, 10.0]",
+            "the OCP of dsrmpc is infeasible at the initial state x0 = [10, 10]",
         ],
     );
     assert!(

@@ -15,12 +15,12 @@ pub struct BenchArgs {
     #[arg(long)]
     pub json: bool,
     /// Closed loops recorded per controller (1 to 10000).
-    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=10_000))]
-    pub runs: u64,
+    #[arg(long, default_value_t = 20, allow_negative_numbers = true, value_parser = super::bench_count)]
+    pub runs: usize,
     /// Times the recorded sequence is solved by the fast backend (Clarabel: a tenth; 1 to
     /// 10000).
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
-    pub repeats: u64,
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true, value_parser = super::bench_count)]
+    pub repeats: usize,
     /// Also write each controller's recorded QPs to DIR/<controller>.qpseq (the format of
     /// ../shared/anchors/daqp/README.md), for timing other solvers on the same instances.
     #[arg(long, value_name = "DIR")]
@@ -30,13 +30,7 @@ pub struct BenchArgs {
 /// Runs the subcommand.
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     let scenario = super::load_scenario(&args.scenario)?;
-    // Both are at most 10 000 (checked by the parser), so they fit a usize.
-    let r = run_bench_with(
-        &scenario,
-        args.runs as usize,
-        args.repeats as usize,
-        args.qpseq.as_deref(),
-    )?;
+    let r = run_bench_with(&scenario, args.runs, args.repeats, args.qpseq.as_deref())?;
     if args.json {
         super::out(&format!("{}\n", serde_json::to_string_pretty(&r)?))?;
     } else {

@@ -15,8 +15,7 @@ pub struct DesignArgs {
     /// Print the design as JSON on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Controllers to design (repeatable); all when omitted.
-    #[arg(long = "controller", value_name = "NAME")]
+    #[arg(long = "controller", value_name = "NAME", help = super::CONTROLLER_HELP)]
     pub controllers: Vec<String>,
 }
 
@@ -29,20 +28,21 @@ pub fn design(args: DesignArgs) -> anyhow::Result<()> {
         progress.done(k, s)
     });
     progress.finish();
-    let (designs, skipped) = result?;
+    let (designs, skipped) =
+        result.inspect_err(|e| super::explain_tube_failure(&scenario, &kinds, e))?;
     let refs: Vec<_> = designs.iter().map(|d| d.as_ref()).collect();
     let notes: Vec<String> = skipped
         .iter()
-        .map(|s| format!("{} not designed: {}", s.kind.name(), s.reason))
+        .map(|s| format!("{} not designed: {}", s.kind.name(), s.explained()))
         .collect();
     if args.json {
         let note = skipped
             .iter()
             .find(|s| s.kind == dsmpc::controller::ControllerKind::Rtmpc)
-            .map(|s| s.reason.as_str());
+            .map(|s| s.explained());
         super::out(&format!(
             "{}\n",
-            serde_json::to_string_pretty(&design_json(&scenario, &refs, note))?
+            serde_json::to_string_pretty(&design_json(&scenario, &refs, note.as_deref()))?
         ))?;
     } else {
         super::out(&design_text(&scenario, &refs, &notes))?;

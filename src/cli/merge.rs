@@ -1,21 +1,130 @@
-//! `dsmpc merge DIR_1 ... DIR_N --out DIR`: adds up the shards of a study.
+//! `dsmpc merge DIR_1 ... DIR_N --out DIR`: adds up the shards of a study into the outputs an
+//! unsplit `run` writes: the table, summary.json, accumulators.json and trajectories.csv with
+//! the kept realizations of every shard in realization order.
 
-use std::path::PathBuf;
+use std::collections::BTreeMap;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
 
-use dsmpc::report::{merge_parts, part_summary, read_part, ACCUMULATORS_FILE};
+use dsmpc::report::{
+    merge_parts, part_summary, read_part, summary_table, write_atomic, write_atomic_bytes,
+    MergeError, StudyPart, ACCUMULATORS_FILE,
+};
 
 /// Arguments of `dsmpc merge`.
 #[derive(Debug, Args)]
 pub struct MergeArgs {
-    /// The shards' output directories (each with accumulators.json).
+    /// The shards' output directories (each with accumulators.json, and trajectories.csv for
+    /// the kept realizations).
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
-    /// Where to write the merged summary.json and accumulators.json.
+    /// Where to write the merged summary.json, accumulators.json and trajectories.csv. Must
+    /// be empty or new, unless --force.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+    /// Replace the outputs of an earlier run or merge in --out.
+    #[arg(long)]
+    pub force: bool,
+    /// No table.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The controllers in the order of the study (the first shard's summary order).
+fn controller_order(first_dir: &Path, merged: &StudyPart) -> Vec<String> {
+    let text = std::fs::read_to_string(first_dir.join("summary.json")).unwrap_or_default();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+    let names: Vec<String> = v["controller_order"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|x| x.as_str().map(String::from))
+                .filter(|n| merged.controllers.contains_key(n))
+                .collect()
+        })
+        .unwrap_or_default();
+    if names.len() == merged.controllers.len() {
+        names
+    } else {
+        merged.controllers.keys().cloned().collect()
+    }
+}
+
+/// The rows of every shard's trajectories.csv, grouped by controller and realization: the
+/// merged file lists the controllers in `order` and each one's realizations by id, as an
+/// unsplit run writes them. Shards with different headers (state, input or output counts)
+/// are refused.
+fn merge_trajectories(
+    dirs: &[PathBuf],
+    order: &[String],
+    out: &Path,
+) -> anyhow::Result<Option<usize>> {
+    let mut header: Option<(String, PathBuf)> = None;
+    let mut rows: BTreeMap<String, BTreeMap<usize, Vec<String>>> = BTreeMap::new();
+    for d in dirs {
+        let p = d.join("trajectories.csv");
+        if !p.is_file() {
+            continue;
+        }
+        let file = std::fs::File::open(&p).with_context(|| format!("opening {}", p.display()))?;
+        let mut lines = std::io::BufReader::new(file).lines();
+        let Some(h) = lines.next().transpose()? else {
+            continue;
+        };
+        match &header {
+            None => header = Some((h.clone(), p.clone())),
+            Some((h0, p0)) if *h0 != h => {
+                return Err(MergeError::Inconsistent(format!(
+                    "{} has the columns \"{h}\" but {} has \"{h0}\"",
+                    p.display(),
+                    p0.display()
+                ))
+                .into())
+            }
+            Some(_) => {}
+        }
+        for (i, line) in lines.enumerate() {
+            let line = line?;
+            let mut f = line.splitn(3, ',');
+            let (name, run) = (f.next().unwrap_or(""), f.next().unwrap_or(""));
+            let run: usize = run.parse().map_err(|_| {
+                MergeError::Inconsistent(format!(
+                    "{} line {}: realization id \"{run}\" is not a whole number",
+                    p.display(),
+                    i + 2
+                ))
+            })?;
+            rows.entry(name.to_string())
+                .or_default()
+                .entry(run)
+                .or_default()
+                .push(line);
+        }
+    }
+    let Some((h, _)) = header else {
+        return Ok(None);
+    };
+    let path = out.join("trajectories.csv");
+    let mut kept = 0;
+    write_atomic(&path, |w| {
+        writeln!(w, "{h}")?;
+        for name in order {
+            if let Some(runs) = rows.get(name) {
+                kept = kept.max(runs.len());
+                for lines in runs.values() {
+                    for l in lines {
+                        writeln!(w, "{l}")?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    })
+    .with_context(|| format!("writing {}", path.display()))?;
+    Ok(Some(kept))
 }
 
 /// Runs the subcommand.
@@ -25,7 +134,7 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
     let out_abs = std::fs::canonicalize(&args.out).ok();
     for d in &args.dirs {
         if out_abs.is_some() && std::fs::canonicalize(d).ok() == out_abs {
-            return Err(dsmpc::report::MergeError::Inconsistent(format!(
+            return Err(MergeError::Inconsistent(format!(
                 "--out {} is one of the shards being merged; choose another directory",
                 args.out.display()
             ))
@@ -38,38 +147,38 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
         .map(|d| read_part(d))
         .collect::<Result<Vec<_>, _>>()?;
     let merged = merge_parts(&parts)?;
-    // Keep the controllers in the order of the study (the first shard's summary order).
-    let order: Vec<String> = {
-        let first = args.dirs[0].join("summary.json");
-        let text = std::fs::read_to_string(&first).unwrap_or_default();
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-        let mut names: Vec<String> = v["controller_order"]
-            .as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|x| x.as_str().map(String::from))
-                    .collect()
-            })
-            .unwrap_or_default();
-        if names.is_empty() {
-            names = merged.controllers.keys().cloned().collect();
-        }
-        names
-    };
-    let _lock = super::lock_output_dir(&args.out, "--out")?;
+    let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
+    let order = controller_order(&args.dirs[0], &merged);
     let summary = part_summary(&merged, &order);
     let sp = args.out.join("summary.json");
-    std::fs::write(&sp, serde_json::to_string_pretty(&summary)?)
+    write_atomic_bytes(&sp, serde_json::to_string_pretty(&summary)?.as_bytes())
         .with_context(|| format!("writing {}", sp.display()))?;
     let ap = args.out.join(ACCUMULATORS_FILE);
-    std::fs::write(&ap, serde_json::to_string(&merged)?)
+    write_atomic_bytes(&ap, serde_json::to_string(&merged)?.as_bytes())
         .with_context(|| format!("writing {}", ap.display()))?;
-    super::out(&format!(
-        "merged {} shards of {} ({} realizations) into {}\n",
+    let kept = merge_trajectories(&args.dirs, &order, &args.out)?;
+    let mut text = String::new();
+    if !args.quiet {
+        let stats: Vec<(String, dsmpc::sim::ControllerStatistics)> = order
+            .iter()
+            .filter_map(|n| merged.controllers.get(n).map(|a| (n.clone(), a.finish())))
+            .collect();
+        text.push_str(&super::run::study_header(&merged));
+        text.push_str(&summary_table(&stats, merged.runs, merged.switch_step));
+        for (name, why) in &merged.skipped {
+            text.push_str(&format!("{name} was not run: {why}\n"));
+        }
+    }
+    let csv = match kept {
+        Some(k) => format!(", trajectories.csv ({k} kept realizations per controller)"),
+        None => String::new(),
+    };
+    text.push_str(&format!(
+        "merged {} shards of {} ({} realizations): wrote summary.json, {ACCUMULATORS_FILE}{csv} in {}\n",
         parts.len(),
         merged.scenario,
         merged.runs,
-        sp.display()
-    ))?;
-    Ok(())
+        args.out.display()
+    ));
+    super::out(&text)
 }

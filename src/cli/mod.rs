@@ -24,13 +24,15 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Monte Carlo closed-loop study: summary table, out/summary.json, out/trajectories.csv.
+    /// Monte Carlo closed-loop study: the summary table, and in --out summary.json,
+    /// accumulators.json, trajectories.csv and the figures (fig1, violation, phase).
     Run(run::RunArgs),
     /// The offline design (K, P, tubes, terminal set), readable or as JSON.
     Design(design::DesignArgs),
     /// Per-step solve times of every controller with both QP backends, and design times.
     Bench(bench::BenchArgs),
-    /// Merges the output directories of `run --shard I/N` into one summary.
+    /// Merges the output directories of `run --shard I/N`: the study's table, summary.json,
+    /// accumulators.json and trajectories.csv, as an unsplit run writes them.
     Merge(merge::MergeArgs),
     /// Runs the Monte Carlo study and checks each controller's promise (exit 1 if broken).
     Verify(verify::VerifyArgs),
@@ -44,16 +46,85 @@ pub(crate) fn load_scenario(path: &Option<PathBuf>) -> Result<Scenario, dsmpc::E
     })
 }
 
+/// The help of `--controller`: every controller name (a unit test keeps it complete).
+pub(crate) const CONTROLLER_HELP: &str = "Controller to run (repeatable; all of the scenario's when omitted): dsrmpc, dsrmpc_recursive, dsrmpc_first_step, rtmpc, smpc or nominal";
+
+/// Parses a whole number for a count or seed option. A negative value reaches this parser
+/// (the options set `allow_negative_numbers`) and gets a message naming what is expected,
+/// instead of clap's "unexpected argument '-5'" tip.
+pub(crate) fn whole_number(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    t.parse::<u64>().map_err(|_| {
+        if t.len() > 1 && t.starts_with('-') && t[1..].chars().all(|c| c.is_ascii_digit()) {
+            format!("must not be negative, got {t}")
+        } else {
+            format!("expected a whole number (0, 1, 2, ...), got \"{s}\"")
+        }
+    })
+}
+
+/// [`whole_number`] as a usize (counts).
+pub(crate) fn count(s: &str) -> Result<usize, String> {
+    let v = whole_number(s)?;
+    usize::try_from(v).map_err(|_| format!("{v} is too large"))
+}
+
+/// [`count`] within 1..=10 000 (`bench --runs`, `--repeats`).
+pub(crate) fn bench_count(s: &str) -> Result<usize, String> {
+    let v = count(s)?;
+    if (1..=10_000).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("must be from 1 to 10000, got {v}"))
+    }
+}
+
+/// When robust tube MPC was asked for on its own and its design failed, the error (one line)
+/// is preceded on stderr by E's extent against every constraint: the table `design` shows
+/// when the controller is skipped among others.
+pub(crate) fn explain_tube_failure(
+    scenario: &Scenario,
+    kinds: &[dsmpc::controller::ControllerKind],
+    err: &dsmpc::Error,
+) {
+    if kinds == [dsmpc::controller::ControllerKind::Rtmpc] && matches!(err, dsmpc::Error::Design(_))
+    {
+        eprint!(
+            "robust tube MPC, E against the constraints:\n{}",
+            dsmpc::study::tube_extent_report(scenario)
+        );
+    }
+}
+
 /// The lock file in an output directory (`run --out`, `merge --out`).
 pub(crate) const LOCK_FILE: &str = ".dsmpc.lock";
+
+/// The files `run` and `merge` write into an output directory; `--force` removes them first,
+/// so that a file of an earlier run cannot pass for one of this run.
+pub(crate) const OUTPUT_FILES: &[&str] = &[
+    "summary.json",
+    "accumulators.json",
+    "trajectories.csv",
+    "figures.json",
+    "fig1.svg",
+    "fig1.png",
+    "violation.svg",
+    "violation.png",
+    "phase.svg",
+    "phase.png",
+];
 
 /// Creates the output directory and takes an exclusive lock on it for the life of the returned
 /// file (the operating system releases it when the process ends, also on a crash), so that two
 /// commands writing into one directory do not mix their files. Done before any work, so that an
-/// output path that is a file, unwritable or in use fails at once, not after the study.
+/// output path that is a file, unwritable, in use or already holding results fails at once,
+/// not after the study. A directory with entries other than the lock file is refused unless
+/// `force`; with `force`, the [`OUTPUT_FILES`] of an earlier run are removed (other files are
+/// left alone).
 pub(crate) fn lock_output_dir(
     dir: &std::path::Path,
     option: &str,
+    force: bool,
 ) -> anyhow::Result<std::fs::File> {
     use anyhow::Context;
     let refuse = |reason: String| -> anyhow::Error {
@@ -79,7 +150,43 @@ pub(crate) fn lock_output_dir(
         .open(&path)
         .with_context(|| format!("opening {}", path.display()))?;
     match file.try_lock() {
-        Ok(()) => Ok(file),
+        Ok(()) => {
+            let mut present: Vec<String> = std::fs::read_dir(dir)
+                .with_context(|| format!("listing {}", dir.display()))?
+                .filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n != LOCK_FILE)
+                .collect();
+            if present.is_empty() {
+                return Ok(file);
+            }
+            if !force {
+                present.sort();
+                let shown = present
+                    .iter()
+                    .take(4)
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                let more = if present.len() > 4 {
+                    format!(" and {} more", present.len() - 4)
+                } else {
+                    String::new()
+                };
+                return Err(refuse(format!(
+                    "{} is not empty ({shown}{more}); pass --force to replace an earlier run's outputs, or choose another directory",
+                    dir.display()
+                )));
+            }
+            for name in OUTPUT_FILES {
+                let p = dir.join(name);
+                if p.is_file() {
+                    std::fs::remove_file(&p)
+                        .with_context(|| format!("removing {}", p.display()))?;
+                }
+            }
+            Ok(file)
+        }
         Err(std::fs::TryLockError::WouldBlock) => Err(refuse(format!(
             "{} is in use by another dsmpc command (lock {}); choose another directory or wait",
             dir.display(),
@@ -89,6 +196,33 @@ pub(crate) fn lock_output_dir(
             Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
         }
     }
+}
+
+/// The exit status of a study stopped by Ctrl-C: 128 + SIGINT, as the shell reports.
+pub(crate) const INTERRUPTED_EXIT: u8 = 130;
+
+/// The flag the Ctrl-C handler sets, installed on first use. The first Ctrl-C lets the running
+/// realizations finish and then stops the study without writing any output (so no
+/// half-written file can pass for a result); a second one ends the process at once.
+pub(crate) fn interrupt_flag() -> dsmpc::sim::CancelFlag {
+    static FLAG: std::sync::OnceLock<dsmpc::sim::CancelFlag> = std::sync::OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = dsmpc::sim::CancelFlag::new();
+        let handler = flag.clone();
+        // Without a handler (e.g. one is installed already) Ctrl-C keeps its default action,
+        // which ends the process; the outputs are still written atomically.
+        let _ = ctrlc::set_handler(move || {
+            if handler.is_cancelled() {
+                std::process::exit(i32::from(INTERRUPTED_EXIT));
+            }
+            handler.cancel();
+            eprintln!(
+                "\ninterrupt: finishing the realizations in progress, then stopping (Ctrl-C again to quit at once)"
+            );
+        });
+        flag
+    })
+    .clone()
 }
 
 /// Standard output was closed by the reader (`dsmpc design | head`).
@@ -117,6 +251,10 @@ fn report(err: anyhow::Error) -> ExitCode {
     if err.downcast_ref::<BrokenPipe>().is_some() {
         return ExitCode::from(BROKEN_PIPE_EXIT);
     }
+    if let Some(dsmpc::Error::Interrupted { .. }) = err.downcast_ref::<dsmpc::Error>() {
+        eprintln!("stopped: {err:#}");
+        return ExitCode::from(INTERRUPTED_EXIT);
+    }
     eprintln!("error: {err:#}");
     // Shards that do not form one study are the user's input, like a bad scenario.
     let invalid = err
@@ -144,5 +282,37 @@ pub fn main() -> ExitCode {
     match res {
         Ok(code) => code,
         Err(e) => report(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn controller_help_names_every_controller() {
+        for kind in dsmpc::controller::ControllerKind::EVERY {
+            assert!(CONTROLLER_HELP.contains(kind.name()), "{}", kind.name());
+        }
+    }
+
+    #[test]
+    fn whole_numbers_are_parsed_with_clear_messages() {
+        assert_eq!(whole_number(" 12 "), Ok(12));
+        assert_eq!(
+            whole_number("-5"),
+            Err("must not be negative, got -5".into())
+        );
+        assert!(whole_number("1e3")
+            .unwrap_err()
+            .contains("expected a whole number"));
+        assert!(whole_number("-")
+            .unwrap_err()
+            .contains("expected a whole number"));
+        assert_eq!(
+            bench_count("0"),
+            Err("must be from 1 to 10000, got 0".into())
+        );
+        assert_eq!(bench_count("10000"), Ok(10_000));
     }
 }

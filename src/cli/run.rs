@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use dsmpc::qp::QpBackend;
 use dsmpc::report::{part_summary, StudyPart, ACCUMULATORS_FILE};
-use dsmpc::report::{summary_table, write_figures, write_trajectories_csv};
+use dsmpc::report::{summary_table, write_atomic_bytes, write_figures, write_trajectories_csv};
 use dsmpc::sim::MonteCarloOptions;
 use dsmpc::study::{controllers_for, persistent_switch_step, run_study_observed};
 
@@ -18,21 +18,25 @@ use dsmpc::study::{controllers_for, persistent_switch_step, run_study_observed};
 pub struct RunArgs {
     /// Scenario file (TOML); the embedded DC-DC scenario when omitted.
     pub scenario: Option<PathBuf>,
-    /// Controllers to run (repeatable); all when omitted.
-    #[arg(long = "controller", value_name = "NAME")]
+    #[arg(long = "controller", value_name = "NAME", help = super::CONTROLLER_HELP)]
     pub controllers: Vec<String>,
     /// Number of realizations (overrides simulation.runs).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = super::count)]
     pub runs: Option<usize>,
     /// Steps per realization (overrides simulation.steps).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = super::count)]
     pub steps: Option<usize>,
     /// Base seed (overrides simulation.seed).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = super::whole_number)]
     pub seed: Option<u64>,
-    /// Output directory.
+    /// Output directory: summary.json (the statistics), accumulators.json (what `dsmpc merge`
+    /// adds up), trajectories.csv (the kept realizations) and the figures fig1, violation and
+    /// phase (.svg and .png). Must be empty or new, unless --force.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+    /// Replace the outputs of an earlier run in --out (other files there are left alone).
+    #[arg(long)]
+    pub force: bool,
     /// No progress bar and no table.
     #[arg(long)]
     pub quiet: bool,
@@ -44,7 +48,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
     /// Realizations kept whole for trajectories.csv and the figures (the statistics use all).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, allow_negative_numbers = true, value_parser = super::count)]
     pub keep: usize,
 }
 
@@ -80,6 +84,39 @@ fn parse_shard(s: &str, runs: usize) -> anyhow::Result<(usize, usize)> {
         ));
     }
     Ok((i, n))
+}
+
+/// The time left, once the rate is known. indicatif's `{eta}` extrapolates from the first
+/// realizations, which include the threads' warm-up, and said "26m left" for a 1 s study; the
+/// estimate is shown after 1 s and 1 % of the realizations (at least 2).
+fn eta_left(state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write) {
+    let (pos, len) = (state.pos(), state.len().unwrap_or(0));
+    let text = if state.elapsed().as_secs_f64() < 1.0 || pos < (len / 100).max(2) {
+        "estimating time left".to_string()
+    } else {
+        format!("{} left", indicatif::HumanDuration(state.eta()))
+    };
+    let _ = w.write_str(&text);
+}
+
+/// The line above the table: the scenario and what the table covers (a shard says which
+/// share of which study it is).
+pub(crate) fn study_header(part: &StudyPart) -> String {
+    let what = if part.shard.1 > 1 {
+        format!(
+            "shard {}/{}: {} of the study's {} realizations",
+            part.shard.0,
+            part.shard.1,
+            part.realizations(),
+            part.runs
+        )
+    } else {
+        format!("{} realizations", part.runs)
+    };
+    format!(
+        "scenario {}: {what} x {} steps, seed {}\n",
+        part.scenario, part.steps, part.seed
+    )
 }
 
 /// Runs the subcommand.
@@ -118,7 +155,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     } else {
         let b = ProgressBar::with_draw_target(Some(runs as u64), ProgressDrawTarget::stderr());
         b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} realizations ({eta} left)")
+            ProgressStyle::with_template("{bar:40} {pos}/{len} realizations ({left})")
+                .map(|s| s.with_key("left", eta_left))
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         b
@@ -139,10 +177,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let options = MonteCarloOptions {
         keep: args.keep,
         shard,
+        cancel: Some(super::interrupt_flag()),
     };
-    let _lock = super::lock_output_dir(&args.out, "--out")?;
-    let design_progress =
-        super::progress::DesignProgress::start(&controllers_for(&scenario, &names)?, args.quiet);
+    let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
+    let kinds = controllers_for(&scenario, &names)?;
+    let design_progress = super::progress::DesignProgress::start(&kinds, args.quiet);
     let study = run_study_observed(
         &scenario,
         &names,
@@ -152,7 +191,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         &|k, s| design_progress.done(k, s),
     );
     design_progress.finish();
-    let study = study?;
+    let study = study.inspect_err(|e| super::explain_tube_failure(&scenario, &kinds, e))?;
     bar.finish_and_clear();
     let part = StudyPart {
         scenario: scenario.name.clone(),
@@ -168,6 +207,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .map(|s| (s.kind.name().to_string(), s.reason.clone()))
             .collect(),
         fingerprint: dsmpc::report::scenario_fingerprint(&scenario),
+        switch_step: persistent_switch_step(&scenario),
     };
     // The robust and DS-RMPC guarantees assume d_k ∈ D: say so when the true plant left it.
     for (name, st) in &study.statistics {
@@ -189,21 +229,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
     let summary = part_summary(&part, &order);
     let ap = args.out.join(ACCUMULATORS_FILE);
-    std::fs::write(&ap, serde_json::to_string(&part)?)
+    write_atomic_bytes(&ap, serde_json::to_string(&part)?.as_bytes())
         .with_context(|| format!("writing {}", ap.display()))?;
     let sp = args.out.join("summary.json");
-    std::fs::write(&sp, serde_json::to_string_pretty(&summary)?)
+    write_atomic_bytes(&sp, serde_json::to_string_pretty(&summary)?.as_bytes())
         .with_context(|| format!("writing {}", sp.display()))?;
     let tp = args.out.join("trajectories.csv");
     write_trajectories_csv(&tp, &study.result)
         .with_context(|| format!("writing {}", tp.display()))?;
-    // Figures of an earlier run must not pass for this one's.
-    for f in ["fig1.svg", "violation.svg", "phase.svg"] {
-        let p = args.out.join(f);
-        if p.exists() {
-            std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
-        }
-    }
     let figures = match write_figures(&args.out, &scenario, &study) {
         Ok(()) => "fig1.svg, violation.svg, phase.svg".to_string(),
         // A diverging closed loop has nothing to draw; its numbers are in the summary
@@ -218,22 +251,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
     };
     if !args.quiet {
-        let mut text = format!(
-            "scenario {}: {} realizations x {} steps, seed {}\n",
-            scenario.name, runs, scenario.simulation.steps, scenario.simulation.seed
-        );
+        let mut text = study_header(&part);
         text.push_str(&summary_table(
             &study.statistics,
-            runs,
-            persistent_switch_step(&scenario),
+            part.realizations(),
+            part.switch_step,
         ));
         for s in &study.skipped {
-            text.push_str(&format!("{} was not run: {}\n", s.kind.name(), s.reason));
+            text.push_str(&format!(
+                "{} was not run: {}\n",
+                s.kind.name(),
+                s.explained()
+            ));
         }
         text.push_str(&format!(
-            "wrote {}, {} and {figures} in {}\n",
-            sp.display(),
-            tp.display(),
+            "wrote summary.json, {ACCUMULATORS_FILE}, trajectories.csv and {figures} in {}\n",
             args.out.display()
         ));
         super::out(&text)?;

@@ -13,10 +13,9 @@ pub struct VerifyArgs {
     /// Scenario file (TOML); the embedded DC-DC scenario when omitted.
     pub scenario: Option<PathBuf>,
     /// Number of realizations (overrides simulation.runs).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = super::count)]
     pub runs: Option<usize>,
-    /// Controllers to check (repeatable); all when omitted.
-    #[arg(long = "controller", value_name = "NAME")]
+    #[arg(long = "controller", value_name = "NAME", help = super::CONTROLLER_HELP)]
     pub controllers: Vec<String>,
     /// Print the report as JSON.
     #[arg(long)]

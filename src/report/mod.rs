@@ -1,11 +1,13 @@
 //! Reports: `summary.json`, `trajectories.csv`, the design as JSON and as text.
 
+mod atomic;
 mod design_report;
 mod figures;
 pub mod plots;
 mod shards;
 mod summary;
 
+pub use atomic::{temporary_path, write_atomic, write_atomic_bytes};
 pub use design_report::{design_json, design_text};
 pub use figures::{figure_data, projected_polygon, write_figures};
 pub use shards::{

@@ -37,6 +37,63 @@ pub struct StudyPart {
     /// other).
     #[serde(default)]
     pub fingerprint: String,
+    /// The step at which a persistent disturbance starts (the table's "viol. after" column),
+    /// so that `merge` prints the same table as `run` without the scenario file.
+    #[serde(default)]
+    pub switch_step: Option<usize>,
+}
+
+impl StudyPart {
+    /// The realizations this part covers: all of the study's for an unsplit or merged part,
+    /// r ≡ I (mod N) for shard I/N.
+    pub fn realizations(&self) -> usize {
+        crate::sim::shard_share(self.runs, self.shard.0, self.shard.1)
+    }
+}
+
+/// The first of the fields that identify a study in which two parts differ, as
+/// "name (a vs b)"; `None` when they agree.
+fn study_difference(a: &StudyPart, b: &StudyPart) -> Option<String> {
+    if a.scenario != b.scenario {
+        return Some(format!(
+            "scenario (\"{}\" vs \"{}\")",
+            a.scenario, b.scenario
+        ));
+    }
+    if a.runs != b.runs {
+        return Some(format!("total realizations ({} vs {})", a.runs, b.runs));
+    }
+    if a.steps != b.steps {
+        return Some(format!("steps ({} vs {})", a.steps, b.steps));
+    }
+    if a.seed != b.seed {
+        return Some(format!("seed ({} vs {})", a.seed, b.seed));
+    }
+    if a.shard.1 != b.shard.1 {
+        return Some(format!("shard count ({} vs {})", a.shard.1, b.shard.1));
+    }
+    if a.epsilon != b.epsilon {
+        return Some(format!("epsilon ({:?} vs {:?})", a.epsilon, b.epsilon));
+    }
+    if a.controllers.keys().ne(b.controllers.keys()) {
+        let names = |p: &StudyPart| p.controllers.keys().cloned().collect::<Vec<_>>().join(", ");
+        return Some(format!("controllers ([{}] vs [{}])", names(a), names(b)));
+    }
+    if a.fingerprint != b.fingerprint {
+        let fp = |p: &StudyPart| {
+            if p.fingerprint.is_empty() {
+                "none".to_string()
+            } else {
+                p.fingerprint.clone()
+            }
+        };
+        return Some(format!(
+            "scenario contents: model, sets, controller or plant settings (fingerprint {} vs {})",
+            fp(a),
+            fp(b)
+        ));
+    }
+    None
 }
 
 /// A content hash (64-bit FNV-1a, hex) of everything a study's numbers depend on: the problem
@@ -101,25 +158,10 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
     }
     let mut seen = vec![false; count];
     for p in parts {
-        if p.fingerprint != first.fingerprint || p.epsilon != first.epsilon {
+        if let Some(diff) = study_difference(first, p) {
             return Err(MergeError::Inconsistent(format!(
-                "shard {}/{} ran a different scenario or settings than shard {}/{} (fingerprint {} vs {}, epsilon {:?} vs {:?})",
-                p.shard.0, p.shard.1, first.shard.0, first.shard.1,
-                if p.fingerprint.is_empty() { "none" } else { &p.fingerprint },
-                if first.fingerprint.is_empty() { "none" } else { &first.fingerprint },
-                p.epsilon, first.epsilon
-            )));
-        }
-        if p.scenario != first.scenario
-            || p.runs != first.runs
-            || p.steps != first.steps
-            || p.seed != first.seed
-            || p.shard.1 != count
-        {
-            return Err(MergeError::Inconsistent(format!(
-                "shard {}/{} of scenario {} (runs {}, steps {}, seed {}) does not match shard {}/{} of {} (runs {}, steps {}, seed {})",
-                p.shard.0, p.shard.1, p.scenario, p.runs, p.steps, p.seed,
-                first.shard.0, first.shard.1, first.scenario, first.runs, first.steps, first.seed
+                "shards {}/{} and {}/{} differ in {diff}",
+                first.shard.0, first.shard.1, p.shard.0, p.shard.1
             )));
         }
         if p.shard.0 >= count || seen[p.shard.0] {
@@ -129,7 +171,7 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
             )));
         }
         seen[p.shard.0] = true;
-        let share = shard_runs(p.runs, p.shard.0, count);
+        let share = crate::sim::shard_share(p.runs, p.shard.0, count);
         for (name, acc) in &p.controllers {
             acc.check(p.steps, share).map_err(|why| {
                 MergeError::Inconsistent(format!(
@@ -137,11 +179,6 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
                     p.shard.0, count
                 ))
             })?;
-        }
-        if p.controllers.keys().ne(first.controllers.keys()) {
-            return Err(MergeError::Inconsistent(
-                "the shards ran different controllers".into(),
-            ));
         }
     }
     if let Some(i) = seen.iter().position(|s| !s) {
@@ -161,11 +198,6 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
     Ok(out)
 }
 
-/// Realizations of shard i of n: r ≡ i (mod n).
-fn shard_runs(runs: usize, i: usize, n: usize) -> usize {
-    runs / n + usize::from(i < runs % n)
-}
-
 /// `summary.json` of a (merged) part.
 pub fn part_summary(part: &StudyPart, order: &[String]) -> Value {
     let stats: Vec<(String, crate::sim::ControllerStatistics)> = order
@@ -174,7 +206,7 @@ pub fn part_summary(part: &StudyPart, order: &[String]) -> Value {
         .collect();
     let mut v = super::summary_json(
         &part.scenario,
-        part.runs,
+        part.realizations(),
         part.steps,
         part.seed,
         &stats,
@@ -184,8 +216,12 @@ pub fn part_summary(part: &StudyPart, order: &[String]) -> Value {
         v["skipped"] = serde_json::to_value(&part.skipped).unwrap_or(Value::Null);
     }
     v["controller_order"] = serde_json::to_value(order).unwrap_or(Value::Null);
+    // `runs` is what the statistics cover; a shard also names the study it belongs to.
+    v["study_runs"] = part.runs.into();
     if part.shard.1 > 1 {
-        v["shard"] = serde_json::json!({"index": part.shard.0, "count": part.shard.1});
+        v["shard"] = format!("{}/{}", part.shard.0, part.shard.1).into();
+        v["shard_index"] = part.shard.0.into();
+        v["shard_count"] = part.shard.1.into();
     }
     v
 }

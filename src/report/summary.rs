@@ -51,15 +51,15 @@ pub fn summary_table(
     let w = stats.iter().map(|(n, _)| n.len()).max().unwrap_or(0).max(9);
     let _ = writeln!(
         s,
-        "{:<w$} {:>10} {:>12} {:>12} {:>11} {:>14} {:>8} {:>10} {:>11} {:>10} {:>10}",
+        "{:<w$} {:>10} {:>12} {:>12} {:>11} {:>14} {:>9} {:>12} {:>11} {:>10} {:>10}",
         "controller",
         "max viol.",
         "viol. k>=1",
         "viol. after",
         "ever k<=8",
         "offset (last)",
-        "hard u",
-        "infeasible",
+        "u viol.",
+        "infeas. QPs",
         "mean cost",
         "median us",
         "p99 us"
@@ -79,7 +79,7 @@ pub fn summary_table(
             .join(",");
         let _ = writeln!(
             s,
-            "{:<w$} {:>9.1}% {:>11.1}% {:>12} {:>10.1}% {:>14} {:>8} {:>10} {:>11.3} {:>10.1} {:>10.1}",
+            "{:<w$} {:>9.1}% {:>11.1}% {:>12} {:>10.1}% {:>14} {:>9} {:>12} {:>11.3} {:>10.1} {:>10.1}",
             name,
             100.0 * max_v,
             100.0 * mean_from(any, 1),
@@ -99,19 +99,33 @@ pub fn summary_table(
             st.solve_time_us.p99
         );
     }
-    let _ = writeln!(
-        s,
-        "({runs} realizations; violation = any state chance constraint at a step; 'viol. k>=1' and 'viol. after' average the per-step rate over k >= 1 and from the step the persistent disturbance starts; 'ever k<=8' = realizations violating at least once in steps 1..8; offset = mean output minus setpoint over the last {} steps)",
-        stats.first().map(|(_, s)| s.tail_steps).unwrap_or(0)
-    );
+    let tail = stats.first().map(|(_, s)| s.tail_steps).unwrap_or(0);
+    for line in [
+        format!("({runs} realizations. A violation is a step at which any state chance constraint is broken;"),
+        "'max viol.' = the largest per-step violation rate over k >= 1 (k = 0 is the given x0);".into(),
+        "'viol. k>=1' and 'viol. after' = the per-step rate averaged over k >= 1 and from the step the persistent disturbance starts;".into(),
+        "'ever k<=8' = realizations violating at least once in steps 1..8;".into(),
+        format!("'offset (last)' = mean output minus setpoint over the last {tail} steps;"),
+        "'u viol.' = (realization, step) pairs whose input broke a hard input constraint (must be 0);".into(),
+        "'infeas. QPs' = (realization, step) pairs whose QP was infeasible or failed, so the fallback policy chose the input;".into(),
+        "'mean cost' = mean over realizations of the sum over k < T of |x_k - x_s|^2_Q + |u_k - u_s|^2_R, (x_s, u_s) the steady state of the setpoint;".into(),
+        "'median us', 'p99 us' = controller step time in microseconds.)".into(),
+    ] {
+        let _ = writeln!(s, "{line}");
+    }
     s
 }
 
-/// Writes `trajectories.csv`: one row per (controller, realization, step) with the state,
-/// input (empty at the last step), output and setpoint, and whether the fallback acted.
+/// Writes `trajectories.csv` (atomically, see [`super::write_atomic`]): one row per
+/// (controller, realization, step) with the state, input (empty at the last step), output and
+/// setpoint, and whether the fallback acted. `run` is the global realization index r (for a
+/// shard I/N, r ≡ I mod N), so the files of a study's shards never share an id.
 pub fn write_trajectories_csv(path: &Path, mc: &MonteCarloResult) -> std::io::Result<()> {
-    let file = std::fs::File::create(path)?;
-    let mut w = std::io::BufWriter::new(file);
+    super::write_atomic(path, |w| write_trajectories(w, mc))
+}
+
+/// The contents of `trajectories.csv` (see [`write_trajectories_csv`]).
+pub fn write_trajectories(w: &mut impl Write, mc: &MonteCarloResult) -> std::io::Result<()> {
     let Some((_, first)) = mc.controllers.first() else {
         return Ok(());
     };
@@ -129,7 +143,8 @@ pub fn write_trajectories_csv(path: &Path, mc: &MonteCarloResult) -> std::io::Re
     // Written value by value into the buffer: a row of Strings per step cost more than the
     // study itself (1000 kept realizations × 4 controllers × 41 steps).
     for (name, reals) in &mc.controllers {
-        for (run, r) in reals.iter().enumerate() {
+        for (j, r) in reals.iter().enumerate() {
+            let run = mc.kept_runs.get(j).copied().unwrap_or(j);
             let t = r.states.ncols();
             for k in 0..t {
                 write!(w, "{name},{run},{k}")?;

@@ -7,8 +7,8 @@ mod statistics;
 
 pub use closed_loop::{simulate, Realization, SimulationSettings};
 pub use monte_carlo::{
-    disturbance_sequence, monte_carlo, realization_rng, ControllerFactory, MonteCarloOptions,
-    MonteCarloResult,
+    disturbance_sequence, monte_carlo, realization_rng, shard_share, CancelFlag, ControllerFactory,
+    MonteCarloOptions, MonteCarloResult,
 };
 pub use statistics::{
     ControllerAccumulator, ControllerStatistics, MismatchMonitor, SolveTimeStats, StatsContext,

@@ -1,6 +1,7 @@
 //! Monte Carlo studies: many realizations in parallel, each with its own seeded generator, so
 //! that results do not depend on the number of threads.
 
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
@@ -31,14 +32,44 @@ impl std::fmt::Debug for ControllerFactory {
     }
 }
 
+/// A flag that stops a running study (set from a Ctrl-C handler or another thread). Clones
+/// share the flag; two flags are equal when they are the same flag.
+#[derive(Debug, Clone, Default)]
+pub struct CancelFlag(Arc<AtomicBool>);
+
+impl CancelFlag {
+    /// A new, unset flag.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Asks the study to stop: realizations not yet started are not run.
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+    /// Whether [`Self::cancel`] was called.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+impl PartialEq for CancelFlag {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl Eq for CancelFlag {}
+
 /// What a Monte Carlo study keeps.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct MonteCarloOptions {
     /// Realizations with index below this are kept whole (for trajectories.csv and figures);
     /// all others only enter the streaming statistics.
     pub keep: usize,
     /// Run only realizations r with r mod count = index: `(index, count)`.
     pub shard: Option<(usize, usize)>,
+    /// Stops the study when set: the result then says [`MonteCarloResult::interrupted`].
+    pub cancel: Option<CancelFlag>,
 }
 
 impl Default for MonteCarloOptions {
@@ -46,6 +77,7 @@ impl Default for MonteCarloOptions {
         Self {
             keep: 1000,
             shard: None,
+            cancel: None,
         }
     }
 }
@@ -57,8 +89,25 @@ pub struct MonteCarloResult {
     pub controllers: Vec<(String, Vec<Realization>)>,
     /// (controller name, streaming statistics of every realization run).
     pub accumulators: Vec<(String, ControllerAccumulator)>,
-    /// Indices of the kept realizations.
+    /// Global indices r of the kept realizations, in order (for a shard I/N, r ≡ I mod N).
     pub kept_runs: Vec<usize>,
+    /// The study was stopped by [`MonteCarloOptions::cancel`] before every realization ran;
+    /// the statistics then cover only those that did.
+    pub interrupted: bool,
+    /// Realizations run (all of the shard's unless interrupted).
+    pub runs_done: usize,
+    /// Realizations the study or shard had to run: [`shard_share`].
+    pub runs_expected: usize,
+}
+
+/// The number of realizations of shard `index` of `count` among `runs`: those r < runs with
+/// r ≡ index (mod count). A count of 0 is read as 1 (no sharding).
+pub fn shard_share(runs: usize, index: usize, count: usize) -> usize {
+    let count = count.max(1);
+    if index >= count {
+        return 0;
+    }
+    runs / count + usize::from(index < runs % count)
 }
 
 /// The generator of realization `run`: ChaCha8 seeded with `seed`, on stream `run`.
@@ -108,6 +157,8 @@ pub fn monte_carlo(
 ) -> Result<MonteCarloResult, ControllerError> {
     let nf = factories.len();
     let (si, sn) = options.shard.unwrap_or((0, 1));
+    let done = AtomicUsize::new(0);
+    let expected = shard_share(settings.runs, si, sn);
     let empty = || -> Partial { (vec![ControllerAccumulator::default(); nf], Vec::new()) };
     // Controllers are made once per rayon job and reset per realization (a reset instance
     // behaves exactly like a fresh one), so their setup cost is not paid per realization.
@@ -115,6 +166,14 @@ pub fn monte_carlo(
     let partial: Result<Partial, ControllerError> = (0..settings.runs)
         .into_par_iter()
         .filter(|r| r % sn.max(1) == si)
+        // Checked as each realization is about to start: after a cancel, the ones running
+        // finish and no new one starts.
+        .filter(|_| {
+            !options
+                .cancel
+                .as_ref()
+                .is_some_and(CancelFlag::is_cancelled)
+        })
         .map_init(
             || -> Slots { (0..nf).map(|_| None).collect() },
             |slots: &mut Slots, r| -> Result<(usize, Vec<Realization>), ControllerError> {
@@ -129,6 +188,7 @@ pub fn monte_carlo(
                     }
                 }
                 progress();
+                done.fetch_add(1, Ordering::Relaxed);
                 Ok((r, out))
             },
         )
@@ -165,5 +225,8 @@ pub fn monte_carlo(
         controllers,
         accumulators: factories.iter().map(|f| f.name.clone()).zip(accs).collect(),
         kept_runs,
+        runs_done: done.load(Ordering::Relaxed),
+        runs_expected: expected,
+        interrupted: done.load(Ordering::Relaxed) < expected,
     })
 }
