@@ -234,3 +234,92 @@ fn generator_form_matches_halfspaces_in_2d() {
     }
     assert!(compared >= 8, "{compared}");
 }
+
+/// The nominal trajectory robust tube MPC plans from: at every optimal step x_k − z_0 ∈ E
+/// (the tube's defining constraint), the simulator records z_0, and the statistics average it
+/// (`mean_nominal_state`, which the phase plot centres the tube on). The other controllers
+/// have no nominal state of their own.
+#[test]
+fn the_nominal_trajectory_is_recorded_and_inside_the_tube() {
+    use dsmpc::controller::{Controller, TrackingMpc};
+    use dsmpc::sim::{disturbance_sequence, simulate};
+    use std::sync::Arc;
+    let scenario = Scenario::default_dcdc().unwrap();
+    let pr = &scenario.problem;
+    let d = Arc::new(TrackingDesign::new(pr, ControllerKind::Rtmpc).unwrap());
+    let e = d.rpi.as_ref().expect("E");
+    assert!(e.generators.is_none(), "DC-DC's E is in half-space form");
+    let mut checked = 0;
+    for r in 0..5u64 {
+        let mut c = TrackingMpc::new(d.clone()).unwrap();
+        let ws = disturbance_sequence(
+            &pr.w,
+            scenario.simulation.seed,
+            r,
+            scenario.simulation.steps,
+        );
+        let real = simulate(
+            &mut c,
+            &scenario.plant,
+            pr.model.c(),
+            pr.model.d(),
+            &scenario.simulation,
+            &ws,
+        )
+        .unwrap();
+        let z = real.nominal.as_ref().expect("rtmpc records z_0");
+        for k in 0..real.inputs.ncols() {
+            if real.fallback[k] {
+                assert!(z[(0, k)].is_nan());
+                continue;
+            }
+            let err = real.states.column(k) - z.column(k);
+            let slack = &e.h_vec - &e.h_mat * &err;
+            assert!(
+                slack.min() > -1e-7,
+                "run {r} step {k}: x − z_0 ∉ E by {}",
+                -slack.min()
+            );
+            checked += 1;
+        }
+        assert!(c.nominal_state().is_some());
+        // x_0 = [2.5, 2.8] is far outside X ⊖ E, so the plan starts elsewhere (and z_0 is not
+        // a copy of x_k).
+        assert!(
+            (real.states.column(0) - z.column(0)).amax() > 0.1,
+            "z_0 = x_0"
+        );
+    }
+    assert!(checked > 100, "{checked}");
+    let dsr = Arc::new(TrackingDesign::new(pr, ControllerKind::Dsrmpc).unwrap());
+    let mut c = TrackingMpc::new(dsr).unwrap();
+    let ws = disturbance_sequence(&pr.w, 0, 0, 5);
+    let mut sim = scenario.simulation.clone();
+    sim.steps = 5;
+    let real = simulate(
+        &mut c,
+        &scenario.plant,
+        pr.model.c(),
+        pr.model.d(),
+        &sim,
+        &ws,
+    )
+    .unwrap();
+    assert!(real.nominal.is_none() && c.nominal_state().is_none());
+    // The statistic: defined for rtmpc only, one z_0 per step k < T.
+    let mut s = scenario.clone();
+    s.simulation.runs = 8;
+    let study = dsmpc::study::run_study(&s, &[], &|| {}).unwrap();
+    for (name, st) in &study.statistics {
+        if name == "rtmpc" {
+            assert_eq!(st.mean_nominal_state.len(), s.simulation.steps);
+            assert!(st
+                .mean_nominal_state
+                .iter()
+                .flatten()
+                .all(|v| v.is_finite()));
+        } else {
+            assert!(st.mean_nominal_state.is_empty(), "{name}");
+        }
+    }
+}

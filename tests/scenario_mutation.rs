@@ -145,6 +145,12 @@ fn check_summary(dir: &Path) -> Result<(), String> {
         // No persistent disturbance leaves no tail for the offset: the one null that needs
         // no divergence to explain it.
         nulls.retain(|p| !(p.ends_with(".mean_output_offset") && c["tail_steps"] == 0));
+        // A step at which every realization fell back has no nominal plan to average: its
+        // count says so.
+        let no_plan = c["nominal_count"]
+            .as_array()
+            .is_some_and(|a| a.iter().any(|n| n == 0));
+        nulls.retain(|p| !(p.ends_with(".mean_nominal_state") && no_plan));
         if !nulls.is_empty() && !flagged {
             return Err(format!("{name}: {nulls:?} are null but nothing is flagged"));
         }

@@ -76,4 +76,10 @@ pub trait Controller {
         setpoint: &DVector<f64>,
         u: &mut DVector<f64>,
     ) -> Result<StepReport, ControllerError>;
+    /// The nominal state z_0 of the plan of the last step, for controllers whose tube is
+    /// centred on a nominal trajectory that differs from x_k (robust tube MPC); `None` for the
+    /// others and after a step that used the fallback policy.
+    fn nominal_state(&self) -> Option<&DVector<f64>> {
+        None
+    }
 }

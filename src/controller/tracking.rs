@@ -21,7 +21,7 @@ use crate::estimator::{
     DisturbanceEstimator, Estimator, EstimatorSettings, FilterEstimator, KalmanEstimator,
     NoEstimator,
 };
-use crate::linalg::add_mat_vec;
+use crate::linalg::{add_mat_vec, mat_vec};
 use crate::qp::{
     ActiveSetQp, ActiveSetSettings, Affine, ClarabelQp, CondensedQp, QpBackend, QpSolver, QpStatus,
 };
@@ -315,6 +315,9 @@ pub struct TrackingDesign {
     /// Offset of c_0 in y: n when z_0 is a decision variable, s·n when the generator weights
     /// of E replace it ([`InitialSet`]), else 0.
     pub c_offset: usize,
+    /// The plan's nominal initial state z_0 as an affine map of (y, p), for the controllers
+    /// whose z_0 is free within x_k ⊖ E (robust tube MPC); `None` when z_0 = x_k.
+    pub nominal_start: Option<Affine>,
     /// Whether the first-step constraint of stochastic MPC is imposed.
     pub first_step: bool,
     /// DS-RMPC's recursion (`None` for the other controllers).
@@ -619,6 +622,7 @@ impl TrackingDesign {
             }
             None => x.clone(),
         };
+        let nominal_start = spec.initial_set.as_ref().map(|_| z.clone());
         let mut zs = vec![z.clone()];
         let mut vs = Vec::new();
         for i in 0..n_horizon {
@@ -717,6 +721,7 @@ impl TrackingDesign {
             offset_gain,
             horizon: n_horizon,
             c_offset: nz0,
+            nominal_start,
             first_step: spec.first_step,
             recursion: spec.kind.recursion(problem.controller.dsrmpc_recursion),
             recursive_tubes: spec.recursion.map(|(_, r)| r),
@@ -986,6 +991,9 @@ pub struct TrackingMpc {
     theta: DVector<f64>,
     tail: DVector<f64>,
     xs: DVector<f64>,
+    /// z_0 of the last optimal plan (robust tube MPC), see [`Controller::nominal_state`].
+    z0: DVector<f64>,
+    z0_valid: bool,
 }
 
 impl TrackingMpc {
@@ -1054,6 +1062,8 @@ impl TrackingMpc {
             theta: DVector::zeros(nt),
             tail: DVector::zeros(m),
             xs: DVector::zeros(design.problem.model.n_states()),
+            z0: DVector::zeros(design.problem.model.n_states()),
+            z0_valid: false,
             design,
         })
     }
@@ -1073,10 +1083,14 @@ impl Controller for TrackingMpc {
     fn name(&self) -> &'static str {
         self.design.kind.name()
     }
+    fn nominal_state(&self) -> Option<&DVector<f64>> {
+        self.z0_valid.then_some(&self.z0)
+    }
 
     fn reset(&mut self, x0: &DVector<f64>) {
         self.estimator.reset(x0);
         self.has_prev = false;
+        self.z0_valid = false;
         self.y_prev.fill(0.0);
         // A reset instance behaves exactly like a fresh one (reproducibility).
         self.solver.reset_warm_start();
@@ -1147,10 +1161,17 @@ impl Controller for TrackingMpc {
         let status = if qp_status == QpStatus::Solved {
             u.copy_from(&self.y.rows(d.c_offset, m));
             add_mat_vec(&d.feedback.k, x.as_slice(), 1.0, u.as_mut_slice());
+            if let Some(z0) = &d.nominal_start {
+                let out = self.z0.as_mut_slice();
+                mat_vec(&z0.y, self.y.as_slice(), 1.0, out);
+                add_mat_vec(&z0.p, self.p.as_slice(), 1.0, out);
+                self.z0_valid = true;
+            }
             self.y_prev.copy_from(&self.y);
             self.has_prev = true;
             StepStatus::Optimal
         } else {
+            self.z0_valid = false;
             // Fallback: the shifted previous plan with the tube feedback, projected onto U.
             let nh = d.horizon;
             let nt = self.theta.len();

@@ -8,7 +8,7 @@ use serde::Serialize;
 use crate::linalg::{add_mat_vec, mat_vec};
 
 /// An affine expression `Y y + P p` (k rows) in the decision vector y and the parameter p.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize)]
 pub struct Affine {
     /// Coefficients of y (k × n_y).
     pub y: DMatrix<f64>,

@@ -47,6 +47,10 @@ pub struct Realization {
     pub outputs: DMatrix<f64>,
     /// Desired setpoints s_k^des (p × (T+1)).
     pub setpoints: DMatrix<f64>,
+    /// The plans' nominal initial states z_0 (n × T) of a controller that has them
+    /// ([`crate::controller::Controller::nominal_state`]); NaN at the steps without one (the
+    /// fallback acted). `None` for controllers whose plan starts at x_k.
+    pub nominal: Option<DMatrix<f64>>,
     /// Whether step k used the fallback policy.
     pub fallback: Vec<bool>,
     /// Step times.
@@ -72,6 +76,7 @@ pub fn simulate(
     let mut outputs = DMatrix::zeros(p, t + 1);
     let mut setpoints = DMatrix::zeros(p, t + 1);
     let mut fallback = Vec::with_capacity(t);
+    let mut nominal: Option<DMatrix<f64>> = None;
     let mut step_times = Vec::with_capacity(t);
     let mut x = settings.x0.clone();
     let mut xn = DVector::zeros(n);
@@ -88,6 +93,11 @@ pub fn simulate(
         fallback.push(rep.status == StepStatus::Fallback);
         step_times.push(rep.solve_time);
         inputs.set_column(k, &u);
+        if let Some(z) = controller.nominal_state() {
+            nominal
+                .get_or_insert_with(|| DMatrix::from_element(n, t, f64::NAN))
+                .set_column(k, z);
+        }
         y.gemv(1.0, c, &x, 0.0);
         y.gemv(1.0, d, &u, 1.0);
         outputs.set_column(k, &y);
@@ -108,6 +118,7 @@ pub fn simulate(
         inputs,
         outputs,
         setpoints,
+        nominal,
         fallback,
         step_times,
     })

@@ -38,6 +38,15 @@ pub struct ControllerStatistics {
     pub violated_by_step: Vec<f64>,
     /// Mean state per step k = 0..T.
     pub mean_state: Vec<Vec<f64>>,
+    /// Mean of the plans' nominal initial states z_0 per step (n per step; k = 0..T−1), for
+    /// controllers with a nominal trajectory (robust tube MPC: its tube is centred there);
+    /// empty for the others, NaN at a step where no realization had an optimal plan.
+    #[serde(default)]
+    pub mean_nominal_state: Vec<Vec<f64>>,
+    /// Per step k < T, the realizations whose plan at k was optimal, i.e. that had a z_0
+    /// (`mean_nominal_state` averages over these; where it is 0, the step's entry is null).
+    #[serde(default)]
+    pub nominal_count: Vec<u64>,
     /// Mean output per step k = 0..T.
     pub mean_output: Vec<Vec<f64>>,
     /// Mean input per step k = 0..T−1.
@@ -190,6 +199,27 @@ impl SeriesAccumulator {
             }
         }
     }
+    /// Adds the columns of `m` that are defined (all finite); a column with a NaN (no value
+    /// at that step, e.g. no nominal plan after a fallback step) is skipped, and each step
+    /// counts the realizations that had a value there.
+    fn add_defined(&mut self, m: &DMatrix<f64>) {
+        let (dim, steps) = m.shape();
+        if self.sums.is_empty() {
+            self.sums = vec![vec![FixedSum::default(); dim]; steps];
+            self.sketches = vec![vec![QuantileSketch::default(); dim]; steps];
+            self.counts = vec![0; steps];
+        }
+        for k in 0..steps.min(self.sums.len()) {
+            if m.column(k).iter().any(|v| !v.is_finite()) {
+                continue;
+            }
+            self.counts[k] += 1;
+            for i in 0..dim.min(self.sums[k].len()) {
+                self.sums[k][i].add(m[(i, k)]);
+                self.sketches[k][i].add(m[(i, k)]);
+            }
+        }
+    }
     fn merge(&mut self, o: &Self) {
         if self.sums.is_empty() {
             *self = o.clone();
@@ -209,6 +239,16 @@ impl SeriesAccumulator {
             .zip(self.counts.iter())
             .map(|(row, c)| row.iter().map(|s| s.value() / (*c).max(1) as f64).collect())
             .collect()
+    }
+    /// [`Self::mean`], with NaN at the steps that no realization had a value for.
+    fn mean_where_defined(&self) -> Series {
+        let mut m = self.mean();
+        for (row, &c) in m.iter_mut().zip(self.counts.iter()) {
+            if c == 0 {
+                row.iter_mut().for_each(|v| *v = f64::NAN);
+            }
+        }
+        m
     }
     /// The shape of a merged-in file: `len` steps, counts ≤ runs, rows of one width.
     fn check(&self, what: &str, len: usize, runs: u64) -> Result<(), String> {
@@ -275,6 +315,9 @@ pub struct ControllerAccumulator {
     /// so exact under merging in any order.
     #[serde(default)]
     d_excursion: f64,
+    /// The plans' nominal initial states z_0 per step (robust tube MPC), where defined.
+    #[serde(default)]
+    nominal: SeriesAccumulator,
 }
 
 impl ControllerAccumulator {
@@ -334,6 +377,9 @@ impl ControllerAccumulator {
             self.diverged += 1;
         }
         self.states.add(&real.states);
+        if let Some(z) = &real.nominal {
+            self.nominal.add_defined(z);
+        }
         self.outputs.add(&real.outputs);
         self.inputs.add(&real.inputs);
         let mut theta = DVector::zeros(ctx.target.dim());
@@ -399,6 +445,7 @@ impl ControllerAccumulator {
             *x += y;
         }
         self.states.merge(&other.states);
+        self.nominal.merge(&other.nominal);
         self.outputs.merge(&other.outputs);
         self.inputs.merge(&other.inputs);
         self.input_violations += other.input_violations;
@@ -478,6 +525,9 @@ impl ControllerAccumulator {
         self.states.check("states", len, runs)?;
         self.outputs.check("outputs", len, runs)?;
         self.inputs.check("inputs", steps, runs)?;
+        if !self.nominal.counts.is_empty() {
+            self.nominal.check("nominal", steps, runs)?;
+        }
         Ok(())
     }
 
@@ -505,6 +555,8 @@ impl ControllerAccumulator {
                     .collect()
             },
             mean_state: self.states.mean(),
+            mean_nominal_state: self.nominal.mean_where_defined(),
+            nominal_count: self.nominal.counts.clone(),
             mean_output: self.outputs.mean(),
             mean_input: self.inputs.mean(),
             q05_state: self.states.quantile(0.05),
@@ -606,6 +658,7 @@ mod tests {
             inputs: DMatrix::from_fn(1, t, |_, k| f(k + 3) - 0.5),
             outputs: DMatrix::from_fn(1, t + 1, |_, k| f(k)),
             setpoints: DMatrix::zeros(1, t + 1),
+            nominal: None,
             fallback: (0..t)
                 .map(|k| (seed + k as u64).is_multiple_of(5))
                 .collect(),
