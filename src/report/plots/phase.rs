@@ -1,0 +1,367 @@
+//! The (x1, x2) phase plane.
+
+use std::path::Path;
+
+use plotters::element::DashedPathElement;
+use plotters::prelude::*;
+
+use super::*;
+
+/// Draws the (x1, x2) phase plane: the state constraints as lines with the infeasible side shaded
+/// and hatched, and per controller its mean trajectory (line with markers, start marked by a
+/// larger square), its tightened constraints (dashed), its tube translated along the mean
+/// trajectory (semi-transparent) and its terminal-set projection (outlined). The axis ranges come
+/// from the trajectories and polygons; the bound of a constraint on one state alone is included
+/// when it lies within 75% of the data span of that range. Half-planes that involve states other
+/// than x1 and x2 cannot be drawn in the plane and are left out.
+pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
+    let dims = validate(data)?;
+    for (ci, (c, d)) in data.controllers.iter().zip(&dims).enumerate() {
+        if d.n_states < 2 {
+            return Err(PlotError::Invalid(format!(
+                "{}: the phase plane needs at least 2 states, it has {}",
+                who(ci, c),
+                d.n_states
+            )));
+        }
+    }
+    let n_states = dims.first().map(|d| d.n_states).unwrap_or(2);
+    if !data.phase.is_empty() && data.phase.len() != data.controllers.len() {
+        return Err(PlotError::Invalid(format!(
+            "`phase` has {} entries for {} controllers (give one per controller or none)",
+            data.phase.len(),
+            data.controllers.len()
+        )));
+    }
+    for (ci, p) in data.phase.iter().enumerate() {
+        check_polygon(&p.tube, &format!("phase[{ci}].tube"))?;
+        check_polygon(&p.terminal, &format!("phase[{ci}].terminal"))?;
+        for (ti, (_, hps)) in p.tightened.iter().enumerate() {
+            for (hi, hp) in hps.iter().enumerate() {
+                check_halfplane(
+                    hp,
+                    n_states,
+                    &format!("phase[{ci}].tightened[{ti}] half-plane {hi}"),
+                )?;
+            }
+        }
+    }
+    let styles = series_styles(&data.controllers);
+    let no_extras = PhaseExtras::default();
+    let extras: Vec<&PhaseExtras> = (0..data.controllers.len())
+        .map(|i| data.phase.get(i).unwrap_or(&no_extras))
+        .collect();
+
+    // Axis ranges from the trajectories and polygons.
+    let mut sx = Span::new();
+    let mut sy = Span::new();
+    for (c, e) in data.controllers.iter().zip(&extras) {
+        let m = mean_points(c);
+        for &(x, y) in &m {
+            sx.add(x);
+            sy.add(y);
+            for v in &e.tube {
+                sx.add(x + v[0]);
+                sy.add(y + v[1]);
+            }
+        }
+        for v in &e.terminal {
+            sx.add(v[0]);
+            sy.add(v[1]);
+        }
+    }
+    if sx.is_empty() || sy.is_empty() {
+        return Err(PlotError::Invalid(
+            "the mean trajectories have no finite (x1, x2) point".to_string(),
+        ));
+    }
+    let data_x = sx;
+    let data_y = sy;
+    let all_hps = data.state_constraints.iter().chain(
+        extras
+            .iter()
+            .flat_map(|e| e.tightened.iter().flat_map(|(_, h)| h.iter())),
+    );
+    for hp in all_hps {
+        if let Some((i, b, _)) = single_bound(hp) {
+            let (span, target) = if i == 0 {
+                (&data_x, &mut sx)
+            } else if i == 1 {
+                (&data_y, &mut sy)
+            } else {
+                continue;
+            };
+            let w = (span.hi - span.lo).max(1e-9);
+            if b >= span.lo - 0.75 * w && b <= span.hi + 0.75 * w {
+                target.add(b);
+            }
+        }
+    }
+    let (x0, x1) = sx.padded(0.08)?;
+    let (y0, y1) = sy.padded(0.08)?;
+    let rect = [x0, x1, y0, y1];
+    let fmt_x = move |v: &f64| fmt_axis(*v, x1 - x0);
+    let fmt_y = move |v: &f64| fmt_axis(*v, y1 - y0);
+
+    // Legend entries.
+    let mut entries = Vec::new();
+    let drawable_constraints: Vec<&Halfplane> = data
+        .state_constraints
+        .iter()
+        .filter(|hp| plane_normal(hp).is_some())
+        .collect();
+    for hp in &drawable_constraints {
+        entries.push(Entry::new(
+            Sample::Line {
+                color: CONSTRAINT_RED.mix(1.0),
+                width: 2,
+                dash: None,
+                halo: false,
+            },
+            format_halfplane(hp),
+        ));
+    }
+    if !drawable_constraints.is_empty() {
+        entries.push(Entry::new(
+            Sample::Hatch {
+                color: CONSTRAINT_RED,
+            },
+            "infeasible side",
+        ));
+    }
+    for ((c, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
+        entries.push(Entry::header(c.label.clone()));
+        entries.push(
+            Entry::new(
+                Sample::LineMarker {
+                    color: s.color,
+                    marker: s.marker,
+                },
+                "mean trajectory",
+            )
+            .indented(),
+        );
+        for (label, _) in &e.tightened {
+            entries.push(
+                Entry::new(
+                    Sample::Line {
+                        color: s.color.mix(1.0),
+                        width: 2,
+                        dash: Some((8, 5)),
+                        halo: false,
+                    },
+                    format!("{label} (tightened)"),
+                )
+                .indented(),
+            );
+        }
+        if !e.tube.is_empty() {
+            entries.push(
+                Entry::new(Sample::Fill { color: s.color }, "tube around the mean").indented(),
+            );
+        }
+        if !e.terminal.is_empty() {
+            entries.push(
+                Entry::new(
+                    Sample::Outline { color: s.color },
+                    "terminal set (projection)",
+                )
+                .indented(),
+            );
+        }
+    }
+    entries.push(Entry::new(
+        Sample::Marker {
+            color: RGBColor(255, 255, 255),
+            marker: Marker::Square,
+        },
+        "start x(0)",
+    ));
+    let legend_w = legend_width(&entries);
+    let width = 960 + legend_w;
+    let height = 900;
+    let title = fig_title(&data.title, "mean trajectories in the (x1, x2) plane");
+
+    render(path, (width, height), |root| {
+        let (title_area, rest) = root.split_vertically(56);
+        draw_title(&title_area, &title)?;
+        let (plot_area, legend_area) = rest.split_horizontally(width - legend_w);
+        let mut chart = ChartBuilder::on(&plot_area)
+            .margin(14)
+            .margin_right(24)
+            .x_label_area_size(56)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .pe()?;
+        chart
+            .configure_mesh()
+            .x_desc("x1")
+            .y_desc("x2")
+            .axis_desc_style((FONT, 21))
+            .label_style((FONT, 17))
+            .bold_line_style(GRID_GREY)
+            .light_line_style(TRANSPARENT)
+            .x_labels(10)
+            .y_labels(10)
+            .x_label_formatter(&fmt_x)
+            .y_label_formatter(&fmt_y)
+            .draw()
+            .pe()?;
+        let (pw, ph) = chart.plotting_area().dim_in_pixel();
+        let frame = Frame {
+            rect,
+            pw: f64::from(pw.max(1)),
+            ph: f64::from(ph.max(1)),
+        };
+
+        // Infeasible sides of the state constraints: light shade and hatching.
+        for hp in &drawable_constraints {
+            let Some((a, b)) = plane_normal(hp) else {
+                continue;
+            };
+            let infeasible = [(-a, -b, -hp.f)];
+            let poly = clip_polygon(&rect_polygon(rect), &infeasible);
+            if poly.len() >= 3 {
+                chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        poly.clone(),
+                        CONSTRAINT_RED.mix(0.06).filled(),
+                    )))
+                    .pe()?;
+                let hatch = frame.hatch(&infeasible, 14.0);
+                chart
+                    .draw_series(
+                        hatch
+                            .into_iter()
+                            .map(|(p, q)| PathElement::new(vec![p, q], CONSTRAINT_RED.mix(0.3))),
+                    )
+                    .pe()?;
+            }
+        }
+
+        // Tubes: every translated polygon opaque inside one semi-transparent group, so that
+        // overlapping cross-sections do not darken.
+        for ((c, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
+            if e.tube.is_empty() {
+                continue;
+            }
+            group_begin(root, 0.16)?;
+            let polys: Vec<Vec<(f64, f64)>> = mean_points(c)
+                .iter()
+                .map(|&(x, y)| e.tube.iter().map(|v| (x + v[0], y + v[1])).collect())
+                .collect();
+            chart
+                .draw_series(
+                    polys
+                        .into_iter()
+                        .map(|p| Polygon::new(p, s.color.mix(1.0).filled())),
+                )
+                .pe()?;
+            group_end(root)?;
+        }
+
+        // Terminal sets.
+        for ((_, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
+            if e.terminal.is_empty() {
+                continue;
+            }
+            let mut outline: Vec<(f64, f64)> = e.terminal.iter().map(|v| (v[0], v[1])).collect();
+            if let Some(&first) = outline.first() {
+                outline.push(first);
+            }
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    outline.clone(),
+                    s.color.mix(0.05).filled(),
+                )))
+                .pe()?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    outline,
+                    s.color.stroke_width(2),
+                )))
+                .pe()?;
+        }
+
+        // State constraints.
+        for hp in &drawable_constraints {
+            if let Some(seg) = boundary_segment(hp, rect) {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![seg.0, seg.1],
+                        CONSTRAINT_RED.stroke_width(2),
+                    )))
+                    .pe()?;
+            }
+        }
+
+        // Tightened constraints.
+        for ((_, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
+            for (_, hps) in &e.tightened {
+                for hp in hps {
+                    if let Some(seg) = boundary_segment(hp, rect) {
+                        chart
+                            .draw_series(std::iter::once(DashedPathElement::new(
+                                vec![seg.0, seg.1],
+                                8,
+                                5,
+                                s.color.stroke_width(2),
+                            )))
+                            .pe()?;
+                    }
+                }
+            }
+        }
+
+        // Mean trajectories, markers and start points.
+        for (c, s) in data.controllers.iter().zip(&styles) {
+            let pts = mean_points(c);
+            for seg in finite_segments(&pts) {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        seg.clone(),
+                        WHITE.mix(0.9).stroke_width(5),
+                    )))
+                    .pe()?;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        seg,
+                        s.color.stroke_width(2),
+                    )))
+                    .pe()?;
+            }
+            let every = pts.len().div_ceil(60).max(1);
+            let marks: Vec<(f64, f64)> = pts
+                .iter()
+                .step_by(every)
+                .copied()
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .collect();
+            draw_markers(
+                &mut chart,
+                &marks,
+                s.marker,
+                4.0,
+                s.color.filled(),
+                WHITE.stroke_width(1),
+            )?;
+        }
+        for c in &data.controllers {
+            if let Some(&start) = mean_points(c)
+                .iter()
+                .find(|p| p.0.is_finite() && p.1.is_finite())
+            {
+                draw_markers(
+                    &mut chart,
+                    &[start],
+                    Marker::Square,
+                    6.5,
+                    WHITE.filled(),
+                    BLACK.stroke_width(2),
+                )?;
+            }
+        }
+        draw_legend_column(&legend_area, &entries)?;
+        Ok(())
+    })
+}
