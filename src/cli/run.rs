@@ -198,14 +198,25 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     write_trajectories_csv(&tp, &study.result)
         .with_context(|| format!("writing {}", tp.display()))?;
     // Figures of an earlier run must not pass for this one's.
-    for f in ["fig1.svg", "violation.svg", "phase.svg"] {
+    for f in [
+        "fig1.svg",
+        "violation.svg",
+        "phase.svg",
+        "fig1.png",
+        "violation.png",
+        "phase.png",
+    ] {
         let p = args.out.join(f);
         if p.exists() {
             std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
         }
     }
     let figures = match write_figures(&args.out, &scenario, &study) {
-        Ok(()) => "fig1.svg, violation.svg, phase.svg".to_string(),
+        Ok(paths) => paths
+            .iter()
+            .filter_map(|p| p.file_name().map(|f| f.to_string_lossy().into_owned()))
+            .collect::<Vec<_>>()
+            .join(", "),
         // A diverging closed loop has nothing to draw; its numbers are in the summary
         // (diverged_runs, values_not_summed), which is complete.
         Err(dsmpc::report::plots::PlotError::Invalid(why)) => {

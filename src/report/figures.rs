@@ -1,17 +1,20 @@
 //! The figures of a study: builds the plot data from the designs and realizations and writes
-//! `fig1.svg`, `violation.svg` and `phase.svg`.
+//! `fig1`, `violation` and `phase`, each as SVG and PNG.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
 
 use super::plots::{
-    write_fig1, write_phase, write_violation, ControllerSeries, FigureData, Halfplane, PhaseExtras,
-    PlotError,
+    shown_runs, write_figure_files, ControllerSeries, FigureData, Halfplane, OutputInfo,
+    PhaseExtras, PlotError,
 };
-use crate::controller::ControllerKind;
+use crate::controller::{ControllerKind, TrackingDesign};
 use crate::scenario::Scenario;
 use crate::sets::{solve_lp, LpOutcome};
+use crate::sim::ControllerStatistics;
 use crate::study::{persistent_switch_step, Study};
 
 /// Directions used to outline a projected polygon.
@@ -78,20 +81,6 @@ fn generator_outline(e: &crate::tightening::RpiSet) -> Vec<[f64; 2]> {
     projected_polygon(&a, &b)
 }
 
-/// Text that XML 1.0 can hold: control characters (other than tab, newline, carriage return),
-/// which a scenario name may contain, become U+FFFD.
-fn svg_safe(text: &str) -> String {
-    text.chars()
-        .map(|c| {
-            if c.is_control() && !matches!(c, '\t' | '\n' | '\r') {
-                '\u{FFFD}'
-            } else {
-                c
-            }
-        })
-        .collect()
-}
-
 fn halfplanes(h: &DMatrix<f64>, rhs: &DVector<f64>) -> Vec<Halfplane> {
     (0..h.nrows())
         .map(|j| Halfplane {
@@ -127,63 +116,90 @@ fn clip_to_window(
     (a2, b2)
 }
 
-/// Builds the figure data of a study.
-pub fn figure_data(scenario: &Scenario, study: &Study) -> FigureData {
+/// The window of the phase plane that terminal sets are clipped to before they are projected
+/// (large terminal sets would otherwise dwarf the trajectories): the state constraints' bounds
+/// on x1 and x2 and x(0), widened by their span on each side. It does not depend on the
+/// realizations, so [`figure_frame`] can be computed before the study runs.
+fn phase_window(scenario: &Scenario) -> [[f64; 2]; 2] {
     let c = &scenario.problem.constraints;
-    // The phase-plane window: the mean trajectories with a generous margin.
+    let x0 = &scenario.simulation.x0;
     let mut window = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
-    for (_, st) in &study.statistics {
-        for x in &st.mean_state {
-            for i in 0..2.min(x.len()) {
-                window[i][0] = window[i][0].min(x[i]);
-                window[i][1] = window[i][1].max(x[i]);
+    for (i, w) in window.iter_mut().enumerate() {
+        if let Some(&v) = x0.get(i) {
+            w[0] = w[0].min(v);
+            w[1] = w[1].max(v);
+        }
+        for j in 0..c.h.nrows() {
+            let row = c.h.row(j);
+            let single = row.iter().enumerate().all(|(l, v)| l == i || *v == 0.0);
+            if single && row[i] != 0.0 {
+                let b = c.f[j] / row[i];
+                if b.is_finite() {
+                    w[0] = w[0].min(b);
+                    w[1] = w[1].max(b);
+                }
             }
         }
-    }
-    for w in window.iter_mut() {
-        let span = (w[1] - w[0]).max(1e-3);
-        if w[0].is_finite() {
-            *w = [w[0] - 0.6 * span, w[1] + 0.6 * span];
+        let span = if w[0].is_finite() {
+            (w[1] - w[0]).max(1.0)
         } else {
-            *w = [-1.0, 1.0];
-        }
+            1.0
+        };
+        *w = if w[0].is_finite() {
+            [w[0] - span, w[1] + span]
+        } else {
+            [-1.0, 1.0]
+        };
     }
+    window
+}
+
+/// Which state output j equals: `C` row j is a unit vector e_i and `D` row j is zero.
+fn output_state(scenario: &Scenario, j: usize) -> Option<usize> {
+    let model = &scenario.problem.model;
+    let (c, d) = (model.c(), model.d());
+    if d.row(j).iter().any(|v| *v != 0.0) {
+        return None;
+    }
+    let row = c.row(j);
+    let mut nz = row.iter().enumerate().filter(|(_, v)| **v != 0.0);
+    match (nz.next(), nz.next()) {
+        (Some((i, 1.0)), None) => Some(i),
+        _ => None,
+    }
+}
+
+/// The part of the figures that does not depend on the realizations: titles, names,
+/// constraints, ε, setpoints, the design-derived extras of the phase plane, and the
+/// controllers' names and labels in the order of `designs`. [`fill_statistics`] and
+/// [`fill_runs`] add the rest.
+pub fn figure_frame(scenario: &Scenario, designs: &[Arc<TrackingDesign>]) -> FigureData {
+    let c = &scenario.problem.constraints;
+    let window = phase_window(scenario);
     let mut controllers = Vec::new();
     let mut phase = Vec::new();
-    for (design, (name, reals)) in study.designs.iter().zip(study.result.controllers.iter()) {
-        let stats = study
-            .statistics
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, s)| s);
-        let runs: Vec<Vec<Vec<f64>>> = reals
-            .iter()
-            .map(|r| {
-                (0..r.states.nrows())
-                    .map(|i| r.states.row(i).iter().copied().collect())
-                    .collect()
-            })
-            .collect();
-        let n = reals.first().map(|r| r.states.nrows()).unwrap_or(0);
-        let mean: Vec<Vec<f64>> = match stats {
-            Some(s) => (0..n)
-                .map(|i| s.mean_state.iter().map(|v| v[i]).collect())
-                .collect(),
-            None => vec![],
-        };
+    for design in designs {
         controllers.push(ControllerSeries {
-            name: name.clone(),
+            name: design.kind.name().to_string(),
             label: design.kind.label().to_string(),
-            runs,
-            mean,
-            violation_rate_any: stats
-                .map(|s| s.violation_rate_any.clone())
-                .unwrap_or_default(),
+            ..ControllerSeries::default()
         });
-        let label = match design.kind {
-            ControllerKind::Rtmpc => "X ⊖ E".to_string(),
-            ControllerKind::Nominal => "X".to_string(),
-            _ => format!("{}: f − η̄", design.kind.name()),
+        let (label, steps) = match design.kind {
+            ControllerKind::Rtmpc => (
+                "X ⊖ E: bound on the nominal z (tightened)".to_string(),
+                vec![],
+            ),
+            ControllerKind::Nominal => (String::new(), vec![]),
+            // The probabilistic tubes grow with the prediction step i towards η̄: the plan's
+            // z_i must satisfy h'z_i ≤ f − η_i, and the line at η̄ is only the limit.
+            _ => (
+                "f − η̄: bound on the plan z_i as i → ∞ (asymptotic)".to_string(),
+                design
+                    .state_backoff
+                    .iter()
+                    .map(|eta| halfplanes(&c.h, &(&c.f - eta)))
+                    .collect(),
+            ),
         };
         let tightened = if design.kind == ControllerKind::Nominal {
             vec![]
@@ -197,6 +213,7 @@ pub fn figure_data(scenario: &Scenario, study: &Study) -> FigureData {
         };
         phase.push(PhaseExtras {
             tightened,
+            tightened_steps: steps,
             tube,
             terminal: {
                 let (a, b) = clip_to_window(&design.terminal.a, &design.terminal.b, window);
@@ -204,26 +221,133 @@ pub fn figure_data(scenario: &Scenario, study: &Study) -> FigureData {
             },
         });
     }
-    let eps = c.eps_x.first().copied().unwrap_or(0.0);
-    let runs = scenario.simulation.runs as f64;
+    let steps = scenario.simulation.steps;
+    let model = &scenario.problem.model;
+    let mut s = DVector::zeros(model.c().nrows());
+    let mut setpoints = vec![Vec::with_capacity(steps + 1); s.len()];
+    for k in 0..=steps {
+        scenario.simulation.setpoint_into(k, &mut s);
+        for (j, sp) in setpoints.iter_mut().enumerate() {
+            sp.push(s[j]);
+        }
+    }
+    let outputs = setpoints
+        .into_iter()
+        .enumerate()
+        .map(|(j, setpoint)| OutputInfo {
+            name: scenario
+                .output_names
+                .get(j)
+                .cloned()
+                .unwrap_or_else(|| format!("y{}", j + 1)),
+            state: output_state(scenario, j),
+            setpoint,
+        })
+        .collect();
     FigureData {
-        title: svg_safe(&scenario.name),
+        title: scenario.name.clone(),
         controllers,
         state_constraints: halfplanes(&c.h, &c.f),
-        epsilon: eps,
-        epsilon_band: Some(eps + 3.0 * (eps * (1.0 - eps) / runs).sqrt()),
+        epsilon: c.eps_x.first().copied().unwrap_or(0.0),
+        epsilon_band: None,
         disturbance_step: persistent_switch_step(scenario),
         phase,
+        state_names: scenario.state_names.clone(),
+        outputs,
+        total_runs: 0,
     }
 }
 
-/// Writes `fig1.svg`, `violation.svg` and `phase.svg` into `dir`.
-pub fn write_figures(dir: &Path, scenario: &Scenario, study: &Study) -> Result<(), PlotError> {
-    let data = figure_data(scenario, study);
-    write_fig1(&dir.join("fig1.svg"), &data)?;
-    write_violation(&dir.join("violation.svg"), &data)?;
-    if scenario.problem.model.n_states() >= 2 {
-        write_phase(&dir.join("phase.svg"), &data)?;
+/// Per state, per step, from per step, per state (`v[k][i]` to `out[i][k]`).
+fn transpose(v: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let rows = v.first().map_or(0, Vec::len);
+    (0..rows)
+        .map(|i| {
+            v.iter()
+                .map(|x| x.get(i).copied().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect()
+}
+
+/// Adds what the statistics of all `total_runs` realizations give: the mean states and
+/// outputs, the mean-output offsets, the violation rates, and the binomial band of ε for
+/// `total_runs`. Controllers are matched by name; those without statistics are left as they
+/// are.
+pub fn fill_statistics(
+    data: &mut FigureData,
+    statistics: &[(String, ControllerStatistics)],
+    total_runs: usize,
+) {
+    for c in &mut data.controllers {
+        let Some((_, s)) = statistics.iter().find(|(n, _)| *n == c.name) else {
+            continue;
+        };
+        c.mean = transpose(&s.mean_state);
+        c.mean_output = transpose(&s.mean_output);
+        c.mean_output_offset = s.mean_output_offset.clone();
+        c.violation_rate_any = s.violation_rate_any.clone();
     }
-    Ok(())
+    data.total_runs = total_runs;
+    let eps = data.epsilon;
+    data.epsilon_band = (total_runs > 0 && eps.is_finite() && (0.0..=1.0).contains(&eps))
+        .then(|| eps + 3.0 * (eps * (1.0 - eps) / total_runs as f64).sqrt());
+}
+
+/// A realization kept whole, for the thin lines of Fig. 1.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct KeptRun {
+    /// Its global realization id r (shard I of N runs r = I + j·N).
+    pub id: usize,
+    /// Per state i, the values at steps k = 0..=T: `states[i][k]`.
+    pub states: Vec<Vec<f64>>,
+}
+
+/// Adds the kept realizations of each controller (matched by name): at most 200 drawn, evenly
+/// spread over them in id order, so that a merged study draws the same lines as an unsplit one.
+pub fn fill_runs(data: &mut FigureData, kept: &[(String, Vec<KeptRun>)]) {
+    for c in &mut data.controllers {
+        let Some((_, runs)) = kept.iter().find(|(n, _)| *n == c.name) else {
+            continue;
+        };
+        let mut order: Vec<&KeptRun> = runs.iter().collect();
+        order.sort_by_key(|r| r.id);
+        let shown = shown_runs(order.len());
+        c.kept_runs = order.len();
+        c.run_ids = shown.iter().map(|&i| order[i].id).collect();
+        c.runs = shown.iter().map(|&i| order[i].states.clone()).collect();
+    }
+}
+
+/// Writes the figures of a study into `dir` (`fig1`, `violation`, `phase` as SVG and PNG) and
+/// returns the paths written: [`figure_frame`], [`fill_statistics`], [`fill_runs`] and
+/// [`write_figure_files`].
+pub fn write_figures(
+    dir: &Path,
+    scenario: &Scenario,
+    study: &Study,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let mut data = figure_frame(scenario, &study.designs);
+    fill_statistics(&mut data, &study.statistics, scenario.simulation.runs);
+    let kept: Vec<(String, Vec<KeptRun>)> = study
+        .result
+        .controllers
+        .iter()
+        .map(|(name, reals)| {
+            let runs = reals
+                .iter()
+                .enumerate()
+                .map(|(j, r)| KeptRun {
+                    // The study numbers its kept realizations locally today.
+                    id: study.result.kept_runs.get(j).copied().unwrap_or(j),
+                    states: (0..r.states.nrows())
+                        .map(|i| r.states.row(i).iter().copied().collect())
+                        .collect(),
+                })
+                .collect();
+            (name.clone(), runs)
+        })
+        .collect();
+    fill_runs(&mut data, &kept);
+    write_figure_files(dir, &data)
 }

@@ -7,7 +7,10 @@ mod shards;
 mod summary;
 
 pub use design_report::{design_json, design_text};
-pub use figures::{figure_data, projected_polygon, write_figures};
+pub use figures::{
+    figure_frame, fill_runs, fill_statistics, projected_polygon, write_figures, KeptRun,
+};
+pub use plots::{write_figure_files, FigureData, PlotError};
 pub use shards::{
     merge_parts, part_summary, read_part, scenario_fingerprint, MergeError, StudyPart,
     ACCUMULATORS_FILE,

@@ -192,6 +192,53 @@ pub struct Scenario {
     /// The controllers a study compares when none is named (`[simulation] controllers`;
     /// default: dsrmpc, rtmpc, smpc, nominal).
     pub controllers: Vec<ControllerKind>,
+    /// The names of the states, for the figures (`[model] state_names`; default x1, x2, …).
+    pub state_names: Vec<String>,
+    /// The names of the outputs, for the figures (`[model] output_names`; default y1, y2, …).
+    pub output_names: Vec<String>,
+}
+
+/// Names for `count` entries from `key` (`[model] state_names` or `output_names`), checked:
+/// one per entry, none empty, none twice, no control characters (they end up in figure text
+/// and XML). Without the key: `prefix`1, `prefix`2, ….
+fn names(
+    key: &str,
+    given: Option<&[String]>,
+    count: usize,
+    what: &str,
+    prefix: &str,
+) -> Result<Vec<String>, ScenarioError> {
+    let Some(given) = given else {
+        return Ok((1..=count).map(|i| format!("{prefix}{i}")).collect());
+    };
+    if given.len() != count {
+        return Err(invalid(
+            key,
+            format!(
+                "expected {count} name{} (one per {what}), found {}",
+                if count == 1 { "" } else { "s" },
+                given.len()
+            ),
+        ));
+    }
+    for (i, name) in given.iter().enumerate() {
+        if name.trim().is_empty() {
+            return Err(invalid(key, format!("name {} is empty", i + 1)));
+        }
+        if name.chars().any(char::is_control) {
+            return Err(invalid(
+                key,
+                format!("name {} ({name:?}) contains a control character", i + 1),
+            ));
+        }
+        if let Some(j) = given[..i].iter().position(|o| o.trim() == name.trim()) {
+            return Err(invalid(
+                key,
+                format!("names {} and {} are both \"{}\"", j + 1, i + 1, name.trim()),
+            ));
+        }
+    }
+    Ok(given.iter().map(|s| s.trim().to_string()).collect())
 }
 
 /// A matrix from rows, checking raggedness, finiteness and (when given) the shape.
@@ -684,6 +731,20 @@ impl Scenario {
         };
         let model = LinearModel::new(a.clone(), b.clone(), c, d)
             .map_err(|e| keyed("model", e.to_string()))?;
+        let state_names = names(
+            "model.state_names",
+            raw.model.state_names.as_deref(),
+            n,
+            "state",
+            "x",
+        )?;
+        let output_names = names(
+            "model.output_names",
+            raw.model.output_names.as_deref(),
+            p,
+            "output (row of C)",
+            "y",
+        )?;
 
         // Plant.
         let plant = match &raw.plant {
@@ -1118,6 +1179,8 @@ impl Scenario {
 
         Ok(Self {
             name: raw.name,
+            state_names,
+            output_names,
             problem: Problem {
                 model,
                 d_set,

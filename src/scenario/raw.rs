@@ -47,6 +47,10 @@ pub struct RawModel {
     pub C: Rows,
     /// D (defaults to zero).
     pub D: Option<Rows>,
+    /// Names of the states for the figures (default x1, x2, …).
+    pub state_names: Option<Vec<String>>,
+    /// Names of the outputs for the figures (default y1, y2, …).
+    pub output_names: Option<Vec<String>>,
 }
 
 /// `[plant]`.

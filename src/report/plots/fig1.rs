@@ -1,63 +1,164 @@
 //! The paper's Fig. 1: state trajectories per controller and state.
 
-use std::path::Path;
-
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::*;
 
+/// The colour of the setpoint line on output panels.
+const SETPOINT_BLACK: RGBColor = RGBColor(20, 20, 20);
+
+/// The realization counts of the title: (K drawn, N in the study). N is the study's total
+/// when known, else the number kept.
+fn run_counts(data: &FigureData) -> (usize, usize) {
+    let drawn = data
+        .controllers
+        .iter()
+        .map(|c| shown_runs(c.runs.len()).len())
+        .max()
+        .unwrap_or(0);
+    let kept = data
+        .controllers
+        .iter()
+        .map(|c| c.kept_runs.max(c.runs.len()))
+        .max()
+        .unwrap_or(0);
+    let total = if data.total_runs > 0 {
+        data.total_runs
+    } else {
+        kept
+    };
+    (drawn, total.max(drawn))
+}
+
+/// The title's account of what is drawn: "K of N realizations shown (thin), mean of all N
+/// (thick)".
+fn runs_phrase(drawn: usize, total: usize) -> String {
+    let of = if total == 1 {
+        "1 realization".to_string()
+    } else {
+        format!("{total} realizations")
+    };
+    format!("{drawn} of {of} shown (thin), mean of all {total} (thick)")
+}
+
+/// The per-state y-range shared by every controller's panel of that state, so that the rows
+/// can be compared: the drawn realizations, the means, the setpoints of the outputs on that
+/// state and the single-state constraint bounds (with room for their labels).
+fn shared_range(data: &FigureData, state: usize) -> Result<(f64, f64), PlotError> {
+    let mut span = Span::new();
+    for c in &data.controllers {
+        for r in shown_runs(c.runs.len()) {
+            if let Some(v) = c.runs.get(r).and_then(|run| run.get(state)) {
+                v.iter().for_each(|&x| span.add(x));
+            }
+        }
+        if let Some(m) = c.mean.get(state) {
+            m.iter().for_each(|&x| span.add(x));
+        }
+    }
+    if span.is_empty() {
+        return Err(PlotError::Invalid(format!(
+            "no controller has a finite value of {}",
+            state_name(data, state)
+        )));
+    }
+    for o in data.outputs.iter().filter(|o| o.state == Some(state)) {
+        o.setpoint.iter().for_each(|&x| span.add(x));
+    }
+    let bounds = state_bounds(data, state);
+    bounds.iter().for_each(|(b, _)| span.add(*b));
+    // Room for each bound's label on its infeasible side.
+    let room = 0.12 * (span.hi - span.lo).max(1e-9 * span.hi.abs().max(1.0));
+    for &(b, upper) in &bounds {
+        span.add(if upper { b + room } else { b - room });
+    }
+    span.padded(0.05)
+}
+
+/// The bounds of the state constraints on `state` alone: (bound, is upper bound).
+fn state_bounds(data: &FigureData, state: usize) -> Vec<(f64, bool)> {
+    data.state_constraints
+        .iter()
+        .filter_map(single_bound)
+        .filter(|(i, _, _)| *i == state)
+        .map(|(_, b, up)| (b, up))
+        .collect()
+}
+
 /// Draws the paper's Fig. 1: one row per controller, one column per state (x1, x2; the first two
-/// states when there are more), each panel with every realization as a thin light line (at most
-/// 200, every ⌈N/200⌉-th, when there are more), the mean as a thick line and the bound of every
-/// state constraint on that state alone as a dashed red line.
-pub fn write_fig1(path: &Path, data: &FigureData) -> Result<(), PlotError> {
+/// states when there are more), each panel with the kept realizations as thin light lines (at
+/// most 200, evenly spread), the mean over all realizations as a thick line, the bound of every
+/// state constraint on that state alone as a dashed red line and, where an output equals the
+/// state, its setpoint and the mean-output offset. All panels of a state share one y-range.
+/// Without kept realizations only the means are drawn.
+pub fn fig1_svg(data: &FigureData) -> Result<String, PlotError> {
     let dims = validate(data)?;
     let styles = series_styles(&data.controllers);
     let rows = data.controllers.len();
     let cols = dims.iter().map(|d| d.n_states.min(2)).max().unwrap_or(1);
-    let width: u32 = if cols >= 2 { 1200 } else { 700 };
+    let ranges = (0..cols)
+        .map(|i| shared_range(data, i))
+        .collect::<Result<Vec<_>, _>>()?;
+    let width: u32 = if cols >= 2 { 1200 } else { 760 };
     let title_h: u32 = 56;
-    let strip_h: u32 = 40;
+    let strip_h: u32 = 72;
     let row_h: u32 = 330;
-    let height = (title_h + strip_h)
+    let missing = non_finite_count(data);
+    let foot_h: u32 = if missing > 0 { 30 } else { 0 };
+    let height = (title_h + strip_h + foot_h)
         .saturating_add(row_h.saturating_mul(u32::try_from(rows).unwrap_or(u32::MAX)));
-    let title = fig_title(&data.title, "state trajectories of all realizations");
+    let (drawn, total) = run_counts(data);
+    let title = fig_title(&data.title, &runs_phrase(drawn, total));
+    let has_setpoint = data
+        .outputs
+        .iter()
+        .any(|o| o.state.is_some_and(|i| i < cols) && !o.setpoint.is_empty());
 
-    render(path, (width, height), |root| {
+    render_svg((width, height), |root| {
         let (title_area, rest) = root.split_vertically(title_h);
         draw_title(&title_area, &title)?;
-        let (strip, grid) = rest.split_vertically(strip_h);
-        let mut strip_entries = vec![
-            Entry::new(
+        let (strip, rest) = rest.split_vertically(strip_h);
+        let (grid, foot) = rest.split_vertically(height - title_h - strip_h - foot_h);
+        let (strip_a, strip_b) = strip.split_vertically(strip_h / 2);
+        // The swatches are drawn exactly as the panels draw the lines: the controller's light
+        // colour for the realizations over its dark shade for the mean.
+        let controller_entries: Vec<Entry> = data
+            .controllers
+            .iter()
+            .zip(&styles)
+            .map(|(c, s)| {
+                Entry::new(
+                    Sample::RunsAndMean {
+                        runs: s.color,
+                        mean: darken(s.color, MEAN_SHADE),
+                    },
+                    c.label.clone(),
+                )
+            })
+            .collect();
+        draw_legend_row(&strip_a, &controller_entries)?;
+        let mut strip_entries = vec![Entry::new(
+            Sample::Line {
+                color: CONSTRAINT_RED.mix(1.0),
+                width: 2,
+                dash: Some((9, 5)),
+                halo: false,
+            },
+            "state constraint",
+        )];
+        if has_setpoint {
+            strip_entries.push(Entry::new(
                 Sample::Line {
-                    color: MARKER_GREY.mix(0.6),
-                    width: 1,
-                    dash: None,
-                    halo: false,
-                },
-                "realizations (thin, light)",
-            ),
-            Entry::new(
-                Sample::Line {
-                    color: RGBColor(60, 60, 60).mix(1.0),
-                    width: 3,
-                    dash: None,
-                    halo: false,
-                },
-                "mean over realizations (thick)",
-            ),
-            Entry::new(
-                Sample::Line {
-                    color: CONSTRAINT_RED.mix(1.0),
+                    color: SETPOINT_BLACK.mix(1.0),
                     width: 2,
-                    dash: Some((9, 5)),
+                    dash: Some((3, 3)),
                     halo: false,
                 },
-                "state constraint",
-            ),
-        ];
+                "setpoint of the output",
+            ));
+        }
         let last_k = data
             .controllers
             .iter()
@@ -75,19 +176,29 @@ pub fn write_fig1(path: &Path, data: &FigureData) -> Result<(), PlotError> {
                 format!("persistent disturbance from k = {k}"),
             ));
         }
-        draw_legend_row(&strip, &strip_entries)?;
+        draw_legend_row(&strip_b, &strip_entries)?;
 
         let panels = grid.split_evenly((rows, cols));
         for (ci, c) in data.controllers.iter().enumerate() {
             let shown = shown_runs(c.runs.len());
-            for state in 0..cols {
+            for (state, &range) in ranges.iter().enumerate() {
                 let Some(panel) = panels.get(ci * cols + state) else {
                     continue;
                 };
                 if state < dims[ci].n_states {
-                    draw_state_panel(panel, data, c, styles[ci], state, &shown)?;
+                    let panel_data = Panel {
+                        c,
+                        style: styles[ci],
+                        state,
+                        shown: &shown,
+                        range,
+                    };
+                    draw_state_panel(panel, data, &panel_data)?;
                 }
             }
+        }
+        if missing > 0 {
+            draw_note(&foot, &non_finite_note(missing))?;
         }
         Ok(())
     })
@@ -97,7 +208,7 @@ pub fn write_fig1(path: &Path, data: &FigureData) -> Result<(), PlotError> {
 // Figure 1 panels
 
 /// The realizations drawn: all up to [`MAX_RUNS_SHOWN`], else every ⌈N/200⌉-th.
-pub(super) fn shown_runs(n: usize) -> Vec<usize> {
+pub(crate) fn shown_runs(n: usize) -> Vec<usize> {
     if n <= MAX_RUNS_SHOWN {
         (0..n).collect()
     } else {
@@ -105,64 +216,27 @@ pub(super) fn shown_runs(n: usize) -> Vec<usize> {
     }
 }
 
-/// Draws one panel of Fig. 1: state `state` of controller `c`.
-pub(super) fn draw_state_panel(
-    panel: &Root<'_>,
-    data: &FigureData,
-    c: &ControllerSeries,
+/// What one panel of Fig. 1 draws.
+struct Panel<'a> {
+    c: &'a ControllerSeries,
     style: SeriesStyle,
     state: usize,
-    shown: &[usize],
-) -> Result<(), PlotError> {
+    shown: &'a [usize],
+    /// The y-range shared by the panels of this state.
+    range: (f64, f64),
+}
+
+/// Draws one panel of Fig. 1: state `p.state` of controller `p.c`.
+fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Result<(), PlotError> {
+    let (c, style, state, shown) = (p.c, p.style, p.state, p.shown);
     let mean = c.mean.get(state).map(Vec::as_slice).unwrap_or(&[]);
     let len = mean.len();
     let x_hi = (len.saturating_sub(1) as f64).max(1.0);
-    let bounds: Vec<(f64, bool)> = data
-        .state_constraints
-        .iter()
-        .filter_map(single_bound)
-        .filter(|(i, _, _)| *i == state)
-        .map(|(_, b, up)| (b, up))
-        .collect();
-
-    let mut span = Span::new();
-    for &r in shown {
-        if let Some(v) = c.runs.get(r).and_then(|run| run.get(state)) {
-            v.iter().for_each(|&x| span.add(x));
-        }
-    }
-    mean.iter().for_each(|&x| span.add(x));
-    if span.is_empty() {
-        return Err(PlotError::Invalid(format!(
-            "controller '{}' has no finite value of x{}",
-            c.name,
-            state + 1
-        )));
-    }
-    bounds.iter().for_each(|(b, _)| span.add(*b));
-    // Room for each bound's label on its infeasible side.
-    let room = 0.12 * (span.hi - span.lo).max(1e-9 * span.hi.abs().max(1.0));
-    for &(b, upper) in &bounds {
-        span.add(if upper { b + room } else { b - room });
-    }
-    let (y0, y1) = span.padded(0.05)?;
+    let bounds = state_bounds(data, state);
+    let (y0, y1) = p.range;
     let fmt_y = move |v: &f64| fmt_axis(*v, y1 - y0);
-
-    let n_runs = c.runs.len();
-    let caption = if shown.len() < n_runs {
-        format!(
-            "{}: x{} ({} of {} shown)",
-            c.label,
-            state + 1,
-            shown.len(),
-            n_runs
-        )
-    } else if n_runs == 1 {
-        format!("{}: x{} (1 realization)", c.label, state + 1)
-    } else {
-        format!("{}: x{} ({} realizations)", c.label, state + 1, n_runs)
-    };
-    let y_desc = format!("x{}", state + 1);
+    let caption = format!("{}: {}", c.label, state_name(data, state));
+    let y_desc = state_axis_label(data, state);
     let mut chart = ChartBuilder::on(panel)
         .caption(caption, (FONT, 22))
         .margin(10)
@@ -173,7 +247,7 @@ pub(super) fn draw_state_panel(
         .pe()?;
     chart
         .configure_mesh()
-        .x_desc("k")
+        .x_desc("time step k")
         .y_desc(y_desc)
         .axis_desc_style((FONT, 20))
         .label_style((FONT, 16))
@@ -230,7 +304,7 @@ pub(super) fn draw_state_panel(
         .enumerate()
         .map(|(k, &x)| (k as f64, x))
         .collect();
-    let dark = darken(style.color, 0.7);
+    let dark = darken(style.color, MEAN_SHADE);
     for seg in finite_segments(&pts) {
         chart
             .draw_series(std::iter::once(PathElement::new(
@@ -251,6 +325,54 @@ pub(super) fn draw_state_panel(
         chart
             .draw_series(std::iter::once(PathElement::new(seg, dark.stroke_width(3))))
             .pe()?;
+    }
+    // Outputs equal to this state: the setpoint (step line) and the mean-output offset, the
+    // number the controllers are compared by (stochastic and nominal MPC keep one under a
+    // persistent disturbance, DS-RMPC does not).
+    for (j, o) in data.outputs.iter().enumerate() {
+        if o.state != Some(state) || o.setpoint.is_empty() {
+            continue;
+        }
+        let mut pts = Vec::with_capacity(2 * o.setpoint.len());
+        for (k, &s) in o.setpoint.iter().enumerate() {
+            if k > 0 {
+                pts.push((k as f64, o.setpoint[k - 1]));
+            }
+            pts.push((k as f64, s));
+        }
+        for seg in finite_segments(&pts) {
+            chart
+                .draw_series(std::iter::once(DashedPathElement::new(
+                    seg,
+                    3,
+                    3,
+                    SETPOINT_BLACK.stroke_width(2),
+                )))
+                .pe()?;
+        }
+        if let Some(off) = c.mean_output_offset.get(j).filter(|v| v.is_finite()) {
+            let text = format!("{}: mean offset {:+.4}", xml_safe(&o.name), off);
+            let ts = TextStyle::from((FONT, 18).into_font())
+                .color(&dark)
+                .pos(Pos::new(HPos::Right, VPos::Bottom));
+            let tw = text_width(&text, 18.0, false).round() as i32;
+            // In the vertical half away from the mean's tail, so that it hides no data.
+            let tail = mean.iter().rev().take(10).filter(|v| v.is_finite());
+            let (sum, cnt) = tail.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+            let low = cnt > 0 && sum / (cnt as f64) < 0.5 * (y0 + y1);
+            let at_y = if low {
+                y0 + 0.6 * (y1 - y0)
+            } else {
+                y0 + 0.12 * (y1 - y0)
+            };
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((x_hi, at_y))
+                        + Rectangle::new([(-10 - tw, -26), (-2, -3)], WHITE.mix(0.85).filled())
+                        + Text::new(text, (-6, -6), ts),
+                ))
+                .pe()?;
+        }
     }
     // Constraint labels on a white box, at the end (left or right) where fewer points lie
     // beside the line on the label's side.

@@ -68,6 +68,14 @@ pub(super) fn finite_segments(pts: &[(f64, f64)]) -> Vec<Vec<(f64, f64)>> {
     out
 }
 
+/// The mean nominal trajectory in the (x1, x2) plane (empty when unavailable).
+pub(super) fn nominal_points(c: &ControllerSeries) -> Vec<(f64, f64)> {
+    match (c.nominal_mean.first(), c.nominal_mean.get(1)) {
+        (Some(a), Some(b)) => a.iter().copied().zip(b.iter().copied()).collect(),
+        _ => Vec::new(),
+    }
+}
+
 /// The mean trajectory in the (x1, x2) plane.
 pub(super) fn mean_points(c: &ControllerSeries) -> Vec<(f64, f64)> {
     match (c.mean.first(), c.mean.get(1)) {

@@ -18,14 +18,22 @@ pub(super) enum Sample {
         dash: Option<(i32, i32)>,
         halo: bool,
     },
+    /// A controller in Fig. 1: a thin light line (its realizations) over a thick dark one
+    /// (its mean), in the colours the panels use.
+    RunsAndMean { runs: RGBColor, mean: RGBColor },
+    /// Short vertical ticks (the plan's bounds along the horizon in the phase plane).
+    Tick { color: RGBColor },
     /// A line with a marker in the middle.
     LineMarker { color: RGBColor, marker: Marker },
     /// A marker alone, outlined in black.
     Marker { color: RGBColor, marker: Marker },
     /// A semi-transparent filled box.
     Fill { color: RGBColor },
-    /// An outlined box.
-    Outline { color: RGBColor },
+    /// An outlined box, solid or dashed (dash, gap).
+    Outline {
+        color: RGBColor,
+        dash: Option<(u32, u32)>,
+    },
     /// A shaded and hatched box.
     Hatch { color: RGBColor },
 }
@@ -43,7 +51,7 @@ impl Entry {
     pub(super) fn new(sample: Sample, text: impl Into<String>) -> Self {
         Entry {
             sample,
-            text: text.into(),
+            text: xml_safe(&text.into()),
             bold: false,
             indent: false,
         }
@@ -52,7 +60,7 @@ impl Entry {
     pub(super) fn header(text: impl Into<String>) -> Self {
         Entry {
             sample: Sample::None,
-            text: text.into(),
+            text: xml_safe(&text.into()),
             bold: true,
             indent: false,
         }
@@ -126,6 +134,27 @@ pub(super) fn draw_sample(
                     .pe()?,
             }
         }
+        Sample::RunsAndMean { runs, mean } => {
+            area.draw(&PathElement::new(
+                vec![(x, y - 6), (x1, y - 6)],
+                runs.mix(0.5).stroke_width(2),
+            ))
+            .pe()?;
+            area.draw(&PathElement::new(
+                vec![(x, y + 3), (x1, y + 3)],
+                mean.stroke_width(4),
+            ))
+            .pe()?;
+        }
+        Sample::Tick { color } => {
+            for dx in [6, 14, 20, 24, 27, 29] {
+                area.draw(&PathElement::new(
+                    vec![(x + dx, y - 8), (x + dx, y + 4)],
+                    color.stroke_width(2),
+                ))
+                .pe()?;
+            }
+        }
         Sample::LineMarker { color, marker } => {
             area.draw(&PathElement::new(
                 vec![(x, y), (x1, y)],
@@ -156,17 +185,16 @@ pub(super) fn draw_sample(
             ))
             .pe()?;
         }
-        Sample::Outline { color } => {
-            area.draw(&Rectangle::new(
-                [(x + 4, y - 8), (x1 - 4, y + 8)],
-                color.mix(0.05).filled(),
-            ))
-            .pe()?;
-            area.draw(&Rectangle::new(
-                [(x + 4, y - 8), (x1 - 4, y + 8)],
-                color.stroke_width(2),
-            ))
-            .pe()?;
+        Sample::Outline { color, dash } => {
+            let (bx0, by0, bx1, by1) = (x + 4, y - 8, x1 - 4, y + 8);
+            let outline = vec![(bx0, by0), (bx1, by0), (bx1, by1), (bx0, by1), (bx0, by0)];
+            let style = color.stroke_width(2);
+            match dash {
+                None => area.draw(&PathElement::new(outline, style)).pe()?,
+                Some((d, g)) => area
+                    .draw(&DashedPathElement::new(outline, d, g, style))
+                    .pe()?,
+            }
         }
         Sample::Hatch { color } => {
             let (bx0, by0, bx1, by1) = (x + 4, y - 8, x1 - 4, y + 8);

@@ -18,7 +18,10 @@
 //! data; they never panic. Values that are not finite (NaN, ±∞) in trajectories are left out (a
 //! line is broken there).
 
+use std::path::{Path, PathBuf};
+
 use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// The font family written into the SVG (resolved by the viewer).
 const FONT: &str = "sans-serif";
@@ -47,22 +50,37 @@ pub enum PlotError {
 }
 
 /// One controller's trajectories and statistics.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct ControllerSeries {
     /// Short name, e.g. "dsrmpc", "rtmpc", "smpc", "nominal"; it chooses the colour.
     pub name: String,
     /// Legend text, e.g. "DS-RMPC (proposed)".
     pub label: String,
-    /// Per realization, per state i, the values at steps k = 0..=T: `runs[r][i][k]`.
+    /// The realizations drawn as thin lines, per realization, per state i, the values at steps
+    /// k = 0..=T: `runs[r][i][k]` (at most 200, evenly spread over the kept ones; may be empty:
+    /// the figures are drawn from the statistics alone then).
     pub runs: Vec<Vec<Vec<f64>>>,
+    /// The global realization id of each entry of `runs` (empty when unknown).
+    pub run_ids: Vec<usize>,
+    /// How many realizations were kept whole before thinning to `runs` (at least `runs.len()`).
+    pub kept_runs: usize,
     /// Mean state per state i per step: `mean[i][k]`.
     pub mean: Vec<Vec<f64>>,
+    /// Mean nominal (planned) state z_k per state i per step: `nominal_mean[i][k]`; empty when
+    /// unavailable. Robust tube MPC's tube z_k ⊕ E is drawn around it, never around `mean`.
+    pub nominal_mean: Vec<Vec<f64>>,
+    /// Mean output per output j per step: `mean_output[j][k]` (empty when unavailable).
+    pub mean_output: Vec<Vec<f64>>,
+    /// Per output j: the mean of y − setpoint over the last steps (empty when unavailable).
+    pub mean_output_offset: Vec<f64>,
     /// Fraction of realizations violating any state constraint, per step k = 0..=T.
     pub violation_rate_any: Vec<f64>,
 }
 
 /// A half-plane constraint h'x <= f of the state (h has one entry per state).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Halfplane {
     /// The normal h, one entry per state.
     pub h: Vec<f64>,
@@ -70,8 +88,22 @@ pub struct Halfplane {
     pub f: f64,
 }
 
+/// An output y_j and its setpoint, for the panels of Fig. 1.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OutputInfo {
+    /// Its name, e.g. "y1" or "output voltage".
+    pub name: String,
+    /// The state it equals (`C` row j is the unit vector e_i and `D` row j is zero), if any: the
+    /// panels of that state show the setpoint and the mean-output offset.
+    pub state: Option<usize>,
+    /// The desired setpoint per step k = 0..=T.
+    pub setpoint: Vec<f64>,
+}
+
 /// Everything the three figures show.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct FigureData {
     /// Scenario name, used in figure titles.
     pub title: String,
@@ -88,15 +120,28 @@ pub struct FigureData {
     /// For the phase plane (states 1 and 2 only): per controller (same order as `controllers`)
     /// optional extras. Empty means no extras for any controller.
     pub phase: Vec<PhaseExtras>,
+    /// The names of the states (axis labels); empty: x1, x2, ...
+    pub state_names: Vec<String>,
+    /// The outputs with their setpoints; empty: no setpoint is drawn.
+    pub outputs: Vec<OutputInfo>,
+    /// The number N of realizations of the study (the means are over all of them); 0 when
+    /// unknown.
+    pub total_runs: usize,
 }
 
 /// Per-controller extras of the phase-plane figure.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct PhaseExtras {
-    /// Tightened constraints drawn dashed in the controller's colour: (label, halfplanes), e.g. ("X ⊖ E", ...)
+    /// Tightened constraints drawn dashed in the controller's colour: (label, halfplanes), e.g.
+    /// ("X ⊖ E", ...). For the probabilistic tubes these are the asymptotic bounds f − η̄.
     pub tightened: Vec<(String, Vec<Halfplane>)>,
-    /// A tube cross-section polygon (vertices in order, 2-D) to be drawn translated to every point of the
-    /// controller's mean trajectory (light, semi-transparent fill), e.g. the RPI set E. Empty = none.
+    /// The i-dependent tightening of the plan along the horizon: per prediction step i the
+    /// half-planes h'z_i ≤ f − η_i (thin lines); empty when the tightening does not depend on i.
+    pub tightened_steps: Vec<Vec<Halfplane>>,
+    /// A tube cross-section polygon (vertices in order, 2-D), e.g. the RPI set E, drawn
+    /// translated to every point of the controller's `nominal_mean` (nowhere when that is
+    /// empty). Empty = none.
     pub tube: Vec<[f64; 2]>,
     /// Projection of the terminal set onto the (x1, x2) plane as a polygon (vertices in order). Empty = none.
     pub terminal: Vec<[f64; 2]>,
@@ -108,7 +153,7 @@ pub struct PhaseExtras {
 /// The sizes of one controller's data.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Dims {
-    n_states: usize,
+    pub(super) n_states: usize,
 }
 
 /// Names a controller in error messages.
@@ -175,7 +220,72 @@ pub(super) fn validate(data: &FigureData) -> Result<Vec<Dims>, PlotError> {
                 )));
             }
         }
+        let check_series = |what: &str, s: &[Vec<f64>], rows: usize| -> Result<(), PlotError> {
+            if s.is_empty() {
+                return Ok(());
+            }
+            if s.len() != rows {
+                return Err(PlotError::Invalid(format!(
+                    "{w}: `{what}` has {} rows, expected {rows}",
+                    s.len()
+                )));
+            }
+            match s.iter().position(|v| v.len() != len) {
+                Some(i) => Err(PlotError::Invalid(format!(
+                    "{w}: {what}[{i}] has {} steps but `mean` has {len}",
+                    s[i].len()
+                ))),
+                None => Ok(()),
+            }
+        };
+        check_series("nominal_mean", &c.nominal_mean, n)?;
+        let p = if data.outputs.is_empty() {
+            c.mean_output.len()
+        } else {
+            data.outputs.len()
+        };
+        check_series("mean_output", &c.mean_output, p)?;
+        if !c.mean_output_offset.is_empty() && c.mean_output_offset.len() != p {
+            return Err(PlotError::Invalid(format!(
+                "{w}: `mean_output_offset` has {} entries for {p} outputs",
+                c.mean_output_offset.len()
+            )));
+        }
+        if !c.run_ids.is_empty() && c.run_ids.len() != c.runs.len() {
+            return Err(PlotError::Invalid(format!(
+                "{w}: `run_ids` has {} entries for {} runs",
+                c.run_ids.len(),
+                c.runs.len()
+            )));
+        }
         dims.push(Dims { n_states: n });
+        for (j, o) in data.outputs.iter().enumerate() {
+            if o.state.is_some_and(|i| i >= n) {
+                return Err(PlotError::Invalid(format!(
+                    "output {j} ('{}') names a state beyond the {n} of {w}",
+                    o.name
+                )));
+            }
+            if !o.setpoint.is_empty() && o.setpoint.len() != len {
+                return Err(PlotError::Invalid(format!(
+                    "output {j} ('{}'): `setpoint` has {} steps but `mean` of {w} has {len}",
+                    o.name,
+                    o.setpoint.len()
+                )));
+            }
+        }
+    }
+    let n0 = dims.first().map_or(0, |d| d.n_states);
+    if dims.iter().any(|d| d.n_states != n0) {
+        return Err(PlotError::Invalid(
+            "the controllers have different numbers of states".to_string(),
+        ));
+    }
+    if !data.state_names.is_empty() && data.state_names.len() != n0 {
+        return Err(PlotError::Invalid(format!(
+            "`state_names` has {} names for {n0} states",
+            data.state_names.len()
+        )));
     }
     for (hi, hp) in data.state_constraints.iter().enumerate() {
         for (ci, (c, d)) in data.controllers.iter().zip(&dims).enumerate() {
@@ -237,11 +347,114 @@ mod svg;
 mod tests;
 mod violation;
 
-pub use fig1::write_fig1;
-pub use phase::write_phase;
-pub use violation::write_violation;
+mod png;
+
+pub use fig1::fig1_svg;
+pub(crate) use fig1::shown_runs;
+pub use phase::phase_svg;
+pub use png::svg_to_png;
+pub use violation::violation_svg;
+
+/// Writes [`fig1_svg`] to `path`.
+pub fn write_fig1(path: &Path, data: &FigureData) -> Result<(), PlotError> {
+    write_file(path, fig1_svg(data)?.as_bytes())
+}
+
+/// Writes [`violation_svg`] to `path`.
+pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> {
+    write_file(path, violation_svg(data)?.as_bytes())
+}
+
+/// Writes [`phase_svg`] to `path`.
+pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
+    write_file(path, phase_svg(data)?.as_bytes())
+}
+
+/// Writes `fig1`, `violation` and (with at least two states) `phase`, each as `.svg` and
+/// `.png`, into `dir`, and returns the paths written. The data is checked before anything is
+/// written, so invalid data leaves no figure behind.
+pub fn write_figure_files(dir: &Path, data: &FigureData) -> Result<Vec<PathBuf>, PlotError> {
+    let dims = validate(data)?;
+    let mut figures = vec![
+        ("fig1", fig1_svg(data)?),
+        ("violation", violation_svg(data)?),
+    ];
+    if dims.first().is_some_and(|d| d.n_states >= 2) {
+        figures.push(("phase", phase_svg(data)?));
+    }
+    let mut written = Vec::new();
+    for (stem, svg) in &figures {
+        let png = svg_to_png(svg)?;
+        let p = dir.join(format!("{stem}.svg"));
+        write_file(&p, svg.as_bytes())?;
+        written.push(p);
+        let p = dir.join(format!("{stem}.png"));
+        write_file(&p, &png)?;
+        written.push(p);
+    }
+    Ok(written)
+}
 
 use geometry::*;
 use legend::*;
 use style::*;
 use svg::*;
+
+/// The name of state i: the scenario's, or "x{i+1}". Control characters, which XML cannot
+/// hold, become U+FFFD.
+pub(super) fn state_name(data: &FigureData, i: usize) -> String {
+    match data.state_names.get(i) {
+        Some(s) if !s.trim().is_empty() => xml_safe(s),
+        _ => format!("x{}", i + 1),
+    }
+}
+
+/// The axis label of state i: "x1" or, with a scenario name, "x1: name".
+pub(super) fn state_axis_label(data: &FigureData, i: usize) -> String {
+    let name = state_name(data, i);
+    let sym = format!("x{}", i + 1);
+    if name == sym {
+        format!("state {sym}")
+    } else {
+        format!("{sym}: {name}")
+    }
+}
+
+/// Text that XML 1.0 can hold: control characters (other than tab, newline, carriage return)
+/// become U+FFFD.
+pub(super) fn xml_safe(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() && !matches!(c, '\t' | '\n' | '\r') {
+                '\u{FFFD}'
+            } else {
+                c
+            }
+        })
+        .collect()
+}
+
+/// The number of values of the trajectories and statistics that are not finite (NaN, ±∞):
+/// they are left out of the figures (lines break there), and the figures say how many.
+pub(super) fn non_finite_count(data: &FigureData) -> usize {
+    let count = |v: &[f64]| v.iter().filter(|x| !x.is_finite()).count();
+    data.controllers
+        .iter()
+        .map(|c| {
+            c.runs
+                .iter()
+                .flat_map(|r| r.iter())
+                .chain(&c.mean)
+                .chain(&c.nominal_mean)
+                .chain(&c.mean_output)
+                .map(|v| count(v))
+                .sum::<usize>()
+                + count(&c.mean_output_offset)
+        })
+        .sum::<usize>()
+        + data
+            .outputs
+            .iter()
+            .map(|o| count(&o.setpoint))
+            .sum::<usize>()
+}

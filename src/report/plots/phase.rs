@@ -1,9 +1,8 @@
 //! The (x1, x2) phase plane.
 
-use std::path::Path;
-
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::*;
 
@@ -14,7 +13,7 @@ use super::*;
 /// from the trajectories and polygons; the bound of a constraint on one state alone is included
 /// when it lies within 75% of the data span of that range. Half-planes that involve states other
 /// than x1 and x2 cannot be drawn in the plane and are left out.
-pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
+pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
     let dims = validate(data)?;
     for (ci, (c, d)) in data.controllers.iter().zip(&dims).enumerate() {
         if d.n_states < 2 {
@@ -36,6 +35,15 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
     for (ci, p) in data.phase.iter().enumerate() {
         check_polygon(&p.tube, &format!("phase[{ci}].tube"))?;
         check_polygon(&p.terminal, &format!("phase[{ci}].terminal"))?;
+        for (i, hps) in p.tightened_steps.iter().enumerate() {
+            for (hi, hp) in hps.iter().enumerate() {
+                check_halfplane(
+                    hp,
+                    n_states,
+                    &format!("phase[{ci}].tightened_steps[{i}] half-plane {hi}"),
+                )?;
+            }
+        }
         for (ti, (_, hps)) in p.tightened.iter().enumerate() {
             for (hi, hp) in hps.iter().enumerate() {
                 check_halfplane(
@@ -56,18 +64,23 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
     let mut sx = Span::new();
     let mut sy = Span::new();
     for (c, e) in data.controllers.iter().zip(&extras) {
-        let m = mean_points(c);
-        for &(x, y) in &m {
+        // The window fits the trajectories and the tubes around them; terminal sets and
+        // constraint lines far from them are clipped rather than allowed to squeeze the data
+        // into a corner.
+        for (x, y) in mean_points(c) {
             sx.add(x);
             sy.add(y);
+        }
+        for (x, y) in nominal_points(c) {
+            sx.add(x);
+            sy.add(y);
+            if !(x.is_finite() && y.is_finite()) {
+                continue;
+            }
             for v in &e.tube {
                 sx.add(x + v[0]);
                 sy.add(y + v[1]);
             }
-        }
-        for v in &e.terminal {
-            sx.add(v[0]);
-            sy.add(v[1]);
         }
     }
     if sx.is_empty() || sy.is_empty() {
@@ -92,7 +105,7 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
                 continue;
             };
             let w = (span.hi - span.lo).max(1e-9);
-            if b >= span.lo - 0.75 * w && b <= span.hi + 0.75 * w {
+            if b >= span.lo - 0.3 * w && b <= span.hi + 0.3 * w {
                 target.add(b);
             }
         }
@@ -150,21 +163,37 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
                         dash: Some((8, 5)),
                         halo: false,
                     },
-                    format!("{label} (tightened)"),
+                    label.clone(),
                 )
                 .indented(),
             );
         }
-        if !e.tube.is_empty() {
+        if !e.tightened_steps.is_empty() {
             entries.push(
-                Entry::new(Sample::Fill { color: s.color }, "tube around the mean").indented(),
+                Entry::new(
+                    Sample::Tick { color: s.color },
+                    "f − η_i, i = 0 … N: ticks on the top and right edges",
+                )
+                .indented(),
+            );
+        }
+        if !e.tube.is_empty() && !c.nominal_mean.is_empty() {
+            entries.push(
+                Entry::new(
+                    Sample::Fill { color: s.color },
+                    "tube z ⊕ E around the mean nominal state",
+                )
+                .indented(),
             );
         }
         if !e.terminal.is_empty() {
             entries.push(
                 Entry::new(
-                    Sample::Outline { color: s.color },
-                    "terminal set (projection)",
+                    Sample::Outline {
+                        color: s.color,
+                        dash: s.dash,
+                    },
+                    format!("terminal set (projection), “{}”", c.name),
                 )
                 .indented(),
             );
@@ -182,7 +211,7 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
     let height = 900;
     let title = fig_title(&data.title, "mean trajectories in the (x1, x2) plane");
 
-    render(path, (width, height), |root| {
+    render_svg((width, height), |root| {
         let (title_area, rest) = root.split_vertically(56);
         draw_title(&title_area, &title)?;
         let (plot_area, legend_area) = rest.split_horizontally(width - legend_w);
@@ -195,8 +224,8 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
             .pe()?;
         chart
             .configure_mesh()
-            .x_desc("x1")
-            .y_desc("x2")
+            .x_desc(state_axis_label(data, 0))
+            .y_desc(state_axis_label(data, 1))
             .axis_desc_style((FONT, 21))
             .label_style((FONT, 17))
             .bold_line_style(GRID_GREY)
@@ -241,14 +270,22 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
 
         // Tubes: every translated polygon opaque inside one semi-transparent group, so that
         // overlapping cross-sections do not darken.
+        // Robust tube MPC's tube is z_k ⊕ E around the nominal state z_k; without z_k there is
+        // no tube to draw (a tube around the mean of x_k would be wrong).
         for ((c, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
-            if e.tube.is_empty() {
+            if e.tube.is_empty() || c.nominal_mean.is_empty() {
                 continue;
             }
             group_begin(root, 0.16)?;
-            let polys: Vec<Vec<(f64, f64)>> = mean_points(c)
+            let cuts = rect_cuts(rect);
+            let polys: Vec<Vec<(f64, f64)>> = nominal_points(c)
                 .iter()
-                .map(|&(x, y)| e.tube.iter().map(|v| (x + v[0], y + v[1])).collect())
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .map(|&(x, y)| {
+                    let p: Vec<(f64, f64)> = e.tube.iter().map(|v| (x + v[0], y + v[1])).collect();
+                    clip_polygon(&p, &cuts)
+                })
+                .filter(|p| p.len() >= 3)
                 .collect();
             chart
                 .draw_series(
@@ -260,12 +297,24 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
             group_end(root)?;
         }
 
-        // Terminal sets.
-        for ((_, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
+        // Terminal sets: each controller's outline has its own dash pattern and a name tag, so
+        // that overlapping projections stay apart; they are clipped to the window.
+        for ((c, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
             if e.terminal.is_empty() {
                 continue;
             }
-            let mut outline: Vec<(f64, f64)> = e.terminal.iter().map(|v| (v[0], v[1])).collect();
+            let poly: Vec<(f64, f64)> = e.terminal.iter().map(|v| (v[0], v[1])).collect();
+            let mut outline = clip_polygon(&poly, &rect_cuts(rect));
+            if outline.len() < 3 {
+                continue;
+            }
+            let top = outline
+                .iter()
+                .copied()
+                .fold(
+                    (f64::NAN, f64::NEG_INFINITY),
+                    |a, p| if p.1 > a.1 { p } else { a },
+                );
             if let Some(&first) = outline.first() {
                 outline.push(first);
             }
@@ -275,10 +324,16 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
                     s.color.mix(0.05).filled(),
                 )))
                 .pe()?;
+            draw_dashed(&mut chart, &outline, s.dash, s.color.stroke_width(2))?;
+            let tag_colour = darken(s.color, MEAN_SHADE);
+            let ts = TextStyle::from((FONT, 16).into_font())
+                .color(&tag_colour)
+                .pos(Pos::new(HPos::Center, VPos::Bottom));
             chart
-                .draw_series(std::iter::once(PathElement::new(
-                    outline,
-                    s.color.stroke_width(2),
+                .draw_series(std::iter::once(Text::new(
+                    format!("Zf {}", xml_safe(&c.name)),
+                    top,
+                    ts,
                 )))
                 .pe()?;
         }
@@ -295,7 +350,27 @@ pub fn write_phase(path: &Path, data: &FigureData) -> Result<(), PlotError> {
             }
         }
 
-        // Tightened constraints.
+        // The plan's bounds f − η_i per prediction step i, as ticks on the top edge (bounds
+        // on x1) and the right edge (bounds on x2): they run from the state constraint towards
+        // the asymptotic f − η̄ without a line across the plot for every i.
+        for ((_, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
+            let mut ticks = Vec::new();
+            for hp in e.tightened_steps.iter().flatten() {
+                match single_bound(hp) {
+                    Some((0, b, _)) if b >= x0 && b <= x1 => ticks.push(((b, y1), (0, 14))),
+                    Some((1, b, _)) if b >= y0 && b <= y1 => ticks.push(((x1, b), (-14, 0))),
+                    _ => {}
+                }
+            }
+            chart
+                .draw_series(ticks.into_iter().map(|(at, (dx, dy))| {
+                    EmptyElement::at(at)
+                        + PathElement::new(vec![(0, 0), (dx, dy)], s.color.stroke_width(2))
+                }))
+                .pe()?;
+        }
+
+        // Tightened constraints (asymptotic).
         for ((_, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
             for (_, hps) in &e.tightened {
                 for hp in hps {

@@ -19,7 +19,20 @@ pub(super) enum Marker {
 pub(super) struct SeriesStyle {
     pub(super) color: RGBColor,
     pub(super) marker: Marker,
+    /// The dash pattern (dash, gap) of its outlines, e.g. of its terminal set; `None` is solid.
+    pub(super) dash: Option<(u32, u32)>,
 }
+
+/// Outline dash patterns by colour slot, so that overlapping outlines differ by more than a
+/// pale colour.
+const DASHES: [Option<(u32, u32)>; 6] = [
+    None,
+    Some((12, 5)),
+    Some((3, 4)),
+    Some((18, 4)),
+    Some((7, 3)),
+    Some((2, 7)),
+];
 
 /// Colour-blind safe colours (Okabe–Ito based), without red.
 pub(super) const PALETTE: [RGBColor; 8] = [
@@ -84,6 +97,7 @@ pub(super) fn series_styles(controllers: &[ControllerSeries]) -> Vec<SeriesStyle
             SeriesStyle {
                 color: PALETTE[s],
                 marker: MARKERS[s % MARKERS.len()],
+                dash: DASHES[s % DASHES.len()],
             }
         })
         .collect()
@@ -94,3 +108,6 @@ pub(super) fn darken(c: RGBColor, factor: f64) -> RGBColor {
     let f = |v: u8| (f64::from(v) * factor).round().clamp(0.0, 255.0) as u8;
     RGBColor(f(c.0), f(c.1), f(c.2))
 }
+
+/// The shade of a controller's colour for its mean line (darker than its realizations).
+pub(super) const MEAN_SHADE: f64 = 0.7;

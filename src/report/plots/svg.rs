@@ -4,6 +4,7 @@ use std::path::Path;
 
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -26,8 +27,8 @@ impl<T, E: std::fmt::Display> PlotResult<T> for Result<T, E> {
     }
 }
 
-/// Draws into an in-memory SVG of the given size, post-processes it and writes it to `path`.
-pub(super) fn render<F>(path: &Path, size: (u32, u32), draw: F) -> Result<(), PlotError>
+/// Draws into an in-memory SVG of the given size and post-processes it.
+pub(super) fn render_svg<F>(size: (u32, u32), draw: F) -> Result<String, PlotError>
 where
     F: FnOnce(&Root<'_>) -> Result<(), PlotError>,
 {
@@ -38,8 +39,12 @@ where
         draw(&root)?;
         root.present().pe()?;
     }
-    let svg = group_opacity(&buf);
-    std::fs::write(path, svg)
+    Ok(group_opacity(&buf))
+}
+
+/// Writes a file, naming it in the error.
+pub(super) fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
+    std::fs::write(path, bytes)
         .map_err(|e| PlotError::Plot(format!("cannot write {}: {e}", path.display())))
 }
 
@@ -52,7 +57,7 @@ pub(super) fn fig_title(scenario: &str, what: &str) -> String {
             .map(|f| f.to_uppercase().chain(c).collect())
             .unwrap_or_default()
     } else {
-        format!("{scenario}: {what}")
+        format!("{}: {what}", xml_safe(scenario))
     }
 }
 
@@ -189,4 +194,47 @@ pub(super) fn draw_markers(
         }))
         .pe()?;
     Ok(())
+}
+
+/// "n non-finite values left out": what a figure says when NaN or ±∞ values were skipped.
+pub(super) fn non_finite_note(count: usize) -> String {
+    if count == 1 {
+        "1 value that is not finite (NaN or ±∞) is left out".to_string()
+    } else {
+        format!("{count} values that are not finite (NaN or ±∞) are left out")
+    }
+}
+
+/// Draws a one-line note at the left of its area (a figure's footer).
+pub(super) fn draw_note(area: &Root<'_>, text: &str) -> Result<(), PlotError> {
+    let (_, h) = area.dim_in_pixel();
+    let style = TextStyle::from((FONT, 17).into_font())
+        .color(&MARKER_GREY)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    area.draw(&Text::new(text.to_string(), (16, (h / 2) as i32), style))
+        .pe()
+}
+
+/// Draws a polyline solid (`dash` = `None`) or dashed (dash, gap in pixels).
+pub(super) fn draw_dashed(
+    chart: &mut Chart<'_, '_>,
+    pts: &[(f64, f64)],
+    dash: Option<(u32, u32)>,
+    style: ShapeStyle,
+) -> Result<(), PlotError> {
+    match dash {
+        None => chart
+            .draw_series(std::iter::once(PathElement::new(pts.to_vec(), style)))
+            .pe()
+            .map(|_| ()),
+        Some((d, g)) => chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                pts.to_vec(),
+                d,
+                g,
+                style,
+            )))
+            .pe()
+            .map(|_| ()),
+    }
 }

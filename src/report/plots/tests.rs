@@ -72,6 +72,7 @@ fn controller(
         runs: all,
         mean,
         violation_rate_any: viol,
+        ..ControllerSeries::default()
     }
 }
 
@@ -83,7 +84,13 @@ fn x_le(i: usize, b: f64) -> Halfplane {
 
 fn synthetic(runs: usize) -> FigureData {
     let eps: f64 = 0.2;
-    let a = controller("dsrmpc", "DS-RMPC (proposed)", runs, 40, 0.18, 1);
+    let mut a = controller("dsrmpc", "DS-RMPC (proposed)", runs, 40, 0.18, 1);
+    // A hand-made nominal trajectory for the tube (z_k a little inside the mean).
+    a.nominal_mean = a
+        .mean
+        .iter()
+        .map(|v| v.iter().map(|x| 0.9 * x).collect())
+        .collect();
     let b = controller("rtmpc", "Robust tube MPC", runs, 40, 0.3, 2);
     let square = vec![[-0.3, -0.25], [0.3, -0.25], [0.3, 0.25], [-0.3, 0.25]];
     let terminal = vec![
@@ -106,6 +113,7 @@ fn synthetic(runs: usize) -> FigureData {
                 tightened: vec![("X ⊖ E".to_string(), vec![x_le(0, 1.7), x_le(1, 2.75)])],
                 tube: square.clone(),
                 terminal: terminal.clone(),
+                ..PhaseExtras::default()
             },
             PhaseExtras {
                 tightened: vec![(
@@ -120,8 +128,10 @@ fn synthetic(runs: usize) -> FigureData {
                 )],
                 tube: vec![],
                 terminal: vec![],
+                ..PhaseExtras::default()
             },
         ],
+        ..FigureData::default()
     }
 }
 
@@ -151,8 +161,9 @@ fn fig1_is_written() {
     write_fig1(&path, &data).expect("fig1");
     let s = read_svg(&path);
     assert!(s.contains("Synthetic scenario"));
-    assert!(s.contains("DS-RMPC (proposed): x1 (30 realizations)"));
-    assert!(s.contains("Robust tube MPC: x2 (30 realizations)"));
+    assert!(s.contains("30 of 30 realizations shown"));
+    assert!(s.contains("DS-RMPC (proposed): x1"));
+    assert!(s.contains("Robust tube MPC: x2"));
     assert!(s.contains("x1 ≤ 2"));
     assert!(s.contains("x2 ≤ 3"));
     assert!(s.contains("persistent disturbance"));
@@ -166,7 +177,10 @@ fn fig1_subsamples_many_runs() {
     write_fig1(&path, &data).expect("fig1");
     let s = read_svg(&path);
     // every 3rd of 450 realizations
-    assert!(s.contains("(150 of 450 shown)"), "caption missing");
+    assert!(
+        s.contains("150 of 450 realizations shown"),
+        "title count missing"
+    );
     assert_eq!(shown_runs(1000).len(), 200);
     assert_eq!(shown_runs(1000)[1], 5);
     assert_eq!(shown_runs(201).len(), 101);
@@ -198,7 +212,7 @@ fn phase_is_written() {
     assert!(s.contains("Robust tube MPC"));
     assert!(s.contains("x1 ≤ 2"));
     assert!(s.contains("x2 ≤ 3"));
-    assert!(s.contains("X ⊖ E (tightened)"));
+    assert!(s.contains("X ⊖ E"));
     assert!(s.contains("terminal set (projection)"));
     assert!(s.contains("<g opacity=\"0.16\">"), "tube group missing");
     assert_eq!(s.matches("<g ").count(), s.matches("</g>").count());
@@ -216,11 +230,13 @@ fn four_controllers_and_1000_runs() {
         tightened: vec![],
         tube: vec![[-0.1, -0.1], [0.1, -0.1], [0.0, 0.15]],
         terminal: vec![],
+        ..PhaseExtras::default()
     });
     let path = out_path("fig1_four.svg");
     write_fig1(&path, &data).expect("fig1");
     let s = read_svg(&path);
-    assert!(s.contains("Nominal MPC: x2 (200 of 1000 shown)"));
+    assert!(s.contains("200 of 1000 realizations shown"));
+    assert!(s.contains("Nominal MPC: x2"));
     // 4 controllers × 2 states × 200 realizations stay well under 2 MB.
     assert!(s.len() < 2_000_000, "fig1 is {} bytes", s.len());
     write_violation(&out_path("violation_four.svg"), &data).expect("violation");
@@ -347,6 +363,7 @@ fn odd_but_valid_data_is_drawn() {
     for c in &mut data.controllers {
         c.name = "custom".to_string();
         c.mean.push(vec![0.5; c.mean[0].len()]);
+        c.nominal_mean.clear();
         for run in &mut c.runs {
             run.push(vec![0.5; run[0].len()]);
         }
@@ -380,6 +397,9 @@ fn odd_but_valid_data_is_drawn() {
     let mut one = synthetic(2);
     for c in &mut one.controllers {
         for v in c.mean.iter_mut() {
+            v.truncate(1);
+        }
+        for v in c.nominal_mean.iter_mut() {
             v.truncate(1);
         }
         for run in &mut c.runs {

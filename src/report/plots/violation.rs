@@ -1,7 +1,5 @@
 //! The per-step violation rate against ε.
 
-use std::path::Path;
-
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -11,7 +9,7 @@ use super::*;
 /// Draws the per-step violation rate (in %) of every controller against k, with the allowed rate
 /// 100·ε (dashed), the optional binomial band (dotted) and the start of a persistent disturbance
 /// (vertical dashed grey line; not drawn when it lies beyond the last step).
-pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> {
+pub fn violation_svg(data: &FigureData) -> Result<String, PlotError> {
     validate(data)?;
     for (ci, c) in data.controllers.iter().enumerate() {
         if c.violation_rate_any.is_empty() {
@@ -43,6 +41,7 @@ pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> 
         .unwrap_or(0);
     let x_hi = (last_k as f64).max(1.0);
     let disturbance = data.disturbance_step.filter(|&k| k <= last_k);
+    let (y_top, off_scale) = violation_scale(data);
 
     let mut entries: Vec<Entry> = data
         .controllers
@@ -94,7 +93,7 @@ pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> 
     let height = 720;
     let title = fig_title(&data.title, "per-step state-constraint violation rate");
 
-    render(path, (width, height), |root| {
+    render_svg((width, height), |root| {
         let (title_area, rest) = root.split_vertically(56);
         draw_title(&title_area, &title)?;
         let (plot_area, legend_area) = rest.split_horizontally(width - legend_w);
@@ -103,11 +102,11 @@ pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> 
             .margin_right(24)
             .x_label_area_size(56)
             .y_label_area_size(76)
-            .build_cartesian_2d(0.0..x_hi, 0.0..100.0)
+            .build_cartesian_2d(0.0..x_hi, 0.0..y_top)
             .pe()?;
         chart
             .configure_mesh()
-            .x_desc("k")
+            .x_desc("time step k")
             .y_desc("violation rate [%]")
             .axis_desc_style((FONT, 21))
             .label_style((FONT, 17))
@@ -129,7 +128,7 @@ pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> 
             )))
             .pe()?;
         if let Some(b) = data.epsilon_band {
-            let b = (100.0 * b).min(100.0);
+            let b = (100.0 * b).min(y_top);
             chart
                 .draw_series(std::iter::once(DashedPathElement::new(
                     vec![(0.0, b), (x_hi, b)],
@@ -139,33 +138,21 @@ pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> 
                 )))
                 .pe()?;
         }
+        // The disturbance is named once, in the legend.
         if let Some(k) = disturbance {
             let k = k as f64;
             chart
                 .draw_series(std::iter::once(DashedPathElement::new(
-                    vec![(k, 0.0), (k, 100.0)],
+                    vec![(k, 0.0), (k, y_top)],
                     6,
                     4,
                     MARKER_GREY.stroke_width(2),
                 )))
                 .pe()?;
-            let right = k < 0.7 * x_hi;
-            let (dx, h) = if right {
-                (6, HPos::Left)
-            } else {
-                (-6, HPos::Right)
-            };
-            let style = TextStyle::from((FONT, 17).into_font())
-                .color(&MARKER_GREY)
-                .pos(Pos::new(h, VPos::Top));
-            chart
-                .draw_series(std::iter::once(
-                    EmptyElement::at((k, 100.0))
-                        + Text::new("persistent disturbance".to_string(), (dx, 6), style),
-                ))
-                .pe()?;
         }
-        for (c, s) in data.controllers.iter().zip(&styles) {
+        let cuts = rect_cuts([0.0, x_hi, 0.0, y_top]);
+        let n = data.controllers.len();
+        for (ci, (c, s)) in data.controllers.iter().zip(&styles).enumerate() {
             let pts: Vec<(f64, f64)> = c
                 .violation_rate_any
                 .iter()
@@ -173,30 +160,143 @@ pub fn write_violation(path: &Path, data: &FigureData) -> Result<(), PlotError> 
                 .map(|(k, &v)| (k as f64, 100.0 * v))
                 .collect();
             for seg in finite_segments(&pts) {
+                // Clipped to the scale: points above it (k = 0) leave the plot at its top.
+                let pieces: Vec<Vec<(f64, f64)>> = seg
+                    .windows(2)
+                    .filter_map(|w| clip_segment(w[0], w[1], &cuts))
+                    .map(|(p, q)| vec![p, q])
+                    .collect();
                 chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        seg,
-                        s.color.stroke_width(2),
-                    )))
+                    .draw_series(
+                        pieces
+                            .into_iter()
+                            .map(|p| PathElement::new(p, s.color.stroke_width(2))),
+                    )
                     .pe()?;
             }
-            let every = pts.len().div_ceil(50).max(1);
-            let marks: Vec<(f64, f64)> = pts
-                .iter()
-                .step_by(every)
-                .copied()
-                .filter(|p| p.1.is_finite())
+            let marks: Vec<(f64, f64)> = marker_steps(pts.len(), ci, n)
+                .into_iter()
+                .filter_map(|k| pts.get(k).copied())
+                .filter(|p| p.1.is_finite() && p.1 <= y_top)
                 .collect();
             draw_markers(
                 &mut chart,
                 &marks,
                 s.marker,
-                4.0,
+                5.0,
                 s.color.filled(),
                 WHITE.stroke_width(1),
             )?;
         }
+        if let Some(note) = &off_scale {
+            let ts = TextStyle::from((FONT, 17).into_font())
+                .color(&BLACK)
+                .pos(Pos::new(HPos::Left, VPos::Top));
+            let tw = text_width(note, 17.0, false).round() as i32;
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((0.0, y_top))
+                        + Rectangle::new([(4, 4), (tw + 20, 28)], WHITE.mix(0.9).filled())
+                        + Text::new(note.clone(), (12, 8), ts),
+                ))
+                .pe()?;
+        }
         draw_legend_column(&legend_area, &entries)?;
         Ok(())
     })
+}
+
+/// The top of the violation axis (in %) and, when the rates at k = 0 lie above it, the note
+/// that says so. At k = 0 every realization starts at the same x(0), so the rate there is 0 or
+/// 100% for every controller alike; it says nothing about the controllers and would set the
+/// scale for the steps that do, so the scale comes from k ≥ 1, ε and its band.
+fn violation_scale(data: &FigureData) -> (f64, Option<String>) {
+    let mut top: f64 = 100.0 * data.epsilon;
+    if let Some(b) = data.epsilon_band {
+        top = top.max(100.0 * b);
+    }
+    let single_step = data
+        .controllers
+        .iter()
+        .all(|c| c.violation_rate_any.len() <= 1);
+    let from = usize::from(!single_step);
+    for c in &data.controllers {
+        for v in c.violation_rate_any.iter().skip(from) {
+            if v.is_finite() {
+                top = top.max(100.0 * v);
+            }
+        }
+    }
+    let y_top = nice_ceil(1.12 * top).clamp(1.0, 100.0);
+    let first: Vec<f64> = data
+        .controllers
+        .iter()
+        .filter_map(|c| c.violation_rate_any.first().copied())
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    let off = first.iter().any(|v| 100.0 * v > y_top);
+    let all_same =
+        first.len() == data.controllers.len() && first.iter().all(|v| (v - first[0]).abs() < 1e-12);
+    let note = if single_step || first.is_empty() {
+        None
+    } else if all_same {
+        Some(format!(
+            "k = 0{}: x(0) violates a state constraint, {} for every controller",
+            if off { " (off scale)" } else { "" },
+            fmt_pct(100.0 * first[0])
+        ))
+    } else {
+        Some(format!(
+            "k = 0{}: x(0) violates a state constraint for some controllers",
+            if off { " (off scale)" } else { "" },
+        ))
+    };
+    (y_top, note)
+}
+
+/// The smallest of 1, 2, 2.5, 5 × 10^m that is at least `v` (v > 0), else 1.
+fn nice_ceil(v: f64) -> f64 {
+    if !(v.is_finite() && v > 0.0) {
+        return 1.0;
+    }
+    let m = 10f64.powf(v.log10().floor());
+    [1.0, 2.0, 2.5, 5.0, 10.0]
+        .iter()
+        .map(|f| f * m)
+        .find(|c| *c >= v * (1.0 - 1e-12))
+        .unwrap_or(10.0 * m)
+}
+
+/// The steps that carry series `ci`'s markers (of `n` series, `len` steps): every
+/// `max(n, ⌈len/50⌉)`-th step from an offset that differs per series, so that series lying on
+/// top of each other (all at 0%) still show every marker shape.
+pub(super) fn marker_steps(len: usize, ci: usize, n: usize) -> Vec<usize> {
+    let every = n.max(len.div_ceil(50)).max(1);
+    let offset = if len > every { ci % every } else { 0 };
+    (offset..len).step_by(every).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overlapping_series_get_disjoint_marker_steps() {
+        let a = marker_steps(41, 0, 4);
+        let b = marker_steps(41, 1, 4);
+        assert!(a.iter().all(|k| !b.contains(k)));
+        assert_eq!(a[..3], [0, 4, 8]);
+        assert_eq!(b[..3], [1, 5, 9]);
+        assert_eq!(marker_steps(41, 0, 1).len(), 41);
+        assert_eq!(marker_steps(1, 3, 4), vec![0]);
+    }
+
+    #[test]
+    fn nice_scale() {
+        assert_eq!(nice_ceil(11.2), 20.0);
+        assert_eq!(nice_ceil(22.4), 25.0);
+        assert_eq!(nice_ceil(0.3), 0.5);
+        assert_eq!(nice_ceil(100.0), 100.0);
+        assert_eq!(nice_ceil(f64::NAN), 1.0);
+    }
 }
