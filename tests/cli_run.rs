@@ -170,6 +170,14 @@ fn merged_shards_equal_the_unsplit_study() {
         std::fs::read_to_string(merged.join("trajectories.csv")).unwrap(),
         std::fs::read_to_string(whole.join("trajectories.csv")).unwrap()
     );
+    // So are the figures, drawn by merge from the shards' figures.json, the merged
+    // statistics and every shard's kept realizations.
+    for f in ["fig1.svg", "violation.svg", "phase.svg", "fig1.png"] {
+        assert!(
+            std::fs::read(merged.join(f)).unwrap() == std::fs::read(whole.join(f)).unwrap(),
+            "{f} of the merged study differs from the unsplit one's"
+        );
+    }
     // A shard says what it ran: 15 of the study's 45, with global realization ids.
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dirs[1].join("summary.json")).unwrap())
@@ -438,7 +446,9 @@ fn help_and_table_say_what_they_mean() {
         assert!(text.contains(note), "{note}: {text}");
     }
     assert!(
-        text.contains("wrote summary.json, accumulators.json, trajectories.csv"),
+        text.contains(
+            "wrote summary.json, accumulators.json, trajectories.csv, figures.json and fig1.svg"
+        ),
         "{text}"
     );
 }

@@ -10,8 +10,8 @@ use anyhow::Context;
 use clap::Args;
 
 use dsmpc::report::{
-    merge_parts, part_summary, read_part, summary_table, write_atomic, write_atomic_bytes,
-    MergeError, StudyPart, ACCUMULATORS_FILE,
+    fill_runs, fill_statistics, merge_parts, part_summary, read_part, summary_table, write_atomic,
+    write_atomic_bytes, FigureData, KeptRun, MergeError, StudyPart, ACCUMULATORS_FILE,
 };
 
 /// Arguments of `dsmpc merge`.
@@ -53,15 +53,53 @@ fn controller_order(first_dir: &Path, merged: &StudyPart) -> Vec<String> {
     }
 }
 
+/// The kept realizations read back from the merged rows: per controller, per realization id,
+/// the states (the header's x1..xn columns) at every step.
+fn kept_from_rows(
+    header: &str,
+    rows: &BTreeMap<String, BTreeMap<usize, Vec<String>>>,
+) -> Vec<(String, Vec<KeptRun>)> {
+    let cols: Vec<usize> = header
+        .split(',')
+        .enumerate()
+        .filter(|(_, h)| {
+            h.len() > 1 && h.starts_with('x') && h[1..].chars().all(|c| c.is_ascii_digit())
+        })
+        .map(|(i, _)| i)
+        .collect();
+    rows.iter()
+        .map(|(name, runs)| {
+            let kept = runs
+                .iter()
+                .map(|(&id, lines)| {
+                    let mut states = vec![Vec::with_capacity(lines.len()); cols.len()];
+                    for l in lines {
+                        let f: Vec<&str> = l.split(',').collect();
+                        for (s, &c) in states.iter_mut().zip(&cols) {
+                            // An unreadable value is drawn as a gap, like a non-finite one.
+                            s.push(f.get(c).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN));
+                        }
+                    }
+                    KeptRun { id, states }
+                })
+                .collect();
+            (name.clone(), kept)
+        })
+        .collect()
+}
+
+/// Kept realizations per controller: how many (the largest count), and the realizations.
+type Kept = (usize, Vec<(String, Vec<KeptRun>)>);
+
 /// The rows of every shard's trajectories.csv, grouped by controller and realization: the
 /// merged file lists the controllers in `order` and each one's realizations by id, as an
-/// unsplit run writes them. Shards with different headers (state, input or output counts)
-/// are refused.
+/// unsplit run writes them, and the kept realizations are returned for the figures. Shards
+/// with different headers (state, input or output counts) are refused.
 fn merge_trajectories(
     dirs: &[PathBuf],
     order: &[String],
     out: &Path,
-) -> anyhow::Result<Option<usize>> {
+) -> anyhow::Result<Option<Kept>> {
     let mut header: Option<(String, PathBuf)> = None;
     let mut rows: BTreeMap<String, BTreeMap<usize, Vec<String>>> = BTreeMap::new();
     for d in dirs {
@@ -124,7 +162,7 @@ fn merge_trajectories(
         Ok(())
     })
     .with_context(|| format!("writing {}", path.display()))?;
-    Ok(Some(kept))
+    Ok(Some((kept, kept_from_rows(&h, &rows))))
 }
 
 /// Runs the subcommand.
@@ -157,24 +195,55 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
     write_atomic_bytes(&ap, serde_json::to_string(&merged)?.as_bytes())
         .with_context(|| format!("writing {}", ap.display()))?;
     let kept = merge_trajectories(&args.dirs, &order, &args.out)?;
+    let stats: Vec<(String, dsmpc::sim::ControllerStatistics)> = order
+        .iter()
+        .filter_map(|n| merged.controllers.get(n).map(|a| (n.clone(), a.finish())))
+        .collect();
+    // The figures: the first shard's frame (the shards ran one scenario), the merged
+    // statistics and every shard's kept realizations.
+    let fp = args.dirs[0].join(super::run::FIGURES_FILE);
+    let figures = match std::fs::read_to_string(&fp) {
+        Ok(text) => {
+            let mut data: FigureData =
+                serde_json::from_str(&text).map_err(|e| MergeError::Read {
+                    path: fp.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+            fill_statistics(&mut data, &stats, merged.runs);
+            if let Some((_, runs)) = &kept {
+                fill_runs(&mut data, runs);
+            }
+            let out_fp = args.out.join(super::run::FIGURES_FILE);
+            write_atomic_bytes(&out_fp, text.as_bytes())
+                .with_context(|| format!("writing {}", out_fp.display()))?;
+            format!(
+                ", {} and {}",
+                super::run::FIGURES_FILE,
+                super::run::figures_written(&args.out, &data)?
+            )
+        }
+        Err(_) => {
+            eprintln!(
+                "warning: {} not found (a shard of an older version): no figures",
+                fp.display()
+            );
+            String::new()
+        }
+    };
     let mut text = String::new();
     if !args.quiet {
-        let stats: Vec<(String, dsmpc::sim::ControllerStatistics)> = order
-            .iter()
-            .filter_map(|n| merged.controllers.get(n).map(|a| (n.clone(), a.finish())))
-            .collect();
         text.push_str(&super::run::study_header(&merged));
         text.push_str(&summary_table(&stats, merged.runs, merged.switch_step));
         for (name, why) in &merged.skipped {
             text.push_str(&format!("{name} was not run: {why}\n"));
         }
     }
-    let csv = match kept {
-        Some(k) => format!(", trajectories.csv ({k} kept realizations per controller)"),
+    let csv = match &kept {
+        Some((k, _)) => format!(", trajectories.csv ({k} kept realizations per controller)"),
         None => String::new(),
     };
     text.push_str(&format!(
-        "merged {} shards of {} ({} realizations): wrote summary.json, {ACCUMULATORS_FILE}{csv} in {}\n",
+        "merged {} shards of {} ({} realizations): wrote summary.json, {ACCUMULATORS_FILE}{csv}{figures} in {}\n",
         parts.len(),
         merged.scenario,
         merged.runs,

@@ -8,8 +8,11 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use dsmpc::qp::QpBackend;
+use dsmpc::report::{
+    figure_frame, fill_runs, fill_statistics, kept_runs, summary_table, write_atomic_bytes,
+    write_figure_files, write_trajectories_csv, FigureData,
+};
 use dsmpc::report::{part_summary, StudyPart, ACCUMULATORS_FILE};
-use dsmpc::report::{summary_table, write_atomic_bytes, write_figures, write_trajectories_csv};
 use dsmpc::sim::MonteCarloOptions;
 use dsmpc::study::{controllers_for, persistent_switch_step, run_study_observed};
 
@@ -84,6 +87,31 @@ fn parse_shard(s: &str, runs: usize) -> anyhow::Result<(usize, usize)> {
         ));
     }
     Ok((i, n))
+}
+
+/// The file beside summary.json with the figures' frame (everything but the realizations and
+/// statistics), from which `merge` draws the merged study's figures.
+pub(crate) const FIGURES_FILE: &str = "figures.json";
+
+/// Writes the figures, and names the files written for the closing line. Data that cannot be
+/// drawn (a diverging closed loop) is a warning, not a failure: its numbers are in the
+/// summary (diverged_runs, values_not_summed), which is complete.
+pub(crate) fn figures_written(dir: &std::path::Path, data: &FigureData) -> anyhow::Result<String> {
+    match write_figure_files(dir, data) {
+        Ok(paths) => Ok(paths
+            .iter()
+            .filter_map(|p| p.file_name().map(|f| f.to_string_lossy().into_owned()))
+            .collect::<Vec<_>>()
+            .join(", ")),
+        Err(dsmpc::report::PlotError::Invalid(why)) => {
+            eprintln!("warning: no figures written: {why}");
+            Ok("no figures".to_string())
+        }
+        Err(e) => {
+            Err(anyhow::Error::new(e)
+                .context(format!("writing the figures into {}", dir.display())))
+        }
+    }
 }
 
 /// The time left, once the rate is known. indicatif's `{eta}` extrapolates from the first
@@ -237,19 +265,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let tp = args.out.join("trajectories.csv");
     write_trajectories_csv(&tp, &study.result)
         .with_context(|| format!("writing {}", tp.display()))?;
-    let figures = match write_figures(&args.out, &scenario, &study) {
-        Ok(()) => "fig1.svg, violation.svg, phase.svg".to_string(),
-        // A diverging closed loop has nothing to draw; its numbers are in the summary
-        // (diverged_runs, values_not_summed), which is complete.
-        Err(dsmpc::report::plots::PlotError::Invalid(why)) => {
-            eprintln!("warning: no figures written: {why}");
-            "no figures".to_string()
-        }
-        Err(e) => {
-            return Err(anyhow::Error::new(e)
-                .context(format!("writing the figures into {}", args.out.display())))
-        }
-    };
+    // The part of the figures that does not depend on the realizations, for `merge`.
+    let frame = figure_frame(&scenario, &study.designs);
+    let fp = args.out.join(FIGURES_FILE);
+    write_atomic_bytes(&fp, serde_json::to_string(&frame)?.as_bytes())
+        .with_context(|| format!("writing {}", fp.display()))?;
+    let mut data = frame;
+    fill_statistics(&mut data, &study.statistics, part.realizations());
+    fill_runs(&mut data, &kept_runs(&study.result));
+    let figures = figures_written(&args.out, &data)?;
     if !args.quiet {
         let mut text = study_header(&part);
         text.push_str(&summary_table(
@@ -265,7 +289,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             ));
         }
         text.push_str(&format!(
-            "wrote summary.json, {ACCUMULATORS_FILE}, trajectories.csv and {figures} in {}\n",
+            "wrote summary.json, {ACCUMULATORS_FILE}, trajectories.csv, {FIGURES_FILE} and {figures} in {}\n",
             args.out.display()
         ));
         super::out(&text)?;
