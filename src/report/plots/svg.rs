@@ -42,9 +42,10 @@ where
     Ok(group_opacity(&buf))
 }
 
-/// Writes a file, naming it in the error.
+/// Writes a file, naming it in the error; atomically (a temporary file renamed into place),
+/// like every output of a run, so that an interrupted job leaves no half-written figure.
 pub(super) fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    std::fs::write(path, bytes)
+    crate::report::write_atomic_bytes(path, bytes)
         .map_err(|e| PlotError::Plot(format!("cannot write {}: {e}", path.display())))
 }
 
