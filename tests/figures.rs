@@ -509,3 +509,36 @@ fn state_and_output_names_are_validated() {
         assert!(err.starts_with(key) && err.contains(why), "{line}: {err}");
     }
 }
+
+#[test]
+fn far_bounds_and_window_filling_terminal_sets_do_not_flatten_the_data() {
+    let mut data = synthetic();
+    // Bounds 100 times the data's span away (the oscillating masses' |x| ≤ 4 around ±0.05).
+    data.state_constraints = vec![x_le(2, 0, 300.0), x_le(2, 1, 3.0)];
+    let svg = fig1_svg(&data).expect("fig1");
+    let all: Vec<String> = texts(&svg).into_iter().map(|t| t.text).collect();
+    assert!(
+        all.iter()
+            .any(|t| t == "DS-RMPC (proposed): inductor current (x1 ≤ 300 off scale)"),
+        "{all:?}"
+    );
+    assert!(all.iter().any(|t| t == "x2 ≤ 3"), "a near bound is drawn");
+    // A terminal set that contains the whole window is named, not outlined along the frame.
+    data.phase = vec![
+        PhaseExtras {
+            terminal: vec![[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]],
+            ..PhaseExtras::default()
+        },
+        PhaseExtras {
+            terminal: vec![[0.4, 0.2], [0.6, 0.2], [0.6, 0.4]],
+            ..PhaseExtras::default()
+        },
+    ];
+    let svg = phase_svg(&data).expect("phase");
+    let all: Vec<String> = texts(&svg).into_iter().map(|t| t.text).collect();
+    assert!(all
+        .iter()
+        .any(|t| t == "terminal set (projection) covers this window"));
+    assert!(!all.iter().any(|t| t == "Zf dsrmpc"));
+    assert!(all.iter().any(|t| t == "Zf smpc"));
+}

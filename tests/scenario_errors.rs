@@ -800,3 +800,35 @@ fn usage_error_exits_2() {
         &["--runs", "invalid value 'many'"],
     );
 }
+
+#[test]
+fn bad_names() {
+    let model = "[model]";
+    assert_eq!(dsmpc::scenario::DEFAULT_SCENARIO.matches(model).count(), 1);
+    let with = |line: &str| {
+        dsmpc::scenario::DEFAULT_SCENARIO.replacen(model, &format!("{model}\n{line}\n#"), 1)
+    };
+    rejects(
+        "bad_names",
+        &with("state_names = [\"i_L\"]"),
+        &[
+            "model.state_names",
+            "expected 2 names (one per state), found 1",
+        ],
+    );
+    rejects(
+        "bad_names_twice",
+        &with("output_names = [\" \"]"),
+        &["model.output_names", "name 1 is empty"],
+    );
+    rejects(
+        "bad_names_duplicate",
+        &with("state_names = [\"v\", \"v \"]"),
+        &["model.state_names", "names 1 and 2 are both \"v\""],
+    );
+    rejects(
+        "bad_names_control",
+        &with("state_names = [\"a\", \"b\\u0007\"]"),
+        &["model.state_names", "contains a control character"],
+    );
+}

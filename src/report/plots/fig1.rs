@@ -67,7 +67,13 @@ fn shared_range(data: &FigureData, state: usize) -> Result<(f64, f64), PlotError
     for o in data.outputs.iter().filter(|o| o.state == Some(state)) {
         o.setpoint.iter().for_each(|&x| span.add(x));
     }
-    let bounds = state_bounds(data, state);
+    // A bound far from the data (more than twice the data's span away) would flatten every
+    // trajectory into a line; it is left off the scale, and the caption says so.
+    let data_span = span;
+    let bounds: Vec<(f64, bool)> = state_bounds(data, state)
+        .into_iter()
+        .filter(|&(b, _)| bound_in_scale(data_span, b))
+        .collect();
     bounds.iter().for_each(|(b, _)| span.add(*b));
     // Room for each bound's label on its infeasible side.
     let room = 0.12 * (span.hi - span.lo).max(1e-9 * span.hi.abs().max(1.0));
@@ -76,6 +82,16 @@ fn shared_range(data: &FigureData, state: usize) -> Result<(f64, f64), PlotError
     }
     span.padded(0.05)
 }
+
+/// Whether a constraint bound `b` is close enough to the data's range to be drawn (within
+/// twice the data's span of it).
+fn bound_in_scale(data: Span, b: f64) -> bool {
+    let w = (data.hi - data.lo).max(1e-9 * data.hi.abs().max(data.lo.abs()).max(1.0));
+    b >= data.lo - 2.0 * w && b <= data.hi + 2.0 * w
+}
+
+/// A bound of a constraint on one state: (bound, is upper bound).
+type Bound = (f64, bool);
 
 /// The bounds of the state constraints on `state` alone: (bound, is upper bound).
 fn state_bounds(data: &FigureData, state: usize) -> Vec<(f64, bool)> {
@@ -232,10 +248,26 @@ fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Resul
     let mean = c.mean.get(state).map(Vec::as_slice).unwrap_or(&[]);
     let len = mean.len();
     let x_hi = (len.saturating_sub(1) as f64).max(1.0);
-    let bounds = state_bounds(data, state);
     let (y0, y1) = p.range;
+    let (bounds, off): (Vec<Bound>, Vec<Bound>) = state_bounds(data, state)
+        .into_iter()
+        .partition(|&(b, _)| b >= y0 && b <= y1);
     let fmt_y = move |v: &f64| fmt_axis(*v, y1 - y0);
-    let caption = format!("{}: {}", c.label, state_name(data, state));
+    let mut caption = format!("{}: {}", c.label, state_name(data, state));
+    if !off.is_empty() {
+        let list: Vec<String> = off
+            .iter()
+            .map(|&(b, up)| {
+                format!(
+                    "x{} {} {}",
+                    state + 1,
+                    if up { "≤" } else { "≥" },
+                    fmt_num(b)
+                )
+            })
+            .collect();
+        caption.push_str(&format!(" ({} off scale)", list.join(", ")));
+    }
     let y_desc = state_axis_label(data, state);
     let mut chart = ChartBuilder::on(panel)
         .caption(caption, (FONT, 22))

@@ -333,3 +333,15 @@ pub(super) fn single_bound(hp: &Halfplane) -> Option<(usize, f64, bool)> {
     let b = hp.f / hi;
     b.is_finite().then_some((i, b, hi > 0.0))
 }
+
+/// The area of a simple polygon (shoelace formula).
+pub(super) fn polygon_area(poly: &[(f64, f64)]) -> f64 {
+    let n = poly.len();
+    let twice: f64 = (0..n)
+        .map(|i| {
+            let (p, q) = (poly[i], poly[(i + 1) % n]);
+            p.0 * q.1 - q.0 * p.1
+        })
+        .sum();
+    0.5 * twice.abs()
+}

@@ -186,17 +186,21 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
                 .indented(),
             );
         }
-        if !e.terminal.is_empty() {
-            entries.push(
+        match terminal_view(e, rect) {
+            TerminalView::Outline(_) => entries.push(
                 Entry::new(
                     Sample::Outline {
                         color: s.color,
                         dash: s.dash,
                     },
-                    format!("terminal set (projection), “{}”", c.name),
+                    format!("terminal set (projection), “Zf {}”", c.name),
                 )
                 .indented(),
-            );
+            ),
+            TerminalView::CoversWindow => entries.push(
+                Entry::new(Sample::None, "terminal set (projection) covers this window").indented(),
+            ),
+            TerminalView::None => {}
         }
     }
     entries.push(Entry::new(
@@ -299,15 +303,16 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
 
         // Terminal sets: each controller's outline has its own dash pattern and a name tag, so
         // that overlapping projections stay apart; they are clipped to the window.
-        for ((c, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
-            if e.terminal.is_empty() {
+        for (ci, ((c, s), e)) in data
+            .controllers
+            .iter()
+            .zip(&styles)
+            .zip(&extras)
+            .enumerate()
+        {
+            let TerminalView::Outline(mut outline) = terminal_view(e, rect) else {
                 continue;
-            }
-            let poly: Vec<(f64, f64)> = e.terminal.iter().map(|v| (v[0], v[1])).collect();
-            let mut outline = clip_polygon(&poly, &rect_cuts(rect));
-            if outline.len() < 3 {
-                continue;
-            }
+            };
             let top = outline
                 .iter()
                 .copied()
@@ -328,13 +333,15 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
             let tag_colour = darken(s.color, MEAN_SHADE);
             let ts = TextStyle::from((FONT, 16).into_font())
                 .color(&tag_colour)
-                .pos(Pos::new(HPos::Center, VPos::Bottom));
+                .pos(Pos::new(HPos::Center, VPos::Top));
+            // Inside the set, below its top vertex, one line lower per controller so that the
+            // tags of sets with a common top vertex do not overprint.
+            let dy = 4 + 18 * i32::try_from(ci).unwrap_or(0);
             chart
-                .draw_series(std::iter::once(Text::new(
-                    format!("Zf {}", xml_safe(&c.name)),
-                    top,
-                    ts,
-                )))
+                .draw_series(std::iter::once(
+                    EmptyElement::at(top)
+                        + Text::new(format!("Zf {}", xml_safe(&c.name)), (0, dy), ts),
+                ))
                 .pe()?;
         }
 
@@ -439,4 +446,32 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
         draw_legend_column(&legend_area, &entries)?;
         Ok(())
     })
+}
+
+/// How a terminal set appears in the window.
+enum TerminalView {
+    /// No terminal set, or none of it in the window.
+    None,
+    /// It contains (nearly) the whole window: an outline along the frame would say nothing.
+    CoversWindow,
+    /// Its outline clipped to the window.
+    Outline(Vec<(f64, f64)>),
+}
+
+/// The part of a controller's terminal set inside the window `rect`.
+fn terminal_view(e: &PhaseExtras, rect: [f64; 4]) -> TerminalView {
+    if e.terminal.is_empty() {
+        return TerminalView::None;
+    }
+    let poly: Vec<(f64, f64)> = e.terminal.iter().map(|v| (v[0], v[1])).collect();
+    let clipped = clip_polygon(&poly, &rect_cuts(rect));
+    if clipped.len() < 3 {
+        return TerminalView::None;
+    }
+    let window = (rect[1] - rect[0]) * (rect[3] - rect[2]);
+    if polygon_area(&clipped) >= 0.98 * window {
+        TerminalView::CoversWindow
+    } else {
+        TerminalView::Outline(clipped)
+    }
 }
