@@ -397,7 +397,12 @@ fn keep_zero_draws_from_the_statistics() {
     let paths = write_figures(&dir, &scenario, &study).expect("figures with --keep 0");
     assert_eq!(paths.len(), 6);
     let svg = std::fs::read_to_string(dir.join("fig1.svg")).unwrap();
-    assert!(svg.contains("0 of 40 realizations shown"));
+    assert!(svg.contains("0 of 40 realizations shown (none kept), mean of all 40"));
+    // No thin lines: every long polyline in the panels is a mean (width 3) or its halo.
+    assert!(polylines(&svg)
+        .iter()
+        .filter(|l| l.points.len() > 10)
+        .all(|l| l.width == "3" || l.width == "6"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -40,7 +40,11 @@ fn runs_phrase(drawn: usize, total: usize) -> String {
     } else {
         format!("{total} realizations")
     };
-    format!("{drawn} of {of} shown (thin), mean of all {total} (thick)")
+    if drawn == 0 {
+        format!("0 of {of} shown (none kept), mean of all {total}")
+    } else {
+        format!("{drawn} of {of} shown (thin), mean of all {total} (thick)")
+    }
 }
 
 /// The per-state y-range shared by every controller's panel of that state, so that the rows
