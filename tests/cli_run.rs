@@ -471,3 +471,99 @@ fn a_failing_tube_design_keeps_its_table() {
     // No full-precision floats in the report.
     assert!(!err.contains("2.0292801286"), "{err}");
 }
+
+/// Found in review: `--force` once removed the earlier outputs before anything was checked,
+/// so a failing run (here a misspelt controller) lost them; a killed write's temporary file
+/// blocked the directory. The earlier outputs must survive a failed run, and leftovers of an
+/// interrupted write are cleared.
+#[test]
+fn a_failed_forced_run_keeps_the_earlier_outputs() {
+    let out = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("force_keep");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = dsmpc(&[
+        "run",
+        "--runs",
+        "3",
+        "--steps",
+        "4",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let before = std::fs::read(out.join("summary.json")).unwrap();
+    let o = dsmpc(&[
+        "run",
+        "--runs",
+        "3",
+        "--steps",
+        "4",
+        "--quiet",
+        "--force",
+        "--controller",
+        "dsrmcp",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), before);
+    assert!(out.join("fig1.svg").is_file() && out.join("trajectories.csv").is_file());
+    // A temporary file left by a killed write neither blocks nor survives.
+    std::fs::write(out.join(".summary.json.tmp"), "half").unwrap();
+    let o = dsmpc(&[
+        "run",
+        "--runs",
+        "3",
+        "--steps",
+        "4",
+        "--quiet",
+        "--force",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!out.join(".summary.json.tmp").exists());
+}
+
+/// Found in review: shard files whose realization ids are local (an older dsmpc) were glued
+/// into one realization of twice the length. An id that is not the shard's own is refused,
+/// and nothing is written.
+#[test]
+fn merge_refuses_realization_ids_of_another_shard() {
+    let base = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("merge_ids");
+    let (a, b) = (base.join("a"), base.join("b"));
+    shard_run(&a, "0/2", &[]);
+    shard_run(&b, "1/2", &[]);
+    // Renumber shard 1's realizations 1, 3, 5, ... to 0, 1, 2, ... as an older version did.
+    let csv = std::fs::read_to_string(b.join("trajectories.csv")).unwrap();
+    let local: String = csv
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                return format!("{l}\n");
+            }
+            let mut f: Vec<String> = l.split(',').map(String::from).collect();
+            let r: usize = f[1].parse().unwrap();
+            f[1] = (r / 2).to_string();
+            format!("{}\n", f.join(","))
+        })
+        .collect();
+    std::fs::write(b.join("trajectories.csv"), local).unwrap();
+    let m = base.join("m");
+    let _ = std::fs::remove_dir_all(&m);
+    let o = dsmpc(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        m.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("does not belong to shard 1/2"), "{err}");
+    assert!(
+        !m.join("summary.json").exists(),
+        "a refused merge wrote output"
+    );
+}

@@ -46,7 +46,8 @@ fn controller_order(first_dir: &Path, merged: &StudyPart) -> Vec<String> {
                 .collect()
         })
         .unwrap_or_default();
-    if names.len() == merged.controllers.len() {
+    let distinct: std::collections::BTreeSet<&String> = names.iter().collect();
+    if names.len() == merged.controllers.len() && distinct.len() == names.len() {
         names
     } else {
         merged.controllers.keys().cloned().collect()
@@ -88,21 +89,18 @@ fn kept_from_rows(
         .collect()
 }
 
-/// Kept realizations per controller: how many (the largest count), and the realizations.
-type Kept = (usize, Vec<(String, Vec<KeptRun>)>);
+/// Every shard's trajectories.csv: the header and the rows per controller and realization id.
+type Rows = (String, BTreeMap<String, BTreeMap<usize, Vec<String>>>);
 
-/// The rows of every shard's trajectories.csv, grouped by controller and realization: the
-/// merged file lists the controllers in `order` and each one's realizations by id, as an
-/// unsplit run writes them, and the kept realizations are returned for the figures. Shards
-/// with different headers (state, input or output counts) are refused.
-fn merge_trajectories(
-    dirs: &[PathBuf],
-    order: &[String],
-    out: &Path,
-) -> anyhow::Result<Option<Kept>> {
+/// Reads the rows of every shard's trajectories.csv, grouped by controller and realization.
+/// Refused: shards with different headers (state, input or output counts), a realization id
+/// that is not a shard's own (r ≡ I mod N; files of an older version numbered them locally),
+/// and an id that two files both claim.
+fn read_trajectories(dirs: &[PathBuf], parts: &[StudyPart]) -> anyhow::Result<Option<Rows>> {
     let mut header: Option<(String, PathBuf)> = None;
     let mut rows: BTreeMap<String, BTreeMap<usize, Vec<String>>> = BTreeMap::new();
-    for d in dirs {
+    let mut owner: BTreeMap<(String, usize), usize> = BTreeMap::new();
+    for (di, (d, part)) in dirs.iter().zip(parts).enumerate() {
         let p = d.join("trajectories.csv");
         if !p.is_file() {
             continue;
@@ -124,17 +122,34 @@ fn merge_trajectories(
             }
             Some(_) => {}
         }
+        let (si, sn) = part.shard;
         for (i, line) in lines.enumerate() {
             let line = line?;
             let mut f = line.splitn(3, ',');
             let (name, run) = (f.next().unwrap_or(""), f.next().unwrap_or(""));
-            let run: usize = run.parse().map_err(|_| {
-                MergeError::Inconsistent(format!(
-                    "{} line {}: realization id \"{run}\" is not a whole number",
-                    p.display(),
-                    i + 2
+            let bad = |why: String| {
+                MergeError::Inconsistent(format!("{} line {}: {why}", p.display(), i + 2))
+            };
+            let run: usize = run
+                .parse()
+                .map_err(|_| bad(format!("realization id \"{run}\" is not a whole number")))?;
+            if run % sn.max(1) != si {
+                return Err(bad(format!(
+                    "realization {run} does not belong to shard {si}/{sn} (r = {si} mod {sn}); a file of an older dsmpc numbers them locally"
                 ))
-            })?;
+                .into());
+            }
+            if let Some(&other) = owner.get(&(name.to_string(), run)) {
+                if other != di {
+                    return Err(bad(format!(
+                        "realization {run} of {name} is also in {}",
+                        dirs[other].join("trajectories.csv").display()
+                    ))
+                    .into());
+                }
+            } else {
+                owner.insert((name.to_string(), run), di);
+            }
             rows.entry(name.to_string())
                 .or_default()
                 .entry(run)
@@ -142,9 +157,12 @@ fn merge_trajectories(
                 .push(line);
         }
     }
-    let Some((h, _)) = header else {
-        return Ok(None);
-    };
+    Ok(header.map(|(h, _)| (h, rows)))
+}
+
+/// Writes the merged trajectories.csv: the controllers in `order`, each one's realizations by
+/// id, as an unsplit run writes them. Returns the largest number kept per controller.
+fn write_trajectories(out: &Path, (h, rows): &Rows, order: &[String]) -> anyhow::Result<usize> {
     let path = out.join("trajectories.csv");
     let mut kept = 0;
     write_atomic(&path, |w| {
@@ -162,7 +180,29 @@ fn merge_trajectories(
         Ok(())
     })
     .with_context(|| format!("writing {}", path.display()))?;
-    Ok(Some((kept, kept_from_rows(&h, &rows))))
+    Ok(kept)
+}
+
+/// The first shard's figures.json (the frame of the figures; the shards ran one scenario):
+/// `None` when it does not exist (a shard of an older version), an error when it cannot be read.
+fn read_frame(dir: &Path) -> anyhow::Result<Option<(String, FigureData)>> {
+    let fp = dir.join(super::run::FIGURES_FILE);
+    let text = match std::fs::read_to_string(&fp) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => {
+            return Err(MergeError::Read {
+                path: fp.display().to_string(),
+                reason: e.to_string(),
+            }
+            .into())
+        }
+    };
+    let data: FigureData = serde_json::from_str(&text).map_err(|e| MergeError::Read {
+        path: fp.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    Ok(Some((text, data)))
 }
 
 /// Runs the subcommand.
@@ -187,6 +227,14 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
     let merged = merge_parts(&parts)?;
     let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
     let order = controller_order(&args.dirs[0], &merged);
+    // Everything is read and checked before the first file is written, so a refused merge
+    // leaves --out as it was.
+    let rows = read_trajectories(&args.dirs, &parts)?;
+    let frame = read_frame(&args.dirs[0])?;
+    let stats: Vec<(String, dsmpc::sim::ControllerStatistics)> = order
+        .iter()
+        .filter_map(|n| merged.controllers.get(n).map(|a| (n.clone(), a.finish())))
+        .collect();
     let summary = part_summary(&merged, &order);
     let sp = args.out.join("summary.json");
     write_atomic_bytes(&sp, serde_json::to_string_pretty(&summary)?.as_bytes())
@@ -194,42 +242,40 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
     let ap = args.out.join(ACCUMULATORS_FILE);
     write_atomic_bytes(&ap, serde_json::to_string(&merged)?.as_bytes())
         .with_context(|| format!("writing {}", ap.display()))?;
-    let kept = merge_trajectories(&args.dirs, &order, &args.out)?;
-    let stats: Vec<(String, dsmpc::sim::ControllerStatistics)> = order
-        .iter()
-        .filter_map(|n| merged.controllers.get(n).map(|a| (n.clone(), a.finish())))
-        .collect();
-    // The figures: the first shard's frame (the shards ran one scenario), the merged
-    // statistics and every shard's kept realizations.
-    let fp = args.dirs[0].join(super::run::FIGURES_FILE);
-    let figures = match std::fs::read_to_string(&fp) {
-        Ok(text) => {
-            let mut data: FigureData =
-                serde_json::from_str(&text).map_err(|e| MergeError::Read {
-                    path: fp.display().to_string(),
-                    reason: e.to_string(),
-                })?;
+    let mut written = vec!["summary.json".to_string(), ACCUMULATORS_FILE.to_string()];
+    let kept = match &rows {
+        Some(r) => {
+            written.push("trajectories.csv".into());
+            Some(write_trajectories(&args.out, r, &order)?)
+        }
+        None => None,
+    };
+    // The figures: the frame, the merged statistics and every shard's kept realizations.
+    let figures = match frame {
+        Some((text, mut data)) => {
             fill_statistics(&mut data, &stats, merged.runs);
-            if let Some((_, runs)) = &kept {
-                fill_runs(&mut data, runs);
+            if let Some((h, r)) = &rows {
+                fill_runs(&mut data, &kept_from_rows(h, r));
             }
             let out_fp = args.out.join(super::run::FIGURES_FILE);
             write_atomic_bytes(&out_fp, text.as_bytes())
                 .with_context(|| format!("writing {}", out_fp.display()))?;
-            format!(
-                ", {} and {}",
-                super::run::FIGURES_FILE,
-                super::run::figures_written(&args.out, &data)?
-            )
+            written.push(super::run::FIGURES_FILE.into());
+            let (desc, names) = super::run::figures_written(&args.out, &data)?;
+            written.extend(names);
+            format!(", {} and {desc}", super::run::FIGURES_FILE)
         }
-        Err(_) => {
+        None => {
             eprintln!(
-                "warning: {} not found (a shard of an older version): no figures",
-                fp.display()
+                "warning: {} has no {} (a shard of an older dsmpc): no figures",
+                args.dirs[0].display(),
+                super::run::FIGURES_FILE
             );
             String::new()
         }
     };
+    let written: Vec<&str> = written.iter().map(String::as_str).collect();
+    super::remove_stale_outputs(&args.out, &written)?;
     let mut text = String::new();
     if !args.quiet {
         text.push_str(&super::run::study_header(&merged));
@@ -238,8 +284,8 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
             text.push_str(&format!("{name} was not run: {why}\n"));
         }
     }
-    let csv = match &kept {
-        Some((k, _)) => format!(", trajectories.csv ({k} kept realizations per controller)"),
+    let csv = match kept {
+        Some(k) => format!(", trajectories.csv ({k} kept realizations per controller)"),
         None => String::new(),
     };
     text.push_str(&format!(

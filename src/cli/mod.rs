@@ -114,6 +114,26 @@ pub(crate) const OUTPUT_FILES: &[&str] = &[
     "phase.png",
 ];
 
+/// `.NAME.tmp` for one of the [`OUTPUT_FILES`]: what an interrupted atomic write leaves.
+fn is_leftover_temporary(name: &str) -> bool {
+    OUTPUT_FILES
+        .iter()
+        .any(|f| name == format!(".{f}.tmp").as_str())
+}
+
+/// Removes the [`OUTPUT_FILES`] of an earlier run that this run did not write (e.g. figures
+/// when this run had none to draw), once everything of this run is written.
+pub(crate) fn remove_stale_outputs(dir: &std::path::Path, written: &[&str]) -> anyhow::Result<()> {
+    use anyhow::Context;
+    for name in OUTPUT_FILES.iter().filter(|n| !written.contains(n)) {
+        let p = dir.join(name);
+        if p.is_file() {
+            std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
+        }
+    }
+    Ok(())
+}
+
 /// Creates the output directory and takes an exclusive lock on it for the life of the returned
 /// file (the operating system releases it when the process ends, also on a crash), so that two
 /// commands writing into one directory do not mix their files. Done before any work, so that an
@@ -157,6 +177,12 @@ pub(crate) fn lock_output_dir(
                 .map(|e| e.file_name().to_string_lossy().into_owned())
                 .filter(|n| n != LOCK_FILE)
                 .collect();
+            // Temporary files of a write that was killed (`.NAME.tmp`, see report::write_atomic)
+            // are ours and incomplete: removed, never a reason to refuse.
+            for n in present.iter().filter(|n| is_leftover_temporary(n)) {
+                let _ = std::fs::remove_file(dir.join(n));
+            }
+            present.retain(|n| !is_leftover_temporary(n));
             if present.is_empty() {
                 return Ok(file);
             }
@@ -178,13 +204,9 @@ pub(crate) fn lock_output_dir(
                     dir.display()
                 )));
             }
-            for name in OUTPUT_FILES {
-                let p = dir.join(name);
-                if p.is_file() {
-                    std::fs::remove_file(&p)
-                        .with_context(|| format!("removing {}", p.display()))?;
-                }
-            }
+            // Nothing is removed yet: a run that fails or is interrupted must leave the earlier
+            // outputs as they were. The new files replace them atomically, and
+            // `remove_stale_outputs` removes those this run did not write, at the end.
             Ok(file)
         }
         Err(std::fs::TryLockError::WouldBlock) => Err(refuse(format!(

@@ -96,16 +96,21 @@ pub(crate) const FIGURES_FILE: &str = "figures.json";
 /// Writes the figures, and names the files written for the closing line. Data that cannot be
 /// drawn (a diverging closed loop) is a warning, not a failure: its numbers are in the
 /// summary (diverged_runs, values_not_summed), which is complete.
-pub(crate) fn figures_written(dir: &std::path::Path, data: &FigureData) -> anyhow::Result<String> {
+pub(crate) fn figures_written(
+    dir: &std::path::Path,
+    data: &FigureData,
+) -> anyhow::Result<(String, Vec<String>)> {
     match write_figure_files(dir, data) {
-        Ok(paths) => Ok(paths
-            .iter()
-            .filter_map(|p| p.file_name().map(|f| f.to_string_lossy().into_owned()))
-            .collect::<Vec<_>>()
-            .join(", ")),
+        Ok(paths) => {
+            let names: Vec<String> = paths
+                .iter()
+                .filter_map(|p| p.file_name().map(|f| f.to_string_lossy().into_owned()))
+                .collect();
+            Ok((names.join(", "), names))
+        }
         Err(dsmpc::report::PlotError::Invalid(why)) => {
             eprintln!("warning: no figures written: {why}");
-            Ok("no figures".to_string())
+            Ok(("no figures".to_string(), Vec::new()))
         }
         Err(e) => {
             Err(anyhow::Error::new(e)
@@ -273,7 +278,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let mut data = frame;
     fill_statistics(&mut data, &study.statistics, part.realizations());
     fill_runs(&mut data, &kept_runs(&study.result));
-    let figures = figures_written(&args.out, &data)?;
+    let (figures, figure_files) = figures_written(&args.out, &data)?;
+    let mut written = vec![
+        "summary.json",
+        ACCUMULATORS_FILE,
+        "trajectories.csv",
+        FIGURES_FILE,
+    ];
+    written.extend(figure_files.iter().map(String::as_str));
+    super::remove_stale_outputs(&args.out, &written)?;
     if !args.quiet {
         let mut text = study_header(&part);
         text.push_str(&summary_table(

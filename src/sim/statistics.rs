@@ -525,8 +525,14 @@ impl ControllerAccumulator {
         self.states.check("states", len, runs)?;
         self.outputs.check("outputs", len, runs)?;
         self.inputs.check("inputs", steps, runs)?;
-        if !self.nominal.counts.is_empty() {
-            self.nominal.check("nominal", steps, runs)?;
+        // Absent for controllers without a nominal plan; a part of it is malformed input.
+        let nom = &self.nominal;
+        if !(nom.counts.is_empty() && nom.sums.is_empty() && nom.sketches.is_empty()) {
+            nom.check("nominal", steps, runs)?;
+            let width = self.states.sums.first().map_or(0, |r| r.len());
+            if nom.sums.first().map_or(0, |r| r.len()) != width {
+                return Err("nominal: not one entry per state".into());
+            }
         }
         Ok(())
     }
@@ -666,6 +672,28 @@ mod tests {
                 .map(|k| Duration::from_nanos(100 + seed * k as u64))
                 .collect(),
         }
+    }
+
+    /// Found in review: a tampered accumulators.json whose nominal series had sums but no
+    /// counts passed `check` and then indexed out of bounds in `merge`.
+    #[test]
+    fn a_malformed_nominal_series_is_refused() {
+        let c = ctx();
+        let mut acc = ControllerAccumulator::default();
+        for seed in 0..3 {
+            let mut r = real(seed);
+            r.nominal = Some(DMatrix::from_fn(1, 6, |_, k| k as f64 * 0.1));
+            acc.add(&r, &c);
+        }
+        assert!(acc.check(6, 3).is_ok());
+        let mut v = serde_json::to_value(&acc).unwrap();
+        v["nominal"]["counts"] = serde_json::json!([]);
+        let bad: ControllerAccumulator = serde_json::from_value(v).unwrap();
+        assert!(bad.check(6, 3).unwrap_err().contains("nominal"));
+        let mut v = serde_json::to_value(&acc).unwrap();
+        v["nominal"]["sums"][0] = serde_json::json!([]);
+        let bad: ControllerAccumulator = serde_json::from_value(v).unwrap();
+        assert!(bad.check(6, 3).is_err());
     }
 
     #[test]
