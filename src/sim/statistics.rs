@@ -185,24 +185,17 @@ pub struct SeriesAccumulator {
 
 impl SeriesAccumulator {
     fn add(&mut self, m: &DMatrix<f64>) {
-        let (dim, steps) = m.shape();
-        if self.sums.is_empty() {
-            self.sums = vec![vec![FixedSum::default(); dim]; steps];
-            self.sketches = vec![vec![QuantileSketch::default(); dim]; steps];
-            self.counts = vec![0; steps];
-        }
-        for k in 0..steps.min(self.sums.len()) {
-            self.counts[k] += 1;
-            for i in 0..dim.min(self.sums[k].len()) {
-                self.sums[k][i].add(m[(i, k)]);
-                self.sketches[k][i].add(m[(i, k)]);
-            }
-        }
+        self.add_columns(m, false);
     }
     /// Adds the columns of `m` that are defined (all finite); a column with a NaN (no value
     /// at that step, e.g. no nominal plan after a fallback step) is skipped, and each step
     /// counts the realizations that had a value there.
     fn add_defined(&mut self, m: &DMatrix<f64>) {
+        self.add_columns(m, true);
+    }
+    /// Adds every column of `m` (a non-finite value is then counted as not summed by the
+    /// fixed sums), or with `skip_undefined` only the columns whose values are all finite.
+    fn add_columns(&mut self, m: &DMatrix<f64>, skip_undefined: bool) {
         let (dim, steps) = m.shape();
         if self.sums.is_empty() {
             self.sums = vec![vec![FixedSum::default(); dim]; steps];
@@ -210,7 +203,7 @@ impl SeriesAccumulator {
             self.counts = vec![0; steps];
         }
         for k in 0..steps.min(self.sums.len()) {
-            if m.column(k).iter().any(|v| !v.is_finite()) {
+            if skip_undefined && m.column(k).iter().any(|v| !v.is_finite()) {
                 continue;
             }
             self.counts[k] += 1;
