@@ -18,7 +18,7 @@ use crate::display::Num;
 use crate::error::Error;
 use crate::qp::QpBackend;
 use crate::scenario::Scenario;
-use crate::sim::MonteCarloOptions;
+use crate::sim::{CancelFlag, MonteCarloOptions};
 use crate::study::run_study_opts;
 use crate::tightening::scenario_count::ln_binomial_cdf;
 
@@ -129,6 +129,17 @@ pub fn minimum_runs(eps: &[f64], steps: usize) -> usize {
 /// A study too small to test ε ([`minimum_runs`]) when a chance-constrained controller
 /// (DS-RMPC, stochastic MPC) is among those checked, as `simulation.runs`.
 pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Error> {
+    verify_cancellable(scenario, names, None)
+}
+
+/// [`verify`], stopped by `cancel` (Ctrl-C in the command line): the running realizations
+/// finish and the result is [`Error::Interrupted`], since a verdict on part of the
+/// realizations would test the chance constraints at a level other than the one reported.
+pub fn verify_cancellable(
+    scenario: &Scenario,
+    names: &[String],
+    cancel: Option<CancelFlag>,
+) -> Result<VerifyReport, Error> {
     let chance = crate::study::controllers_for(scenario, names)?
         .iter()
         .any(|k| k.is_dsrmpc() || *k == ControllerKind::Smpc);
@@ -156,7 +167,7 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
         &MonteCarloOptions {
             keep: 0,
             shard: None,
-            cancel: None,
+            cancel,
         },
         &|| {},
     )?;

@@ -375,14 +375,7 @@ fn interrupt_stops_the_study_without_output() {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     std::thread::sleep(std::time::Duration::from_millis(300));
-    let kill = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let o = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(130), "{err}");
+    let (_, err) = interrupt(child);
     assert!(
         err.contains("interrupted after") && err.contains("no output written"),
         "{err}"
@@ -395,6 +388,42 @@ fn interrupt_stops_the_study_without_output() {
     ] {
         assert!(!out.join(f).exists(), "{f}");
     }
+}
+
+/// Sends SIGINT (Ctrl-C) to `child` and returns its output and standard error, checking the
+/// exit status 130.
+#[cfg(unix)]
+fn interrupt(child: std::process::Child) -> (std::process::Output, String) {
+    let kill = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    (o, err)
+}
+
+/// `verify` stops on Ctrl-C as `run` does: exit 130 and no verdict on part of the realizations.
+#[cfg(unix)]
+#[test]
+fn interrupt_stops_verify_without_a_verdict() {
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_dsmpc"))
+        .args(["verify", "--runs", "5000000"])
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The handler is installed before the scenario is read; the study itself takes minutes.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let (o, err) = interrupt(child);
+    assert!(err.contains("interrupted after"), "{err}");
+    assert!(
+        o.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
 }
 
 /// Help and messages a new user reads: negative counts, the controller names, what `run`

@@ -550,3 +550,64 @@ fn far_bounds_and_window_filling_terminal_sets_do_not_flatten_the_data() {
     assert!(!all.iter().any(|t| t == "Zf dsrmpc"));
     assert!(all.iter().any(|t| t == "Zf smpc"));
 }
+
+#[test]
+fn phase_tags_do_not_overprint_and_the_legend_lists_only_visible_bounds() {
+    let mut data = synthetic();
+    // A bound far outside the window: not drawn, so not in the legend either.
+    data.state_constraints.push(x_le(2, 0, 50.0));
+    // Two terminal sets with the same top-left corner (the same setpoint), and a bound on
+    // x1 + x2 along the horizon, which has no single-state tick position.
+    let sum_le = |f: f64| Halfplane {
+        h: vec![1.0, 1.0],
+        f,
+    };
+    data.phase = vec![
+        PhaseExtras {
+            terminal: vec![[1.0, 1.5], [1.3, 1.5], [1.3, 2.0], [1.0, 2.0]],
+            tightened_steps: (0..5)
+                .map(|i| vec![sum_le(4.5 - 0.1 * f64::from(i))])
+                .collect(),
+            ..PhaseExtras::default()
+        },
+        PhaseExtras {
+            // About one text line (18 px) higher: a fixed per-controller line offset below
+            // each top vertex put the two tags on top of each other.
+            terminal: vec![[1.0, 1.2], [1.8, 1.2], [1.8, 2.07], [1.0, 2.07]],
+            ..PhaseExtras::default()
+        },
+    ];
+    let svg = phase_svg(&data).expect("phase");
+    let all = texts(&svg);
+    let names: Vec<&str> = all.iter().map(|t| t.text.as_str()).collect();
+    assert!(names.contains(&"x1 ≤ 2"), "{names:?}");
+    assert!(!names.iter().any(|t| t.contains("≤ 50")), "{names:?}");
+    let tag = |name: &str| {
+        all.iter()
+            .find(|t| t.text == name)
+            .unwrap_or_else(|| panic!("no tag {name}: {names:?}"))
+            .clone()
+    };
+    let (a, b) = (tag("Zf dsrmpc"), tag("Zf smpc"));
+    // 16 px text: tags whose baselines are less than a line apart would overprint.
+    assert!(
+        (a.y - b.y).abs() >= 16.0,
+        "tags at ({}, {}) and ({}, {})",
+        a.x,
+        a.y,
+        b.x,
+        b.y
+    );
+    // The x1 + x2 bounds get their ticks (14 px segments from the window's edge) and the legend
+    // says so.
+    assert!(names.iter().any(|t| t.starts_with("f − η_i")), "{names:?}");
+    let ticks = polylines(&svg)
+        .into_iter()
+        .filter(|l| l.points.len() == 2 && l.width == "2")
+        .filter(|l| {
+            let (p, q) = (l.points[0], l.points[1]);
+            ((p.0 - q.0).hypot(p.1 - q.1) - 14.0).abs() < 1.0
+        })
+        .count();
+    assert!(ticks >= 5, "{ticks} ticks for 5 bounds on x1 + x2");
+}

@@ -123,13 +123,23 @@ pub(crate) fn figures_written(
 /// realizations, which include the threads' warm-up, and said "26m left" for a 1 s study; the
 /// estimate is shown after 1 s and 1 % of the realizations (at least 2).
 fn eta_left(state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write) {
-    let (pos, len) = (state.pos(), state.len().unwrap_or(0));
-    let text = if state.elapsed().as_secs_f64() < 1.0 || pos < (len / 100).max(2) {
+    let text = eta_text(
+        state.elapsed(),
+        state.pos(),
+        state.len().unwrap_or(0),
+        state.eta(),
+    );
+    let _ = w.write_str(&text);
+}
+
+/// The text of [`eta_left`] after `elapsed` with `pos` of `len` realizations done, given the
+/// extrapolated `eta`.
+fn eta_text(elapsed: std::time::Duration, pos: u64, len: u64, eta: std::time::Duration) -> String {
+    if elapsed.as_secs_f64() < 1.0 || pos < (len / 100).max(2) {
         "estimating time left".to_string()
     } else {
-        format!("{} left", indicatif::HumanDuration(state.eta()))
-    };
-    let _ = w.write_str(&text);
+        format!("{} left", indicatif::HumanDuration(eta))
+    }
 }
 
 /// The line above the table: the scenario and what the table covers (a shard says which
@@ -308,4 +318,26 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         super::out(&text)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::eta_text;
+    use std::time::Duration;
+
+    #[test]
+    fn time_left_waits_for_one_second_and_one_percent() {
+        let eta = Duration::from_secs(1560);
+        let early = "estimating time left";
+        // The first realizations of a 1 s study: "26 minutes" would be the warm-up talking.
+        assert_eq!(eta_text(Duration::from_millis(200), 500, 1000, eta), early);
+        // One second, but fewer than 1 % of 100 000 realizations.
+        assert_eq!(eta_text(Duration::from_secs(2), 999, 100_000, eta), early);
+        // At least two realizations, however small the study.
+        assert_eq!(eta_text(Duration::from_secs(5), 1, 10, eta), early);
+        assert_eq!(
+            eta_text(Duration::from_secs(2), 1000, 100_000, eta),
+            "26 minutes left"
+        );
+    }
 }

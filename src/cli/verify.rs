@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Args;
 
-use dsmpc::verify::verify;
+use dsmpc::verify::verify_cancellable;
 
 /// Arguments of `dsmpc verify`.
 #[derive(Debug, Args)]
@@ -24,6 +24,8 @@ pub struct VerifyArgs {
 
 /// Runs the subcommand: exit status 0 unless a promise that is made, and whose assumption d ∈ D held, is broken (1).
 pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
+    // Installed first, so that Ctrl-C during the design already stops cleanly.
+    let cancel = super::interrupt_flag();
     let mut scenario = super::load_scenario(&args.scenario)?;
     if let Some(r) = args.runs {
         scenario.simulation.runs = r;
@@ -31,7 +33,7 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
             .check_simulation(("--runs", "simulation.steps"), 0)
             .map_err(dsmpc::Error::from)?;
     }
-    let report = verify(&scenario, &args.controllers)?;
+    let report = verify_cancellable(&scenario, &args.controllers, Some(cancel))?;
     if args.json {
         super::out(&format!("{}\n", serde_json::to_string_pretty(&report)?))?;
     } else {

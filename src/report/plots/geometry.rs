@@ -297,6 +297,47 @@ pub(super) struct Frame {
 }
 
 impl Frame {
+    /// Pixel coordinates (right, down from the plotting area's top-left corner) of a data point.
+    pub(super) fn to_pixel(&self, p: (f64, f64)) -> (f64, f64) {
+        let [x0, x1, y0, y1] = self.rect;
+        (
+            (p.0 - x0) / (x1 - x0) * self.pw,
+            (y1 - p.1) / (y1 - y0) * self.ph,
+        )
+    }
+
+    /// The data point at pixel coordinates (right, down).
+    pub(super) fn to_data(&self, q: (f64, f64)) -> (f64, f64) {
+        let [x0, x1, y0, y1] = self.rect;
+        (
+            x0 + q.0 / self.pw * (x1 - x0),
+            y1 - q.1 / self.ph * (y1 - y0),
+        )
+    }
+
+    /// A tick of `len` pixels along the line of `hp` from where it leaves the window at the top
+    /// or right (the end of its visible segment furthest up and right), in data coordinates; the
+    /// same rule for any half-plane of the plane, so that a bound on x1 + x2 gets its ticks as a
+    /// bound on x1 alone does (on the top edge, pointing down).
+    pub(super) fn edge_tick(&self, hp: &Halfplane, len: f64) -> Option<((f64, f64), (f64, f64))> {
+        let (p, q) = boundary_segment(hp, self.rect)?;
+        let (pp, qp) = (self.to_pixel(p), self.to_pixel(q));
+        let score = |a: (f64, f64)| a.0 - a.1;
+        let (end, other) = if score(pp) >= score(qp) {
+            (pp, qp)
+        } else {
+            (qp, pp)
+        };
+        let (dx, dy) = (other.0 - end.0, other.1 - end.1);
+        let norm = dx.hypot(dy);
+        if !(norm > 0.0) {
+            return None;
+        }
+        let t = (len / norm).min(1.0);
+        let inner = (end.0 + t * dx, end.1 + t * dy);
+        Some((self.to_data(end), self.to_data(inner)))
+    }
+
     /// 45° hatch lines (in pixels) spaced `step` pixels apart, clipped to the rectangle and the
     /// given cuts, in data coordinates.
     pub(super) fn hatch(&self, cuts: &[Cut], step: f64) -> Vec<((f64, f64), (f64, f64))> {
@@ -344,4 +385,43 @@ pub(super) fn polygon_area(poly: &[(f64, f64)]) -> f64 {
         })
         .sum();
     0.5 * twice.abs()
+}
+
+/// Boxes `[left, top, right, bottom]` (pixels, y down) for tags of the given widths and heights,
+/// each wanted just inside below-right of its anchor: a tag is moved down a line at a time until
+/// it overlaps none placed before it, and kept inside the `(width, height)` area. Greedy in the
+/// given order, so the first tag keeps its place.
+pub(super) fn place_tags(tags: &[((f64, f64), f64, f64)], area: (f64, f64)) -> Vec<[f64; 4]> {
+    let overlaps =
+        |a: &[f64; 4], b: &[f64; 4]| a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3];
+    let mut placed: Vec<[f64; 4]> = Vec::with_capacity(tags.len());
+    for &((ax, ay), w, h) in tags {
+        let left = (ax + 3.0).min(area.0 - w).max(0.0);
+        let mut top = (ay + 3.0).clamp(0.0, (area.1 - h).max(0.0));
+        let mut b = [left, top, left + w, top + h];
+        // At most as many moves as there are tags before it, each past one of them.
+        for _ in 0..=placed.len() {
+            let Some(hit) = placed
+                .iter()
+                .filter(|p| overlaps(&b, p))
+                .map(|p| p[3])
+                .reduce(f64::max)
+            else {
+                break;
+            };
+            top = hit + 1.0;
+            if top + h > area.1 {
+                // No room below: go above the highest tag in the way instead.
+                let above = placed
+                    .iter()
+                    .filter(|p| overlaps(&b, p))
+                    .map(|p| p[1])
+                    .fold(top, f64::min);
+                top = (above - h - 1.0).max(0.0);
+            }
+            b = [left, top, left + w, top + h];
+        }
+        placed.push(b);
+    }
+    placed
 }

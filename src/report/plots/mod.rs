@@ -383,9 +383,17 @@ pub fn write_figure_files(dir: &Path, data: &FigureData) -> Result<Vec<PathBuf>,
     if dims.first().is_some_and(|d| d.n_states >= 2) {
         figures.push(("phase", phase_svg(data)?));
     }
+    // Rasterising is most of a small study's wall time (fig1 of 200 kept realizations takes
+    // about half a second), and the figures are independent.
+    let pngs: Vec<Vec<u8>> = {
+        use rayon::prelude::*;
+        figures
+            .par_iter()
+            .map(|(_, svg)| svg_to_png(svg))
+            .collect::<Result<_, _>>()?
+    };
     let mut written = Vec::new();
-    for (stem, svg) in &figures {
-        let png = svg_to_png(svg)?;
+    for ((stem, svg), png) in figures.iter().zip(pngs) {
         let p = dir.join(format!("{stem}.svg"));
         write_file(&p, svg.as_bytes())?;
         written.push(p);

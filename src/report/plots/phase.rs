@@ -118,10 +118,12 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
 
     // Legend entries.
     let mut entries = Vec::new();
+    // Only the constraints whose line crosses the window are drawn and listed: a legend entry
+    // for a line that is not in the picture would send the reader looking for it.
     let drawable_constraints: Vec<&Halfplane> = data
         .state_constraints
         .iter()
-        .filter(|hp| plane_normal(hp).is_some())
+        .filter(|hp| boundary_segment(hp, rect).is_some())
         .collect();
     for hp in &drawable_constraints {
         entries.push(Entry::new(
@@ -168,7 +170,11 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
                 .indented(),
             );
         }
-        if !e.tightened_steps.is_empty() {
+        if e.tightened_steps
+            .iter()
+            .flatten()
+            .any(|hp| boundary_segment(hp, rect).is_some())
+        {
             entries.push(
                 Entry::new(
                     Sample::Tick { color: s.color },
@@ -302,24 +308,24 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
         }
 
         // Terminal sets: each controller's outline has its own dash pattern and a name tag, so
-        // that overlapping projections stay apart; they are clipped to the window.
-        for (ci, ((c, s), e)) in data
-            .controllers
-            .iter()
-            .zip(&styles)
-            .zip(&extras)
-            .enumerate()
-        {
+        // that overlapping projections stay apart; they are clipped to the window. The tags are
+        // placed after everything else is drawn (below).
+        let mut tags = Vec::new();
+        for ((c, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
             let TerminalView::Outline(mut outline) = terminal_view(e, rect) else {
                 continue;
             };
-            let top = outline
+            // The top-left vertex: the tag goes just inside it.
+            let corner = outline
                 .iter()
                 .copied()
-                .fold(
-                    (f64::NAN, f64::NEG_INFINITY),
-                    |a, p| if p.1 > a.1 { p } else { a },
-                );
+                .fold((f64::NAN, f64::NEG_INFINITY), |a, p| {
+                    if p.1 > a.1 || (p.1 == a.1 && p.0 < a.0) {
+                        p
+                    } else {
+                        a
+                    }
+                });
             if let Some(&first) = outline.first() {
                 outline.push(first);
             }
@@ -330,19 +336,11 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
                 )))
                 .pe()?;
             draw_dashed(&mut chart, &outline, s.dash, s.color.stroke_width(2))?;
-            let tag_colour = darken(s.color, MEAN_SHADE);
-            let ts = TextStyle::from((FONT, 16).into_font())
-                .color(&tag_colour)
-                .pos(Pos::new(HPos::Center, VPos::Top));
-            // Inside the set, below its top vertex, one line lower per controller so that the
-            // tags of sets with a common top vertex do not overprint.
-            let dy = 4 + 18 * i32::try_from(ci).unwrap_or(0);
-            chart
-                .draw_series(std::iter::once(
-                    EmptyElement::at(top)
-                        + Text::new(format!("Zf {}", xml_safe(&c.name)), (0, dy), ts),
-                ))
-                .pe()?;
+            tags.push((
+                format!("Zf {}", c.name),
+                darken(s.color, MEAN_SHADE),
+                frame.to_pixel(corner),
+            ));
         }
 
         // State constraints.
@@ -361,19 +359,18 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
         // on x1) and the right edge (bounds on x2): they run from the state constraint towards
         // the asymptotic f − η̄ without a line across the plot for every i.
         for ((_, s), e) in data.controllers.iter().zip(&styles).zip(&extras) {
-            let mut ticks = Vec::new();
-            for hp in e.tightened_steps.iter().flatten() {
-                match single_bound(hp) {
-                    Some((0, b, _)) if b >= x0 && b <= x1 => ticks.push(((b, y1), (0, 14))),
-                    Some((1, b, _)) if b >= y0 && b <= y1 => ticks.push(((x1, b), (-14, 0))),
-                    _ => {}
-                }
-            }
+            let ticks: Vec<_> = e
+                .tightened_steps
+                .iter()
+                .flatten()
+                .filter_map(|hp| frame.edge_tick(hp, 14.0))
+                .collect();
             chart
-                .draw_series(ticks.into_iter().map(|(at, (dx, dy))| {
-                    EmptyElement::at(at)
-                        + PathElement::new(vec![(0, 0), (dx, dy)], s.color.stroke_width(2))
-                }))
+                .draw_series(
+                    ticks
+                        .into_iter()
+                        .map(|(p, q)| PathElement::new(vec![p, q], s.color.stroke_width(2))),
+                )
                 .pe()?;
         }
 
@@ -443,9 +440,46 @@ pub fn phase_svg(data: &FigureData) -> Result<String, PlotError> {
                 )?;
             }
         }
+        // Terminal-set tags last, on a light backing, each moved down until it overlaps no
+        // earlier tag: sets often share a corner (the same setpoint), and overprinted names
+        // cannot be read.
+        let boxes = place_tags(
+            &tags
+                .iter()
+                .map(|(text, _, at)| (*at, tag_width(text, TAG_FONT), TAG_HEIGHT))
+                .collect::<Vec<_>>(),
+            (frame.pw, frame.ph),
+        );
+        for ((text, colour, _), b) in tags.iter().zip(&boxes) {
+            let (p, q) = (frame.to_data((b[0], b[1])), frame.to_data((b[2], b[3])));
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [p, q],
+                    WHITE.mix(0.8).filled(),
+                )))
+                .pe()?;
+            let ts = TextStyle::from((FONT, TAG_FONT).into_font())
+                .color(colour)
+                .pos(Pos::new(HPos::Left, VPos::Top));
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at(p) + Text::new(xml_safe(text), (2, 1), ts),
+                ))
+                .pe()?;
+        }
         draw_legend_column(&legend_area, &entries)?;
         Ok(())
     })
+}
+
+/// Font size of the terminal-set tags, in pixels.
+const TAG_FONT: u32 = 16;
+/// Height of a tag's box, in pixels.
+const TAG_HEIGHT: f64 = 19.0;
+
+/// The width of a tag's box: the legend's text-width estimate plus the backing's margins.
+fn tag_width(text: &str, font: u32) -> f64 {
+    text_width(text, f64::from(font), false) + 6.0
 }
 
 /// How a terminal set appears in the window.

@@ -46,9 +46,42 @@ pub fn svg_to_png(svg: &str) -> Result<Vec<u8>, PlotError> {
         ))
     })?;
     resvg::render(&tree, Transform::identity(), &mut pixmap.as_mut());
-    pixmap
-        .encode_png()
-        .map_err(|e| PlotError::Plot(format!("cannot encode the PNG: {e}")))
+    encode_opaque(&pixmap)
+}
+
+/// Encodes a pixmap drawn on an opaque background as an 8-bit RGB PNG with adaptive filtering
+/// and the default deflate level (the strongest saves 0.1 % more for 15 % more time): the figures are mostly flat colour, so this makes them about
+/// a third of tiny-skia's default RGBA encoding, which matters for a README or a repository that
+/// keeps them. A pixel that is not opaque (an SVG without a background) keeps the alpha channel.
+fn encode_opaque(pixmap: &Pixmap) -> Result<Vec<u8>, PlotError> {
+    let opaque = pixmap.pixels().iter().all(|p| p.alpha() == 255);
+    let (color, data): (png::ColorType, Vec<u8>) = if opaque {
+        let mut rgb = Vec::with_capacity(pixmap.pixels().len() * 3);
+        for p in pixmap.pixels() {
+            rgb.extend_from_slice(&[p.red(), p.green(), p.blue()]);
+        }
+        (png::ColorType::Rgb, rgb)
+    } else {
+        // tiny-skia stores premultiplied colour; PNG wants it straight.
+        let mut rgba = Vec::with_capacity(pixmap.pixels().len() * 4);
+        for p in pixmap.pixels() {
+            let c = p.demultiply();
+            rgba.extend_from_slice(&[c.red(), c.green(), c.blue(), c.alpha()]);
+        }
+        (png::ColorType::Rgba, rgba)
+    };
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, pixmap.width(), pixmap.height());
+    encoder.set_color(color);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.set_compression(png::Compression::Default);
+    encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+    let encode_error =
+        |e: png::EncodingError| PlotError::Plot(format!("cannot encode the PNG: {e}"));
+    let mut writer = encoder.write_header().map_err(encode_error)?;
+    writer.write_image_data(&data).map_err(encode_error)?;
+    writer.finish().map_err(encode_error)?;
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -71,6 +104,24 @@ mod tests {
             dark > 150,
             "only {dark} dark pixels: the text did not render"
         );
+    }
+
+    #[test]
+    fn opaque_figures_are_rgb_and_transparent_ones_keep_alpha() {
+        let opaque = r#"<svg xmlns="http://www.w3.org/2000/svg" width="40" height="20"><rect width="40" height="20" fill="white"/><rect width="20" height="20" fill="rgb(200,0,0)"/></svg>"#;
+        let png = svg_to_png(opaque).expect("png");
+        // IHDR colour type (byte 25): 2 = RGB, 6 = RGBA.
+        assert_eq!(png[25], 2);
+        let img = Pixmap::decode_png(&png).expect("decodes");
+        let p = img.pixel(5, 5).expect("pixel");
+        assert_eq!((p.red(), p.green(), p.blue(), p.alpha()), (200, 0, 0, 255));
+        let clear = r#"<svg xmlns="http://www.w3.org/2000/svg" width="40" height="20"><rect width="20" height="20" fill="rgb(200,0,0)" fill-opacity="0.5"/></svg>"#;
+        let png = svg_to_png(clear).expect("png");
+        assert_eq!(png[25], 6);
+        let img = Pixmap::decode_png(&png).expect("decodes");
+        let p = img.pixel(5, 5).expect("pixel").demultiply();
+        assert!((i32::from(p.red()) - 200).abs() <= 2 && (i32::from(p.alpha()) - 128).abs() <= 2);
+        assert_eq!(img.pixel(30, 5).expect("pixel").alpha(), 0);
     }
 
     #[test]

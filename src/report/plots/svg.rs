@@ -39,7 +39,18 @@ where
         draw(&root)?;
         root.present().pe()?;
     }
-    Ok(group_opacity(&buf))
+    Ok(stroke_opacity(&group_opacity(&buf)))
+}
+
+/// Turns plotters' element `opacity` on unfilled polylines into `stroke-opacity`. For a lone
+/// stroke the two draw the same, but an element opacity makes a renderer composite the element
+/// in a layer of its own: with fig1's thousands of pale realization lines, resvg spent about a
+/// second on those layers per figure, and `stroke-opacity` is drawn directly.
+pub(super) fn stroke_opacity(svg: &str) -> String {
+    svg.replace(
+        "<polyline fill=\"none\" opacity=\"",
+        "<polyline fill=\"none\" stroke-opacity=\"",
+    )
 }
 
 /// Writes a file, naming it in the error; atomically (a temporary file renamed into place),

@@ -474,3 +474,104 @@ fn geometry_helpers() {
     ));
     assert_eq!(g, "<svg>\n<g opacity=\"0.25\">\n<polygon/>\n</g>\n</svg>\n");
 }
+
+#[test]
+fn tags_are_placed_apart_and_inside() {
+    let disjoint =
+        |a: &[f64; 4], b: &[f64; 4]| a[2] <= b[0] || b[2] <= a[0] || a[3] <= b[1] || b[3] <= a[1];
+    // Three tags wanted at one corner, one near the bottom-right corner of a 400 x 300 area.
+    let tags = [
+        ((100.0, 50.0), 80.0, 19.0),
+        ((100.0, 50.0), 60.0, 19.0),
+        ((110.0, 55.0), 90.0, 19.0),
+        ((390.0, 295.0), 80.0, 19.0),
+    ];
+    let boxes = place_tags(&tags, (400.0, 300.0));
+    assert_eq!(boxes.len(), 4);
+    assert_eq!(
+        boxes[0],
+        [103.0, 53.0, 183.0, 72.0],
+        "the first keeps its place"
+    );
+    for (i, a) in boxes.iter().enumerate() {
+        assert!(
+            a[0] >= 0.0 && a[1] >= 0.0 && a[2] <= 400.0 && a[3] <= 300.0,
+            "{a:?}"
+        );
+        for b in &boxes[..i] {
+            assert!(disjoint(a, b), "{a:?} overlaps {b:?}");
+        }
+    }
+    // A tag with no room below its competitor goes above it.
+    let low = place_tags(
+        &[((10.0, 280.0), 50.0, 19.0), ((12.0, 280.0), 50.0, 19.0)],
+        (400.0, 300.0),
+    );
+    assert!(
+        disjoint(&low[0], &low[1]) && low[1][3] <= low[0][1],
+        "{low:?}"
+    );
+}
+
+#[test]
+fn edge_ticks_start_at_the_top_or_right_edge() {
+    let frame = Frame {
+        rect: [0.0, 4.0, 0.0, 4.0],
+        pw: 400.0,
+        ph: 400.0,
+    };
+    let close = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9;
+    // x1 ≤ 1: from the top edge, 14 px (0.14) down.
+    let (p, q) = frame.edge_tick(&x_le(0, 1.0), 14.0).expect("tick");
+    assert!(close(p, (1.0, 4.0)) && close(q, (1.0, 3.86)), "{p:?} {q:?}");
+    // x2 ≤ 2: from the right edge, 14 px to the left.
+    let (p, q) = frame.edge_tick(&x_le(1, 2.0), 14.0).expect("tick");
+    assert!(close(p, (4.0, 2.0)) && close(q, (3.86, 2.0)), "{p:?} {q:?}");
+    // x1 + x2 ≤ 6 leaves through the top-right corner region: along the line, 14 px long.
+    let hp = Halfplane {
+        h: vec![1.0, 1.0],
+        f: 6.0,
+    };
+    let (p, q) = frame.edge_tick(&hp, 14.0).expect("tick");
+    assert!((p.0 + p.1 - 6.0).abs() < 1e-9 && (q.0 + q.1 - 6.0).abs() < 1e-9);
+    assert!(((p.0 - q.0).hypot(p.1 - q.1) - 0.14).abs() < 1e-9);
+    assert!(
+        p.0 == 4.0 || p.1 == 4.0,
+        "{p:?} is on the top or right edge"
+    );
+    // Outside the window: none.
+    assert!(frame.edge_tick(&x_le(0, 9.0), 14.0).is_none());
+}
+
+#[test]
+fn stroke_opacity_draws_as_element_opacity() {
+    // Crossing pale polylines (one crossing itself), as plotters writes them.
+    let body = r##"<polyline fill="none" opacity="0.5" stroke="#0072B2" stroke-width="2" points="0,0 60,40 0,40 60,0 "/>
+<polyline fill="none" opacity="0.3" stroke="#E69F00" stroke-width="3" points="0,20 60,20 "/>"##;
+    let doc = |b: &str| {
+        format!(
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="60" height="40"><rect width="60" height="40" fill="white"/>{b}</svg>"#
+        )
+    };
+    let converted = stroke_opacity(body);
+    assert_eq!(converted.matches("stroke-opacity=").count(), 2);
+    let a = resvg::tiny_skia::Pixmap::decode_png(&svg_to_png(&doc(body)).unwrap()).unwrap();
+    let b = resvg::tiny_skia::Pixmap::decode_png(&svg_to_png(&doc(&converted)).unwrap()).unwrap();
+    let worst = a
+        .pixels()
+        .iter()
+        .zip(b.pixels())
+        .map(|(p, q)| {
+            [
+                p.red().abs_diff(q.red()),
+                p.green().abs_diff(q.green()),
+                p.blue().abs_diff(q.blue()),
+            ]
+            .into_iter()
+            .max()
+            .unwrap_or(0)
+        })
+        .max()
+        .unwrap_or(0);
+    assert!(worst <= 2, "pixels differ by up to {worst} levels");
+}
