@@ -2,16 +2,20 @@
 
 mod atomic;
 mod design_report;
+#[cfg(feature = "figures")]
 mod figures;
+#[cfg(feature = "figures")]
 pub mod plots;
 mod shards;
 mod summary;
 
 pub use atomic::{temporary_path, write_atomic, write_atomic_bytes};
 pub use design_report::{design_json, design_text};
+#[cfg(feature = "figures")]
 pub use figures::{
     figure_frame, fill_runs, fill_statistics, kept_runs, projected_polygon, write_figures, KeptRun,
 };
+#[cfg(feature = "figures")]
 pub use plots::{write_figure_files, FigureData, PlotError};
 pub use shards::{
     merge_parts, part_summary, read_part, scenario_fingerprint, MergeError, StudyPart,
