@@ -210,7 +210,7 @@ pub fn run_bench_with(
     let mut controllers = std::collections::BTreeMap::new();
     for d in &designs {
         let seq = record(d, scenario, runs)?;
-        let qe = |e: QpError| Error::from(crate::design::DesignError::Qp(e.to_string()));
+        let qe = |e: QpError| Error::from(crate::design::DesignError::Qp(e));
         let mut fast =
             ActiveSetQp::new(&d.qp.hessian, &d.qp.a, ActiveSetSettings::default()).map_err(qe)?;
         let mut cl = ClarabelQp::new(&d.qp.hessian, &d.qp.a).map_err(qe)?;
@@ -319,7 +319,7 @@ fn record(d: &Arc<TrackingDesign>, scenario: &Scenario, runs: usize) -> Result<V
     let pr = &scenario.problem;
     for r in 0..runs {
         let inner = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, ActiveSetSettings::default())
-            .map_err(|e| crate::design::DesignError::Qp(e.to_string()))?;
+            .map_err(crate::design::DesignError::Qp)?;
         let rec = Recorder {
             inner,
             log: log.clone(),

@@ -5,11 +5,12 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::checks::{self, invalid, InputError};
 use crate::display::{Num, Nums};
 use crate::estimator::EstimatorSettings;
 use crate::linalg::{solve_dare, solve_discrete_lyapunov, spectral_radius, LinalgError};
 use crate::model::LinearModel;
-use crate::sets::SetError;
+use crate::sets::{HPolytope, SetError, SupportFunction};
 use crate::target::TargetError;
 use crate::terminal::{TerminalError, TerminalSettings};
 use crate::tightening::{RpiError, RpiSettings, TighteningError, TighteningSettings};
@@ -17,6 +18,7 @@ use crate::uncertainty::{DisturbanceSet, StochasticDisturbance};
 
 /// Why a design failed.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum DesignError {
     /// A linear-algebra routine failed.
     #[error("{context}: {cause}")]
@@ -24,6 +26,7 @@ pub enum DesignError {
         /// What was being computed.
         context: String,
         /// The failure.
+        #[source]
         cause: LinalgError,
     },
     /// The tightening failed.
@@ -44,6 +47,7 @@ pub enum DesignError {
         /// What was being computed.
         context: String,
         /// The failure.
+        #[source]
         cause: SetError,
     },
     /// A tightened constraint set is empty.
@@ -73,6 +77,7 @@ pub enum DesignError {
         /// The controller's name.
         controller: String,
         /// What was found empty (in the message, as every cause in this crate).
+        #[source]
         cause: Box<DesignError>,
     },
     /// An explicit feedback gain does not stabilize the model.
@@ -91,7 +96,10 @@ pub enum DesignError {
     },
     /// The QP could not be set up.
     #[error("QP: {0}")]
-    Qp(String),
+    Qp(#[from] crate::qp::QpError),
+    /// The problem's data or settings were rejected ([`Problem::validate`]).
+    #[error(transparent)]
+    Input(#[from] InputError),
 }
 
 impl DesignError {
@@ -247,6 +255,497 @@ pub struct Problem {
     pub controller: ControllerSettings,
 }
 
+impl ControllerSettings {
+    /// Settings with horizon N, state weight Q (n×n, ⪰ 0) and input weight R (m×m, ≻ 0), and
+    /// the documented default for everything else: the LQR gain, T = 100 P, the Kalman
+    /// estimator (21), the scenario-approach tightening, N̂ = 10, λ = 0.99, the closed-loop
+    /// offset correction and E's defaults. Checks what it can without the model: N, and that
+    /// Q and R are square, symmetric, finite and (semi)definite;
+    /// [`ControllerSettings::validate`] checks the rest against n and m.
+    ///
+    /// ```
+    /// use dsmpc::design::ControllerSettings;
+    /// use nalgebra::{dmatrix, DMatrix};
+    ///
+    /// let s = ControllerSettings::new(10, DMatrix::identity(2, 2), dmatrix![1.0])?;
+    /// assert_eq!(s.horizon, 10);
+    /// assert!(s.validate(2, 1).is_ok());
+    /// let not_definite = ControllerSettings::new(10, DMatrix::identity(2, 2), dmatrix![0.0]);
+    /// assert_eq!(not_definite.unwrap_err().key, "controller.R");
+    /// # Ok::<(), dsmpc::checks::InputError>(())
+    /// ```
+    pub fn new(horizon: usize, q: DMatrix<f64>, r: DMatrix<f64>) -> Result<Self, InputError> {
+        let me = Self {
+            horizon,
+            q,
+            r,
+            offset_weight: None,
+            feedback: Feedback::Named(FeedbackName::Lqr),
+            tube_feedback: None,
+            dsrmpc_recursion: Recursion::Plain,
+            estimator: EstimatorSettings::default(),
+            tightening: TighteningSettings::default(),
+            terminal: TerminalSettings::default(),
+            offset_correction: OffsetCorrection::default(),
+            rpi: RpiSettings::default(),
+        };
+        me.check_horizon()?;
+        checks::weight("controller.Q", &me.q, me.q.nrows(), false)?;
+        checks::weight("controller.R", &me.r, me.r.nrows(), true)?;
+        Ok(me)
+    }
+
+    fn check_horizon(&self) -> Result<(), InputError> {
+        if self.horizon == 0 {
+            return Err(invalid("controller.horizon", "must be at least 1"));
+        }
+        if self.horizon > checks::MAX_HORIZON {
+            return Err(invalid(
+                "controller.horizon",
+                format!(
+                    "N = {} is too large: at most {} (the condensed QP is dense)",
+                    self.horizon,
+                    checks::MAX_HORIZON
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks every setting for a model with n states and m inputs: N ∈ [1, 1000]; Q n×n
+    /// symmetric ⪰ 0, R m×m and T n×n symmetric ≻ 0; an explicit K m×n and finite; the
+    /// estimator's variances (positive, finite, ratio within [1e-100, 1e100]) or λ_f ∈ [0, 1);
+    /// the tightening's settings; λ ∈ (0, 1), N̂ ≤ 10 000, N* ≤ 100 000; E's ε > 0 and
+    /// s ∈ [1, 10⁶]. The keys in the errors are the scenario's (`docs/errors.md`).
+    pub fn validate(&self, n: usize, m: usize) -> Result<(), InputError> {
+        self.check_horizon()?;
+        let nhat = self.terminal.terminal_horizon;
+        if nhat > checks::MAX_TERMINAL_HORIZON {
+            return Err(invalid(
+                "controller.terminal.terminal_horizon",
+                format!(
+                    "must be at most {}, got {nhat}",
+                    checks::MAX_TERMINAL_HORIZON
+                ),
+            ));
+        }
+        if self.terminal.max_n_star > checks::MAX_N_STAR {
+            return Err(invalid(
+                "controller.terminal.max_n_star",
+                format!(
+                    "must be at most {}, got {}",
+                    checks::MAX_N_STAR,
+                    self.terminal.max_n_star
+                ),
+            ));
+        }
+        check_feedback("controller.feedback", &self.feedback, n, m)?;
+        if let Some(t) = &self.tube_feedback {
+            check_feedback("controller.rtmpc.feedback", t, n, m)?;
+        }
+        checks::weight("controller.Q", &self.q, n, false)?;
+        checks::weight("controller.R", &self.r, m, true)?;
+        if let Some(t) = &self.offset_weight {
+            checks::weight("controller.T", t, n, true)?;
+        }
+        check_estimator(&self.estimator)?;
+        self.tightening
+            .validate("controller.tightening")
+            .map_err(|e| match e {
+                TighteningError::Settings { key, reason } => invalid(&key, reason),
+                other => invalid("controller.tightening", other.to_string()),
+            })?;
+        let ts = &self.tightening;
+        if ts.max_samples == 0 || ts.max_samples > checks::MAX_SAMPLES {
+            return Err(invalid(
+                "controller.tightening.max_samples",
+                format!(
+                    "must lie in [1, {}], got {}",
+                    checks::MAX_SAMPLES,
+                    ts.max_samples
+                ),
+            ));
+        }
+        if let Some(sc) = ts.samples {
+            if sc > ts.max_samples {
+                return Err(invalid(
+                    "controller.tightening.samples",
+                    format!(
+                        "{sc} samples exceed controller.tightening.max_samples = {}; lower samples or raise max_samples (at most {})",
+                        ts.max_samples,
+                        checks::MAX_SAMPLES
+                    ),
+                ));
+            }
+        }
+        let lam = self.terminal.lambda;
+        if !(lam > 0.0 && lam < 1.0) {
+            return Err(invalid(
+                "controller.terminal.lambda",
+                format!("must lie in (0, 1), got {}", Num(lam)),
+            ));
+        }
+        let eps = self.rpi.epsilon;
+        if !(eps > 0.0 && eps.is_finite()) {
+            return Err(invalid(
+                "controller.rpi_epsilon",
+                format!("must be positive and finite, got {}", Num(eps)),
+            ));
+        }
+        if self.rpi.max_s == 0 || self.rpi.max_s > checks::MAX_RPI_S {
+            return Err(invalid(
+                "controller.rpi_max_s",
+                format!(
+                    "must lie in [1, {}], got {}",
+                    checks::MAX_RPI_S,
+                    self.rpi.max_s
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// An explicit gain must be an m×n matrix of finite numbers (rows of equal length).
+fn check_feedback(key: &str, fb: &Feedback, n: usize, m: usize) -> Result<(), InputError> {
+    let Feedback::Matrix(rows) = fb else {
+        return Ok(());
+    };
+    let cols = rows.first().map_or(0, Vec::len);
+    if let Some(i) = rows.iter().position(|r| r.len() != cols) {
+        return Err(invalid(
+            key,
+            format!(
+                "ragged rows: row {} has {} entries but row 1 has {cols}",
+                i + 1,
+                rows[i].len()
+            ),
+        ));
+    }
+    if (rows.len(), cols) != (m, n) {
+        return Err(invalid(
+            key,
+            format!(
+                "K must be a {m}x{n} matrix (one row per input, one column per state), found {}x{cols}",
+                rows.len()
+            ),
+        ));
+    }
+    for (i, row) in rows.iter().enumerate() {
+        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
+            return Err(invalid(
+                key,
+                format!("entry ({}, {}) is not a finite number", i + 1, j + 1),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The estimator's tuning: (21)'s variances or (22)'s λ_f.
+fn check_estimator(e: &EstimatorSettings) -> Result<(), InputError> {
+    match e {
+        EstimatorSettings::Kalman {
+            disturbance_variance,
+            measurement_variance,
+        } => {
+            if !(*disturbance_variance > 0.0 && disturbance_variance.is_finite()) {
+                return Err(invalid(
+                    "controller.estimator.disturbance_variance",
+                    "must be positive and finite",
+                ));
+            }
+            if !(*measurement_variance > 0.0 && measurement_variance.is_finite()) {
+                return Err(invalid(
+                    "controller.estimator.measurement_variance",
+                    "must be positive and finite",
+                ));
+            }
+            // The gain depends on the ratio only and reaches its limit to double precision
+            // long before 1e±100; beyond that the Riccati iterates lose all digits.
+            let ratio = disturbance_variance / measurement_variance;
+            let lo = checks::MIN_VARIANCE_RATIO;
+            if !(lo..=1.0 / lo).contains(&ratio) {
+                return Err(invalid(
+                    "controller.estimator",
+                    format!(
+                        "disturbance_variance / measurement_variance = {} / {} = {} must lie in [1e-100, 1e100]; the Kalman gain reaches its limit to double precision well inside that range, and beyond it the Riccati iterates lose all digits",
+                        Num(*disturbance_variance),
+                        Num(*measurement_variance),
+                        Num(ratio)
+                    ),
+                ));
+            }
+        }
+        EstimatorSettings::Filter { lambda } => {
+            if !(*lambda >= 0.0 && *lambda < 1.0) {
+                return Err(invalid(
+                    "controller.estimator.lambda",
+                    format!("must lie in [0, 1), got {}", Num(*lambda)),
+                ));
+            }
+        }
+        EstimatorSettings::None => {}
+    }
+    Ok(())
+}
+
+impl Constraints {
+    /// The chance constraints (2a) `P[h_j' x_k ≤ f_j] ≥ 1 − ε_j` (rows of `h`, entries of `f`
+    /// and `eps_x`) and the hard input constraints (2b) `G u_k ≤ g` (whose violation
+    /// probability bound in (15) is `eps_u`), checked: equal row counts, finite entries,
+    /// nonzero rows of normalizable length, bounds within 1e150 of the origin, probabilities
+    /// in (0, 1), a nonempty bounded input set and a nonempty state set. The column counts
+    /// are checked against the model by [`Problem::new`].
+    ///
+    /// ```
+    /// use dsmpc::design::Constraints;
+    /// use nalgebra::{dmatrix, dvector};
+    ///
+    /// // x1 ≤ 2 and x2 ≤ 3 with ε = 0.2 each; |u| ≤ 0.2.
+    /// let c = Constraints::new(
+    ///     dmatrix![1.0, 0.0; 0.0, 1.0],
+    ///     dvector![2.0, 3.0],
+    ///     vec![0.2, 0.2],
+    ///     dmatrix![1.0; -1.0],
+    ///     dvector![0.2, 0.2],
+    ///     0.2,
+    /// )?;
+    /// assert_eq!(c.h.nrows(), 2);
+    /// // An input set that does not bound u is refused, naming the input.
+    /// let open = Constraints::new(
+    ///     dmatrix![1.0, 0.0],
+    ///     dvector![2.0],
+    ///     vec![0.2],
+    ///     dmatrix![1.0],
+    ///     dvector![0.2],
+    ///     0.2,
+    /// );
+    /// assert_eq!(open.unwrap_err().key, "constraints.input");
+    /// # Ok::<(), dsmpc::checks::InputError>(())
+    /// ```
+    pub fn new(
+        h: DMatrix<f64>,
+        f: DVector<f64>,
+        eps_x: Vec<f64>,
+        g: DMatrix<f64>,
+        g_rhs: DVector<f64>,
+        eps_u: f64,
+    ) -> Result<Self, InputError> {
+        let me = Self {
+            h,
+            f,
+            eps_x,
+            g,
+            g_rhs,
+            eps_u,
+        };
+        me.validate()?;
+        Ok(me)
+    }
+
+    /// The checks of [`Constraints::new`], for a value built or changed field by field.
+    pub fn validate(&self) -> Result<(), InputError> {
+        let r = self.h.nrows();
+        if self.f.len() != r || self.eps_x.len() != r {
+            return Err(invalid(
+                "constraints.state",
+                format!(
+                    "H has {r} rows but f has {} entries and epsilon {}; give one bound and one probability per row",
+                    self.f.len(),
+                    self.eps_x.len()
+                ),
+            ));
+        }
+        for j in 0..r {
+            let key = format!("constraints.state[{j}]");
+            let row: Vec<f64> = self.h.row(j).iter().copied().collect();
+            checks::finite_vector(&format!("{key}.h"), &row, None)?;
+            checks::row_scale(&format!("{key}.h"), &row, "h and f")?;
+            if !self.f[j].is_finite() {
+                return Err(invalid(&format!("{key}.f"), "is not a finite number"));
+            }
+            let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+            checks::offset(&format!("{key}.f"), self.f[j], norm, "states")?;
+            checks::probability(&format!("{key}.epsilon"), self.eps_x[j])?;
+        }
+        let q = self.g.nrows();
+        if q == 0 || self.g.ncols() == 0 {
+            return Err(invalid(
+                "constraints.input.G",
+                format!(
+                    "must have at least one row and one column, found {q}x{}: hard input constraints must bound every input",
+                    self.g.ncols()
+                ),
+            ));
+        }
+        checks::finite_matrix("constraints.input.G", &self.g)?;
+        for (i, row) in self.g.row_iter().enumerate() {
+            let row: Vec<f64> = row.iter().copied().collect();
+            checks::row_scale(
+                &format!("constraints.input.G row {}", i + 1),
+                &row,
+                "the row and its entry of g",
+            )?;
+        }
+        checks::finite_vector("constraints.input.g", self.g_rhs.as_slice(), Some(q))?;
+        for (i, row) in self.g.row_iter().enumerate() {
+            checks::offset(
+                &format!("constraints.input.g[{}]", i + 1),
+                self.g_rhs[i],
+                row.norm(),
+                "inputs",
+            )?;
+        }
+        checks::probability("constraints.input.epsilon", self.eps_u)?;
+        let u_poly = HPolytope::new(self.g.clone(), self.g_rhs.clone())
+            .map_err(|e| invalid("constraints.input", e.to_string()))?;
+        match u_poly.is_empty() {
+            Ok(false) => {}
+            Ok(true) => {
+                return Err(invalid(
+                    "constraints.input",
+                    "the input set {u : G u <= g} is empty",
+                ))
+            }
+            Err(e) => return Err(invalid("constraints.input", e.to_string())),
+        }
+        match u_poly.is_bounded() {
+            Ok(true) => {}
+            Ok(false) => {
+                return Err(invalid(
+                    "constraints.input",
+                    "the input set {u : G u <= g} is unbounded: hard input constraints must bound every input",
+                ))
+            }
+            Err(e) => return Err(invalid("constraints.input", e.to_string())),
+        }
+        if r > 0 {
+            let x_poly = HPolytope::new(self.h.clone(), self.f.clone())
+                .map_err(|e| invalid("constraints.state", e.to_string()))?;
+            if let Ok(true) = x_poly.is_empty() {
+                return Err(invalid(
+                    "constraints.state",
+                    "the state constraint set {x : H x <= f} is empty",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Problem {
+    /// A control problem, checked as a whole: the constraints ([`Constraints::validate`]) and
+    /// settings ([`ControllerSettings::validate`]) against the model's n states and m inputs
+    /// (H n columns, G m columns), D and W of dimension n, W centred at 0 (the model (1) takes
+    /// E[w] = 0), and a condensed QP of at most 5·10⁷ dense entries. Every design
+    /// ([`crate::controller::TrackingDesign::new`]) checks its problem the same way, so a
+    /// value changed field by field after `new` gets an error, not a panic.
+    ///
+    /// ```
+    /// use dsmpc::design::{Constraints, ControllerSettings, Problem};
+    /// use dsmpc::model::LinearModel;
+    /// use dsmpc::sets::BoxSet;
+    /// use dsmpc::uncertainty::{DisturbanceSet, StochasticDisturbance, StochasticKind};
+    /// use nalgebra::{dmatrix, dvector, DMatrix, DVector};
+    ///
+    /// let model = LinearModel::new(
+    ///     dmatrix![1.0, 0.1; 0.0, 1.0], dmatrix![0.0; 0.1], dmatrix![1.0, 0.0], dmatrix![0.0],
+    /// )?;
+    /// let d = DisturbanceSet::Box(BoxSet::new(DVector::zeros(2), DVector::zeros(2))?);
+    /// let w_box = BoxSet::new(dvector![-0.01, -0.01], dvector![0.01, 0.01])?;
+    /// let w = StochasticDisturbance::new(
+    ///     DisturbanceSet::Box(w_box), StochasticKind::Uniform, "uncertainty.stochastic",
+    /// )?;
+    /// // A 3-column H for a 2-state model: an error naming the input, not a panic.
+    /// let wrong = Constraints::new(
+    ///     dmatrix![1.0, 0.0, 0.0], dvector![1.0], vec![0.1], dmatrix![1.0; -1.0], dvector![1.0, 1.0], 0.1,
+    /// )?;
+    /// let settings = ControllerSettings::new(10, DMatrix::identity(2, 2), dmatrix![1.0])?;
+    /// let err = Problem::new(model, d, w, wrong, settings).unwrap_err();
+    /// assert_eq!(err.to_string(), "constraints.state[0].h: expected 2 entries (one per state), found 3");
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn new(
+        model: LinearModel,
+        d_set: DisturbanceSet,
+        w: StochasticDisturbance,
+        constraints: Constraints,
+        controller: ControllerSettings,
+    ) -> Result<Self, InputError> {
+        let me = Self {
+            model,
+            d_set,
+            w,
+            constraints,
+            controller,
+        };
+        me.validate()?;
+        Ok(me)
+    }
+
+    /// The checks of [`Problem::new`], for a value built or changed field by field.
+    pub fn validate(&self) -> Result<(), InputError> {
+        let (n, m) = (self.model.n_states(), self.model.n_inputs());
+        if self.d_set.dim() != n {
+            return Err(invalid(
+                "uncertainty.deterministic",
+                format!(
+                    "D has dimension {} but the model has {n} states",
+                    self.d_set.dim()
+                ),
+            ));
+        }
+        if self.w.dim() != n {
+            return Err(invalid(
+                "uncertainty.stochastic",
+                format!(
+                    "W has dimension {} but the model has {n} states",
+                    self.w.dim()
+                ),
+            ));
+        }
+        checks::w_centred("uncertainty.stochastic", self.w.set())?;
+        let c = &self.constraints;
+        if c.h.ncols() != n {
+            let j = 0;
+            return Err(invalid(
+                &format!("constraints.state[{j}].h"),
+                format!(
+                    "expected {n} entries (one per state), found {}",
+                    c.h.ncols()
+                ),
+            ));
+        }
+        if c.g.ncols() != m {
+            return Err(invalid(
+                "constraints.input.G",
+                format!(
+                    "expected {m} columns (one per input), found {}",
+                    c.g.ncols()
+                ),
+            ));
+        }
+        c.validate()?;
+        let s = &self.controller;
+        s.check_horizon()?;
+        let rows = (s.horizon as u128 + 1) * (c.h.nrows() as u128 + c.g.nrows() as u128);
+        let cols = s.horizon as u128 * m as u128 + (n + m) as u128;
+        if rows * cols > checks::MAX_QP_ENTRIES {
+            return Err(invalid(
+                "controller.horizon",
+                format!(
+                    "N = {} gives a condensed QP of about {cols} variables and {rows} constraint rows ({} dense entries, at most {}); lower the horizon",
+                    s.horizon,
+                    rows * cols,
+                    checks::MAX_QP_ENTRIES
+                ),
+            ));
+        }
+        s.validate(n, m)
+    }
+}
+
 /// K, Φ, P and ρ(Φ).
 #[derive(Debug, Clone, Serialize)]
 pub struct FeedbackDesign {
@@ -261,6 +760,22 @@ pub struct FeedbackDesign {
 }
 
 /// Designs K (LQR or given) and the infinite-horizon weight P of Section 4.1.
+///
+/// ```
+/// use dsmpc::design::feedback_design;
+/// use dsmpc::scenario::Scenario;
+///
+/// let problem = Scenario::default_dcdc()?.problem;
+/// let fb = feedback_design(&problem)?;
+/// // u = K x (python-control's dlqr returns the K of u = −K x).
+/// assert_eq!(fb.k.shape(), (1, 2));
+/// assert!(fb.spectral_radius < 1.0);
+/// // P solves P − ΦᵀPΦ = Q + KᵀRK.
+/// let s = &problem.controller;
+/// let residual = &fb.p - fb.phi.transpose() * &fb.p * &fb.phi - &s.q - fb.k.transpose() * &s.r * &fb.k;
+/// assert!(residual.amax() < 1e-8);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn feedback_design(problem: &Problem) -> Result<FeedbackDesign, DesignError> {
     feedback_design_with(problem, &problem.controller.feedback, "controller.feedback")
 }

@@ -8,6 +8,7 @@ use crate::scenario::ScenarioError;
 
 /// Any error of the library.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum Error {
     /// The scenario was rejected.
     #[error(transparent)]

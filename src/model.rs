@@ -11,6 +11,7 @@ const TARGET_RANK_TOL: f64 = 1e-10;
 
 /// Why a model was rejected. `what` names the matrix (as the scenario key `model.A`, ...).
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ModelError {
     /// A matrix has the wrong shape.
     #[error("{what}: expected a {expected_rows}x{expected_cols} matrix, found {rows}x{cols}")]
@@ -89,6 +90,21 @@ fn complex(re: f64, im: f64) -> String {
 /// Invariants (checked by [`LinearModel::new`]): `A` is n×n, `B` is n×m, `C` is p×n, `D` is p×m,
 /// all entries finite, (A, B) stabilizable, and the rank condition of the target calculator (7)
 /// holds (`rank [A−I B; C D] = n + p`, `p ≤ m`).
+///
+/// ```
+/// use dsmpc::model::{LinearModel, ModelError};
+/// use nalgebra::dmatrix;
+///
+/// let m = LinearModel::new(dmatrix![1.0, 0.1; 0.0, 1.0], dmatrix![0.0; 0.1],
+///     dmatrix![1.0, 0.0], dmatrix![0.0])?;
+/// assert_eq!((m.n_states(), m.n_inputs(), m.n_outputs()), (2, 1, 1));
+/// // B with 3 rows for 2 states.
+/// let e = LinearModel::new(dmatrix![1.0, 0.1; 0.0, 1.0], dmatrix![0.0; 0.1; 0.0],
+///     dmatrix![1.0, 0.0], dmatrix![0.0]).unwrap_err();
+/// assert!(matches!(e, ModelError::Shape { .. }));
+/// assert_eq!(e.to_string(), "model.B: expected a 2x1 matrix, found 3x1");
+/// # Ok::<(), ModelError>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct LinearModel {
     a: DMatrix<f64>,

@@ -71,7 +71,7 @@ pub fn factory(design: &Arc<TrackingDesign>, backend: QpBackend) -> ControllerFa
 /// active-set solver (its dual method certifies infeasibility), and by Clarabel only when that
 /// one gives up. Clarabel on the dense condensed QP took 17 s of a 20 s design at N = 1000.
 pub fn initially_feasible(design: &TrackingDesign, scenario: &Scenario) -> Result<bool, Error> {
-    let setup = |e: crate::qp::QpError| Error::from(DesignError::Qp(e.to_string()));
+    let setup = |e: crate::qp::QpError| Error::from(DesignError::Qp(e));
     let p_out = scenario.problem.model.n_outputs();
     let mut s = DVector::zeros(p_out);
     scenario.simulation.setpoint_into(0, &mut s);
@@ -285,6 +285,20 @@ pub fn design_all_observed(
 
 /// Designs the named controllers and runs the scenario's Monte Carlo study (with the
 /// scenario's `runs`, `steps` and `seed`, which the caller may have overridden).
+///
+/// ```
+/// use dsmpc::scenario::Scenario;
+/// use dsmpc::study::run_study;
+///
+/// let mut scenario = Scenario::default_dcdc()?;
+/// scenario.simulation.runs = 4;
+/// let study = run_study(&scenario, &["dsrmpc".to_string(), "smpc".to_string()], &|| {})?;
+/// let (name, stats) = &study.statistics[0];
+/// assert_eq!(name, "dsrmpc");
+/// // The mean output offset at the last step (the paper's offset-free claim).
+/// assert!(stats.mean_output_offset[0].abs() < 0.05);
+/// # Ok::<(), dsmpc::Error>(())
+/// ```
 pub fn run_study(
     scenario: &Scenario,
     names: &[String],

@@ -8,6 +8,7 @@ use crate::model::LinearModel;
 
 /// Why the target calculator could not be built.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum TargetError {
     /// The steady-state manifold does not have the expected dimension m.
     #[error("target calculator (7): the steady states of (A, B) form a space of dimension {found}, expected m = {expected}")]

@@ -43,6 +43,7 @@ impl Default for TerminalSettings {
 
 /// Why the terminal set could not be computed.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum TerminalError {
     /// A setting is out of range.
     #[error("{key}: {reason}")]
@@ -72,7 +73,7 @@ pub enum TerminalError {
     Empty,
     /// An LP failed.
     #[error("terminal set LP: {0}")]
-    Lp(String),
+    Lp(#[from] crate::sets::SetError),
 }
 
 /// `Z_f^e = {(z, θ̃) : A_f (z, θ̃) ≤ b_f}`.
@@ -144,7 +145,7 @@ pub struct TerminalTail<'a> {
         &DMatrix<f64>,
         &DVector<f64>,
         &DVector<f64>,
-    ) -> Result<(DVector<f64>, DVector<f64>), String>
+    ) -> Result<(DVector<f64>, DVector<f64>), crate::sets::SetError>
              + 'a),
 }
 
@@ -234,7 +235,7 @@ impl<'a> GilbertTan<'a> {
         };
         let block0 = mode2_rows(inp, &eye, &start.0, &start.1);
         let base = stack(&[(ss_a.clone(), ss_b.clone()), block0], cols);
-        let lp_err = |e: crate::sets::SetError| TerminalError::Lp(e.to_string());
+        let lp_err = TerminalError::Lp;
         let Some(mut lp) = PreparedLp::new(&base.0, &base.1).map_err(lp_err)? else {
             return Err(TerminalError::Empty);
         };
@@ -345,7 +346,7 @@ impl<'a> GilbertTan<'a> {
         // Row generation (`RowGenerationLp`): the LPs run over the base rows and the rows
         // found binding so far (global indices are stable, since block s always follows the
         // blocks before it); most of the (t + 1)·rows rows never bind.
-        let lp_err = |e: crate::sets::SetError| TerminalError::Lp(e.to_string());
+        let lp_err = TerminalError::Lp;
         let seed = (0..nb).chain(
             self.working
                 .iter()
@@ -484,15 +485,14 @@ pub fn terminal_set(
     let n_star_seconds = started.elapsed().as_secs_f64();
     let started = Instant::now();
     let rows_before = a.nrows();
-    let poly = HPolytope::new(a, b).map_err(|e| TerminalError::Lp(e.to_string()))?;
+    let poly = HPolytope::new(a, b)?;
     match poly.is_empty() {
         Ok(true) => return Err(TerminalError::Empty),
         Ok(false) => {}
-        Err(e) => return Err(TerminalError::Lp(e.to_string())),
+        Err(e) => return Err(TerminalError::Lp(e)),
     }
     let poly = if settings.remove_redundant {
-        poly.remove_redundant(1e-9)
-            .map_err(|e| TerminalError::Lp(e.to_string()))?
+        poly.remove_redundant(1e-9)?
     } else {
         poly
     };

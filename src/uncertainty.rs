@@ -13,6 +13,7 @@ use crate::sets::{BoxSet, HPolytope, SetError, SupportFunction};
 
 /// Why an uncertainty description was rejected. `key` names the scenario key.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum UncertaintyError {
     /// A generic invalid value, with the key and the reason.
     #[error("{key}: {reason}")]
@@ -132,6 +133,24 @@ impl SupportFunction for DisturbanceSet {
 /// A bound on the plant–model mismatch `d = ΔA x + ΔB u + p` over an operating region, from
 /// which `D` is derived by interval arithmetic (Section 5 and the notes: "bound the stated
 /// mismatch over a stated operating region of states and inputs, plus the range of p").
+///
+/// ```
+/// use dsmpc::sets::BoxSet;
+/// use dsmpc::uncertainty::MismatchBound;
+/// use nalgebra::{dmatrix, dvector};
+///
+/// // The DC-DC converter's D: ΔA = 0.02 I, ΔB = [0.02; 0], p ∈ [0, 0.1]², |x| ≤ 3, |u| ≤ 0.8.
+/// let bound = MismatchBound {
+///     delta_a: dmatrix![0.02, 0.0; 0.0, 0.02],
+///     delta_b: dmatrix![0.02; 0.0],
+///     persistent: BoxSet::new(dvector![0.0, 0.0], dvector![0.1, 0.1])?,
+///     state_region: BoxSet::new(dvector![-3.0, -3.0], dvector![3.0, 3.0])?,
+///     input_region: BoxSet::new(dvector![-0.8], dvector![0.8])?,
+/// };
+/// let d = bound.to_box()?;
+/// assert!((d.lower()[0] + 0.076).abs() < 1e-12 && (d.upper()[1] - 0.16).abs() < 1e-12);
+/// # Ok::<(), dsmpc::sets::SetError>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct MismatchBound {
     /// ΔA (n×n): the mismatch on A.
@@ -192,6 +211,23 @@ pub const MIN_ACCEPTANCE: f64 = 1e-4;
 pub const SECOND_MOMENT_SAMPLES: usize = 200_000;
 
 /// The stochastic disturbance: a zero-mean random vector w with realizations in W.
+///
+/// ```
+/// use dsmpc::sets::BoxSet;
+/// use dsmpc::uncertainty::{DisturbanceSet, StochasticDisturbance, StochasticKind};
+/// use nalgebra::{dvector, DVector};
+/// use rand::SeedableRng;
+///
+/// let set = DisturbanceSet::Box(BoxSet::new(dvector![-0.1, -0.1], dvector![0.1, 0.1])?);
+/// let w = StochasticDisturbance::new(set, StochasticKind::Uniform, "uncertainty.stochastic")?;
+/// // E[ww'] of the uniform distribution on [-0.1, 0.1]: 0.01 / 3 on the diagonal.
+/// assert!((w.second_moment()[(0, 0)] - 0.01 / 3.0).abs() < 1e-12);
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+/// let mut sample = DVector::zeros(2);
+/// w.sample(&mut rng, &mut sample);
+/// assert!(sample.amax() <= 0.1);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct StochasticDisturbance {
     set: DisturbanceSet,

@@ -268,16 +268,34 @@ pub(crate) fn out(text: &str) -> anyhow::Result<()> {
     }
 }
 
+/// The error and its causes on one line, `context: error: cause`. The library's errors carry
+/// their causes both in their message (so that each reads on its own, in Rust or Python) and as
+/// `source()` (so that a program can inspect them); a cause whose text the line already ends
+/// with is not repeated.
+fn chain_text(err: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if line.is_empty() {
+            line = text;
+        } else if !line.ends_with(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+    }
+    line
+}
+
 /// Exit status 2 for invalid input (usage, scenario, design), 1 for other failures.
 fn report(err: anyhow::Error) -> ExitCode {
     if err.downcast_ref::<BrokenPipe>().is_some() {
         return ExitCode::from(BROKEN_PIPE_EXIT);
     }
     if let Some(dsmpc::Error::Interrupted { .. }) = err.downcast_ref::<dsmpc::Error>() {
-        eprintln!("stopped: {err:#}");
+        eprintln!("stopped: {}", chain_text(&err));
         return ExitCode::from(INTERRUPTED_EXIT);
     }
-    eprintln!("error: {err:#}");
+    eprintln!("error: {}", chain_text(&err));
     // Shards that do not form one study are the user's input, like a bad scenario.
     let invalid = err
         .downcast_ref::<dsmpc::Error>()
@@ -310,6 +328,24 @@ pub fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn causes_already_in_the_message_are_not_repeated() {
+        let set = dsmpc::sets::SetError::ZeroDimension { what: "box" };
+        let inner = dsmpc::tightening::TighteningError::from(set.clone());
+        let design = dsmpc::design::DesignError::from(inner);
+        let err = anyhow::Error::new(design).context("designing dsrmpc");
+        let text = chain_text(&err);
+        assert_eq!(text.matches(&set.to_string()).count(), 1, "{text}");
+        assert!(
+            text.starts_with("designing dsrmpc: support function: "),
+            "{text}"
+        );
+        // A cause that is not in the message is kept.
+        let io = std::io::Error::other("disk full");
+        let err = anyhow::Error::new(io).context("writing summary.json");
+        assert_eq!(chain_text(&err), "writing summary.json: disk full");
+    }
 
     #[test]
     fn controller_help_names_every_controller() {

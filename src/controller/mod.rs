@@ -24,6 +24,7 @@ use crate::qp::QpStatus;
 
 /// Why a controller step could not run.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ControllerError {
     /// A vector had the wrong length.
     #[error("{what}: expected length {expected}, found {found}")]

@@ -400,12 +400,9 @@ impl TrackingDesign {
         kind: ControllerKind,
         shared: Option<&crate::tightening::ScenarioQuantiles>,
     ) -> Result<Self, DesignError> {
-        if problem.controller.horizon == 0 {
-            return Err(DesignError::Settings {
-                key: "controller.horizon".into(),
-                reason: "must be at least 1".into(),
-            });
-        }
+        // A problem built or changed field by field gets its errors here rather than a panic
+        // inside a set computation.
+        problem.validate()?;
         let started = Instant::now();
         let fb = if kind == ControllerKind::Rtmpc {
             crate::design::tube_feedback_design(problem)?
@@ -453,6 +450,7 @@ impl TrackingDesign {
         tubes: Option<Tubes>,
         rpi: Option<RpiSet>,
     ) -> Result<Self, DesignError> {
+        problem.validate()?;
         let s = &problem.controller;
         let model = &problem.model;
         let (n, m) = (model.n_states(), model.n_inputs());
@@ -522,13 +520,13 @@ impl TrackingDesign {
         let next = |phi_t: &DMatrix<f64>,
                     ex: &DVector<f64>,
                     eu: &DVector<f64>|
-         -> Result<(DVector<f64>, DVector<f64>), String> {
-            let (sx, su) = step_supports(&delta, &(&rows_l * phi_t), c.h.nrows())
-                .map_err(|e| e.to_string())?;
-            match rec {
-                Some(r) => Ok(r.tail_next(ex, eu, &sx, &su)),
-                None => Err("internal: no recursive tubes".into()),
-            }
+         -> Result<(DVector<f64>, DVector<f64>), crate::sets::SetError> {
+            let (sx, su) = step_supports(&delta, &(&rows_l * phi_t), c.h.nrows())?;
+            // Only called through `tail`, which exists only with recursive tubes.
+            Ok(match rec {
+                Some(r) => r.tail_next(ex, eu, &sx, &su),
+                None => (ex.clone(), eu.clone()),
+            })
         };
         let tail = rec.map(|r| TerminalTail {
             start_x: &r.eta[l_steps],

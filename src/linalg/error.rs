@@ -5,6 +5,7 @@ use thiserror::Error;
 
 /// Why a linear-algebra routine could not produce a trustworthy result.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum LinalgError {
     /// An input matrix has the wrong shape for the problem.
     #[error("dimension mismatch for {what}: expected {expected_rows}x{expected_cols}, found {found_rows}x{found_cols}")]

@@ -114,6 +114,19 @@ fn rotate_columns(j: &mut DMatrix<f64>, n: usize, c: usize, cc: f64, ss: f64) {
 pub const WARM_REFRESH: usize = 1000;
 
 /// The Goldfarb–Idnani solver with its workspace.
+///
+/// ```
+/// use dsmpc::qp::{ActiveSetQp, ActiveSetSettings, QpSolver, QpStatus};
+/// use nalgebra::{dmatrix, dvector, DVector};
+///
+/// // min ½‖y‖² − y1 − y2  s.t.  y1 + y2 ≤ 1: the minimizer is (0.5, 0.5).
+/// let mut qp = ActiveSetQp::new(&dmatrix![1.0, 0.0; 0.0, 1.0], &dmatrix![1.0, 1.0],
+///     ActiveSetSettings::default())?;
+/// let mut y = DVector::zeros(2);
+/// assert_eq!(qp.solve(&dvector![-1.0, -1.0], &dvector![1.0], &mut y), QpStatus::Solved);
+/// assert!((y - dvector![0.5, 0.5]).amax() < 1e-12);
+/// # Ok::<(), dsmpc::qp::QpError>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct ActiveSetQp {
     n: usize,

@@ -14,6 +14,7 @@ use thiserror::Error;
 
 /// Why a QP backend could not be set up.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum QpError {
     /// The backend rejected the problem data.
     #[error("QP setup: {0}")]

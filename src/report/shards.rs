@@ -113,6 +113,7 @@ pub fn scenario_fingerprint(scenario: &crate::scenario::Scenario) -> String {
 
 /// Why parts could not be merged.
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum MergeError {
     /// A file could not be read or parsed.
     #[error("{path}: {reason}")]

@@ -14,11 +14,9 @@ use thiserror::Error;
 use crate::controller::ControllerKind;
 use crate::design::{Constraints, ControllerSettings, Feedback, Problem, Recursion};
 use crate::display::Num;
-use crate::estimator::EstimatorSettings;
-use crate::linalg::{is_symmetric, min_symmetric_eigenvalue};
 use crate::model::LinearModel;
 use crate::plant::{Plant, ScheduleEntry};
-use crate::sets::{BoxSet, HPolytope, SupportFunction};
+use crate::sets::{BoxSet, HPolytope};
 use crate::sim::SimulationSettings;
 use crate::tightening::RpiSettings;
 use crate::uncertainty::{DisturbanceSet, MismatchBound, StochasticDisturbance, StochasticKind};
@@ -29,6 +27,7 @@ pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/dcdc.toml");
 
 /// Why a scenario was rejected.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ScenarioError {
     /// The file could not be read.
     #[error("{path}: cannot read the scenario file: {reason}")]
@@ -63,27 +62,6 @@ pub enum ScenarioError {
     },
 }
 
-/// Largest distance `|f_j| / |h_j|` of a constraint's boundary from the origin. The design
-/// multiplies these bounds by gains, scalings and sums of tubes; beyond this they overflow,
-/// and such a bound constrains no state the design can represent anyway.
-const MAX_CONSTRAINT_OFFSET: f64 = 1e150;
-
-fn check_offset(key: &str, bound: f64, norm: f64, what: &str) -> Result<(), ScenarioError> {
-    let distance = bound.abs() / norm;
-    if !(distance <= MAX_CONSTRAINT_OFFSET) {
-        return Err(invalid(
-            key,
-            format!(
-                "{} puts the constraint's boundary {} from the origin, beyond {}: products with it overflow in the design, and a bound this far out constrains nothing representable; remove the row, or rescale the {what}",
-                Num(bound),
-                Num(distance),
-                Num(MAX_CONSTRAINT_OFFSET)
-            ),
-        ));
-    }
-    Ok(())
-}
-
 /// The TOML parser quotes floats in full decimal (`1797…0.0`, 310 characters): quoted numbers
 /// longer than 24 characters are rewritten in [`Num`]'s short form.
 fn shorten_numbers(message: &str) -> String {
@@ -103,49 +81,13 @@ fn shorten_numbers(message: &str) -> String {
     out
 }
 
-/// A constraint row must be nonzero, and its length within [1e-154, 1e154]: the set
-/// computations normalize rows, and a norm that underflows (or overflows) would divide by
-/// zero (or infinity). `rescale` names what to scale together.
-fn check_row_scale(key: &str, row: &[f64], rescale: &str) -> Result<(), ScenarioError> {
-    let amax = row.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-    if amax == 0.0 {
-        return Err(invalid(key, "must not be the zero vector"));
-    }
-    let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if !(norm > f64::MIN_POSITIVE.sqrt() && norm < f64::MAX.sqrt()) {
-        return Err(invalid(
-            key,
-            format!(
-                "its largest entry {} is too {} for the row to be normalized (its length must lie in [1e-154, 1e154]); scale {rescale} by the same positive number",
-                Num(amax),
-                if amax < 1.0 { "small" } else { "large" }
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// Smallest ratio disturbance_variance / measurement_variance of the Kalman estimator (and
-/// the reciprocal of the largest).
-const MIN_VARIANCE_RATIO: f64 = 1e-100;
-
 fn key_prefix(key: &Option<String>) -> String {
     key.as_ref().map(|k| format!("{k}: ")).unwrap_or_default()
 }
 
-/// The largest prediction horizon N accepted (the condensed QP is dense).
-pub const MAX_HORIZON: usize = 1000;
-/// The largest terminal horizon N̂ accepted.
-pub const MAX_TERMINAL_HORIZON: usize = 10_000;
-/// The largest `controller.terminal.max_n_star` accepted.
-pub const MAX_N_STAR: usize = 100_000;
-/// The largest number of entries of the dense constraint matrix of the condensed QP accepted
-/// (an estimate made before the design: (N m + n + m) variables by (N + 1)(r + q) rows).
-pub const MAX_QP_ENTRIES: u128 = 50_000_000;
-/// The largest `controller.tightening.max_samples` (and `samples`) accepted.
-pub const MAX_SAMPLES: usize = 10_000_000;
-/// The largest `controller.rpi_max_s` accepted.
-pub const MAX_RPI_S: usize = 1_000_000;
+pub use crate::checks::{
+    MAX_HORIZON, MAX_N_STAR, MAX_QP_ENTRIES, MAX_RPI_S, MAX_SAMPLES, MAX_TERMINAL_HORIZON,
+};
 /// The most realizations a study may have (`simulation.runs`, `--runs`, and so the shard count
 /// N of `--shard I/N`): 1e8 realizations of the DC-DC study take about a day on two cores.
 pub const MAX_RUNS: usize = 100_000_000;
@@ -155,6 +97,15 @@ pub const MAX_SCENARIO_BYTES: u64 = 16 << 20;
 pub const MAX_STEPS: usize = 10_000_000;
 /// The largest memory the stored trajectories of a study may take (estimate, all controllers).
 pub const MAX_TRAJECTORY_BYTES: u128 = 4 << 30;
+
+impl From<crate::checks::InputError> for ScenarioError {
+    fn from(e: crate::checks::InputError) -> Self {
+        Self::Invalid {
+            key: e.key,
+            reason: e.reason,
+        }
+    }
+}
 
 fn invalid(key: &str, reason: impl Into<String>) -> ScenarioError {
     ScenarioError::Invalid {
@@ -176,7 +127,21 @@ pub enum DeterministicSource {
     FromMismatch(Box<MismatchBound>),
 }
 
-/// A validated scenario.
+/// A validated scenario: the control problem, the true plant and the simulation settings,
+/// from a TOML file (`docs/scenario.md`) through the same checks as the constructors of
+/// [`Problem`], so that an error names the TOML key and the reason.
+///
+/// ```
+/// use dsmpc::scenario::{Scenario, DEFAULT_SCENARIO};
+///
+/// let dcdc = Scenario::from_toml_str(DEFAULT_SCENARIO, "dcdc.toml")?;
+/// assert_eq!(dcdc.problem.model.n_states(), 2);
+/// assert_eq!(dcdc.simulation.steps, 40);
+/// let bad = DEFAULT_SCENARIO.replace("horizon = 5", "horizon = 0");
+/// let err = Scenario::from_toml_str(&bad, "bad.toml").unwrap_err();
+/// assert_eq!(err.to_string(), "controller.horizon: must be at least 1");
+/// # Ok::<(), dsmpc::scenario::ScenarioError>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct Scenario {
     /// Its name.
@@ -355,131 +320,9 @@ fn looks_like_key(s: &str) -> bool {
         })
 }
 
-/// W must contain the mean of w, 0, and be symmetric about it (both distributions are
-/// symmetric on W, so their mean is the centre of W; the model (1) takes E[w] = 0).
-fn check_w_mean(key: &str, w: &DisturbanceSet) -> Result<(), ScenarioError> {
-    // Relative to W's own size, so a W of any scale gets the same verdict.
-    const TOL: f64 = 1e-9;
-    let shift = "; give W centred at 0 and move a nonzero mean into the model (e.g. into the persistent disturbance or D)";
-    match w {
-        DisturbanceSet::Box(b) => {
-            let (lo, hi) = (b.lower(), b.upper());
-            if let Some(i) = (0..lo.len()).find(|&i| lo[i] > 0.0 || hi[i] < 0.0) {
-                return Err(invalid(
-                    key,
-                    format!(
-                        "W does not contain the mean of w (which must be 0): lower[{0}] = {1}, upper[{0}] = {2} excludes w = 0{shift}",
-                        i + 1,
-                        Num(lo[i]),
-                        Num(hi[i])
-                    ),
-                ));
-            }
-            if let Some(i) = (0..lo.len()).find(|&i| (lo[i] + hi[i]).abs() > TOL * (hi[i] - lo[i]))
-            {
-                return Err(invalid(
-                    key,
-                    format!(
-                        "W is not symmetric about the mean of w (which must be 0): lower[{0}] = {1} but upper[{0}] = {2}, need lower = -upper{shift}",
-                        i + 1,
-                        Num(lo[i]),
-                        Num(hi[i])
-                    ),
-                ));
-            }
-        }
-        DisturbanceSet::Polytope(p) => {
-            if let Some(j) = (0..p.n_constraints()).find(|&j| p.b()[j] < 0.0) {
-                return Err(invalid(
-                    key,
-                    format!(
-                        "W does not contain the mean of w (which must be 0): row {} of H w <= h has h = {} < 0, which excludes w = 0{shift}",
-                        j + 1,
-                        Num(p.b()[j])
-                    ),
-                ));
-            }
-            let scale = p.b().amax();
-            for j in 0..p.n_constraints() {
-                let row: DVector<f64> = -p.a().row(j).transpose();
-                let s = p.support(&row).map_err(|e| invalid(key, e.to_string()))?;
-                let bj = p.b()[j];
-                if s > bj + TOL * (scale + bj.abs()) {
-                    return Err(invalid(
-                        key,
-                        format!(
-                            "W is not symmetric about the mean of w (which must be 0): its reflection -W violates row {} of H w <= h by {:.6} (the largest -H_{} w over W is {:.6} > h = {:.6}){shift}",
-                            j + 1,
-                            Num(s - bj),
-                            j + 1,
-                            Num(s),
-                            Num(bj)
-                        ),
-                    ));
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-fn probability(key: &str, p: f64) -> Result<f64, ScenarioError> {
-    if !(p > 0.0 && p < 1.0) {
-        return Err(invalid(
-            key,
-            format!(
-                "a probability must lie in the open interval (0, 1), got {}",
-                Num(p)
-            ),
-        ));
-    }
-    Ok(p)
-}
-
 fn weight(key: &str, rows: &Rows, n: usize, definite: bool) -> Result<DMatrix<f64>, ScenarioError> {
     let m = matrix(key, rows, Some((n, n)))?;
-    let tol = 1e-12 * (1.0 + m.amax());
-    if !is_symmetric(&m, tol) {
-        let (i, j) = (0..n)
-            .flat_map(|i| (0..n).map(move |j| (i, j)))
-            .max_by(|&(a, b), &(c, d)| {
-                (m[(a, b)] - m[(b, a)])
-                    .abs()
-                    .total_cmp(&(m[(c, d)] - m[(d, c)]).abs())
-            })
-            .unwrap_or((0, 0));
-        return Err(invalid(
-            key,
-            format!(
-                "must be symmetric: entry ({}, {}) = {} but entry ({}, {}) = {}",
-                i + 1,
-                j + 1,
-                Num(m[(i, j)]),
-                j + 1,
-                i + 1,
-                Num(m[(j, i)])
-            ),
-        ));
-    }
-    let e = min_symmetric_eigenvalue(&m);
-    if e.is_nan() {
-        return Err(invalid(
-            key,
-            "the eigenvalue computation failed; cannot check definiteness",
-        ));
-    }
-    if definite && e <= 0.0 {
-        return Err(invalid(
-            key,
-            format!("must be positive definite (smallest eigenvalue {e:.3e})"),
-        ));
-    }
-    if !definite && e < -tol {
-        return Err(invalid(
-            key,
-            format!("must be positive semidefinite (smallest eigenvalue {e:.3e})"),
-        ));
-    }
+    crate::checks::weight(key, &m, n, definite)?;
     Ok(m)
 }
 
@@ -875,11 +718,11 @@ impl Scenario {
                 ))
             }
         };
-        check_w_mean(wkey, &w_set)?;
+        crate::checks::w_centred(wkey, &w_set)?;
         let w = StochasticDisturbance::new(w_set, kind, wkey)
             .map_err(|e| keyed(wkey, e.to_string()))?;
 
-        // Constraints.
+        // Constraints: parsed here, checked by Constraints::new (the same checks as the API's).
         let rc = &raw.constraints;
         let r = rc.state.len();
         let mut h = DMatrix::zeros(r, n);
@@ -888,14 +731,9 @@ impl Scenario {
         for (j, sc) in rc.state.iter().enumerate() {
             let key = format!("constraints.state[{j}]");
             let hv = vector(&format!("{key}.h"), &sc.h, Some(n))?;
-            check_row_scale(&format!("{key}.h"), hv.as_slice(), "h and f")?;
-            if !sc.f.is_finite() {
-                return Err(invalid(&format!("{key}.f"), "is not a finite number"));
-            }
-            check_offset(&format!("{key}.f"), sc.f, hv.norm(), "states")?;
             h.set_row(j, &hv.transpose());
             f[j] = sc.f;
-            eps_x.push(probability(&format!("{key}.epsilon"), sc.epsilon)?);
+            eps_x.push(sc.epsilon);
         }
         let g = matrix("constraints.input.G", &rc.input.G, None)?;
         if g.ncols() != m {
@@ -904,123 +742,21 @@ impl Scenario {
                 format!("expected {m} columns (one per input), found {}", g.ncols()),
             ));
         }
-        for (i, row) in g.row_iter().enumerate() {
-            let row: Vec<f64> = row.iter().copied().collect();
-            check_row_scale(
-                &format!("constraints.input.G row {}", i + 1),
-                &row,
-                "the row and its entry of g",
-            )?;
-        }
         let g_rhs = vector("constraints.input.g", &rc.input.g, Some(g.nrows()))?;
-        for (i, row) in g.row_iter().enumerate() {
-            check_offset(
-                &format!("constraints.input.g[{}]", i + 1),
-                g_rhs[i],
-                row.norm(),
-                "inputs",
-            )?;
-        }
-        let eps_u = probability("constraints.input.epsilon", rc.input.epsilon)?;
-        let u_poly = HPolytope::new(g.clone(), g_rhs.clone())
-            .map_err(|e| invalid("constraints.input", e.to_string()))?;
-        match u_poly.is_empty() {
-            Ok(false) => {}
-            Ok(true) => {
-                return Err(invalid(
-                    "constraints.input",
-                    "the input set {u : G u <= g} is empty",
-                ))
-            }
-            Err(e) => return Err(invalid("constraints.input", e.to_string())),
-        }
-        match u_poly.is_bounded() {
-            Ok(true) => {}
-            Ok(false) => {
-                return Err(invalid(
-                    "constraints.input",
-                    "the input set {u : G u <= g} is unbounded: hard input constraints must bound every input",
-                ))
-            }
-            Err(e) => return Err(invalid("constraints.input", e.to_string())),
-        }
-        if r > 0 {
-            let x_poly = HPolytope::new(h.clone(), f.clone())
-                .map_err(|e| invalid("constraints.state", e.to_string()))?;
-            if let Ok(true) = x_poly.is_empty() {
-                return Err(invalid(
-                    "constraints.state",
-                    "the state constraint set {x : H x <= f} is empty",
-                ));
-            }
-        }
+        let constraints = Constraints::new(h, f, eps_x, g, g_rhs, rc.input.epsilon)?;
 
-        // Controller.
+        // Controller: parsed here, checked by ControllerSettings::validate and Problem::new.
         let rctl = &raw.controller;
-        if rctl.horizon == 0 {
-            return Err(invalid("controller.horizon", "must be at least 1"));
-        }
-        if rctl.horizon > MAX_HORIZON {
-            return Err(invalid(
-                "controller.horizon",
-                format!(
-                    "N = {} is too large: at most {MAX_HORIZON} (the condensed QP is dense)",
-                    rctl.horizon
-                ),
-            ));
-        }
-        {
-            let rows = (rctl.horizon as u128 + 1) * (r as u128 + g.nrows() as u128);
-            let cols = rctl.horizon as u128 * m as u128 + (n + m) as u128;
-            if rows * cols > MAX_QP_ENTRIES {
-                return Err(invalid(
-                    "controller.horizon",
-                    format!(
-                        "N = {} gives a condensed QP of about {cols} variables and {rows} constraint rows ({} dense entries, at most {MAX_QP_ENTRIES}); lower the horizon",
-                        rctl.horizon,
-                        rows * cols
-                    ),
-                ));
+        let parse_feedback = |key: &str, fb: &Feedback| -> Result<Feedback, ScenarioError> {
+            if let Feedback::Matrix(rows) = fb {
+                // The TOML layout's own checks (empty, ragged, finite); the shape is the API's.
+                matrix(key, rows, None)?;
             }
-        }
-        let nhat = rctl.terminal.terminal_horizon;
-        if nhat > MAX_TERMINAL_HORIZON {
-            return Err(invalid(
-                "controller.terminal.terminal_horizon",
-                format!("must be at most {MAX_TERMINAL_HORIZON}, got {nhat}"),
-            ));
-        }
-        if rctl.terminal.max_n_star > MAX_N_STAR {
-            return Err(invalid(
-                "controller.terminal.max_n_star",
-                format!(
-                    "must be at most {MAX_N_STAR}, got {}",
-                    rctl.terminal.max_n_star
-                ),
-            ));
-        }
-        let check_feedback = |key: &str, fb: &Feedback| -> Result<Feedback, ScenarioError> {
-            match fb {
-                Feedback::Matrix(rows) => {
-                    let k = matrix(key, rows, None)?;
-                    if k.shape() != (m, n) {
-                        return Err(invalid(
-                            key,
-                            format!(
-                                "K must be a {m}x{n} matrix (one row per input, one column per state), found {}x{}",
-                                k.nrows(),
-                                k.ncols()
-                            ),
-                        ));
-                    }
-                    Ok(Feedback::Matrix(rows.clone()))
-                }
-                named => Ok(named.clone()),
-            }
+            Ok(fb.clone())
         };
-        let feedback = check_feedback("controller.feedback", &rctl.feedback)?;
+        let feedback = parse_feedback("controller.feedback", &rctl.feedback)?;
         let tube_feedback = match &rctl.rtmpc {
-            Some(t) => Some(check_feedback("controller.rtmpc.feedback", &t.feedback)?),
+            Some(t) => Some(parse_feedback("controller.rtmpc.feedback", &t.feedback)?),
             None => None,
         };
         let dsrmpc_recursion = match &rctl.dsrmpc {
@@ -1037,98 +773,31 @@ impl Scenario {
                 }
             },
         };
-        let q = weight("controller.Q", &rctl.Q, n, false)?;
-        let rw = weight("controller.R", &rctl.R, m, true)?;
+        let q = matrix("controller.Q", &rctl.Q, Some((n, n)))?;
+        let rw = matrix("controller.R", &rctl.R, Some((m, m)))?;
         let t = match &rctl.T {
-            Some(rows) => Some(weight("controller.T", rows, n, true)?),
+            Some(rows) => Some(matrix("controller.T", rows, Some((n, n)))?),
             None => None,
         };
-        match &rctl.estimator {
-            EstimatorSettings::Kalman {
-                disturbance_variance,
-                measurement_variance,
-            } => {
-                if !(*disturbance_variance > 0.0 && disturbance_variance.is_finite()) {
-                    return Err(invalid(
-                        "controller.estimator.disturbance_variance",
-                        "must be positive and finite",
-                    ));
-                }
-                if !(*measurement_variance > 0.0 && measurement_variance.is_finite()) {
-                    return Err(invalid(
-                        "controller.estimator.measurement_variance",
-                        "must be positive and finite",
-                    ));
-                }
-                // The gain depends on the ratio only and reaches its limit to double precision
-                // long before 1e±100; beyond that the Riccati iterates lose all digits.
-                let ratio = disturbance_variance / measurement_variance;
-                if !(MIN_VARIANCE_RATIO..=1.0 / MIN_VARIANCE_RATIO).contains(&ratio) {
-                    return Err(invalid(
-                        "controller.estimator",
-                        format!(
-                            "disturbance_variance / measurement_variance = {} / {} = {} must lie in [1e-100, 1e100]; the Kalman gain reaches its limit to double precision well inside that range, and beyond it the Riccati iterates lose all digits",
-                            Num(*disturbance_variance),
-                            Num(*measurement_variance),
-                            Num(ratio)
-                        ),
-                    ));
-                }
-            }
-            EstimatorSettings::Filter { lambda } => {
-                if !(*lambda >= 0.0 && *lambda < 1.0) {
-                    return Err(invalid(
-                        "controller.estimator.lambda",
-                        format!("must lie in [0, 1), got {}", Num(*lambda)),
-                    ));
-                }
-            }
-            EstimatorSettings::None => {}
-        }
-        rctl.tightening
-            .validate("controller.tightening")
-            .map_err(|e| keyed("controller.tightening", e.to_string()))?;
-        let ts = &rctl.tightening;
-        if ts.max_samples == 0 || ts.max_samples > MAX_SAMPLES {
-            return Err(invalid(
-                "controller.tightening.max_samples",
-                format!("must lie in [1, {MAX_SAMPLES}], got {}", ts.max_samples),
-            ));
-        }
-        if let Some(sc) = ts.samples {
-            if sc > ts.max_samples {
-                return Err(invalid(
-                    "controller.tightening.samples",
-                    format!(
-                        "{sc} samples exceed controller.tightening.max_samples = {}; lower samples or raise max_samples (at most {MAX_SAMPLES})",
-                        ts.max_samples
-                    ),
-                ));
-            }
-        }
-        let lam = rctl.terminal.lambda;
-        if !(lam > 0.0 && lam < 1.0) {
-            return Err(invalid(
-                "controller.terminal.lambda",
-                format!("must lie in (0, 1), got {}", Num(lam)),
-            ));
-        }
-
-        let rpi_eps = rctl.rpi_epsilon.unwrap_or(RpiSettings::default().epsilon);
-        if !(rpi_eps > 0.0 && rpi_eps.is_finite()) {
-            return Err(invalid(
-                "controller.rpi_epsilon",
-                format!("must be positive and finite, got {}", Num(rpi_eps)),
-            ));
-        }
-        if let Some(s) = rctl.rpi_max_s {
-            if s == 0 || s > MAX_RPI_S {
-                return Err(invalid(
-                    "controller.rpi_max_s",
-                    format!("must lie in [1, {MAX_RPI_S}], got {s}"),
-                ));
-            }
-        }
+        let controller = ControllerSettings {
+            horizon: rctl.horizon,
+            q,
+            r: rw,
+            offset_weight: t,
+            feedback,
+            tube_feedback,
+            dsrmpc_recursion,
+            estimator: rctl.estimator.clone(),
+            tightening: rctl.tightening.clone(),
+            terminal: rctl.terminal.clone(),
+            offset_correction: rctl.offset_correction,
+            rpi: RpiSettings {
+                epsilon: rctl.rpi_epsilon.unwrap_or(RpiSettings::default().epsilon),
+                max_s: rctl.rpi_max_s.unwrap_or(RpiSettings::default().max_s),
+                representation: rctl.rpi_representation.unwrap_or_default(),
+            },
+        };
+        let problem = Problem::new(model, d_set, w, constraints, controller)?;
 
         // Simulation.
         let rsim = &raw.simulation;
@@ -1181,37 +850,7 @@ impl Scenario {
             name: raw.name,
             state_names,
             output_names,
-            problem: Problem {
-                model,
-                d_set,
-                w,
-                constraints: Constraints {
-                    h,
-                    f,
-                    eps_x,
-                    g,
-                    g_rhs,
-                    eps_u,
-                },
-                controller: ControllerSettings {
-                    horizon: rctl.horizon,
-                    q,
-                    r: rw,
-                    offset_weight: t,
-                    feedback,
-                    tube_feedback,
-                    dsrmpc_recursion,
-                    estimator: rctl.estimator.clone(),
-                    tightening: rctl.tightening.clone(),
-                    terminal: rctl.terminal.clone(),
-                    offset_correction: rctl.offset_correction,
-                    rpi: RpiSettings {
-                        epsilon: rpi_eps,
-                        max_s: rctl.rpi_max_s.unwrap_or(RpiSettings::default().max_s),
-                        representation: rctl.rpi_representation.unwrap_or_default(),
-                    },
-                },
-            },
+            problem,
             plant,
             simulation: SimulationSettings {
                 x0,

@@ -10,6 +10,17 @@ use crate::sets::validate::{check_point, check_tolerance};
 ///
 /// Invariants (enforced by [`BoxSet::new`]): `n >= 1`, all bounds finite, `lower <= upper`.
 /// Degenerate boxes with `lower_i == upper_i` are allowed.
+///
+/// ```
+/// use dsmpc::sets::{BoxSet, SupportFunction};
+/// use nalgebra::dvector;
+///
+/// let w = BoxSet::new(dvector![-0.1, -0.2], dvector![0.1, 0.2])?;
+/// // σ_W(h) = max_{w ∈ W} h'w.
+/// assert!((w.support(&dvector![1.0, -1.0])? - 0.3).abs() < 1e-15);
+/// assert!(BoxSet::new(dvector![1.0], dvector![0.0]).is_err());
+/// # Ok::<(), dsmpc::sets::SetError>(())
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct BoxSet {
     lower: DVector<f64>,

@@ -5,6 +5,7 @@ use thiserror::Error;
 
 /// Why a set construction or set operation failed.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum SetError {
     /// Two objects that must live in the same space (or have matching shapes) do not.
     #[error("dimension mismatch for {what}: expected {expected}, found {found}")]

@@ -27,6 +27,18 @@ const RECESSION_THRESHOLD: f64 = 0.5;
 /// `b_j >= 0` and makes the set empty when `b_j < 0`, which is how an empty set is
 /// represented (e.g. by [`HPolytope::remove_redundant`]). Emptiness is a property of the
 /// value, checked by [`HPolytope::is_empty`], not a construction error.
+///
+/// ```
+/// use dsmpc::sets::{HPolytope, SupportFunction};
+/// use nalgebra::{dmatrix, dvector};
+///
+/// // The triangle x ≥ 0, y ≥ 0, x + y ≤ 1.
+/// let p = HPolytope::new(dmatrix![-1.0, 0.0; 0.0, -1.0; 1.0, 1.0], dvector![0.0, 0.0, 1.0])?;
+/// assert!(!p.is_empty()? && p.is_bounded()?);
+/// assert!((p.support(&dvector![2.0, 1.0])? - 2.0).abs() < 1e-9);
+/// assert!(p.contains(&dvector![0.2, 0.2], 0.0)?);
+/// # Ok::<(), dsmpc::sets::SetError>(())
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct HPolytope {
     a: DMatrix<f64>,

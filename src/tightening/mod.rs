@@ -98,6 +98,7 @@ impl TighteningSettings {
 
 /// Why the tightening failed.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum TighteningError {
     /// A setting is out of range.
     #[error("{key}: {reason}")]
@@ -142,7 +143,20 @@ pub enum TighteningError {
     NoConvergence(usize),
     /// A support function could not be evaluated.
     #[error("support function: {0}")]
-    Set(String),
+    Set(#[from] crate::sets::SetError),
+    /// A linear-algebra routine failed (the Lyapunov equation of the Chebyshev bound's limit).
+    #[error("tubes: {0}")]
+    Linalg(#[from] crate::linalg::LinalgError),
+    /// The inputs of a tube computation do not fit together.
+    #[error("{what}: expected {expected}, found {found}")]
+    Dimension {
+        /// What was counted.
+        what: &'static str,
+        /// The count needed.
+        expected: usize,
+        /// The count given.
+        found: usize,
+    },
 }
 
 /// The tubes for every constraint row, step by step (`i = 0..=last`, with η_0 = μ_0 = 0).

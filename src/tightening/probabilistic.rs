@@ -199,11 +199,7 @@ pub fn probabilistic_tubes_with(
 
     let (m_pow, geo) = contraction_power(input.phi)?;
     let w_radius = {
-        let bb = input
-            .w
-            .set()
-            .bounding_box()
-            .map_err(|e| TighteningError::Set(e.to_string()))?;
+        let bb = input.w.set().bounding_box()?;
         bb.lower()
             .iter()
             .zip(bb.upper().iter())
@@ -258,10 +254,7 @@ pub fn probabilistic_tubes_with(
         extend_to(i + m_pow + 1, &mut dirs, &mut norms);
         for j in 0..nr {
             let dir: DVector<f64> = dirs[i].row(j).transpose();
-            ed[j] += input
-                .d_set
-                .support(&dir)
-                .map_err(|e| TighteningError::Set(e.to_string()))?;
+            ed[j] += input.d_set.support(&dir)?;
         }
         match settings.method {
             // Steps 1..=L are sampled; beyond L the bound needs only E's exact supports.
@@ -273,11 +266,7 @@ pub fn probabilistic_tubes_with(
             StochasticMethod::Scenario => {
                 for j in 0..nr {
                     let dir: DVector<f64> = dirs[i].row(j).transpose();
-                    w_tail[j] += input
-                        .w
-                        .set()
-                        .support(&dir)
-                        .map_err(|e| TighteningError::Set(e.to_string()))?;
+                    w_tail[j] += input.w.set().support(&dir)?;
                 }
             }
             StochasticMethod::Chebyshev => {
@@ -321,8 +310,7 @@ pub fn probabilistic_tubes_with(
                 if settings.method == StochasticMethod::Chebyshev {
                     // P_i ≤ P_∞ exactly, so the Chebyshev bound has a closed-form limit.
                     let p_inf =
-                        solve_discrete_lyapunov(&input.phi.transpose(), input.w.second_moment())
-                            .map_err(|e| TighteningError::Set(e.to_string()))?;
+                        solve_discrete_lyapunov(&input.phi.transpose(), input.w.second_moment())?;
                     for j in 0..nr {
                         let rj = rows.row(j);
                         let v = (rj * &p_inf * rj.transpose())[(0, 0)].max(0.0);

@@ -80,13 +80,11 @@ pub fn step_supports(
     delta: &dyn SupportFunction,
     rows_phi: &DMatrix<f64>,
     r: usize,
-) -> Result<(DVector<f64>, DVector<f64>), TighteningError> {
+) -> Result<(DVector<f64>, DVector<f64>), crate::sets::SetError> {
     let nr = rows_phi.nrows();
     let mut out = DVector::zeros(nr);
     for j in 0..nr {
-        out[j] = delta
-            .support(&rows_phi.row(j).transpose())
-            .map_err(|e| TighteningError::Set(e.to_string()))?;
+        out[j] = delta.support(&rows_phi.row(j).transpose())?;
     }
     Ok((
         out.rows(0, r).into_owned(),
@@ -111,11 +109,11 @@ pub fn recursive_tubes(
     let l = plain.exact_steps;
     let (r, q) = (input.h.nrows(), input.g.nrows());
     if plain.eta.len() != l + 1 || plain.mu.len() != l + 1 {
-        return Err(TighteningError::Set(format!(
-            "internal: the plain tubes have {} steps, expected {}",
-            plain.eta.len(),
-            l + 1
-        )));
+        return Err(TighteningError::Dimension {
+            what: "steps of the plain tubes (eta and mu)",
+            expected: l + 1,
+            found: plain.eta.len().min(plain.mu.len()),
+        });
     }
     // rows · Φ^i for i = 0..=L; `cur` ends at rows · Φ^L, where the tail starts.
     let mut cur = tube_rows_of(input.h, input.g, input.k);

@@ -91,6 +91,7 @@ impl RpiGenerators {
 
 /// Why the RPI set could not be computed.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum RpiError {
     /// Δ does not contain the origin in its interior.
     #[error("the RPI construction needs Δ = D ⊕ W to contain the origin in its interior (row {row}: offset {offset:.3e} <= 0)")]
@@ -123,16 +124,10 @@ pub enum RpiError {
     },
     /// A set operation failed.
     #[error("RPI set: {0}")]
-    Set(String),
+    Set(#[from] SetError),
     /// Invalid settings.
     #[error("controller.rpi_epsilon: must be positive and finite, got {}", Num(*.0))]
     Epsilon(f64),
-}
-
-impl From<SetError> for RpiError {
-    fn from(e: SetError) -> Self {
-        Self::Set(e.to_string())
-    }
 }
 
 /// E = (1 − α)⁻¹ ⊕_{i<s} Φ^i Δ̂, with Δ̂ ⊇ D ⊕ W an H-polytope.

@@ -40,6 +40,7 @@ const GROUP_SENTINEL: &str = "plots-opacity-group";
 
 /// An error while drawing or writing a figure.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum PlotError {
     /// Drawing or writing the figure failed (the message of `plotters` or of the file system).
     #[error("plotting failed: {0}")]
