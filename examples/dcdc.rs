@@ -10,7 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use dsmpc::controller::{Controller, ControllerKind, TrackingDesign, TrackingMpc};
-use dsmpc::design::{Constraints, ControllerSettings, Feedback, FeedbackName, Problem};
+use dsmpc::design::{Constraints, ControllerSettings, Problem};
 use dsmpc::model::LinearModel;
 use dsmpc::plant::{Plant, ScheduleEntry};
 use dsmpc::sets::BoxSet;
@@ -40,33 +40,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         },
         "w",
     )?;
-    let problem = Problem {
+    // Each constructor checks its values and names the input in its error (docs/errors.md).
+    let constraints = Constraints::new(
+        DMatrix::identity(2, 2),
+        v(&[2.0, 3.0]),
+        vec![0.2, 0.2],
+        DMatrix::from_row_slice(2, 1, &[1.0, -1.0]),
+        v(&[0.8, 0.8]),
+        0.2,
+    )?;
+    let settings = ControllerSettings::new(
+        5,
+        DMatrix::from_diagonal(&v(&[1.0, 10.0])),
+        DMatrix::identity(1, 1),
+    )?;
+    let problem = Problem::new(
         model,
-        d_set: DisturbanceSet::Box(d_box),
-        w: w.clone(),
-        constraints: Constraints {
-            h: DMatrix::identity(2, 2),
-            f: v(&[2.0, 3.0]),
-            eps_x: vec![0.2, 0.2],
-            g: DMatrix::from_row_slice(2, 1, &[1.0, -1.0]),
-            g_rhs: v(&[0.8, 0.8]),
-            eps_u: 0.2,
-        },
-        controller: ControllerSettings {
-            horizon: 5,
-            q: DMatrix::from_diagonal(&v(&[1.0, 10.0])),
-            r: DMatrix::identity(1, 1),
-            offset_weight: None,
-            feedback: Feedback::Named(FeedbackName::Lqr),
-            tube_feedback: None,
-            dsrmpc_recursion: dsmpc::design::Recursion::Plain,
-            estimator: Default::default(),
-            tightening: Default::default(),
-            terminal: Default::default(),
-            offset_correction: Default::default(),
-            rpi: Default::default(),
-        },
-    };
+        DisturbanceSet::Box(d_box),
+        w.clone(),
+        constraints,
+        settings,
+    )?;
     let design = Arc::new(TrackingDesign::new(&problem, ControllerKind::Dsrmpc)?);
     println!("K = {}", design.feedback.k);
     let mut ctrl = TrackingMpc::new(design)?;

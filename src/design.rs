@@ -638,7 +638,7 @@ impl Problem {
     /// A control problem, checked as a whole: the constraints ([`Constraints::validate`]) and
     /// settings ([`ControllerSettings::validate`]) against the model's n states and m inputs
     /// (H n columns, G m columns), D and W of dimension n, W centred at 0 (the model (1) takes
-    /// E[w] = 0), and a condensed QP of at most 5·10⁷ dense entries. Every design
+    /// E\[w\] = 0), and a condensed QP of at most 5·10⁷ dense entries. Every design
     /// ([`crate::controller::TrackingDesign::new`]) checks its problem the same way, so a
     /// value changed field by field after `new` gets an error, not a panic.
     ///
