@@ -216,7 +216,7 @@ fn record_states(
     if fallbacks > 0 {
         eprintln!(
             "note: {}: {fallbacks} of {} recorded steps used the fallback policy",
-            design.kind.name(),
+            design.name.as_str(),
             states.len()
         );
     }
@@ -253,7 +253,7 @@ fn bench_step(c: &mut Criterion) {
             let (states, setpoints) = record_states(&design, &scenario);
             println!(
                 "{group}/{}: {}",
-                design.kind.name(),
+                design.name.as_str(),
                 active_set_report(&design, &states, &setpoints)
             );
             for backend in BACKENDS {
@@ -270,16 +270,16 @@ fn bench_step(c: &mut Criterion) {
                 if fallbacks > 0 {
                     eprintln!(
                         "note: {group}/{}/{}: {fallbacks} of {} steps of the cycle used the fallback policy",
-                        design.kind.name(),
+                        design.name.as_str(),
                         backend.name(),
                         states.len()
                     );
                 }
                 let ctrl =
                     TrackingMpc::with_backend(design.clone(), backend).expect("controller setup");
-                let id = BenchmarkId::new(design.kind.name(), backend.name());
+                let id = BenchmarkId::new(design.name.as_str(), backend.name());
                 let t = bench_cycle(&mut g, id, ctrl, &states, &setpoints);
-                rows.push((format!("{}/{}", design.kind.name(), backend.name()), t));
+                rows.push((format!("{}/{}", design.name.as_str(), backend.name()), t));
             }
         }
         if name == "dcdc" {
@@ -304,7 +304,7 @@ fn bench_step(c: &mut Criterion) {
     let all = designs("dcdc", &scenario);
     let reference = all
         .iter()
-        .find(|d| d.kind == ControllerKind::Dsrmpc)
+        .find(|d| d.kind == Some(ControllerKind::Dsrmpc))
         .expect("DS-RMPC design");
     let (states, setpoints) = record_states(reference, &scenario);
     let group = "step_same_states/dcdc";
@@ -315,10 +315,10 @@ fn bench_step(c: &mut Criterion) {
     for design in &all {
         let ctrl = TrackingMpc::with_backend(design.clone(), QpBackend::ActiveSet)
             .expect("controller setup");
-        let id = BenchmarkId::new(design.kind.name(), QpBackend::ActiveSet.name());
+        let id = BenchmarkId::new(design.name.as_str(), QpBackend::ActiveSet.name());
         let t = bench_cycle(&mut g, id, ctrl, &states, &setpoints);
         rows.push((
-            format!("{}/{}", design.kind.name(), QpBackend::ActiveSet.name()),
+            format!("{}/{}", design.name.as_str(), QpBackend::ActiveSet.name()),
             t,
         ));
     }

@@ -227,7 +227,7 @@ pub fn run_bench_with(
             max_iterations = max_iterations.max(fast.iterations());
         }
         if let Some(dir) = qpseq {
-            let path = dir.join(format!("{}.qpseq", d.kind.name()));
+            let path = dir.join(format!("{}.qpseq", d.name));
             write_qpseq(&path, d, &seq, &sf).map_err(|e| {
                 Error::from(crate::scenario::ScenarioError::Invalid {
                     key: "--qpseq".into(),
@@ -258,7 +258,7 @@ pub fn run_bench_with(
             })
             .fold(0.0, f64::max);
         controllers.insert(
-            d.kind.name().to_string(),
+            d.name.clone(),
             ControllerTiming {
                 fast: tf,
                 clarabel: tc,

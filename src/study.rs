@@ -60,7 +60,7 @@ pub fn controllers_for(
 pub fn factory(design: &Arc<TrackingDesign>, backend: QpBackend) -> ControllerFactory {
     let d = design.clone();
     ControllerFactory {
-        name: design.kind.name().into(),
+        name: design.name.clone(),
         make: Arc::new(move || {
             Ok(Box::new(TrackingMpc::with_backend(d.clone(), backend)?) as Box<dyn Controller>)
         }),

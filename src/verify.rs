@@ -205,7 +205,7 @@ pub fn verify_cancellable(
             String::new()
         };
         match design.kind {
-            ControllerKind::Rtmpc => {
+            Some(ControllerKind::Rtmpc) => {
                 let worst = st
                     .violation_rate
                     .iter()
@@ -221,10 +221,12 @@ pub fn verify_cancellable(
                     detail: format!("largest per-step violation rate {:.4}{left_note}", worst),
                 });
             }
-            ControllerKind::Dsrmpc
-            | ControllerKind::DsrmpcRecursive
-            | ControllerKind::DsrmpcFirstStep
-            | ControllerKind::Smpc => {
+            Some(
+                ControllerKind::Dsrmpc
+                | ControllerKind::DsrmpcRecursive
+                | ControllerKind::DsrmpcFirstStep
+                | ControllerKind::Smpc,
+            ) => {
                 if matches!(
                     design.recursion,
                     Some(Recursion::Recursive | Recursion::FirstStep)
@@ -267,7 +269,7 @@ pub fn verify_cancellable(
                 };
                 // Stochastic MPC designs for w alone: with a mismatch D ≠ {0} its tubes do not
                 // cover d, and it promises nothing about the closed loop with d.
-                let applies = design.kind.is_dsrmpc() || d_is_zero;
+                let applies = design.kind.is_some_and(ControllerKind::is_dsrmpc) || d_is_zero;
                 promises.push(Promise {
                     controller: name.clone(),
                     promise: "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1"
@@ -282,7 +284,8 @@ pub fn verify_cancellable(
                     },
                 });
             }
-            ControllerKind::Nominal => {}
+            // Nominal MPC promises nothing about the closed loop; nor does a user's family.
+            Some(ControllerKind::Nominal) | None => {}
         }
     }
     Ok(VerifyReport {

@@ -1,5 +1,6 @@
 //! The online step allocates nothing: a counting global allocator watches 200 steps of every
-//! controller with the active-set backend (after one warm-up step).
+//! controller with the active-set backend (after one warm-up step), and of DS-RMPC with a user's
+//! estimator.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -8,7 +9,12 @@ use std::sync::Arc;
 use nalgebra::DVector;
 
 use dsmpc::controller::{Controller, ControllerKind, TrackingDesign, TrackingMpc};
+use dsmpc::qp::QpBackend;
 use dsmpc::scenario::Scenario;
+
+#[path = "common/estimators.rs"]
+mod estimators;
+use estimators::MovingAverage;
 
 struct Counting;
 
@@ -35,9 +41,21 @@ static GLOBAL: Counting = Counting;
 fn online_step_allocates_nothing() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_small_d.toml");
     let s = Scenario::from_file(std::path::Path::new(path)).unwrap();
-    for kind in ControllerKind::EVERY {
+    let (a, b) = (s.problem.model.a(), s.problem.model.b());
+    // Every built-in with the estimator of its design, and DS-RMPC with a user's estimator
+    // (the same trait object path).
+    let cases = ControllerKind::EVERY
+        .into_iter()
+        .map(|k| (k, false))
+        .chain([(ControllerKind::Dsrmpc, true)]);
+    for (kind, user_estimator) in cases {
         let d = Arc::new(TrackingDesign::new(&s.problem, kind).unwrap());
-        let mut c = TrackingMpc::new(d).unwrap();
+        let mut c = if user_estimator {
+            let e = Box::new(MovingAverage::new(a, b, 4));
+            TrackingMpc::with_estimator(d, QpBackend::default(), e).unwrap()
+        } else {
+            TrackingMpc::new(d).unwrap()
+        };
         let sp = DVector::from_vec(vec![0.0]);
         let mut u = DVector::zeros(1);
         let states: Vec<DVector<f64>> = (0..200)
@@ -60,12 +78,12 @@ fn online_step_allocates_nothing() {
         assert_eq!(
             optimal,
             states.len(),
-            "{kind:?}: every step should be solved"
+            "{kind:?} (user estimator: {user_estimator}): every step should be solved"
         );
         assert_eq!(
             after - before,
             0,
-            "{kind:?}: {} allocations in 200 steps",
+            "{kind:?} (user estimator: {user_estimator}): {} allocations in 200 steps",
             after - before
         );
     }

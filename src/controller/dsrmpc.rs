@@ -2,7 +2,7 @@
 //! Proposition 2 and (15) for the mixed uncertainty d ∈ D, w ∈ W, the terminal set for
 //! tracking of Section 4.3, and the offset-free setpoint shift (20) with an estimator.
 
-use super::tracking::{ControllerKind, TrackingSpec};
+use super::tracking::TrackingSpec;
 use crate::design::{DesignError, FeedbackDesign, Problem, Recursion};
 use crate::sets::{MinkowskiSum, SupportFunction};
 use crate::tightening::{
@@ -123,14 +123,9 @@ pub(crate) fn recursive(
     )?)
 }
 
-/// The DS-RMPC specification of `kind` with `recursion`: back-offs η_i, μ_i (or the
+/// The DS-RMPC specification with `recursion`: back-offs η_i, μ_i (or the
 /// recursive τ_i with [`Recursion::Recursive`]), estimator on.
-pub(crate) fn spec(
-    kind: ControllerKind,
-    t: &Tubes,
-    recursion: Recursion,
-    rec: Option<RecursiveTubes>,
-) -> TrackingSpec {
+pub(crate) fn spec(t: &Tubes, recursion: Recursion, rec: Option<RecursiveTubes>) -> TrackingSpec {
     let (state_backoff, input_backoff, state_bar, input_bar) = match (recursion, &rec) {
         (Recursion::Recursive, Some(r)) => (
             r.eta.clone(),
@@ -146,7 +141,6 @@ pub(crate) fn spec(
         ),
     };
     TrackingSpec {
-        kind,
         state_backoff,
         input_backoff,
         state_bar,

@@ -2,12 +2,14 @@
 
 mod dsrmpc;
 mod fallback;
+mod family;
 mod nominal;
 mod rtmpc;
 mod smpc;
 mod tracking;
 
 pub use fallback::InputProjector;
+pub use family::{ControllerFamily, Specification};
 pub use rtmpc::{robust_tightening, robust_tube};
 pub use tracking::{
     ControllerKind, DesignTimings, InitialSet, TrackingDesign, TrackingMpc, TrackingSpec,
@@ -38,6 +40,13 @@ pub enum ControllerError {
     /// The controller could not be set up.
     #[error("controller setup: {0}")]
     Setup(String),
+    /// A vector had a NaN or infinite entry (e.g. the estimate d̂ of a user's
+    /// [`crate::estimator::DisturbanceEstimator`]); the step did not run.
+    #[error("{what}: contains a NaN or infinite entry")]
+    NonFinite {
+        /// Which vector.
+        what: &'static str,
+    },
 }
 
 /// What happened in one step.
@@ -65,8 +74,8 @@ pub struct StepReport {
 /// A receding-horizon controller: at each step it maps the measured state and the desired
 /// setpoint to an input.
 pub trait Controller {
-    /// Short name (`dsrmpc`, …).
-    fn name(&self) -> &'static str;
+    /// Short name (`dsrmpc`, …, or a user family's [`ControllerFamily::name`]).
+    fn name(&self) -> &str;
     /// Restarts from the initial state (clears estimator and warm starts).
     fn reset(&mut self, x0: &DVector<f64>);
     /// Computes u_k for the measured x_k and desired setpoint s_k^des, writing it into `u`.

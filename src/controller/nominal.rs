@@ -3,7 +3,7 @@
 
 use nalgebra::DVector;
 
-use super::tracking::{ControllerKind, TrackingSpec};
+use super::tracking::TrackingSpec;
 use crate::design::Problem;
 
 /// The nominal specification: zero back-offs.
@@ -13,7 +13,6 @@ pub(crate) fn spec(problem: &Problem) -> TrackingSpec {
     let r = problem.constraints.h.nrows();
     let q = problem.constraints.g.nrows();
     TrackingSpec {
-        kind: ControllerKind::Nominal,
         state_backoff: vec![DVector::zeros(r); steps],
         input_backoff: vec![DVector::zeros(q); steps],
         state_bar: DVector::zeros(r),

@@ -5,7 +5,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::tracking::{ControllerKind, InitialSet, TrackingSpec};
+use super::tracking::{InitialSet, TrackingSpec};
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::tightening::{disturbance_sum, mrpi_outer, RpiSet};
 
@@ -73,7 +73,6 @@ pub(crate) fn spec(
     let s = &problem.controller;
     let steps = s.horizon + s.terminal.terminal_horizon + 1;
     Ok(TrackingSpec {
-        kind: ControllerKind::Rtmpc,
         state_backoff: vec![sx.clone(); steps],
         input_backoff: vec![su.clone(); steps],
         state_bar: sx,

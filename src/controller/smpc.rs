@@ -4,7 +4,7 @@
 
 use nalgebra::DVector;
 
-use super::tracking::{ControllerKind, TrackingSpec};
+use super::tracking::TrackingSpec;
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::sets::BoxSet;
 use crate::tightening::{ScenarioQuantiles, Tubes};
@@ -26,7 +26,6 @@ pub(crate) fn tubes(
 /// The stochastic MPC specification.
 pub(crate) fn spec(t: &Tubes) -> TrackingSpec {
     TrackingSpec {
-        kind: ControllerKind::Smpc,
         state_backoff: t.eta.clone(),
         input_backoff: t.mu.clone(),
         state_bar: t.eta_bar.clone(),

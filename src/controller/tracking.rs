@@ -11,6 +11,7 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
+use super::family::{ControllerFamily, Specification};
 use super::{Controller, ControllerError, InputProjector, StepReport, StepStatus};
 use crate::design::{
     feedback_design, offset_matrix, DesignError, FeedbackDesign, OffsetCorrection, Problem,
@@ -190,11 +191,17 @@ impl ControllerKind {
 }
 
 /// The per-step constraint back-offs of a tracking MPC and the options that distinguish the
-/// controllers.
+/// controllers: what a [`super::ControllerFamily`] specifies of the OCP (17). With H x ≤ f the
+/// state and G u ≤ g the input constraints, the plan's z_i must satisfy H z_i ≤ f − η_i
+/// (i ≥ 1) and its v_i = K z_i + c_i must satisfy G v_i ≤ g − μ_i, the terminal set for
+/// tracking of Section 4.3 is built for the back-offs of the steps N..N + N̂ and the bounds
+/// (η̄, μ̄) beyond. For DS-RMPC η_i, μ_i are the tubes of Proposition 2 for D ⊕ W.
+///
+/// A design checks a specification against its problem ([`TrackingDesign::from_spec`]):
+/// every vector must have the length of its constraint rows and finite entries, and every
+/// tightened set must keep a point.
 #[derive(Debug, Clone)]
 pub struct TrackingSpec {
-    /// Which controller.
-    pub kind: ControllerKind,
     /// State back-offs for prediction steps i = 0..=N + N̂ (index i); i = 0 is unused.
     pub state_backoff: Vec<DVector<f64>>,
     /// Input back-offs for i = 0..=N + N̂.
@@ -284,8 +291,14 @@ pub struct DesignTimings {
 /// Everything a tracking MPC computes offline.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrackingDesign {
-    /// Which controller.
-    pub kind: ControllerKind,
+    /// Which built-in controller, `None` for a user's [`super::ControllerFamily`]
+    /// ([`super::ControllerFamily::builtin`]).
+    pub kind: Option<ControllerKind>,
+    /// The controller's short name ([`super::ControllerFamily::name`]; for a built-in,
+    /// [`ControllerKind::name`]): its key in every output.
+    pub name: String,
+    /// The controller's readable label ([`super::ControllerFamily::label`]).
+    pub label: String,
     /// K, Φ, P, ρ(Φ).
     pub feedback: FeedbackDesign,
     /// The probabilistic tubes (DS-RMPC, SMPC).
@@ -350,7 +363,7 @@ fn uname(j: usize) -> String {
 impl TrackingDesign {
     /// The offline design of the controller `kind` for `problem`.
     pub fn new(problem: &Problem, kind: ControllerKind) -> Result<Self, DesignError> {
-        Self::new_shared(problem, kind, None)
+        Self::from_family(problem, &kind)
     }
 
     /// The designs of several controllers for one problem, in parallel, in the order of
@@ -400,6 +413,19 @@ impl TrackingDesign {
         kind: ControllerKind,
         shared: Option<&crate::tightening::ScenarioQuantiles>,
     ) -> Result<Self, DesignError> {
+        Self::design_with(problem, &kind, &|fb| {
+            kind.specify_shared(problem, fb, shared)
+        })
+    }
+
+    /// The design of `family` whose specification `specify` makes for the feedback: the path
+    /// of every design, built-in ([`TrackingDesign::new`]) or not
+    /// ([`TrackingDesign::from_family`]).
+    pub(crate) fn design_with(
+        problem: &Problem,
+        family: &dyn ControllerFamily,
+        specify: &dyn Fn(&FeedbackDesign) -> Result<Specification, DesignError>,
+    ) -> Result<Self, DesignError> {
         if problem.controller.horizon == 0 {
             return Err(DesignError::Settings {
                 key: "controller.horizon".into(),
@@ -407,52 +433,39 @@ impl TrackingDesign {
             });
         }
         let started = Instant::now();
-        let fb = if kind == ControllerKind::Rtmpc {
-            crate::design::tube_feedback_design(problem)?
-        } else {
-            feedback_design(problem)?
-        };
+        let fb = family.feedback(problem)?;
+        check_feedback(problem, family.name(), &fb)?;
         let feedback = started.elapsed().as_secs_f64();
-        let (spec, tubes, rpi) = match kind {
-            ControllerKind::Dsrmpc
-            | ControllerKind::DsrmpcRecursive
-            | ControllerKind::DsrmpcFirstStep => {
-                let t = super::dsrmpc::tubes(problem, &fb, shared)?;
-                let recursion = kind
-                    .recursion(problem.controller.dsrmpc_recursion)
-                    .unwrap_or_default();
-                let rec = match recursion {
-                    Recursion::Plain => None,
-                    _ => Some(super::dsrmpc::recursive(problem, &fb, &t)?),
-                };
-                (super::dsrmpc::spec(kind, &t, recursion, rec), Some(t), None)
-            }
-            ControllerKind::Smpc => {
-                let t = super::smpc::tubes(problem, &fb, shared)?;
-                (super::smpc::spec(&t), Some(t), None)
-            }
-            ControllerKind::Rtmpc => {
-                let e = super::rtmpc::rpi(problem, &fb)?;
-                (super::rtmpc::spec(problem, &fb, &e)?, None, Some(e))
-            }
-            ControllerKind::Nominal => (super::nominal::spec(problem), None, None),
-        };
+        let specification = specify(&fb)?;
         let tightening = started.elapsed().as_secs_f64() - feedback;
-        let mut design = Self::from_spec(problem, fb, spec, tubes, rpi)?;
+        let mut design = Self::from_spec(problem, family, fb, specification)?;
         design.timings.feedback = feedback;
         design.timings.tightening = tightening;
         design.timings.total = started.elapsed().as_secs_f64();
         Ok(design)
     }
 
-    /// Builds the design from a specification (back-offs and options).
+    /// Builds the design of `family` from a specification made beforehand for the feedback
+    /// `fb` (e.g. by [`ControllerFamily::specify`]): the terminal set for tracking, the
+    /// condensed OCP (17), the offset gain of the setpoint shift (20) and the estimator of the
+    /// settings when `specification.tracking.estimate_disturbance`. The specification and the
+    /// feedback are checked against the problem first (lengths, finiteness); every tightened
+    /// set must keep a point ([`DesignError::TighteningEmpties`] otherwise).
     pub fn from_spec(
         problem: &Problem,
+        family: &dyn ControllerFamily,
         fb: FeedbackDesign,
-        spec: TrackingSpec,
-        tubes: Option<Tubes>,
-        rpi: Option<RpiSet>,
+        specification: Specification,
     ) -> Result<Self, DesignError> {
+        let Specification {
+            tracking: spec,
+            tubes,
+            rpi,
+        } = specification;
+        let name = family.name();
+        check_feedback(problem, name, &fb)?;
+        check_spec(problem, name, &spec, tubes.as_ref(), rpi.as_ref())?;
+        let kind = family.builtin();
         let s = &problem.controller;
         let model = &problem.model;
         let (n, m) = (model.n_states(), model.n_inputs());
@@ -462,12 +475,6 @@ impl TrackingDesign {
         let nt = target.dim();
         let c = &problem.constraints;
         let need = n_horizon + n_hat + 1;
-        if spec.state_backoff.len() < need || spec.input_backoff.len() < need {
-            return Err(DesignError::Settings {
-                key: "controller".into(),
-                reason: format!("internal: back-offs for {need} steps needed"),
-            });
-        }
         let started = Instant::now();
         // Every tightened set must keep a point.
         let symbol = match &spec.recursion {
@@ -487,7 +494,7 @@ impl TrackingDesign {
             &spec.input_bar,
             need,
         )
-        .map_err(|e| recursion_context(&spec, Recursion::Recursive, e))?;
+        .map_err(|e| recursion_context(name, &spec, Recursion::Recursive, e))?;
         if let Some((Recursion::FirstStep, rec)) = &spec.recursion {
             let fit = || -> Result<(), DesignError> {
                 check_backoffs(c, "tau", &rec.eta, &rec.mu, &rec.eta_bar, &rec.mu_bar, need)?;
@@ -510,7 +517,7 @@ impl TrackingDesign {
                 }
                 Ok(())
             };
-            fit().map_err(|e| recursion_context(&spec, Recursion::FirstStep, e))?;
+            fit().map_err(|e| recursion_context(name, &spec, Recursion::FirstStep, e))?;
         }
         let checks = started.elapsed().as_secs_f64();
         // Δ = D ⊕ W and the supports of one step of it along the rows of the tail steps
@@ -571,11 +578,11 @@ impl TrackingDesign {
                 _ => None,
             },
         )
-        .map_err(|e| recursion_context(&spec, Recursion::Recursive, e.into()))?;
+        .map_err(|e| recursion_context(name, &spec, Recursion::Recursive, e.into()))?;
         let certificate_terminal = match &spec.recursion {
             Some((Recursion::FirstStep, r)) => Some(
                 terminal_for(&r.eta, &r.mu, (&r.eta_bar, &r.mu_bar), tail)
-                    .map_err(|e| recursion_context(&spec, Recursion::FirstStep, e.into()))?,
+                    .map_err(|e| recursion_context(name, &spec, Recursion::FirstStep, e.into()))?,
             ),
             _ => None,
         };
@@ -706,8 +713,15 @@ impl TrackingDesign {
         } else {
             Estimator::None(NoEstimator::new(n))
         };
+        // DS-RMPC names its recursion also when plain; a user's family by its specification.
+        let recursion = match kind {
+            Some(k) => k.recursion(problem.controller.dsrmpc_recursion),
+            None => spec.recursion.as_ref().map(|(r, _)| *r),
+        };
         Ok(Self {
-            kind: spec.kind,
+            kind,
+            name: name.to_string(),
+            label: family.label().to_string(),
             feedback: fb,
             tubes,
             rpi,
@@ -723,7 +737,7 @@ impl TrackingDesign {
             c_offset: nz0,
             nominal_start,
             first_step: spec.first_step,
-            recursion: spec.kind.recursion(problem.controller.dsrmpc_recursion),
+            recursion,
             recursive_tubes: spec.recursion.map(|(_, r)| r),
             certificate_terminal,
             certificate_offset,
@@ -764,6 +778,272 @@ impl TrackingDesign {
 /// certificate. It never affects feasibility, and changes the plan only when a certificate row
 /// binds, by a cost fraction of order ρ.
 pub const CERTIFICATE_RIDGE: f64 = 1e-6;
+
+/// The error for a part `what` of the design of `controller` that does not fit the problem.
+fn unfit(controller: &str, what: &str, reason: String) -> DesignError {
+    DesignError::Settings {
+        key: format!("{controller}: {what}"),
+        reason,
+    }
+}
+
+/// Checks a vector's length and that its entries are finite.
+fn check_vector(
+    controller: &str,
+    what: &str,
+    v: &DVector<f64>,
+    len: usize,
+    rows: &str,
+) -> Result<(), DesignError> {
+    if v.len() != len {
+        return Err(unfit(
+            controller,
+            what,
+            format!("has length {}, the problem has {len} {rows}", v.len()),
+        ));
+    }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(unfit(
+            controller,
+            what,
+            "contains a NaN or infinite entry".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks a matrix's shape and that its entries are finite.
+fn check_matrix(
+    controller: &str,
+    what: &str,
+    m: &DMatrix<f64>,
+    shape: (Option<usize>, Option<usize>),
+) -> Result<(), DesignError> {
+    let bad_rows = shape.0.is_some_and(|r| r != m.nrows());
+    let bad_cols = shape.1.is_some_and(|c| c != m.ncols());
+    if bad_rows || bad_cols {
+        let dim = |d: Option<usize>| d.map_or("any".to_string(), |d| d.to_string());
+        return Err(unfit(
+            controller,
+            what,
+            format!(
+                "is {}x{}, expected {}x{}",
+                m.nrows(),
+                m.ncols(),
+                dim(shape.0),
+                dim(shape.1)
+            ),
+        ));
+    }
+    if m.iter().any(|x| !x.is_finite()) {
+        return Err(unfit(
+            controller,
+            what,
+            "contains a NaN or infinite entry".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks a family's feedback against the problem: K is m × n, Φ and P are n × n, all finite,
+/// and Φ is stable (the terminal set of Section 4.3 and the tubes need ρ(Φ) < 1).
+fn check_feedback(
+    problem: &Problem,
+    controller: &str,
+    fb: &FeedbackDesign,
+) -> Result<(), DesignError> {
+    let (n, m) = (problem.model.n_states(), problem.model.n_inputs());
+    check_matrix(controller, "feedback K", &fb.k, (Some(m), Some(n)))?;
+    check_matrix(controller, "feedback Phi", &fb.phi, (Some(n), Some(n)))?;
+    check_matrix(controller, "feedback P", &fb.p, (Some(n), Some(n)))?;
+    let rho = crate::linalg::spectral_radius(&fb.phi);
+    if !(rho < 1.0) {
+        return Err(DesignError::FeedbackNotStabilizing(rho));
+    }
+    Ok(())
+}
+
+/// Checks a specification (and the tubes and RPI set given with it) against the problem: back-offs for
+/// the steps 0..=N + N̂ with one entry per constraint row, finite; an initial set over R^n; the
+/// recursive tubes' vectors likewise. What it lets through is safe to build the OCP from; the
+/// sets' emptiness is checked by the design itself.
+fn check_spec(
+    problem: &Problem,
+    controller: &str,
+    spec: &TrackingSpec,
+    tubes: Option<&Tubes>,
+    rpi: Option<&RpiSet>,
+) -> Result<(), DesignError> {
+    let c = &problem.constraints;
+    let n = problem.model.n_states();
+    let (rx, ru) = (c.h.nrows(), c.g.nrows());
+    let s = &problem.controller;
+    let need = s.horizon + s.terminal.terminal_horizon + 1;
+    let steps = |what: &str, vs: &[DVector<f64>], len: usize, rows: &str| {
+        if vs.len() < need {
+            return Err(unfit(
+                controller,
+                what,
+                format!(
+                    "has {} entries, back-offs for the prediction steps 0..=N + N_hat ({need}) are needed",
+                    vs.len()
+                ),
+            ));
+        }
+        for (i, v) in vs.iter().enumerate() {
+            check_vector(controller, &format!("{what}[{i}]"), v, len, rows)?;
+        }
+        Ok(())
+    };
+    steps(
+        "state_backoff",
+        &spec.state_backoff,
+        rx,
+        "state constraint rows",
+    )?;
+    steps(
+        "input_backoff",
+        &spec.input_backoff,
+        ru,
+        "input constraint rows",
+    )?;
+    check_vector(
+        controller,
+        "state_bar",
+        &spec.state_bar,
+        rx,
+        "state constraint rows",
+    )?;
+    check_vector(
+        controller,
+        "input_bar",
+        &spec.input_bar,
+        ru,
+        "input constraint rows",
+    )?;
+    match &spec.initial_set {
+        Some(InitialSet::Halfspaces { h, rhs }) => {
+            check_matrix(controller, "initial_set H", h, (None, Some(n)))?;
+            check_vector(controller, "initial_set rhs", rhs, h.nrows(), "rows of H")?;
+        }
+        Some(InitialSet::Generators {
+            matrix,
+            block_a,
+            block_b,
+        }) => {
+            check_matrix(
+                controller,
+                "initial_set generators",
+                matrix,
+                (Some(n), None),
+            )?;
+            if matrix.ncols() == 0 || matrix.ncols() % n != 0 {
+                return Err(unfit(
+                    controller,
+                    "initial_set generators",
+                    format!(
+                        "has {} columns, a positive multiple of n = {n} is needed",
+                        matrix.ncols()
+                    ),
+                ));
+            }
+            check_matrix(controller, "initial_set block_a", block_a, (None, Some(n)))?;
+            check_vector(
+                controller,
+                "initial_set block_b",
+                block_b,
+                block_a.nrows(),
+                "rows of block_a",
+            )?;
+        }
+        None => {}
+    }
+    if let Some((_, r)) = &spec.recursion {
+        steps("recursive tau", &r.eta, rx, "state constraint rows")?;
+        steps("recursive mu", &r.mu, ru, "input constraint rows")?;
+        steps("recursive step_x", &r.step_x, rx, "state constraint rows")?;
+        steps("recursive step_u", &r.step_u, ru, "input constraint rows")?;
+        check_vector(
+            controller,
+            "recursive tau_bar",
+            &r.eta_bar,
+            rx,
+            "state constraint rows",
+        )?;
+        check_vector(
+            controller,
+            "recursive mu_bar",
+            &r.mu_bar,
+            ru,
+            "input constraint rows",
+        )?;
+        check_vector(
+            controller,
+            "recursive floor_state",
+            &r.eta_floor,
+            rx,
+            "state constraint rows",
+        )?;
+        check_vector(
+            controller,
+            "recursive floor_input",
+            &r.mu_floor,
+            ru,
+            "input constraint rows",
+        )?;
+        if r.exact_steps != need - 1 {
+            return Err(unfit(
+                controller,
+                "recursive exact_steps",
+                format!("is {}, N + N_hat = {} is needed", r.exact_steps, need - 1),
+            ));
+        }
+    }
+    if let Some(t) = tubes {
+        steps("tubes eta", &t.eta, rx, "state constraint rows")?;
+        steps("tubes mu", &t.mu, ru, "input constraint rows")?;
+        check_vector(
+            controller,
+            "tubes eta_bar",
+            &t.eta_bar,
+            rx,
+            "state constraint rows",
+        )?;
+        check_vector(
+            controller,
+            "tubes mu_bar",
+            &t.mu_bar,
+            ru,
+            "input constraint rows",
+        )?;
+    }
+    if let Some(e) = rpi {
+        check_matrix(controller, "rpi H", &e.h_mat, (None, Some(n)))?;
+        check_vector(controller, "rpi h", &e.h_vec, e.h_mat.nrows(), "rows of H")?;
+        if let Some(g) = &e.generators {
+            check_matrix(controller, "rpi generators", &g.matrix, (Some(n), None))?;
+            check_matrix(controller, "rpi block_A", &g.block_a, (None, Some(n)))?;
+            check_vector(
+                controller,
+                "rpi block_b",
+                &g.block_b,
+                g.block_a.nrows(),
+                "rows of block_A",
+            )?;
+        }
+        if e.bounding_box.lower().len() != n {
+            return Err(unfit(
+                controller,
+                "rpi bounding_box",
+                format!(
+                    "has dimension {}, n = {n} is needed",
+                    e.bounding_box.lower().len()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// Checks that the tightened sets of a set of back-offs keep a point (`symbol` names them in
 /// the messages: eta or tau).
@@ -812,10 +1092,15 @@ fn check_backoffs(
 
 /// Wraps a design error that comes from the recursive tubes (`which` is the recursion that
 /// used them) as [`DesignError::RecursionDoesNotFit`], naming the controller.
-fn recursion_context(spec: &TrackingSpec, which: Recursion, e: DesignError) -> DesignError {
+fn recursion_context(
+    controller: &str,
+    spec: &TrackingSpec,
+    which: Recursion,
+    e: DesignError,
+) -> DesignError {
     match &spec.recursion {
         Some((r, _)) if *r == which && e.is_not_applicable() => DesignError::RecursionDoesNotFit {
-            controller: spec.kind.name().to_string(),
+            controller: controller.to_string(),
             cause: Box::new(e),
         },
         _ => e,
@@ -978,7 +1263,9 @@ pub struct TrackingMpc {
     /// ~100 µs, more than thousands of fast solves).
     backup: Option<Box<dyn QpSolver>>,
     use_backup: bool,
-    estimator: Estimator,
+    /// The estimator of d for the setpoint shift (20): the design's ([`TrackingDesign::estimator`])
+    /// unless the user gave one ([`TrackingMpc::with_estimator`]).
+    estimator: Box<dyn DisturbanceEstimator + Send>,
     /// Built on first use by the fallback policy.
     projector: Option<InputProjector>,
     p: DVector<f64>,
@@ -1030,12 +1317,30 @@ impl TrackingMpc {
         }
     }
 
+    /// A controller instance with the chosen backend and a user's estimator of d in place of
+    /// the one of the design's settings (the Kalman estimator (21), the filter (22) or none).
+    /// The estimate enters the law through the setpoint shift s = s_des − G_off d̂ (20), so it
+    /// has no effect on a design that does not estimate d (stochastic, robust tube and nominal
+    /// MPC: G_off = 0), although the estimator is still called. See [`DisturbanceEstimator`]
+    /// for what the estimator must do; a step whose estimate has the wrong length or a NaN or
+    /// infinite entry returns an error ([`ControllerError::Dimension`],
+    /// [`ControllerError::NonFinite`]).
+    pub fn with_estimator(
+        design: Arc<TrackingDesign>,
+        backend: QpBackend,
+        estimator: Box<dyn DisturbanceEstimator + Send>,
+    ) -> Result<Self, ControllerError> {
+        let mut me = Self::with_backend(design, backend)?;
+        me.estimator = estimator;
+        Ok(me)
+    }
+
     /// A controller instance with the given QP backend (set up for `design.qp`).
     pub fn with_solver(
         design: Arc<TrackingDesign>,
         solver: Box<dyn QpSolver>,
     ) -> Result<Self, ControllerError> {
-        let estimator = design.estimator();
+        let estimator: Box<dyn DisturbanceEstimator + Send> = Box::new(design.estimator());
         let c = &design.problem.constraints;
         // Checked here so that the lazy construction in the fallback cannot fail later.
         InputProjector::new(&c.g, &c.g_rhs).map_err(|e| ControllerError::Setup(e.to_string()))?;
@@ -1080,8 +1385,8 @@ impl TrackingMpc {
 }
 
 impl Controller for TrackingMpc {
-    fn name(&self) -> &'static str {
-        self.design.kind.name()
+    fn name(&self) -> &str {
+        &self.design.name
     }
     fn nominal_state(&self) -> Option<&DVector<f64>> {
         self.z0_valid.then_some(&self.z0)
@@ -1134,6 +1439,11 @@ impl Controller for TrackingMpc {
                 what: "estimated disturbance",
                 expected: d.offset_gain.ncols(),
                 found: d_hat.len(),
+            });
+        }
+        if d_hat.iter().any(|v| !v.is_finite()) {
+            return Err(ControllerError::NonFinite {
+                what: "estimated disturbance",
             });
         }
         self.s.copy_from(setpoint);

@@ -50,13 +50,39 @@ impl Default for EstimatorSettings {
     }
 }
 
-/// An online estimator of the deterministic disturbance d.
+/// An online estimator of the deterministic disturbance d of the model
+/// x_{k+1} = A x_k + B u_k + d + w_k, for the setpoint shift s_k = s_k^des − G_off d̂_k (20)
+/// of the offset-free tracking MPC (Section 4.4). The built-ins are the augmented-state
+/// estimator (21) ([`KalmanEstimator`]), the filter (22) ([`FilterEstimator`]) and
+/// [`NoEstimator`]; the design's settings choose one ([`EstimatorSettings`]), and
+/// `TrackingMpc::with_estimator` (in [`crate::controller`]) takes any other.
+///
+/// # Contract
+///
+/// A controller calls, for one closed loop:
+///
+/// 1. [`Self::reset`]`(x_0)` before the first step (and to restart);
+/// 2. at every step k: [`Self::observe`]`(x_k)`, which returns d̂_k, then — if the step went
+///    on to compute an input — [`Self::apply`]`(u_k)` with the input applied at k.
+///
+/// So `observe` sees x_k knowing x_0..x_{k−1} and u_0..u_{k−1}, e.g. to form the one-step
+/// residual x_k − A x_{k−1} − B u_{k−1} of (22). A step that fails after `observe` (e.g. on
+/// a wrong-length or non-finite d̂) does not call `apply`; call `reset` before using the
+/// controller again.
+///
+/// - d̂_k has length n (the number of states, the dimension of d); a step refuses any other
+///   length and any NaN or infinite entry with an error instead of using it.
+/// - `observe` and `apply` run inside the online step, which allocates nothing (it is meant
+///   for an embedded loop): they must not allocate either. Allocate buffers in the
+///   constructor (or in `reset`, which runs offline).
+/// - None of the three may panic on finite input; measurements are in the model's units.
 pub trait DisturbanceEstimator {
-    /// Restarts from the initial state `x0` with d̂ = 0.
+    /// Restarts from the initial state `x0`; a restarted estimator behaves like a fresh one
+    /// (the built-ins return d̂ = 0 until they have seen a step).
     fn reset(&mut self, x0: &DVector<f64>);
-    /// Takes the measurement x_k and returns the estimate d̂_k to use at step k.
+    /// Takes the measurement x_k and returns the estimate d̂_k (length n) to use at step k.
     fn observe(&mut self, x: &DVector<f64>) -> &DVector<f64>;
-    /// Records the input u_k applied at step k (after [`Self::observe`]).
+    /// Records the input u_k applied at step k (after [`Self::observe`] of the same step).
     fn apply(&mut self, u: &DVector<f64>);
 }
 
@@ -83,7 +109,8 @@ impl DisturbanceEstimator for NoEstimator {
     fn apply(&mut self, _u: &DVector<f64>) {}
 }
 
-/// A built estimator (closed family).
+/// A built-in estimator (the closed family chosen by [`EstimatorSettings`]; a user's own is any
+/// other [`DisturbanceEstimator`]).
 #[derive(Debug, Clone)]
 pub enum Estimator {
     /// (21) with Kalman gains.

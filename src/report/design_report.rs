@@ -70,7 +70,7 @@ fn qp_json(d: &TrackingDesign) -> Value {
 /// One controller's offline quantities as JSON (back-offs per step, terminal set, QP).
 pub fn controller_json(d: &TrackingDesign) -> Value {
     let mut v = json!({
-        "kind": d.kind.name(),
+        "kind": d.name,
         "state_backoff": vectors_json(&d.state_backoff),
         "input_backoff": vectors_json(&d.input_backoff),
         "state_backoff_bar": vector_json(&d.state_bar),
@@ -185,17 +185,20 @@ pub fn design_json(
 ) -> Value {
     let mut ctrls = serde_json::Map::new();
     for d in designs {
-        ctrls.insert(d.kind.name().into(), controller_json(d));
+        ctrls.insert(d.name.clone(), controller_json(d));
     }
     let main = designs
         .iter()
-        .find(|d| d.kind == ControllerKind::Dsrmpc)
+        .find(|d| d.kind == Some(ControllerKind::Dsrmpc))
         .or(designs.first());
     let mut v = match main {
         Some(d) => dsrmpc_json(scenario, d),
         None => json!({ "scenario": scenario.name }),
     };
-    if let Some(rt) = designs.iter().find(|d| d.kind == ControllerKind::Rtmpc) {
+    if let Some(rt) = designs
+        .iter()
+        .find(|d| d.kind == Some(ControllerKind::Rtmpc))
+    {
         if let Some(e) = &rt.rpi {
             v["rpi"] = rpi_json(e);
         }
@@ -275,7 +278,7 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
         };
     json!({
         "scenario": scenario.name,
-        "controller": d.kind.name(),
+        "controller": d.name,
         "K": matrix_json(&d.feedback.k),
         "P": matrix_json(&d.feedback.p),
         "Phi": matrix_json(&d.feedback.phi),
@@ -318,12 +321,18 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
 /// The designs as readable text: DS-RMPC in full, then what differs for the others.
 pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[String]) -> String {
     let mut s = String::new();
-    if let Some(d) = designs.iter().find(|d| d.kind == ControllerKind::Dsrmpc) {
+    if let Some(d) = designs
+        .iter()
+        .find(|d| d.kind == Some(ControllerKind::Dsrmpc))
+    {
         s.push_str(&dsrmpc_text(scenario, d));
     }
-    for d in designs.iter().filter(|d| d.kind != ControllerKind::Dsrmpc) {
-        let _ = writeln!(s, "\n== {} ({}) ==", d.kind.label(), d.kind.name());
-        if d.kind == ControllerKind::Rtmpc {
+    for d in designs
+        .iter()
+        .filter(|d| d.kind != Some(ControllerKind::Dsrmpc))
+    {
+        let _ = writeln!(s, "\n== {} ({}) ==", d.label, d.name);
+        if d.kind == Some(ControllerKind::Rtmpc) {
             if let Some(f) = &scenario.problem.controller.tube_feedback {
                 let how = match f {
                     crate::design::Feedback::Named(crate::design::FeedbackName::MinTightening) => {
@@ -376,7 +385,7 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
                 vector_text(&d.state_bar),
                 vector_text(&d.input_bar)
             );
-        } else if let (true, Some(t)) = (d.kind.is_dsrmpc(), &d.tubes) {
+        } else if let (true, Some(t)) = (d.kind.is_some_and(ControllerKind::is_dsrmpc), &d.tubes) {
             let _ = writeln!(
                 s,
                 "tubes for D + W (those of dsrmpc): eta_1 = {}, eta_bar = {}, mu_1 = {}, mu_bar = {}",
@@ -433,7 +442,7 @@ fn timings_text(designs: &[&TrackingDesign]) -> String {
         let _ = writeln!(
             s,
             "{:<8} {:>9.2} {:>10.2} {:>8.2} {:>12.2} {:>13.2} {:>8.2} {:>9.2}",
-            d.kind.name(),
+            d.name,
             t.feedback * 1e3,
             t.tightening * 1e3,
             t.checks * 1e3,
@@ -446,7 +455,7 @@ fn timings_text(designs: &[&TrackingDesign]) -> String {
     let sharing: Vec<&str> = designs
         .iter()
         .filter(|d| d.timings.shared_samples > 0.0)
-        .map(|d| d.kind.name())
+        .map(|d| d.name.as_str())
         .collect();
     if let Some(d) = designs.iter().find(|d| d.timings.shared_samples > 0.0) {
         let _ = writeln!(

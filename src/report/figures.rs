@@ -180,16 +180,16 @@ pub fn figure_frame(scenario: &Scenario, designs: &[Arc<TrackingDesign>]) -> Fig
     let mut phase = Vec::new();
     for design in designs {
         controllers.push(ControllerSeries {
-            name: design.kind.name().to_string(),
-            label: design.kind.label().to_string(),
+            name: design.name.clone(),
+            label: design.label.clone(),
             ..ControllerSeries::default()
         });
         let (label, steps) = match design.kind {
-            ControllerKind::Rtmpc => (
+            Some(ControllerKind::Rtmpc) => (
                 "X ⊖ E: bound on the nominal z (tightened)".to_string(),
                 vec![],
             ),
-            ControllerKind::Nominal => (String::new(), vec![]),
+            Some(ControllerKind::Nominal) => (String::new(), vec![]),
             // The probabilistic tubes grow with the prediction step i towards η̄: the plan's
             // z_i must satisfy h'z_i ≤ f − η_i, and the line at η̄ is only the limit.
             _ => (
@@ -201,7 +201,7 @@ pub fn figure_frame(scenario: &Scenario, designs: &[Arc<TrackingDesign>]) -> Fig
                     .collect(),
             ),
         };
-        let tightened = if design.kind == ControllerKind::Nominal {
+        let tightened = if design.kind == Some(ControllerKind::Nominal) {
             vec![]
         } else {
             vec![(label, halfplanes(&c.h, &(&c.f - &design.state_bar)))]

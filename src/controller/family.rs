@@ -1,0 +1,173 @@
+//! Controllers as families of tightenings of one OCP: every controller of the crate is the
+//! tracking OCP (17) with the law (18) and the setpoint shift (20); what tells them apart is how
+//! the constraints are backed off per prediction step and which options are on. A
+//! [`ControllerFamily`] produces that [`Specification`] from the problem and the feedback; the
+//! crate turns it into the QP, the terminal set and the online controller
+//! ([`TrackingDesign::from_family`], [`super::TrackingMpc`]).
+//!
+//! The built-in controllers are the closed family [`ControllerKind`] (an enum, it implements
+//! the trait); a user adds one by implementing the trait on a type of their own, without
+//! editing the crate (see `examples/custom_controller.rs`).
+
+use super::tracking::{ControllerKind, TrackingDesign, TrackingSpec};
+use crate::design::{
+    feedback_design, tube_feedback_design, DesignError, FeedbackDesign, Problem, Recursion,
+};
+use crate::tightening::{RpiSet, ScenarioQuantiles, Tubes};
+
+/// What a [`ControllerFamily`] makes for one problem: the OCP's specification and, for the
+/// reports, the sets it was computed from.
+#[derive(Debug, Clone)]
+pub struct Specification {
+    /// The back-offs per prediction step and the options of the OCP (17).
+    pub tracking: TrackingSpec,
+    /// The probabilistic tubes of Proposition 2 the back-offs came from, if any (reports show
+    /// them; the OCP uses only `tracking`).
+    pub tubes: Option<Tubes>,
+    /// The RPI set E the back-offs came from, if any (robust tube MPC; reports and the phase
+    /// plane show it). The OCP uses only `tracking` (E enters it through
+    /// [`TrackingSpec::initial_set`]).
+    pub rpi: Option<RpiSet>,
+}
+
+impl Specification {
+    /// A specification without tubes or RPI set to report.
+    pub fn new(tracking: TrackingSpec) -> Self {
+        Self {
+            tracking,
+            tubes: None,
+            rpi: None,
+        }
+    }
+}
+
+/// A family of tracking MPCs: given the problem, it chooses the feedback K of the law (18) and
+/// the constraint back-offs (η_i, μ_i) of the OCP (17), and whether the disturbance is
+/// estimated for the setpoint shift (20). The crate does the rest (terminal set for tracking of
+/// Section 4.3, condensed QP, online step); [`TrackingDesign::from_family`] designs a family.
+///
+/// Implementations must be deterministic (a design is reproducible) and must not panic; a
+/// specification that does not fit the problem (wrong dimensions, non-finite numbers, a
+/// tightening that empties a set) is refused by the design with a [`DesignError`].
+pub trait ControllerFamily: Send + Sync {
+    /// The short name, the controller's key in every output (`summary.json`, CSV columns,
+    /// tables, the design JSON): letters, digits and `_` by convention.
+    fn name(&self) -> &str;
+
+    /// A readable label (figure legends).
+    fn label(&self) -> &str;
+
+    /// The feedback K (u = K x + c of (18)), with Φ = A + BK and the terminal weight P of
+    /// Section 4.1. Default: the scenario's gain ([`feedback_design`]: LQR unless
+    /// `controller.feedback` names another).
+    fn feedback(&self, problem: &Problem) -> Result<FeedbackDesign, DesignError> {
+        feedback_design(problem)
+    }
+
+    /// The specification of the OCP (17) for `problem` with the feedback `fb` made by
+    /// [`Self::feedback`]: back-offs for the prediction steps i = 0..=N + N̂ and their bounds
+    /// beyond, and the options.
+    fn specify(&self, problem: &Problem, fb: &FeedbackDesign)
+        -> Result<Specification, DesignError>;
+
+    /// The built-in controller this family is, so that the reports add what they know about
+    /// it (DS-RMPC's tube tables, robust tube MPC's E). `None` — the default, and the right
+    /// answer for a user's family — treats the controller by its specification alone.
+    fn builtin(&self) -> Option<ControllerKind> {
+        None
+    }
+}
+
+impl ControllerKind {
+    /// [`ControllerFamily::specify`] for a built-in, with the scenario samples' quantiles
+    /// η_i^w when computed beforehand for this problem and gain (`shared`, DS-RMPC and
+    /// stochastic MPC: [`TrackingDesign::new_many`]).
+    pub(crate) fn specify_shared(
+        self,
+        problem: &Problem,
+        fb: &FeedbackDesign,
+        shared: Option<&ScenarioQuantiles>,
+    ) -> Result<Specification, DesignError> {
+        Ok(match self {
+            Self::Dsrmpc | Self::DsrmpcRecursive | Self::DsrmpcFirstStep => {
+                let t = super::dsrmpc::tubes(problem, fb, shared)?;
+                let recursion = self
+                    .recursion(problem.controller.dsrmpc_recursion)
+                    .unwrap_or_default();
+                let rec = match recursion {
+                    Recursion::Plain => None,
+                    _ => Some(super::dsrmpc::recursive(problem, fb, &t)?),
+                };
+                Specification {
+                    tracking: super::dsrmpc::spec(&t, recursion, rec),
+                    tubes: Some(t),
+                    rpi: None,
+                }
+            }
+            Self::Smpc => {
+                let t = super::smpc::tubes(problem, fb, shared)?;
+                Specification {
+                    tracking: super::smpc::spec(&t),
+                    tubes: Some(t),
+                    rpi: None,
+                }
+            }
+            Self::Rtmpc => {
+                let e = super::rtmpc::rpi(problem, fb)?;
+                Specification {
+                    tracking: super::rtmpc::spec(problem, fb, &e)?,
+                    tubes: None,
+                    rpi: Some(e),
+                }
+            }
+            Self::Nominal => Specification::new(super::nominal::spec(problem)),
+        })
+    }
+}
+
+/// The built-in controllers: DS-RMPC (the tubes of Proposition 2 for D ⊕ W, estimator (21) or
+/// (22) and the shift (20)), its recursive variants of Section 4.5, robust tube MPC (E, z_0
+/// free), stochastic MPC (tubes for w alone, first-step constraint) and nominal MPC.
+impl ControllerFamily for ControllerKind {
+    fn name(&self) -> &str {
+        ControllerKind::name(*self)
+    }
+
+    fn label(&self) -> &str {
+        ControllerKind::label(*self)
+    }
+
+    /// Robust tube MPC uses its own gain when the scenario gives one
+    /// (`[controller.rtmpc] feedback`); the others the scenario's.
+    fn feedback(&self, problem: &Problem) -> Result<FeedbackDesign, DesignError> {
+        match self {
+            Self::Rtmpc => tube_feedback_design(problem),
+            _ => feedback_design(problem),
+        }
+    }
+
+    fn specify(
+        &self,
+        problem: &Problem,
+        fb: &FeedbackDesign,
+    ) -> Result<Specification, DesignError> {
+        self.specify_shared(problem, fb, None)
+    }
+
+    fn builtin(&self) -> Option<ControllerKind> {
+        Some(*self)
+    }
+}
+
+impl TrackingDesign {
+    /// The offline design of a controller family for `problem`: its feedback, its
+    /// specification, then the terminal set, the condensed OCP (17) and the estimator of the
+    /// settings (when the specification estimates d). Built-in and user families take the same
+    /// path ([`TrackingDesign::new`] calls this with a [`ControllerKind`]).
+    pub fn from_family(
+        problem: &Problem,
+        family: &dyn ControllerFamily,
+    ) -> Result<Self, DesignError> {
+        Self::design_with(problem, family, &|fb| family.specify(problem, fb))
+    }
+}
