@@ -223,7 +223,10 @@ fn a_user_family_is_designed_and_run() {
     let rep = ctrl.step(x0, &s, &mut u).unwrap();
     assert_eq!(rep.status, StepStatus::Optimal);
     let z1 = pr.model.a() * x0 + pr.model.b() * &u;
-    assert!((&c.h * &z1 - &c.f * (1.0 - beta)).max() <= 1e-7, "z1 = {z1}");
+    assert!(
+        (&c.h * &z1 - &c.f * (1.0 - beta)).max() <= 1e-7,
+        "z1 = {z1}"
+    );
     assert!((&c.g * &u - &c.g_rhs).max() <= 1e-7, "u0 = {u}");
     // The nominal OCP's first move leaves z_1 above (1 − β) f: the back-off changed the input.
     let nominal = Arc::new(TrackingDesign::new(pr, ControllerKind::Nominal).unwrap());
@@ -232,7 +235,10 @@ fn a_user_family_is_designed_and_run() {
     n_ctrl.reset(x0);
     n_ctrl.step(x0, &s, &mut un).unwrap();
     let z1n = pr.model.a() * x0 + pr.model.b() * &un;
-    assert!((&c.h * &z1n - &c.f * (1.0 - beta)).max() > 1e-3, "z1 = {z1n}");
+    assert!(
+        (&c.h * &z1n - &c.f * (1.0 - beta)).max() > 1e-3,
+        "z1 = {z1n}"
+    );
     // A Monte Carlo study with a built-in, by the crate's own factories.
     let dsrmpc = Arc::new(TrackingDesign::new(pr, ControllerKind::Dsrmpc).unwrap());
     let result = monte_carlo(
@@ -310,7 +316,7 @@ fn a_user_specification_that_does_not_fit_is_refused() {
 }
 
 /// A feedback that does not fit is refused too.
-struct BadFeedback(fn(&mut FeedbackDesign));
+struct BadFeedback(fn(&Problem, &mut FeedbackDesign));
 
 impl ControllerFamily for BadFeedback {
     fn name(&self) -> &str {
@@ -321,7 +327,7 @@ impl ControllerFamily for BadFeedback {
     }
     fn feedback(&self, problem: &Problem) -> Result<FeedbackDesign, DesignError> {
         let mut fb = dsmpc::design::feedback_design(problem)?;
-        (self.0)(&mut fb);
+        (self.0)(problem, &mut fb);
         Ok(fb)
     }
     fn specify(
@@ -337,19 +343,39 @@ impl ControllerFamily for BadFeedback {
 fn a_user_feedback_that_does_not_fit_is_refused() {
     let sc = dcdc();
     let pr = &sc.problem;
-    let r = TrackingDesign::from_family(pr, &BadFeedback(|fb| fb.k = DMatrix::zeros(2, 2)));
+    let r = TrackingDesign::from_family(pr, &BadFeedback(|_, fb| fb.k = DMatrix::zeros(2, 2)));
     assert!(
         matches!(&r, Err(DesignError::Settings { key, .. }) if key == "bad_feedback: feedback K"),
         "{:?}",
         r.err()
     );
-    let r = TrackingDesign::from_family(pr, &BadFeedback(|fb| fb.p[(0, 1)] = f64::NAN));
+    let r = TrackingDesign::from_family(pr, &BadFeedback(|_, fb| fb.p[(0, 1)] = f64::NAN));
     assert!(
         matches!(&r, Err(DesignError::Settings { key, .. }) if key == "bad_feedback: feedback P")
     );
-    let r = TrackingDesign::from_family(pr, &BadFeedback(|fb| fb.phi *= 10.0));
+    let r = TrackingDesign::from_family(pr, &BadFeedback(|_, fb| fb.phi *= 10.0));
     assert!(
-        matches!(r, Err(DesignError::FeedbackNotStabilizing(rho)) if rho >= 1.0),
+        matches!(&r, Err(DesignError::Settings { key, .. }) if key == "bad_feedback: feedback Phi"),
+        "{:?}",
+        r.err()
+    );
+    // A consistent but unstable loop: K = [1 0] (Φ = A + BK has an eigenvalue near 5.8).
+    let r = TrackingDesign::from_family(
+        pr,
+        &BadFeedback(|pr, fb| {
+            fb.k = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+            fb.phi = pr.model.a() + pr.model.b() * &fb.k;
+        }),
+    );
+    assert!(
+        matches!(r, Err(DesignError::FeedbackNotStabilizing(rho)) if rho > 5.0),
+        "{:?}",
+        r.err()
+    );
+    // A negative terminal weight P (and so offset weight T = 100 P): a typed error, no panic.
+    let r = TrackingDesign::from_family(pr, &BadFeedback(|_, fb| fb.p *= -1.0));
+    assert!(
+        matches!(&r, Err(DesignError::Settings { key, reason }) if key == "controller" && reason.contains("Hessian")),
         "{:?}",
         r.err()
     );

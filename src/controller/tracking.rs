@@ -426,12 +426,7 @@ impl TrackingDesign {
         family: &dyn ControllerFamily,
         specify: &dyn Fn(&FeedbackDesign) -> Result<Specification, DesignError>,
     ) -> Result<Self, DesignError> {
-        if problem.controller.horizon == 0 {
-            return Err(DesignError::Settings {
-                key: "controller.horizon".into(),
-                reason: "must be at least 1".into(),
-            });
-        }
+        check_horizon(problem)?;
         let started = Instant::now();
         let fb = family.feedback(problem)?;
         check_feedback(problem, family.name(), &fb)?;
@@ -463,6 +458,7 @@ impl TrackingDesign {
             rpi,
         } = specification;
         let name = family.name();
+        check_horizon(problem)?;
         check_feedback(problem, name, &fb)?;
         check_spec(problem, name, &spec, tubes.as_ref(), rpi.as_ref())?;
         let kind = family.builtin();
@@ -779,6 +775,17 @@ impl TrackingDesign {
 /// binds, by a cost fraction of order ρ.
 pub const CERTIFICATE_RIDGE: f64 = 1e-6;
 
+/// Checks that the horizon N is at least 1 (the OCP (17) has a first input).
+fn check_horizon(problem: &Problem) -> Result<(), DesignError> {
+    if problem.controller.horizon == 0 {
+        return Err(DesignError::Settings {
+            key: "controller.horizon".into(),
+            reason: "must be at least 1".into(),
+        });
+    }
+    Ok(())
+}
+
 /// The error for a part `what` of the design of `controller` that does not fit the problem.
 fn unfit(controller: &str, what: &str, reason: String) -> DesignError {
     DesignError::Settings {
@@ -846,7 +853,7 @@ fn check_matrix(
 }
 
 /// Checks a family's feedback against the problem: K is m × n, Φ and P are n × n, all finite,
-/// and Φ is stable (the terminal set of Section 4.3 and the tubes need ρ(Φ) < 1).
+/// Φ = A + BK, and Φ is stable (the terminal set of Section 4.3 and the tubes need ρ(Φ) < 1).
 fn check_feedback(
     problem: &Problem,
     controller: &str,
@@ -856,6 +863,16 @@ fn check_feedback(
     check_matrix(controller, "feedback K", &fb.k, (Some(m), Some(n)))?;
     check_matrix(controller, "feedback Phi", &fb.phi, (Some(n), Some(n)))?;
     check_matrix(controller, "feedback P", &fb.p, (Some(n), Some(n)))?;
+    // The OCP predicts with Φ, the plant moves with A + BK: they must be one matrix.
+    let closed = problem.model.a() + problem.model.b() * &fb.k;
+    let gap = (&fb.phi - &closed).amax();
+    if !(gap <= 1e-9 * (1.0 + closed.amax())) {
+        return Err(unfit(
+            controller,
+            "feedback Phi",
+            format!("differs from A + BK by {} (largest entry)", Num(gap)),
+        ));
+    }
     let rho = crate::linalg::spectral_radius(&fb.phi);
     if !(rho < 1.0) {
         return Err(DesignError::FeedbackNotStabilizing(rho));
