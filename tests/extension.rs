@@ -450,6 +450,7 @@ fn a_user_estimator_in_a_monte_carlo_study() {
 
 #[test]
 fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
+    // From a finite measurement, a wrong-length or non-finite estimate is a typed error.
     let sc = dcdc();
     let d = Arc::new(TrackingDesign::new(&sc.problem, ControllerKind::Dsrmpc).unwrap());
     let n = sc.problem.model.n_states();
@@ -510,4 +511,20 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
         );
         assert_eq!(r.unwrap_err(), expected);
     }
+    // Once the measured state is not finite (a diverged loop), a non-finite estimate is not
+    // an error: the step goes on and reports, as with the built-in estimators.
+    let mut c =
+        TrackingMpc::with_estimator(d, QpBackend::default(), Box::new(faulty(nan_value(n))))
+            .unwrap();
+    c.reset(x0);
+    for _ in 0..2 {
+        assert!(c.step(x0, &s, &mut u).is_ok());
+    }
+    let mut diverged = x0.clone();
+    diverged[0] = f64::INFINITY;
+    assert!(c.step(&diverged, &s, &mut u).is_ok());
+}
+
+fn nan_value(n: usize) -> DVector<f64> {
+    DVector::from_element(n, f64::NAN)
 }

@@ -40,8 +40,9 @@ pub enum ControllerError {
     /// The controller could not be set up.
     #[error("controller setup: {0}")]
     Setup(String),
-    /// A vector had a NaN or infinite entry (e.g. the estimate d̂ of a user's
-    /// [`crate::estimator::DisturbanceEstimator`]); the step did not run.
+    /// A vector had a NaN or infinite entry: the estimate d̂ of a user's
+    /// [`crate::estimator::DisturbanceEstimator`] for a finite measurement
+    /// ([`TrackingMpc::with_estimator`]); the step did not run.
     #[error("{what}: contains a NaN or infinite entry")]
     NonFinite {
         /// Which vector.

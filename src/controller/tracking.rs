@@ -1283,6 +1283,8 @@ pub struct TrackingMpc {
     /// The estimator of d for the setpoint shift (20): the design's ([`TrackingDesign::estimator`])
     /// unless the user gave one ([`TrackingMpc::with_estimator`]).
     estimator: Box<dyn DisturbanceEstimator + Send>,
+    /// Whether the estimate is checked for NaN and infinite entries (a user's estimator).
+    check_estimate: bool,
     /// Built on first use by the fallback policy.
     projector: Option<InputProjector>,
     p: DVector<f64>,
@@ -1339,9 +1341,12 @@ impl TrackingMpc {
     /// The estimate enters the law through the setpoint shift s = s_des − G_off d̂ (20), so it
     /// has no effect on a design that does not estimate d (stochastic, robust tube and nominal
     /// MPC: G_off = 0), although the estimator is still called. See [`DisturbanceEstimator`]
-    /// for what the estimator must do; a step whose estimate has the wrong length or a NaN or
-    /// infinite entry returns an error ([`ControllerError::Dimension`],
-    /// [`ControllerError::NonFinite`]).
+    /// for what the estimator must do. A step whose estimate has the wrong length returns
+    /// [`ControllerError::Dimension`]; one whose estimate has a NaN or infinite entry although
+    /// the measured state is finite returns [`ControllerError::NonFinite`] (once the state
+    /// itself is not finite, the loop has diverged and the step goes on, as with the
+    /// built-ins, for the closed-loop statistics to count it). Either way the input is left
+    /// alone and [`DisturbanceEstimator::apply`] is not called.
     pub fn with_estimator(
         design: Arc<TrackingDesign>,
         backend: QpBackend,
@@ -1349,6 +1354,7 @@ impl TrackingMpc {
     ) -> Result<Self, ControllerError> {
         let mut me = Self::with_backend(design, backend)?;
         me.estimator = estimator;
+        me.check_estimate = true;
         Ok(me)
     }
 
@@ -1373,6 +1379,7 @@ impl TrackingMpc {
             backup: None,
             use_backup: false,
             estimator,
+            check_estimate: false,
             projector: None,
             p: DVector::zeros(np),
             q: DVector::zeros(ny),
@@ -1458,7 +1465,13 @@ impl Controller for TrackingMpc {
                 found: d_hat.len(),
             });
         }
-        if d_hat.iter().any(|v| !v.is_finite()) {
+        // A user's estimate from a finite measurement must be finite. (The built-ins are linear
+        // filters of the measurements: theirs is not finite only once the state has diverged,
+        // and the step then goes on as the closed-loop statistics expect, counting it.)
+        if self.check_estimate
+            && d_hat.iter().any(|v| !v.is_finite())
+            && x.iter().all(|v| v.is_finite())
+        {
             return Err(ControllerError::NonFinite {
                 what: "estimated disturbance",
             });

@@ -70,8 +70,9 @@ impl Default for EstimatorSettings {
 /// a wrong-length or non-finite d̂) does not call `apply`; call `reset` before using the
 /// controller again.
 ///
-/// - d̂_k has length n (the number of states, the dimension of d); a step refuses any other
-///   length and any NaN or infinite entry with an error instead of using it.
+/// - d̂_k has length n (the number of states, the dimension of d), and is finite for a finite
+///   x_k; a step refuses any other length, and a user's estimate with a NaN or infinite entry
+///   for a finite x_k, with an error instead of using it.
 /// - `observe` and `apply` run inside the online step, which allocates nothing (it is meant
 ///   for an embedded loop): they must not allocate either. Allocate buffers in the
 ///   constructor (or in `reset`, which runs offline).
