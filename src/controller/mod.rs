@@ -2,12 +2,14 @@
 
 mod dsrmpc;
 mod fallback;
+mod family;
 mod nominal;
 mod rtmpc;
 mod smpc;
 mod tracking;
 
 pub use fallback::InputProjector;
+pub use family::{ControllerFamily, Specification};
 pub use rtmpc::{robust_tightening, robust_tube};
 pub use tracking::{
     ControllerKind, DesignTimings, InitialSet, TrackingDesign, TrackingMpc, TrackingSpec,
@@ -36,9 +38,17 @@ pub enum ControllerError {
         /// Found.
         found: usize,
     },
-    /// The controller could not be set up.
+    /// The controller's QP (or the fallback's input projection) could not be set up.
     #[error("controller setup: {0}")]
-    Setup(String),
+    Setup(#[from] crate::qp::QpError),
+    /// A vector had a NaN or infinite entry: the estimate d̂ of a user's
+    /// [`crate::estimator::DisturbanceEstimator`] for a finite measurement
+    /// ([`TrackingMpc::with_estimator`]); the step did not run.
+    #[error("{what}: contains a NaN or infinite entry")]
+    NonFinite {
+        /// Which vector.
+        what: &'static str,
+    },
 }
 
 /// What happened in one step.
@@ -66,8 +76,8 @@ pub struct StepReport {
 /// A receding-horizon controller: at each step it maps the measured state and the desired
 /// setpoint to an input.
 pub trait Controller {
-    /// Short name (`dsrmpc`, …).
-    fn name(&self) -> &'static str;
+    /// Short name (`dsrmpc`, …, or a user family's [`ControllerFamily::name`]).
+    fn name(&self) -> &str;
     /// Restarts from the initial state (clears estimator and warm starts).
     fn reset(&mut self, x0: &DVector<f64>);
     /// Computes u_k for the measured x_k and desired setpoint s_k^des, writing it into `u`.
