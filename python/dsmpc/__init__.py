@@ -1,0 +1,327 @@
+"""dsmpc: robust and stochastic MPC of linear systems with mixed uncertainty.
+
+Python bindings of the dsmpc Rust library: DS-RMPC (deterministic-stochastic robust MPC with
+offset-free tracking), robust tube MPC, stochastic MPC and nominal tracking MPC.
+
+>>> import dsmpc
+>>> sc = dsmpc.load_scenario()                  # the embedded DC-DC scenario
+>>> d = dsmpc.design(sc, "dsrmpc")
+>>> ctrl = dsmpc.Controller(d)
+>>> u = ctrl.step(sc.x0, sc.setpoint(0))        # u = K x + c*_0 from the OCP
+>>> study = dsmpc.run_study(sc, runs=20)
+>>> study["summary"]["controllers"]["dsrmpc"]["mean_cost"]   # doctest: +SKIP
+
+Sign convention: dsmpc's feedback is **u = K x** (``Design.K``, ``u_k = K x_k + c_k``);
+python-control's ``dlqr`` returns the gain for u = −K x, so ``control.dlqr(A, B, Q, R)[0]``
+equals ``-design.K`` for the LQR feedback (``controller.feedback = "lqr"``).
+
+Errors are :class:`DsmpcError` subclasses whose message is the library's ``key: reason`` text
+(the same as the command line's); wrong argument lengths raise ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+import warnings
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from . import _dsmpc
+from ._dsmpc import Controller, Scenario
+from .errors import ControllerError, DesignError, DsmpcError, ScenarioError
+
+__version__: str = _dsmpc.__version__
+
+#: The names of every controller, as ``design`` and ``run_study`` accept them.
+CONTROLLERS: list[str] = list(_dsmpc.CONTROLLERS)
+
+#: The text of the embedded DC-DC scenario (``scenarios/dcdc.toml``).
+DEFAULT_SCENARIO_TOML: str = _dsmpc.DEFAULT_SCENARIO
+
+#: Realizations kept whole by default (as ``dsmpc run --keep``).
+DEFAULT_KEEP = 1000
+
+
+def default_scenario_dict() -> dict[str, Any]:
+    """The embedded DC-DC scenario as a dict (the layout of a scenario file, as ``tomllib``
+    reads it): a starting point to modify and pass to :func:`load_scenario`."""
+    return tomllib.loads(DEFAULT_SCENARIO_TOML)
+
+
+def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any] | None = None) -> Scenario:
+    """Loads and validates a scenario.
+
+    ``source`` is a path to a scenario file (TOML, see ``docs/scenario.md``), a dict with the
+    same layout (numpy arrays allowed for matrices and vectors), or None for the embedded DC-DC
+    scenario. A dict is written as TOML and goes through the same checks as a file, so it
+    raises the same :class:`ScenarioError` messages (``controller.horizon: must be at least
+    1``).
+    """
+    if source is None:
+        return _dsmpc.load_default()
+    if isinstance(source, Mapping):
+        return _dsmpc.load_dict(dict(source))
+    if isinstance(source, (str, os.PathLike)):
+        return _dsmpc.load_file(os.fspath(source))
+    raise TypeError(
+        f"load_scenario: expected a path, a dict or None, got {type(source).__name__}"
+    )
+
+
+def _array(value: Any, ncols: int | None = None) -> np.ndarray:
+    """A JSON matrix (rows) or vector as a float array; an empty matrix keeps ``ncols``."""
+    a = np.array(value, dtype=float)
+    if a.size == 0 and ncols is not None:
+        return a.reshape(0, ncols)
+    return a
+
+
+class Design:
+    """The offline design of one controller (from :func:`design`).
+
+    Attributes are numpy arrays taken from the design report that ``dsmpc design --json
+    --controller NAME`` prints (:meth:`to_dict` returns that report itself):
+
+    - ``K`` (m × n): the tube feedback, **u = K x** (python-control's ``dlqr`` gives −K);
+    - ``P`` (n × n): the LQR cost matrix (terminal weight), ``Phi`` = A + B K, and
+      ``spectral_radius`` of Phi;
+    - ``D``: the deterministic set, a dict with ``lower``/``upper`` (a box) or ``H``/``h``
+      (``{d : H d ≤ h}``), and ``source``;
+    - ``eta`` (steps × state rows): the state back-offs η_i per prediction step i = 0..N+N̂,
+      one column per row of the state constraints; ``mu`` likewise for the input rows;
+      ``eta_d``/``eta_w``, ``mu_d``/``mu_w``: DS-RMPC's parts for D and for W (empty for the
+      other controllers);
+    - ``E``: robust tube MPC's RPI set (dict with ``H``, ``h``, ``s``, ``alpha``,
+      ``bounding_box``, ...), None for the other controllers;
+    - ``terminal``: the terminal set Z_f as a dict with ``A`` and ``b`` ({(z_N, θ̃) : A (z_N, θ̃)
+      ≤ b}), ``n_star``, ``n_hat``, ``lambda``.
+    """
+
+    def __init__(self, handle: Any, report: dict[str, Any], scenario: Scenario) -> None:
+        self._handle = handle
+        self._report = report
+        self._n = scenario.n_states
+        self._m = scenario.n_inputs
+
+    @property
+    def controller(self) -> str:
+        """The controller's short name (``dsrmpc``, ``rtmpc``, ...)."""
+        return self._handle.controller
+
+    @property
+    def K(self) -> np.ndarray:  # noqa: N802 (the paper's name)
+        """The feedback gain (m × n) of u = K x (python-control's dlqr returns −K)."""
+        return _array(self._report["K"], self._n)
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802
+        """The LQR cost matrix P (n × n)."""
+        return _array(self._report["P"], self._n)
+
+    @property
+    def Phi(self) -> np.ndarray:  # noqa: N802
+        """The closed-loop matrix Φ = A + B K (n × n)."""
+        return _array(self._report["Phi"], self._n)
+
+    @property
+    def spectral_radius(self) -> float:
+        """ρ(Φ)."""
+        return float(self._report["spectral_radius"])
+
+    @property
+    def D(self) -> dict[str, Any]:  # noqa: N802
+        """The deterministic set D: ``{"lower", "upper", "source"}`` or ``{"H", "h", "source"}``."""
+        return {
+            k: (v if k == "source" else _array(v, self._n)) for k, v in self._report["D"].items()
+        }
+
+    def _tube(self, key: str) -> np.ndarray:
+        return _array(self._report[key], 0)
+
+    @property
+    def eta(self) -> np.ndarray:
+        """State back-offs η_i (steps × state constraint rows)."""
+        return self._tube("eta")
+
+    @property
+    def mu(self) -> np.ndarray:
+        """Input back-offs μ_i (steps × input constraint rows)."""
+        return self._tube("mu")
+
+    @property
+    def eta_d(self) -> np.ndarray:
+        """DS-RMPC's state back-offs for D alone (empty for the other controllers)."""
+        return self._tube("eta_d")
+
+    @property
+    def eta_w(self) -> np.ndarray:
+        """DS-RMPC's state back-offs for W alone (empty for the other controllers)."""
+        return self._tube("eta_w")
+
+    @property
+    def mu_d(self) -> np.ndarray:
+        """DS-RMPC's input back-offs for D alone."""
+        return self._tube("mu_d")
+
+    @property
+    def mu_w(self) -> np.ndarray:
+        """DS-RMPC's input back-offs for W alone."""
+        return self._tube("mu_w")
+
+    @property
+    def E(self) -> dict[str, Any] | None:  # noqa: N802
+        """Robust tube MPC's RPI set E (None for the other controllers)."""
+        rpi = self._report.get("rpi")
+        if rpi is None:
+            return None
+        out: dict[str, Any] = dict(rpi)
+        out["H"] = _array(rpi["H"], self._n)
+        out["h"] = _array(rpi["h"])
+        out["bounding_box"] = {k: _array(v) for k, v in rpi["bounding_box"].items()}
+        return out
+
+    @property
+    def terminal(self) -> dict[str, Any]:
+        """The terminal set Z_f: ``{"A", "b", "n_star", "n_hat", "lambda", "variables"}``."""
+        t = self._report["terminal"]
+        c = t["constraints"]
+        return {
+            "A": np.array(c["H"], dtype=float),
+            "b": _array(c["h"]),
+            "variables": c["variables"],
+            "n_star": t["n_star"],
+            "n_hat": t["n_hat"],
+            "lambda": t["lambda"],
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """The design report, equal to ``json.loads`` of ``dsmpc design --json --controller
+        NAME`` (but for the measured ``design_seconds``): plain lists, no numpy arrays."""
+        return json.loads(json.dumps(self._report))
+
+    def __repr__(self) -> str:
+        return f"Design({self.controller!r}, spectral_radius={self.spectral_radius:.4g})"
+
+
+def design(scenario: Scenario, controller: str = "dsrmpc") -> Design:
+    """Designs one controller for ``scenario`` as ``dsmpc design --controller NAME`` does.
+
+    ``controller`` is one of :data:`CONTROLLERS`. Raises :class:`DesignError` when the design
+    cannot be built and :class:`ScenarioError` for an unknown name or an OCP that is infeasible
+    at the scenario's x_0.
+    """
+    handle, text = _dsmpc.design(scenario, controller)
+    return Design(handle, json.loads(text), scenario)
+
+
+def _count(name: str, value: Any) -> int | None:
+    """A nonnegative integer argument (None passes through)."""
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        raise ScenarioError(f"{name}: expected a whole number (0, 1, 2, ...), got {value!r}")
+    try:
+        v = int(value.__index__())
+    except (AttributeError, TypeError):
+        raise ScenarioError(
+            f"{name}: expected a whole number (0, 1, 2, ...), got {value!r}"
+        ) from None
+    if v < 0:
+        raise ScenarioError(f"{name}: must not be negative, got {v}")
+    if v >= 2**64:
+        raise ScenarioError(f"{name}: {v} is too large")
+    return v
+
+
+def run_study(
+    scenario: Scenario,
+    controllers: str | Iterable[str] | None = None,
+    runs: int | None = None,
+    steps: int | None = None,
+    seed: int | None = None,
+    keep: int | None = None,
+    solver: str = "active-set",
+) -> dict[str, Any]:
+    """Runs a Monte Carlo study as ``dsmpc run`` does.
+
+    ``controllers`` (names, default the scenario's ``simulation.controllers``), ``runs``,
+    ``steps`` and ``seed`` override the scenario as ``--controller``, ``--runs``, ``--steps``
+    and ``--seed`` do; ``keep`` (default 1000) is how many realizations are kept whole. The GIL
+    is released while the study runs; Ctrl-C stops it (KeyboardInterrupt).
+
+    Returns a dict:
+
+    - ``summary``: equal to the ``summary.json`` that ``dsmpc run`` writes for the same
+      inputs (plain JSON values; NaN is None as in the file);
+    - ``controllers``: per controller name, the kept realizations as arrays: ``states``
+      (runs_kept × (T+1) × n), ``inputs`` (runs_kept × T × m), ``outputs`` and ``setpoints``
+      (runs_kept × (T+1) × p), ``fallback`` (runs_kept × T, bool: the step used the fallback
+      policy), ``nominal`` (runs_kept × T × n, robust tube MPC's z_0, else None), ``run_ids``
+      (the realizations' ids: realization r draws its disturbances from (seed, r));
+    - ``skipped``: controllers not run, and why.
+    """
+    if controllers is None:
+        names: list[str] = []
+    elif isinstance(controllers, str):
+        names = [controllers]
+    else:
+        names = list(controllers)
+        for c in names:
+            if not isinstance(c, str):
+                raise ScenarioError(
+                    f"controllers: expected controller names (str), got {type(c).__name__}"
+                )
+    keep_n = _count("keep", keep)
+    summary, trajectories, run_ids, skipped = _dsmpc.run_study(
+        scenario,
+        names,
+        _count("runs", runs),
+        _count("steps", steps),
+        _count("seed", seed),
+        DEFAULT_KEEP if keep_n is None else keep_n,
+        solver,
+    )
+    ids = np.array(run_ids, dtype=np.int64)
+    out_ctrl: dict[str, dict[str, Any]] = {}
+    for name, states, inputs, outputs, setpoints, fallback, nominal in trajectories:
+        out_ctrl[name] = {
+            "states": states,
+            "inputs": inputs,
+            "outputs": outputs,
+            "setpoints": setpoints,
+            "fallback": fallback,
+            "nominal": nominal,
+            "run_ids": ids.copy(),
+        }
+    summary_dict = json.loads(summary)
+    # As `dsmpc run` warns on stderr: the guarantees assume d_k in D.
+    for name, st in summary_dict["controllers"].items():
+        rates = [r for r in st.get("d_outside_rate", []) if r is not None]
+        if rates and max(rates) > 0:
+            warnings.warn(
+                f"{name}: the true mismatch d_k left D in up to {100 * max(rates):.1f} % of the "
+                "realizations; guarantees that assume d_k in D are conditional here "
+                "(summary: d_outside_rate, d_max_excursion)",
+                stacklevel=2,
+            )
+    return {"summary": summary_dict, "controllers": out_ctrl, "skipped": dict(skipped)}
+
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_SCENARIO_TOML",
+    "Controller",
+    "ControllerError",
+    "Design",
+    "DesignError",
+    "DsmpcError",
+    "Scenario",
+    "ScenarioError",
+    "default_scenario_dict",
+    "design",
+    "load_scenario",
+    "run_study",
+]

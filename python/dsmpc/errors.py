@@ -1,0 +1,36 @@
+"""The exceptions of dsmpc.
+
+Every message is the library's own, the same text the ``dsmpc`` command line prints after
+``error:``: the key it is about, then the reason (``controller.horizon: must be at least 1``).
+See ``docs/errors.md`` for the catalogue.
+"""
+
+from __future__ import annotations
+
+
+class DsmpcError(Exception):
+    """Base class of the errors raised by dsmpc.
+
+    ``str(err)`` is the library's ``key: reason`` message; ``err.key`` is the scenario key it
+    is about (``"controller.horizon"``), or None when the message names none (a file that
+    cannot be read, a design error that names several rows).
+    """
+
+    key: str | None = None
+
+
+class ScenarioError(DsmpcError, ValueError):
+    """The scenario (file, dict or an argument such as ``runs``) is invalid: exit status 2 in
+    the command line."""
+
+
+class DesignError(DsmpcError, ValueError):
+    """The offline design cannot be built from the scenario (e.g. the tightened constraints
+    are empty): exit status 2 in the command line."""
+
+
+class ControllerError(DsmpcError, RuntimeError):
+    """A controller failed online (exit status 1 in the command line)."""
+
+
+__all__ = ["DsmpcError", "ScenarioError", "DesignError", "ControllerError"]

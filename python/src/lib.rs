@@ -1,0 +1,768 @@
+//! `dsmpc._dsmpc`: the compiled part of the Python package `dsmpc` (PyO3).
+//!
+//! It composes the library's entry points as the command line does (`src/cli/run.rs`,
+//! `src/cli/design.rs`), so that the Python results equal the CLI's files: the design is
+//! handed over as the text of `dsmpc design --json`, the summary as the text of
+//! `summary.json`, and the kept realizations as numpy arrays. The pure-Python package
+//! (`python/dsmpc/`) parses the JSON, wraps the arrays and defines the exception classes,
+//! which this module raises with the library's `key: reason` messages.
+//!
+//! Every argument that comes from Python is checked here (lengths, finiteness, names) before
+//! it reaches the library, so that bad input is a Python exception and never a panic.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use nalgebra::{DMatrix, DVector};
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayLike1};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+
+use dsmpc::controller::{Controller as _, ControllerKind, StepStatus, TrackingDesign, TrackingMpc};
+use dsmpc::qp::{QpBackend, QpStatus};
+use dsmpc::report::{design_json, part_summary, scenario_fingerprint, StudyPart};
+use dsmpc::scenario::{Scenario, ScenarioError};
+use dsmpc::sim::{CancelFlag, MonteCarloOptions, Realization};
+use dsmpc::study::{design_all, persistent_switch_step, run_study_opts, Study};
+
+/// The Python module `dsmpc.errors`, where the exception classes live (imported once, when
+/// the first error is raised).
+static ERRORS: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
+
+/// An exception of class `class` (`ScenarioError`, `DesignError`, `ControllerError`) of
+/// `dsmpc.errors` with the message `message` and the attribute `key` (the scenario key the
+/// message is about, when known).
+fn dsmpc_error(py: Python<'_>, class: &str, message: String, key: Option<String>) -> PyErr {
+    let made = ERRORS
+        .get_or_try_init(py, || py.import("dsmpc.errors").map(|m| m.unbind()))
+        .and_then(|m| m.bind(py).getattr(class))
+        .and_then(|c| c.call1((message.clone(),)));
+    match made {
+        Ok(v) => {
+            if let Some(k) = key {
+                if let Err(e) = v.setattr("key", k) {
+                    return e;
+                }
+            }
+            PyErr::from_value(v)
+        }
+        // dsmpc.errors missing (the extension imported on its own): still the message.
+        Err(_) => PyValueError::new_err(message),
+    }
+}
+
+/// A scenario error: the library's message and its key.
+fn scenario_error(py: Python<'_>, e: &ScenarioError) -> PyErr {
+    let key = match e {
+        ScenarioError::Invalid { key, .. } => Some(key.clone()),
+        ScenarioError::Parse { key, .. } => key.clone(),
+        _ => None,
+    };
+    dsmpc_error(py, "ScenarioError", e.to_string(), key)
+}
+
+/// A library error as the matching Python exception.
+fn library_error(py: Python<'_>, e: &dsmpc::Error) -> PyErr {
+    match e {
+        dsmpc::Error::Scenario(s) => scenario_error(py, s),
+        dsmpc::Error::Design(d) => dsmpc_error(py, "DesignError", d.to_string(), None),
+        dsmpc::Error::Controller(c) => dsmpc_error(py, "ControllerError", c.to_string(), None),
+        dsmpc::Error::Interrupted { .. } => {
+            pyo3::exceptions::PyKeyboardInterrupt::new_err(e.to_string())
+        }
+    }
+}
+
+/// An invalid argument, reported like a scenario key (`key: reason`).
+fn invalid(py: Python<'_>, key: &str, reason: String) -> PyErr {
+    scenario_error(
+        py,
+        &ScenarioError::Invalid {
+            key: key.into(),
+            reason,
+        },
+    )
+}
+
+/// A matrix as a 2-D numpy array (rows × columns).
+fn matrix_py<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+/// A vector as a 1-D numpy array.
+fn vector_py<'py>(py: Python<'py>, v: &DVector<f64>) -> Bound<'py, PyArray1<f64>> {
+    Array1::from_iter(v.iter().copied()).into_pyarray(py)
+}
+
+/// The vector argument `name` of length `expected` (any 1-D array-like of numbers), every
+/// entry finite.
+fn vector_arg(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    expected: usize,
+) -> PyResult<DVector<f64>> {
+    let arr: PyArrayLike1<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
+        let shape = obj
+            .getattr("shape")
+            .map(|s| format!(" of shape {s}"))
+            .unwrap_or_default();
+        PyValueError::new_err(format!(
+            "{name}: expected a 1-D array of {expected} numbers, got {}{shape}",
+            obj.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_else(|_| "an object".into())
+        ))
+    })?;
+    let view = arr.as_array();
+    if view.len() != expected {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected length {expected}, found {}",
+            view.len()
+        )));
+    }
+    if let Some((i, v)) = view.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{name}[{i}]: must be finite, found {v}"
+        )));
+    }
+    let _ = py;
+    Ok(DVector::from_iterator(expected, view.iter().copied()))
+}
+
+/// A scenario: the model, the sets, the controller settings, the true plant and the
+/// simulation settings, validated as `dsmpc` validates a scenario file.
+#[pyclass(frozen, name = "Scenario", module = "dsmpc._dsmpc")]
+struct PyScenario {
+    inner: Arc<Scenario>,
+}
+
+#[pymethods]
+impl PyScenario {
+    /// The scenario's name.
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+    /// Number of states n.
+    #[getter]
+    fn n_states(&self) -> usize {
+        self.inner.problem.model.n_states()
+    }
+    /// Number of inputs m.
+    #[getter]
+    fn n_inputs(&self) -> usize {
+        self.inner.problem.model.n_inputs()
+    }
+    /// Number of outputs p.
+    #[getter]
+    fn n_outputs(&self) -> usize {
+        self.inner.problem.model.n_outputs()
+    }
+    /// The model's A (n × n).
+    #[getter(A)]
+    fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix_py(py, self.inner.problem.model.a())
+    }
+    /// The model's B (n × m).
+    #[getter(B)]
+    fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix_py(py, self.inner.problem.model.b())
+    }
+    /// The model's C (p × n).
+    #[getter(C)]
+    fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix_py(py, self.inner.problem.model.c())
+    }
+    /// The model's D (p × m).
+    #[getter(D)]
+    fn d<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix_py(py, self.inner.problem.model.d())
+    }
+    /// The true plant's A (the model's A plus the mismatch), n × n.
+    #[getter]
+    fn plant_a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix_py(py, &self.inner.plant.a)
+    }
+    /// The true plant's B, n × m.
+    #[getter]
+    fn plant_b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix_py(py, &self.inner.plant.b)
+    }
+    /// Realizations of a study (`simulation.runs`).
+    #[getter]
+    fn runs(&self) -> usize {
+        self.inner.simulation.runs
+    }
+    /// Steps per realization (`simulation.steps`).
+    #[getter]
+    fn steps(&self) -> usize {
+        self.inner.simulation.steps
+    }
+    /// Base seed (`simulation.seed`).
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.simulation.seed
+    }
+    /// The initial state x_0 (`simulation.x0`).
+    #[getter]
+    fn x0<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vector_py(py, &self.inner.simulation.x0)
+    }
+    /// The controllers a study runs by default (`simulation.controllers`).
+    #[getter]
+    fn controllers(&self) -> Vec<&'static str> {
+        self.inner.controllers.iter().map(|k| k.name()).collect()
+    }
+    /// The state constraints' ε (allowed violation probability per row).
+    #[getter]
+    fn epsilon(&self) -> Vec<f64> {
+        self.inner.problem.constraints.eps_x.clone()
+    }
+    /// The state constraints H x ≤ f as (H, f).
+    #[getter]
+    fn state_constraints<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>) {
+        let c = &self.inner.problem.constraints;
+        (matrix_py(py, &c.h), vector_py(py, &c.f))
+    }
+    /// The input constraints G u ≤ g as (G, g).
+    #[getter]
+    fn input_constraints<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>) {
+        let c = &self.inner.problem.constraints;
+        (matrix_py(py, &c.g), vector_py(py, &c.g_rhs))
+    }
+    /// The desired setpoint s_k (length p) at step `k` of the scenario's reference schedule.
+    fn setpoint<'py>(&self, py: Python<'py>, k: usize) -> Bound<'py, PyArray1<f64>> {
+        let mut s = DVector::zeros(self.inner.problem.model.n_outputs());
+        self.inner.simulation.setpoint_into(k, &mut s);
+        vector_py(py, &s)
+    }
+    fn __repr__(&self) -> String {
+        let m = &self.inner.problem.model;
+        format!(
+            "Scenario({:?}: n_states={}, n_inputs={}, n_outputs={}, runs={}, steps={}, seed={})",
+            self.inner.name,
+            m.n_states(),
+            m.n_inputs(),
+            m.n_outputs(),
+            self.inner.simulation.runs,
+            self.inner.simulation.steps,
+            self.inner.simulation.seed
+        )
+    }
+}
+
+/// The embedded DC-DC scenario of Section 5 (`scenarios/dcdc.toml`).
+#[pyfunction]
+fn load_default(py: Python<'_>) -> PyResult<PyScenario> {
+    let s = Scenario::default_dcdc().map_err(|e| scenario_error(py, &e))?;
+    Ok(PyScenario { inner: Arc::new(s) })
+}
+
+/// A scenario file (TOML), read and validated as `dsmpc run FILE` does.
+#[pyfunction]
+fn load_file(py: Python<'_>, path: &str) -> PyResult<PyScenario> {
+    let s = Scenario::from_file(std::path::Path::new(path)).map_err(|e| scenario_error(py, &e))?;
+    Ok(PyScenario { inner: Arc::new(s) })
+}
+
+/// A scenario given as TOML text; `source_name` names it in parse errors.
+#[pyfunction]
+#[pyo3(signature = (text, source_name = "<string>"))]
+fn load_toml(py: Python<'_>, text: &str, source_name: &str) -> PyResult<PyScenario> {
+    let s = Scenario::from_toml_str(text, source_name).map_err(|e| scenario_error(py, &e))?;
+    Ok(PyScenario { inner: Arc::new(s) })
+}
+
+/// A Python value at scenario key `key` as a TOML value.
+fn toml_value(py: Python<'_>, obj: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
+    if obj.is_instance_of::<PyBool>() {
+        return Ok(toml::Value::Boolean(obj.extract()?));
+    }
+    if obj.is_instance_of::<PyInt>() {
+        return obj.extract::<i64>().map(toml::Value::Integer).map_err(|_| {
+            invalid(
+                py,
+                key,
+                format!("the integer {obj} does not fit in 64 bits (TOML integers are i64)"),
+            )
+        });
+    }
+    if obj.is_instance_of::<PyFloat>() {
+        return Ok(toml::Value::Float(obj.extract()?));
+    }
+    if let Ok(s) = obj.cast::<PyString>() {
+        return Ok(toml::Value::String(s.to_str()?.to_string()));
+    }
+    if let Ok(d) = obj.cast::<PyDict>() {
+        return toml_table(py, d, key).map(toml::Value::Table);
+    }
+    if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
+        let mut out = Vec::new();
+        for (i, item) in obj.try_iter()?.enumerate() {
+            out.push(toml_value(py, &item?, &format!("{key}[{i}]"))?);
+        }
+        return Ok(toml::Value::Array(out));
+    }
+    if obj.is_none() {
+        return Err(invalid(
+            py,
+            key,
+            "None has no TOML form; leave the key out for its default".into(),
+        ));
+    }
+    // numpy arrays and scalars (np.float64 is a float, np.int64 is not an int).
+    if let Ok(tolist) = obj.getattr("tolist") {
+        if let Ok(v) = tolist.call0() {
+            if !v.is(obj) {
+                return toml_value(py, &v, key);
+            }
+        }
+    }
+    let ty = obj
+        .get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "?".into());
+    Err(invalid(
+        py,
+        key,
+        format!(
+            "a value of type {ty} has no TOML form (expected a number, bool, string, list or dict)"
+        ),
+    ))
+}
+
+/// A Python dict at scenario key `prefix` (empty at the top) as a TOML table.
+fn toml_table(
+    py: Python<'_>,
+    d: &Bound<'_, PyDict>,
+    prefix: &str,
+) -> PyResult<toml::map::Map<String, toml::Value>> {
+    let mut table = toml::map::Map::new();
+    for (k, v) in d.iter() {
+        let name: String = k.extract().map_err(|_| {
+            invalid(
+                py,
+                if prefix.is_empty() {
+                    "<top level>"
+                } else {
+                    prefix
+                },
+                format!("keys must be strings, found {k:?}"),
+            )
+        })?;
+        let key = if prefix.is_empty() {
+            name.clone()
+        } else {
+            format!("{prefix}.{name}")
+        };
+        table.insert(name, toml_value(py, &v, &key)?);
+    }
+    Ok(table)
+}
+
+/// A scenario given as a dict with the layout of a scenario file (as `tomllib` reads one);
+/// it is written as TOML and validated like a file, so a dict and a file give the same errors.
+#[pyfunction]
+fn load_dict(py: Python<'_>, scenario: &Bound<'_, PyDict>) -> PyResult<PyScenario> {
+    let table = toml_table(py, scenario, "")?;
+    let text = toml::to_string(&toml::Value::Table(table))
+        .map_err(|e| invalid(py, "<dict>", format!("cannot be written as TOML: {e}")))?;
+    load_toml(py, &text, "<dict>")
+}
+
+/// A controller kind from its name; the key of errors is `key`.
+fn kind_arg(py: Python<'_>, name: &str, key: &str) -> PyResult<ControllerKind> {
+    ControllerKind::from_name(name).ok_or_else(|| {
+        invalid(
+            py,
+            key,
+            format!(
+                "unknown controller \"{name}\"; available: {}",
+                ControllerKind::names()
+            ),
+        )
+    })
+}
+
+/// A QP backend from its name (`active-set` or `clarabel`).
+fn backend_arg(py: Python<'_>, name: &str) -> PyResult<QpBackend> {
+    QpBackend::from_name(name).ok_or_else(|| {
+        invalid(
+            py,
+            "solver",
+            format!("unknown solver \"{name}\"; expected \"active-set\" or \"clarabel\""),
+        )
+    })
+}
+
+/// The offline design of one controller for a scenario (the compiled handle that
+/// `dsmpc.Design` wraps).
+#[pyclass(frozen, name = "DesignHandle", module = "dsmpc._dsmpc")]
+struct PyDesign {
+    design: Arc<TrackingDesign>,
+}
+
+#[pymethods]
+impl PyDesign {
+    /// The controller's short name.
+    #[getter]
+    fn controller(&self) -> &'static str {
+        self.design.kind.name()
+    }
+}
+
+/// Designs `controller` for `scenario` as `dsmpc design --json --controller NAME` does;
+/// returns the handle and the JSON text the CLI prints.
+#[pyfunction]
+fn design(py: Python<'_>, scenario: &PyScenario, controller: &str) -> PyResult<(PyDesign, String)> {
+    let kind = kind_arg(py, controller, "controller")?;
+    let sc = scenario.inner.clone();
+    let (designs, skipped) = py
+        .detach(|| design_all(&sc, &[kind], true))
+        .map_err(|e| library_error(py, &e))?;
+    let Some(d) = designs.into_iter().next() else {
+        // With one controller asked for by name, design_all fails rather than skipping it.
+        let why: Vec<String> = skipped.iter().map(|s| s.explained()).collect();
+        return Err(dsmpc_error(
+            py,
+            "DesignError",
+            format!("{controller}: not designed: {}", why.join("; ")),
+            None,
+        ));
+    };
+    let json = design_json(&sc, &[d.as_ref()], None);
+    let text = serde_json::to_string(&json)
+        .map_err(|e| PyRuntimeError::new_err(format!("design as JSON: {e}")))?;
+    Ok((PyDesign { design: d }, text))
+}
+
+/// The online controller of a design: u_k = K x_k + c*_{0|k} from the OCP solved at each step.
+#[pyclass(unsendable, name = "Controller", module = "dsmpc._dsmpc")]
+struct PyController {
+    mpc: TrackingMpc,
+    n: usize,
+    m: usize,
+    p: usize,
+    needs_reset: bool,
+    u: DVector<f64>,
+    status: Option<(StepStatus, QpStatus, f64)>,
+}
+
+#[pymethods]
+impl PyController {
+    /// A controller for `design` (a `dsmpc.Design`) with the QP backend `solver`
+    /// (`"active-set"`, the default, or `"clarabel"`).
+    #[new]
+    #[pyo3(signature = (design, solver = "active-set"))]
+    fn new(py: Python<'_>, design: &Bound<'_, PyAny>, solver: &str) -> PyResult<Self> {
+        let backend = backend_arg(py, solver)?;
+        let handle = match design.cast::<PyDesign>() {
+            Ok(h) => h.clone(),
+            Err(_) => design
+                .getattr("_handle")
+                .ok()
+                .and_then(|h| h.cast_into::<PyDesign>().ok())
+                .ok_or_else(|| {
+                    pyo3::exceptions::PyTypeError::new_err(format!(
+                        "design: expected a dsmpc.Design (from dsmpc.design), got {}",
+                        design
+                            .get_type()
+                            .name()
+                            .map(|n| n.to_string())
+                            .unwrap_or_else(|_| "an object".into())
+                    ))
+                })?,
+        };
+        let d = handle.get().design.clone();
+        let model = &d.problem().model;
+        let (n, m, p) = (model.n_states(), model.n_inputs(), model.n_outputs());
+        let mpc = TrackingMpc::with_backend(d, backend)
+            .map_err(|e| library_error(py, &dsmpc::Error::from(e)))?;
+        Ok(Self {
+            mpc,
+            n,
+            m,
+            p,
+            needs_reset: true,
+            u: DVector::zeros(m),
+            status: None,
+        })
+    }
+
+    /// Restarts from the initial state `x0` (length n): clears the disturbance estimator
+    /// and the warm start, so the next steps behave as those of a fresh controller.
+    fn reset(&mut self, py: Python<'_>, x0: &Bound<'_, PyAny>) -> PyResult<()> {
+        let x0 = vector_arg(py, x0, "x0", self.n)?;
+        self.mpc.reset(&x0);
+        self.needs_reset = false;
+        self.status = None;
+        Ok(())
+    }
+
+    /// The input u_k (length m) for the measured state `x` (length n) and the desired
+    /// setpoint `setpoint` (length p). The first step after construction resets the
+    /// controller to `x` (as a closed loop starts from x_0).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        setpoint: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let xv = vector_arg(py, x, "x", self.n)?;
+        let sv = vector_arg(py, setpoint, "setpoint", self.p)?;
+        if self.needs_reset {
+            self.mpc.reset(&xv);
+            self.needs_reset = false;
+        }
+        let rep = self
+            .mpc
+            .step(&xv, &sv, &mut self.u)
+            .map_err(|e| library_error(py, &dsmpc::Error::from(e)))?;
+        self.status = Some((rep.status, rep.qp_status, rep.solve_time.as_secs_f64()));
+        Ok(vector_py(py, &self.u))
+    }
+
+    /// The last step's status: `"optimal"` (the OCP was solved), `"fallback"` (it was not, and
+    /// the fallback policy chose u), or None before the first step.
+    #[getter]
+    fn status(&self) -> Option<&'static str> {
+        self.status.map(|(s, _, _)| match s {
+            StepStatus::Optimal => "optimal",
+            StepStatus::Fallback => "fallback",
+        })
+    }
+    /// The last step's QP status: `"solved"`, `"infeasible"`, `"failed"`, or None.
+    #[getter]
+    fn qp_status(&self) -> Option<&'static str> {
+        self.status.map(|(_, q, _)| match q {
+            QpStatus::Solved => "solved",
+            QpStatus::Infeasible => "infeasible",
+            QpStatus::Failed => "failed",
+        })
+    }
+    /// Wall time of the last step in seconds, or None.
+    #[getter]
+    fn step_seconds(&self) -> Option<f64> {
+        self.status.map(|(_, _, t)| t)
+    }
+    /// The nominal state z_0 of the last plan (robust tube MPC), else None.
+    #[getter]
+    fn nominal_state<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.mpc.nominal_state().map(|z| vector_py(py, z))
+    }
+    /// The controller's short name.
+    #[getter]
+    fn name(&self) -> &'static str {
+        self.mpc.design().kind.name()
+    }
+    /// Number of states n (the length of x).
+    #[getter]
+    fn n_states(&self) -> usize {
+        self.n
+    }
+    /// Number of inputs m (the length of u).
+    #[getter]
+    fn n_inputs(&self) -> usize {
+        self.m
+    }
+    /// Number of outputs p (the length of the setpoint).
+    #[getter]
+    fn n_outputs(&self) -> usize {
+        self.p
+    }
+}
+
+/// One controller's kept realizations as arrays of shape (runs, steps, dimension).
+type Trajectories<'py> = (
+    String,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray2<bool>>,
+    Option<Bound<'py, PyArray3<f64>>>,
+);
+
+/// Realizations' matrix `pick` (dimension × steps each) as one array (runs, steps, dimension).
+fn stack<'py>(
+    py: Python<'py>,
+    reals: &[Realization],
+    pick: impl Fn(&Realization) -> &DMatrix<f64>,
+    rows: usize,
+    cols: usize,
+) -> Bound<'py, PyArray3<f64>> {
+    Array3::from_shape_fn((reals.len(), cols, rows), |(r, k, i)| {
+        pick(&reals[r])[(i, k)]
+    })
+    .into_pyarray(py)
+}
+
+/// Runs the study as `dsmpc run` does, polling for Ctrl-C while it runs without the GIL.
+fn run_cancellable(
+    py: Python<'_>,
+    scenario: &Scenario,
+    names: &[String],
+    backend: QpBackend,
+    keep: usize,
+) -> PyResult<Study> {
+    let cancel = CancelFlag::new();
+    let options = MonteCarloOptions {
+        keep,
+        shard: None,
+        cancel: Some(cancel.clone()),
+    };
+    let outcome = std::thread::scope(|s| -> PyResult<Result<Study, dsmpc::Error>> {
+        let handle = s.spawn(|| run_study_opts(scenario, names, backend, &options, &|| {}));
+        while !handle.is_finished() {
+            py.detach(|| std::thread::sleep(Duration::from_millis(10)));
+            if let Err(e) = py.check_signals() {
+                cancel.cancel();
+                let _ = py.detach(|| handle.join());
+                return Err(e);
+            }
+        }
+        py.detach(|| handle.join())
+            .map_err(|_| PyRuntimeError::new_err("the study failed unexpectedly (a panic)"))
+    })?;
+    outcome.map_err(|e| library_error(py, &e))
+}
+
+/// Runs a Monte Carlo study as `dsmpc run` does; returns the text of its `summary.json`, the
+/// kept realizations per controller, their realization ids, and the skipped controllers.
+#[pyfunction]
+#[pyo3(signature = (scenario, controllers, runs, steps, seed, keep, solver))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn run_study<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    controllers: Vec<String>,
+    runs: Option<usize>,
+    steps: Option<usize>,
+    seed: Option<u64>,
+    keep: usize,
+    solver: &str,
+) -> PyResult<(
+    String,
+    Vec<Trajectories<'py>>,
+    Vec<usize>,
+    Vec<(String, String)>,
+)> {
+    let backend = backend_arg(py, solver)?;
+    for name in &controllers {
+        kind_arg(py, name, "controllers")?;
+    }
+    let mut sc = (*scenario.inner).clone();
+    if let Some(r) = runs {
+        sc.simulation.runs = r;
+    }
+    if let Some(t) = steps {
+        sc.simulation.steps = t;
+    }
+    if let Some(s) = seed {
+        sc.simulation.seed = s;
+    }
+    let keys = (
+        if runs.is_some() {
+            "runs"
+        } else {
+            "simulation.runs"
+        },
+        if steps.is_some() {
+            "steps"
+        } else {
+            "simulation.steps"
+        },
+    );
+    sc.check_simulation(keys, keep)
+        .map_err(|e| scenario_error(py, &e))?;
+    let study = run_cancellable(py, &sc, &controllers, backend, keep)?;
+    // The summary exactly as `dsmpc run` writes it (src/cli/run.rs).
+    let part = StudyPart {
+        scenario: sc.name.clone(),
+        runs: sc.simulation.runs,
+        steps: sc.simulation.steps,
+        seed: sc.simulation.seed,
+        epsilon: sc.problem.constraints.eps_x.clone(),
+        shard: (0, 1),
+        controllers: study.result.accumulators.iter().cloned().collect(),
+        skipped: study
+            .skipped
+            .iter()
+            .map(|s| (s.kind.name().to_string(), s.reason.clone()))
+            .collect(),
+        fingerprint: scenario_fingerprint(&sc),
+        switch_step: persistent_switch_step(&sc),
+    };
+    let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
+    let summary = serde_json::to_string(&part_summary(&part, &order))
+        .map_err(|e| PyRuntimeError::new_err(format!("summary as JSON: {e}")))?;
+    let model = &sc.problem.model;
+    let (n, m, p) = (model.n_states(), model.n_inputs(), model.n_outputs());
+    let t = sc.simulation.steps;
+    let mut trajectories = Vec::new();
+    for (name, reals) in &study.result.controllers {
+        let fallback = Array2::from_shape_fn((reals.len(), t), |(r, k)| {
+            reals[r].fallback.get(k).copied().unwrap_or(false)
+        })
+        .into_pyarray(py);
+        let nominal = reals.iter().any(|r| r.nominal.is_some()).then(|| {
+            Array3::from_shape_fn((reals.len(), t, n), |(r, k, i)| {
+                reals[r].nominal.as_ref().map_or(f64::NAN, |z| z[(i, k)])
+            })
+            .into_pyarray(py)
+        });
+        trajectories.push((
+            name.clone(),
+            stack(py, reals, |r| &r.states, n, t + 1),
+            stack(py, reals, |r| &r.inputs, m, t),
+            stack(py, reals, |r| &r.outputs, p, t + 1),
+            stack(py, reals, |r| &r.setpoints, p, t + 1),
+            fallback,
+            nominal,
+        ));
+    }
+    let skipped = study
+        .skipped
+        .iter()
+        .map(|s| (s.kind.name().to_string(), s.explained()))
+        .collect();
+    Ok((
+        summary,
+        trajectories,
+        study.result.kept_runs.clone(),
+        skipped,
+    ))
+}
+
+/// The compiled module.
+#[pymodule]
+fn _dsmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyScenario>()?;
+    m.add_class::<PyDesign>()?;
+    m.add_class::<PyController>()?;
+    m.add_function(wrap_pyfunction!(load_default, m)?)?;
+    m.add_function(wrap_pyfunction!(load_file, m)?)?;
+    m.add_function(wrap_pyfunction!(load_toml, m)?)?;
+    m.add_function(wrap_pyfunction!(load_dict, m)?)?;
+    m.add_function(wrap_pyfunction!(design, m)?)?;
+    m.add_function(wrap_pyfunction!(run_study, m)?)?;
+    m.add("DEFAULT_SCENARIO", dsmpc::scenario::DEFAULT_SCENARIO)?;
+    m.add(
+        "CONTROLLERS",
+        ControllerKind::EVERY.map(|k| k.name()).to_vec(),
+    )?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

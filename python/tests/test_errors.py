@@ -1,0 +1,134 @@
+"""Errors are Python exceptions with the library's key-and-reason messages."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dsmpc
+from conftest import ROOT
+
+
+def modified(**changes: object) -> dict:
+    """The DC-DC scenario dict with dotted keys set (a value of None removes the key)."""
+    d = dsmpc.default_scenario_dict()
+    for dotted, value in changes.items():
+        *path, last = dotted.split("__")
+        t = d
+        for k in path:
+            t = t[k]
+        if value is None:
+            del t[last]
+        else:
+            t[last] = value
+    return d
+
+
+def test_hierarchy() -> None:
+    assert issubclass(dsmpc.ScenarioError, dsmpc.DsmpcError)
+    assert issubclass(dsmpc.ScenarioError, ValueError)
+    assert issubclass(dsmpc.DesignError, dsmpc.DsmpcError)
+    assert issubclass(dsmpc.DesignError, ValueError)
+    assert issubclass(dsmpc.ControllerError, dsmpc.DsmpcError)
+
+
+def test_dict_with_horizon_zero() -> None:
+    with pytest.raises(dsmpc.ScenarioError, match="^controller.horizon: must be at least 1$") as e:
+        dsmpc.load_scenario(modified(controller__horizon=0))
+    assert e.value.key == "controller.horizon"
+
+
+def test_dict_and_file_give_the_same_message(tmp_path) -> None:
+    text = (ROOT / "scenarios" / "dcdc.toml").read_text().replace("horizon = 5", "horizon = 0")
+    assert "horizon = 0" in text
+    path = tmp_path / "h0.toml"
+    path.write_text(text)
+    with pytest.raises(dsmpc.ScenarioError) as from_file:
+        dsmpc.load_scenario(path)
+    with pytest.raises(dsmpc.ScenarioError) as from_dict:
+        dsmpc.load_scenario(modified(controller__horizon=0))
+    assert str(from_file.value) == str(from_dict.value)
+
+
+def test_bad_dicts() -> None:
+    with pytest.raises(dsmpc.ScenarioError, match=r"controller\.horizn: unknown field `horizn`"):
+        dsmpc.load_scenario(modified(controller__horizn=5))
+    with pytest.raises(dsmpc.ScenarioError, match=r"simulation\.x0: missing field `x0`") as e:
+        dsmpc.load_scenario(modified(simulation__x0=None))
+    assert e.value.key == "simulation.x0"
+    with pytest.raises(dsmpc.ScenarioError, match=r"^model\.A: None has no TOML form"):
+        d = dsmpc.default_scenario_dict()
+        d["model"]["A"] = None
+        dsmpc.load_scenario(d)
+    with pytest.raises(dsmpc.ScenarioError, match=r"^model\.A\[0\]\[1\]: a value of type object"):
+        d = dsmpc.default_scenario_dict()
+        d["model"]["A"][0][1] = object()
+        dsmpc.load_scenario(d)
+    with pytest.raises(dsmpc.ScenarioError, match=r"^model\.A: must be square, found 2x3"):
+        dsmpc.load_scenario(modified(model__A=np.ones((2, 3))))
+    with pytest.raises(TypeError, match="expected a path, a dict or None"):
+        dsmpc.load_scenario(42)
+
+
+def test_numpy_values_in_a_dict() -> None:
+    d = dsmpc.default_scenario_dict()
+    d["model"]["A"] = np.array(d["model"]["A"])
+    d["simulation"]["runs"] = np.int64(7)
+    sc = dsmpc.load_scenario(d)
+    assert sc.runs == 7
+    np.testing.assert_array_equal(sc.A, d["model"]["A"])
+
+
+def test_missing_file() -> None:
+    with pytest.raises(dsmpc.ScenarioError, match="^/nonexistent/s.toml: cannot read the scenario"):
+        dsmpc.load_scenario("/nonexistent/s.toml")
+
+
+def test_unknown_controller(scenario: dsmpc.Scenario) -> None:
+    with pytest.raises(dsmpc.ScenarioError, match='^controller: unknown controller "lqg"') as e:
+        dsmpc.design(scenario, "lqg")
+    assert "dsrmpc_first_step" in str(e.value)
+    with pytest.raises(dsmpc.ScenarioError, match='^controllers: unknown controller "lqg"'):
+        dsmpc.run_study(scenario, controllers=["dsrmpc", "lqg"], runs=2)
+    with pytest.raises(dsmpc.ScenarioError, match='^solver: unknown solver "osqp"'):
+        dsmpc.run_study(scenario, runs=2, solver="osqp")
+
+
+def test_bad_counts(scenario: dsmpc.Scenario) -> None:
+    with pytest.raises(dsmpc.ScenarioError, match="^runs: must be at least 1"):
+        dsmpc.run_study(scenario, runs=0)
+    with pytest.raises(dsmpc.ScenarioError, match="^steps: must be at least 1"):
+        dsmpc.run_study(scenario, steps=0)
+    with pytest.raises(dsmpc.ScenarioError, match="^runs: must not be negative, got -3"):
+        dsmpc.run_study(scenario, runs=-3)
+    with pytest.raises(dsmpc.ScenarioError, match=r"^seed: expected a whole number"):
+        dsmpc.run_study(scenario, seed=1.5)
+
+
+def test_design_error_is_raised() -> None:
+    """A D so large that DS-RMPC's tightened constraints are empty: a DesignError."""
+    d = modified()
+    d["uncertainty"]["deterministic"] = {"lower": [-5.0, -5.0], "upper": [5.0, 5.0]}
+    sc = dsmpc.load_scenario(d)
+    with pytest.raises(dsmpc.DesignError, match="empty after tightening"):
+        dsmpc.design(sc, "dsrmpc")
+
+
+def test_wrong_lengths(scenario: dsmpc.Scenario) -> None:
+    ctrl = dsmpc.Controller(dsmpc.design(scenario))
+    with pytest.raises(ValueError, match="^x: expected length 2, found 3$"):
+        ctrl.step([1.0, 2.0, 3.0], [0.0])
+    with pytest.raises(ValueError, match="^setpoint: expected length 1, found 2$"):
+        ctrl.step([1.0, 2.0], [0.0, 1.0])
+    with pytest.raises(ValueError, match=r"^x: expected a 1-D array of 2 numbers, got ndarray of shape \(2, 2\)"):
+        ctrl.step(np.zeros((2, 2)), [0.0])
+    with pytest.raises(ValueError, match=r"^x\[1\]: must be finite, found NaN"):
+        ctrl.step([1.0, float("nan")], [0.0])
+    with pytest.raises(ValueError, match="^x0: expected length 2, found 1$"):
+        ctrl.reset([1.0])
+    with pytest.raises(ValueError, match="^x: expected a 1-D array of 2 numbers, got str"):
+        ctrl.step("ab", [0.0])
+    with pytest.raises(TypeError, match="^design: expected a dsmpc.Design"):
+        dsmpc.Controller(scenario)
+    # Nothing above changed the controller: it still steps.
+    assert ctrl.step(scenario.x0, [0.0]).shape == (1,)
