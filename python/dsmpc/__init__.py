@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import tomllib
 import warnings
 from typing import Any, Iterable, Mapping
@@ -30,13 +31,16 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from . import _dsmpc
-from ._dsmpc import Controller, Scenario
+from ._dsmpc import Scenario
 from .errors import ControllerError, DesignError, DsmpcError, ScenarioError
 
 __version__: str = _dsmpc.__version__
 
 #: The names of every controller, as ``design`` and ``run_study`` accept them.
 CONTROLLERS: list[str] = list(_dsmpc.CONTROLLERS)
+
+#: A readable label per controller name ("DS-RMPC (proposed)", ...), as in the figures.
+CONTROLLER_LABELS: dict[str, str] = dict(_dsmpc.CONTROLLER_LABELS)
 
 #: The text of the embedded DC-DC scenario (``scenarios/dcdc.toml``).
 DEFAULT_SCENARIO_TOML: str = _dsmpc.DEFAULT_SCENARIO
@@ -217,6 +221,90 @@ def design(scenario: Scenario, controller: str = "dsrmpc") -> Design:
     return Design(handle, json.loads(text), scenario)
 
 
+class Controller:
+    """The online controller of a :class:`Design`: u_k = K x_k + c*_{0|k} from the OCP solved
+    at each step (the controller ``run_study`` runs, with its disturbance estimator and warm
+    start).
+
+    ``solver`` is the QP backend: ``"active-set"`` (the default, with Clarabel as its backup)
+    or ``"clarabel"``. A controller belongs to the thread that made it (its solver state may
+    not move between threads): using it from another raises RuntimeError; make one per thread.
+    """
+
+    __slots__ = ("_inner", "_thread")
+
+    def __init__(self, design: Design, solver: str = "active-set") -> None:
+        if not isinstance(design, Design):
+            raise TypeError(
+                f"design: expected a dsmpc.Design (from dsmpc.design), got {type(design).__name__}"
+            )
+        self._inner = _dsmpc.Controller(design._handle, solver)
+        self._thread = threading.get_ident()
+
+    def _own(self) -> Any:
+        if threading.get_ident() != self._thread:
+            raise RuntimeError(
+                "Controller: used from a thread other than the one that made it; "
+                "make one Controller per thread"
+            )
+        return self._inner
+
+    def reset(self, x0: Any) -> None:
+        """Restarts from the initial state ``x0`` (length n): clears the disturbance estimator
+        and the warm start, so the next steps behave as those of a fresh controller."""
+        self._own().reset(x0)
+
+    def step(self, x: Any, setpoint: Any) -> np.ndarray:
+        """The input u_k (length m) for the measured state ``x`` (length n) and the desired
+        setpoint (length p). The first step of a new controller resets it to ``x`` (as a closed
+        loop starts at x_0). Wrong lengths or non-finite entries raise ValueError."""
+        return self._own().step(x, setpoint)
+
+    @property
+    def status(self) -> str | None:
+        """The last step's status: ``"optimal"`` (the OCP was solved) or ``"fallback"`` (it was
+        not, and the fallback policy chose u); None before the first step."""
+        return self._own().status
+
+    @property
+    def qp_status(self) -> str | None:
+        """The last step's QP status: ``"solved"``, ``"infeasible"``, ``"failed"`` or None."""
+        return self._own().qp_status
+
+    @property
+    def step_seconds(self) -> float | None:
+        """Wall time of the last step in seconds, or None."""
+        return self._own().step_seconds
+
+    @property
+    def nominal_state(self) -> np.ndarray | None:
+        """The nominal state z_0 of the last plan (robust tube MPC), else None."""
+        return self._own().nominal_state
+
+    @property
+    def name(self) -> str:
+        """The controller's short name."""
+        return self._own().name
+
+    @property
+    def n_states(self) -> int:
+        """n, the length of x."""
+        return self._own().n_states
+
+    @property
+    def n_inputs(self) -> int:
+        """m, the length of u."""
+        return self._own().n_inputs
+
+    @property
+    def n_outputs(self) -> int:
+        """p, the length of the setpoint."""
+        return self._own().n_outputs
+
+    def __repr__(self) -> str:
+        return f"Controller({self._inner.name!r}, status={self._inner.status!r})"
+
+
 def _count(name: str, value: Any) -> int | None:
     """A nonnegative integer argument (None passes through)."""
     if value is None:
@@ -312,6 +400,7 @@ def run_study(
 
 __all__ = [
     "CONTROLLERS",
+    "CONTROLLER_LABELS",
     "DEFAULT_SCENARIO_TOML",
     "Controller",
     "ControllerError",

@@ -99,12 +99,7 @@ fn vector_py<'py>(py: Python<'py>, v: &DVector<f64>) -> Bound<'py, PyArray1<f64>
 
 /// The vector argument `name` of length `expected` (any 1-D array-like of numbers), every
 /// entry finite.
-fn vector_arg(
-    py: Python<'_>,
-    obj: &Bound<'_, PyAny>,
-    name: &str,
-    expected: usize,
-) -> PyResult<DVector<f64>> {
+fn vector_arg(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResult<DVector<f64>> {
     let arr: PyArrayLike1<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
         let shape = obj
             .getattr("shape")
@@ -130,7 +125,6 @@ fn vector_arg(
             "{name}[{i}]: must be finite, found {v}"
         )));
     }
-    let _ = py;
     Ok(DVector::from_iterator(expected, view.iter().copied()))
 }
 
@@ -240,6 +234,22 @@ impl PyScenario {
     ) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>) {
         let c = &self.inner.problem.constraints;
         (matrix_py(py, &c.g), vector_py(py, &c.g_rhs))
+    }
+    /// The first step at which the true plant's persistent disturbance is nonzero, or None
+    /// (the dashed line of Fig. 1).
+    #[getter]
+    fn persistent_from(&self) -> Option<usize> {
+        persistent_switch_step(&self.inner)
+    }
+    /// The names of the states (`x1`, `x2`, ... unless the scenario names them).
+    #[getter]
+    fn state_names(&self) -> Vec<String> {
+        self.inner.state_names.clone()
+    }
+    /// The names of the outputs (`y1`, ... unless the scenario names them).
+    #[getter]
+    fn output_names(&self) -> Vec<String> {
+        self.inner.output_names.clone()
     }
     /// The desired setpoint s_k (length p) at step `k` of the scenario's reference schedule.
     fn setpoint<'py>(&self, py: Python<'py>, k: usize) -> Bound<'py, PyArray1<f64>> {
@@ -449,6 +459,8 @@ fn design(py: Python<'_>, scenario: &PyScenario, controller: &str) -> PyResult<(
 }
 
 /// The online controller of a design: u_k = K x_k + c*_{0|k} from the OCP solved at each step.
+/// It holds solver state that may not move between threads (`unsendable`): `dsmpc.Controller`
+/// wraps it and refuses use from another thread with a RuntimeError before it gets here.
 #[pyclass(unsendable, name = "Controller", module = "dsmpc._dsmpc")]
 struct PyController {
     mpc: TrackingMpc,
@@ -503,8 +515,8 @@ impl PyController {
 
     /// Restarts from the initial state `x0` (length n): clears the disturbance estimator
     /// and the warm start, so the next steps behave as those of a fresh controller.
-    fn reset(&mut self, py: Python<'_>, x0: &Bound<'_, PyAny>) -> PyResult<()> {
-        let x0 = vector_arg(py, x0, "x0", self.n)?;
+    fn reset(&mut self, x0: &Bound<'_, PyAny>) -> PyResult<()> {
+        let x0 = vector_arg(x0, "x0", self.n)?;
         self.mpc.reset(&x0);
         self.needs_reset = false;
         self.status = None;
@@ -520,8 +532,8 @@ impl PyController {
         x: &Bound<'py, PyAny>,
         setpoint: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let xv = vector_arg(py, x, "x", self.n)?;
-        let sv = vector_arg(py, setpoint, "setpoint", self.p)?;
+        let xv = vector_arg(x, "x", self.n)?;
+        let sv = vector_arg(setpoint, "setpoint", self.p)?;
         if self.needs_reset {
             self.mpc.reset(&xv);
             self.needs_reset = false;
@@ -762,6 +774,13 @@ fn _dsmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add(
         "CONTROLLERS",
         ControllerKind::EVERY.map(|k| k.name()).to_vec(),
+    )?;
+    m.add(
+        "CONTROLLER_LABELS",
+        ControllerKind::EVERY
+            .map(|k| (k.name(), k.label()))
+            .into_iter()
+            .collect::<std::collections::BTreeMap<_, _>>(),
     )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

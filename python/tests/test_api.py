@@ -168,3 +168,34 @@ def test_robust_tube_controller_reports_its_nominal_state(scenario: dsmpc.Scenar
     ctrl.step(scenario.x0, scenario.setpoint(0))
     assert ctrl.status == "optimal" and ctrl.nominal_state.shape == (2,)
     assert dsmpc.Controller(dsmpc.design(scenario, "smpc")).nominal_state is None
+
+
+def test_controller_refuses_another_thread(scenario: dsmpc.Scenario) -> None:
+    """A Controller used from another thread raises RuntimeError (not a Rust panic), and
+    stays usable in its own."""
+    import threading
+
+    ctrl = dsmpc.Controller(dsmpc.design(scenario))
+    errors: list[BaseException] = []
+
+    def use() -> None:
+        try:
+            ctrl.step(scenario.x0, scenario.setpoint(0))
+        except BaseException as e:  # noqa: BLE001 (the test looks at the class)
+            errors.append(e)
+
+    t = threading.Thread(target=use)
+    t.start()
+    t.join()
+    assert len(errors) == 1 and type(errors[0]) is RuntimeError
+    assert "make one Controller per thread" in str(errors[0])
+    assert ctrl.step(scenario.x0, scenario.setpoint(0)).shape == (1,)
+    # One per thread works.
+    got: list[np.ndarray] = []
+    d = dsmpc.design(scenario)
+    t = threading.Thread(
+        target=lambda: got.append(dsmpc.Controller(d).step(scenario.x0, scenario.setpoint(0)))
+    )
+    t.start()
+    t.join()
+    np.testing.assert_array_equal(got[0], dsmpc.Controller(d).step(scenario.x0, scenario.setpoint(0)))
