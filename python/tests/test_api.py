@@ -199,3 +199,38 @@ def test_controller_refuses_another_thread(scenario: dsmpc.Scenario) -> None:
     t.start()
     t.join()
     np.testing.assert_array_equal(got[0], dsmpc.Controller(d).step(scenario.x0, scenario.setpoint(0)))
+
+
+def test_ctrl_c_stops_a_study() -> None:
+    """SIGINT during run_study (which runs without the GIL) stops it within moments with
+    KeyboardInterrupt, instead of after the whole study."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import signal, time, dsmpc\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "sc = dsmpc.load_scenario()\n"
+        "print('start', flush=True)\n"
+        "try:\n"
+        "    dsmpc.run_study(sc, runs=2_000_000, keep=0)\n"
+        "    print('finished')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted')\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "start"
+        time.sleep(1.0)
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+        assert out.strip() == "interrupted"
+        assert time.monotonic() - sent < 20
+    finally:
+        proc.kill()
