@@ -100,7 +100,7 @@ fn bench_cycle(
     setpoints: &[DVector<f64>],
 ) -> StepTimes {
     let mut u = DVector::zeros(ctrl.design().problem().model.n_inputs());
-    ctrl.reset(&states[0]);
+    ctrl.reset(&states[0]).expect("reset");
     let mut i = 0usize;
     g.bench_function(id, |b| {
         b.iter(|| {
@@ -259,7 +259,7 @@ fn bench_step(c: &mut Criterion) {
             for backend in BACKENDS {
                 let mut ctrl =
                     TrackingMpc::with_backend(design.clone(), backend).expect("controller setup");
-                ctrl.reset(&states[0]);
+                ctrl.reset(&states[0]).expect("reset");
                 let mut u = DVector::zeros(scenario.problem.model.n_inputs());
                 // One untimed pass: counts the steps that do not end optimal.
                 let mut fallbacks = 0usize;

@@ -355,7 +355,7 @@ fn record(c: Combo, p: &Problem, d: &Arc<TrackingDesign>) -> (Vec<DVector<f64>>,
     for _ in 0..20 {
         let mut ctrl =
             TrackingMpc::with_backend(d.clone(), QpBackend::Clarabel).expect("controller setup");
-        ctrl.reset(&x0);
+        ctrl.reset(&x0).expect("reset");
         let mut u = DVector::zeros(m);
         let rep = ctrl.step(&x0, &setpoint, &mut u).expect("step");
         if rep.status == StepStatus::Optimal {
@@ -476,7 +476,7 @@ fn sweep(crit: &mut Criterion) {
         );
         for backend in [QpBackend::ActiveSet, QpBackend::Clarabel] {
             let mut ctrl = TrackingMpc::with_backend(d.clone(), backend).expect("controller setup");
-            ctrl.reset(&states[0]);
+            ctrl.reset(&states[0]).expect("reset");
             let mut u = DVector::zeros(c.m);
             let mut i = 0usize;
             g.bench_function(BenchmarkId::new(backend.name(), c.id()), |b| {

@@ -76,7 +76,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut x = v(&[2.5, 2.8]);
     let setpoint = v(&[0.0]);
     let (mut u, mut wk, mut xn) = (DVector::zeros(1), DVector::zeros(2), DVector::zeros(2));
-    ctrl.reset(&x);
+    ctrl.reset(&x)?;
     println!("{:>3} {:>9} {:>9} {:>9}", "k", "x1", "x2", "u");
     for k in 0..40 {
         ctrl.step(&x, &setpoint, &mut u)?;

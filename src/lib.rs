@@ -39,7 +39,7 @@
 //! let design = Arc::new(TrackingDesign::new(&problem, ControllerKind::Dsrmpc)?);
 //! let mut mpc = TrackingMpc::new(design)?;
 //! let (mut x, setpoint, mut u) = (dvector![2.5, 2.8], dvector![0.0], DVector::zeros(1));
-//! mpc.reset(&x);
+//! mpc.reset(&x)?;
 //! for _ in 0..10 {
 //!     mpc.step(&x, &setpoint, &mut u)?;
 //!     x = dmatrix![1.0, 0.0075; -0.143, 0.996] * &x + dmatrix![4.798; 0.115] * &u;

@@ -318,3 +318,28 @@ proptest! {
         }
     }
 }
+
+/// `reset` with an initial state of the wrong length panicked inside the Kalman estimator
+/// (`copy_from`); it is now an error and leaves the controller as it was.
+#[test]
+fn reset_with_a_wrong_length_is_an_error() {
+    use dsmpc::controller::{Controller, ControllerError, TrackingMpc};
+    let design = TrackingDesign::new(&dcdc(), ControllerKind::Dsrmpc).expect("design");
+    let mut mpc = TrackingMpc::new(std::sync::Arc::new(design)).expect("controller");
+    let err = mpc.reset(&dvector![1.0, 2.0, 3.0]).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            ControllerError::Dimension {
+                what: "x0",
+                expected: 2,
+                found: 3
+            }
+        ),
+        "{err}"
+    );
+    mpc.reset(&dvector![2.5, 2.8]).expect("a right length");
+    let mut u = DVector::zeros(1);
+    mpc.step(&dvector![2.5, 2.8], &dvector![0.0], &mut u)
+        .expect("step");
+}

@@ -219,7 +219,7 @@ fn a_user_family_is_designed_and_run() {
     sc.simulation.setpoint_into(0, &mut s);
     let mut u = DVector::zeros(pr.model.n_inputs());
     let x0 = &sc.simulation.x0;
-    ctrl.reset(x0);
+    ctrl.reset(x0).expect("reset");
     let rep = ctrl.step(x0, &s, &mut u).unwrap();
     assert_eq!(rep.status, StepStatus::Optimal);
     let z1 = pr.model.a() * x0 + pr.model.b() * &u;
@@ -232,7 +232,7 @@ fn a_user_family_is_designed_and_run() {
     let nominal = Arc::new(TrackingDesign::new(pr, ControllerKind::Nominal).unwrap());
     let mut un = DVector::zeros(pr.model.n_inputs());
     let mut n_ctrl = TrackingMpc::new(nominal).unwrap();
-    n_ctrl.reset(x0);
+    n_ctrl.reset(x0).expect("reset");
     n_ctrl.step(x0, &s, &mut un).unwrap();
     let z1n = pr.model.a() * x0 + pr.model.b() * &un;
     assert!(
@@ -491,7 +491,7 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
         let mut c =
             TrackingMpc::with_estimator(d.clone(), QpBackend::default(), Box::new(faulty(value)))
                 .unwrap();
-        c.reset(x0);
+        c.reset(x0).expect("reset");
         // The first two steps see d̂ = 0 and run.
         for _ in 0..2 {
             assert!(c.step(x0, &s, &mut u).is_ok());
@@ -516,7 +516,7 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
     let mut c =
         TrackingMpc::with_estimator(d, QpBackend::default(), Box::new(faulty(nan_value(n))))
             .unwrap();
-    c.reset(x0);
+    c.reset(x0).expect("reset");
     for _ in 0..2 {
         assert!(c.step(x0, &s, &mut u).is_ok());
     }

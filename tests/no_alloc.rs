@@ -64,7 +64,7 @@ fn online_step_allocates_nothing() {
                 DVector::from_vec(vec![1.5 * t.cos() + 0.3, 1.2 * t.sin()])
             })
             .collect();
-        c.reset(&states[0]);
+        c.reset(&states[0]).expect("reset");
         c.step(&states[0], &sp, &mut u).unwrap();
         let before = ALLOCATIONS.load(Ordering::SeqCst);
         // The counter is live: building the design and the states allocated.

@@ -217,8 +217,8 @@ fn generator_form_matches_halfspaces_in_2d() {
     for x1 in [-0.5, 0.0, 0.5, 1.0] {
         for x2 in [-1.0, 0.0, 1.0, 2.0] {
             let x = nalgebra::DVector::from_vec(vec![x1, x2]);
-            ch.reset(&x);
-            cg.reset(&x);
+            ch.reset(&x).expect("reset");
+            cg.reset(&x).expect("reset");
             let rh = ch.step(&x, &sp, &mut uh).unwrap();
             let rg = cg.step(&x, &sp, &mut ug).unwrap();
             assert_eq!(rh.qp_status, rg.qp_status, "x = {x}");

@@ -29,7 +29,7 @@ fn infeasible_step_uses_the_fallback_and_respects_the_input_bound() {
             let mut u = DVector::zeros(1);
             // A feasible step first, so that a previous plan exists.
             let x0 = DVector::from_vec(vec![2.5, 2.8]);
-            c.reset(&x0);
+            c.reset(&x0).expect("reset");
             let r = c.step(&x0, &sp, &mut u).unwrap();
             assert_eq!(r.status, StepStatus::Optimal, "{kind:?}");
             // Far beyond what the input bound can correct in one step: infeasible.
@@ -38,7 +38,7 @@ fn infeasible_step_uses_the_fallback_and_respects_the_input_bound() {
             assert_eq!(r.status, StepStatus::Fallback, "{kind:?} {backend:?}");
             assert!(u[0].abs() <= 0.8 + 1e-9, "{kind:?}: u = {}", u[0]);
             // Without a previous plan as well.
-            c.reset(&x);
+            c.reset(&x).expect("reset");
             let r = c.step(&x, &sp, &mut u).unwrap();
             assert_eq!(r.status, StepStatus::Fallback);
             assert!(u[0].abs() <= 0.8 + 1e-9);

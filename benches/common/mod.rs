@@ -51,7 +51,7 @@ pub fn active_set_report(
     };
     let mut ctrl = TrackingMpc::with_solver(design.clone(), Box::new(solver)).expect("setup");
     let mut u = DVector::zeros(design.problem().model.n_inputs());
-    ctrl.reset(&states[0]);
+    ctrl.reset(&states[0]).expect("reset");
     // Three passes, like the benchmark's cycling (the estimator state carries over).
     for _ in 0..3 {
         for (x, s) in states.iter().zip(setpoints) {

@@ -14,7 +14,7 @@ use dsmpc::report::{
 };
 use dsmpc::report::{part_summary, StudyPart, ACCUMULATORS_FILE};
 use dsmpc::sim::MonteCarloOptions;
-use dsmpc::study::{controllers_for, persistent_switch_step, run_study_observed};
+use dsmpc::study::{controllers_for, run_study_observed};
 
 /// Arguments of `dsmpc run`.
 #[derive(Debug, Args)]
@@ -236,22 +236,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     design_progress.finish();
     let study = study.inspect_err(|e| super::explain_tube_failure(&scenario, &kinds, e))?;
     bar.finish_and_clear();
-    let part = StudyPart {
-        scenario: scenario.name.clone(),
-        runs,
-        steps: scenario.simulation.steps,
-        seed: scenario.simulation.seed,
-        epsilon: scenario.problem.constraints.eps_x.clone(),
-        shard: shard.unwrap_or((0, 1)),
-        controllers: study.result.accumulators.iter().cloned().collect(),
-        skipped: study
-            .skipped
-            .iter()
-            .map(|s| (s.kind.name().to_string(), s.reason.clone()))
-            .collect(),
-        fingerprint: dsmpc::report::scenario_fingerprint(&scenario),
-        switch_step: persistent_switch_step(&scenario),
-    };
+    let part = dsmpc::report::study_part(&scenario, &study, shard.unwrap_or((0, 1)));
     // The robust and DS-RMPC guarantees assume d_k ∈ D: say so when the true plant left it.
     for (name, st) in &study.statistics {
         let worst = st.d_outside_rate.iter().copied().fold(0.0, f64::max);

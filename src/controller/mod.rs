@@ -78,8 +78,10 @@ pub struct StepReport {
 pub trait Controller {
     /// Short name (`dsrmpc`, …, or a user family's [`ControllerFamily::name`]).
     fn name(&self) -> &str;
-    /// Restarts from the initial state (clears estimator and warm starts).
-    fn reset(&mut self, x0: &DVector<f64>);
+    /// Restarts from the initial state (clears estimator and warm starts);
+    /// [`ControllerError::Dimension`] when `x0` does not have n entries (the controller is
+    /// then unchanged).
+    fn reset(&mut self, x0: &DVector<f64>) -> Result<(), ControllerError>;
     /// Computes u_k for the measured x_k and desired setpoint s_k^des, writing it into `u`.
     fn step(
         &mut self,

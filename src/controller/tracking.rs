@@ -289,6 +289,21 @@ pub struct DesignTimings {
 }
 
 /// Everything a tracking MPC computes offline.
+///
+/// ```
+/// use dsmpc::controller::{ControllerKind, TrackingDesign};
+/// use dsmpc::scenario::Scenario;
+///
+/// let problem = Scenario::default_dcdc()?.problem;
+/// let d = TrackingDesign::new(&problem, ControllerKind::Dsrmpc)?;
+/// assert_eq!(d.name, "dsrmpc");
+/// // The plan's back-off of the row x1 ≤ 2 at i = 1 is η_1 (Proposition 2), and the QP's
+/// // variables are (c_0, …, c_4, θ̃): five inputs and the one parameter of the steady state.
+/// let tubes = d.tubes.as_ref().expect("DS-RMPC has tubes");
+/// assert_eq!(d.state_backoff[1][0], tubes.eta[1][0]);
+/// assert_eq!((d.horizon, d.c_offset, d.qp.n_variables()), (5, 0, 6));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Debug, Clone, Serialize)]
 pub struct TrackingDesign {
     /// Which built-in controller, `None` for a user's [`super::ControllerFamily`]
@@ -1263,6 +1278,25 @@ fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
 
 /// The online controller: the law (18) `u_k = K x_k + c*_{0|k}` (for tube MPC this equals
 /// `K(x_k − z_0*) + v_0*`).
+///
+/// ```
+/// use std::sync::Arc;
+/// use dsmpc::controller::{Controller, ControllerKind, StepStatus, TrackingDesign, TrackingMpc};
+/// use dsmpc::scenario::Scenario;
+/// use nalgebra::{dvector, DVector};
+///
+/// let problem = Scenario::default_dcdc()?.problem;
+/// let design = Arc::new(TrackingDesign::new(&problem, ControllerKind::Smpc)?);
+/// let mut mpc = TrackingMpc::new(design)?;
+/// let (x, setpoint, mut u) = (dvector![2.5, 2.8], dvector![0.0], DVector::zeros(1));
+/// mpc.reset(&x)?;
+/// let report = mpc.step(&x, &setpoint, &mut u)?;
+/// assert_eq!(report.status, StepStatus::Optimal);
+/// assert!(u[0].abs() <= 0.8);
+/// // A state of the wrong length is an error, not a panic.
+/// assert!(mpc.step(&dvector![1.0], &setpoint, &mut u).is_err());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct TrackingMpc {
     design: Arc<TrackingDesign>,
     solver: Box<dyn QpSolver>,
@@ -1406,13 +1440,22 @@ impl Controller for TrackingMpc {
         self.z0_valid.then_some(&self.z0)
     }
 
-    fn reset(&mut self, x0: &DVector<f64>) {
+    fn reset(&mut self, x0: &DVector<f64>) -> Result<(), ControllerError> {
+        let n = self.design.problem.model.n_states();
+        if x0.len() != n {
+            return Err(ControllerError::Dimension {
+                what: "x0",
+                expected: n,
+                found: x0.len(),
+            });
+        }
         self.estimator.reset(x0);
         self.has_prev = false;
         self.z0_valid = false;
         self.y_prev.fill(0.0);
         // A reset instance behaves exactly like a fresh one (reproducibility).
         self.solver.reset_warm_start();
+        Ok(())
     }
 
     fn step(

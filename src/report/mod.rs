@@ -18,7 +18,7 @@ pub use figures::{
 #[cfg(feature = "figures")]
 pub use plots::{write_figure_files, FigureData, PlotError};
 pub use shards::{
-    merge_parts, part_summary, read_part, scenario_fingerprint, MergeError, StudyPart,
+    merge_parts, part_summary, read_part, scenario_fingerprint, study_part, MergeError, StudyPart,
     ACCUMULATORS_FILE,
 };
 pub use summary::{summary_json, summary_table, write_trajectories_csv};

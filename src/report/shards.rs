@@ -199,6 +199,32 @@ pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
     Ok(out)
 }
 
+/// The part of the study (or shard `shard` = (I, N)) that `study` ran for `scenario`: what
+/// `summary.json` and `accumulators.json` are written from, by `dsmpc run` and the Python
+/// package alike.
+pub fn study_part(
+    scenario: &crate::scenario::Scenario,
+    study: &crate::study::Study,
+    shard: (usize, usize),
+) -> StudyPart {
+    StudyPart {
+        scenario: scenario.name.clone(),
+        runs: scenario.simulation.runs,
+        steps: scenario.simulation.steps,
+        seed: scenario.simulation.seed,
+        epsilon: scenario.problem.constraints.eps_x.clone(),
+        shard,
+        controllers: study.result.accumulators.iter().cloned().collect(),
+        skipped: study
+            .skipped
+            .iter()
+            .map(|s| (s.kind.name().to_string(), s.reason.clone()))
+            .collect(),
+        fingerprint: scenario_fingerprint(scenario),
+        switch_step: crate::study::persistent_switch_step(scenario),
+    }
+}
+
 /// `summary.json` of a (merged) part.
 pub fn part_summary(part: &StudyPart, order: &[String]) -> Value {
     let stats: Vec<(String, crate::sim::ControllerStatistics)> = order

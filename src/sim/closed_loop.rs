@@ -84,7 +84,7 @@ pub fn simulate(
     let mut s = DVector::zeros(p);
     let mut wk = DVector::zeros(n);
     let mut y = DVector::zeros(p);
-    controller.reset(&x);
+    controller.reset(&x)?;
     for k in 0..t {
         states.set_column(k, &x);
         settings.setpoint_into(k, &mut s);
