@@ -707,10 +707,18 @@ impl Problem {
         }
         checks::w_centred("uncertainty.stochastic", self.w.set())?;
         let c = &self.constraints;
-        if c.h.ncols() != n {
-            let j = 0;
+        if c.h.nrows() == 0 && c.h.ncols() != n {
             return Err(invalid(
-                &format!("constraints.state[{j}].h"),
+                "constraints.state",
+                format!(
+                    "H has no rows and {} columns; without state constraints give it n = {n} columns (DMatrix::zeros(0, {n}))",
+                    c.h.ncols()
+                ),
+            ));
+        }
+        if c.h.ncols() != n {
+            return Err(invalid(
+                "constraints.state[0].h",
                 format!(
                     "expected {n} entries (one per state), found {}",
                     c.h.ncols()

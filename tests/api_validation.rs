@@ -343,3 +343,48 @@ fn reset_with_a_wrong_length_is_an_error() {
     mpc.step(&dvector![2.5, 2.8], &dvector![0.0], &mut u)
         .expect("step");
 }
+
+/// `new_many` (and so `design_all`, `run_study`, `verify`) drew the shared scenario samples of
+/// DS-RMPC and stochastic MPC before any design checked the problem, and panicked in nalgebra
+/// on a 3-column H for a 2-state model; every result is now the input error.
+#[test]
+fn new_many_checks_the_problem_before_the_shared_samples() {
+    let mut p = dcdc();
+    let r = p.constraints.h.nrows();
+    p.constraints.h = DMatrix::from_element(r, 3, 1.0);
+    let kinds = [
+        ControllerKind::Dsrmpc,
+        ControllerKind::Smpc,
+        ControllerKind::Nominal,
+    ];
+    let results = TrackingDesign::new_many(&p, &kinds);
+    assert_eq!(results.len(), 3);
+    for res in &results {
+        let e = res.as_ref().expect_err("3 columns for 2 states");
+        assert_eq!(input_key(e), "constraints.state[0].h", "{e}");
+    }
+    let mut p = dcdc();
+    p.constraints.g = DMatrix::identity(2, 2);
+    for res in TrackingDesign::new_many(&p, &kinds) {
+        assert_eq!(
+            input_key(&res.expect_err("2 columns for 1 input")),
+            "constraints.input.G"
+        );
+    }
+}
+
+/// No state constraints: H with no rows must still have n columns (later products use them);
+/// the error says so instead of naming a row 0 that does not exist.
+#[test]
+fn an_empty_h_needs_n_columns() {
+    let mut p = dcdc();
+    p.constraints.h = DMatrix::zeros(0, 0);
+    p.constraints.f = DVector::zeros(0);
+    p.constraints.eps_x = vec![];
+    let e = p.validate().unwrap_err();
+    assert_eq!(e.key, "constraints.state");
+    assert!(e.reason.contains("DMatrix::zeros(0, 2)"), "{e}");
+    p.constraints.h = DMatrix::zeros(0, 2);
+    p.validate().expect("no state constraints");
+    TrackingDesign::new(&p, ControllerKind::Nominal).expect("a design without state constraints");
+}

@@ -308,8 +308,25 @@ fn load_toml(py: Python<'_>, text: &str, source_name: &str) -> PyResult<PyScenar
     Ok(PyScenario { inner: Arc::new(s) })
 }
 
-/// A Python value at scenario key `key` as a TOML value.
-fn toml_value(py: Python<'_>, obj: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
+/// The deepest nesting of dicts and lists accepted in a scenario dict. The scenario layout
+/// needs four levels; the limit turns a dict that contains itself (or a list nested a hundred
+/// thousand deep) into an error instead of a stack overflow, which would end the interpreter.
+const MAX_DICT_DEPTH: usize = 64;
+
+/// A Python value at scenario key `key`, `depth` dicts and lists down, as a TOML value.
+fn toml_value(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+    key: &str,
+    depth: usize,
+) -> PyResult<toml::Value> {
+    if depth > MAX_DICT_DEPTH {
+        return Err(invalid(
+            py,
+            key,
+            format!("nested more than {MAX_DICT_DEPTH} dicts and lists deep (a dict or list that contains itself?); a scenario needs four levels"),
+        ));
+    }
     if obj.is_instance_of::<PyBool>() {
         return Ok(toml::Value::Boolean(obj.extract()?));
     }
@@ -329,12 +346,12 @@ fn toml_value(py: Python<'_>, obj: &Bound<'_, PyAny>, key: &str) -> PyResult<tom
         return Ok(toml::Value::String(s.to_str()?.to_string()));
     }
     if let Ok(d) = obj.cast::<PyDict>() {
-        return toml_table(py, d, key).map(toml::Value::Table);
+        return toml_table(py, d, key, depth + 1).map(toml::Value::Table);
     }
     if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
         let mut out = Vec::new();
         for (i, item) in obj.try_iter()?.enumerate() {
-            out.push(toml_value(py, &item?, &format!("{key}[{i}]"))?);
+            out.push(toml_value(py, &item?, &format!("{key}[{i}]"), depth + 1)?);
         }
         return Ok(toml::Value::Array(out));
     }
@@ -349,7 +366,7 @@ fn toml_value(py: Python<'_>, obj: &Bound<'_, PyAny>, key: &str) -> PyResult<tom
     if let Ok(tolist) = obj.getattr("tolist") {
         if let Ok(v) = tolist.call0() {
             if !v.is(obj) {
-                return toml_value(py, &v, key);
+                return toml_value(py, &v, key, depth);
             }
         }
     }
@@ -372,6 +389,7 @@ fn toml_table(
     py: Python<'_>,
     d: &Bound<'_, PyDict>,
     prefix: &str,
+    depth: usize,
 ) -> PyResult<toml::map::Map<String, toml::Value>> {
     let mut table = toml::map::Map::new();
     for (k, v) in d.iter() {
@@ -391,7 +409,7 @@ fn toml_table(
         } else {
             format!("{prefix}.{name}")
         };
-        table.insert(name, toml_value(py, &v, &key)?);
+        table.insert(name, toml_value(py, &v, &key, depth)?);
     }
     Ok(table)
 }
@@ -400,7 +418,7 @@ fn toml_table(
 /// it is written as TOML and validated like a file, so a dict and a file give the same errors.
 #[pyfunction]
 fn load_dict(py: Python<'_>, scenario: &Bound<'_, PyDict>) -> PyResult<PyScenario> {
-    let table = toml_table(py, scenario, "")?;
+    let table = toml_table(py, scenario, "", 0)?;
     let text = toml::to_string(&toml::Value::Table(table))
         .map_err(|e| invalid(py, "<dict>", format!("cannot be written as TOML: {e}")))?;
     load_toml(py, &text, "<dict>")
@@ -714,6 +732,7 @@ fn run_study<'py>(
         } else {
             "simulation.steps"
         },
+        "keep",
     );
     sc.check_simulation(keys, keep)
         .map_err(|e| scenario_error(py, &e))?;

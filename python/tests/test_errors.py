@@ -70,6 +70,24 @@ def test_bad_dicts() -> None:
         dsmpc.load_scenario(42)
 
 
+def test_self_containing_dicts_are_errors_not_crashes() -> None:
+    # A dict or list that contains itself once overflowed the Rust stack and ended the
+    # interpreter.
+    d = dsmpc.default_scenario_dict()
+    d["controller"]["Q"].append(d["controller"]["Q"])
+    with pytest.raises(dsmpc.ScenarioError, match=r"^controller\.Q\[2\]\[2\].*nested more than 64"):
+        dsmpc.load_scenario(d)
+    d = dsmpc.default_scenario_dict()
+    d["model"]["loop"] = d["model"]
+    with pytest.raises(dsmpc.ScenarioError, match="nested more than 64"):
+        dsmpc.load_scenario(d)
+    deep: list = [1.0]
+    for _ in range(100_000):
+        deep = [deep]
+    with pytest.raises(dsmpc.ScenarioError, match="nested more than 64"):
+        dsmpc.load_scenario(modified(model__A=deep))
+
+
 def test_numpy_values_in_a_dict() -> None:
     d = dsmpc.default_scenario_dict()
     d["model"]["A"] = np.array(d["model"]["A"])
@@ -103,6 +121,10 @@ def test_bad_counts(scenario: dsmpc.Scenario) -> None:
         dsmpc.run_study(scenario, runs=-3)
     with pytest.raises(dsmpc.ScenarioError, match=r"^seed: expected a whole number"):
         dsmpc.run_study(scenario, seed=1.5)
+    # The memory bound of the kept realizations names Python's argument, not the CLI's flag.
+    with pytest.raises(dsmpc.ScenarioError, match=r"^keep: keeping .* lower keep ") as e:
+        dsmpc.run_study(scenario, runs=3_000_000, steps=1000, keep=3_000_000)
+    assert e.value.key == "keep"
 
 
 def test_design_error_is_raised() -> None:

@@ -187,6 +187,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 } else {
                     "simulation.steps"
                 },
+                "--keep",
             ),
             args.keep,
         )

@@ -30,7 +30,7 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
     if let Some(r) = args.runs {
         scenario.simulation.runs = r;
         scenario
-            .check_simulation(("--runs", "simulation.steps"), 0)
+            .check_simulation(("--runs", "simulation.steps", "--keep"), 0)
             .map_err(dsmpc::Error::from)?;
     }
     let report = verify_cancellable(&scenario, &args.controllers, Some(cancel))?;

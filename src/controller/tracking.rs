@@ -397,6 +397,10 @@ impl TrackingDesign {
         done: &(dyn Fn(ControllerKind, f64) + Sync),
     ) -> Vec<Result<Self, DesignError>> {
         use rayon::prelude::*;
+        // Before the shared samples, which use the problem's shapes.
+        if let Err(e) = problem.validate() {
+            return kinds.iter().map(|_| Err(e.clone().into())).collect();
+        }
         let tubes_of = |k: &ControllerKind| k.is_dsrmpc() || *k == ControllerKind::Smpc;
         let started = Instant::now();
         // Errors here are left to the designs themselves, which report them in context.

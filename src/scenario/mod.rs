@@ -513,32 +513,38 @@ impl Scenario {
 
     /// Checks `simulation.runs` and `simulation.steps` after they were overridden (e.g. by
     /// `--runs`, `--steps`): both at least 1 and a study whose trajectories fit in memory.
-    /// `keys` names the two settings in errors.
-    pub fn check_simulation(&self, keys: (&str, &str), keep: usize) -> Result<(), ScenarioError> {
+    /// `keys` names the three settings (runs, steps, kept realizations) in errors, as the
+    /// caller's user knows them (`--runs` on the command line, `runs` in Python).
+    pub fn check_simulation(
+        &self,
+        keys: (&str, &str, &str),
+        keep: usize,
+    ) -> Result<(), ScenarioError> {
         let sim = &self.simulation;
-        check_counts(keys, sim.runs, sim.steps)?;
+        check_counts((keys.0, keys.1), sim.runs, sim.steps)?;
         let model = &self.problem.model;
         let dims = (model.n_states(), model.n_inputs(), model.n_outputs());
         let stored = stored_realizations(sim.runs, keep);
         let too_big = |r| study_bytes(dims.0, dims.1, dims.2, r, sim.steps) > MAX_TRAJECTORY_BYTES;
         if too_big(stored) && !too_big(1) {
             // Only the realizations kept whole take this memory (the statistics of every
-            // realization do not), so --keep is what to lower.
+            // realization do not), so the number kept is what to lower.
             return Err(invalid(
-                "--keep",
+                keys.2,
                 format!(
-                    "keeping {} of the {} realizations whole ({} steps each) would need about {:.1} GiB (at most {} GiB); lower --keep (the statistics cover all realizations regardless) or {}",
+                    "keeping {} of the {} realizations whole ({} steps each) would need about {:.1} GiB (at most {} GiB); lower {} (the statistics cover all realizations regardless) or {}",
                     keep.min(sim.runs),
                     sim.runs,
                     sim.steps,
                     study_bytes(dims.0, dims.1, dims.2, stored, sim.steps) as f64
                         / (1u128 << 30) as f64,
                     MAX_TRAJECTORY_BYTES >> 30,
+                    keys.2,
                     keys.1
                 ),
             ));
         }
-        check_study_size(keys, dims, stored, sim.steps)
+        check_study_size((keys.0, keys.1), dims, stored, sim.steps)
     }
 
     /// Validates a parsed scenario.
