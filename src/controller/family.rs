@@ -49,6 +49,34 @@ impl Specification {
 /// Implementations must be deterministic (a design is reproducible) and must not panic; a
 /// specification that does not fit the problem (wrong dimensions, non-finite numbers, a
 /// tightening that empties a set) is refused by the design with a [`DesignError`].
+///
+/// ```
+/// use dsmpc::controller::{ControllerFamily, Specification, TrackingDesign, TrackingSpec};
+/// use dsmpc::design::{DesignError, FeedbackDesign, Problem};
+/// use dsmpc::scenario::Scenario;
+/// use nalgebra::DVector;
+///
+/// /// Every state bound backed off by 10 % of itself at every step, the inputs not at all.
+/// struct TenPercent;
+/// impl ControllerFamily for TenPercent {
+///     fn name(&self) -> &str { "ten_percent" }
+///     fn label(&self) -> &str { "10 % back-off" }
+///     fn specify(&self, p: &Problem, _: &FeedbackDesign) -> Result<Specification, DesignError> {
+///         let steps = p.controller.horizon + p.controller.terminal.terminal_horizon + 1;
+///         let (x, u) = (p.constraints.f.abs() * 0.1, DVector::zeros(p.constraints.g.nrows()));
+///         Ok(Specification::new(TrackingSpec {
+///             state_backoff: vec![x.clone(); steps], input_backoff: vec![u.clone(); steps],
+///             state_bar: x, input_bar: u, initial_set: None, first_step: false,
+///             estimate_disturbance: true, recursion: None,
+///         }))
+///     }
+/// }
+/// let problem = Scenario::default_dcdc()?.problem;
+/// let design = TrackingDesign::from_family(&problem, &TenPercent)?;
+/// assert_eq!((design.name.as_str(), design.kind), ("ten_percent", None));
+/// assert!((design.state_backoff[3][0] - 0.2).abs() < 1e-15); // 10 % of x1 ≤ 2
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub trait ControllerFamily: Send + Sync {
     /// The short name, the controller's key in every output (`summary.json`, CSV columns,
     /// tables, the design JSON): letters, digits and `_` by convention.
