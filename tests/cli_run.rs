@@ -596,3 +596,52 @@ fn merge_refuses_realization_ids_of_another_shard() {
         "a refused merge wrote output"
     );
 }
+
+/// `dsmpc simulate` (issue 14, item 1): open-loop identification data from the true plant in
+/// the layout of trajectories.csv, reproducible from the seed, an existing file refused
+/// without --force, bad settings refused with exit 2 before anything is written.
+#[test]
+fn simulate_writes_identification_data() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("simulate");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("data.csv");
+    let out_s = out.to_str().unwrap();
+    let args = [
+        "simulate", "--steps", "30", "--runs", "3", "--hold", "2", "--out", out_s,
+    ];
+    let o = dsmpc(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "run,step,x1,x2,u1");
+    assert_eq!(lines.len(), 1 + 3 * 31);
+    assert!(
+        lines[31].starts_with("0,30,") && lines[31].ends_with(','),
+        "{}",
+        lines[31]
+    );
+    assert!(lines[32].starts_with("1,0,2.5,2.8,"));
+    // An existing file is kept unless --force; the same seed gives the same file.
+    let o = dsmpc(&args);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("exists; pass --force"));
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    assert!(dsmpc(&forced).status.success());
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), text);
+    for (bad, why) in [
+        (["--amplitude", "0"], "--amplitude: must lie in (0, 1]"),
+        (["--hold", "0"], "--hold: must be at least 1"),
+        (["--runs", "-2"], "must not be negative, got -2"),
+    ] {
+        let other = dir.join("other.csv");
+        let mut a = vec!["simulate", "--out", other.to_str().unwrap()];
+        a.extend(bad);
+        let o = dsmpc(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(why), "{err}");
+        assert!(!other.exists());
+    }
+}

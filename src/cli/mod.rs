@@ -5,6 +5,7 @@ mod design;
 mod merge;
 mod progress;
 mod run;
+mod simulate;
 mod verify;
 
 use std::path::PathBuf;
@@ -36,6 +37,9 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Runs the Monte Carlo study and checks each controller's promise (exit 1 if broken).
     Verify(verify::VerifyArgs),
+    /// Identification data from the scenario's true plant: open-loop experiments with a
+    /// bounded excitation, written as CSV (run,step,x1..xn,u1..um).
+    Simulate(simulate::SimulateArgs),
 }
 
 /// Loads the scenario file, or the embedded DC-DC scenario when none is given.
@@ -301,7 +305,8 @@ fn report(err: anyhow::Error) -> ExitCode {
         .downcast_ref::<dsmpc::Error>()
         .map(|e| e.is_invalid_input())
         .unwrap_or(false)
-        || err.downcast_ref::<dsmpc::report::MergeError>().is_some();
+        || err.downcast_ref::<dsmpc::report::MergeError>().is_some()
+        || err.downcast_ref::<dsmpc::sim::ExcitationError>().is_some();
     if invalid {
         ExitCode::from(2)
     } else {
@@ -318,6 +323,7 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::bench(a).map(|_| ExitCode::SUCCESS),
         Command::Merge(a) => merge::merge(a).map(|_| ExitCode::SUCCESS),
         Command::Verify(a) => verify::run(a),
+        Command::Simulate(a) => simulate::simulate(a).map(|_| ExitCode::SUCCESS),
     };
     match res {
         Ok(code) => code,

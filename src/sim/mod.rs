@@ -1,11 +1,16 @@
 //! Closed-loop simulation, Monte Carlo studies (rayon) and their statistics.
 
 mod closed_loop;
+mod excitation;
 mod monte_carlo;
 pub mod sketch;
 mod statistics;
 
 pub use closed_loop::{simulate, Realization, SimulationSettings};
+pub use excitation::{
+    simulate_open_loop, write_identification_csv, ExcitationError, ExcitationKind,
+    ExcitationSettings, IdentificationData, MAX_OPEN_LOOP_STATE,
+};
 pub use monte_carlo::{
     disturbance_sequence, monte_carlo, realization_rng, shard_share, CancelFlag, ControllerFactory,
     MonteCarloOptions, MonteCarloResult,

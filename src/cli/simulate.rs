@@ -1,0 +1,101 @@
+//! `dsmpc simulate [SCENARIO] --excitation prbs|gaussian --steps T --runs R --out data.csv`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+
+use dsmpc::sets::HPolytope;
+use dsmpc::sim::{
+    simulate_open_loop, write_identification_csv, ExcitationKind, ExcitationSettings,
+};
+
+/// The excitation signal on the command line.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Excitation {
+    /// Pseudo-random binary: each input at the centre of U ± the amplitude.
+    Prbs,
+    /// Gaussian around the centre of U, sd amplitude/3, clipped to ± the amplitude.
+    Gaussian,
+}
+
+/// Arguments of `dsmpc simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Scenario file (TOML); the embedded DC-DC scenario when omitted. The data come from its
+    /// true plant ([plant]) with its W, from simulation.x0.
+    pub scenario: Option<PathBuf>,
+    /// The excitation signal.
+    #[arg(long, value_enum, default_value = "prbs")]
+    pub excitation: Excitation,
+    /// Amplitude as a fraction in (0, 1] of each input's half-range in U.
+    #[arg(long, default_value_t = 0.5)]
+    pub amplitude: f64,
+    /// Steps each input value is held.
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true, value_parser = super::count)]
+    pub hold: usize,
+    /// Steps per experiment.
+    #[arg(long, default_value_t = 200, allow_negative_numbers = true, value_parser = super::count)]
+    pub steps: usize,
+    /// Number of experiments.
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = super::count)]
+    pub runs: usize,
+    /// Seed (experiment r uses the stream r of this seed); the scenario's when omitted.
+    #[arg(long, allow_negative_numbers = true, value_parser = super::whole_number)]
+    pub seed: Option<u64>,
+    /// The CSV file written: `run,step,x1..xn,u1..um` (the layout of trajectories.csv).
+    #[arg(long, default_value = "data.csv")]
+    pub out: PathBuf,
+    /// Replace an existing --out file.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Runs the subcommand.
+pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
+    // Checked before any work, as `run` checks its directory.
+    if args.out.is_dir() {
+        anyhow::bail!("--out {}: is a directory; name a file", args.out.display());
+    }
+    if args.out.exists() && !args.force {
+        anyhow::bail!(
+            "--out {}: exists; pass --force to replace it or name another file",
+            args.out.display()
+        );
+    }
+    let scenario = super::load_scenario(&args.scenario)?;
+    let c = &scenario.problem.constraints;
+    let u_box = HPolytope::new(c.g.clone(), c.g_rhs.clone())
+        .and_then(|p| p.bounding_box())
+        .context("the bounding box of the input set U")?;
+    let excitation = ExcitationSettings {
+        kind: match args.excitation {
+            Excitation::Prbs => ExcitationKind::Prbs,
+            Excitation::Gaussian => ExcitationKind::Gaussian,
+        },
+        amplitude: args.amplitude,
+        hold: args.hold,
+    };
+    let seed = args.seed.unwrap_or(scenario.simulation.seed);
+    let data = simulate_open_loop(
+        &scenario.plant,
+        &scenario.problem.w,
+        &u_box,
+        &scenario.simulation.x0,
+        &excitation,
+        (args.steps, args.runs, seed),
+    )?;
+    dsmpc::report::write_atomic(&args.out, |w| write_identification_csv(w, &data))
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    eprintln!(
+        "wrote {}: {} open-loop experiments of {} steps of scenario {} ({:?}, amplitude {}, hold {}, seed {seed})",
+        args.out.display(),
+        args.runs,
+        args.steps,
+        scenario.name,
+        args.excitation,
+        args.amplitude,
+        args.hold
+    );
+    Ok(())
+}

@@ -1,0 +1,388 @@
+//! Identification data from the true plant (issue 14, item 1): open-loop experiments with a
+//! bounded excitation, so that D and W can be identified from data end to end
+//! (`dsmpc simulate`). Each experiment r draws its inputs and its w from
+//! [`realization_rng`]`(seed, r)`, so the data do not depend on the number of threads.
+
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::realization_rng;
+use crate::plant::Plant;
+use crate::sets::BoxSet;
+use crate::uncertainty::StochasticDisturbance;
+
+/// The shape of the excitation signal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExcitationKind {
+    /// A pseudo-random binary sequence: each input at the centre of its range ± the amplitude,
+    /// the sign redrawn (fair coin) every `hold` steps.
+    Prbs,
+    /// Independent Gaussian inputs around the centre of the range with standard deviation a
+    /// third of the amplitude, clipped to centre ± amplitude; held for `hold` steps.
+    Gaussian,
+}
+
+/// The excitation of an open-loop experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExcitationSettings {
+    /// The signal.
+    pub kind: ExcitationKind,
+    /// The amplitude as a fraction in (0, 1] of each input's half-range in U (the bounding box
+    /// of `G u ≤ g`), so the inputs always satisfy the hard constraints. Default 0.5.
+    pub amplitude: f64,
+    /// Steps each value is held (≥ 1): longer holds excite the low frequencies. Default 1.
+    pub hold: usize,
+}
+
+impl Default for ExcitationSettings {
+    fn default() -> Self {
+        Self {
+            kind: ExcitationKind::Prbs,
+            amplitude: 0.5,
+            hold: 1,
+        }
+    }
+}
+
+/// Measured trajectories of open-loop experiments.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IdentificationData {
+    /// Per experiment, x_0..x_T (n × (T + 1)).
+    pub states: Vec<DMatrix<f64>>,
+    /// Per experiment, u_0..u_{T−1} (m × T).
+    pub inputs: Vec<DMatrix<f64>>,
+}
+
+/// Why an experiment could not be simulated.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum ExcitationError {
+    /// A setting is out of range (`key` as on the command line).
+    #[error("{key}: {reason}")]
+    Settings {
+        /// The setting.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+    /// The open-loop plant left every representable range: open-loop data of an unstable
+    /// plant cannot identify anything.
+    #[error("experiment {run}: the open-loop state reached {magnitude:e} at step {step} (the plant is not stable in open loop, or the excitation is too strong); lower --amplitude or --steps")]
+    Diverged {
+        /// The experiment.
+        run: usize,
+        /// The step.
+        step: usize,
+        /// The largest |x_i| reached (infinite or NaN included).
+        magnitude: f64,
+    },
+}
+
+/// States beyond this magnitude count as diverged (identification in such units is
+/// meaningless and the residuals would lose all digits).
+pub const MAX_OPEN_LOOP_STATE: f64 = 1e12;
+
+/// The most data one call holds in memory (4 GiB, as a study's trajectories).
+pub const MAX_DATA_BYTES: u128 = 4 << 30;
+
+/// Runs `runs` open-loop experiments of `steps` steps on `plant` from `x0` with w drawn from
+/// `w` and inputs from `excitation` inside `u_box` (the bounding box of U).
+pub fn simulate_open_loop(
+    plant: &Plant,
+    w: &StochasticDisturbance,
+    u_box: &BoxSet,
+    x0: &DVector<f64>,
+    excitation: &ExcitationSettings,
+    (steps, runs, seed): (usize, usize, u64),
+) -> Result<IdentificationData, ExcitationError> {
+    let bad = |key: &str, reason: String| ExcitationError::Settings {
+        key: key.into(),
+        reason,
+    };
+    if !(excitation.amplitude > 0.0 && excitation.amplitude <= 1.0) {
+        return Err(bad(
+            "--amplitude",
+            format!("must lie in (0, 1], got {}", excitation.amplitude),
+        ));
+    }
+    if excitation.hold == 0 {
+        return Err(bad("--hold", "must be at least 1".into()));
+    }
+    if steps == 0 || runs == 0 {
+        return Err(bad(
+            if steps == 0 { "--steps" } else { "--runs" },
+            "must be at least 1".into(),
+        ));
+    }
+    let (n, m) = (plant.a.nrows(), plant.b.ncols());
+    let bytes = (steps as u128 + 1) * runs as u128 * (n + m) as u128 * 8;
+    if bytes > MAX_DATA_BYTES {
+        return Err(bad(
+            "--steps",
+            format!(
+                "{runs} experiments of {steps} steps would hold about {:.1} GiB of data (at most {} GiB); lower --steps or --runs",
+                bytes as f64 / (1u128 << 30) as f64,
+                MAX_DATA_BYTES >> 30
+            ),
+        ));
+    }
+    if x0.len() != n || u_box.dim() != m || w.dim() != n {
+        return Err(bad(
+            "scenario",
+            format!(
+                "x0 has {} entries, U {} and W {} dimensions, for a plant of {n} states and {m} inputs",
+                x0.len(),
+                u_box.dim(),
+                w.dim()
+            ),
+        ));
+    }
+    let centre = (u_box.lower() + u_box.upper()) * 0.5;
+    let half = (u_box.upper() - u_box.lower()) * (0.5 * excitation.amplitude);
+    let mut data = IdentificationData {
+        states: Vec::with_capacity(runs),
+        inputs: Vec::with_capacity(runs),
+    };
+    let (mut x, mut xn) = (x0.clone(), DVector::zeros(n));
+    let (mut u, mut wk) = (DVector::zeros(m), DVector::zeros(n));
+    for run in 0..runs {
+        let mut rng = realization_rng(seed, run as u64);
+        let mut states = DMatrix::zeros(n, steps + 1);
+        let mut inputs = DMatrix::zeros(m, steps);
+        x.copy_from(x0);
+        states.set_column(0, &x);
+        for k in 0..steps {
+            if k % excitation.hold == 0 {
+                for i in 0..m {
+                    let z = match excitation.kind {
+                        ExcitationKind::Prbs => {
+                            if rng.random::<bool>() {
+                                1.0
+                            } else {
+                                -1.0
+                            }
+                        }
+                        ExcitationKind::Gaussian => {
+                            let g: f64 = StandardNormal.sample(&mut rng);
+                            (g / 3.0).clamp(-1.0, 1.0)
+                        }
+                    };
+                    u[i] = centre[i] + z * half[i];
+                }
+            }
+            w.sample(&mut rng, &mut wk);
+            plant.step(&x, &u, k, &wk, &mut xn);
+            let magnitude = xn.iter().fold(0.0_f64, |a, v| {
+                if v.is_finite() {
+                    a.max(v.abs())
+                } else {
+                    f64::INFINITY
+                }
+            });
+            if !(magnitude <= MAX_OPEN_LOOP_STATE) {
+                return Err(ExcitationError::Diverged {
+                    run,
+                    step: k + 1,
+                    magnitude,
+                });
+            }
+            inputs.set_column(k, &u);
+            std::mem::swap(&mut x, &mut xn);
+            states.set_column(k + 1, &x);
+        }
+        data.states.push(states);
+        data.inputs.push(inputs);
+    }
+    Ok(data)
+}
+
+/// Writes the data as CSV: the header `run,step,x1..xn,u1..um` and one row per step, u empty
+/// at the last step of each experiment — the columns of `trajectories.csv` that
+/// identification reads, in the same layout.
+pub fn write_identification_csv(
+    w: &mut impl std::io::Write,
+    data: &IdentificationData,
+) -> std::io::Result<()> {
+    let (n, m) = match (data.states.first(), data.inputs.first()) {
+        (Some(s), Some(u)) => (s.nrows(), u.nrows()),
+        _ => return Ok(()),
+    };
+    let mut header = vec!["run".to_string(), "step".to_string()];
+    header.extend((1..=n).map(|i| format!("x{i}")));
+    header.extend((1..=m).map(|i| format!("u{i}")));
+    writeln!(w, "{}", header.join(","))?;
+    for (run, (s, u)) in data.states.iter().zip(&data.inputs).enumerate() {
+        for k in 0..s.ncols() {
+            write!(w, "{run},{k}")?;
+            for i in 0..n {
+                write!(w, ",{}", s[(i, k)])?;
+            }
+            for i in 0..m {
+                if k < u.ncols() {
+                    write!(w, ",{}", u[(i, k)])?;
+                } else {
+                    w.write_all(b",")?;
+                }
+            }
+            writeln!(w)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    fn dcdc_parts() -> (Scenario, BoxSet) {
+        let sc = Scenario::default_dcdc().expect("dcdc");
+        let c = &sc.problem.constraints;
+        let u_box = crate::sets::HPolytope::new(c.g.clone(), c.g_rhs.clone())
+            .and_then(|p| p.bounding_box())
+            .expect("U is a bounded polytope");
+        (sc, u_box)
+    }
+
+    #[test]
+    fn prbs_stays_in_u_and_follows_the_true_plant() {
+        let (sc, u_box) = dcdc_parts();
+        let ex = ExcitationSettings {
+            hold: 3,
+            ..ExcitationSettings::default()
+        };
+        let d = simulate_open_loop(
+            &sc.plant,
+            &sc.problem.w,
+            &u_box,
+            &sc.simulation.x0,
+            &ex,
+            (60, 3, 7),
+        )
+        .expect("data");
+        assert_eq!(
+            (d.states.len(), d.states[0].shape(), d.inputs[0].shape()),
+            (3, (2, 61), (1, 60))
+        );
+        for u in &d.inputs {
+            // ±0.4 = half of |u| ≤ 0.8, switching only at multiples of the hold.
+            assert!(u.iter().all(|v| (v.abs() - 0.4).abs() < 1e-15));
+            for k in 1..60 {
+                if k % 3 != 0 {
+                    assert_eq!(u[(0, k)], u[(0, k - 1)]);
+                }
+            }
+        }
+        // Residuals of the true plant (with its persistent p from step 5) stay inside W.
+        for (s, u) in d.states.iter().zip(&d.inputs) {
+            for k in 0..60 {
+                let mut r = s.column(k + 1) - &sc.plant.a * s.column(k) - &sc.plant.b * u.column(k);
+                if k >= 5 {
+                    r -= DVector::from_element(2, 0.1);
+                }
+                assert!(r.amax() <= 0.1 + 1e-12, "k = {k}: {r}");
+            }
+        }
+        // Reproducible experiment by experiment.
+        let again = simulate_open_loop(
+            &sc.plant,
+            &sc.problem.w,
+            &u_box,
+            &sc.simulation.x0,
+            &ex,
+            (60, 1, 7),
+        )
+        .unwrap();
+        assert_eq!(again.states[0], d.states[0]);
+    }
+
+    #[test]
+    fn gaussian_is_clipped_and_settings_are_checked() {
+        let (sc, u_box) = dcdc_parts();
+        let run = |ex: &ExcitationSettings, sizes| {
+            simulate_open_loop(
+                &sc.plant,
+                &sc.problem.w,
+                &u_box,
+                &sc.simulation.x0,
+                ex,
+                sizes,
+            )
+        };
+        let g = ExcitationSettings {
+            kind: ExcitationKind::Gaussian,
+            amplitude: 1.0,
+            hold: 1,
+        };
+        let d = run(&g, (500, 1, 1)).expect("data");
+        assert!(d.inputs[0].amax() <= 0.8);
+        assert!(d.inputs[0].iter().any(|v| v.abs() < 0.4), "not binary");
+        for (ex, key) in [
+            (
+                ExcitationSettings {
+                    amplitude: 0.0,
+                    ..g.clone()
+                },
+                "--amplitude",
+            ),
+            (
+                ExcitationSettings {
+                    amplitude: f64::NAN,
+                    ..g.clone()
+                },
+                "--amplitude",
+            ),
+            (
+                ExcitationSettings {
+                    hold: 0,
+                    ..g.clone()
+                },
+                "--hold",
+            ),
+        ] {
+            let e = run(&ex, (10, 1, 0)).unwrap_err();
+            assert!(
+                matches!(&e, ExcitationError::Settings { key: k, .. } if k == key),
+                "{e}"
+            );
+        }
+        assert!(run(&g, (0, 1, 0)).is_err() && run(&g, (1, 0, 0)).is_err());
+        // Sizes whose data would not fit are refused before anything is allocated.
+        let e = run(&g, (usize::MAX, usize::MAX, 0)).unwrap_err();
+        assert!(e.to_string().starts_with("--steps: "), "{e}");
+    }
+
+    #[test]
+    fn an_unstable_open_loop_is_reported_not_written() {
+        let (mut sc, u_box) = dcdc_parts();
+        sc.plant.a = DMatrix::identity(2, 2) * 3.0;
+        let e = simulate_open_loop(
+            &sc.plant,
+            &sc.problem.w,
+            &u_box,
+            &sc.simulation.x0,
+            &ExcitationSettings::default(),
+            (100, 1, 0),
+        )
+        .unwrap_err();
+        assert!(matches!(e, ExcitationError::Diverged { run: 0, .. }), "{e}");
+    }
+
+    #[test]
+    fn csv_has_the_trajectories_layout() {
+        let data = IdentificationData {
+            states: vec![DMatrix::from_row_slice(1, 3, &[1.0, 2.0, 3.0])],
+            inputs: vec![DMatrix::from_row_slice(1, 2, &[0.5, -0.5])],
+        };
+        let mut out = Vec::new();
+        write_identification_csv(&mut out, &data).unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "run,step,x1,u1\n0,0,1,0.5\n0,1,2,-0.5\n0,2,3,\n"
+        );
+    }
+}
