@@ -1,12 +1,14 @@
 //! Closed-loop simulation, Monte Carlo studies (rayon) and their statistics.
 
 mod closed_loop;
+mod data;
 mod excitation;
 mod monte_carlo;
 pub mod sketch;
 mod statistics;
 
 pub use closed_loop::{simulate, Realization, SimulationSettings};
+pub use data::{read_identification_csv, DataError};
 pub use excitation::{
     simulate_open_loop, write_identification_csv, ExcitationError, ExcitationKind,
     ExcitationSettings, IdentificationData, MAX_OPEN_LOOP_STATE,

@@ -1,0 +1,337 @@
+//! Reading measured trajectories for identification (issue 14, item 1): a CSV with a header
+//! naming `run`, `step` (or `k`), `x1..xn` and `u1..um`, any other columns ignored — the files
+//! of `dsmpc simulate` and the `trajectories.csv` of `dsmpc run` as they are (the latter with
+//! one experiment per controller and realization). Bad data is an error naming the line and
+//! the column.
+
+use std::collections::BTreeMap;
+
+use nalgebra::DMatrix;
+use thiserror::Error;
+
+use super::IdentificationData;
+
+/// Why a data file was refused; `line` is 1-based (the header is line 1).
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum DataError {
+    /// The header lacks a column the model needs.
+    #[error("line 1: no column `{column}` (the header must name run, step or k, x1..x{n}, u1..u{m}; found: {found})")]
+    MissingColumn {
+        /// The column.
+        column: String,
+        /// States of the model.
+        n: usize,
+        /// Inputs of the model.
+        m: usize,
+        /// The header's columns.
+        found: String,
+    },
+    /// The header has more state or input columns than the model.
+    #[error("line 1: column `{column}` but the model has {expected} {what}; the data do not belong to this model")]
+    DimensionMismatch {
+        /// The first extra column.
+        column: String,
+        /// `states` or `inputs`.
+        what: &'static str,
+        /// The model's count.
+        expected: usize,
+    },
+    /// A value could not be read or is not finite.
+    #[error("line {line}, column `{column}`: {reason}")]
+    BadValue {
+        /// The line.
+        line: usize,
+        /// The column.
+        column: String,
+        /// Why.
+        reason: String,
+    },
+    /// Steps of one experiment are not 0, 1, 2, … in order.
+    #[error("line {line}: experiment {run} has step {found} after step {previous}; the steps of an experiment must be consecutive and increasing from 0")]
+    OutOfOrder {
+        /// The line.
+        line: usize,
+        /// The experiment.
+        run: String,
+        /// The step before.
+        previous: String,
+        /// The step found.
+        found: usize,
+    },
+    /// An input is missing where the next step needs it.
+    #[error(
+        "line {line}: experiment {run} has no input at step {step} but a state at step {next}"
+    )]
+    MissingInput {
+        /// The line.
+        line: usize,
+        /// The experiment.
+        run: String,
+        /// The step without an input.
+        step: usize,
+        /// The step after it.
+        next: usize,
+    },
+    /// Nothing to identify from.
+    #[error(
+        "the data hold {transitions} transitions (x_k, u_k, x_k+1); at least {needed} are needed"
+    )]
+    TooFewSamples {
+        /// Transitions found.
+        transitions: usize,
+        /// Transitions needed.
+        needed: usize,
+    },
+}
+
+/// One experiment being read: states, inputs (None where empty), the last step.
+struct Experiment {
+    states: Vec<Vec<f64>>,
+    inputs: Vec<Option<Vec<f64>>>,
+    lines: Vec<usize>,
+}
+
+/// Reads `text` for a model of `n` states and `m` inputs. Experiments are told apart by the
+/// `run` column (and `controller`, when there is one); each must list steps 0, 1, 2, … in
+/// order, with an input at every step but possibly the last. `min_transitions` is the fewest
+/// (x_k, u_k, x_{k+1}) triples accepted (the number of parameters to fit).
+pub fn read_identification_csv(
+    text: &str,
+    n: usize,
+    m: usize,
+    min_transitions: usize,
+) -> Result<IdentificationData, DataError> {
+    let mut lines = text.lines().enumerate();
+    let header: Vec<&str> = lines
+        .next()
+        .map(|(_, h)| h.split(',').map(str::trim).collect())
+        .unwrap_or_default();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let missing = |column: String| DataError::MissingColumn {
+        column,
+        n,
+        m,
+        found: header.join(","),
+    };
+    let run_col = col("run").ok_or_else(|| missing("run".into()))?;
+    let step_col = col("step")
+        .or_else(|| col("k"))
+        .ok_or_else(|| missing("step".into()))?;
+    let controller_col = col("controller");
+    let xs: Vec<usize> = (1..=n)
+        .map(|i| col(&format!("x{i}")).ok_or_else(|| missing(format!("x{i}"))))
+        .collect::<Result<_, _>>()?;
+    let us: Vec<usize> = (1..=m)
+        .map(|i| col(&format!("u{i}")).ok_or_else(|| missing(format!("u{i}"))))
+        .collect::<Result<_, _>>()?;
+    for (what, prefix, count) in [("states", "x", n), ("inputs", "u", m)] {
+        let extra = format!("{prefix}{}", count + 1);
+        if col(&extra).is_some() {
+            return Err(DataError::DimensionMismatch {
+                column: extra,
+                what,
+                expected: count,
+            });
+        }
+    }
+    let mut experiments: BTreeMap<(String, String), Experiment> = BTreeMap::new();
+    let mut order: Vec<(String, String)> = Vec::new();
+    for (i, raw) in lines {
+        let line = i + 1;
+        if raw.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = raw.split(',').map(str::trim).collect();
+        let field = |c: usize| fields.get(c).copied().unwrap_or("");
+        let bad = |c: usize, reason: String| DataError::BadValue {
+            line,
+            column: header[c].to_string(),
+            reason,
+        };
+        if fields.len() < header.len() {
+            return Err(DataError::BadValue {
+                line,
+                column: header[fields.len()].to_string(),
+                reason: format!(
+                    "the line has {} fields, the header {}",
+                    fields.len(),
+                    header.len()
+                ),
+            });
+        }
+        let number = |c: usize| -> Result<f64, DataError> {
+            let v: f64 = field(c)
+                .parse()
+                .map_err(|_| bad(c, format!("\"{}\" is not a number", field(c))))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(bad(c, format!("{v} is not a finite number")))
+            }
+        };
+        let step: usize = field(step_col).parse().map_err(|_| {
+            bad(
+                step_col,
+                format!("\"{}\" is not a step number", field(step_col)),
+            )
+        })?;
+        let key = (
+            controller_col
+                .map(|c| field(c).to_string())
+                .unwrap_or_default(),
+            field(run_col).to_string(),
+        );
+        let exp = experiments.entry(key.clone()).or_insert_with(|| {
+            order.push(key.clone());
+            Experiment {
+                states: vec![],
+                inputs: vec![],
+                lines: vec![],
+            }
+        });
+        if step != exp.states.len() {
+            return Err(DataError::OutOfOrder {
+                line,
+                run: key.1,
+                previous: exp
+                    .states
+                    .len()
+                    .checked_sub(1)
+                    .map_or("none".into(), |p| p.to_string()),
+                found: step,
+            });
+        }
+        let x = xs
+            .iter()
+            .map(|&c| number(c))
+            .collect::<Result<Vec<_>, _>>()?;
+        let u = if us.iter().all(|&c| field(c).is_empty()) {
+            None
+        } else {
+            Some(
+                us.iter()
+                    .map(|&c| number(c))
+                    .collect::<Result<Vec<_>, _>>()?,
+            )
+        };
+        exp.states.push(x);
+        exp.inputs.push(u);
+        exp.lines.push(line);
+    }
+    let mut data = IdentificationData {
+        states: vec![],
+        inputs: vec![],
+    };
+    let mut transitions = 0;
+    for key in &order {
+        let e = &experiments[key];
+        let t = e.states.len() - 1;
+        for k in 0..t {
+            if e.inputs[k].is_none() {
+                return Err(DataError::MissingInput {
+                    line: e.lines[k],
+                    run: key.1.clone(),
+                    step: k,
+                    next: k + 1,
+                });
+            }
+        }
+        transitions += t;
+        data.states
+            .push(DMatrix::from_fn(n, t + 1, |i, k| e.states[k][i]));
+        data.inputs.push(DMatrix::from_fn(m, t, |i, k| {
+            e.inputs[k].as_ref().map_or(0.0, |u| u[i])
+        }));
+    }
+    if transitions < min_transitions.max(1) {
+        return Err(DataError::TooFewSamples {
+            transitions,
+            needed: min_transitions.max(1),
+        });
+    }
+    Ok(data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::write_identification_csv;
+
+    #[test]
+    fn simulate_output_and_trajectories_csv_are_read_back() {
+        let data = IdentificationData {
+            states: vec![
+                DMatrix::from_row_slice(2, 3, &[1.0, 2.0, 3.0, 0.5, 0.25, 0.125]),
+                DMatrix::from_row_slice(2, 2, &[-1.0, 1e-300, 7.0, 8.0]),
+            ],
+            inputs: vec![
+                DMatrix::from_row_slice(1, 2, &[0.1, -0.1]),
+                DMatrix::from_row_slice(1, 1, &[0.3]),
+            ],
+        };
+        let mut csv = Vec::new();
+        write_identification_csv(&mut csv, &data).unwrap();
+        let text = String::from_utf8(csv).unwrap();
+        assert_eq!(read_identification_csv(&text, 2, 1, 3).unwrap(), data);
+        // trajectories.csv: a controller column and more columns, one experiment per
+        // (controller, run).
+        let traj = "controller,run,step,x1,x2,u1,y1,setpoint1,fallback\n\
+                    a,0,0,1,2,0.5,2,0,0\na,0,1,3,4,,4,0,\nb,0,0,1,2,0.25,2,0,0\nb,0,1,5,6,,6,0,\n";
+        let d = read_identification_csv(traj, 2, 1, 1).unwrap();
+        assert_eq!(d.states.len(), 2);
+        assert_eq!(d.inputs[1][(0, 0)], 0.25);
+    }
+
+    #[test]
+    fn bad_data_names_the_line_and_column() {
+        let h = "run,step,x1,x2,u1\n";
+        let cases: Vec<(String, &str)> = vec![
+            ("run,x1,x2,u1\n0,1,2,3\n".into(), "line 1: no column `step`"),
+            ("run,step,x1,u1\n".into(), "line 1: no column `x2`"),
+            (
+                "run,step,x1,x2,x3,u1\n".into(),
+                "line 1: column `x3` but the model has 2 states",
+            ),
+            (
+                format!("{h}0,0,1,nan,0.1\n0,1,1,2,\n"),
+                "line 2, column `x2`: NaN is not a finite number",
+            ),
+            (
+                format!("{h}0,0,1,abc,0.1\n"),
+                "line 2, column `x2`: \"abc\" is not a number",
+            ),
+            (
+                format!("{h}0,0,1,2,0.1\n0,2,1,2,\n"),
+                "line 3: experiment 0 has step 2 after step 0",
+            ),
+            (
+                format!("{h}0,1,1,2,0.1\n"),
+                "line 2: experiment 0 has step 1 after step none",
+            ),
+            (
+                format!("{h}0,0,1,2,\n0,1,1,2,\n"),
+                "line 2: experiment 0 has no input at step 0",
+            ),
+            (
+                format!("{h}0,0,1,2\n"),
+                "line 2, column `u1`: the line has 4 fields",
+            ),
+            (
+                format!("{h}0,0,1,2,0.1\n0,1,1,2,\n"),
+                "the data hold 1 transitions",
+            ),
+            (
+                format!("{h}0,-1,1,2,0.1\n"),
+                "line 2, column `step`: \"-1\" is not a step number",
+            ),
+            (String::new(), "line 1: no column `run`"),
+        ];
+        for (text, want) in cases {
+            let e = read_identification_csv(&text, 2, 1, 5)
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(want), "{text:?}: {e}");
+        }
+    }
+}
