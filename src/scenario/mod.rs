@@ -253,20 +253,7 @@ fn matrix(
 }
 
 fn vector(key: &str, v: &[f64], len: Option<usize>) -> Result<DVector<f64>, ScenarioError> {
-    if let Some(l) = len {
-        if v.len() != l {
-            return Err(invalid(
-                key,
-                format!("expected {l} entries, found {}", v.len()),
-            ));
-        }
-    }
-    if let Some(j) = v.iter().position(|x| !x.is_finite()) {
-        return Err(invalid(
-            key,
-            format!("entry {} is not a finite number", j + 1),
-        ));
-    }
+    crate::checks::finite_vector(key, v, len)?;
     Ok(DVector::from_column_slice(v))
 }
 
