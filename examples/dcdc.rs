@@ -28,6 +28,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let d_box = MismatchBound {
         delta_a: DMatrix::identity(2, 2) * 0.02,
         delta_b: DMatrix::from_row_slice(2, 1, &[0.02, 0.0]),
+        delta_a_radius: DMatrix::zeros(2, 2),
+        delta_b_radius: DMatrix::zeros(2, 1),
         persistent: BoxSet::new(v(&[0.0, 0.0]), v(&[0.1, 0.1]))?,
         state_region: BoxSet::new(v(&[-3.0, -3.0]), v(&[3.0, 3.0]))?,
         input_region: BoxSet::new(v(&[-0.8]), v(&[0.8]))?,

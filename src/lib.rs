@@ -71,6 +71,7 @@ pub mod error;
 pub mod estimator;
 #[doc(hidden)]
 pub mod fuzz;
+pub mod identify;
 pub mod linalg;
 pub mod model;
 pub mod plant;

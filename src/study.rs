@@ -196,9 +196,11 @@ pub fn persistent_switch_step(scenario: &Scenario) -> Option<usize> {
 /// Whether a design error means "this controller's tightening leaves no room" (so the
 /// controller is reported as not applicable instead of failing the whole study).
 fn is_conservatism(e: &DesignError) -> bool {
+    // A tube gain search that finds no gain is the same verdict as tubes that leave no room.
     matches!(
         e,
         DesignError::TighteningEmpties { .. }
+            | DesignError::TubeDoesNotFit { .. }
             | DesignError::Terminal(TerminalError::NoSteadyStateMargin { .. })
             | DesignError::Terminal(TerminalError::Empty)
     )

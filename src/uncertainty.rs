@@ -143,6 +143,8 @@ impl SupportFunction for DisturbanceSet {
 /// let bound = MismatchBound {
 ///     delta_a: dmatrix![0.02, 0.0; 0.0, 0.02],
 ///     delta_b: dmatrix![0.02; 0.0],
+///     delta_a_radius: dmatrix![0.0, 0.0; 0.0, 0.0],
+///     delta_b_radius: dmatrix![0.0; 0.0],
 ///     persistent: BoxSet::new(dvector![0.0, 0.0], dvector![0.1, 0.1])?,
 ///     state_region: BoxSet::new(dvector![-3.0, -3.0], dvector![3.0, 3.0])?,
 ///     input_region: BoxSet::new(dvector![-0.8], dvector![0.8])?,
@@ -157,6 +159,11 @@ pub struct MismatchBound {
     pub delta_a: DMatrix<f64>,
     /// ΔB (n×m): the mismatch on B.
     pub delta_b: DMatrix<f64>,
+    /// Entrywise half-widths (≥ 0, n×n) of intervals around ΔA: each entry may be anywhere in
+    /// `ΔA_ij ± radius_ij` (the confidence intervals of `dsmpc identify`; zero for a known ΔA).
+    pub delta_a_radius: DMatrix<f64>,
+    /// Entrywise half-widths (≥ 0, n×m) of intervals around ΔB.
+    pub delta_b_radius: DMatrix<f64>,
     /// The range of the persistent disturbance p (a box in R^n).
     pub persistent: BoxSet,
     /// The operating region of the states (a box in R^n).
@@ -166,22 +173,40 @@ pub struct MismatchBound {
 }
 
 impl MismatchBound {
-    /// The tightest box containing `{ΔA x + ΔB u + p : x, u, p in their boxes}`; exact, since each
-    /// component is a sum of independent scalar intervals.
+    /// The tightest box containing `{ΔA x + ΔB u + p}` over x, u and p in their boxes and
+    /// every entry of ΔA, ΔB in its interval; exact, since each component is a sum of
+    /// independent products of scalar intervals (each at an endpoint pair).
     pub fn to_box(&self) -> Result<BoxSet, SetError> {
         let n = self.delta_a.nrows();
+        for (what, rad, mat) in [
+            ("the radius of ΔA", &self.delta_a_radius, &self.delta_a),
+            ("the radius of ΔB", &self.delta_b_radius, &self.delta_b),
+        ] {
+            if rad.shape() != mat.shape() {
+                return Err(SetError::DimensionMismatch {
+                    what,
+                    expected: mat.len(),
+                    found: rad.len(),
+                });
+            }
+            // A negative radius is an empty interval: as meaningless as a NaN.
+            if rad.iter().any(|r| !(r.is_finite() && *r >= 0.0)) {
+                return Err(SetError::NonFinite { what });
+            }
+        }
         let mut lo = self.persistent.lower().clone();
         let mut hi = self.persistent.upper().clone();
         for i in 0..n {
-            for (mat, region) in [
-                (&self.delta_a, &self.state_region),
-                (&self.delta_b, &self.input_region),
+            for (mat, rad, region) in [
+                (&self.delta_a, &self.delta_a_radius, &self.state_region),
+                (&self.delta_b, &self.delta_b_radius, &self.input_region),
             ] {
                 for j in 0..mat.ncols() {
-                    let c = mat[(i, j)];
-                    let (a, b) = (c * region.lower()[j], c * region.upper()[j]);
-                    lo[i] += a.min(b);
-                    hi[i] += a.max(b);
+                    let (c, r) = (mat[(i, j)], rad[(i, j)]);
+                    let (xl, xh) = (region.lower()[j], region.upper()[j]);
+                    let corners = [(c - r) * xl, (c - r) * xh, (c + r) * xl, (c + r) * xh];
+                    lo[i] += corners.iter().copied().fold(f64::INFINITY, f64::min);
+                    hi[i] += corners.iter().copied().fold(f64::NEG_INFINITY, f64::max);
                 }
             }
         }
@@ -199,7 +224,17 @@ pub enum StochasticKind {
     },
     /// Uniform on W.
     Uniform,
+    /// The empirical distribution of measured samples (resampling, as `dsmpc identify`
+    /// writes it): each draw is one of the columns of `samples` (n × S), chosen uniformly.
+    /// The samples must lie in W and have mean zero.
+    Empirical {
+        /// The samples, one per column.
+        samples: DMatrix<f64>,
+    },
 }
+
+/// The most samples an empirical distribution holds.
+pub const MAX_EMPIRICAL_SAMPLES: usize = 1_000_000;
 
 /// Rejection sampling gives up on a realization after this many proposals and returns the
 /// set's centre (the mean). Construction refuses distributions whose acceptance rate is below
@@ -300,6 +335,9 @@ impl StochasticDisturbance {
                 && (0..n).all(|i| (0..n).all(|j| i == j || covariance[(i, j)] == 0.0));
             chol = Some(l);
         }
+        if let StochasticKind::Empirical { samples } = &kind {
+            check_empirical(&set, samples, &format!("{key}.samples"))?;
+        }
         let narrow = match (&chol, independent) {
             (Some(l), true) => (0..n)
                 .map(|i| {
@@ -380,6 +418,10 @@ impl StochasticDisturbance {
 
     /// Draws one realization of w into `out` (length [`Self::dim`]). No allocation.
     pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut DVector<f64>) {
+        if let StochasticKind::Empirical { samples } = &self.kind {
+            out.copy_from(&samples.column(rng.random_range(0..samples.ncols())));
+            return;
+        }
         if self.independent {
             // Diagonal covariance on a box: the truncated density factorizes.
             if let Some(l) = &self.chol {
@@ -444,6 +486,10 @@ impl StochasticDisturbance {
     }
 
     fn acceptance_rate(&self, trials: usize) -> f64 {
+        if matches!(self.kind, StochasticKind::Empirical { .. }) {
+            // Every sample was checked to lie in W: nothing is rejected.
+            return 1.0;
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(0x5eed);
         let n = self.dim();
         let mut x = DVector::zeros(n);
@@ -480,6 +526,11 @@ impl StochasticDisturbance {
         let n = self.dim();
         let is_box = matches!(self.set, DisturbanceSet::Box(_));
         match (&self.kind, is_box) {
+            (StochasticKind::Empirical { samples }, _) => {
+                let mut m = samples * samples.transpose() / samples.ncols() as f64;
+                m = (&m + m.transpose()) * 0.5;
+                m
+            }
             (StochasticKind::Uniform, true) => {
                 let mut m = DMatrix::zeros(n, n);
                 for i in 0..n {
@@ -513,6 +564,63 @@ impl StochasticDisturbance {
             }
         }
     }
+}
+
+/// The checks of an empirical distribution's samples: shape, finiteness, inside W, mean 0
+/// (to rounding: 1e-9 of the samples' largest magnitude per component).
+fn check_empirical(
+    set: &DisturbanceSet,
+    samples: &DMatrix<f64>,
+    key: &str,
+) -> Result<(), UncertaintyError> {
+    let n = set.dim();
+    if samples.nrows() != n {
+        return Err(invalid(
+            key,
+            format!(
+                "each sample needs {n} entries (one per state), found {}",
+                samples.nrows()
+            ),
+        ));
+    }
+    let s = samples.ncols();
+    if s == 0 || s > MAX_EMPIRICAL_SAMPLES {
+        return Err(invalid(
+            key,
+            format!("needs between 1 and {MAX_EMPIRICAL_SAMPLES} samples, found {s}"),
+        ));
+    }
+    for j in 0..s {
+        let c = samples.column(j).into_owned();
+        if !c.iter().all(|v| v.is_finite()) {
+            return Err(invalid(
+                key,
+                format!("sample {} has a NaN or infinite entry", j + 1),
+            ));
+        }
+        let scale = c.amax().max(f64::MIN_POSITIVE);
+        if set.excursion(&c) > 1e-9 * scale {
+            return Err(invalid(
+                key,
+                format!(
+                    "sample {} lies outside W (by {:.3e})",
+                    j + 1,
+                    set.excursion(&c)
+                ),
+            ));
+        }
+    }
+    for i in 0..n {
+        let row = samples.row(i);
+        let mean = row.sum() / s as f64;
+        if mean.abs() > 1e-9 * row.amax() {
+            return Err(invalid(
+                key,
+                format!("the samples' mean of component {} is {mean:e}; w must have mean zero, so subtract it (and move it into the model or D)", i + 1),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// E\[x²\] for x ~ N(0, σ²) truncated to \[lo, hi\], by composite Simpson quadrature (4000
@@ -562,6 +670,8 @@ mod tests {
         let mb = MismatchBound {
             delta_a: DMatrix::identity(2, 2) * 0.02,
             delta_b: DMatrix::from_row_slice(2, 1, &[0.02, 0.0]),
+            delta_a_radius: DMatrix::zeros(2, 2),
+            delta_b_radius: DMatrix::zeros(2, 1),
             persistent: BoxSet::new(DVector::zeros(2), DVector::from_vec(vec![0.1, 0.1])).unwrap(),
             state_region: BoxSet::new(
                 DVector::from_vec(vec![-3.0, -3.0]),

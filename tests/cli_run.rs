@@ -645,3 +645,147 @@ fn simulate_writes_identification_data() {
         assert!(!other.exists());
     }
 }
+
+/// `dsmpc simulate --closed-loop` then `dsmpc identify`: the fragment, the merged scenario
+/// (which `design` loads and whose D is the identified one), the report and its figure; bad
+/// data and poor excitation exit 2 with the line, column or direction named.
+#[test]
+fn identify_writes_a_fragment_a_scenario_and_a_report() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("identify");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    let (data, frag, merged, report) = (p("data.csv"), p("id.toml"), p("merged.toml"), p("report"));
+    let o = dsmpc(&[
+        "simulate",
+        "--closed-loop",
+        "--amplitude",
+        "0.2",
+        "--hold",
+        "5",
+        "--steps",
+        "2005",
+        "--runs",
+        "10",
+        "--out",
+        &data,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let args = [
+        "identify",
+        &data,
+        "--skip",
+        "5",
+        "--offset-includes-zero",
+        "--out",
+        &frag,
+        "--merged",
+        &merged,
+        "--report",
+        &report,
+    ];
+    let o = dsmpc(&args);
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        stdout.contains("20000 transitions in 10 experiments"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("dA[1,1]") && stdout.contains("Ljung-Box"),
+        "{stdout}"
+    );
+    let fragment = std::fs::read_to_string(&frag).unwrap();
+    assert!(fragment.contains("[uncertainty.deterministic.from_mismatch]"));
+    assert!(fragment.contains("delta_A_radius = [["));
+    assert!(
+        fragment.contains("from the model scenario's from_mismatch"),
+        "{fragment}"
+    );
+    // Every number of the fragment has a comment above it.
+    let table_lines: Vec<&str> = fragment.lines().filter(|l| l.contains(" = ")).collect();
+    assert!(table_lines.len() >= 13, "{fragment}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report/identify.json")).unwrap())
+            .unwrap();
+    let d_upper = json["d_upper"].as_array().unwrap()[0].as_f64().unwrap();
+    for f in ["identify_residuals.svg", "identify_residuals.png"] {
+        assert!(
+            dir.join("report").join(f).metadata().unwrap().len() > 1000,
+            "{f}"
+        );
+    }
+    // The merged scenario designs, with the identified D.
+    let o = dsmpc(&["design", &merged, "--json", "--controller", "dsrmpc"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let design: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let text = design.to_string();
+    assert!(
+        text.contains(&format!("{d_upper}")),
+        "D upper {d_upper} not in the design"
+    );
+    // Outputs are kept unless --force.
+    let o = dsmpc(&args);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("exists; pass --force"));
+
+    // Bad data: a non-number, named by line and column.
+    let text = std::fs::read_to_string(&data).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    lines[4] = lines[4].replacen(',', ",x", 2).replacen(",x", ",", 1);
+    let bad = p("bad.csv");
+    std::fs::write(&bad, lines.join("\n")).unwrap();
+    let o = dsmpc(&["identify", &bad, "--out", &p("bad.toml")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("line 5"), "{err}");
+    // A constant input: the regression cannot separate u1 from the offset.
+    let flat: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 || l.ends_with(',') {
+                l.to_string()
+            } else {
+                let (head, _) = l.rsplit_once(',').unwrap();
+                format!("{head},0.25")
+            }
+        })
+        .collect();
+    let flat_path = p("flat.csv");
+    std::fs::write(&flat_path, flat.join("\n")).unwrap();
+    let o = dsmpc(&["identify", &flat_path, "--out", &p("flat.toml")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("rank-deficient") && err.contains("u1"),
+        "{err}"
+    );
+    // A parameter that does not exist.
+    let o = dsmpc(&[
+        "identify",
+        &data,
+        "--fix",
+        "dA[3,1]",
+        "--out",
+        &p("fix.toml"),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--fix dA[3,1]: expected"), "{err}");
+    // Fixing entries removes them from the fit.
+    let o = dsmpc(&[
+        "identify",
+        &data,
+        "--skip",
+        "5",
+        "--fix",
+        "dA[1,2]",
+        "--fix",
+        "dB[2,1]",
+        "--out",
+        &p("fixed.toml"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(!out.contains("dA[1,2]") && !out.contains("dB[2,1]") && out.contains("dA[2,2]"));
+}

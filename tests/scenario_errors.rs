@@ -380,7 +380,7 @@ fn unknown_distribution() {
         &[
             "uncertainty.stochastic.distribution",
             "unknown distribution \"laplace\"",
-            "expected \"truncated_gaussian\" or \"uniform\"",
+            "expected \"truncated_gaussian\", \"uniform\" or \"empirical\"",
         ],
     );
 }
@@ -831,4 +831,88 @@ fn bad_names() {
         &with("state_names = [\"a\", \"b\\u0007\"]"),
         &["model.state_names", "contains a control character"],
     );
+}
+
+/// The keys of issue 14: the empirical distribution's samples and the radii of from_mismatch.
+#[test]
+fn empirical_samples_and_mismatch_radii_are_checked() {
+    let gauss = "distribution = \"truncated_gaussian\"\ncovariance = [[0.2, 0.0], [0.0, 0.2]]";
+    for (name, w, needles) in [
+        (
+            "empirical_without_samples",
+            "distribution = \"empirical\"",
+            &["uncertainty.stochastic.samples", "required for empirical"][..],
+        ),
+        (
+            "empirical_outside_w",
+            "distribution = \"empirical\"\nsamples = [[0.05, 0.0], [-0.05, 0.2], [0.0, -0.2]]",
+            &["uncertainty.stochastic.samples", "sample 2 lies outside W"][..],
+        ),
+        (
+            "empirical_not_centred",
+            "distribution = \"empirical\"\nsamples = [[0.05, 0.01], [-0.04, 0.01]]",
+            &[
+                "uncertainty.stochastic.samples",
+                "mean of component 1",
+                "mean zero",
+            ][..],
+        ),
+        (
+            "empirical_wrong_length",
+            "distribution = \"empirical\"\nsamples = [[0.05], [-0.05]]",
+            &[
+                "uncertainty.stochastic.samples",
+                "2 entries (one per state), found 1",
+            ][..],
+        ),
+        (
+            "samples_with_uniform",
+            "distribution = \"uniform\"\nsamples = [[0.05, 0.0], [-0.05, 0.0]]",
+            &[
+                "uncertainty.stochastic.samples",
+                "used only by the empirical distribution",
+            ][..],
+        ),
+    ] {
+        rejects(name, &dcdc_with(gauss, w), needles);
+    }
+    for (name, radius, needles) in [
+        (
+            "negative_radius",
+            "delta_A_radius = [[0.0, -0.01], [0.0, 0.0]], ",
+            &[
+                "uncertainty.deterministic.from_mismatch.delta_A_radius",
+                "a radius must be >= 0",
+            ][..],
+        ),
+        (
+            "radius_shape",
+            "delta_B_radius = [[0.01, 0.0], [0.0, 0.0]], ",
+            &["uncertainty.deterministic.from_mismatch.delta_B_radius"][..],
+        ),
+    ] {
+        rejects(
+            name,
+            &dcdc_with(
+                "from_mismatch = { ",
+                &format!("from_mismatch = {{ {radius}"),
+            ),
+            needles,
+        );
+    }
+}
+
+/// An empirical W from the scenario file is what it says: its second moment is the samples'.
+#[test]
+fn empirical_distribution_loads_and_designs() {
+    let text = dcdc_with(
+        "distribution = \"truncated_gaussian\"\ncovariance = [[0.2, 0.0], [0.0, 0.2]]",
+        "distribution = \"empirical\"\nsamples = [[0.1, 0.05], [-0.1, -0.05], [0.02, -0.08], [-0.02, 0.08]]",
+    );
+    let sc = dsmpc::scenario::Scenario::from_toml_str(&text, "empirical").unwrap();
+    let m = sc.problem.w.second_moment();
+    assert!((m[(0, 0)] - (0.02 + 0.0008) / 4.0).abs() < 1e-15);
+    assert!((m[(0, 1)] - (0.01 - 0.0032) / 4.0).abs() < 1e-15);
+    dsmpc::controller::TrackingDesign::new(&sc.problem, dsmpc::controller::ControllerKind::Dsrmpc)
+        .unwrap();
 }

@@ -2,6 +2,7 @@
 
 mod bench;
 mod design;
+mod identify;
 mod merge;
 mod progress;
 mod run;
@@ -40,6 +41,9 @@ enum Command {
     /// Identification data from the scenario's true plant: open-loop experiments with a
     /// bounded excitation, written as CSV (run,step,x1..xn,u1..um).
     Simulate(simulate::SimulateArgs),
+    /// D and W from data (run,step,x..,u.. CSV) against a scenario's model: the fitted
+    /// mismatch with intervals, W's support and distribution, written as a scenario fragment.
+    Identify(identify::IdentifyArgs),
 }
 
 /// Loads the scenario file, or the embedded DC-DC scenario when none is given.
@@ -306,7 +310,11 @@ fn report(err: anyhow::Error) -> ExitCode {
         .map(|e| e.is_invalid_input())
         .unwrap_or(false)
         || err.downcast_ref::<dsmpc::report::MergeError>().is_some()
-        || err.downcast_ref::<dsmpc::sim::ExcitationError>().is_some();
+        || err.downcast_ref::<dsmpc::sim::ExcitationError>().is_some()
+        || err.downcast_ref::<dsmpc::sim::DataError>().is_some()
+        || err
+            .downcast_ref::<dsmpc::identify::IdentifyError>()
+            .is_some();
     if invalid {
         ExitCode::from(2)
     } else {
@@ -324,6 +332,7 @@ pub fn main() -> ExitCode {
         Command::Merge(a) => merge::merge(a).map(|_| ExitCode::SUCCESS),
         Command::Verify(a) => verify::run(a),
         Command::Simulate(a) => simulate::simulate(a).map(|_| ExitCode::SUCCESS),
+        Command::Identify(a) => identify::identify(a).map(|_| ExitCode::SUCCESS),
     };
     match res {
         Ok(code) => code,

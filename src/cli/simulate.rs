@@ -1,4 +1,5 @@
-//! `dsmpc simulate [SCENARIO] --excitation prbs|gaussian --steps T --runs R --out data.csv`.
+//! `dsmpc simulate [SCENARIO] --excitation prbs|gaussian [--closed-loop] --steps T --runs R
+//! --out data.csv`.
 
 use std::path::PathBuf;
 
@@ -7,7 +8,8 @@ use clap::{Args, ValueEnum};
 
 use dsmpc::sets::HPolytope;
 use dsmpc::sim::{
-    simulate_open_loop, write_identification_csv, ExcitationKind, ExcitationSettings,
+    simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationKind,
+    ExcitationSettings,
 };
 
 /// The excitation signal on the command line.
@@ -31,6 +33,11 @@ pub struct SimulateArgs {
     /// Amplitude as a fraction in (0, 1] of each input's half-range in U.
     #[arg(long, default_value_t = 0.5)]
     pub amplitude: f64,
+    /// Closed loop: u = sat(K x + dither) with the scenario's feedback gain K (controller.Q,
+    /// controller.R, controller.feedback) and the excitation as the dither around 0. Keeps the
+    /// states near the operating point where the open loop would leave it.
+    #[arg(long)]
+    pub closed_loop: bool,
     /// Steps each input value is held.
     #[arg(long, default_value_t = 1, allow_negative_numbers = true, value_parser = super::count)]
     pub hold: usize,
@@ -77,20 +84,26 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         hold: args.hold,
     };
     let seed = args.seed.unwrap_or(scenario.simulation.seed);
-    let data = simulate_open_loop(
+    let sizes = (args.steps, args.runs, seed);
+    let (pl, w, x0) = (
         &scenario.plant,
         &scenario.problem.w,
-        &u_box,
         &scenario.simulation.x0,
-        &excitation,
-        (args.steps, args.runs, seed),
-    )?;
+    );
+    let data = if args.closed_loop {
+        let fb = dsmpc::design::feedback_design(&scenario.problem)
+            .context("the feedback gain of the closed-loop experiments")?;
+        simulate_closed_loop(pl, w, &u_box, x0, &fb.k, &excitation, sizes)?
+    } else {
+        simulate_open_loop(pl, w, &u_box, x0, &excitation, sizes)?
+    };
     dsmpc::report::write_atomic(&args.out, |w| write_identification_csv(w, &data))
         .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
-        "wrote {}: {} open-loop experiments of {} steps of scenario {} ({:?}, amplitude {}, hold {}, seed {seed})",
+        "wrote {}: {} {} experiments of {} steps of scenario {} ({:?}, amplitude {}, hold {}, seed {seed})",
         args.out.display(),
         args.runs,
+        if args.closed_loop { "closed-loop (dithered feedback)" } else { "open-loop" },
         args.steps,
         scenario.name,
         args.excitation,

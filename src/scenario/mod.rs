@@ -636,9 +636,24 @@ impl Scenario {
                     (polytope(dkey, h, rhs, n)?, DeterministicSource::Polytope)
                 } else if let Some(mm) = &rd.from_mismatch {
                     let k = format!("{dkey}.from_mismatch");
+                    let radius = |name: &str, rows: &Option<Rows>, shape: (usize, usize)| {
+                        let key = format!("{k}.{name}");
+                        match rows {
+                            None => Ok(DMatrix::zeros(shape.0, shape.1)),
+                            Some(r) => {
+                                let v = matrix(&key, r, Some(shape))?;
+                                if v.iter().any(|x| *x < 0.0) {
+                                    return Err(invalid(&key, "a radius must be >= 0"));
+                                }
+                                Ok(v)
+                            }
+                        }
+                    };
                     let bound = MismatchBound {
                         delta_a: matrix(&format!("{k}.delta_A"), &mm.delta_A, Some((n, n)))?,
                         delta_b: matrix(&format!("{k}.delta_B"), &mm.delta_B, Some((n, m)))?,
+                        delta_a_radius: radius("delta_A_radius", &mm.delta_A_radius, (n, n))?,
+                        delta_b_radius: radius("delta_B_radius", &mm.delta_B_radius, (n, m))?,
                         persistent: boxset(
                             &format!("{k}.persistent"),
                             &mm.persistent_lower,
@@ -704,13 +719,41 @@ impl Scenario {
                 }
                 StochasticKind::Uniform
             }
+            "empirical" => {
+                if rs.covariance.is_some() {
+                    return Err(invalid(
+                        &format!("{wkey}.covariance"),
+                        "not used by the empirical distribution; remove it",
+                    ));
+                }
+                let skey = format!("{wkey}.samples");
+                let rows = rs
+                    .samples
+                    .as_ref()
+                    .ok_or_else(|| invalid(&skey, "required for empirical (one sample per row)"))?;
+                if rows.len() > crate::uncertainty::MAX_EMPIRICAL_SAMPLES {
+                    return Err(invalid(
+                        &skey,
+                        format!("at most {} samples, found {}", crate::uncertainty::MAX_EMPIRICAL_SAMPLES, rows.len()),
+                    ));
+                }
+                StochasticKind::Empirical {
+                    samples: matrix(&skey, rows, None)?.transpose(),
+                }
+            }
             other => {
                 return Err(invalid(
                     &format!("{wkey}.distribution"),
-                    format!("unknown distribution \"{other}\"; expected \"truncated_gaussian\" or \"uniform\""),
+                    format!("unknown distribution \"{other}\"; expected \"truncated_gaussian\", \"uniform\" or \"empirical\""),
                 ))
             }
         };
+        if rs.samples.is_some() && rs.distribution != "empirical" {
+            return Err(invalid(
+                &format!("{wkey}.samples"),
+                "used only by the empirical distribution; remove it",
+            ));
+        }
         crate::checks::w_centred(wkey, &w_set)?;
         let w = StochasticDisturbance::new(w_set, kind, wkey)
             .map_err(|e| keyed(wkey, e.to_string()))?;

@@ -103,6 +103,10 @@ pub struct RawMismatch {
     pub delta_A: Rows,
     /// ΔB.
     pub delta_B: Rows,
+    /// Entrywise half-widths of intervals around ΔA (default 0).
+    pub delta_A_radius: Option<Rows>,
+    /// Entrywise half-widths of intervals around ΔB (default 0).
+    pub delta_B_radius: Option<Rows>,
     /// Lower bound of the persistent disturbance p.
     pub persistent_lower: Vec<f64>,
     /// Upper bound of p.
@@ -122,8 +126,10 @@ pub struct RawMismatch {
 #[serde(deny_unknown_fields)]
 #[allow(non_snake_case)]
 pub struct RawStochastic {
-    /// `truncated_gaussian` or `uniform`.
+    /// `truncated_gaussian`, `uniform` or `empirical`.
     pub distribution: String,
+    /// The samples of the empirical distribution, one per row.
+    pub samples: Option<Rows>,
     /// Gaussian covariance (before truncation).
     pub covariance: Option<Rows>,
     /// Box lower bound of W.

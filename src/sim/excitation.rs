@@ -71,7 +71,7 @@ pub enum ExcitationError {
     },
     /// The open-loop plant left every representable range: open-loop data of an unstable
     /// plant cannot identify anything.
-    #[error("experiment {run}: the open-loop state reached {magnitude:e} at step {step} (the plant is not stable in open loop, or the excitation is too strong); lower --amplitude or --steps")]
+    #[error("experiment {run}: the state reached {magnitude:e} at step {step} (the plant is not stable in this loop, or the excitation is too strong); lower --amplitude or --steps, or close the loop (--closed-loop)")]
     Diverged {
         /// The experiment.
         run: usize,
@@ -84,7 +84,7 @@ pub enum ExcitationError {
 
 /// States beyond this magnitude count as diverged (identification in such units is
 /// meaningless and the residuals would lose all digits).
-pub const MAX_OPEN_LOOP_STATE: f64 = 1e12;
+pub const MAX_EXPERIMENT_STATE: f64 = 1e12;
 
 /// The most data one call holds in memory (4 GiB, as a study's trajectories).
 pub const MAX_DATA_BYTES: u128 = 4 << 30;
@@ -96,6 +96,35 @@ pub fn simulate_open_loop(
     w: &StochasticDisturbance,
     u_box: &BoxSet,
     x0: &DVector<f64>,
+    excitation: &ExcitationSettings,
+    sizes: (usize, usize, u64),
+) -> Result<IdentificationData, ExcitationError> {
+    experiments(plant, w, u_box, x0, None, excitation, sizes)
+}
+
+/// Runs `runs` closed-loop experiments with a dithered linear controller: `u_k = sat(K x_k +
+/// δ_k)`, δ_k the excitation's signal around 0 (centre ± amplitude · half-range of `u_box`)
+/// and `sat` the clip to `u_box`. The loop keeps the states near the operating point where an
+/// unstable or high-gain plant would leave it in open loop, while δ keeps u informative
+/// (u is not a function of x alone, so ΔA and ΔB separate).
+pub fn simulate_closed_loop(
+    plant: &Plant,
+    w: &StochasticDisturbance,
+    u_box: &BoxSet,
+    x0: &DVector<f64>,
+    gain: &DMatrix<f64>,
+    excitation: &ExcitationSettings,
+    sizes: (usize, usize, u64),
+) -> Result<IdentificationData, ExcitationError> {
+    experiments(plant, w, u_box, x0, Some(gain), excitation, sizes)
+}
+
+fn experiments(
+    plant: &Plant,
+    w: &StochasticDisturbance,
+    u_box: &BoxSet,
+    x0: &DVector<f64>,
+    gain: Option<&DMatrix<f64>>,
     excitation: &ExcitationSettings,
     (steps, runs, seed): (usize, usize, u64),
 ) -> Result<IdentificationData, ExcitationError> {
@@ -141,6 +170,18 @@ pub fn simulate_open_loop(
             ),
         ));
     }
+    if let Some(k) = gain {
+        if k.nrows() != m || k.ncols() != n || !k.iter().all(|v| v.is_finite()) {
+            return Err(bad(
+                "gain",
+                format!(
+                    "expected a finite {m}x{n} matrix (u = K x), found {}x{}",
+                    k.nrows(),
+                    k.ncols()
+                ),
+            ));
+        }
+    }
     let centre = (u_box.lower() + u_box.upper()) * 0.5;
     let half = (u_box.upper() - u_box.lower()) * (0.5 * excitation.amplitude);
     let mut data = IdentificationData {
@@ -149,6 +190,7 @@ pub fn simulate_open_loop(
     };
     let (mut x, mut xn) = (x0.clone(), DVector::zeros(n));
     let (mut u, mut wk) = (DVector::zeros(m), DVector::zeros(n));
+    let mut dither = DVector::zeros(m);
     for run in 0..runs {
         let mut rng = realization_rng(seed, run as u64);
         let mut states = DMatrix::zeros(n, steps + 1);
@@ -171,7 +213,18 @@ pub fn simulate_open_loop(
                             (g / 3.0).clamp(-1.0, 1.0)
                         }
                     };
-                    u[i] = centre[i] + z * half[i];
+                    dither[i] = z * half[i];
+                }
+            }
+            match gain {
+                // Open loop: around the centre of U.
+                None => u.copy_from(&(&centre + &dither)),
+                Some(kg) => {
+                    u.gemv(1.0, kg, &x, 0.0);
+                    u += &dither;
+                    for i in 0..m {
+                        u[i] = u[i].clamp(u_box.lower()[i], u_box.upper()[i]);
+                    }
                 }
             }
             w.sample(&mut rng, &mut wk);
@@ -183,7 +236,7 @@ pub fn simulate_open_loop(
                     f64::INFINITY
                 }
             });
-            if !(magnitude <= MAX_OPEN_LOOP_STATE) {
+            if !(magnitude <= MAX_EXPERIMENT_STATE) {
                 return Err(ExcitationError::Diverged {
                     run,
                     step: k + 1,

@@ -10,8 +10,8 @@ mod statistics;
 pub use closed_loop::{simulate, Realization, SimulationSettings};
 pub use data::{read_identification_csv, DataError};
 pub use excitation::{
-    simulate_open_loop, write_identification_csv, ExcitationError, ExcitationKind,
-    ExcitationSettings, IdentificationData, MAX_OPEN_LOOP_STATE,
+    simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationError,
+    ExcitationKind, ExcitationSettings, IdentificationData, MAX_EXPERIMENT_STATE,
 };
 pub use monte_carlo::{
     disturbance_sequence, monte_carlo, realization_rng, shard_share, CancelFlag, ControllerFactory,

@@ -343,6 +343,7 @@ mod fig1;
 mod geometry;
 mod legend;
 mod phase;
+mod residuals;
 mod style;
 mod svg;
 #[cfg(test)]
@@ -355,6 +356,7 @@ pub use fig1::fig1_svg;
 pub(crate) use fig1::shown_runs;
 pub use phase::phase_svg;
 pub use png::svg_to_png;
+pub use residuals::{residuals_svg, write_residual_figure, ResidualFigure, ResidualPanel};
 pub use violation::violation_svg;
 
 /// Writes [`fig1_svg`] to `path`.

@@ -1,0 +1,435 @@
+//! `dsmpc identify DATA.csv --model SCENARIO --out FRAGMENT.toml`: D and W from data.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use nalgebra::DVector;
+
+use dsmpc::identify::{
+    fragment_toml, identify as identify_sets, merge_fragment, DistributionChoice, FragmentSource,
+    IdentifySettings, OffsetModel, OperatingRegion, SupportShape,
+};
+use dsmpc::scenario::{DeterministicSource, DEFAULT_SCENARIO};
+use dsmpc::sets::BoxSet;
+use dsmpc::sim::read_identification_csv;
+
+/// How p enters the fit.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Offsets {
+    /// No offset.
+    None,
+    /// One constant p.
+    Constant,
+    /// One p per experiment (p's range is their hull).
+    PerRun,
+}
+
+/// W's support shape.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Support {
+    /// A symmetric box.
+    Box,
+    /// A symmetric polytope (axes and pairwise diagonals).
+    Polytope,
+}
+
+/// W's distribution.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Distribution {
+    /// The better fit of uniform and truncated Gaussian (Kolmogorov–Smirnov).
+    Auto,
+    /// Uniform on W.
+    Uniform,
+    /// Truncated Gaussian.
+    TruncatedGaussian,
+    /// Resampling of the residuals.
+    Empirical,
+}
+
+/// Where the operating region comes from.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Region {
+    /// The model scenario's `from_mismatch` region (the data's box when it has none).
+    Scenario,
+    /// The bounding box of the data.
+    Data,
+}
+
+/// Arguments of `dsmpc identify`.
+#[derive(Debug, Args)]
+pub struct IdentifyArgs {
+    /// The data: CSV with a header `run,step,x1..xn,u1..um` (as `dsmpc simulate` writes it);
+    /// `trajectories.csv` of `dsmpc run` is read as it is.
+    pub data: PathBuf,
+    /// The scenario whose model (A, B) the data are compared with; the embedded DC-DC
+    /// scenario when omitted.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// The fragment written: `[uncertainty.deterministic.from_mismatch]` and
+    /// `[uncertainty.stochastic]`, every number commented.
+    #[arg(long, default_value = "identified.toml")]
+    pub out: PathBuf,
+    /// Also write the model scenario with its [uncertainty] tables replaced by the fragment.
+    #[arg(long)]
+    pub merged: Option<PathBuf>,
+    /// Write the report into this directory: identify.json and the figure
+    /// identify_residuals.svg/.png.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Replace existing output files.
+    #[arg(long)]
+    pub force: bool,
+    /// Transitions dropped at the start of each experiment (a transient, a regime change).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::count)]
+    pub skip: usize,
+    /// How the persistent disturbance p is fitted.
+    #[arg(long, value_enum, default_value = "constant")]
+    pub offsets: Offsets,
+    /// Include 0 in p's range (an offset that is sometimes absent).
+    #[arg(long)]
+    pub offset_includes_zero: bool,
+    /// Fix a parameter at 0 instead of fitting it (repeatable): dA[i,j], dB[i,j] or p[i],
+    /// 1-based as in the report.
+    #[arg(long = "fix", value_name = "PARAM")]
+    pub fix: Vec<String>,
+    /// Ridge weight (>= 0) on dA and dB, relative to unit-RMS regressors.
+    #[arg(long, default_value_t = 0.0)]
+    pub ridge: f64,
+    /// Confidence level of each parameter's interval; D is widened by the intervals.
+    #[arg(long, default_value_t = 0.999)]
+    pub confidence: f64,
+    /// W's support shape.
+    #[arg(long, value_enum, default_value = "box")]
+    pub support: Support,
+    /// Widen W's support beyond the residuals by this fraction.
+    #[arg(long, default_value_t = 0.0)]
+    pub support_margin: f64,
+    /// The scenario approach's confidence parameter beta for W's support.
+    #[arg(long, default_value_t = 1e-6)]
+    pub support_beta: f64,
+    /// W's distribution.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub distribution: Distribution,
+    /// Lags of the whiteness test (0: min(20, N/10)).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::count)]
+    pub lags: usize,
+    /// Where the operating region comes from (the box D bounds d over).
+    #[arg(long, value_enum, default_value = "scenario")]
+    pub region: Region,
+    /// The region's state bounds, overriding --region: comma-separated lower bounds.
+    #[arg(long, allow_hyphen_values = true, requires = "state_upper")]
+    pub state_lower: Option<String>,
+    /// Comma-separated upper bounds of the states.
+    #[arg(long, allow_hyphen_values = true, requires = "state_lower")]
+    pub state_upper: Option<String>,
+    /// The region's input bounds: comma-separated lower bounds.
+    #[arg(long, allow_hyphen_values = true, requires = "input_upper")]
+    pub input_lower: Option<String>,
+    /// Comma-separated upper bounds of the inputs.
+    #[arg(long, allow_hyphen_values = true, requires = "input_lower")]
+    pub input_upper: Option<String>,
+}
+
+fn numbers(flag: &str, text: &str, len: usize) -> anyhow::Result<DVector<f64>> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| {
+            let t = t.trim();
+            match t.parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(x),
+                _ => Err(anyhow::anyhow!("--{flag}: `{t}` is not a finite number")),
+            }
+        })
+        .collect::<anyhow::Result<_>>()?;
+    if v.len() != len {
+        anyhow::bail!(
+            "--{flag}: expected {len} comma-separated numbers, found {}",
+            v.len()
+        );
+    }
+    Ok(DVector::from_vec(v))
+}
+
+fn region_box(flag: &str, lo: &str, hi: &str, len: usize) -> anyhow::Result<BoxSet> {
+    let (l, h) = (
+        numbers(&format!("{flag}-lower"), lo, len)?,
+        numbers(&format!("{flag}-upper"), hi, len)?,
+    );
+    BoxSet::new(l, h).with_context(|| format!("--{flag}-lower/--{flag}-upper"))
+}
+
+/// Parses `dA[i,j]`, `dB[i,j]`, `p[i]` (1-based) into the flags to clear.
+fn apply_fix(s: &mut IdentifySettings, fix: &[String], n: usize, m: usize) -> anyhow::Result<()> {
+    let mut fa = vec![vec![true; n]; n];
+    let mut fb = vec![vec![true; m]; n];
+    let mut fp = vec![true; n];
+    for f in fix {
+        let t = f.trim().replace(' ', "");
+        let bad = || {
+            anyhow::anyhow!(
+                "--fix {f}: expected dA[i,j] (i, j in 1..={n}), dB[i,j] (i in 1..={n}, j in 1..={m}) or p[i]"
+            )
+        };
+        let (name, rest) = t.split_once('[').ok_or_else(bad)?;
+        let idx: Vec<usize> = rest
+            .strip_suffix(']')
+            .ok_or_else(bad)?
+            .split(',')
+            .map(|v| v.parse::<usize>().map_err(|_| bad()))
+            .collect::<anyhow::Result<_>>()?;
+        match (name, idx.as_slice()) {
+            ("dA", [i, j]) if (1..=n).contains(i) && (1..=n).contains(j) => {
+                fa[i - 1][j - 1] = false
+            }
+            ("dB", [i, j]) if (1..=n).contains(i) && (1..=m).contains(j) => {
+                fb[i - 1][j - 1] = false
+            }
+            ("p", [i]) if (1..=n).contains(i) => fp[i - 1] = false,
+            _ => return Err(bad()),
+        }
+    }
+    if !fix.is_empty() {
+        s.free_delta_a = Some(fa);
+        s.free_delta_b = Some(fb);
+        s.free_offsets = Some(fp);
+    }
+    Ok(())
+}
+
+fn check_out(path: &std::path::Path, force: bool, flag: &str) -> anyhow::Result<()> {
+    if path.is_dir() {
+        anyhow::bail!("{flag} {}: is a directory; name a file", path.display());
+    }
+    if path.exists() && !force {
+        anyhow::bail!(
+            "{flag} {}: exists; pass --force to replace it or name another file",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// Runs the subcommand.
+pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
+    check_out(&args.out, args.force, "--out")?;
+    if let Some(p) = &args.merged {
+        check_out(p, args.force, "--merged")?;
+    }
+    if let Some(d) = &args.report {
+        if d.exists() && !d.is_dir() {
+            anyhow::bail!("--report {}: exists and is not a directory", d.display());
+        }
+        for f in [
+            "identify.json",
+            "identify_residuals.svg",
+            "identify_residuals.png",
+        ] {
+            if d.join(f).exists() && !args.force {
+                anyhow::bail!(
+                    "--report {}: {f} exists; pass --force to replace it or name another directory",
+                    d.display()
+                );
+            }
+        }
+    }
+    let scenario = super::load_scenario(&args.model)?;
+    let model_text = match &args.model {
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+        }
+        None => DEFAULT_SCENARIO.to_string(),
+    };
+    let (a, b) = (scenario.problem.model.a(), scenario.problem.model.b());
+    let (n, m) = (a.nrows(), b.ncols());
+    let mut settings = IdentifySettings {
+        offsets: match args.offsets {
+            Offsets::None => OffsetModel::None,
+            Offsets::Constant => OffsetModel::Constant,
+            Offsets::PerRun => OffsetModel::PerRun,
+        },
+        offset_includes_zero: args.offset_includes_zero,
+        ridge: args.ridge,
+        confidence: args.confidence,
+        skip: args.skip,
+        support: match args.support {
+            Support::Box => SupportShape::Box,
+            Support::Polytope => SupportShape::Polytope,
+        },
+        support_margin: args.support_margin,
+        support_beta: args.support_beta,
+        distribution: match args.distribution {
+            Distribution::Auto => DistributionChoice::Auto,
+            Distribution::Uniform => DistributionChoice::Uniform,
+            Distribution::TruncatedGaussian => DistributionChoice::TruncatedGaussian,
+            Distribution::Empirical => DistributionChoice::Empirical,
+        },
+        whiteness_lags: args.lags,
+        ..Default::default()
+    };
+    apply_fix(&mut settings, &args.fix, n, m)?;
+
+    // The region: flags, else the scenario's from_mismatch, else the data.
+    let from_scenario = match (&scenario.d_source, args.region) {
+        (DeterministicSource::FromMismatch(mb), Region::Scenario) => {
+            Some((mb.state_region.clone(), mb.input_region.clone()))
+        }
+        _ => None,
+    };
+    let states = match (&args.state_lower, &args.state_upper) {
+        (Some(l), Some(h)) => Some((region_box("state", l, h, n)?, "--state-lower/--state-upper")),
+        _ => from_scenario
+            .as_ref()
+            .map(|r| (r.0.clone(), "the model scenario's from_mismatch")),
+    };
+    let inputs = match (&args.input_lower, &args.input_upper) {
+        (Some(l), Some(h)) => Some((region_box("input", l, h, m)?, "--input-lower/--input-upper")),
+        _ => from_scenario
+            .as_ref()
+            .map(|r| (r.1.clone(), "the model scenario's from_mismatch")),
+    };
+    let text = std::fs::read_to_string(&args.data)
+        .with_context(|| format!("reading {}", args.data.display()))?;
+    let data = read_identification_csv(&text, n, m, n + m + 2)
+        .with_context(|| format!("{}", args.data.display()))?;
+    // A region given for only the states (or only the inputs) takes the rest from the data.
+    let (region, region_text) = match (states, inputs) {
+        (None, None) => (None, "the bounding box of the data".to_string()),
+        (s, i) => {
+            let data_box = identify_sets(a, b, &data, &settings, None)?;
+            let dr = &data_box.mismatch;
+            let (sb, st) = s.unwrap_or((dr.state_region.clone(), "the data's bounding box"));
+            let (ib, it) = i.unwrap_or((dr.input_region.clone(), "the data's bounding box"));
+            (
+                Some(OperatingRegion {
+                    states: sb,
+                    inputs: ib,
+                }),
+                format!("states from {st}, inputs from {it}"),
+            )
+        }
+    };
+    let id = identify_sets(a, b, &data, &settings, region.as_ref())?;
+    let source = FragmentSource {
+        data: args.data.display().to_string(),
+        scenario: scenario.name.clone(),
+        region: region_text,
+    };
+    let fragment = fragment_toml(&id, &source);
+    dsmpc::report::write_atomic(&args.out, |w| w.write_all(fragment.as_bytes()))
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    let mut written = vec![args.out.display().to_string()];
+    if let Some(p) = &args.merged {
+        let merged = merge_fragment(&model_text, &fragment);
+        // The merged scenario must load: a check of the fragment as much as of the merge.
+        dsmpc::scenario::Scenario::from_toml_str(&merged, &p.display().to_string())
+            .context("the merged scenario does not load")?;
+        dsmpc::report::write_atomic(p, |w| w.write_all(merged.as_bytes()))
+            .with_context(|| format!("writing {}", p.display()))?;
+        written.push(p.display().to_string());
+    }
+    if let Some(dir) = &args.report {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let json = serde_json::to_string_pretty(&id.report)?;
+        let jp = dir.join("identify.json");
+        dsmpc::report::write_atomic(&jp, |w| w.write_all(json.as_bytes()))
+            .with_context(|| format!("writing {}", jp.display()))?;
+        written.push(jp.display().to_string());
+        #[cfg(feature = "figures")]
+        {
+            use dsmpc::report::plots::{write_residual_figure, ResidualFigure, ResidualPanel};
+            let r = &id.report;
+            let fig = ResidualFigure {
+                title: scenario.name.clone(),
+                distribution: r.w.distribution.clone(),
+                panels: (0..n)
+                    .map(|i| ResidualPanel {
+                        name: format!("x{}", i + 1),
+                        samples: id
+                            .residuals
+                            .column(i)
+                            .iter()
+                            .map(|v| v - r.residuals.mean[i])
+                            .collect(),
+                        half_width: r.w.half_widths[i],
+                        sigma: r.w.matched_sigma[i]
+                            .filter(|_| r.w.distribution == "truncated_gaussian"),
+                    })
+                    .collect(),
+            };
+            for p in write_residual_figure(dir, &fig)? {
+                written.push(p.display().to_string());
+            }
+        }
+    }
+    super::out(&summary_text(&id, &source))?;
+    eprintln!("wrote {}", written.join(", "));
+    Ok(())
+}
+
+fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -> String {
+    let r = &id.report;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "identified from {}: {} transitions in {} experiments (skipped {} each), model of {}",
+        source.data, r.transitions, r.experiments, r.skipped, source.scenario
+    );
+    let _ = writeln!(
+        s,
+        "\nmismatch d = dA x + dB u + p ({} % intervals):",
+        100.0 * r.settings.confidence
+    );
+    for p in &r.parameters {
+        let _ = writeln!(
+            s,
+            "  {:<14} {:>12.6} ± {:<10.6} (se {:.2e})",
+            p.name, p.estimate, p.half_width, p.std_error
+        );
+    }
+    let _ = writeln!(
+        s,
+        "  p range        {:?} .. {:?}",
+        r.persistent_lower, r.persistent_upper
+    );
+    let _ = writeln!(
+        s,
+        "\nregion ({}): states {:?} .. {:?}, inputs {:?} .. {:?}",
+        source.region, r.state_lower, r.state_upper, r.input_lower, r.input_upper
+    );
+    let _ = writeln!(s, "D = {:?} .. {:?}", r.d_lower, r.d_upper);
+    let w = &r.w;
+    let _ = writeln!(
+        s,
+        "\nW: {:?} support, half-widths {:?}; P[w outside W] <= {:.3e} with confidence 1 - {:e}",
+        w.support, w.half_widths, w.violation_level, w.beta
+    );
+    let _ = writeln!(s, "   distribution {} ({})", w.distribution, w.reason);
+    let _ = writeln!(s, "   residual covariance {:?}", r.residuals.covariance);
+    let _ = writeln!(s, "   E[ww'] identified   {:?}", w.second_moment);
+    for (i, t) in r.residuals.whiteness.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "   x{}: mean {:.2e} (se {:.1e}), Ljung-Box Q = {:.1} (critical {:.1}): {}",
+            i + 1,
+            r.residuals.mean[i],
+            r.residuals.mean_std_error[i],
+            t.ljung_box,
+            t.critical,
+            if t.white { "white" } else { "NOT white" }
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\ndata outside the region {:.2} %, fitted d outside D {:.2} %, residuals outside D + W {:.2} %",
+        100.0 * r.outside_region,
+        100.0 * r.implied_d_outside,
+        100.0 * r.residual_outside
+    );
+    for w in &r.warnings {
+        let _ = writeln!(s, "warning: {w}");
+    }
+    s
+}

@@ -1,0 +1,249 @@
+//! The scenario fragment `dsmpc identify` writes (issue 14, item 3): `[uncertainty.*]` tables
+//! with a comment on the origin of every number, and their merge into a scenario.
+
+use std::fmt::Write as _;
+
+use super::{Identification, OffsetModel, SupportShape};
+
+/// Where the data and the model came from, for the fragment's header.
+#[derive(Debug, Clone)]
+pub struct FragmentSource {
+    /// The data file.
+    pub data: String,
+    /// The model's scenario name.
+    pub scenario: String,
+    /// Where the operating region came from, in words.
+    pub region: String,
+}
+
+// Shortest round-trip decimal: the fragment reproduces the fit bit for bit.
+fn num(v: f64) -> String {
+    let s = format!("{v:?}");
+    s
+}
+
+fn vector(v: &[f64]) -> String {
+    format!(
+        "[{}]",
+        v.iter().map(|x| num(*x)).collect::<Vec<_>>().join(", ")
+    )
+}
+
+fn rows(m: &[Vec<f64>]) -> String {
+    format!(
+        "[{}]",
+        m.iter().map(|r| vector(r)).collect::<Vec<_>>().join(", ")
+    )
+}
+
+/// The fragment: `[uncertainty.deterministic.from_mismatch]` and `[uncertainty.stochastic]`
+/// as TOML, commented.
+pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
+    let r = &id.report;
+    let s = &r.settings;
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "# D and W identified by `dsmpc identify` from {} ({} transitions in {} experiments{})",
+        source.data,
+        r.transitions,
+        r.experiments,
+        if r.skipped > 0 {
+            format!(", the first {} of each skipped", r.skipped)
+        } else {
+            String::new()
+        }
+    );
+    let _ = writeln!(
+        t,
+        "# against the model (A, B) of scenario \"{}\". These tables replace a scenario's [uncertainty]",
+        source.scenario
+    );
+    let _ = writeln!(
+        t,
+        "# tables (`dsmpc identify --merged` writes the whole scenario)."
+    );
+    let _ = writeln!(t);
+    let _ = writeln!(t, "[uncertainty.deterministic.from_mismatch]");
+    let _ = writeln!(
+        t,
+        "# d = dA x + dB u + p, fitted by least squares to the residuals r_k = x_(k+1) - A x_k - B u_k"
+    );
+    let _ = writeln!(
+        t,
+        "# (row by row, regressors scaled to unit RMS, ridge {}). The radii are the half-widths of the",
+        num(s.ridge)
+    );
+    let dofs = r
+        .dof
+        .iter()
+        .map(|d| d.to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
+    let _ = writeln!(
+        t,
+        "# {} % confidence intervals (Student t with {dofs} degrees of freedom per row); D takes every",
+        num(100.0 * s.confidence)
+    );
+    let _ = writeln!(
+        t,
+        "# parameter anywhere in its interval. Entries fixed at 0 by the settings have radius 0."
+    );
+    let _ = writeln!(t, "delta_A = {}", rows(&r.delta_a));
+    let _ = writeln!(t, "delta_A_radius = {}", rows(&r.delta_a_radius));
+    let _ = writeln!(t, "delta_B = {}", rows(&r.delta_b));
+    let _ = writeln!(t, "delta_B_radius = {}", rows(&r.delta_b_radius));
+    let offsets = match s.offsets {
+        OffsetModel::None => "no offset fitted (p = 0)".to_string(),
+        OffsetModel::Constant => {
+            let o = &r.offsets[0];
+            format!(
+                "one constant offset p = {} ± {}",
+                vector(&o.estimate),
+                vector(&o.half_width)
+            )
+        }
+        OffsetModel::PerRun => format!(
+            "the hull of the {} experiments' offset intervals",
+            r.offsets.len()
+        ),
+    };
+    let _ = writeln!(
+        t,
+        "# p's range: {offsets}{}.",
+        if s.offset_includes_zero {
+            ", and 0 (offset_includes_zero)"
+        } else {
+            ""
+        }
+    );
+    let _ = writeln!(t, "persistent_lower = {}", vector(&r.persistent_lower));
+    let _ = writeln!(t, "persistent_upper = {}", vector(&r.persistent_upper));
+    let _ = writeln!(
+        t,
+        "# The operating region D bounds d over: {}. {:.2} % of the transitions lie outside it.",
+        source.region,
+        100.0 * r.outside_region
+    );
+    let _ = writeln!(t, "state_lower = {}", vector(&r.state_lower));
+    let _ = writeln!(t, "state_upper = {}", vector(&r.state_upper));
+    let _ = writeln!(t, "input_lower = {}", vector(&r.input_lower));
+    let _ = writeln!(t, "input_upper = {}", vector(&r.input_upper));
+    let _ = writeln!(
+        t,
+        "# By interval arithmetic: D = {} (lower) .. {} (upper); `dsmpc design` prints it.",
+        vector(&r.d_lower),
+        vector(&r.d_upper)
+    );
+    let _ = writeln!(t);
+    let w = &r.w;
+    let _ = writeln!(t, "[uncertainty.stochastic]");
+    let _ = writeln!(
+        t,
+        "# W: the residuals e_k = r_k - d_k after the fit, centred (mean {}; {}).",
+        vector(&r.residuals.mean),
+        if r.residuals.mean_fitted_away.iter().all(|b| *b) {
+            "zero by the fitted offset"
+        } else {
+            "see the report's zero-mean test"
+        }
+    );
+    let _ = writeln!(
+        t,
+        "# Residual covariance {}; E[ww'] of the distribution below {} (largest relative",
+        rows(&r.residuals.covariance),
+        rows(&w.second_moment)
+    );
+    let _ = writeln!(
+        t,
+        "# difference on the diagonal {:.2} %). Distribution: {}.",
+        100.0 * w.second_moment_error,
+        w.reason
+    );
+    let _ = writeln!(t, "distribution = \"{}\"", w.distribution);
+    if let Some(cov) = &w.gaussian_covariance {
+        let _ = writeln!(
+            t,
+            "# The Gaussian before truncation: sd per component {} matched so that its truncation to W",
+            vector(
+                &w.matched_sigma
+                    .iter()
+                    .map(|v| v.unwrap_or(f64::NAN))
+                    .collect::<Vec<_>>()
+            )
+        );
+        let _ = writeln!(
+            t,
+            "# has the residuals' variance; correlations are the residuals'."
+        );
+        let _ = writeln!(t, "covariance = {}", rows(cov));
+    }
+    let support = match w.support {
+        SupportShape::Box => "the symmetric box of the residuals' largest magnitudes".to_string(),
+        SupportShape::Polytope => format!(
+            "the symmetric polytope of {} template directions pushed out to the residuals",
+            w.decisions
+        ),
+    };
+    let _ = writeln!(
+        t,
+        "# Support: {support}, widened by {} %. Scenario approach ({} samples, {} decision",
+        num(100.0 * w.margin),
+        w.samples,
+        w.decisions
+    );
+    let _ = writeln!(
+        t,
+        "# variables): with confidence 1 - {}, P[w outside W] <= {:.3e}.",
+        num(w.beta),
+        w.violation_level
+    );
+    match w.support {
+        SupportShape::Box => {
+            let lo: Vec<f64> = w.half_widths.iter().map(|c| -c).collect();
+            let _ = writeln!(t, "lower = {}", vector(&lo));
+            let _ = writeln!(t, "upper = {}", vector(&w.half_widths));
+        }
+        SupportShape::Polytope => {
+            let _ = writeln!(t, "H = {}", rows(&w.polytope_h));
+            let _ = writeln!(t, "h = {}", vector(&w.polytope_rhs));
+        }
+    }
+    if w.distribution == "empirical" {
+        let _ = writeln!(
+            t,
+            "# The centred residuals, one per row: w is drawn from them uniformly (resampling)."
+        );
+        let _ = writeln!(t, "samples = [");
+        for k in 0..id.residuals.nrows() {
+            let row: Vec<f64> = (0..id.residuals.ncols())
+                .map(|i| id.residuals[(k, i)] - r.residuals.mean[i])
+                .collect();
+            let _ = writeln!(t, "  {},", vector(&row));
+        }
+        let _ = writeln!(t, "]");
+    }
+    t
+}
+
+/// `scenario` (a TOML text) with its `[uncertainty...]` tables replaced by `fragment`. Lines
+/// from a header `[uncertainty` up to the next header of another table are dropped, and the
+/// fragment is appended (TOML tables may come in any order).
+pub fn merge_fragment(scenario: &str, fragment: &str) -> String {
+    let mut out = String::new();
+    let mut dropping = false;
+    for line in scenario.lines() {
+        let head = line.trim_start();
+        if head.starts_with('[') {
+            let name = head.trim_start_matches('[').trim_start();
+            dropping = name.starts_with("uncertainty");
+        }
+        if !dropping {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out.push('\n');
+    out.push_str(fragment);
+    out
+}

@@ -1,0 +1,1005 @@
+//! D and W from data (issue 14; the paper's Sect. 2 premise and Sect. 6 future work): the
+//! residuals `r_k = x_{k+1} − A x_k − B u_k = d_k + w_k` of measured trajectories against the
+//! model are separated into a structured mismatch `d = ΔA x + ΔB u + p`, fitted by least
+//! squares with confidence intervals, and what is left, the stochastic w, whose support and
+//! distribution are fitted to the residuals. D follows from the fitted mismatch over an
+//! operating region by [`MismatchBound::to_box`], widened by the intervals.
+//!
+//! docs/identify.md walks through the DC-DC example end to end.
+
+mod fragment;
+mod noise;
+mod regression;
+pub mod stats;
+
+pub use fragment::{fragment_toml, merge_fragment, FragmentSource};
+pub use noise::{ResidualStatistics, WFitReport, WhitenessTest, TEST_LEVEL};
+pub use regression::FittedParameter;
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::sets::{BoxSet, SetError};
+use crate::sim::IdentificationData;
+use crate::uncertainty::{MismatchBound, StochasticDisturbance, UncertaintyError};
+use noise::{fit_w, residual_statistics, rows_of, NoiseSpec};
+use regression::{fit, RegressionSpec, Regressors};
+
+/// How the persistent disturbance p enters the fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OffsetModel {
+    /// No offset: d = ΔA x + ΔB u.
+    None,
+    /// One constant p for all the data.
+    Constant,
+    /// One p per experiment; p's range is the hull of their intervals.
+    PerRun,
+}
+
+/// The shape of W's support.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SupportShape {
+    /// The symmetric box of the residuals' largest magnitudes (n decision variables).
+    Box,
+    /// The symmetric polytope with the axes and the pairwise diagonals (in the box's units) as
+    /// facet normals, each pushed out to the residuals (n² decision variables).
+    Polytope,
+}
+
+/// The distribution of w.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DistributionChoice {
+    /// The better of uniform and truncated Gaussian by the marginals' Kolmogorov–Smirnov
+    /// distances.
+    Auto,
+    /// Uniform on W.
+    Uniform,
+    /// A Gaussian truncated to W, σ matched to each component's variance.
+    TruncatedGaussian,
+    /// Resampling of the centred residuals.
+    Empirical,
+}
+
+/// Settings of [`identify`]. Every field has a default ([`Default`]); [`identify`] checks
+/// them and names the field in its error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IdentifySettings {
+    /// Which entries of ΔA are fitted (n rows of n flags); the others are fixed at 0.
+    /// `None`: all.
+    pub free_delta_a: Option<Vec<Vec<bool>>>,
+    /// Which entries of ΔB are fitted (n rows of m flags). `None`: all.
+    pub free_delta_b: Option<Vec<Vec<bool>>>,
+    /// How p enters. Default [`OffsetModel::Constant`].
+    pub offsets: OffsetModel,
+    /// Which components of p are fitted (n flags). `None`: all.
+    pub free_offsets: Option<Vec<bool>>,
+    /// Whether p's range includes 0 besides the fitted intervals: for an offset that is
+    /// sometimes absent (the DC-DC converter's p switches on at step 5). Default false.
+    pub offset_includes_zero: bool,
+    /// The ridge weight λ ≥ 0 on ΔA, ΔB (not on p), relative to the regressors scaled to unit
+    /// RMS. Default 0 (plain least squares; with λ > 0 the estimate is biased toward 0 and the
+    /// intervals are those of the ridge estimator around its own mean).
+    pub ridge: f64,
+    /// The confidence level of each parameter's interval, in (0, 1). Default 0.999. D is widened
+    /// by these intervals; by Bonferroni, all p of them hold together with probability at
+    /// least 1 − p (1 − confidence).
+    pub confidence: f64,
+    /// Transitions dropped at the start of each experiment (a transient or a regime change).
+    /// Default 0.
+    pub skip: usize,
+    /// A regression whose scaled normal matrix has a smallest/largest eigenvalue ratio at or
+    /// below this is rank-deficient (when `ridge` = 0). Default 1e-10.
+    pub rank_tolerance: f64,
+    /// W's support shape. Default [`SupportShape::Box`].
+    pub support: SupportShape,
+    /// A fraction ≥ 0 by which W's support is widened beyond the residuals. Default 0.
+    pub support_margin: f64,
+    /// The scenario approach's confidence parameter β in (0, 1): the support holds all but
+    /// `violation_level` of w's mass with confidence 1 − β. Default 1e-6.
+    pub support_beta: f64,
+    /// W's distribution. Default [`DistributionChoice::Auto`].
+    pub distribution: DistributionChoice,
+    /// Lags of the whiteness test; 0 picks min(20, N/10). Default 0.
+    pub whiteness_lags: usize,
+}
+
+impl Default for IdentifySettings {
+    fn default() -> Self {
+        Self {
+            free_delta_a: None,
+            free_delta_b: None,
+            offsets: OffsetModel::Constant,
+            free_offsets: None,
+            offset_includes_zero: false,
+            ridge: 0.0,
+            confidence: 0.999,
+            skip: 0,
+            rank_tolerance: 1e-10,
+            support: SupportShape::Box,
+            support_margin: 0.0,
+            support_beta: 1e-6,
+            distribution: DistributionChoice::Auto,
+            whiteness_lags: 0,
+        }
+    }
+}
+
+/// The operating region over which D bounds the mismatch.
+#[derive(Debug, Clone)]
+pub struct OperatingRegion {
+    /// The states' box.
+    pub states: BoxSet,
+    /// The inputs' box.
+    pub inputs: BoxSet,
+}
+
+/// Why identification failed.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum IdentifyError {
+    /// A setting is out of range.
+    #[error("{key}: {reason}")]
+    Settings {
+        /// The field of [`IdentifySettings`] (or the argument).
+        key: String,
+        /// Why.
+        reason: String,
+    },
+    /// The data do not fit the model.
+    #[error("data: {reason}")]
+    Data {
+        /// Why.
+        reason: String,
+    },
+    /// Fewer transitions than parameters in a row's regression.
+    #[error("the regression of x{}⁺ has {parameters} free parameters but only {samples} transitions; give more data or fewer free entries", row + 1)]
+    TooFewSamples {
+        /// The state row (0-based).
+        row: usize,
+        /// Transitions used.
+        samples: usize,
+        /// Its free parameters.
+        parameters: usize,
+    },
+    /// The data do not determine a row's parameters.
+    #[error("the regression of x{}⁺ is rank-deficient (smallest/largest eigenvalue of the scaled normal matrix {ratio:.1e}): in the data {direction} ≈ 0, so the excitation does not separate these regressors; excite more (another signal, a larger amplitude or a longer hold), fix entries, or regularise (ridge)", row + 1)]
+    RankDeficient {
+        /// The state row (0-based).
+        row: usize,
+        /// The combination of the (unit-RMS scaled) regressors that is nearly zero.
+        direction: String,
+        /// The eigenvalue ratio.
+        ratio: f64,
+    },
+    /// The residuals of a component are all zero: no W can be fitted.
+    #[error("the residuals of x{} are all zero (or not finite): the data show no noise in that component, so W has no extent there", component + 1)]
+    DegenerateResiduals {
+        /// The component (0-based).
+        component: usize,
+    },
+    /// The residuals of a component are flatter than any truncated Gaussian on the support.
+    #[error("no Gaussian truncated to ±{half_width:e} has the variance {variance:e} of the residuals of x{} (they are at least as flat as a uniform); choose the uniform or the empirical distribution", component + 1)]
+    NoGaussianFit {
+        /// The component (0-based).
+        component: usize,
+        /// The residuals' variance.
+        variance: f64,
+        /// The support's half-width.
+        half_width: f64,
+    },
+    /// A set built from the fit was rejected.
+    #[error("a set of the fit")]
+    Set(#[source] SetError),
+    /// W or its distribution was rejected.
+    #[error("W from the residuals")]
+    Uncertainty(#[source] UncertaintyError),
+}
+
+/// An offset group's estimate with its half-widths.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OffsetEstimate {
+    /// The experiment (for [`OffsetModel::PerRun`]; `None` for a constant offset).
+    pub run: Option<usize>,
+    /// p̂ per state.
+    pub estimate: Vec<f64>,
+    /// The half-widths of its intervals.
+    pub half_width: Vec<f64>,
+}
+
+/// Everything [`identify`] found, with the numbers behind each choice.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IdentificationReport {
+    /// Transitions used.
+    pub transitions: usize,
+    /// Experiments in the data.
+    pub experiments: usize,
+    /// Transitions dropped at the start of each.
+    pub skipped: usize,
+    /// The settings.
+    pub settings: IdentifySettings,
+    /// Every fitted parameter, with its interval.
+    pub parameters: Vec<FittedParameter>,
+    /// ΔÂ.
+    pub delta_a: Vec<Vec<f64>>,
+    /// Its half-widths (0 for fixed entries).
+    pub delta_a_radius: Vec<Vec<f64>>,
+    /// ΔB̂.
+    pub delta_b: Vec<Vec<f64>>,
+    /// Its half-widths.
+    pub delta_b_radius: Vec<Vec<f64>>,
+    /// The offsets.
+    pub offsets: Vec<OffsetEstimate>,
+    /// p's range: lower.
+    pub persistent_lower: Vec<f64>,
+    /// p's range: upper.
+    pub persistent_upper: Vec<f64>,
+    /// Per row: residual degrees of freedom.
+    pub dof: Vec<usize>,
+    /// Per row: smallest/largest eigenvalue of the scaled normal matrix.
+    pub conditioning: Vec<f64>,
+    /// The operating region: states, lower.
+    pub state_lower: Vec<f64>,
+    /// States, upper.
+    pub state_upper: Vec<f64>,
+    /// Inputs, lower.
+    pub input_lower: Vec<f64>,
+    /// Inputs, upper.
+    pub input_upper: Vec<f64>,
+    /// `given` or `data` (the bounding box of the used transitions).
+    pub region_source: String,
+    /// D: lower.
+    pub d_lower: Vec<f64>,
+    /// D: upper.
+    pub d_upper: Vec<f64>,
+    /// The residuals' statistics.
+    pub residuals: ResidualStatistics,
+    /// The W fit.
+    pub w: WFitReport,
+    /// Fraction of the transitions whose (x_k, u_k) lies outside the region.
+    pub outside_region: f64,
+    /// Fraction whose fitted d̂_k = ΔÂ x_k + ΔB̂ u_k + p̂ lies outside D.
+    pub implied_d_outside: f64,
+    /// Fraction whose residual r_k lies outside D ⊕ box(W) (a check needing no fit).
+    pub residual_outside: f64,
+    /// What a user should look at.
+    pub warnings: Vec<String>,
+}
+
+/// The result: the mismatch bound, D, W and the report.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    /// The fitted mismatch with its intervals and the region.
+    pub mismatch: MismatchBound,
+    /// D = the mismatch's box.
+    pub d: BoxSet,
+    /// The identified w.
+    pub w: StochasticDisturbance,
+    /// The numbers.
+    pub report: IdentificationReport,
+    /// The residuals e_k (N × n), for figures.
+    pub residuals: DMatrix<f64>,
+}
+
+fn setting(key: &str, reason: impl Into<String>) -> IdentifyError {
+    IdentifyError::Settings {
+        key: key.into(),
+        reason: reason.into(),
+    }
+}
+
+fn flags(
+    key: &str,
+    given: &Option<Vec<Vec<bool>>>,
+    rows: usize,
+    cols: usize,
+) -> Result<Vec<Vec<bool>>, IdentifyError> {
+    match given {
+        None => Ok(vec![vec![true; cols]; rows]),
+        Some(f) => {
+            if f.len() != rows || f.iter().any(|r| r.len() != cols) {
+                return Err(setting(
+                    key,
+                    format!("expected {rows} rows of {cols} flags (the shape of the matrix)"),
+                ));
+            }
+            Ok(f.clone())
+        }
+    }
+}
+
+impl IdentifySettings {
+    fn check(&self) -> Result<(), IdentifyError> {
+        if !(self.confidence > 0.0 && self.confidence < 1.0) {
+            return Err(setting(
+                "confidence",
+                format!("must lie in (0, 1), got {}", self.confidence),
+            ));
+        }
+        if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
+            return Err(setting(
+                "ridge",
+                format!("must be finite and >= 0, got {}", self.ridge),
+            ));
+        }
+        if !(self.rank_tolerance >= 0.0 && self.rank_tolerance < 1.0) {
+            return Err(setting(
+                "rank_tolerance",
+                format!("must lie in [0, 1), got {}", self.rank_tolerance),
+            ));
+        }
+        if !(self.support_margin >= 0.0 && self.support_margin <= 10.0) {
+            return Err(setting(
+                "support_margin",
+                format!("must lie in [0, 10], got {}", self.support_margin),
+            ));
+        }
+        if !(self.support_beta > 0.0 && self.support_beta < 1.0) {
+            return Err(setting(
+                "support_beta",
+                format!("must lie in (0, 1), got {}", self.support_beta),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Identifies D and W from `data` against the model `(a, b)`. `region`: the operating region
+/// over which D bounds the mismatch; `None` takes the bounding box of the data.
+///
+/// Bad data and poor excitation are typed errors naming the row, the component or the
+/// regressors' direction; a fit that is possible but doubtful (correlated residuals, a mean
+/// not explained by an offset, data outside the region) is reported in
+/// [`IdentificationReport::warnings`].
+pub fn identify(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    data: &IdentificationData,
+    settings: &IdentifySettings,
+    region: Option<&OperatingRegion>,
+) -> Result<Identification, IdentifyError> {
+    settings.check()?;
+    let (n, m) = (a.nrows(), b.ncols());
+    if a.ncols() != n || b.nrows() != n {
+        return Err(IdentifyError::Data {
+            reason: format!(
+                "the model has A {}x{} and B {}x{}",
+                n,
+                a.ncols(),
+                b.nrows(),
+                m
+            ),
+        });
+    }
+    let free_a = flags("free_delta_a", &settings.free_delta_a, n, n)?;
+    let free_b = flags("free_delta_b", &settings.free_delta_b, n, m)?;
+    let free_p = match &settings.free_offsets {
+        None => vec![true; n],
+        Some(f) if f.len() == n => f.clone(),
+        Some(f) => {
+            return Err(setting(
+                "free_offsets",
+                format!("expected {n} flags (one per state), found {}", f.len()),
+            ))
+        }
+    };
+    if let Some(r) = region {
+        if r.states.dim() != n || r.inputs.dim() != m {
+            return Err(setting(
+                "region",
+                format!(
+                    "the states' box has {} and the inputs' box {} dimensions, for {n} states and {m} inputs",
+                    r.states.dim(),
+                    r.inputs.dim()
+                ),
+            ));
+        }
+    }
+    if data.states.len() != data.inputs.len() {
+        return Err(IdentifyError::Data {
+            reason: format!(
+                "{} state trajectories but {} input trajectories",
+                data.states.len(),
+                data.inputs.len()
+            ),
+        });
+    }
+    // The regression rows.
+    let mut rows = 0usize;
+    for (r, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
+        if xs.nrows() != n || us.nrows() != m || xs.ncols() != us.ncols() + 1 {
+            return Err(IdentifyError::Data {
+                reason: format!(
+                    "experiment {r} has {}x{} states and {}x{} inputs; expected {n} x (T+1) and {m} x T",
+                    xs.nrows(),
+                    xs.ncols(),
+                    us.nrows(),
+                    us.ncols()
+                ),
+            });
+        }
+        rows += us.ncols().saturating_sub(settings.skip);
+    }
+    let mut xu = DMatrix::zeros(rows, n + m);
+    let mut r = DMatrix::zeros(rows, n);
+    let mut run = Vec::with_capacity(rows);
+    let mut row = 0;
+    let mut pred = DVector::zeros(n);
+    for (e, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
+        for k in settings.skip..us.ncols() {
+            let (x, u, x1) = (xs.column(k), us.column(k), xs.column(k + 1));
+            if let Some(bad) = x
+                .iter()
+                .chain(u.iter())
+                .chain(x1.iter())
+                .position(|v| !v.is_finite())
+            {
+                let _ = bad;
+                return Err(IdentifyError::Data {
+                    reason: format!("experiment {e}, step {k}: a state or input is not finite"),
+                });
+            }
+            pred.gemv(1.0, a, &x, 0.0);
+            pred.gemv(1.0, b, &u, 1.0);
+            for i in 0..n {
+                xu[(row, i)] = x[i];
+                r[(row, i)] = x1[i] - pred[i];
+            }
+            for j in 0..m {
+                xu[(row, n + j)] = u[j];
+            }
+            if let Some(i) = (0..n).find(|&i| !r[(row, i)].is_finite()) {
+                return Err(IdentifyError::Data {
+                    reason: format!(
+                        "experiment {e}, step {k}: the residual of x{} overflows",
+                        i + 1
+                    ),
+                });
+            }
+            run.push(e);
+            row += 1;
+        }
+    }
+    if rows == 0 {
+        return Err(IdentifyError::Data {
+            reason: format!(
+                "no transitions left after skipping {} per experiment",
+                settings.skip
+            ),
+        });
+    }
+    let regressors = Regressors {
+        xu,
+        r,
+        run,
+        runs: data.states.len(),
+    };
+    let spec = RegressionSpec {
+        free_a: &free_a,
+        free_b: &free_b,
+        free_offsets: &free_p,
+        offsets: settings.offsets,
+        ridge: settings.ridge,
+        confidence: settings.confidence,
+        rank_tolerance: settings.rank_tolerance,
+    };
+    let fitres = fit(&regressors, &spec)?;
+    let fitted_away: Vec<bool> = (0..n)
+        .map(|i| free_p[i] && settings.offsets != OffsetModel::None)
+        .collect();
+    let lags = if settings.whiteness_lags > 0 {
+        settings.whiteness_lags
+    } else {
+        (rows / 10).clamp(1, 20)
+    };
+    let stats = residual_statistics(&fitres.residuals, &regressors.run, lags, fitted_away);
+    let (w, wrep) = fit_w(
+        &fitres.residuals,
+        &stats,
+        &NoiseSpec {
+            support: settings.support,
+            margin: settings.support_margin,
+            beta: settings.support_beta,
+            distribution: settings.distribution,
+        },
+    )?;
+
+    // p's range.
+    let (mut plo, mut phi) = (DVector::zeros(n), DVector::zeros(n));
+    for (g, (est, half)) in fitres.offsets.iter().enumerate() {
+        for i in 0..n {
+            let (lo, hi) = (est[i] - half[i], est[i] + half[i]);
+            if g == 0 {
+                plo[i] = lo;
+                phi[i] = hi;
+            } else {
+                plo[i] = plo[i].min(lo);
+                phi[i] = phi[i].max(hi);
+            }
+        }
+    }
+    if settings.offset_includes_zero {
+        for i in 0..n {
+            plo[i] = plo[i].min(0.0);
+            phi[i] = phi[i].max(0.0);
+        }
+    }
+    let persistent = BoxSet::new(plo, phi).map_err(IdentifyError::Set)?;
+
+    let (region, region_source) = match region {
+        Some(r) => (r.clone(), "given"),
+        None => {
+            let col_box = |c0: usize, c1: usize| {
+                let lo = DVector::from_iterator(
+                    c1 - c0,
+                    (c0..c1).map(|c| regressors.xu.column(c).min()),
+                );
+                let hi = DVector::from_iterator(
+                    c1 - c0,
+                    (c0..c1).map(|c| regressors.xu.column(c).max()),
+                );
+                BoxSet::new(lo, hi)
+            };
+            (
+                OperatingRegion {
+                    states: col_box(0, n).map_err(IdentifyError::Set)?,
+                    inputs: col_box(n, n + m).map_err(IdentifyError::Set)?,
+                },
+                "data",
+            )
+        }
+    };
+    let mismatch = MismatchBound {
+        delta_a: fitres.delta_a.clone(),
+        delta_b: fitres.delta_b.clone(),
+        delta_a_radius: fitres.delta_a_radius.clone(),
+        delta_b_radius: fitres.delta_b_radius.clone(),
+        persistent,
+        state_region: region.states.clone(),
+        input_region: region.inputs.clone(),
+    };
+    let d = mismatch.to_box().map_err(IdentifyError::Set)?;
+
+    // Where the data sit relative to the region and the sets.
+    let wbox = w.set().bounding_box().map_err(IdentifyError::Set)?;
+    let (mut out_region, mut out_d, mut out_r) = (0usize, 0usize, 0usize);
+    let mut dk = DVector::zeros(n);
+    let tol = |lo: f64, hi: f64| 1e-9 * (1.0 + lo.abs().max(hi.abs()));
+    for k in 0..rows {
+        let x = regressors.xu.row(k).columns(0, n).transpose();
+        let u = regressors.xu.row(k).columns(n, m).transpose();
+        let inside = |bx: &BoxSet, v: &DVector<f64>| {
+            v.iter().enumerate().all(|(i, &t)| {
+                let (lo, hi) = (bx.lower()[i], bx.upper()[i]);
+                t >= lo - tol(lo, hi) && t <= hi + tol(lo, hi)
+            })
+        };
+        if !inside(&region.states, &x) || !inside(&region.inputs, &u) {
+            out_region += 1;
+        }
+        dk.gemv(1.0, &fitres.delta_a, &x, 0.0);
+        dk.gemv(1.0, &fitres.delta_b, &u, 1.0);
+        if !fitres.offsets.is_empty() {
+            let g = if fitres.offsets.len() == 1 {
+                0
+            } else {
+                regressors.run[k]
+            };
+            dk += &fitres.offsets[g].0;
+        }
+        if !inside(&d, &dk) {
+            out_d += 1;
+        }
+        let rk = regressors.r.row(k).transpose();
+        let rin = (0..n).all(|i| {
+            let (lo, hi) = (
+                d.lower()[i] + wbox.lower()[i],
+                d.upper()[i] + wbox.upper()[i],
+            );
+            rk[i] >= lo - tol(lo, hi) && rk[i] <= hi + tol(lo, hi)
+        });
+        if !rin {
+            out_r += 1;
+        }
+    }
+    let frac = |c: usize| c as f64 / rows as f64;
+
+    let mut warnings = Vec::new();
+    for i in 0..n {
+        if stats.mean_significant[i] {
+            warnings.push(format!(
+                "the residuals of x{} have mean {:.3e}, {:.1} standard errors from 0, and no offset is fitted on that row: the mismatch has a constant part (fit offsets); W is centred, which moves that part out of both D and W",
+                i + 1,
+                stats.mean[i],
+                stats.mean[i].abs() / stats.mean_std_error[i]
+            ));
+        }
+        let wt = &stats.whiteness[i];
+        if !wt.white {
+            warnings.push(format!(
+                "the residuals of x{} are correlated (Ljung-Box Q = {:.1} > {:.1}, the χ² quantile at {} for {} lags): the mismatch is not of the fitted form (an entry fixed that is not 0, a nonlinearity, a slowly varying disturbance), or w is not independent over time",
+                i + 1,
+                wt.ljung_box,
+                wt.critical,
+                TEST_LEVEL,
+                wt.autocorrelation.len()
+            ));
+        }
+        if fitres.conditioning[i] < 1e-6 {
+            warnings.push(format!(
+                "the regression of x{}⁺ is poorly conditioned (eigenvalue ratio {:.1e}): its intervals are wide; excite more",
+                i + 1,
+                fitres.conditioning[i]
+            ));
+        }
+    }
+    if region_source == "given" && out_region > 0 {
+        warnings.push(format!(
+            "{:.2} % of the transitions lie outside the declared operating region; D bounds d over the region only",
+            100.0 * frac(out_region)
+        ));
+    }
+    if out_d > 0 {
+        warnings.push(format!(
+            "the fitted d lies outside D at {:.2} % of the transitions (outside the region)",
+            100.0 * frac(out_d)
+        ));
+    }
+    if wrep
+        .ks_uniform
+        .iter()
+        .zip(&wrep.ks_truncated_gaussian)
+        .any(|(u, g)| {
+            let best = g.map_or(*u, |g| g.min(*u));
+            best > wrep.ks_critical
+        })
+        && wrep.distribution != "empirical"
+    {
+        warnings.push(format!(
+            "no parametric marginal passes the Kolmogorov-Smirnov test at 99 % (critical distance {:.4}); the empirical distribution reproduces the residuals",
+            wrep.ks_critical
+        ));
+    }
+
+    let offsets = fitres
+        .offsets
+        .iter()
+        .enumerate()
+        .map(|(g, (est, half))| OffsetEstimate {
+            run: (settings.offsets == OffsetModel::PerRun).then_some(g),
+            estimate: est.iter().copied().collect(),
+            half_width: half.iter().copied().collect(),
+        })
+        .collect();
+    let report = IdentificationReport {
+        transitions: rows,
+        experiments: data.states.len(),
+        skipped: settings.skip,
+        settings: settings.clone(),
+        parameters: fitres.parameters.clone(),
+        delta_a: rows_of(&fitres.delta_a),
+        delta_a_radius: rows_of(&fitres.delta_a_radius),
+        delta_b: rows_of(&fitres.delta_b),
+        delta_b_radius: rows_of(&fitres.delta_b_radius),
+        offsets,
+        persistent_lower: mismatch.persistent.lower().iter().copied().collect(),
+        persistent_upper: mismatch.persistent.upper().iter().copied().collect(),
+        dof: fitres.dof.clone(),
+        conditioning: fitres.conditioning.clone(),
+        state_lower: region.states.lower().iter().copied().collect(),
+        state_upper: region.states.upper().iter().copied().collect(),
+        input_lower: region.inputs.lower().iter().copied().collect(),
+        input_upper: region.inputs.upper().iter().copied().collect(),
+        region_source: region_source.into(),
+        d_lower: d.lower().iter().copied().collect(),
+        d_upper: d.upper().iter().copied().collect(),
+        residuals: stats,
+        w: wrep,
+        outside_region: frac(out_region),
+        implied_d_outside: frac(out_d),
+        residual_outside: frac(out_r),
+        warnings,
+    };
+    Ok(Identification {
+        mismatch,
+        d,
+        w,
+        report,
+        residuals: fitres.residuals,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::{Plant, ScheduleEntry};
+    use crate::sim::{simulate_open_loop, ExcitationKind, ExcitationSettings};
+    use crate::uncertainty::{DisturbanceSet, StochasticKind};
+    use nalgebra::{dmatrix, dvector};
+
+    /// A stable 2-state, 1-input model, its true plant (ΔA, ΔB, p known) and open-loop data.
+    fn setup(steps: usize, runs: usize) -> (DMatrix<f64>, DMatrix<f64>, IdentificationData) {
+        let a = dmatrix![0.9, 0.1; -0.05, 0.8];
+        let b = dmatrix![0.5; 1.0];
+        let plant = Plant {
+            a: &a + dmatrix![0.03, 0.0; 0.0, -0.02],
+            b: &b + dmatrix![0.0; 0.1],
+            persistent: vec![ScheduleEntry {
+                from_step: 0,
+                value: vec![0.05, -0.02],
+            }],
+        };
+        let w = StochasticDisturbance::new(
+            DisturbanceSet::Box(BoxSet::new(dvector![-0.01, -0.02], dvector![0.01, 0.02]).unwrap()),
+            StochasticKind::Uniform,
+            "w",
+        )
+        .unwrap();
+        let ubox = BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap();
+        let ex = ExcitationSettings {
+            kind: ExcitationKind::Gaussian,
+            amplitude: 1.0,
+            hold: 1,
+        };
+        let data = simulate_open_loop(
+            &plant,
+            &w,
+            &ubox,
+            &dvector![0.0, 0.0],
+            &ex,
+            (steps, runs, 3),
+        )
+        .unwrap();
+        (a, b, data)
+    }
+
+    fn param<'a>(r: &'a IdentificationReport, name: &str) -> &'a FittedParameter {
+        r.parameters.iter().find(|p| p.name == name).unwrap()
+    }
+
+    #[test]
+    fn recovers_a_known_mismatch_within_its_intervals() {
+        let (a, b, data) = setup(500, 4);
+        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
+        let r = &id.report;
+        for (name, truth) in [
+            ("dA[1,1]", 0.03),
+            ("dA[1,2]", 0.0),
+            ("dA[2,1]", 0.0),
+            ("dA[2,2]", -0.02),
+            ("dB[1,1]", 0.0),
+            ("dB[2,1]", 0.1),
+            ("p[1]", 0.05),
+            ("p[2]", -0.02),
+        ] {
+            let p = param(r, name);
+            assert!((p.estimate - truth).abs() <= p.half_width, "{name}: {p:?}");
+            assert!(p.half_width > 0.0 && p.half_width < 0.02, "{name}: {p:?}");
+        }
+        // W: uniform on ±(0.01, 0.02); the residuals' box is a little inside or outside.
+        assert!(
+            (r.w.half_widths[0] - 0.01).abs() < 1e-3 && (r.w.half_widths[1] - 0.02).abs() < 2e-3
+        );
+        assert_eq!(r.w.distribution, "uniform", "{}", r.w.reason);
+        assert_eq!(r.region_source, "data");
+        assert_eq!(r.outside_region, 0.0);
+        assert_eq!(r.implied_d_outside, 0.0);
+        assert!(r.residuals.whiteness.iter().all(|t| t.white));
+        // D contains the true d at every data point (true d = ΔA x + ΔB u + p).
+        for (xs, us) in data.states.iter().zip(&data.inputs) {
+            for k in 0..us.ncols() {
+                let (x, u) = (xs.column(k), us.column(k));
+                let d = dvector![0.03 * x[0] + 0.05, -0.02 * x[1] + 0.1 * u[0] - 0.02];
+                assert!(id.d.contains(&d, 1e-12).unwrap(), "{d}");
+            }
+        }
+    }
+
+    #[test]
+    fn units_do_not_change_the_fit() {
+        // x2 in units 1e4 times smaller: the same system, badly scaled.
+        let (a, b, data) = setup(300, 2);
+        let s = dmatrix![1.0, 0.0; 0.0, 1e4];
+        let si = dmatrix![1.0, 0.0; 0.0, 1e-4];
+        let scaled = IdentificationData {
+            states: data.states.iter().map(|x| &s * x).collect(),
+            inputs: data.inputs.clone(),
+        };
+        let plain = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
+        let big = identify(
+            &(&s * &a * &si),
+            &(&s * &b),
+            &scaled,
+            &IdentifySettings::default(),
+            None,
+        )
+        .unwrap();
+        let (pa, ba) = (&plain.mismatch.delta_a, &big.mismatch.delta_a);
+        let back = &si * ba * &s;
+        assert!(
+            (pa - &back).amax() < 1e-9 * (1.0 + pa.amax()),
+            "{pa} vs {back}"
+        );
+        assert!((plain.report.conditioning[0] - big.report.conditioning[0]).abs() < 1e-9);
+        assert!((big.d.upper()[1] / plain.d.upper()[1] - 1e4).abs() < 1e-4);
+    }
+
+    #[test]
+    fn poor_excitation_names_the_direction() {
+        let (a, b, mut data) = setup(100, 1);
+        // A constant input: u1 and the offset's column 1 are collinear.
+        data.inputs[0].fill(0.3);
+        let err = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap_err();
+        let text = err.to_string();
+        assert!(
+            matches!(err, IdentifyError::RankDeficient { row: 0, .. }),
+            "{text}"
+        );
+        assert!(
+            text.contains("u1") && text.contains("1") && text.contains("rank-deficient"),
+            "{text}"
+        );
+        // A ridge makes it solvable; fixing the input's entries too.
+        let ridge = IdentifySettings {
+            ridge: 1e-3,
+            ..Default::default()
+        };
+        assert!(identify(&a, &b, &data, &ridge, None).is_ok());
+        let fixed = IdentifySettings {
+            free_delta_b: Some(vec![vec![false], vec![false]]),
+            ..Default::default()
+        };
+        let id = identify(&a, &b, &data, &fixed, None).unwrap();
+        assert!(id
+            .report
+            .parameters
+            .iter()
+            .all(|p| !p.name.starts_with("dB")));
+        assert_eq!(id.mismatch.delta_b_radius, DMatrix::zeros(2, 1));
+    }
+
+    #[test]
+    fn bad_input_is_refused_with_its_name() {
+        let (a, b, data) = setup(50, 1);
+        let few = IdentificationData {
+            states: vec![data.states[0].columns(0, 4).into_owned()],
+            inputs: vec![data.inputs[0].columns(0, 3).into_owned()],
+        };
+        let e = identify(&a, &b, &few, &IdentifySettings::default(), None).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                IdentifyError::TooFewSamples {
+                    samples: 3,
+                    parameters: 4,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        for (s, key) in [
+            (
+                IdentifySettings {
+                    confidence: 1.0,
+                    ..Default::default()
+                },
+                "confidence",
+            ),
+            (
+                IdentifySettings {
+                    ridge: f64::NAN,
+                    ..Default::default()
+                },
+                "ridge",
+            ),
+            (
+                IdentifySettings {
+                    support_beta: 0.0,
+                    ..Default::default()
+                },
+                "support_beta",
+            ),
+            (
+                IdentifySettings {
+                    support_margin: -0.1,
+                    ..Default::default()
+                },
+                "support_margin",
+            ),
+            (
+                IdentifySettings {
+                    free_delta_a: Some(vec![vec![true]]),
+                    ..Default::default()
+                },
+                "free_delta_a",
+            ),
+            (
+                IdentifySettings {
+                    free_offsets: Some(vec![true]),
+                    ..Default::default()
+                },
+                "free_offsets",
+            ),
+        ] {
+            let e = identify(&a, &b, &data, &s, None).unwrap_err();
+            assert!(e.to_string().starts_with(&format!("{key}: ")), "{e}");
+        }
+        let mut nan = data.clone();
+        nan.states[0][(1, 7)] = f64::NAN;
+        let e = identify(&a, &b, &nan, &IdentifySettings::default(), None).unwrap_err();
+        assert!(
+            e.to_string().contains("step 6") || e.to_string().contains("step 7"),
+            "{e}"
+        );
+        let skip_all = IdentifySettings {
+            skip: 50,
+            ..Default::default()
+        };
+        assert!(matches!(
+            identify(&a, &b, &data, &skip_all, None),
+            Err(IdentifyError::Data { .. })
+        ));
+        let wrong = OperatingRegion {
+            states: BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap(),
+            inputs: BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap(),
+        };
+        let e = identify(&a, &b, &data, &IdentifySettings::default(), Some(&wrong)).unwrap_err();
+        assert!(e.to_string().starts_with("region: "), "{e}");
+    }
+
+    #[test]
+    fn per_run_offsets_span_the_experiments() {
+        let (a, b, mut data) = setup(400, 2);
+        // Experiment 1's states shifted by c = (0.04, 0) from step 1 on: the same plant around
+        // another operating point, that is with another offset, about (I − A_p) c = (0.0028,
+        // 0.002).
+        let shifted = {
+            let x = &data.states[1];
+            let mut y = x.clone();
+            for k in 1..x.ncols() {
+                y[(0, k)] += 0.04;
+            }
+            y
+        };
+        data.states[1] = shifted;
+        let s = IdentifySettings {
+            offsets: OffsetModel::PerRun,
+            ..Default::default()
+        };
+        let id = identify(&a, &b, &data, &s, None).unwrap();
+        assert_eq!(id.report.offsets.len(), 2);
+        let (p0, p1) = (&id.report.offsets[0], &id.report.offsets[1]);
+        assert_eq!(p1.run, Some(1));
+        assert!(p1.estimate[0] - p0.estimate[0] > 0.0005, "{p0:?} {p1:?}");
+        for i in 0..2 {
+            let lo = (p0.estimate[i] - p0.half_width[i]).min(p1.estimate[i] - p1.half_width[i]);
+            let hi = (p0.estimate[i] + p0.half_width[i]).max(p1.estimate[i] + p1.half_width[i]);
+            assert!((id.report.persistent_lower[i] - lo).abs() < 1e-15);
+            assert!((id.report.persistent_upper[i] - hi).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn polytope_support_contains_every_residual() {
+        let (a, b, data) = setup(300, 2);
+        let s = IdentifySettings {
+            support: SupportShape::Polytope,
+            ..Default::default()
+        };
+        let id = identify(&a, &b, &data, &s, None).unwrap();
+        assert_eq!(id.report.w.decisions, 4);
+        assert_eq!(id.report.w.polytope_h.len(), 8);
+        for k in 0..id.residuals.nrows() {
+            let e = DVector::from_fn(2, |i, _| id.residuals[(k, i)] - id.report.residuals.mean[i]);
+            assert!(id.w.set().contains(&e, 1e-12), "{e}");
+        }
+        assert!(
+            id.report.w.violation_level
+                > crate::identify::stats::scenario_violation_level(id.report.transitions, 2, 1e-6)
+        );
+    }
+}

@@ -1,0 +1,202 @@
+//! Issue 14, item 4: D and W identified from DC-DC data of the true plant, then DS-RMPC
+//! designed from them and run on the true plant.
+
+use dsmpc::design::feedback_design;
+use dsmpc::identify::{identify, Identification, IdentifySettings, OperatingRegion};
+use dsmpc::scenario::Scenario;
+use dsmpc::sets::{BoxSet, HPolytope};
+use dsmpc::sim::{simulate_closed_loop, ExcitationKind, ExcitationSettings, IdentificationData};
+use dsmpc::study::run_study;
+use nalgebra::dvector;
+
+fn dcdc_data(hold: usize, steps: usize, runs: usize, seed: u64) -> (Scenario, IdentificationData) {
+    let sc = Scenario::default_dcdc().expect("default scenario");
+    let c = &sc.problem.constraints;
+    let u_box = HPolytope::new(c.g.clone(), c.g_rhs.clone())
+        .and_then(|p| p.bounding_box())
+        .unwrap();
+    let k = feedback_design(&sc.problem).unwrap().k;
+    let ex = ExcitationSettings {
+        kind: ExcitationKind::Prbs,
+        amplitude: 0.2,
+        hold,
+    };
+    let data = simulate_closed_loop(
+        &sc.plant,
+        &sc.problem.w,
+        &u_box,
+        &sc.simulation.x0,
+        &k,
+        &ex,
+        (steps, runs, seed),
+    )
+    .unwrap();
+    (sc, data)
+}
+
+fn dcdc_region() -> OperatingRegion {
+    OperatingRegion {
+        states: BoxSet::new(dvector![-3.0, -3.0], dvector![3.0, 3.0]).unwrap(),
+        inputs: BoxSet::new(dvector![-0.8], dvector![0.8]).unwrap(),
+    }
+}
+
+/// D and W of the DC-DC converter from `runs` closed-loop experiments of `steps` steps (PRBS
+/// dither held `hold` steps, seed 1), the first 5 transitions of each dropped (p switches on
+/// at step 5, so its range includes 0), over the scenario's region |x| ≤ 3, |u| ≤ 0.8.
+fn identify_dcdc(hold: usize, steps: usize, runs: usize) -> (Scenario, Identification) {
+    let (sc, data) = dcdc_data(hold, steps, runs, 1);
+    let settings = IdentifySettings {
+        skip: 5,
+        offset_includes_zero: true,
+        ..Default::default()
+    };
+    let id = identify(
+        sc.problem.model.a(),
+        sc.problem.model.b(),
+        &data,
+        &settings,
+        Some(&dcdc_region()),
+    )
+    .unwrap();
+    (sc, id)
+}
+
+/// 2000 transitions (10 experiments of 205 steps, PRBS dither ±0.16, the first 5 dropped): the
+/// true parameters lie in their intervals and the true D in the identified D. (With this few
+/// samples the intervals make D about twice the true D's width: DS-RMPC's tightened x1 bound
+/// then leaves no steady state for y = 0; docs/identify.md shows how D shrinks with data.)
+#[test]
+fn dcdc_parameters_are_recovered_within_their_intervals() {
+    let (sc, id) = identify_dcdc(1, 205, 10);
+    let r = &id.report;
+    assert_eq!(r.transitions, 2000);
+    check_truth(&sc, &id);
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+}
+
+/// The true mismatch of scenarios/dcdc.toml (ΔA = 0.02 I, ΔB = [0.02; 0], p = [0.1; 0.1])
+/// within the reported intervals, W's second moment within 10 % of the true w's, and the true
+/// D (from the true mismatch over the region) inside the identified D.
+fn check_truth(sc: &Scenario, id: &Identification) {
+    let r = &id.report;
+    let truth = [
+        ("dA[1,1]", 0.02),
+        ("dA[1,2]", 0.0),
+        ("dA[2,1]", 0.0),
+        ("dA[2,2]", 0.02),
+        ("dB[1,1]", 0.02),
+        ("dB[2,1]", 0.0),
+        ("p[1]", 0.1),
+        ("p[2]", 0.1),
+    ];
+    assert_eq!(r.parameters.len(), truth.len());
+    for (name, value) in truth {
+        let p = r.parameters.iter().find(|p| p.name == name).unwrap();
+        assert!(
+            (p.estimate - value).abs() <= p.half_width,
+            "{name}: {} ± {} misses {value}",
+            p.estimate,
+            p.half_width
+        );
+    }
+    let truth_w = sc.problem.w.second_moment();
+    let found = id.w.second_moment();
+    for i in 0..2 {
+        for j in 0..2 {
+            let err = (found[(i, j)] - truth_w[(i, j)]).abs() / truth_w[(i, i)];
+            assert!(
+                err <= 0.1,
+                "E[ww'][{i},{j}]: {} vs {}",
+                found[(i, j)],
+                truth_w[(i, j)]
+            );
+        }
+    }
+    let true_d = sc.problem.d_set.bounding_box().unwrap();
+    for i in 0..2 {
+        assert!(id.d.lower()[i] <= true_d.lower()[i] && true_d.upper()[i] <= id.d.upper()[i]);
+    }
+}
+
+/// Item 4 of issue 14, end to end: 40 000 closed-loop transitions of the true DC-DC plant
+/// (20 experiments of 2005 steps, PRBS dither ±0.16 held 5 steps, the first 5 transitions of
+/// each dropped: p switches on at step 5), D and W identified, DS-RMPC designed from them and
+/// run on the true plant for 1000 realizations.
+#[test]
+fn dsrmpc_on_identified_sets_meets_its_chance_constraints() {
+    let (sc, id) = identify_dcdc(5, 2005, 20);
+    let r = &id.report;
+    assert_eq!(r.transitions, 40_000);
+
+    check_truth(&sc, &id);
+    assert!(id.d.upper()[0] < 0.25, "D = {:?}", id.d);
+
+    let fragment = dsmpc::identify::fragment_toml(
+        &id,
+        &dsmpc::identify::FragmentSource {
+            data: "simulated".into(),
+            scenario: "dcdc".into(),
+            region: "|x| <= 3, |u| <= 0.8".into(),
+        },
+    );
+    let merged = dsmpc::identify::merge_fragment(dsmpc::scenario::DEFAULT_SCENARIO, &fragment);
+    let mut scenario = Scenario::from_toml_str(&merged, "merged").expect("merged scenario");
+    // The fragment reproduces the identified sets exactly.
+    assert_eq!(scenario.problem.d_set.bounding_box().unwrap(), id.d);
+    scenario.simulation.runs = 1000;
+    let study = run_study(&scenario, &["dsrmpc".to_string()], &|| {}).expect("study");
+    let (_, st) = &study.statistics[0];
+    let runs = 1000.0;
+    let t = scenario.simulation.steps;
+    // The true d_k of the closed loops stays inside the identified D.
+    assert_eq!(st.d_max_excursion, 0.0);
+    for (j, rates) in st.violation_rate.iter().enumerate() {
+        let eps = scenario.problem.constraints.eps_x[j];
+        let bound = eps + 3.0 * (eps * (1.0 - eps) / runs).sqrt();
+        for (k, rate) in rates.iter().enumerate().skip(1) {
+            assert!(
+                *rate <= bound,
+                "constraint {j}, step {k}: rate {rate} > {bound}"
+            );
+        }
+    }
+    assert_eq!(st.input_violations, 0);
+    assert_eq!(st.infeasible_steps, 0);
+    let mean_y: f64 = st.mean_output[t - 10..t].iter().map(|y| y[0]).sum::<f64>() / 10.0;
+    assert!(mean_y.abs() <= 0.01, "mean output offset {mean_y}");
+}
+
+/// Found on the identified D: robust tube MPC's `min_tightening` search finding no gain is
+/// conservatism like tubes that leave no room, so a study of all controllers skips robust tube
+/// MPC with the reason instead of failing (it failed with "no stabilizing gain ... keeps the
+/// tube inside the constraints" before).
+#[test]
+fn a_study_skips_rtmpc_when_no_tube_gain_fits() {
+    let text = dsmpc::scenario::DEFAULT_SCENARIO;
+    let start = text.find("from_mismatch = {").unwrap();
+    let end = start + text[start..].find('\n').unwrap();
+    let merged = format!(
+        "{}lower = [-0.1024, -0.0839]\nupper = [0.2043, 0.1857]{}",
+        &text[..start],
+        &text[end..]
+    );
+    let mut scenario = Scenario::from_toml_str(&merged, "wide D").unwrap();
+    scenario.simulation.runs = 20;
+    let study = run_study(&scenario, &[], &|| {}).expect("study");
+    let names: Vec<&str> = study.statistics.iter().map(|(n, _)| n.as_str()).collect();
+    assert!(
+        names.contains(&"dsrmpc") && !names.contains(&"rtmpc"),
+        "{names:?}"
+    );
+    let skipped = study
+        .skipped
+        .iter()
+        .find(|s| s.kind.name() == "rtmpc")
+        .unwrap();
+    assert!(
+        skipped.reason.contains("min_tightening"),
+        "{}",
+        skipped.reason
+    );
+}
