@@ -262,10 +262,14 @@ pub fn design_all_observed(
                     && is_conservatism(&e)
                     && !(explicit && kinds.len() == 1) =>
             {
+                // A failed gain search already states its best tube; E with that search
+                // would fail again with the same words.
+                let report = (!matches!(e, DesignError::TubeDoesNotFit { .. }))
+                    .then(|| tube_extent_report(scenario));
                 skipped.push(Skipped {
                     kind: k,
                     reason: format!("robust tube MPC is not applicable: {e}"),
-                    report: Some(tube_extent_report(scenario)),
+                    report,
                 });
             }
             Err(e)

@@ -839,8 +839,9 @@ mod tests {
             matches!(err, IdentifyError::RankDeficient { row: 0, .. }),
             "{text}"
         );
+        // u1 and the offset's column are the same constant: the direction (u1 − 1)/√2.
         assert!(
-            text.contains("u1") && text.contains("1") && text.contains("rank-deficient"),
+            text.contains("rank-deficient") && text.contains("in the data 0.71·u1 - 0.71·1 ≈ 0"),
             "{text}"
         );
         // A ridge makes it solvable; fixing the input's entries too.

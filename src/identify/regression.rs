@@ -183,6 +183,12 @@ pub(crate) fn fit(
                 .map(|(a, c)| (v[a], column_name(*c, spec.offsets)))
                 .collect();
             terms.sort_by(|x, y| y.0.abs().total_cmp(&x.0.abs()));
+            // An eigenvector's sign is arbitrary: lead with a positive coefficient.
+            if terms.first().is_some_and(|t| t.0 < 0.0) {
+                for t in &mut terms {
+                    t.0 = -t.0;
+                }
+            }
             let direction = terms
                 .iter()
                 .enumerate()
