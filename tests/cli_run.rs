@@ -739,7 +739,7 @@ fn identify_writes_a_fragment_a_scenario_and_a_report() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("line 5"), "{err}");
-    // A constant input: the regression cannot separate u1 from the offset.
+    // A constant input: the offset absorbs it, so dB cannot be fitted.
     let flat: Vec<String> = text
         .lines()
         .enumerate()
@@ -758,7 +758,7 @@ fn identify_writes_a_fragment_a_scenario_and_a_report() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
-        err.contains("rank-deficient") && err.contains("u1"),
+        err.contains("cannot fit dB[1,1]: u1 does not vary in the data, so the offset absorbs it"),
         "{err}"
     );
     // A parameter that does not exist.
@@ -788,4 +788,50 @@ fn identify_writes_a_fragment_a_scenario_and_a_report() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(!out.contains("dA[1,2]") && !out.contains("dB[2,1]") && out.contains("dA[2,2]"));
+}
+
+/// Reviewer's finding: the empirical distribution writes every residual, and a merged scenario
+/// over the 16 MiB a scenario file may have was written although no command would load it.
+/// Now nothing is written and the message says why.
+#[test]
+fn identify_refuses_a_scenario_too_large_to_load() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("identify_large");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    let data = p("data.csv");
+    let o = dsmpc(&[
+        "simulate",
+        "--closed-loop",
+        "--amplitude",
+        "0.2",
+        "--steps",
+        "20005",
+        "--runs",
+        "20",
+        "--out",
+        &data,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (out, merged) = (p("id.toml"), p("merged.toml"));
+    let o = dsmpc(&[
+        "identify",
+        &data,
+        "--skip",
+        "5",
+        "--distribution",
+        "empirical",
+        "--out",
+        &out,
+        "--merged",
+        &merged,
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("more than the 16777216 a scenario file may have"),
+        "{err}"
+    );
+    assert!(err.contains("writes all 400000 residuals"), "{err}");
+    assert!(!std::path::Path::new(&out).exists() && !std::path::Path::new(&merged).exists());
 }

@@ -9,29 +9,39 @@ use dsmpc::sim::{simulate_closed_loop, ExcitationKind, ExcitationSettings, Ident
 use dsmpc::study::run_study;
 use nalgebra::dvector;
 
+/// DC-DC data: PRBS dither of 0.2 of U's half-range, held `hold` steps.
 fn dcdc_data(hold: usize, steps: usize, runs: usize, seed: u64) -> (Scenario, IdentificationData) {
     let sc = Scenario::default_dcdc().expect("default scenario");
-    let c = &sc.problem.constraints;
-    let u_box = HPolytope::new(c.g.clone(), c.g_rhs.clone())
-        .and_then(|p| p.bounding_box())
-        .unwrap();
-    let k = feedback_design(&sc.problem).unwrap().k;
     let ex = ExcitationSettings {
         kind: ExcitationKind::Prbs,
         amplitude: 0.2,
         hold,
     };
-    let data = simulate_closed_loop(
+    let data = closed_loop_data(&sc, &ex, (steps, runs, seed));
+    (sc, data)
+}
+
+/// Dithered closed-loop experiments on the scenario's true plant with its feedback gain.
+fn closed_loop_data(
+    sc: &Scenario,
+    ex: &ExcitationSettings,
+    sizes: (usize, usize, u64),
+) -> IdentificationData {
+    let c = &sc.problem.constraints;
+    let u_box = HPolytope::new(c.g.clone(), c.g_rhs.clone())
+        .and_then(|p| p.bounding_box())
+        .unwrap();
+    let k = feedback_design(&sc.problem).unwrap().k;
+    simulate_closed_loop(
         &sc.plant,
         &sc.problem.w,
         &u_box,
         &sc.simulation.x0,
         &k,
-        &ex,
-        (steps, runs, seed),
+        ex,
+        sizes,
     )
-    .unwrap();
-    (sc, data)
+    .unwrap()
 }
 
 fn dcdc_region() -> OperatingRegion {
@@ -140,10 +150,17 @@ fn dsrmpc_on_identified_sets_meets_its_chance_constraints() {
             region: "|x| <= 3, |u| <= 0.8".into(),
         },
     );
-    let merged = dsmpc::identify::merge_fragment(dsmpc::scenario::DEFAULT_SCENARIO, &fragment);
+    let merged =
+        dsmpc::identify::merge_fragment(dsmpc::scenario::DEFAULT_SCENARIO, &fragment).unwrap();
     let mut scenario = Scenario::from_toml_str(&merged, "merged").expect("merged scenario");
-    // The fragment reproduces the identified sets exactly.
+    // The fragment reproduces the identified sets and distribution exactly.
     assert_eq!(scenario.problem.d_set.bounding_box().unwrap(), id.d);
+    assert_eq!(
+        scenario.problem.w.set().bounding_box().unwrap(),
+        id.w.set().bounding_box().unwrap()
+    );
+    assert_eq!(scenario.problem.w.kind(), id.w.kind());
+    assert_eq!(scenario.problem.w.second_moment(), id.w.second_moment());
     scenario.simulation.runs = 1000;
     let study = run_study(&scenario, &["dsrmpc".to_string()], &|| {}).expect("study");
     let (_, st) = &study.statistics[0];
@@ -199,4 +216,34 @@ fn a_study_skips_rtmpc_when_no_tube_gain_fits() {
         "{}",
         skipped.reason
     );
+}
+
+/// Reviewer's finding on `scenarios/masses.toml` (12 states, w on the six velocities only):
+/// `auto` failed on the positions' rounding-level residuals. They are noise-free components
+/// now, with no extent in W, as the scenario states its own W.
+#[test]
+fn masses_positions_are_noise_free() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/masses.toml");
+    let sc = Scenario::from_file(std::path::Path::new(path)).unwrap();
+    let data = closed_loop_data(&sc, &ExcitationSettings::default(), (2000, 5, 0));
+    let id = identify(
+        sc.problem.model.a(),
+        sc.problem.model.b(),
+        &data,
+        // The force on mass 1 starts at step 10: before it, another regime.
+        &IdentifySettings {
+            skip: 10,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    assert_eq!(id.report.w.noise_free, (0..6).collect::<Vec<_>>());
+    let w_true = sc.problem.w.set().bounding_box().unwrap();
+    for i in 6..12 {
+        let hw = id.report.w.half_widths[i];
+        // Slightly wider than the truth: the residuals carry the fit's error too.
+        let truth = w_true.upper()[i];
+        assert!(hw > 0.98 * truth && hw < 1.1 * truth, "x{}: {hw}", i + 1);
+    }
 }

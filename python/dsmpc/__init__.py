@@ -32,7 +32,7 @@ import numpy as np
 
 from . import _dsmpc
 from ._dsmpc import Scenario
-from .errors import ControllerError, DesignError, DsmpcError, ScenarioError
+from .errors import ControllerError, DesignError, DsmpcError, IdentifyError, ScenarioError
 
 __version__: str = _dsmpc.__version__
 
@@ -398,6 +398,46 @@ def run_study(
     return {"summary": summary_dict, "controllers": out_ctrl, "skipped": dict(skipped)}
 
 
+def identify(
+    scenario: Scenario,
+    data: str | os.PathLike[str],
+    region: Mapping[str, Iterable[float]] | None = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """D and W from data against ``scenario``'s model, as ``dsmpc identify`` (docs/identify.md).
+
+    ``data`` is the path of a CSV file with the header ``run,step,x1..xn,u1..um`` (what
+    ``dsmpc simulate`` writes; ``trajectories.csv`` of ``dsmpc run`` is read as it is).
+    ``region`` holds ``state_lower``, ``state_upper``, ``input_lower``, ``input_upper`` (the
+    operating region D bounds d over); None takes the data's bounding box. ``settings`` are the
+    fields of the library's ``IdentifySettings``: ``skip``, ``offsets`` ("none", "constant",
+    "per_run"), ``offset_includes_zero``, ``free_delta_a``/``free_delta_b`` (rows of bools),
+    ``free_offsets``, ``ridge``, ``confidence``, ``support`` ("box", "polytope"),
+    ``support_margin``, ``support_beta``, ``distribution`` ("auto", "uniform",
+    "truncated_gaussian", "empirical"), ``whiteness_lags``, ``rank_tolerance``.
+
+    Returns ``{"report": ..., "fragment": ...}``: the report as ``identify.json`` holds it (a
+    dict) and the scenario fragment (TOML text, every number commented). Raises
+    :class:`IdentifyError` naming the line and column of bad data, the direction of a
+    rank-deficient regression or the setting out of range.
+    """
+    path = os.fspath(data)
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    reg = None
+    if region is not None:
+        keys = ("state_lower", "state_upper", "input_lower", "input_upper")
+        unknown = set(region) - set(keys)
+        if unknown:
+            raise IdentifyError(f"region: unknown keys {sorted(unknown)}; expected {list(keys)}")
+        missing = [k for k in keys if k not in region]
+        if missing:
+            raise IdentifyError(f"region: missing {missing}")
+        reg = tuple([float(v) for v in np.asarray(region[k], dtype=float).ravel()] for k in keys)
+    report, fragment = _dsmpc.identify(scenario, text, json.dumps(settings), reg, path)
+    return {"report": json.loads(report), "fragment": fragment}
+
+
 __all__ = [
     "CONTROLLERS",
     "CONTROLLER_LABELS",
@@ -407,10 +447,12 @@ __all__ = [
     "Design",
     "DesignError",
     "DsmpcError",
+    "IdentifyError",
     "Scenario",
     "ScenarioError",
     "default_scenario_dict",
     "design",
+    "identify",
     "load_scenario",
     "run_study",
 ]

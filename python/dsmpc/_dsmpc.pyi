@@ -64,3 +64,10 @@ def run_study(
     keep: int,
     solver: str,
 ) -> tuple[str, list[tuple[Any, ...]], list[int], list[tuple[str, str]]]: ...
+def identify(
+    scenario: Scenario,
+    csv_text: str,
+    settings_json: str,
+    region: tuple[list[float], list[float], list[float], list[float]] | None,
+    data_name: str,
+) -> tuple[str, str]: ...

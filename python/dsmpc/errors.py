@@ -29,8 +29,14 @@ class DesignError(DsmpcError, ValueError):
     are empty): exit status 2 in the command line."""
 
 
+class IdentifyError(DsmpcError, ValueError):
+    """Identification from data failed: bad data (the line and column are named), poor
+    excitation (the direction is named) or a setting out of range (exit status 2 in the
+    command line)."""
+
+
 class ControllerError(DsmpcError, RuntimeError):
     """A controller failed online (exit status 1 in the command line)."""
 
 
-__all__ = ["DsmpcError", "ScenarioError", "DesignError", "ControllerError"]
+__all__ = ["DsmpcError", "ScenarioError", "DesignError", "IdentifyError", "ControllerError"]

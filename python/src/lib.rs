@@ -781,6 +781,96 @@ fn run_study<'py>(
 }
 
 /// The compiled module.
+/// `dsmpc identify` on CSV text (the layout `dsmpc simulate` writes; `trajectories.csv` is
+/// read as it is) against the scenario's model: returns the report as the text of
+/// `identify.json` and the scenario fragment. `settings_json` holds the fields of
+/// `IdentifySettings` (unknown fields are an error naming them); `region` is
+/// (state_lower, state_upper, input_lower, input_upper) or None for the data's bounding box.
+#[pyfunction]
+#[pyo3(signature = (scenario, csv_text, settings_json, region, data_name))]
+#[allow(clippy::type_complexity)]
+fn identify(
+    py: Python<'_>,
+    scenario: &PyScenario,
+    csv_text: &str,
+    settings_json: &str,
+    region: Option<(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)>,
+    data_name: &str,
+) -> PyResult<(String, String)> {
+    use dsmpc::identify::{fragment_toml, FragmentSource, IdentifySettings, OperatingRegion};
+    let sc = scenario.inner.clone();
+    let (n, m) = (sc.problem.model.a().nrows(), sc.problem.model.b().ncols());
+    let settings: IdentifySettings = serde_json::from_str(settings_json)
+        .map_err(|e| identify_error(py, None, format!("settings: {e}")))?;
+    let region = match region {
+        None => None,
+        Some((sl, su, il, iu)) => {
+            let bx = |key: &str, lo: Vec<f64>, hi: Vec<f64>, len: usize| {
+                if lo.len() != len || hi.len() != len {
+                    return Err(identify_error(
+                        py,
+                        Some(key),
+                        format!(
+                            "{key}: expected {len} lower and upper bounds, found {} and {}",
+                            lo.len(),
+                            hi.len()
+                        ),
+                    ));
+                }
+                dsmpc::sets::BoxSet::new(DVector::from_vec(lo), DVector::from_vec(hi))
+                    .map_err(|e| identify_error(py, Some(key), format!("{key}: {e}")))
+            };
+            Some(OperatingRegion {
+                states: bx("region.states", sl, su, n)?,
+                inputs: bx("region.inputs", il, iu, m)?,
+            })
+        }
+    };
+    let text = csv_text.to_string();
+    let result = py.detach(move || {
+        let data = dsmpc::sim::read_identification_csv(&text, n, m, n + m + 2)
+            .map_err(|e| e.to_string())?;
+        let (a, b) = (sc.problem.model.a(), sc.problem.model.b());
+        let id = dsmpc::identify::identify(a, b, &data, &settings, region.as_ref())
+            .map_err(|e| error_chain(&e))?;
+        let fragment = fragment_toml(
+            &id,
+            &FragmentSource {
+                data: data_name.to_string(),
+                scenario: sc.name.clone(),
+                region: if region.is_some() {
+                    "given".into()
+                } else {
+                    "the bounding box of the data".into()
+                },
+            },
+        );
+        let json = serde_json::to_string_pretty(&id.report).map_err(|e| e.to_string())?;
+        Ok::<_, String>((json, fragment))
+    });
+    result.map_err(|msg| identify_error(py, None, msg))
+}
+
+/// An error's message followed by its causes, as the command line prints them.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let t = c.to_string();
+        if !text.ends_with(&t) {
+            text.push_str(": ");
+            text.push_str(&t);
+        }
+        cause = c.source();
+    }
+    text
+}
+
+/// An identification error (`dsmpc.errors.IdentifyError`).
+fn identify_error(py: Python<'_>, key: Option<&str>, message: String) -> PyErr {
+    dsmpc_error(py, "IdentifyError", message, key.map(String::from))
+}
+
 #[pymodule]
 fn _dsmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
@@ -792,6 +882,7 @@ fn _dsmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_dict, m)?)?;
     m.add_function(wrap_pyfunction!(design, m)?)?;
     m.add_function(wrap_pyfunction!(run_study, m)?)?;
+    m.add_function(wrap_pyfunction!(identify, m)?)?;
     m.add("DEFAULT_SCENARIO", dsmpc::scenario::DEFAULT_SCENARIO)?;
     m.add(
         "CONTROLLERS",

@@ -146,3 +146,18 @@ def test_scenario_file_equals_embedded(scenario: dsmpc.Scenario) -> None:
     b = dsmpc.run_study(from_file, runs=5, controllers="dsrmpc")["summary"]
     c = dsmpc.run_study(from_dict, runs=5, controllers="dsrmpc")["summary"]
     assert summary_without_times(a) == summary_without_times(b) == summary_without_times(c)
+
+
+def test_identify_equals_cli(scenario: dsmpc.Scenario, dsmpc_bin: str, tmp_path: Path) -> None:
+    """`dsmpc.identify` gives the report and fragment of `dsmpc identify` on the same data."""
+    data = tmp_path / "data.csv"
+    run_cli(dsmpc_bin, "simulate", "--closed-loop", "--amplitude", "0.2", "--hold", "5",
+            "--steps", "505", "--runs", "4", "--out", str(data))
+    out, report = tmp_path / "id.toml", tmp_path / "report"
+    run_cli(dsmpc_bin, "identify", str(data), "--skip", "5", "--offset-includes-zero",
+            "--region", "data", "--out", str(out), "--report", str(report))
+    res = dsmpc.identify(scenario, data, skip=5, offset_includes_zero=True)
+    cli_report = json.loads((report / "identify.json").read_text())
+    assert res["report"] == cli_report
+    assert res["fragment"] == out.read_text()
+    assert res["report"]["transitions"] == 2000

@@ -154,3 +154,22 @@ def test_wrong_lengths(scenario: dsmpc.Scenario) -> None:
         dsmpc.Controller(scenario)
     # Nothing above changed the controller: it still steps.
     assert ctrl.step(scenario.x0, [0.0]).shape == (1,)
+
+
+def test_identify_errors_name_the_input(scenario: dsmpc.Scenario, tmp_path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("run,step,x1,x2,u1\n0,0,1.0,2.0,0.1\n0,1,1.5,oops,0.2\n0,2,1.0,1.0,\n")
+    with pytest.raises(dsmpc.IdentifyError, match="line 3, column `x2`"):
+        dsmpc.identify(scenario, bad)
+    with pytest.raises(dsmpc.IdentifyError, match="unknown field `skp`"):
+        dsmpc.identify(scenario, bad, skp=5)
+    with pytest.raises(dsmpc.IdentifyError, match="region: missing"):
+        dsmpc.identify(scenario, bad, region={"state_lower": [0, 0]})
+    # A constant input: the offset absorbs it, so dB cannot be fitted.
+    rows = ["run,step,x1,x2,u1"] + [f"0,{k},{0.01 * (k % 7)},{0.02 * (k % 5)},0.3" for k in range(40)]
+    flat = tmp_path / "flat.csv"
+    flat.write_text("\n".join(rows) + "\n")
+    with pytest.raises(dsmpc.IdentifyError, match="u1 does not vary"):
+        dsmpc.identify(scenario, flat)
+    with pytest.raises(dsmpc.IdentifyError, match="^confidence: must lie in"):
+        dsmpc.identify(scenario, flat, confidence=2.0)

@@ -318,14 +318,41 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         region: region_text,
     };
     let fragment = fragment_toml(&id, &source);
+    let merged = match &args.merged {
+        Some(p) => {
+            let merged = merge_fragment(&model_text, &fragment)?;
+            // The merged scenario must load: a check of the fragment as much as of the merge.
+            dsmpc::scenario::Scenario::from_toml_str(&merged, &p.display().to_string())
+                .context("the merged scenario does not load")?;
+            Some((p, merged))
+        }
+        None => None,
+    };
+    // Checked before anything is written: a file the other commands refuse to read is no
+    // output (the empirical distribution writes every residual).
+    let limit = dsmpc::scenario::MAX_SCENARIO_BYTES;
+    for (what, len) in [("--out", fragment.len())]
+        .into_iter()
+        .chain(merged.as_ref().map(|(_, m)| ("--merged", m.len())))
+    {
+        if len as u64 > limit {
+            anyhow::bail!(
+                "{what}: the scenario text would be {len} bytes, more than the {limit} a scenario file may have{}",
+                if id.report.w.distribution == "empirical" {
+                    format!(
+                        " (the empirical distribution writes all {} residuals; choose --distribution uniform or truncated-gaussian, or identify from fewer data)",
+                        id.report.w.samples
+                    )
+                } else {
+                    String::new()
+                }
+            );
+        }
+    }
     dsmpc::report::write_atomic(&args.out, |w| w.write_all(fragment.as_bytes()))
         .with_context(|| format!("writing {}", args.out.display()))?;
     let mut written = vec![args.out.display().to_string()];
-    if let Some(p) = &args.merged {
-        let merged = merge_fragment(&model_text, &fragment);
-        // The merged scenario must load: a check of the fragment as much as of the merge.
-        dsmpc::scenario::Scenario::from_toml_str(&merged, &p.display().to_string())
-            .context("the merged scenario does not load")?;
+    if let Some((p, merged)) = &merged {
         dsmpc::report::write_atomic(p, |w| w.write_all(merged.as_bytes()))
             .with_context(|| format!("writing {}", p.display()))?;
         written.push(p.display().to_string());
@@ -344,7 +371,9 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
             let fig = ResidualFigure {
                 title: scenario.name.clone(),
                 distribution: r.w.distribution.clone(),
+                // A noise-free component has no extent in W and nothing to draw.
                 panels: (0..n)
+                    .filter(|i| !r.w.noise_free.contains(i))
                     .map(|i| ResidualPanel {
                         name: format!("x{}", i + 1),
                         samples: id

@@ -3,7 +3,8 @@
 
 use std::fmt::Write as _;
 
-use super::{Identification, OffsetModel, SupportShape};
+use super::{Identification, IdentifyError, OffsetModel, SupportShape};
+use crate::uncertainty::StochasticKind;
 
 /// Where the data and the model came from, for the fragment's header.
 #[derive(Debug, Clone)]
@@ -209,16 +210,14 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
             let _ = writeln!(t, "h = {}", vector(&w.polytope_rhs));
         }
     }
-    if w.distribution == "empirical" {
+    if let StochasticKind::Empirical { samples } = id.w.kind() {
         let _ = writeln!(
             t,
             "# The centred residuals, one per row: w is drawn from them uniformly (resampling)."
         );
         let _ = writeln!(t, "samples = [");
-        for k in 0..id.residuals.nrows() {
-            let row: Vec<f64> = (0..id.residuals.ncols())
-                .map(|i| id.residuals[(k, i)] - r.residuals.mean[i])
-                .collect();
+        for k in 0..samples.ncols() {
+            let row: Vec<f64> = samples.column(k).iter().copied().collect();
             let _ = writeln!(t, "  {},", vector(&row));
         }
         let _ = writeln!(t, "]");
@@ -226,24 +225,69 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     t
 }
 
-/// `scenario` (a TOML text) with its `[uncertainty...]` tables replaced by `fragment`. Lines
-/// from a header `[uncertainty` up to the next header of another table are dropped, and the
-/// fragment is appended (TOML tables may come in any order).
-pub fn merge_fragment(scenario: &str, fragment: &str) -> String {
-    let mut out = String::new();
-    let mut dropping = false;
-    for line in scenario.lines() {
-        let head = line.trim_start();
-        if head.starts_with('[') {
-            let name = head.trim_start_matches('[').trim_start();
-            dropping = name.starts_with("uncertainty");
-        }
-        if !dropping {
-            out.push_str(line);
-            out.push('\n');
-        }
+/// `scenario` (a TOML text) with its `uncertainty` tables replaced by `fragment`: the scenario
+/// is parsed as a TOML document (so multi-line arrays, dotted keys and quoted headers are
+/// understood), its `uncertainty` key removed with everything under it, and the fragment
+/// appended; the rest keeps its layout and comments.
+pub fn merge_fragment(scenario: &str, fragment: &str) -> Result<String, IdentifyError> {
+    let mut doc = scenario
+        .parse::<toml_edit::DocumentMut>()
+        .map_err(IdentifyError::Merge)?;
+    doc.remove("uncertainty");
+    let mut out = doc.to_string();
+    if !out.ends_with('\n') {
+        out.push('\n');
     }
     out.push('\n');
     out.push_str(fragment);
-    out
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::{Scenario, DEFAULT_SCENARIO};
+
+    const FRAGMENT: &str = "[uncertainty.deterministic]\nlower = [-0.05, -0.05]\nupper = [0.05, 0.05]\n\n[uncertainty.stochastic]\ndistribution = \"uniform\"\nlower = [-0.1, -0.1]\nupper = [0.1, 0.1]\n";
+
+    /// Reviewer's finding: a line-based merge broke on multi-line arrays, dotted keys and
+    /// quoted headers. As a TOML document each of them merges, and the result loads with the
+    /// fragment's sets.
+    #[test]
+    fn the_merge_understands_every_toml_layout() {
+        let start = DEFAULT_SCENARIO
+            .find("[uncertainty.deterministic]")
+            .unwrap();
+        let end = DEFAULT_SCENARIO.find("[[constraints.state]]").unwrap();
+        let (head, tail) = (&DEFAULT_SCENARIO[..start], &DEFAULT_SCENARIO[end..]);
+        let layouts = [
+            "[uncertainty.stochastic]\ndistribution = \"truncated_gaussian\"\ncovariance = [\n  [0.2, 0.0],\n  [0.0, 0.2],\n]\nlower = [-0.1, -0.1]\nupper = [0.1, 0.1]\n\n",
+            "[\"uncertainty\".stochastic]\ndistribution = \"uniform\"\nlower = [-0.1, -0.1]\nupper = [0.1, 0.1]\n[\"uncertainty\".deterministic]\nlower = [0.0, 0.0]\nupper = [0.0, 0.0]\n\n",
+        ];
+        for (k, middle) in layouts.iter().enumerate() {
+            let text = format!("{head}{middle}{tail}");
+            Scenario::from_toml_str(&text, "layout").unwrap();
+            let merged = merge_fragment(&text, FRAGMENT).unwrap();
+            let sc = Scenario::from_toml_str(&merged, "merged")
+                .unwrap_or_else(|e| panic!("{k}: {e}\n{merged}"));
+            assert_eq!(
+                sc.problem.d_set.bounding_box().unwrap().upper()[0],
+                0.05,
+                "{k}"
+            );
+            // The rest is kept as written, comments included.
+            assert!(merged.contains("# P[x1 <= 2] >= 0.8"), "{k}");
+        }
+        // Dotted keys at the top level, before any table.
+        let dotted = format!(
+            "uncertainty.stochastic.distribution = \"uniform\"\nuncertainty.stochastic.lower = [-0.1, -0.1]\nuncertainty.stochastic.upper = [0.1, 0.1]\n{head}{tail}"
+        );
+        Scenario::from_toml_str(&dotted, "dotted").unwrap();
+        let merged = merge_fragment(&dotted, FRAGMENT).unwrap();
+        Scenario::from_toml_str(&merged, "merged").unwrap();
+        assert!(matches!(
+            merge_fragment("a = [", FRAGMENT),
+            Err(IdentifyError::Merge(_))
+        ));
+    }
 }

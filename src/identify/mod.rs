@@ -13,8 +13,10 @@ mod regression;
 pub mod stats;
 
 pub use fragment::{fragment_toml, merge_fragment, FragmentSource};
-pub use noise::{ResidualStatistics, WFitReport, WhitenessTest, TEST_LEVEL};
-pub use regression::FittedParameter;
+pub use noise::{
+    ResidualStatistics, WFitReport, WhitenessTest, MIN_LAG_PAIRS, NOISE_FLOOR, TEST_LEVEL,
+};
+pub use regression::{FittedParameter, VARIATION_FLOOR};
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -129,6 +131,10 @@ impl Default for IdentifySettings {
     }
 }
 
+/// The largest magnitude of a state or input accepted (and its reciprocal the smallest
+/// nonzero one).
+pub const MAX_DATA_MAGNITUDE: f64 = 1e150;
+
 /// The operating region over which D bounds the mismatch.
 #[derive(Debug, Clone)]
 pub struct OperatingRegion {
@@ -167,14 +173,28 @@ pub enum IdentifyError {
         parameters: usize,
     },
     /// The data do not determine a row's parameters.
-    #[error("the regression of x{}⁺ is rank-deficient (smallest/largest eigenvalue of the scaled normal matrix {ratio:.1e}): in the data {direction} ≈ 0, so the excitation does not separate these regressors; excite more (another signal, a larger amplitude or a longer hold), fix entries, or regularise (ridge)", row + 1)]
+    #[error("the regression of x{}⁺ is rank-deficient (smallest/largest eigenvalue of the scaled normal matrix {ratio:.1e}): in the data {direction} (regressors scaled to unit RMS), so the excitation does not separate them; excite more (another signal, a larger amplitude or a longer hold) or fix entries (free_delta_a, free_delta_b; --fix). A ridge makes the fit possible but biases it, and the intervals then need not cover the truth", row + 1)]
     RankDeficient {
         /// The state row (0-based).
         row: usize,
-        /// The combination of the (unit-RMS scaled) regressors that is nearly zero.
+        /// The combination of the (unit-RMS scaled) regressors that is nearly constant.
         direction: String,
         /// The eigenvalue ratio.
         ratio: f64,
+    },
+    /// A regressor does not vary in the data, so its parameter cannot be fitted.
+    #[error("the regression of x{}⁺ cannot fit {parameter}: {regressor} does not vary{within} in the data{}; excite {regressor} or fix {parameter} at 0 (free_delta_a, free_delta_b; --fix)", row + 1, if *absorbed { ", so the offset absorbs it" } else { "" })]
+    Unexcited {
+        /// The state row (0-based).
+        row: usize,
+        /// The parameter, e.g. `dB[1,1]`.
+        parameter: String,
+        /// The regressor, e.g. `u1`.
+        regressor: String,
+        /// " within an experiment" for per-run offsets, else empty.
+        within: String,
+        /// Whether an offset is fitted on the row (and so takes the constant part).
+        absorbed: bool,
     },
     /// The residuals of a component are all zero: no W can be fitted.
     #[error("the residuals of x{} are all zero (or not finite): the data show no noise in that component, so W has no extent there", component + 1)]
@@ -192,6 +212,24 @@ pub enum IdentifyError {
         /// The support's half-width.
         half_width: f64,
     },
+    /// A component has no noise, which the chosen distribution cannot represent.
+    #[error("the residuals of x{} are at rounding level (no noise in that component): W has no extent there, which only the uniform and the empirical distributions represent", component + 1)]
+    NoiseFree {
+        /// The component (0-based).
+        component: usize,
+    },
+    /// The residuals of two components are (nearly) proportional: a polytope support would be
+    /// flat.
+    #[error("the residuals of x{} and x{} lie (nearly) on a line: a polytope support fitted to them would be flat; use the box support", first + 1, second + 1)]
+    FlatResiduals {
+        /// The first component (0-based).
+        first: usize,
+        /// The second.
+        second: usize,
+    },
+    /// The scenario the fragment was to be merged into is not a TOML document.
+    #[error("the scenario to merge the fragment into")]
+    Merge(#[source] toml_edit::TomlError),
     /// A set built from the fit was rejected.
     #[error("a set of the fit")]
     Set(#[source] SetError),
@@ -464,6 +502,23 @@ pub fn identify(
             row += 1;
         }
     }
+    // Squares of the values must stay representable (variances, sums of squares): units that
+    // put a variable beyond 1e±150 are refused rather than fitted with lost digits.
+    for c in 0..n + m {
+        let big = xu.column(c).amax();
+        let name = if c < n {
+            format!("x{}", c + 1)
+        } else {
+            format!("u{}", c - n + 1)
+        };
+        if big > MAX_DATA_MAGNITUDE || (big > 0.0 && big < 1.0 / MAX_DATA_MAGNITUDE) {
+            return Err(IdentifyError::Data {
+                reason: format!(
+                    "{name} reaches {big:e}: values must lie within 1e-150..1e150 in magnitude (or be 0) for the fit's sums of squares; rescale its units"
+                ),
+            });
+        }
+    }
     if rows == 0 {
         return Err(IdentifyError::Data {
             reason: format!(
@@ -491,12 +546,42 @@ pub fn identify(
     let fitted_away: Vec<bool> = (0..n)
         .map(|i| free_p[i] && settings.offsets != OffsetModel::None)
         .collect();
+    // The whiteness test's lags: at least MIN_LAG_PAIRS pairs within an experiment at the
+    // largest lag.
+    let mut lengths: Vec<usize> = Vec::new();
+    for (k, &e) in regressors.run.iter().enumerate() {
+        if k == 0 || regressors.run[k - 1] != e {
+            lengths.push(0);
+        }
+        if let Some(t) = lengths.last_mut() {
+            *t += 1;
+        }
+    }
+    let enough = |l: usize| {
+        lengths.iter().map(|&t| t.saturating_sub(l)).sum::<usize>() >= noise::MIN_LAG_PAIRS
+    };
     let lags = if settings.whiteness_lags > 0 {
+        if !enough(settings.whiteness_lags) {
+            return Err(setting(
+                "whiteness_lags",
+                format!(
+                    "{} lags leave fewer than {} pairs of transitions within an experiment at the largest lag (the longest experiment has {} transitions); use fewer lags",
+                    settings.whiteness_lags,
+                    noise::MIN_LAG_PAIRS,
+                    lengths.iter().max().copied().unwrap_or(0)
+                ),
+            ));
+        }
         settings.whiteness_lags
     } else {
-        (rows / 10).clamp(1, 20)
+        let mut l = (rows / 10).clamp(1, 20);
+        while l > 0 && !enough(l) {
+            l -= 1;
+        }
+        l
     };
     let stats = residual_statistics(&fitres.residuals, &regressors.run, lags, fitted_away);
+    let state_scale: Vec<f64> = (0..n).map(|i| regressors.xu.column(i).amax()).collect();
     let (w, wrep) = fit_w(
         &fitres.residuals,
         &stats,
@@ -506,11 +591,12 @@ pub fn identify(
             beta: settings.support_beta,
             distribution: settings.distribution,
         },
+        &state_scale,
     )?;
 
-    // p's range.
+    // p's range: the hull of the groups' intervals.
     let (mut plo, mut phi) = (DVector::zeros(n), DVector::zeros(n));
-    for (g, (est, half)) in fitres.offsets.iter().enumerate() {
+    for (g, (_, est, half)) in fitres.offsets.iter().enumerate() {
         for i in 0..n {
             let (lo, hi) = (est[i] - half[i], est[i] + half[i]);
             if g == 0 {
@@ -584,12 +670,7 @@ pub fn identify(
         dk.gemv(1.0, &fitres.delta_a, &x, 0.0);
         dk.gemv(1.0, &fitres.delta_b, &u, 1.0);
         if !fitres.offsets.is_empty() {
-            let g = if fitres.offsets.len() == 1 {
-                0
-            } else {
-                regressors.run[k]
-            };
-            dk += &fitres.offsets[g].0;
+            dk += &fitres.offsets[fitres.group_of_row[k]].1;
         }
         if !inside(&d, &dk) {
             out_d += 1;
@@ -665,12 +746,42 @@ pub fn identify(
         ));
     }
 
+    if wrep.second_moment_error > 0.1 {
+        warnings.push(format!(
+            "the {} distribution's E[ww'] differs from the residuals' variance by up to {:.1} % on the diagonal (the support's extent, set by the largest residuals, decides a uniform's variance): compare the other distributions (--distribution)",
+            wrep.distribution,
+            100.0 * wrep.second_moment_error
+        ));
+    }
+    if lags == 0 {
+        warnings.push(format!(
+            "the experiments hold too few consecutive transitions for a whiteness test (fewer than {} pairs at lag 1)",
+            noise::MIN_LAG_PAIRS
+        ));
+    }
+    if !wrep.noise_free.is_empty() {
+        warnings.push(format!(
+            "x{:?} show no noise (residuals at rounding level): W has no extent there",
+            wrep.noise_free.iter().map(|i| i + 1).collect::<Vec<_>>()
+        ));
+    }
+    if !fitres.empty_runs.is_empty() {
+        warnings.push(format!(
+            "experiments {:?} have no transitions after skipping {}: they have no offset estimate, and p's range is the hull of the others'",
+            fitres.empty_runs, settings.skip
+        ));
+    }
+    if settings.ridge > 0.0 {
+        warnings.push(format!(
+            "a ridge ({}) biases the estimates toward 0 and the intervals are centred on the biased estimates: D need not contain the true d; check the fraction of residuals outside D + W, or fix entries instead",
+            settings.ridge
+        ));
+    }
     let offsets = fitres
         .offsets
         .iter()
-        .enumerate()
-        .map(|(g, (est, half))| OffsetEstimate {
-            run: (settings.offsets == OffsetModel::PerRun).then_some(g),
+        .map(|(run, est, half)| OffsetEstimate {
+            run: *run,
             estimate: est.iter().copied().collect(),
             half_width: half.iter().copied().collect(),
         })
@@ -784,7 +895,12 @@ mod tests {
         assert!(
             (r.w.half_widths[0] - 0.01).abs() < 1e-3 && (r.w.half_widths[1] - 0.02).abs() < 2e-3
         );
-        assert_eq!(r.w.distribution, "uniform", "{}", r.w.reason);
+        // Its second moment (whichever distribution auto chose) within 10 % of the truth's.
+        let truth = [0.01_f64.powi(2) / 3.0, 0.02_f64.powi(2) / 3.0];
+        for (i, t) in truth.iter().enumerate() {
+            let m = id.w.second_moment()[(i, i)];
+            assert!((m / t - 1.0).abs() < 0.1, "{i}: {m} ({})", r.w.reason);
+        }
         assert_eq!(r.region_source, "data");
         assert_eq!(r.outside_region, 0.0);
         assert_eq!(r.implied_d_outside, 0.0);
@@ -830,37 +946,71 @@ mod tests {
 
     #[test]
     fn poor_excitation_names_the_direction() {
-        let (a, b, mut data) = setup(100, 1);
-        // A constant input: u1 and the offset's column 1 are collinear.
-        data.inputs[0].fill(0.3);
-        let err = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap_err();
+        let (a, b, data) = setup(100, 1);
+        // A constant input: with an offset fitted, u1 is absorbed by it.
+        let mut flat = data.clone();
+        flat.inputs[0].fill(0.3);
+        let err = identify(&a, &b, &flat, &IdentifySettings::default(), None).unwrap_err();
         let text = err.to_string();
         assert!(
-            matches!(err, IdentifyError::RankDeficient { row: 0, .. }),
+            matches!(err, IdentifyError::Unexcited { row: 0, .. }),
             "{text}"
         );
-        // u1 and the offset's column are the same constant: the direction (u1 − 1)/√2.
         assert!(
-            text.contains("rank-deficient") && text.contains("in the data 0.71·u1 - 0.71·1 ≈ 0"),
+            text.contains(
+                "cannot fit dB[1,1]: u1 does not vary in the data, so the offset absorbs it"
+            ),
             "{text}"
         );
-        // A ridge makes it solvable; fixing the input's entries too.
+        // A ridge does not make an unexcited parameter known.
         let ridge = IdentifySettings {
             ridge: 1e-3,
             ..Default::default()
         };
-        assert!(identify(&a, &b, &data, &ridge, None).is_ok());
+        assert!(matches!(
+            identify(&a, &b, &flat, &ridge, None),
+            Err(IdentifyError::Unexcited { .. })
+        ));
+        // Fixing the input's entries, or fitting no offset (u1 is then the offset), works.
         let fixed = IdentifySettings {
             free_delta_b: Some(vec![vec![false], vec![false]]),
             ..Default::default()
         };
-        let id = identify(&a, &b, &data, &fixed, None).unwrap();
+        let id = identify(&a, &b, &flat, &fixed, None).unwrap();
         assert!(id
             .report
             .parameters
             .iter()
             .all(|p| !p.name.starts_with("dB")));
         assert_eq!(id.mismatch.delta_b_radius, DMatrix::zeros(2, 1));
+        let no_offset = IdentifySettings {
+            offsets: OffsetModel::None,
+            ..Default::default()
+        };
+        assert!(identify(&a, &b, &flat, &no_offset, None).is_ok());
+        // u = 0.5 x1 (feedback without dither): x1 and u1 are collinear.
+        let mut fb = data.clone();
+        for k in 0..fb.inputs[0].ncols() {
+            fb.inputs[0][(0, k)] = 0.5 * fb.states[0][(0, k)];
+        }
+        let err = identify(&a, &b, &fb, &IdentifySettings::default(), None).unwrap_err();
+        let text = err.to_string();
+        assert!(
+            matches!(err, IdentifyError::RankDeficient { row: 0, .. }),
+            "{text}"
+        );
+        assert!(
+            text.contains("in the data 0.71·x1 - 0.71·u1 ≈ constant")
+                || text.contains("in the data 0.71·u1 - 0.71·x1 ≈ constant"),
+            "{text}"
+        );
+        // With a ridge it is fitted, and the report says what a ridge does.
+        let id = identify(&a, &b, &fb, &ridge, None).unwrap();
+        assert!(
+            id.report.warnings.iter().any(|w| w.contains("a ridge")),
+            "{:?}",
+            id.report.warnings
+        );
     }
 
     #[test]
@@ -1002,5 +1152,189 @@ mod tests {
             id.report.w.violation_level
                 > crate::identify::stats::scenario_violation_level(id.report.transitions, 2, 1e-6)
         );
+    }
+
+    /// The offsets are eliminated exactly: the same estimates and standard errors as least
+    /// squares with one indicator column per experiment.
+    #[test]
+    fn per_run_offsets_equal_the_indicator_regression() {
+        let (a, b, data) = setup(60, 3);
+        let s = IdentifySettings {
+            offsets: OffsetModel::PerRun,
+            ..Default::default()
+        };
+        let id = identify(&a, &b, &data, &s, None).unwrap();
+        let n_rows = 3 * 60;
+        for i in 0..2 {
+            let mut x = DMatrix::zeros(n_rows, 6);
+            let mut y = DVector::zeros(n_rows);
+            let mut row = 0;
+            for (e, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
+                for k in 0..60 {
+                    let pred = &a * xs.column(k) + &b * us.column(k);
+                    y[row] = xs[(i, k + 1)] - pred[i];
+                    x[(row, 0)] = xs[(0, k)];
+                    x[(row, 1)] = xs[(1, k)];
+                    x[(row, 2)] = us[(0, k)];
+                    x[(row, 3 + e)] = 1.0;
+                    row += 1;
+                }
+            }
+            let xtx_inv = (x.transpose() * &x).try_inverse().unwrap();
+            let theta = &xtx_inv * x.transpose() * &y;
+            let res = &y - &x * &theta;
+            let s2 = res.norm_squared() / (n_rows - 6) as f64;
+            let names = [
+                format!("dA[{},1]", i + 1),
+                format!("dA[{},2]", i + 1),
+                format!("dB[{},1]", i + 1),
+                format!("p[{}] run 0", i + 1),
+                format!("p[{}] run 1", i + 1),
+                format!("p[{}] run 2", i + 1),
+            ];
+            for (c, name) in names.iter().enumerate() {
+                let p = param(&id.report, name);
+                let se = (s2 * xtx_inv[(c, c)]).sqrt();
+                assert!(
+                    (p.estimate - theta[c]).abs() < 1e-10,
+                    "{name}: {} vs {}",
+                    p.estimate,
+                    theta[c]
+                );
+                assert!(
+                    (p.std_error / se - 1.0).abs() < 1e-8,
+                    "{name}: {} vs {se}",
+                    p.std_error
+                );
+            }
+        }
+    }
+
+    /// Reviewer's finding: an experiment left without transitions by `skip` had no offset to
+    /// fit and was reported as a rank-deficient regression.
+    #[test]
+    fn an_experiment_without_transitions_is_left_out_of_the_offsets() {
+        let (a, b, mut data) = setup(200, 2);
+        data.states.push(data.states[0].columns(0, 5).into_owned());
+        data.inputs.push(data.inputs[0].columns(0, 4).into_owned());
+        let s = IdentifySettings {
+            offsets: OffsetModel::PerRun,
+            skip: 10,
+            ..Default::default()
+        };
+        let id = identify(&a, &b, &data, &s, None).unwrap();
+        assert_eq!(id.report.offsets.len(), 2);
+        assert!(id
+            .report
+            .warnings
+            .iter()
+            .any(|w| w.contains("experiments [2] have no transitions")));
+    }
+
+    /// Reviewer's findings: lags beyond the data, and units beyond 1e±150.
+    #[test]
+    fn lags_and_magnitudes_out_of_range_are_refused() {
+        let (a, b, data) = setup(100, 1);
+        for lags in [95, 100_000_000_000] {
+            let s = IdentifySettings {
+                whiteness_lags: lags,
+                ..Default::default()
+            };
+            let e = identify(&a, &b, &data, &s, None).unwrap_err();
+            assert!(e.to_string().starts_with("whiteness_lags: "), "{e}");
+        }
+        let s = IdentifySettings {
+            whiteness_lags: 90,
+            ..Default::default()
+        };
+        let id = identify(&a, &b, &data, &s, None).unwrap();
+        assert!(id
+            .report
+            .residuals
+            .whiteness
+            .iter()
+            .all(|t| t.ljung_box.is_finite()));
+        for factor in [1e160, 1e-170] {
+            let scaled = IdentificationData {
+                states: data.states.iter().map(|x| x * factor).collect(),
+                inputs: data.inputs.clone(),
+            };
+            let e = identify(&a, &b, &scaled, &IdentifySettings::default(), None).unwrap_err();
+            assert!(e.to_string().contains("rescale its units"), "{e}");
+        }
+    }
+
+    /// Reviewer's finding (scenarios/masses.toml): components without noise get no extent in
+    /// W, and auto does not fail on them.
+    #[test]
+    fn components_without_noise_have_no_extent() {
+        let a = dmatrix![0.9, 0.1; -0.05, 0.8];
+        let b = dmatrix![0.5; 1.0];
+        let plant = Plant {
+            a: &a + dmatrix![0.03, 0.0; 0.0, 0.0],
+            b: b.clone(),
+            persistent: vec![],
+        };
+        let w = StochasticDisturbance::new(
+            DisturbanceSet::Box(BoxSet::new(dvector![0.0, -0.02], dvector![0.0, 0.02]).unwrap()),
+            StochasticKind::Uniform,
+            "w",
+        )
+        .unwrap();
+        let ubox = BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap();
+        let ex = ExcitationSettings::default();
+        let data =
+            simulate_open_loop(&plant, &w, &ubox, &dvector![0.5, 0.0], &ex, (300, 2, 5)).unwrap();
+        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
+        assert_eq!(id.report.w.noise_free, vec![0]);
+        assert_eq!(id.report.w.half_widths[0], 0.0);
+        assert_eq!(id.report.w.distribution, "uniform");
+        let gauss = IdentifySettings {
+            distribution: DistributionChoice::TruncatedGaussian,
+            ..Default::default()
+        };
+        let e = identify(&a, &b, &data, &gauss, None).unwrap_err();
+        assert!(
+            matches!(e, IdentifyError::NoiseFree { component: 0 }),
+            "{e}"
+        );
+        for support in [SupportShape::Box, SupportShape::Polytope] {
+            let emp = IdentifySettings {
+                distribution: DistributionChoice::Empirical,
+                support,
+                ..Default::default()
+            };
+            let id = identify(&a, &b, &data, &emp, None).unwrap();
+            assert_eq!(id.w.second_moment()[(0, 0)], 0.0);
+        }
+    }
+
+    /// Reviewer's finding: a polytope fitted to residuals on a line is flat.
+    #[test]
+    fn flat_residuals_are_refused_by_the_polytope_support() {
+        let v: Vec<f64> = (0..200)
+            .map(|k| ((k as f64 * 0.618).fract() - 0.5) * 0.02)
+            .collect();
+        let e = DMatrix::from_fn(200, 2, |k, _| v[k]);
+        let run = vec![0; 200];
+        let stats = noise::residual_statistics(&e, &run, 5, vec![true, true]);
+        let spec = |support| NoiseSpec {
+            support,
+            margin: 0.0,
+            beta: 1e-6,
+            distribution: DistributionChoice::Uniform,
+        };
+        let err = fit_w(&e, &stats, &spec(SupportShape::Polytope), &[1.0, 1.0]).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                IdentifyError::FlatResiduals {
+                    first: 0,
+                    second: 1
+                }
+            ),
+            "{err}"
+        );
+        assert!(fit_w(&e, &stats, &spec(SupportShape::Box), &[1.0, 1.0]).is_ok());
     }
 }

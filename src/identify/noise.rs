@@ -11,21 +11,37 @@ use crate::uncertainty::{
     truncated_normal_second_moment, DisturbanceSet, StochasticDisturbance, StochasticKind,
 };
 
-/// The whiteness test of one residual component (Ljung–Box over lags 1..L, autocorrelations
-/// taken within experiments only).
+/// The whiteness test of one residual component: Ljung–Box over lags 1..L with the
+/// autocorrelations taken within experiments only, each lag normalised by its own number of
+/// pairs (so several short experiments are tested as fairly as one long one).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct WhitenessTest {
-    /// The autocorrelations ρ_1..ρ_L.
+    /// The autocorrelations ρ_1..ρ_L (empty when the data hold too few consecutive
+    /// transitions for a test).
     pub autocorrelation: Vec<f64>,
-    /// The two-sided band ±z/√N at the test's level: a white sequence has about 1 % of its
-    /// ρ_l outside it.
+    /// The pairs (e_k, e_{k+l}) within an experiment behind each ρ_l.
+    pub pairs: Vec<usize>,
+    /// The two-sided band ±z/√(pairs at lag L) at the test's level: a white sequence has about
+    /// 1 % of its ρ_l outside it.
     pub band: f64,
-    /// The Ljung–Box statistic Q = N(N+2) Σ ρ_l² / (N − l).
+    /// The statistic Q = (N+2)/N Σ_l n_l ρ_l² (for one experiment, exactly Ljung–Box's
+    /// N(N+2) Σ ρ̂_l² / (N − l)).
     pub ljung_box: f64,
     /// The χ²(L) quantile at the test's level.
     pub critical: f64,
-    /// Q ≤ critical: no evidence against whiteness at the level.
+    /// Q ≤ critical: no evidence against whiteness at the level (true when untested).
     pub white: bool,
+}
+
+/// The fewest pairs at the largest lag of the whiteness test.
+pub const MIN_LAG_PAIRS: usize = 10;
+
+/// The pairs within an experiment at each lag 1..=lags; `lengths` are the experiments' numbers
+/// of transitions.
+pub(crate) fn lag_pairs(lengths: &[usize], lags: usize) -> Vec<usize> {
+    (1..=lags)
+        .map(|l| lengths.iter().map(|&t| t.saturating_sub(l)).sum())
+        .collect()
 }
 
 /// The level of the whiteness and zero-mean tests.
@@ -73,9 +89,22 @@ pub(crate) fn residual_statistics(
     let significant = (0..n)
         .map(|i| !fitted_away[i] && mean[i].abs() > z * se[i])
         .collect();
+    let mut lengths: Vec<usize> = Vec::new();
+    for (k, &r) in run.iter().enumerate() {
+        if k == 0 || run[k - 1] != r {
+            lengths.push(0);
+        }
+        if let Some(t) = lengths.last_mut() {
+            *t += 1;
+        }
+    }
+    let pairs = lag_pairs(&lengths, lags);
     let whiteness = (0..n)
         .map(|i| {
-            let c0: f64 = (0..rows).map(|k| (e[(k, i)] - mean[i]).powi(2)).sum();
+            let c0: f64 = (0..rows)
+                .map(|k| (e[(k, i)] - mean[i]).powi(2))
+                .sum::<f64>()
+                / nf;
             let mut rho = Vec::with_capacity(lags);
             let mut q = 0.0;
             for l in 1..=lags {
@@ -85,15 +114,25 @@ pub(crate) fn residual_statistics(
                         s += (e[(k, i)] - mean[i]) * (e[(k + l, i)] - mean[i]);
                     }
                 }
-                let r = if c0 > 0.0 { s / c0 } else { 0.0 };
-                q += r * r / (nf - l as f64);
+                let nl = pairs[l - 1] as f64;
+                let r = if c0 > 0.0 && nl > 0.0 {
+                    s / nl / c0
+                } else {
+                    0.0
+                };
+                q += nl * r * r;
                 rho.push(r);
             }
-            let q = nf * (nf + 2.0) * q;
-            let critical = chi_square_quantile(TEST_LEVEL, lags.max(1));
+            let q = (nf + 2.0) / nf * q;
+            let critical = if lags > 0 {
+                chi_square_quantile(TEST_LEVEL, lags)
+            } else {
+                0.0
+            };
             WhitenessTest {
                 autocorrelation: rho,
-                band: z / nf.sqrt(),
+                pairs: pairs.clone(),
+                band: pairs.last().map_or(0.0, |&p| z / (p as f64).sqrt()),
                 ljung_box: q,
                 critical,
                 white: q <= critical,
@@ -123,6 +162,9 @@ pub struct WFitReport {
     pub support: SupportShape,
     /// The half-widths of the box (for a polytope, of its bounding box).
     pub half_widths: Vec<f64>,
+    /// The components without noise (residuals at rounding level, [`NOISE_FLOOR`] of the
+    /// state's magnitude): W has no extent there.
+    pub noise_free: Vec<usize>,
     /// The polytope's rows `H w ≤ h` (empty for a box).
     pub polytope_h: Vec<Vec<f64>>,
     /// The polytope's right-hand side.
@@ -149,7 +191,7 @@ pub struct WFitReport {
     /// (none when the residuals are flatter than any truncated Gaussian).
     pub matched_sigma: Vec<Option<f64>>,
     /// Per component, the Kolmogorov–Smirnov distance of the residuals to the uniform
-    /// marginal with their variance (on ±√(3 var), at most the support).
+    /// marginal on W (0 for a noise-free component).
     pub ks_uniform: Vec<f64>,
     /// Per component, to the truncated Gaussian marginal with the matched σ.
     pub ks_truncated_gaussian: Vec<Option<f64>>,
@@ -184,14 +226,18 @@ fn ks_distance(sorted: &[f64], cdf: impl Fn(f64) -> f64) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The σ with `E[x²] = var` for N(0, σ²) truncated to [−c, c], by bisection on ln σ; `None`
-/// when `var` is at or above the uniform's c²/3 (reached only as σ → ∞).
+/// The σ with `E[x²] = var` for N(0, σ²) truncated to [−c, c], by bisection on ln σ over
+/// [c/100, 1000 c] (below c/100 the quadrature of [`truncated_normal_second_moment`] loses
+/// accuracy, and a support of more than 100 σ is an outlier's, not a Gaussian's); `None` when no
+/// σ there has the variance (at or above the uniform's c²/3, or below the narrowest).
 pub(crate) fn matched_sigma(var: f64, c: f64) -> Option<f64> {
     if !(var > 0.0 && c > 0.0) {
         return None;
     }
-    let (mut lo, mut hi) = ((c * 1e-6).ln(), (c * 1e3).ln());
-    if truncated_normal_second_moment(hi.exp(), -c, c) <= var {
+    let (mut lo, mut hi) = ((c / 100.0).ln(), (c * 1e3).ln());
+    if truncated_normal_second_moment(hi.exp(), -c, c) <= var
+        || truncated_normal_second_moment(lo.exp(), -c, c) >= var
+    {
         return None;
     }
     for _ in 0..80 {
@@ -205,19 +251,47 @@ pub(crate) fn matched_sigma(var: f64, c: f64) -> Option<f64> {
     Some((0.5 * (lo + hi)).exp())
 }
 
-/// Fits W to the (centred) residuals.
+/// Residuals at or below this fraction of the state's magnitude are rounding, not noise.
+pub const NOISE_FLOOR: f64 = 1e-9;
+
+/// Fits W to the (centred) residuals; `state_scale[i]` is the largest |x_i| in the data, against
+/// which a component's residuals are judged noise or rounding.
 pub(crate) fn fit_w(
     e: &DMatrix<f64>,
     stats: &ResidualStatistics,
     spec: &NoiseSpec,
+    state_scale: &[f64],
 ) -> Result<(StochasticDisturbance, WFitReport), IdentifyError> {
     let (rows, n) = (e.nrows(), e.ncols());
-    let centred = DMatrix::from_fn(rows, n, |k, i| e[(k, i)] - stats.mean[i]);
     let widen = 1.0 + spec.margin;
-    let c: Vec<f64> = (0..n).map(|i| centred.column(i).amax() * widen).collect();
-    if let Some(i) = c.iter().position(|v| !(*v > 0.0) || !v.is_finite()) {
+    // Components without noise (the positions of a mechanical system whose w acts on the
+    // velocities) get no extent in W, exactly as a scenario would state them.
+    let raw: Vec<f64> = (0..n)
+        .map(|i| {
+            (0..rows)
+                .map(|k| (e[(k, i)] - stats.mean[i]).abs())
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    if let Some(i) = raw.iter().position(|v| !v.is_finite()) {
         return Err(IdentifyError::DegenerateResiduals { component: i });
     }
+    let noisy: Vec<bool> = (0..n)
+        .map(|i| raw[i] > NOISE_FLOOR * state_scale[i].max(f64::MIN_POSITIVE))
+        .collect();
+    if !noisy.iter().any(|b| *b) {
+        return Err(IdentifyError::DegenerateResiduals { component: 0 });
+    }
+    let centred = DMatrix::from_fn(rows, n, |k, i| {
+        if noisy[i] {
+            e[(k, i)] - stats.mean[i]
+        } else {
+            0.0
+        }
+    });
+    let c: Vec<f64> = (0..n)
+        .map(|i| if noisy[i] { raw[i] * widen } else { 0.0 })
+        .collect();
     let key = "uncertainty.stochastic";
     let lower = DVector::from_iterator(n, c.iter().map(|v| -v));
     let upper = DVector::from_column_slice(&c);
@@ -226,17 +300,21 @@ pub(crate) fn fit_w(
         SupportShape::Box => (DisturbanceSet::Box(bbox), vec![], vec![], n),
         SupportShape::Polytope => {
             // Template directions in the units of the box: the axes and the diagonals of each
-            // pair of components, both signs (so W is symmetric and w's mean 0 lies inside).
+            // pair of noisy components, both signs (so W is symmetric and w's mean 0 lies
+            // inside); a noise-free component is held at 0 by its two axis rows.
             let mut dirs: Vec<DVector<f64>> = Vec::new();
             for i in 0..n {
                 let mut d = DVector::zeros(n);
-                d[i] = 1.0 / c[i];
+                d[i] = 1.0;
                 dirs.push(d);
-                for j in i + 1..n {
-                    for s in [1.0, -1.0] {
+                if !noisy[i] {
+                    continue;
+                }
+                for j in (i + 1..n).filter(|&j| noisy[j]) {
+                    for sg in [1.0, -1.0] {
                         let mut d = DVector::zeros(n);
                         d[i] = 1.0 / c[i];
-                        d[j] = s / c[j];
+                        d[j] = sg / c[j];
                         dirs.push(d);
                     }
                 }
@@ -245,98 +323,158 @@ pub(crate) fn fit_w(
             let mut hm = DMatrix::zeros(2 * pairs, n);
             let mut hv = DVector::zeros(2 * pairs);
             for (t, d) in dirs.iter().enumerate() {
-                let d = d.normalize();
-                let reach = (0..rows)
-                    .map(|k| (centred.row(k) * &d)[(0, 0)].abs())
-                    .fold(0.0, f64::max)
-                    * widen;
-                hm.set_row(2 * t, &d.transpose());
-                hm.set_row(2 * t + 1, &(-d.transpose()));
-                hv[2 * t] = reach;
-                hv[2 * t + 1] = reach;
+                let proj = &centred * d;
+                let reach = proj.amax();
+                let diagonal = d.iter().filter(|v| **v != 0.0).count() > 1;
+                // In the box's units a diagonal reaches about 1 to 2; far less means the
+                // residuals lie on a hyperplane, and W would be flat.
+                if diagonal && reach < 1e-6 {
+                    let (i, j) = {
+                        let nz: Vec<usize> = (0..n).filter(|&k| d[k] != 0.0).collect();
+                        (nz[0], nz[1])
+                    };
+                    return Err(IdentifyError::FlatResiduals {
+                        first: i,
+                        second: j,
+                    });
+                }
+                let norm = d.norm();
+                hm.set_row(2 * t, &(d.transpose() / norm));
+                hm.set_row(2 * t + 1, &(-d.transpose() / norm));
+                hv[2 * t] = reach / norm * widen;
+                hv[2 * t + 1] = reach / norm * widen;
             }
             let p = HPolytope::new(hm.clone(), hv.clone()).map_err(IdentifyError::Set)?;
             let set = DisturbanceSet::polytope(p, key).map_err(IdentifyError::Uncertainty)?;
             (set, rows_of(&hm), hv.iter().copied().collect(), pairs)
         }
     };
-    let variances: Vec<f64> = (0..n).map(|i| stats.covariance[i][i]).collect();
-    let sigma: Vec<Option<f64>> = (0..n).map(|i| matched_sigma(variances[i], c[i])).collect();
+    let variances: Vec<f64> = (0..n)
+        .map(|i| {
+            if noisy[i] {
+                stats.covariance[i][i]
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let sigma: Vec<Option<f64>> = (0..n)
+        .map(|i| {
+            noisy[i]
+                .then(|| matched_sigma(variances[i], c[i]))
+                .flatten()
+        })
+        .collect();
     let mut ks_u = Vec::with_capacity(n);
     let mut ks_g = Vec::with_capacity(n);
     for i in 0..n {
+        if !noisy[i] {
+            ks_u.push(0.0);
+            ks_g.push(None);
+            continue;
+        }
         let mut v: Vec<f64> = centred.column(i).iter().copied().collect();
         v.sort_by(f64::total_cmp);
         let ci = c[i];
-        // The uniform with the residuals' variance: the largest residual overshoots the true
-        // bound by the fit's error, and a uniform on that wider box would lose the comparison
-        // of shapes for a reason that is not its shape.
-        let cu = (3.0 * variances[i]).sqrt().min(ci);
-        ks_u.push(ks_distance(&v, |x| ((x + cu) / (2.0 * cu)).clamp(0.0, 1.0)));
+        // The uniform exactly as written: on W's bounds.
+        ks_u.push(ks_distance(&v, |x| ((x + ci) / (2.0 * ci)).clamp(0.0, 1.0)));
         ks_g.push(sigma[i].map(|s| {
             let (a, b) = (normal_cdf(-ci / s), normal_cdf(ci / s));
             ks_distance(&v, |x| ((normal_cdf(x / s) - a) / (b - a)).clamp(0.0, 1.0))
         }));
     }
-    let mean_u = ks_u.iter().sum::<f64>() / n as f64;
-    let gauss_ok = sigma.iter().all(Option::is_some);
-    let mean_g = ks_g.iter().map(|v| v.unwrap_or(1.0)).sum::<f64>() / n as f64;
-    let (choice, reason) = match spec.distribution {
+    let noisy_count = noisy.iter().filter(|b| **b).count() as f64;
+    let mean_u = ks_u.iter().sum::<f64>() / noisy_count;
+    let gauss_ok = (0..n).all(|i| !noisy[i] || sigma[i].is_some()) && noisy.iter().all(|b| *b);
+    let mean_g = ks_g.iter().map(|v| v.unwrap_or(0.0)).sum::<f64>() / noisy_count;
+    let (mut choice, mut reason) = match spec.distribution {
         DistributionChoice::Auto if gauss_ok && mean_g < mean_u => (
             DistributionChoice::TruncatedGaussian,
-            format!("auto: the truncated Gaussian's marginals fit better (mean KS distance {mean_g:.4} against {mean_u:.4} for the uniform)"),
+            format!("auto: the truncated Gaussian's marginals fit better (mean KS distance {mean_g:.4} against {mean_u:.4} for the uniform on W)"),
         ),
         DistributionChoice::Auto if gauss_ok => (
             DistributionChoice::Uniform,
             format!("auto: the uniform marginals fit better (mean KS distance {mean_u:.4} against {mean_g:.4} for the truncated Gaussian)"),
         ),
+        DistributionChoice::Auto if noisy.iter().all(|b| *b) => (
+            DistributionChoice::Uniform,
+            "auto: in some component no truncated Gaussian on W has the residuals' variance (they are at least as flat as a uniform, or W is set by an outlier beyond 100 sd)".into(),
+        ),
         DistributionChoice::Auto => (
             DistributionChoice::Uniform,
-            "auto: the residuals are at least as flat as a uniform on the support in some component, so no truncated Gaussian has their variance".into(),
+            "auto: some components have no noise, which a truncated Gaussian cannot represent".into(),
         ),
         other => (other, "chosen by the settings".into()),
     };
-    let (kind, gaussian_covariance, name) = match choice {
-        DistributionChoice::TruncatedGaussian => {
-            let Some(s) = sigma.iter().copied().collect::<Option<Vec<f64>>>() else {
-                let i = sigma.iter().position(Option::is_none).unwrap_or(0);
-                return Err(IdentifyError::NoGaussianFit {
-                    component: i,
-                    variance: variances[i],
-                    half_width: c[i],
-                });
-            };
-            // Σ = diag(σ) R diag(σ) with R the residuals' correlation: the marginals match
-            // exactly on a box; correlations are approximate after truncation, which the
-            // reported second moment makes visible.
-            let cov = DMatrix::from_fn(n, n, |a, b| {
-                let r = stats.covariance[a][b] / (variances[a] * variances[b]).sqrt();
-                s[a] * s[b] * if a == b { 1.0 } else { r }
-            });
-            let rows = rows_of(&cov);
-            (
-                StochasticKind::TruncatedGaussian { covariance: cov },
-                Some(rows),
-                "truncated_gaussian",
-            )
+    let build_gaussian = || -> Result<(StochasticDisturbance, Vec<Vec<f64>>), IdentifyError> {
+        if let Some(i) = noisy.iter().position(|b| !*b) {
+            return Err(IdentifyError::NoiseFree { component: i });
         }
+        let Some(s) = sigma.iter().copied().collect::<Option<Vec<f64>>>() else {
+            let i = sigma.iter().position(Option::is_none).unwrap_or(0);
+            return Err(IdentifyError::NoGaussianFit {
+                component: i,
+                variance: variances[i],
+                half_width: c[i],
+            });
+        };
+        // Σ = diag(σ) R diag(σ) with R the residuals' correlation: the marginals match
+        // exactly on a box; correlations are approximate after truncation, which the
+        // reported second moment makes visible.
+        let cov = DMatrix::from_fn(n, n, |a, b| {
+            let r = stats.covariance[a][b] / (variances[a] * variances[b]).sqrt();
+            s[a] * s[b] * if a == b { 1.0 } else { r }
+        });
+        let rows = rows_of(&cov);
+        let w = StochasticDisturbance::new(
+            set.clone(),
+            StochasticKind::TruncatedGaussian { covariance: cov },
+            key,
+        )
+        .map_err(IdentifyError::Uncertainty)?;
+        Ok((w, rows))
+    };
+    let (w, gaussian_covariance, name) = match choice {
+        DistributionChoice::TruncatedGaussian => match build_gaussian() {
+            Ok((w, cov)) => (w, Some(cov), "truncated_gaussian"),
+            Err(e) if spec.distribution != DistributionChoice::Auto => return Err(e),
+            Err(e) => {
+                choice = DistributionChoice::Uniform;
+                reason = format!("auto: the truncated Gaussian fitted better but was rejected ({e}); uniform instead");
+                let w = StochasticDisturbance::new(set.clone(), StochasticKind::Uniform, key)
+                    .map_err(IdentifyError::Uncertainty)?;
+                (w, None, "uniform")
+            }
+        },
         DistributionChoice::Empirical => (
-            StochasticKind::Empirical {
-                samples: centred.transpose(),
-            },
+            StochasticDisturbance::new(
+                set.clone(),
+                StochasticKind::Empirical {
+                    samples: centred.transpose(),
+                },
+                key,
+            )
+            .map_err(IdentifyError::Uncertainty)?,
             None,
             "empirical",
         ),
-        _ => (StochasticKind::Uniform, None, "uniform"),
+        _ => (
+            StochasticDisturbance::new(set.clone(), StochasticKind::Uniform, key)
+                .map_err(IdentifyError::Uncertainty)?,
+            None,
+            "uniform",
+        ),
     };
-    let w = StochasticDisturbance::new(set, kind, key).map_err(IdentifyError::Uncertainty)?;
+    let _ = choice;
     let sm = w.second_moment();
     let second_moment_error = (0..n)
+        .filter(|&i| noisy[i])
         .map(|i| (sm[(i, i)] - variances[i]).abs() / variances[i])
         .fold(0.0, f64::max);
     let report = WFitReport {
         support: spec.support,
         half_widths: c,
+        noise_free: (0..n).filter(|&i| !noisy[i]).collect(),
         polytope_h: h_rows,
         polytope_rhs: h_rhs,
         margin: spec.margin,
@@ -355,4 +493,35 @@ pub(crate) fn fit_w(
         second_moment_error,
     };
     Ok((w, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Reviewer's finding: with several short experiments the statistic was biased toward
+    /// "white". Normalised by each lag's pairs, white residuals of 400 experiments of 25
+    /// transitions give Q with the χ²(20) mean, 20.
+    #[test]
+    fn the_whiteness_statistic_is_calibrated_over_short_experiments() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (runs, len, comps) = (400, 25, 40);
+        let e = DMatrix::from_fn(runs * len, comps, |_, _| rng.random::<f64>() - 0.5);
+        let run: Vec<usize> = (0..runs * len).map(|k| k / len).collect();
+        let st = residual_statistics(&e, &run, 20, vec![true; comps]);
+        let mean_q = st.whiteness.iter().map(|t| t.ljung_box).sum::<f64>() / comps as f64;
+        // sd of the mean of 40 χ²(20) values: √40 / 40 · √40 ≈ 1.
+        assert!((mean_q - 20.0).abs() < 3.5, "{mean_q}");
+        assert_eq!(st.whiteness[0].pairs[0], runs * (len - 1));
+    }
+
+    /// Reviewer's finding: below c/100 the quadrature is wrong; such a σ is an outlier's.
+    #[test]
+    fn matched_sigma_stays_where_the_moment_is_accurate() {
+        assert!(matched_sigma(1e-10, 1.0).is_none());
+        assert!(matched_sigma(0.4, 1.0).is_none()); // above the uniform's 1/3
+        let s = matched_sigma(0.2, 1.0).unwrap();
+        assert!((truncated_normal_second_moment(s, -1.0, 1.0) - 0.2).abs() < 1e-12);
+    }
 }

@@ -1,6 +1,12 @@
 //! The structured least-squares fit of the mismatch (issue 14, item 2): per state row i,
 //! `r_{k,i} = Σ_j ΔA_ij x_{k,j} + Σ_j ΔB_ij u_{k,j} + p_i + w_{k,i}` over the declared free
 //! entries, with confidence intervals from the residual variance.
+//!
+//! The offsets (one constant, or one per experiment) enter as indicator columns that are
+//! eliminated exactly (Frisch–Waugh–Lovell): the slopes are fitted to the data less their
+//! experiment's (or the overall) mean, and each offset is the mean residual of its group. So the
+//! cost is O(N (n + m)²) however many experiments there are, and an unpenalised offset is
+//! exact under a ridge on the slopes.
 
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
@@ -34,6 +40,9 @@ pub(crate) struct Regressors {
     pub runs: usize,
 }
 
+/// An offset group's estimate: the experiment (for per-run offsets), p̂ and half-widths.
+pub(crate) type OffsetGroup = (Option<usize>, DVector<f64>, DVector<f64>);
+
 /// The fit of all rows.
 #[derive(Debug, Clone)]
 pub(crate) struct MismatchFit {
@@ -41,9 +50,12 @@ pub(crate) struct MismatchFit {
     pub delta_a_radius: DMatrix<f64>,
     pub delta_b: DMatrix<f64>,
     pub delta_b_radius: DMatrix<f64>,
-    /// Per offset group (one for `Constant`, one per experiment for `PerRun`, none for
-    /// `None`): the estimate and half-width per state.
-    pub offsets: Vec<(DVector<f64>, DVector<f64>)>,
+    /// One per nonempty offset group (none for [`OffsetModel::None`]).
+    pub offsets: Vec<OffsetGroup>,
+    /// Per data row, the index in `offsets` of its group.
+    pub group_of_row: Vec<usize>,
+    /// Experiments without transitions (per-run offsets: no estimate for them).
+    pub empty_runs: Vec<usize>,
     pub parameters: Vec<FittedParameter>,
     /// N × n residuals e_k = r_k − d̂_k.
     pub residuals: DMatrix<f64>,
@@ -64,24 +76,44 @@ pub(crate) struct RegressionSpec<'a> {
     pub rank_tolerance: f64,
 }
 
-/// A column of a row's regression.
+/// A regressor whose RMS about its (group) mean is at most this fraction of its largest
+/// magnitude does not vary: it is a constant up to rounding.
+pub const VARIATION_FLOOR: f64 = 1e-8;
+
+/// A slope column of a row's regression.
 #[derive(Clone, Copy)]
 enum Column {
     State(usize),
     Input(usize),
-    /// The offset of group g (all rows for `Constant`, the rows of experiment g for `PerRun`).
-    Offset(usize),
 }
 
-fn column_name(c: Column, offsets: OffsetModel) -> String {
-    match c {
-        Column::State(j) => format!("x{}", j + 1),
-        Column::Input(j) => format!("u{}", j + 1),
-        Column::Offset(g) => match offsets {
-            OffsetModel::PerRun => format!("1 (run {g})"),
-            _ => "1".into(),
-        },
+impl Column {
+    fn name(self) -> String {
+        match self {
+            Column::State(j) => format!("x{}", j + 1),
+            Column::Input(j) => format!("u{}", j + 1),
+        }
     }
+    fn parameter(self, row: usize) -> String {
+        match self {
+            Column::State(j) => format!("dA[{},{}]", row + 1, j + 1),
+            Column::Input(j) => format!("dB[{},{}]", row + 1, j + 1),
+        }
+    }
+}
+
+/// The RMS of `v`, safe from overflow and underflow (scaled by the largest magnitude first).
+fn rms(v: impl Iterator<Item = f64> + Clone) -> f64 {
+    let big = v.clone().fold(0.0_f64, |a, x| a.max(x.abs()));
+    if big == 0.0 || !big.is_finite() {
+        return big;
+    }
+    let (mut ss, mut count) = (0.0, 0usize);
+    for x in v {
+        ss += (x / big).powi(2);
+        count += 1;
+    }
+    big * (ss / count as f64).sqrt()
 }
 
 /// Fits every row.
@@ -92,32 +124,66 @@ pub(crate) fn fit(
     let rows = data.r.nrows();
     let n = data.r.ncols();
     let m = data.xu.ncols() - n;
-    let groups = match spec.offsets {
-        OffsetModel::None => 0,
-        OffsetModel::Constant => 1,
-        OffsetModel::PerRun => data.runs,
-    };
+
+    // The offset groups and their sizes; per-run groups without rows are left out.
+    let (group_runs, group_of_row, empty_runs): (Vec<Option<usize>>, Vec<usize>, Vec<usize>) =
+        match spec.offsets {
+            OffsetModel::None => (vec![], vec![0; rows], vec![]),
+            OffsetModel::Constant => (vec![None], vec![0; rows], vec![]),
+            OffsetModel::PerRun => {
+                let mut count = vec![0usize; data.runs];
+                for &r in &data.run {
+                    count[r] += 1;
+                }
+                let mut index = vec![usize::MAX; data.runs];
+                let mut runs = Vec::new();
+                for (r, &c) in count.iter().enumerate() {
+                    if c > 0 {
+                        index[r] = runs.len();
+                        runs.push(Some(r));
+                    }
+                }
+                let empty = (0..data.runs).filter(|&r| count[r] == 0).collect();
+                (runs, data.run.iter().map(|&r| index[r]).collect(), empty)
+            }
+        };
+    let groups = group_runs.len();
+    let mut size = vec![0usize; groups];
+    if groups > 0 {
+        for &g in &group_of_row {
+            size[g] += 1;
+        }
+    }
     let mut out = MismatchFit {
         delta_a: DMatrix::zeros(n, n),
         delta_a_radius: DMatrix::zeros(n, n),
         delta_b: DMatrix::zeros(n, m),
         delta_b_radius: DMatrix::zeros(n, m),
-        offsets: vec![(DVector::zeros(n), DVector::zeros(n)); groups],
+        offsets: group_runs
+            .iter()
+            .map(|r| (*r, DVector::zeros(n), DVector::zeros(n)))
+            .collect(),
+        group_of_row: group_of_row.clone(),
+        empty_runs,
         parameters: Vec::new(),
         residuals: data.r.clone(),
-        dof: vec![0; n],
+        dof: vec![rows; n],
         conditioning: vec![1.0; n],
+    };
+    let value = |c: Column, k: usize| -> f64 {
+        match c {
+            Column::State(j) => data.xu[(k, j)],
+            Column::Input(j) => data.xu[(k, n + j)],
+        }
     };
     for i in 0..n {
         let mut cols: Vec<Column> = Vec::new();
         cols.extend((0..n).filter(|&j| spec.free_a[i][j]).map(Column::State));
         cols.extend((0..m).filter(|&j| spec.free_b[i][j]).map(Column::Input));
-        if spec.free_offsets[i] {
-            cols.extend((0..groups).map(Column::Offset));
-        }
-        let p = cols.len();
+        let has_offset = spec.free_offsets[i] && groups > 0;
+        let q = cols.len();
+        let p = q + if has_offset { groups } else { 0 };
         if p == 0 {
-            out.dof[i] = rows;
             continue;
         }
         if rows <= p {
@@ -127,153 +193,207 @@ pub(crate) fn fit(
                 parameters: p,
             });
         }
-        let value = |c: Column, k: usize| -> f64 {
-            match c {
-                Column::State(j) => data.xu[(k, j)],
-                Column::Input(j) => data.xu[(k, n + j)],
-                Column::Offset(g) => {
-                    if groups == 1 || data.run[k] == g {
-                        1.0
-                    } else {
-                        0.0
-                    }
+        // Group means of the slopes' columns (index q: of r_i), removed when p is fitted.
+        let mut means = DMatrix::zeros(groups.max(1), q + 1);
+        if has_offset {
+            for (k, &g) in group_of_row.iter().enumerate() {
+                for (a, c) in cols.iter().enumerate() {
+                    means[(g, a)] += value(*c, k);
                 }
+                means[(g, q)] += data.r[(k, i)];
+            }
+            for g in 0..groups {
+                for a in 0..=q {
+                    means[(g, a)] /= size[g] as f64;
+                }
+            }
+        }
+        let centred = |a: usize, k: usize| -> f64 {
+            let v = if a == q {
+                data.r[(k, i)]
+            } else {
+                value(cols[a], k)
+            };
+            if has_offset {
+                v - means[(group_of_row[k], a)]
+            } else {
+                v
             }
         };
-        // Columns scaled to unit RMS: the normal matrix is then independent of the units
+        // Slope columns scaled to unit RMS: the normal matrix is then independent of the units
         // (badly scaled states), and the ridge weight is relative.
-        let mut scale = vec![0.0; p];
-        for (c, s) in cols.iter().zip(scale.iter_mut()) {
-            let ss: f64 = (0..rows).map(|k| value(*c, k).powi(2)).sum();
-            *s = (ss / rows as f64).sqrt();
-        }
-        if let Some(c) = scale.iter().position(|s| !(*s > 0.0)) {
-            return Err(IdentifyError::RankDeficient {
-                row: i,
-                direction: column_name(cols[c], spec.offsets),
-                ratio: 0.0,
-            });
-        }
-        let mut g = DMatrix::zeros(p, p);
-        let mut b = DVector::zeros(p);
-        let mut z = DVector::zeros(p);
-        for k in 0..rows {
-            for (a, c) in cols.iter().enumerate() {
-                z[a] = value(*c, k) / scale[a];
+        let mut scale = vec![0.0; q];
+        for (a, s) in scale.iter_mut().enumerate() {
+            *s = rms((0..rows).map(|k| centred(a, k)));
+            // Variation at the level of rounding of the column's values (a constant less its
+            // mean) is no variation.
+            let level = (0..rows).fold(0.0_f64, |v, k| v.max(value(cols[a], k).abs()));
+            if !(*s > VARIATION_FLOOR * level) {
+                return Err(IdentifyError::Unexcited {
+                    row: i,
+                    parameter: cols[a].parameter(i),
+                    regressor: cols[a].name(),
+                    within: match (has_offset, spec.offsets) {
+                        (false, _) => "",
+                        (true, OffsetModel::PerRun) => " within an experiment",
+                        (true, _) => "",
+                    }
+                    .to_string(),
+                    absorbed: has_offset,
+                });
             }
-            g.ger(1.0 / rows as f64, &z, &z, 1.0);
-            b.axpy(data.r[(k, i)] / rows as f64, &z, 1.0);
         }
-        let eig = g.clone().symmetric_eigen();
-        let (mut imin, mut emax) = (0, 0.0_f64);
-        for (a, &e) in eig.eigenvalues.iter().enumerate() {
-            if e < eig.eigenvalues[imin] {
-                imin = a;
-            }
-            emax = emax.max(e);
-        }
-        let ratio = (eig.eigenvalues[imin] / emax).max(0.0);
-        out.conditioning[i] = ratio;
-        if ratio <= spec.rank_tolerance && spec.ridge == 0.0 {
-            let v = eig.eigenvectors.column(imin);
-            let mut terms: Vec<(f64, String)> = cols
-                .iter()
-                .enumerate()
-                .filter(|(a, _)| v[*a].abs() >= 0.05)
-                .map(|(a, c)| (v[a], column_name(*c, spec.offsets)))
-                .collect();
-            terms.sort_by(|x, y| y.0.abs().total_cmp(&x.0.abs()));
-            // An eigenvector's sign is arbitrary: lead with a positive coefficient.
-            if terms.first().is_some_and(|t| t.0 < 0.0) {
-                for t in &mut terms {
-                    t.0 = -t.0;
+        let mut theta = vec![0.0; q];
+        let mut cov_theta = DMatrix::zeros(q, q);
+        let mut rss;
+        if q > 0 {
+            let mut g = DMatrix::zeros(q, q);
+            let mut b = DVector::zeros(q);
+            let mut z = DVector::zeros(q);
+            for k in 0..rows {
+                for (a, s) in scale.iter().enumerate() {
+                    z[a] = centred(a, k) / s;
                 }
+                g.ger(1.0 / rows as f64, &z, &z, 1.0);
+                b.axpy(centred(q, k) / rows as f64, &z, 1.0);
             }
-            let direction = terms
-                .iter()
-                .enumerate()
-                .map(|(t, (c, name))| {
-                    let sign = if *c < 0.0 {
-                        "- "
-                    } else if t > 0 {
-                        "+ "
-                    } else {
-                        ""
-                    };
-                    format!("{sign}{:.2}·{name}", c.abs())
-                })
-                .collect::<Vec<_>>()
-                .join(" ");
-            return Err(IdentifyError::RankDeficient {
+            let g = (&g + g.transpose()) * 0.5;
+            let eig = g.clone().symmetric_eigen();
+            let (mut imin, mut emax) = (0, 0.0_f64);
+            for (a, &e) in eig.eigenvalues.iter().enumerate() {
+                if e < eig.eigenvalues[imin] {
+                    imin = a;
+                }
+                emax = emax.max(e);
+            }
+            let ratio = (eig.eigenvalues[imin] / emax).max(0.0);
+            out.conditioning[i] = ratio;
+            let deficient = || IdentifyError::RankDeficient {
                 row: i,
-                direction,
+                direction: direction(
+                    &eig.eigenvectors.column(imin).into_owned(),
+                    &cols,
+                    has_offset,
+                    spec.offsets,
+                ),
                 ratio,
-            });
-        }
-        let mut mtx = g.clone();
-        for (a, c) in cols.iter().enumerate() {
-            if !matches!(c, Column::Offset(_)) {
+            };
+            if ratio <= spec.rank_tolerance && spec.ridge == 0.0 {
+                return Err(deficient());
+            }
+            let mut mtx = g.clone();
+            for a in 0..q {
                 mtx[(a, a)] += spec.ridge;
             }
-        }
-        let Some(chol) = mtx.clone().cholesky() else {
-            return Err(IdentifyError::RankDeficient {
-                row: i,
-                direction: "(the normal matrix is not positive definite)".into(),
-                ratio,
-            });
-        };
-        let theta_s = chol.solve(&b);
-        let theta: Vec<f64> = theta_s.iter().zip(&scale).map(|(t, s)| t / s).collect();
-        let mut rss = 0.0;
-        for k in 0..rows {
-            let fitted: f64 = cols.iter().zip(&theta).map(|(c, t)| value(*c, k) * t).sum();
-            let e = data.r[(k, i)] - fitted;
-            out.residuals[(k, i)] = e;
-            rss += e * e;
+            let Some(chol) = mtx.clone().cholesky() else {
+                return Err(deficient());
+            };
+            let theta_s = chol.solve(&b);
+            for a in 0..q {
+                theta[a] = theta_s[a] / scale[a];
+            }
+            rss = 0.0;
+            for k in 0..rows {
+                let fitted: f64 = (0..q).map(|a| centred(a, k) * theta[a]).sum();
+                let e = centred(q, k) - fitted;
+                out.residuals[(k, i)] = e;
+                rss += e * e;
+            }
+            let dof = rows - p;
+            let s2 = rss / dof as f64;
+            // Cov(θ_s) = s²/N · M⁻¹ G M⁻¹ (the ridge's sandwich; M = G without a ridge).
+            let minv = chol.inverse();
+            let cov_s = &minv * &g * &minv * (s2 / rows as f64);
+            cov_theta = DMatrix::from_fn(q, q, |a, c| cov_s[(a, c)] / (scale[a] * scale[c]));
+        } else {
+            rss = 0.0;
+            for k in 0..rows {
+                let e = centred(q, k);
+                out.residuals[(k, i)] = e;
+                rss += e * e;
+            }
         }
         let dof = rows - p;
         out.dof[i] = dof;
         let s2 = rss / dof as f64;
-        // Cov(θ_s) = s² / N · M⁻¹ G M⁻¹ (the ridge's sandwich; M = G without a ridge).
-        let minv = chol.inverse();
-        let cov_s = &minv * &g * &minv * (s2 / rows as f64);
         let t = student_t_quantile(0.5 * (1.0 + spec.confidence), dof);
         for (a, c) in cols.iter().enumerate() {
-            let se = cov_s[(a, a)].max(0.0).sqrt() / scale[a];
+            let se = cov_theta[(a, a)].max(0.0).sqrt();
             let half = t * se;
-            let (name, est) = (
-                match c {
-                    Column::State(j) => format!("dA[{},{}]", i + 1, j + 1),
-                    Column::Input(j) => format!("dB[{},{}]", i + 1, j + 1),
-                    Column::Offset(gr) => match spec.offsets {
-                        OffsetModel::PerRun => format!("p[{}] run {gr}", i + 1),
-                        _ => format!("p[{}]", i + 1),
-                    },
-                },
-                theta[a],
-            );
             match c {
                 Column::State(j) => {
-                    out.delta_a[(i, *j)] = est;
+                    out.delta_a[(i, *j)] = theta[a];
                     out.delta_a_radius[(i, *j)] = half;
                 }
                 Column::Input(j) => {
-                    out.delta_b[(i, *j)] = est;
+                    out.delta_b[(i, *j)] = theta[a];
                     out.delta_b_radius[(i, *j)] = half;
-                }
-                Column::Offset(gr) => {
-                    out.offsets[*gr].0[i] = est;
-                    out.offsets[*gr].1[i] = half;
                 }
             }
             out.parameters.push(FittedParameter {
-                name,
-                estimate: est,
+                name: c.parameter(i),
+                estimate: theta[a],
                 std_error: se,
                 half_width: half,
             });
         }
+        if has_offset {
+            // p_g = ȳ_g − z̄_gᵀθ; ȳ_g is uncorrelated with θ, which sees only the centred data.
+            for g in 0..groups {
+                let zbar = DVector::from_fn(q, |a, _| means[(g, a)]);
+                let est = means[(g, q)] - (0..q).map(|a| zbar[a] * theta[a]).sum::<f64>();
+                let var = s2 / size[g] as f64 + (zbar.transpose() * &cov_theta * &zbar)[(0, 0)];
+                let se = var.max(0.0).sqrt();
+                out.offsets[g].1[i] = est;
+                out.offsets[g].2[i] = t * se;
+                out.parameters.push(FittedParameter {
+                    name: match group_runs[g] {
+                        Some(r) => format!("p[{}] run {r}", i + 1),
+                        None => format!("p[{}]", i + 1),
+                    },
+                    estimate: est,
+                    std_error: se,
+                    half_width: t * se,
+                });
+            }
+        }
     }
     Ok(out)
+}
+
+/// The combination of the regressors that is nearly zero in the data, largest coefficient
+/// first and positive (an eigenvector's sign is arbitrary).
+fn direction(v: &DVector<f64>, cols: &[Column], centred: bool, offsets: OffsetModel) -> String {
+    let mut terms: Vec<(f64, String)> = cols
+        .iter()
+        .enumerate()
+        .filter(|(a, _)| v[*a].abs() >= 0.05)
+        .map(|(a, c)| (v[a], c.name()))
+        .collect();
+    terms.sort_by(|x, y| y.0.abs().total_cmp(&x.0.abs()));
+    if terms.first().is_some_and(|t| t.0 < 0.0) {
+        for t in &mut terms {
+            t.0 = -t.0;
+        }
+    }
+    let combo = terms
+        .iter()
+        .enumerate()
+        .map(|(t, (c, name))| {
+            let sign = if *c < 0.0 {
+                "- "
+            } else if t > 0 {
+                "+ "
+            } else {
+                ""
+            };
+            format!("{sign}{:.2}·{name}", c.abs())
+        })
+        .collect::<Vec<_>>()
+        .join(" ");
+    match (centred, offsets) {
+        (true, OffsetModel::PerRun) => format!("{combo} ≈ constant within each experiment"),
+        (true, _) => format!("{combo} ≈ constant"),
+        (false, _) => format!("{combo} ≈ 0"),
+    }
 }
