@@ -702,9 +702,26 @@ fn identify_writes_a_fragment_a_scenario_and_a_report() {
         fragment.contains("from the model scenario's from_mismatch"),
         "{fragment}"
     );
-    // Every number of the fragment has a comment above it.
-    let table_lines: Vec<&str> = fragment.lines().filter(|l| l.contains(" = ")).collect();
-    assert!(table_lines.len() >= 13, "{fragment}");
+    // Every key of the fragment belongs to a block of keys that a comment introduces, and each
+    // such comment names its keys' origin (a fit, an interval, a region, a test, a bound).
+    let lines: Vec<&str> = fragment.lines().collect();
+    let mut keys = 0;
+    for (k, line) in lines.iter().enumerate() {
+        if line.starts_with('#') || line.starts_with('[') || line.trim().is_empty() {
+            continue;
+        }
+        keys += 1;
+        let above = lines[..k]
+            .iter()
+            .rev()
+            .find(|l| !l.contains(" = ") || l.starts_with('#'))
+            .unwrap();
+        assert!(
+            above.starts_with('#'),
+            "no comment above `{line}`:\n{fragment}"
+        );
+    }
+    assert!(keys >= 13, "{fragment}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report/identify.json")).unwrap())
             .unwrap();

@@ -409,7 +409,8 @@ def identify(
     ``data`` is the path of a CSV file with the header ``run,step,x1..xn,u1..um`` (what
     ``dsmpc simulate`` writes; ``trajectories.csv`` of ``dsmpc run`` is read as it is).
     ``region`` holds ``state_lower``, ``state_upper``, ``input_lower``, ``input_upper`` (the
-    operating region D bounds d over); None takes the data's bounding box. ``settings`` are the
+    operating region D bounds d over); None takes the data's bounding box (the command line's
+    ``--region data``; its default takes the scenario's ``from_mismatch`` region). ``settings`` are the
     fields of the library's ``IdentifySettings``: ``skip``, ``offsets`` ("none", "constant",
     "per_run"), ``offset_includes_zero``, ``free_delta_a``/``free_delta_b`` (rows of bools),
     ``free_offsets``, ``ridge``, ``confidence``, ``support`` ("box", "polytope"),
@@ -433,8 +434,29 @@ def identify(
         missing = [k for k in keys if k not in region]
         if missing:
             raise IdentifyError(f"region: missing {missing}")
-        reg = tuple([float(v) for v in np.asarray(region[k], dtype=float).ravel()] for k in keys)
-    report, fragment = _dsmpc.identify(scenario, text, json.dumps(settings), reg, path)
+        bounds = []
+        for k in keys:
+            v = np.asarray(region[k], dtype=float)
+            if v.ndim != 1:
+                raise IdentifyError(f"region.{k}: expected a vector, got shape {v.shape}")
+            bounds.append([float(x) for x in v])
+        reg = tuple(bounds)
+
+    def plain(key: str, value: Any) -> Any:
+        # numpy scalars and arrays as JSON values; a non-finite number named by its setting
+        # (JSON has no NaN, so the library would only see a syntax error).
+        if isinstance(value, np.generic):
+            value = value.item()
+        elif isinstance(value, np.ndarray):
+            value = value.tolist()
+        if isinstance(value, float) and not np.isfinite(value):
+            raise IdentifyError(f"{key}: must be finite, got {value}")
+        if isinstance(value, (list, tuple)):
+            return [plain(key, v) for v in value]
+        return value
+
+    settings_json = json.dumps({k: plain(k, v) for k, v in settings.items()})
+    report, fragment = _dsmpc.identify(scenario, text, settings_json, reg, path)
     return {"report": json.loads(report), "fragment": fragment}
 
 

@@ -165,6 +165,11 @@ def test_identify_errors_name_the_input(scenario: dsmpc.Scenario, tmp_path) -> N
         dsmpc.identify(scenario, bad, skp=5)
     with pytest.raises(dsmpc.IdentifyError, match="region: missing"):
         dsmpc.identify(scenario, bad, region={"state_lower": [0, 0]})
+    with pytest.raises(dsmpc.IdentifyError, match="^ridge: must be finite"):
+        dsmpc.identify(scenario, bad, ridge=float("nan"))
+    nested = {"state_lower": [[0, 0]], "state_upper": [1, 1], "input_lower": [0], "input_upper": [1]}
+    with pytest.raises(dsmpc.IdentifyError, match="region.state_lower: expected a vector"):
+        dsmpc.identify(scenario, bad, region=nested)
     # A constant input: the offset absorbs it, so dB cannot be fitted.
     rows = ["run,step,x1,x2,u1"] + [f"0,{k},{0.01 * (k % 7)},{0.02 * (k % 5)},0.3" for k in range(40)]
     flat = tmp_path / "flat.csv"
@@ -173,3 +178,6 @@ def test_identify_errors_name_the_input(scenario: dsmpc.Scenario, tmp_path) -> N
         dsmpc.identify(scenario, flat)
     with pytest.raises(dsmpc.IdentifyError, match="^confidence: must lie in"):
         dsmpc.identify(scenario, flat, confidence=2.0)
+    # numpy scalars are settings like Python numbers.
+    with pytest.raises(dsmpc.IdentifyError, match="u1 does not vary"):
+        dsmpc.identify(scenario, flat, skip=np.int64(1))

@@ -439,6 +439,16 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     let _ = writeln!(s, "   residual covariance {:?}", r.residuals.covariance);
     let _ = writeln!(s, "   E[ww'] identified   {:?}", w.second_moment);
     for (i, t) in r.residuals.whiteness.iter().enumerate() {
+        if t.autocorrelation.is_empty() {
+            let _ = writeln!(
+                s,
+                "   x{}: mean {:.2e} (se {:.1e}), whiteness not tested (too few consecutive transitions)",
+                i + 1,
+                r.residuals.mean[i],
+                r.residuals.mean_std_error[i]
+            );
+            continue;
+        }
         let _ = writeln!(
             s,
             "   x{}: mean {:.2e} (se {:.1e}), Ljung-Box Q = {:.1} (critical {:.1}): {}",

@@ -39,7 +39,8 @@ enum Command {
     /// Runs the Monte Carlo study and checks each controller's promise (exit 1 if broken).
     Verify(verify::VerifyArgs),
     /// Identification data from the scenario's true plant: open-loop experiments with a
-    /// bounded excitation, written as CSV (run,step,x1..xn,u1..um).
+    /// bounded excitation, or dithered closed-loop ones (--closed-loop), written as CSV
+    /// (run,step,x1..xn,u1..um).
     Simulate(simulate::SimulateArgs),
     /// D and W from data (run,step,x..,u.. CSV) against a scenario's model: the fitted
     /// mismatch with intervals, W's support and distribution, written as a scenario fragment.

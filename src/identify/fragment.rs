@@ -95,6 +95,7 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     let _ = writeln!(t, "delta_B = {}", rows(&r.delta_b));
     let _ = writeln!(t, "delta_B_radius = {}", rows(&r.delta_b_radius));
     let offsets = match s.offsets {
+        _ if r.offsets.is_empty() => "no offset fitted (p = 0)".to_string(),
         OffsetModel::None => "no offset fitted (p = 0)".to_string(),
         OffsetModel::Constant => {
             let o = &r.offsets[0];

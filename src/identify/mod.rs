@@ -196,12 +196,15 @@ pub enum IdentifyError {
         /// Whether an offset is fitted on the row (and so takes the constant part).
         absorbed: bool,
     },
-    /// The residuals of a component are all zero: no W can be fitted.
-    #[error("the residuals of x{} are all zero (or not finite): the data show no noise in that component, so W has no extent there", component + 1)]
+    /// The residuals of a component are not finite.
+    #[error("the residuals of x{} are not finite: no W can be fitted", component + 1)]
     DegenerateResiduals {
         /// The component (0-based).
         component: usize,
     },
+    /// No component of the residuals shows noise (all at rounding level).
+    #[error("no component of the residuals shows noise (all are at rounding level): the data are those of a noise-free system, and no W can be fitted")]
+    NoNoise,
     /// The residuals of a component are flatter than any truncated Gaussian on the support.
     #[error("no Gaussian truncated to ±{half_width:e} has the variance {variance:e} of the residuals of x{} (they are at least as flat as a uniform); choose the uniform or the empirical distribution", component + 1)]
     NoGaussianFit {
@@ -467,6 +470,7 @@ pub fn identify(
     let mut run = Vec::with_capacity(rows);
     let mut row = 0;
     let mut pred = DVector::zeros(n);
+    let mut rounding_scale = vec![0.0_f64; n];
     for (e, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
         for k in settings.skip..us.ncols() {
             let (x, u, x1) = (xs.column(k), us.column(k), xs.column(k + 1));
@@ -483,6 +487,13 @@ pub fn identify(
             }
             pred.gemv(1.0, a, &x, 0.0);
             pred.gemv(1.0, b, &u, 1.0);
+            // The magnitude of the terms that make r_{k,i}: its rounding error is a few ulps of it.
+            for i in 0..n {
+                let terms = x1[i].abs()
+                    + (0..n).map(|j| (a[(i, j)] * x[j]).abs()).sum::<f64>()
+                    + (0..m).map(|j| (b[(i, j)] * u[j]).abs()).sum::<f64>();
+                rounding_scale[i] = rounding_scale[i].max(terms);
+            }
             for i in 0..n {
                 xu[(row, i)] = x[i];
                 r[(row, i)] = x1[i] - pred[i];
@@ -580,8 +591,17 @@ pub fn identify(
         }
         l
     };
-    let stats = residual_statistics(&fitres.residuals, &regressors.run, lags, fitted_away);
-    let state_scale: Vec<f64> = (0..n).map(|i| regressors.xu.column(i).amax()).collect();
+    let per_run: Vec<bool> = (0..n)
+        .map(|i| free_p[i] && settings.offsets == OffsetModel::PerRun)
+        .collect();
+    let stats = residual_statistics(
+        &fitres.residuals,
+        &regressors.run,
+        lags,
+        fitted_away,
+        &per_run,
+    );
+
     let (w, wrep) = fit_w(
         &fitres.residuals,
         &stats,
@@ -591,7 +611,7 @@ pub fn identify(
             beta: settings.support_beta,
             distribution: settings.distribution,
         },
-        &state_scale,
+        &rounding_scale,
     )?;
 
     // p's range: the hull of the groups' intervals.
@@ -1317,7 +1337,7 @@ mod tests {
             .collect();
         let e = DMatrix::from_fn(200, 2, |k, _| v[k]);
         let run = vec![0; 200];
-        let stats = noise::residual_statistics(&e, &run, 5, vec![true, true]);
+        let stats = noise::residual_statistics(&e, &run, 5, vec![true, true], &[false, false]);
         let spec = |support| NoiseSpec {
             support,
             margin: 0.0,
@@ -1336,5 +1356,33 @@ mod tests {
             "{err}"
         );
         assert!(fit_w(&e, &stats, &spec(SupportShape::Box), &[1.0, 1.0]).is_ok());
+    }
+
+    /// Second review: x1 shifted by 1e8 or 1e9 (a large operating point) was declared
+    /// unexcited and its noise rounding. The shift only moves the offset; the slopes and W stay.
+    #[test]
+    fn a_large_operating_point_keeps_the_excitation_and_the_noise() {
+        let (a, b, data) = setup(300, 2);
+        let plain = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
+        for shift in [1e8, 1e9] {
+            let moved = IdentificationData {
+                states: data
+                    .states
+                    .iter()
+                    .map(|x| {
+                        let mut y = x.clone();
+                        y.row_mut(0).add_scalar_mut(shift);
+                        y
+                    })
+                    .collect(),
+                inputs: data.inputs.clone(),
+            };
+            let id = identify(&a, &b, &moved, &IdentifySettings::default(), None).unwrap();
+            assert!(id.report.w.noise_free.is_empty(), "{shift}");
+            let (p, q) = (&plain.mismatch.delta_a, &id.mismatch.delta_a);
+            assert!((p - q).amax() < 1e-4, "{shift}: {p} vs {q}");
+            let (wp, wq) = (plain.report.w.half_widths[0], id.report.w.half_widths[0]);
+            assert!((wq / wp - 1.0).abs() < 0.01, "{shift}: {wp} vs {wq}");
+        }
     }
 }

@@ -16,8 +16,9 @@ use crate::uncertainty::{
 /// pairs (so several short experiments are tested as fairly as one long one).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct WhitenessTest {
-    /// The autocorrelations ρ_1..ρ_L (empty when the data hold too few consecutive
-    /// transitions for a test).
+    /// The autocorrelations ρ_1..ρ_L less their expectation for white residuals demeaned as
+    /// the fit demeaned them (empty when the data hold too few consecutive transitions for a
+    /// test).
     pub autocorrelation: Vec<f64>,
     /// The pairs (e_k, e_{k+l}) within an experiment behind each ρ_l.
     pub pairs: Vec<usize>,
@@ -65,12 +66,14 @@ pub struct ResidualStatistics {
 }
 
 /// Computes the statistics; `run` is the experiment of each row (rows in step order within
-/// an experiment, without gaps).
+/// an experiment, without gaps); `per_run[i]`: component i's residuals were demeaned per
+/// experiment (per-run offsets fitted on its row).
 pub(crate) fn residual_statistics(
     e: &DMatrix<f64>,
     run: &[usize],
     lags: usize,
     fitted_away: Vec<bool>,
+    per_run: &[bool],
 ) -> ResidualStatistics {
     let (rows, n) = (e.nrows(), e.ncols());
     let nf = rows as f64;
@@ -115,8 +118,21 @@ pub(crate) fn residual_statistics(
                     }
                 }
                 let nl = pairs[l - 1] as f64;
+                // Residuals demeaned over groups of T rows have E[e_a e_b] = −σ²/T for a ≠ b
+                // in a group: white residuals less their experiment's mean have ρ_l ≈ −1/(T−1),
+                // which summed over many short experiments would read as correlation. Removed
+                // here: ρ_l less its expectation under whiteness.
+                let expected = if per_run[i] {
+                    let within: f64 = lengths
+                        .iter()
+                        .map(|&t| t.saturating_sub(l) as f64 / t as f64)
+                        .sum();
+                    -(within / nl) / ((nf - lengths.len() as f64) / nf)
+                } else {
+                    -1.0 / (nf - 1.0)
+                };
                 let r = if c0 > 0.0 && nl > 0.0 {
-                    s / nl / c0
+                    s / nl / c0 - expected
                 } else {
                     0.0
                 };
@@ -162,8 +178,8 @@ pub struct WFitReport {
     pub support: SupportShape,
     /// The half-widths of the box (for a polytope, of its bounding box).
     pub half_widths: Vec<f64>,
-    /// The components without noise (residuals at rounding level, [`NOISE_FLOOR`] of the
-    /// state's magnitude): W has no extent there.
+    /// The components without noise (residuals at rounding level: at most [`NOISE_FLOOR`]
+    /// times the magnitude of the terms of r): W has no extent there.
     pub noise_free: Vec<usize>,
     /// The polytope's rows `H w ≤ h` (empty for a box).
     pub polytope_h: Vec<Vec<f64>>,
@@ -251,16 +267,17 @@ pub(crate) fn matched_sigma(var: f64, c: f64) -> Option<f64> {
     Some((0.5 * (lo + hi)).exp())
 }
 
-/// Residuals at or below this fraction of the state's magnitude are rounding, not noise.
-pub const NOISE_FLOOR: f64 = 1e-9;
+/// Residuals at or below this multiple of the unit roundoff times the magnitude of the terms
+/// of r (|x_{k+1}| + |A||x_k| + |B||u_k|) are rounding, not noise: 1000 ε ≈ 2.2e-13.
+pub const NOISE_FLOOR: f64 = 1e3 * f64::EPSILON;
 
-/// Fits W to the (centred) residuals; `state_scale[i]` is the largest |x_i| in the data, against
-/// which a component's residuals are judged noise or rounding.
+/// Fits W to the (centred) residuals; `rounding_scale[i]` is the largest magnitude of the terms
+/// that make r_i, against which a component's residuals are judged noise or rounding.
 pub(crate) fn fit_w(
     e: &DMatrix<f64>,
     stats: &ResidualStatistics,
     spec: &NoiseSpec,
-    state_scale: &[f64],
+    rounding_scale: &[f64],
 ) -> Result<(StochasticDisturbance, WFitReport), IdentifyError> {
     let (rows, n) = (e.nrows(), e.ncols());
     let widen = 1.0 + spec.margin;
@@ -277,10 +294,10 @@ pub(crate) fn fit_w(
         return Err(IdentifyError::DegenerateResiduals { component: i });
     }
     let noisy: Vec<bool> = (0..n)
-        .map(|i| raw[i] > NOISE_FLOOR * state_scale[i].max(f64::MIN_POSITIVE))
+        .map(|i| raw[i] > NOISE_FLOOR * rounding_scale[i].max(f64::MIN_POSITIVE))
         .collect();
     if !noisy.iter().any(|b| *b) {
-        return Err(IdentifyError::DegenerateResiduals { component: 0 });
+        return Err(IdentifyError::NoNoise);
     }
     let centred = DMatrix::from_fn(rows, n, |k, i| {
         if noisy[i] {
@@ -509,11 +526,25 @@ mod tests {
         let (runs, len, comps) = (400, 25, 40);
         let e = DMatrix::from_fn(runs * len, comps, |_, _| rng.random::<f64>() - 0.5);
         let run: Vec<usize> = (0..runs * len).map(|k| k / len).collect();
-        let st = residual_statistics(&e, &run, 20, vec![true; comps]);
+        let st = residual_statistics(&e, &run, 20, vec![true; comps], &vec![false; comps]);
         let mean_q = st.whiteness.iter().map(|t| t.ljung_box).sum::<f64>() / comps as f64;
         // sd of the mean of 40 χ²(20) values: √40 / 40 · √40 ≈ 1.
         assert!((mean_q - 20.0).abs() < 3.5, "{mean_q}");
         assert_eq!(st.whiteness[0].pairs[0], runs * (len - 1));
+        // Second review: less each experiment's mean (per-run offsets), white residuals read
+        // as correlated (Q about 220) until ρ_l is corrected for the demeaning.
+        let mut d = e.clone();
+        for r in 0..runs {
+            for c in 0..comps {
+                let m = (0..len).map(|k| d[(r * len + k, c)]).sum::<f64>() / len as f64;
+                for k in 0..len {
+                    d[(r * len + k, c)] -= m;
+                }
+            }
+        }
+        let st = residual_statistics(&d, &run, 20, vec![true; comps], &vec![true; comps]);
+        let mean_q = st.whiteness.iter().map(|t| t.ljung_box).sum::<f64>() / comps as f64;
+        assert!((mean_q - 20.0).abs() < 3.5, "{mean_q}");
     }
 
     /// Reviewer's finding: below c/100 the quadrature is wrong; such a σ is an outlier's.

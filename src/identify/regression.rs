@@ -77,8 +77,9 @@ pub(crate) struct RegressionSpec<'a> {
 }
 
 /// A regressor whose RMS about its (group) mean is at most this fraction of its largest
-/// magnitude does not vary: it is a constant up to rounding.
-pub const VARIATION_FLOOR: f64 = 1e-8;
+/// magnitude does not vary: it is a constant up to rounding (1000 ε ≈ 2.2e-13; the means are
+/// computed in two passes, so a constant centres to a few ulps).
+pub const VARIATION_FLOOR: f64 = 1e3 * f64::EPSILON;
 
 /// A slope column of a row's regression.
 #[derive(Clone, Copy)]
@@ -205,6 +206,21 @@ pub(crate) fn fit(
             for g in 0..groups {
                 for a in 0..=q {
                     means[(g, a)] /= size[g] as f64;
+                }
+            }
+            // The corrected two-pass mean: the mean deviation from the first pass's mean
+            // removes its summation error, so a constant column centres to within a few ulps
+            // whatever N (which the floor below relies on).
+            let mut fix = DMatrix::<f64>::zeros(groups, q + 1);
+            for (k, &g) in group_of_row.iter().enumerate() {
+                for (a, c) in cols.iter().enumerate() {
+                    fix[(g, a)] += value(*c, k) - means[(g, a)];
+                }
+                fix[(g, q)] += data.r[(k, i)] - means[(g, q)];
+            }
+            for g in 0..groups {
+                for a in 0..=q {
+                    means[(g, a)] += fix[(g, a)] / size[g] as f64;
                 }
             }
         }
@@ -357,6 +373,10 @@ pub(crate) fn fit(
                 });
             }
         }
+    }
+    // With every p fixed there is no offset to report.
+    if !spec.free_offsets.iter().any(|f| *f) {
+        out.offsets.clear();
     }
     Ok(out)
 }
