@@ -199,24 +199,11 @@ fn apply_fix(s: &mut IdentifySettings, fix: &[String], n: usize, m: usize) -> an
     Ok(())
 }
 
-fn check_out(path: &std::path::Path, force: bool, flag: &str) -> anyhow::Result<()> {
-    if path.is_dir() {
-        anyhow::bail!("{flag} {}: is a directory; name a file", path.display());
-    }
-    if path.exists() && !force {
-        anyhow::bail!(
-            "{flag} {}: exists; pass --force to replace it or name another file",
-            path.display()
-        );
-    }
-    Ok(())
-}
-
 /// Runs the subcommand.
 pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
-    check_out(&args.out, args.force, "--out")?;
+    super::check_out_file(&args.out, args.force, "--out")?;
     if let Some(p) = &args.merged {
-        check_out(p, args.force, "--merged")?;
+        super::check_out_file(p, args.force, "--merged")?;
     }
     if let Some(d) = &args.report {
         if d.exists() && !d.is_dir() {

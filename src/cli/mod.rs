@@ -55,6 +55,25 @@ pub(crate) fn load_scenario(path: &Option<PathBuf>) -> Result<Scenario, dsmpc::E
     })
 }
 
+/// Checks an output file named by `flag` before any work: not a directory, and not an
+/// existing file unless `force`.
+pub(crate) fn check_out_file(
+    path: &std::path::Path,
+    force: bool,
+    flag: &str,
+) -> anyhow::Result<()> {
+    if path.is_dir() {
+        anyhow::bail!("{flag} {}: is a directory; name a file", path.display());
+    }
+    if path.exists() && !force {
+        anyhow::bail!(
+            "{flag} {}: exists; pass --force to replace it or name another file",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 /// The help of `--controller`: every controller name (a unit test keeps it complete).
 pub(crate) const CONTROLLER_HELP: &str = "Controller to run (repeatable; all of the scenario's when omitted): dsrmpc, dsrmpc_recursive, dsrmpc_first_step, rtmpc, smpc or nominal";
 

@@ -61,15 +61,7 @@ pub struct SimulateArgs {
 /// Runs the subcommand.
 pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     // Checked before any work, as `run` checks its directory.
-    if args.out.is_dir() {
-        anyhow::bail!("--out {}: is a directory; name a file", args.out.display());
-    }
-    if args.out.exists() && !args.force {
-        anyhow::bail!(
-            "--out {}: exists; pass --force to replace it or name another file",
-            args.out.display()
-        );
-    }
+    super::check_out_file(&args.out, args.force, "--out")?;
     let scenario = super::load_scenario(&args.scenario)?;
     let c = &scenario.problem.constraints;
     let u_box = HPolytope::new(c.g.clone(), c.g_rhs.clone())

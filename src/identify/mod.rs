@@ -559,15 +559,7 @@ pub fn identify(
         .collect();
     // The whiteness test's lags: at least MIN_LAG_PAIRS pairs within an experiment at the
     // largest lag.
-    let mut lengths: Vec<usize> = Vec::new();
-    for (k, &e) in regressors.run.iter().enumerate() {
-        if k == 0 || regressors.run[k - 1] != e {
-            lengths.push(0);
-        }
-        if let Some(t) = lengths.last_mut() {
-            *t += 1;
-        }
-    }
+    let lengths = noise::experiment_lengths(&regressors.run);
     let enough = |l: usize| {
         lengths.iter().map(|&t| t.saturating_sub(l)).sum::<usize>() >= noise::MIN_LAG_PAIRS
     };

@@ -37,6 +37,20 @@ pub struct WhitenessTest {
 /// The fewest pairs at the largest lag of the whiteness test.
 pub const MIN_LAG_PAIRS: usize = 10;
 
+/// The number of consecutive rows of each experiment (`run` in the data's order).
+pub(crate) fn experiment_lengths(run: &[usize]) -> Vec<usize> {
+    let mut lengths: Vec<usize> = Vec::new();
+    for (k, &r) in run.iter().enumerate() {
+        if k == 0 || run[k - 1] != r {
+            lengths.push(0);
+        }
+        if let Some(t) = lengths.last_mut() {
+            *t += 1;
+        }
+    }
+    lengths
+}
+
 /// The pairs within an experiment at each lag 1..=lags; `lengths` are the experiments' numbers
 /// of transitions.
 pub(crate) fn lag_pairs(lengths: &[usize], lags: usize) -> Vec<usize> {
@@ -92,15 +106,7 @@ pub(crate) fn residual_statistics(
     let significant = (0..n)
         .map(|i| !fitted_away[i] && mean[i].abs() > z * se[i])
         .collect();
-    let mut lengths: Vec<usize> = Vec::new();
-    for (k, &r) in run.iter().enumerate() {
-        if k == 0 || run[k - 1] != r {
-            lengths.push(0);
-        }
-        if let Some(t) = lengths.last_mut() {
-            *t += 1;
-        }
-    }
+    let lengths = experiment_lengths(run);
     let pairs = lag_pairs(&lengths, lags);
     let whiteness = (0..n)
         .map(|i| {
