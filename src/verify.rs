@@ -34,9 +34,12 @@ pub struct Promise {
     pub promise: String,
     /// Whether it held (true for a promise the controller does not make here).
     pub holds: bool,
-    /// The promise assumes d_k ∈ D, and the true mismatch left D during the study: a failed
-    /// promise is then conditional (reported, not broken).
+    /// A premise of the promise did not hold during the study (see [`Promise::conditions`]):
+    /// the promise is then conditional, reported but not broken.
     pub conditional: bool,
+    /// The premises that did not hold, in words (short, for the label): "d left D" (the true
+    /// mismatch left D), "N infeasible OCPs" (a promise made at feasible steps only), …
+    pub conditions: Vec<String>,
     /// Whether the controller makes this promise for this scenario at all. Stochastic MPC
     /// ignores D, so with D ≠ {0} its chance constraints are not a promise: the row reports
     /// the evidence but cannot be broken.
@@ -73,10 +76,12 @@ impl VerifyReport {
                 s,
                 "  [{}] {:<8} {}: {}",
                 match (p.applies, p.holds, p.conditional) {
-                    (false, _, _) => "no promise (ignores D)",
-                    (true, true, _) => "ok",
-                    (true, false, true) => "conditional: d left D",
-                    (true, false, false) => "BROKEN",
+                    (false, _, _) => "no promise (ignores D)".to_string(),
+                    (true, true, false) => "ok".to_string(),
+                    (true, true, true) =>
+                        format!("holds; conditional: {}", p.conditions.join(", ")),
+                    (true, false, true) => format!("conditional: {}", p.conditions.join(", ")),
+                    (true, false, false) => "BROKEN".to_string(),
                 },
                 p.controller,
                 p.promise,
@@ -91,7 +96,9 @@ impl VerifyReport {
             s,
             "{}",
             if self.all_hold() && self.promises.iter().any(|p| !p.holds && p.conditional) {
-                "no promise broken; some do not hold because the true mismatch left D (their assumption)"
+                "no promise broken; some do not hold, and a premise of theirs failed (shown after 'conditional:')"
+            } else if self.all_hold() && self.promises.iter().any(|p| p.conditional) {
+                "every promise made holds; some rest on a premise that failed in this study (shown after 'conditional:')"
             } else if self.all_hold() {
                 "every promise made holds"
             } else {
@@ -189,6 +196,7 @@ pub fn verify_cancellable(
             holds: st.input_violations == 0,
             applies: true,
             conditional: false,
+            conditions: Vec::new(),
             detail: format!(
                 "{} violating steps; {} infeasible OCPs handled by the fallback policy",
                 st.input_violations, st.infeasible_steps
@@ -204,6 +212,27 @@ pub fn verify_cancellable(
         } else {
             String::new()
         };
+        // The premises every promise below rests on, as far as the study saw them fail.
+        let premises = |extra: &[Option<String>]| -> Vec<String> {
+            let mut c = Vec::new();
+            if d_left {
+                c.push("d left D".to_string());
+            }
+            c.extend(extra.iter().flatten().cloned());
+            c
+        };
+        let promise =
+            |text: &str, holds: bool, applies: bool, conditions: Vec<String>, detail: String| {
+                Promise {
+                    controller: name.clone(),
+                    promise: text.into(),
+                    holds: holds || !applies,
+                    applies,
+                    conditional: !conditions.is_empty(),
+                    conditions,
+                    detail,
+                }
+            };
         match design.kind {
             Some(ControllerKind::Rtmpc) => {
                 let worst = st
@@ -212,14 +241,13 @@ pub fn verify_cancellable(
                     .flat_map(|r| r.iter().skip(1))
                     .copied()
                     .fold(0.0, f64::max);
-                promises.push(Promise {
-                    controller: name.clone(),
-                    promise: "no state constraint violated at any k >= 1".into(),
-                    holds: worst == 0.0,
-                    applies: true,
-                    conditional: d_left,
-                    detail: format!("largest per-step violation rate {:.4}{left_note}", worst),
-                });
+                promises.push(promise(
+                    "no state constraint violated at any k >= 1",
+                    worst == 0.0,
+                    true,
+                    premises(&[]),
+                    format!("largest per-step violation rate {:.4}{left_note}", worst),
+                ));
             }
             Some(
                 ControllerKind::Dsrmpc
@@ -227,21 +255,21 @@ pub fn verify_cancellable(
                 | ControllerKind::DsrmpcFirstStep
                 | ControllerKind::Smpc,
             ) => {
-                if matches!(
+                let recursive = matches!(
                     design.recursion,
                     Some(Recursion::Recursive | Recursion::FirstStep)
-                ) {
-                    promises.push(Promise {
-                        controller: name.clone(),
-                        promise: "recursive feasibility: the OCP, feasible at x0, stays feasible (Section 4.5)".into(),
-                        holds: st.infeasible_steps == 0,
-                        applies: true,
-                        conditional: d_left,
-                        detail: format!(
+                );
+                if recursive {
+                    promises.push(promise(
+                        "recursive feasibility: the OCP, feasible at x0, stays feasible (Section 4.5)",
+                        st.infeasible_steps == 0,
+                        true,
+                        premises(&[]),
+                        format!(
                             "{} infeasible OCPs in {runs} realizations{left_note}",
                             st.infeasible_steps
                         ),
-                    });
+                    ));
                 }
                 let mut worst: Option<(usize, usize, usize, f64)> = None;
                 for (j, rates) in st.violation_rate.iter().enumerate() {
@@ -270,19 +298,35 @@ pub fn verify_cancellable(
                 // Stochastic MPC designs for w alone: with a mismatch D ≠ {0} its tubes do not
                 // cover d, and it promises nothing about the closed loop with d.
                 let applies = design.kind.is_some_and(ControllerKind::is_dsrmpc) || d_is_zero;
-                promises.push(Promise {
-                    controller: name.clone(),
-                    promise: "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1"
-                        .into(),
-                    holds: holds || !applies,
+                // Without a recursion guarantee, (11) bounds the violation probability of the
+                // plan the OCP found: at a step where it was infeasible the fallback acts and
+                // nothing is promised. The per-step ε is then a promise at feasible steps only.
+                let infeasible = (!recursive && st.infeasible_steps > 0)
+                    .then(|| format!("{} infeasible OCPs", st.infeasible_steps));
+                let infeasible_note = if infeasible.is_some() {
+                    format!(
+                        "; the OCP was infeasible at {} of {} steps, where the fallback acted: epsilon is promised at feasible steps only",
+                        st.infeasible_steps,
+                        runs * steps
+                    )
+                } else {
+                    String::new()
+                };
+                promises.push(promise(
+                    "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1",
+                    holds,
                     applies,
-                    conditional: d_left,
-                    detail: if applies {
-                        format!("{detail}{left_note}")
+                    if applies {
+                        premises(&[infeasible])
+                    } else {
+                        Vec::new()
+                    },
+                    if applies {
+                        format!("{detail}{infeasible_note}{left_note}")
                     } else {
                         format!("{detail}; its tubes cover w only, and D is not {{0}}")
                     },
-                });
+                ));
             }
             // Nominal MPC promises nothing about the closed loop; nor does a user's family.
             Some(ControllerKind::Nominal) | None => {}
@@ -309,6 +353,11 @@ mod tests {
             promise: "p".into(),
             holds,
             conditional,
+            conditions: if conditional {
+                vec!["d left D".into()]
+            } else {
+                Vec::new()
+            },
             applies,
             detail: String::new(),
         }

@@ -255,3 +255,81 @@ fn dsrmpc_options_select_the_variants() {
         assert_eq!(by_option.qp.hessian, by_name.qp.hessian, "{option}");
     }
 }
+
+/// The largest violation, over the rows of the plain terminal set Z_f = {A_f y ≤ b_f},
+/// y = (z, θ̃), of the image under the mode-2 step (z, θ̃) ↦ (x̃ + Φ(z − x̃), θ̃), x̃ = M_x θ̃:
+/// max over Z_f of a_r T y − b_r, one LP per row (issue 23 item 3). ≤ 0 means Z_f maps into
+/// itself.
+fn terminal_invariance_excess(d: &TrackingDesign) -> (f64, usize) {
+    let tf = &d.terminal;
+    let n = d.feedback.phi.nrows();
+    let nt = d.target().dim();
+    let mx = d.target().mx();
+    let mut t = nalgebra::DMatrix::<f64>::identity(n + nt, n + nt);
+    t.view_mut((0, 0), (n, n)).copy_from(&d.feedback.phi);
+    let ix = nalgebra::DMatrix::<f64>::identity(n, n) - &d.feedback.phi;
+    t.view_mut((0, n), (n, nt)).copy_from(&(ix * mx));
+    let mut worst = (f64::NEG_INFINITY, 0);
+    for r in 0..tf.a.nrows() {
+        let c: DVector<f64> = -(tf.a.row(r) * &t).transpose();
+        match solve_lp(&c, &tf.a, &tf.b).unwrap() {
+            LpOutcome::Optimal { value, .. } => {
+                let excess = -value - tf.b[r];
+                if excess > worst.0 {
+                    worst = (excess, r);
+                }
+            }
+            other => panic!("row {r}: {other:?}"),
+        }
+    }
+    worst
+}
+
+/// Issue 23 item 3: on dcdc_recursive.toml the scenario quantiles are not monotone (μ_6 =
+/// 0.12937 > μ_7 = 0.12821, η^w 0.1693 at i = 4 and 0.1678 at i = 5), and with the raw
+/// quantiles the plain Z_f was exceeded by 5.8e-3 on row u0 at j = 1 of its own LP. The back-offs
+/// are now running maxima: they never decrease, the raw quantiles are kept beside them, and
+/// the plain terminal set maps into itself.
+#[test]
+fn plain_back_offs_are_monotone_and_the_terminal_set_is_invariant() {
+    let s = scenario();
+    for kind in [ControllerKind::Dsrmpc, ControllerKind::Smpc] {
+        let d = TrackingDesign::new(&s.problem, kind).unwrap();
+        let t = d.tubes.as_ref().unwrap();
+        // The raw quantiles do dip here (the finding), so the test exercises the fix.
+        if kind == ControllerKind::Dsrmpc {
+            let dips = (2..t.mu_w_raw.len())
+                .filter(|&i| {
+                    (0..t.mu_w_raw[i].len()).any(|j| t.mu_w_raw[i][j] < t.mu_w_raw[i - 1][j])
+                })
+                .count();
+            assert!(
+                dips > 0,
+                "the raw input quantiles no longer dip on this scenario"
+            );
+        }
+        for i in 2..t.eta.len() {
+            for j in 0..t.eta[i].len() {
+                assert!(
+                    t.eta[i][j] >= t.eta[i - 1][j],
+                    "{kind:?} eta row {j} step {i}"
+                );
+                assert_eq!(t.eta[i][j], t.eta_d[i][j] + t.eta_w[i][j]);
+                assert!(t.eta_w[i][j] >= t.eta_w_raw[i][j]);
+            }
+        }
+        for i in 1..t.mu.len() {
+            for j in 0..t.mu[i].len() {
+                assert!(t.mu[i][j] >= t.mu[i - 1][j], "{kind:?} mu row {j} step {i}");
+            }
+        }
+        let last = t.eta.len() - 1;
+        assert!((0..t.eta_bar.len()).all(|j| t.eta_bar[j] >= t.eta[last][j]));
+        assert!((0..t.mu_bar.len()).all(|j| t.mu_bar[j] >= t.mu[last][j]));
+        let (excess, row) = terminal_invariance_excess(&d);
+        assert!(
+            excess <= 1e-9,
+            "{kind:?}: the plain terminal set is exceeded by {excess:e} on its row {row}"
+        );
+    }
+}

@@ -178,3 +178,43 @@ fn mismatch_outside_d_is_reported_and_makes_promises_conditional() {
         assert_eq!(c["d_max_excursion"].as_f64(), Some(0.0), "{name}");
     }
 }
+
+/// Issue 23 item 5: plain DS-RMPC's per-step ε follows only at steps where the OCP was feasible.
+/// On dcdc_recursive.toml the plain tubes lose feasibility (479 fallback steps in 1000
+/// realizations), and verify used to say [ok] unconditionally; the promise is now conditional
+/// with the count, while the recursive and first-step variants keep the unconditional one.
+#[test]
+fn verify_marks_plain_dsrmpc_conditional_on_feasibility() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_recursive.toml");
+    let out = dsmpc(&["verify", path, "--runs", "1000", "--json"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let chance = |c: &str| {
+        v["promises"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["controller"] == c && p["promise"].as_str().unwrap().starts_with("chance"))
+            .unwrap()
+            .clone()
+    };
+    let plain = chance("dsrmpc");
+    assert_eq!(plain["conditional"], true, "{plain}");
+    let cond = plain["conditions"][0].as_str().unwrap();
+    let count: usize = cond.split(' ').next().unwrap().parse().unwrap();
+    assert!(count > 0 && cond.ends_with("infeasible OCPs"), "{cond}");
+    for c in ["dsrmpc_recursive", "dsrmpc_first_step"] {
+        let p = chance(c);
+        assert_eq!(p["conditional"], false, "{p}");
+        assert_eq!(p["holds"], true, "{p}");
+    }
+    let text = dsmpc(&["verify", path, "--runs", "1000", "--controller", "dsrmpc"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains(&format!(
+            "[holds; conditional: {count} infeasible OCPs] dsrmpc"
+        )),
+        "{text}"
+    );
+}

@@ -297,6 +297,8 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
         "eta_bar_w": vector_json(ebw),
         "mu_bar_d": vector_json(mbd),
         "mu_bar_w": vector_json(mbw),
+        "eta_w_raw": d.tubes.as_ref().map(|t| vectors_json(&t.eta_w_raw)),
+        "mu_w_raw": d.tubes.as_ref().map(|t| vectors_json(&t.mu_w_raw)),
         "tightening": {
             "method": pr.controller.tightening.method,
             "samples": samples,

@@ -164,17 +164,27 @@ pub enum TighteningError {
 pub struct Tubes {
     /// η_i^d: worst case of `h_j'(Φ^{i−1}d + … + d)` over D (exact sums of support functions).
     pub eta_d: Vec<DVector<f64>>,
-    /// η_i^w: the (1 − ε_j)-quantile of `h_j'(Φ^{i−1}w + … + w)`.
+    /// η_i^w: an upper bound of the (1 − ε_j)-quantile of `h_j'(Φ^{i−1}w + … + w)`, raised
+    /// where needed so that η_i is nondecreasing in i (see [`Tubes::eta_w_raw`]).
     pub eta_w: Vec<DVector<f64>>,
-    /// η_i = η_i^d + η_i^w (11).
+    /// η_i^w as estimated step by step (the scenario quantile or the Chebyshev bound), before
+    /// the running maximum: sampled quantiles can dip from one step to the next.
+    pub eta_w_raw: Vec<DVector<f64>>,
+    /// η_i = η_i^d + η_i^w (11): the running maximum over steps 1..=i of η_l^d + (raw) η_l^w,
+    /// so that η_{i+1} ≥ η_i. The shifted plan and the plain terminal set need this (with
+    /// δ = 0 the shifted plan's step i is the old step i + 1, and the terminal set maps into
+    /// itself only if its back-offs do not decrease); a larger back-off keeps (11) valid.
     pub eta: Vec<DVector<f64>>,
     /// μ_i^d for the rows of G (with the directions K'Φ'^t g_j).
     pub mu_d: Vec<DVector<f64>>,
-    /// μ_i^w.
+    /// μ_i^w, raised like η_i^w so that μ_i is nondecreasing (from μ_0 = 0).
     pub mu_w: Vec<DVector<f64>>,
-    /// μ_i = μ_i^d + μ_i^w (15).
+    /// μ_i^w before the running maximum.
+    pub mu_w_raw: Vec<DVector<f64>>,
+    /// μ_i = μ_i^d + μ_i^w (15), nondecreasing in i like η_i.
     pub mu: Vec<DVector<f64>>,
-    /// η̄ ≥ η_i for all i ≥ `exact_steps` (η̄^d + η̄^w).
+    /// η̄ ≥ η_i for all i ≥ `exact_steps` (η̄^d + η̄^w), and η̄ ≥ η_{exact_steps}, so that the
+    /// sequence η_1, …, η_L, η̄, η̄, … the terminal set uses is nondecreasing.
     pub eta_bar: DVector<f64>,
     /// μ̄ ≥ μ_i for all i ≥ `exact_steps`.
     pub mu_bar: DVector<f64>,

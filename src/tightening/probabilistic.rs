@@ -329,9 +329,11 @@ pub fn probabilistic_tubes_with(
     let mut t = Tubes {
         eta_d: vec![],
         eta_w: vec![],
+        eta_w_raw: vec![],
         eta: vec![],
         mu_d: vec![],
         mu_w: vec![],
+        mu_w_raw: vec![],
         mu: vec![],
         eta_bar: DVector::zeros(r),
         mu_bar: DVector::zeros(q),
@@ -362,7 +364,70 @@ pub fn probabilistic_tubes_with(
     t.eta_bar_w = bwx;
     t.mu_bar_d = bdu;
     t.mu_bar_w = bwu;
+    make_monotone(&mut t);
     Ok(t)
+}
+
+/// Replaces η_i and μ_i by their running maxima (η from i = 1, since z_0 = x_k carries no state
+/// row; μ from μ_0 = 0) and raises η̄, μ̄ to at least the last of them, keeping the exact
+/// deterministic parts: η_i^w becomes max_{1≤l≤i}(η_l^d + η_l^w) − η_i^d ≥ η_i^w.
+///
+/// Why: the scenario quantiles are sampled, so η_i^w can dip (dcdc_recursive.toml: 0.1693 at
+/// i = 4, 0.1678 at i = 5), and D need not contain 0, so η_i^d can fall. A back-off that falls
+/// from step i to i + 1 breaks the invariance of the plain terminal set under
+/// (z, θ̃) ↦ (x̃ + Φ(z − x̃), θ̃) and the feasibility of the shifted plan with δ = 0. Raising
+/// a back-off only strengthens (11) and (15).
+fn make_monotone(t: &mut Tubes) {
+    fn running_max(
+        total: &mut [DVector<f64>],
+        det: &[DVector<f64>],
+        sto: &mut [DVector<f64>],
+        bar: &mut DVector<f64>,
+        bar_d: &DVector<f64>,
+        bar_w: &mut DVector<f64>,
+        first: usize,
+    ) {
+        for i in (first + 1)..total.len() {
+            let prev = total[i - 1].clone();
+            for j in 0..prev.len() {
+                if prev[j] > total[i][j] {
+                    total[i][j] = prev[j];
+                    sto[i][j] = prev[j] - det[i][j];
+                }
+            }
+        }
+        if let Some(last) = total.last() {
+            for j in 0..bar.len() {
+                if last[j] > bar[j] {
+                    bar[j] = last[j];
+                    bar_w[j] = last[j] - bar_d[j];
+                }
+            }
+        }
+    }
+    t.eta_w_raw = t.eta_w.clone();
+    t.mu_w_raw = t.mu_w.clone();
+    // η_0 = 0 is no row's back-off (the state rows start at i = 1); μ_0 = 0 is the hard input
+    // row's, so the input maxima start there.
+    let first_state = 1.min(t.eta.len().saturating_sub(1));
+    running_max(
+        &mut t.eta,
+        &t.eta_d,
+        &mut t.eta_w,
+        &mut t.eta_bar,
+        &t.eta_bar_d,
+        &mut t.eta_bar_w,
+        first_state,
+    );
+    running_max(
+        &mut t.mu,
+        &t.mu_d,
+        &mut t.mu_w,
+        &mut t.mu_bar,
+        &t.mu_bar_d,
+        &mut t.mu_bar_w,
+        0,
+    );
 }
 
 /// The power M with ‖Φ^M‖_F ≤ 1/2 and the factor 1/(1 − ‖Φ^M‖_F) of the geometric tail bound
