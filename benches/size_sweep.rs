@@ -370,6 +370,7 @@ fn record(c: Combo, p: &Problem, d: &Arc<TrackingDesign>) -> (Vec<DVector<f64>>,
             from_step: 0,
             value: vec![0.005; n],
         }],
+        noise: None,
     };
     let sim = SimulationSettings {
         x0,

@@ -184,9 +184,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (a, b) = (problem.model.a().clone(), problem.model.b().clone());
     let with_average = {
         let design = dsrmpc.clone();
-        ControllerFactory {
-            name: "dsrmpc_moving_average".into(),
-            make: Arc::new(move || {
+        ControllerFactory::new(
+            "dsrmpc_moving_average",
+            Arc::new(move || {
                 let estimator = Box::new(MovingAverage::new(&a, &b, 5));
                 Ok(Box::new(TrackingMpc::with_estimator(
                     design.clone(),
@@ -194,7 +194,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     estimator,
                 )?) as Box<dyn Controller>)
             }),
-        }
+        )
     };
 
     let mut factories = vec![factory(&dsrmpc, QpBackend::default()), with_average];
@@ -210,7 +210,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &scenario.plant,
         problem.model.c(),
         problem.model.d(),
-        &problem.w,
+        scenario.plant.noise_or(&problem.w),
         &scenario.simulation,
         &ctx,
         &MonteCarloOptions::default(),

@@ -73,6 +73,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             from_step: 5,
             value: vec![0.1, 0.1],
         }],
+        // The model's noise (what the controller assumes).
+        noise: None,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut x = v(&[2.5, 2.8]);

@@ -1,8 +1,10 @@
 //! The true plant, seen only by the simulator: `x⁺ = A_p x + B_p u + p_k + w_k`, with its own
-//! matrices and a schedule of persistent disturbances p_k.
+//! matrices, a schedule of persistent disturbances p_k and its own process noise w_k.
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
+
+use crate::uncertainty::StochasticDisturbance;
 
 /// A piecewise-constant schedule entry: `value` from step `from_step` on (until the next one).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -33,9 +35,17 @@ pub struct Plant {
     pub b: DMatrix<f64>,
     /// The persistent disturbance p_k (zero before the first entry).
     pub persistent: Vec<ScheduleEntry>,
+    /// The plant's own process noise w_k (`[plant.noise]`), which may differ from the model's
+    /// assumed W and distribution; `None`: the model's (what the controllers assume).
+    pub noise: Option<StochasticDisturbance>,
 }
 
 impl Plant {
+    /// The noise the simulator draws: the plant's own, else the model's `assumed` one.
+    pub fn noise_or<'a>(&'a self, assumed: &'a StochasticDisturbance) -> &'a StochasticDisturbance {
+        self.noise.as_ref().unwrap_or(assumed)
+    }
+
     /// `x⁺ = A_p x + B_p u + p_k + w` into `out` (no allocation).
     pub fn step(
         &self,

@@ -15,7 +15,7 @@ use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{
     monte_carlo, ControllerFactory, ControllerStatistics, MismatchMonitor, MonteCarloOptions,
-    MonteCarloResult, StatsContext,
+    MonteCarloResult, NoiseMonitor, StatsContext, TighteningMonitor,
 };
 use crate::terminal::TerminalError;
 
@@ -63,6 +63,14 @@ pub fn factory(design: &Arc<TrackingDesign>, backend: QpBackend) -> ControllerFa
         name: design.name.clone(),
         make: Arc::new(move || {
             Ok(Box::new(TrackingMpc::with_backend(d.clone(), backend)?) as Box<dyn Controller>)
+        }),
+        tightening: design.tubes.as_ref().map(|t| {
+            Arc::new(TighteningMonitor::new(
+                &design.feedback.phi,
+                &design.problem().constraints.h,
+                t,
+                design.horizon,
+            ))
         }),
     }
 }
@@ -345,6 +353,7 @@ pub fn stats_context(scenario: &Scenario) -> Result<StatsContext, Error> {
             pr.model.b(),
             pr.d_set.clone(),
         )),
+        noise: Some(NoiseMonitor::new(pr.w.set().clone())),
     })
 }
 
@@ -389,7 +398,7 @@ pub fn run_study_observed(
         &scenario.plant,
         pr.model.c(),
         pr.model.d(),
-        &pr.w,
+        scenario.plant.noise_or(&pr.w),
         &scenario.simulation,
         &ctx,
         options,

@@ -203,7 +203,7 @@ pub fn verify_cancellable(
             ),
         });
         let d_left = st.d_outside_rate.iter().any(|&r| r > 0.0);
-        let left_note = if d_left {
+        let mut left_note = if d_left {
             format!(
                 "; the true mismatch left D (in up to {:.1} % of the realizations per step, largest excursion {})",
                 100.0 * st.d_outside_rate.iter().copied().fold(0.0, f64::max),
@@ -212,11 +212,22 @@ pub fn verify_cancellable(
         } else {
             String::new()
         };
+        let w_left = st.w_outside_rate.iter().any(|&r| r > 0.0);
+        if w_left {
+            left_note.push_str(&format!(
+                "; the plant's noise left W (in up to {:.1} % of the realizations per step, largest excursion {})",
+                100.0 * st.w_outside_rate.iter().copied().fold(0.0, f64::max),
+                Num(st.w_max_excursion)
+            ));
+        }
         // The premises every promise below rests on, as far as the study saw them fail.
         let premises = |extra: &[Option<String>]| -> Vec<String> {
             let mut c = Vec::new();
             if d_left {
                 c.push("d left D".to_string());
+            }
+            if w_left {
+                c.push("w left W".to_string());
             }
             c.extend(extra.iter().flatten().cloned());
             c
@@ -303,6 +314,8 @@ pub fn verify_cancellable(
                 // nothing is promised. The per-step ε is then a promise at feasible steps only.
                 let infeasible = (!recursive && st.infeasible_steps > 0)
                     .then(|| format!("{} infeasible OCPs", st.infeasible_steps));
+                let (tube_failed, tube_note) =
+                    tightening_check(st, &c.eps_x, scenario.plant.noise.is_some());
                 let infeasible_note = if infeasible.is_some() {
                     format!(
                         "; the OCP was infeasible at {} of {} steps, where the fallback acted: epsilon is promised at feasible steps only",
@@ -317,12 +330,12 @@ pub fn verify_cancellable(
                     holds,
                     applies,
                     if applies {
-                        premises(&[infeasible])
+                        premises(&[infeasible, tube_failed])
                     } else {
                         Vec::new()
                     },
                     if applies {
-                        format!("{detail}{infeasible_note}{left_note}")
+                        format!("{detail}{infeasible_note}{tube_note}{left_note}")
                     } else {
                         format!("{detail}; its tubes cover w only, and D is not {{0}}")
                     },
@@ -341,6 +354,64 @@ pub fn verify_cancellable(
             .map(|s| (s.kind.name().to_string(), s.reason.clone()))
             .collect(),
     })
+}
+
+/// The check of the distributional premise of (11) from the study's tightening monitor: the
+/// least likely exceedance rate of η_i^w (row j, step i) under the premise, tested like the
+/// violation rates (binomial tail against [`VERIFY_DELTA`] over the N·r tests; the windows are
+/// disjoint, hence independent draws). Returns the condition when the premise failed and a note
+/// for the detail (also when it held, if the plant draws its own noise).
+fn tightening_check(
+    st: &crate::sim::ControllerStatistics,
+    eps: &[f64],
+    own_noise: bool,
+) -> (Option<String>, String) {
+    let windows = st.tightening_windows;
+    if windows == 0 || st.tightening_exceedance.is_empty() {
+        return (None, String::new());
+    }
+    let tests = st
+        .tightening_exceedance
+        .iter()
+        .map(Vec::len)
+        .sum::<usize>()
+        .max(1);
+    let threshold = VERIFY_DELTA / tests as f64;
+    let mut worst: Option<(usize, usize, usize, f64)> = None;
+    for (j, rates) in st.tightening_exceedance.iter().enumerate() {
+        let Some(&e) = eps.get(j) else { continue };
+        for (i, r) in rates.iter().enumerate() {
+            let count = (r * windows as f64).round() as usize;
+            let tail = binomial_upper_tail(count, windows, e);
+            if worst.is_none_or(|w| tail < w.3) {
+                worst = Some((j, i + 1, count, tail));
+            }
+        }
+    }
+    let Some((j, i, count, tail)) = worst else {
+        return (None, String::new());
+    };
+    let failed = tail < threshold;
+    let what = format!(
+        "the w-part of the {i}-step error exceeded eta_w on constraints.state[{j}] in {count}/{windows} windows (rate {:.3}, epsilon {}, P[Bin >= count] = {:.2e} vs {:.2e})",
+        count as f64 / windows as f64,
+        Num(eps[j]),
+        tail,
+        threshold
+    );
+    if failed {
+        (
+            Some("w is not distributed as assumed (eta_w exceeded)".into()),
+            format!("; {what}: the back-offs do not hold for the plant's noise"),
+        )
+    } else if own_noise {
+        (
+            None,
+            format!("; the plant draws its own noise ([plant.noise]); its least likely tube test: {what}"),
+        )
+    } else {
+        (None, String::new())
+    }
 }
 
 #[cfg(test)]

@@ -249,7 +249,7 @@ fn a_user_family_is_designed_and_run() {
         &sc.plant,
         pr.model.c(),
         pr.model.d(),
-        &pr.w,
+        sc.plant.noise_or(&pr.w),
         &sc.simulation,
         &stats_context(&sc).unwrap(),
         &MonteCarloOptions::default(),
@@ -428,14 +428,11 @@ fn a_user_estimator_in_a_monte_carlo_study() {
         })
     };
     let result = monte_carlo(
-        &[ControllerFactory {
-            name: "dsrmpc_average".into(),
-            make,
-        }],
+        &[ControllerFactory::new("dsrmpc_average", make)],
         &sc.plant,
         pr.model.c(),
         pr.model.d(),
-        &pr.w,
+        sc.plant.noise_or(&pr.w),
         &sc.simulation,
         &stats_context(&sc).unwrap(),
         &MonteCarloOptions::default(),

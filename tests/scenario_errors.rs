@@ -380,7 +380,7 @@ fn unknown_distribution() {
         &[
             "uncertainty.stochastic.distribution",
             "unknown distribution \"laplace\"",
-            "expected \"truncated_gaussian\", \"uniform\" or \"empirical\"",
+            "expected \"truncated_gaussian\", \"uniform\", \"beta\", \"mixture\" or \"empirical\"",
         ],
     );
 }

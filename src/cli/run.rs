@@ -255,6 +255,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             );
         }
     }
+    // Likewise w_k ∈ W, which can fail only when the plant draws its own noise.
+    if let Some((name, st)) = study.statistics.first() {
+        let worst = st.w_outside_rate.iter().copied().fold(0.0, f64::max);
+        if worst > 0.0 {
+            eprintln!(
+                "warning: the plant's noise ([plant.noise]) left the model's W in up to {:.1} % of the realizations per step (largest excursion {}); guarantees that assume w_k ∈ W are conditional here (summary.json: w_outside_rate, w_max_excursion; first controller {name})",
+                100.0 * worst,
+                dsmpc::display::Num(st.w_max_excursion)
+            );
+        }
+    }
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
     let summary = part_summary(&part, &order);
     let ap = args.out.join(ACCUMULATORS_FILE);

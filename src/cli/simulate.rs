@@ -79,7 +79,7 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     let sizes = (args.steps, args.runs, seed);
     let (pl, w, x0) = (
         &scenario.plant,
-        &scenario.problem.w,
+        scenario.plant.noise_or(&scenario.problem.w),
         &scenario.simulation.x0,
     );
     let data = if args.closed_loop {

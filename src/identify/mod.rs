@@ -855,6 +855,7 @@ mod tests {
                 from_step: 0,
                 value: vec![0.05, -0.02],
             }],
+            noise: None,
         };
         let w = StochasticDisturbance::new(
             DisturbanceSet::Box(BoxSet::new(dvector![-0.01, -0.02], dvector![0.01, 0.02]).unwrap()),
@@ -1286,6 +1287,7 @@ mod tests {
             a: &a + dmatrix![0.03, 0.0; 0.0, 0.0],
             b: b.clone(),
             persistent: vec![],
+            noise: None,
         };
         let w = StochasticDisturbance::new(
             DisturbanceSet::Box(BoxSet::new(dvector![0.0, -0.02], dvector![0.0, 0.02]).unwrap()),

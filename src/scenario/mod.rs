@@ -19,8 +19,11 @@ use crate::plant::{Plant, ScheduleEntry};
 use crate::sets::{BoxSet, HPolytope};
 use crate::sim::SimulationSettings;
 use crate::tightening::RpiSettings;
-use crate::uncertainty::{DisturbanceSet, MismatchBound, StochasticDisturbance, StochasticKind};
-use raw::Rows;
+use crate::uncertainty::{
+    ComponentShape, DisturbanceSet, MismatchBound, MixtureComponent, StochasticDisturbance,
+    StochasticKind,
+};
+use raw::{RawComponent, RawStochastic, Rows};
 
 /// The DC-DC converter scenario of Section 5 (identical to `scenarios/dcdc.toml`).
 pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/dcdc.toml");
@@ -286,6 +289,206 @@ fn polytope(key: &str, h: &Rows, rhs: &[f64], n: usize) -> Result<DisturbanceSet
     let hv = vector(&format!("{key}.h"), rhs, Some(hm.nrows()))?;
     let p = HPolytope::new(hm, hv).map_err(|e| invalid(key, e.to_string()))?;
     DisturbanceSet::polytope(p, key).map_err(|e| keyed(key, e.to_string()))
+}
+
+/// W and the distribution of w from a `[uncertainty.stochastic]`-like table (also
+/// `[plant.noise]`), through [`StochasticDisturbance::new`]'s checks; `wkey` names the table.
+fn stochastic(
+    wkey: &str,
+    rs: &RawStochastic,
+    n: usize,
+) -> Result<StochasticDisturbance, ScenarioError> {
+    let w_set = match (&rs.lower, &rs.upper, &rs.H, &rs.h) {
+        (Some(lo), Some(hi), None, None) => DisturbanceSet::Box(boxset(wkey, lo, hi, n)?),
+        (None, None, Some(h), Some(rhs)) => polytope(wkey, h, rhs, n)?,
+        _ => {
+            return Err(invalid(
+                wkey,
+                "give W either as a box (lower and upper) or as a polytope (H and h)",
+            ))
+        }
+    };
+    let kind = match rs.distribution.as_str() {
+        "truncated_gaussian" => {
+            let cov = rs
+                .covariance
+                .as_ref()
+                .ok_or_else(|| invalid(&format!("{wkey}.covariance"), "required for truncated_gaussian"))?;
+            StochasticKind::TruncatedGaussian {
+                covariance: weight(&format!("{wkey}.covariance"), cov, n, true)?,
+            }
+        }
+        "uniform" => {
+            if rs.covariance.is_some() {
+                return Err(invalid(
+                    &format!("{wkey}.covariance"),
+                    "not used by the uniform distribution; remove it",
+                ));
+            }
+            StochasticKind::Uniform
+        }
+        "empirical" => {
+            if rs.covariance.is_some() {
+                return Err(invalid(
+                    &format!("{wkey}.covariance"),
+                    "not used by the empirical distribution; remove it",
+                ));
+            }
+            let skey = format!("{wkey}.samples");
+            let rows = rs
+                .samples
+                .as_ref()
+                .ok_or_else(|| invalid(&skey, "required for empirical (one sample per row)"))?;
+            if rows.len() > crate::uncertainty::MAX_EMPIRICAL_SAMPLES {
+                return Err(invalid(
+                    &skey,
+                    format!("at most {} samples, found {}", crate::uncertainty::MAX_EMPIRICAL_SAMPLES, rows.len()),
+                ));
+            }
+            StochasticKind::Empirical {
+                samples: matrix(&skey, rows, None)?.transpose(),
+            }
+        }
+        "beta" => {
+            let DisturbanceSet::Box(_) = &w_set else {
+                return Err(invalid(wkey, "the beta distribution needs W as a box (lower and upper)"));
+            };
+            match (&rs.a, &rs.b) {
+                (Some(a), Some(b)) => StochasticKind::Beta {
+                    a: vector(&format!("{wkey}.a"), a, Some(n))?,
+                    b: vector(&format!("{wkey}.b"), b, Some(n))?,
+                },
+                _ => {
+                    return Err(invalid(
+                        wkey,
+                        "the beta distribution needs both a and b (one per state; a = b = 0.5 is the arcsine law)",
+                    ))
+                }
+            }
+        }
+        "mixture" => {
+            let ckey = format!("{wkey}.components");
+            let list = rs
+                .components
+                .as_ref()
+                .ok_or_else(|| invalid(&ckey, "required for mixture (an array of tables)"))?;
+            if list.is_empty() || list.len() > crate::uncertainty::MAX_MIXTURE_COMPONENTS {
+                return Err(invalid(
+                    &ckey,
+                    format!(
+                        "needs between 1 and {} components, found {}",
+                        crate::uncertainty::MAX_MIXTURE_COMPONENTS,
+                        list.len()
+                    ),
+                ));
+            }
+            let bbox = w_set
+                .bounding_box()
+                .map_err(|e| invalid(wkey, e.to_string()))?;
+            let components = list
+                .iter()
+                .enumerate()
+                .map(|(c, rc)| component(&format!("{ckey}[{c}]"), rc, &bbox, n))
+                .collect::<Result<Vec<_>, _>>()?;
+            StochasticKind::Mixture { components }
+        }
+        other => {
+            return Err(invalid(
+                &format!("{wkey}.distribution"),
+                format!("unknown distribution \"{other}\"; expected \"truncated_gaussian\", \"uniform\", \"beta\", \"mixture\" or \"empirical\""),
+            ))
+        }
+    };
+    if rs.samples.is_some() && rs.distribution != "empirical" {
+        return Err(invalid(
+            &format!("{wkey}.samples"),
+            "used only by the empirical distribution; remove it",
+        ));
+    }
+    crate::checks::w_centred(wkey, &w_set)?;
+    for (given, what, dist) in [
+        (rs.a.is_some(), "a", "beta"),
+        (rs.b.is_some(), "b", "beta"),
+        (rs.components.is_some(), "components", "mixture"),
+    ] {
+        if given && rs.distribution != dist {
+            return Err(invalid(
+                &format!("{wkey}.{what}"),
+                format!("used only by the {dist} distribution; remove it"),
+            ));
+        }
+    }
+    StochasticDisturbance::new(w_set, kind, wkey).map_err(|e| keyed(wkey, e.to_string()))
+}
+
+/// One component of a mixture, on its own box (default: W's bounding box).
+fn component(
+    key: &str,
+    rc: &RawComponent,
+    bbox: &BoxSet,
+    n: usize,
+) -> Result<MixtureComponent, ScenarioError> {
+    let support = match (&rc.lower, &rc.upper) {
+        (None, None) => bbox.clone(),
+        (Some(lo), Some(hi)) => boxset(key, lo, hi, n)?,
+        _ => {
+            return Err(invalid(
+                key,
+                "give both lower and upper (its box), or neither (W's box)",
+            ))
+        }
+    };
+    let unused = |given: bool, what: &str| -> Result<(), ScenarioError> {
+        if given {
+            return Err(invalid(
+                &format!("{key}.{what}"),
+                format!("not used by a {} component; remove it", rc.distribution),
+            ));
+        }
+        Ok(())
+    };
+    let shape = match rc.distribution.as_str() {
+        "uniform" => {
+            unused(rc.a.is_some() || rc.b.is_some(), "a/b")?;
+            unused(rc.mean.is_some() || rc.variance.is_some(), "mean/variance")?;
+            ComponentShape::Uniform
+        }
+        "beta" => {
+            unused(rc.mean.is_some() || rc.variance.is_some(), "mean/variance")?;
+            match (&rc.a, &rc.b) {
+                (Some(a), Some(b)) => ComponentShape::Beta {
+                    a: vector(&format!("{key}.a"), a, Some(n))?,
+                    b: vector(&format!("{key}.b"), b, Some(n))?,
+                },
+                _ => return Err(invalid(key, "a beta component needs both a and b (one per state)")),
+            }
+        }
+        "truncated_gaussian" => {
+            unused(rc.a.is_some() || rc.b.is_some(), "a/b")?;
+            let variance = rc
+                .variance
+                .as_ref()
+                .ok_or_else(|| invalid(&format!("{key}.variance"), "required for a truncated_gaussian component (one per state: the components have independent coordinates)"))?;
+            ComponentShape::TruncatedGaussian {
+                mean: match &rc.mean {
+                    Some(m) => vector(&format!("{key}.mean"), m, Some(n))?,
+                    None => DVector::zeros(n),
+                },
+                variance: vector(&format!("{key}.variance"), variance, Some(n))?,
+            }
+        }
+        other => {
+            return Err(invalid(
+                &format!("{key}.distribution"),
+                format!("unknown component distribution \"{other}\"; expected \"uniform\", \"beta\" or \"truncated_gaussian\""),
+            ))
+        }
+    };
+    Ok(MixtureComponent {
+        weight: rc.weight,
+        support,
+        shape,
+    })
 }
 
 /// An error message of the form `key: reason` from another module, as a scenario error (the
@@ -597,11 +800,16 @@ impl Scenario {
                     schedule("plant.persistent", &pl.persistent, n)?;
                     pl.persistent.clone()
                 },
+                noise: match &pl.noise {
+                    Some(rs) => Some(stochastic("plant.noise", rs, n)?),
+                    None => None,
+                },
             },
             None => Plant {
                 a: a.clone(),
                 b: b.clone(),
                 persistent: vec![],
+                noise: None,
             },
         };
 
@@ -688,75 +896,7 @@ impl Scenario {
         };
 
         // W.
-        let wkey = "uncertainty.stochastic";
-        let rs = &raw.uncertainty.stochastic;
-        let w_set = match (&rs.lower, &rs.upper, &rs.H, &rs.h) {
-            (Some(lo), Some(hi), None, None) => DisturbanceSet::Box(boxset(wkey, lo, hi, n)?),
-            (None, None, Some(h), Some(rhs)) => polytope(wkey, h, rhs, n)?,
-            _ => {
-                return Err(invalid(
-                    wkey,
-                    "give W either as a box (lower and upper) or as a polytope (H and h)",
-                ))
-            }
-        };
-        let kind = match rs.distribution.as_str() {
-            "truncated_gaussian" => {
-                let cov = rs
-                    .covariance
-                    .as_ref()
-                    .ok_or_else(|| invalid(&format!("{wkey}.covariance"), "required for truncated_gaussian"))?;
-                StochasticKind::TruncatedGaussian {
-                    covariance: weight(&format!("{wkey}.covariance"), cov, n, true)?,
-                }
-            }
-            "uniform" => {
-                if rs.covariance.is_some() {
-                    return Err(invalid(
-                        &format!("{wkey}.covariance"),
-                        "not used by the uniform distribution; remove it",
-                    ));
-                }
-                StochasticKind::Uniform
-            }
-            "empirical" => {
-                if rs.covariance.is_some() {
-                    return Err(invalid(
-                        &format!("{wkey}.covariance"),
-                        "not used by the empirical distribution; remove it",
-                    ));
-                }
-                let skey = format!("{wkey}.samples");
-                let rows = rs
-                    .samples
-                    .as_ref()
-                    .ok_or_else(|| invalid(&skey, "required for empirical (one sample per row)"))?;
-                if rows.len() > crate::uncertainty::MAX_EMPIRICAL_SAMPLES {
-                    return Err(invalid(
-                        &skey,
-                        format!("at most {} samples, found {}", crate::uncertainty::MAX_EMPIRICAL_SAMPLES, rows.len()),
-                    ));
-                }
-                StochasticKind::Empirical {
-                    samples: matrix(&skey, rows, None)?.transpose(),
-                }
-            }
-            other => {
-                return Err(invalid(
-                    &format!("{wkey}.distribution"),
-                    format!("unknown distribution \"{other}\"; expected \"truncated_gaussian\", \"uniform\" or \"empirical\""),
-                ))
-            }
-        };
-        if rs.samples.is_some() && rs.distribution != "empirical" {
-            return Err(invalid(
-                &format!("{wkey}.samples"),
-                "used only by the empirical distribution; remove it",
-            ));
-        }
-        crate::checks::w_centred(wkey, &w_set)?;
-        let w = StochasticDisturbance::new(w_set, kind, wkey)
-            .map_err(|e| keyed(wkey, e.to_string()))?;
+        let w = stochastic("uncertainty.stochastic", &raw.uncertainty.stochastic, n)?;
 
         // Constraints: parsed here, checked by Constraints::new (the same checks as the API's).
         let rc = &raw.constraints;

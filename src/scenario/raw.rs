@@ -65,6 +65,9 @@ pub struct RawPlant {
     /// Persistent disturbance schedule.
     #[serde(default)]
     pub persistent: Vec<ScheduleEntry>,
+    /// The plant's own process noise, with the keys of `[uncertainty.stochastic]` (default:
+    /// the model's W and distribution). What the simulator draws; the controllers never see it.
+    pub noise: Option<RawStochastic>,
 }
 
 /// `[uncertainty]`.
@@ -126,8 +129,14 @@ pub struct RawMismatch {
 #[serde(deny_unknown_fields)]
 #[allow(non_snake_case)]
 pub struct RawStochastic {
-    /// `truncated_gaussian`, `uniform` or `empirical`.
+    /// `truncated_gaussian`, `uniform`, `empirical`, `beta` or `mixture`.
     pub distribution: String,
+    /// Beta: first shape parameter per state.
+    pub a: Option<Vec<f64>>,
+    /// Beta: second shape parameter per state.
+    pub b: Option<Vec<f64>>,
+    /// Mixture: the components.
+    pub components: Option<Vec<RawComponent>>,
     /// The samples of the empirical distribution, one per row.
     pub samples: Option<Rows>,
     /// Gaussian covariance (before truncation).
@@ -140,6 +149,28 @@ pub struct RawStochastic {
     pub H: Option<Rows>,
     /// Polytope h of W.
     pub h: Option<Vec<f64>>,
+}
+
+/// One component of `distribution = "mixture"`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawComponent {
+    /// Its probability.
+    pub weight: f64,
+    /// `uniform`, `beta` or `truncated_gaussian` (independent coordinates).
+    pub distribution: String,
+    /// Its box, lower (default: W's bounding box).
+    pub lower: Option<Vec<f64>>,
+    /// Its box, upper.
+    pub upper: Option<Vec<f64>>,
+    /// Beta: first shape parameter per state.
+    pub a: Option<Vec<f64>>,
+    /// Beta: second shape parameter per state.
+    pub b: Option<Vec<f64>>,
+    /// Truncated Gaussian: the mean before truncation (default 0).
+    pub mean: Option<Vec<f64>>,
+    /// Truncated Gaussian: the variance of each coordinate before truncation.
+    pub variance: Option<Vec<f64>>,
 }
 
 /// `[constraints]`.

@@ -51,6 +51,8 @@ pub struct Realization {
     /// ([`crate::controller::Controller::nominal_state`]); NaN at the steps without one (the
     /// fallback acted). `None` for controllers whose plan starts at x_k.
     pub nominal: Option<DMatrix<f64>>,
+    /// The plant's process noise w_0..w_{T−1} (n × T) the realization drew.
+    pub disturbances: DMatrix<f64>,
     /// Whether step k used the fallback policy.
     pub fallback: Vec<bool>,
     /// Step times.
@@ -119,6 +121,7 @@ pub fn simulate(
         outputs,
         setpoints,
         nominal,
+        disturbances: w.columns(0, t).into_owned(),
         fallback,
         step_times,
     })

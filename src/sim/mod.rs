@@ -3,6 +3,7 @@
 mod closed_loop;
 mod data;
 mod excitation;
+mod monitor;
 mod monte_carlo;
 pub mod sketch;
 mod statistics;
@@ -13,6 +14,7 @@ pub use excitation::{
     simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationError,
     ExcitationKind, ExcitationSettings, IdentificationData, MAX_EXPERIMENT_STATE,
 };
+pub use monitor::{NoiseMonitor, TighteningMonitor};
 pub use monte_carlo::{
     disturbance_sequence, monte_carlo, realization_rng, shard_share, CancelFlag, ControllerFactory,
     MonteCarloOptions, MonteCarloResult,

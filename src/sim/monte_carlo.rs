@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::closed_loop::{simulate, Realization, SimulationSettings};
+use super::monitor::TighteningMonitor;
 use super::statistics::{ControllerAccumulator, StatsContext};
 use crate::controller::{Controller, ControllerError};
 use crate::plant::Plant;
@@ -22,6 +23,23 @@ pub struct ControllerFactory {
     pub name: String,
     /// The constructor.
     pub make: Arc<dyn Fn() -> Result<Box<dyn Controller>, ControllerError> + Send + Sync>,
+    /// The check of the controller's stochastic back-offs against the plant's drawn noise
+    /// (controllers with tubes; `None`: not monitored).
+    pub tightening: Option<Arc<TighteningMonitor>>,
+}
+
+impl ControllerFactory {
+    /// A factory named `name` making controllers with `make`, without a tightening monitor.
+    pub fn new(
+        name: impl Into<String>,
+        make: Arc<dyn Fn() -> Result<Box<dyn Controller>, ControllerError> + Send + Sync>,
+    ) -> Self {
+        Self {
+            name: name.into(),
+            make,
+            tightening: None,
+        }
+    }
 }
 
 impl std::fmt::Debug for ControllerFactory {
@@ -194,8 +212,11 @@ pub fn monte_carlo(
         )
         .try_fold(empty, |mut acc, item| {
             let (r, reals) = item?;
-            for (a, real) in acc.0.iter_mut().zip(reals.iter()) {
+            for ((a, real), f) in acc.0.iter_mut().zip(reals.iter()).zip(factories) {
                 a.add(real, ctx);
+                if let Some(mon) = &f.tightening {
+                    a.add_tightening(real, mon);
+                }
             }
             if r < options.keep {
                 acc.1.push((r, reals));

@@ -4,6 +4,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::closed_loop::Realization;
+use super::monitor::{NoiseMonitor, TighteningMonitor};
 use super::sketch::{FixedSum, QuantileSketch};
 use crate::design::Constraints;
 use crate::plant::{schedule_value, ScheduleEntry};
@@ -97,6 +98,24 @@ pub struct ControllerStatistics {
     /// the largest violation of a bound of D; `f64::MAX` stands for a non-finite d_k).
     #[serde(default)]
     pub d_max_excursion: f64,
+    /// Per step k = 0..T−1: the fraction of realizations whose drawn w_k lies outside the
+    /// model's W (by more than [`MISMATCH_TOLERANCE`]). 0 when the plant's noise is the assumed
+    /// one; with `[plant.noise]` anything else means the robust parts of the promises are
+    /// conditional. Empty when not monitored.
+    #[serde(default)]
+    pub w_outside_rate: Vec<f64>,
+    /// The largest excursion of a drawn w_k outside W (`f64::MAX` for a non-finite one).
+    #[serde(default)]
+    pub w_max_excursion: f64,
+    /// `[j][i − 1]`: the fraction of the disjoint windows ([`TighteningMonitor`]) in which
+    /// the w-part of the i-step error on state row j exceeded the design's η_i^w; under the
+    /// premise of (11) at most ε_j up to sampling. Empty for controllers without tubes.
+    #[serde(default)]
+    pub tightening_exceedance: Vec<Vec<f64>>,
+    /// The number of windows behind [`Self::tightening_exceedance`] (independent draws of the
+    /// tube error when the w_k are independent).
+    #[serde(default)]
+    pub tightening_windows: usize,
 }
 
 /// d_k counts as outside D when its excursion exceeds this, relative to 1 + the largest
@@ -173,6 +192,8 @@ pub struct StatsContext {
     pub tail_steps: usize,
     /// The check of d_k ∈ D (none: not reported).
     pub mismatch: Option<MismatchMonitor>,
+    /// The check of w_k ∈ W (none: not reported).
+    pub noise: Option<NoiseMonitor>,
 }
 
 /// Per-step streaming statistics of one quantity (a vector per step).
@@ -311,6 +332,18 @@ pub struct ControllerAccumulator {
     /// The plans' nominal initial states z_0 per step (robust tube MPC), where defined.
     #[serde(default)]
     nominal: SeriesAccumulator,
+    /// Per step k < T: realizations with w_k outside the model's W.
+    #[serde(default)]
+    w_outside: Vec<u64>,
+    /// The largest excursion of w_k outside W (a maximum, exact under merging).
+    #[serde(default)]
+    w_excursion: f64,
+    /// Windows counted by the tightening monitor.
+    #[serde(default)]
+    tube_windows: u64,
+    /// `[j][i − 1]`: windows with the w-part of the i-step error above η_i^w on row j.
+    #[serde(default)]
+    tube_exceed: Vec<Vec<u64>>,
 }
 
 impl ControllerAccumulator {
@@ -337,6 +370,20 @@ impl ControllerAccumulator {
                     self.d_outside[k] += 1;
                 }
                 self.d_excursion = self.d_excursion.max(e);
+            }
+        }
+        if let Some(mon) = &ctx.noise {
+            let w = &real.disturbances;
+            if self.w_outside.len() != w.ncols() {
+                self.w_outside = vec![0; w.ncols()];
+            }
+            for k in 0..w.ncols() {
+                let e = mon.set.excursion(&w.column(k).into_owned());
+                let e = if e.is_finite() { e } else { f64::MAX };
+                if e > mon.tolerance {
+                    self.w_outside[k] += 1;
+                }
+                self.w_excursion = self.w_excursion.max(e);
             }
         }
         self.runs += 1;
@@ -408,6 +455,16 @@ impl ControllerAccumulator {
         }
     }
 
+    /// Counts the tightening windows of a realization just [added](Self::add) (the
+    /// controller's own monitor; see [`TighteningMonitor`]).
+    pub fn add_tightening(&mut self, real: &Realization, monitor: &TighteningMonitor) {
+        let (r, n_h) = (monitor.rows.nrows(), monitor.horizon());
+        if self.tube_exceed.len() != r || self.tube_exceed.first().is_some_and(|v| v.len() != n_h) {
+            self.tube_exceed = vec![vec![0; n_h]; r];
+        }
+        self.tube_windows += monitor.count(&real.disturbances, &mut self.tube_exceed);
+    }
+
     /// Adds everything counted by `other`.
     pub fn merge(&mut self, other: &Self) {
         if self.runs == 0 {
@@ -457,6 +514,23 @@ impl ControllerAccumulator {
             *x += y;
         }
         self.d_excursion = self.d_excursion.max(other.d_excursion);
+        if self.w_outside.len() < other.w_outside.len() {
+            self.w_outside.resize(other.w_outside.len(), 0);
+        }
+        for (x, y) in self.w_outside.iter_mut().zip(other.w_outside.iter()) {
+            *x += y;
+        }
+        self.w_excursion = self.w_excursion.max(other.w_excursion);
+        if self.tube_exceed.is_empty() {
+            self.tube_exceed = other.tube_exceed.clone();
+        } else {
+            for (a, b) in self.tube_exceed.iter_mut().zip(other.tube_exceed.iter()) {
+                for (x, y) in a.iter_mut().zip(b.iter()) {
+                    *x += y;
+                }
+            }
+        }
+        self.tube_windows += other.tube_windows;
     }
 
     /// Checks a merged-in accumulator (read from a file) against the study it claims to be
@@ -514,6 +588,29 @@ impl ControllerAccumulator {
         }
         if self.d_outside.iter().any(|&c| c > runs) || !(self.d_excursion >= 0.0) {
             return Err("d_outside / d_excursion out of range".into());
+        }
+        if !(self.w_outside.is_empty() || self.w_outside.len() == steps) {
+            return Err(format!(
+                "w_outside: {} steps, expected {steps}",
+                self.w_outside.len()
+            ));
+        }
+        if self.w_outside.iter().any(|&c| c > runs) || !(self.w_excursion >= 0.0) {
+            return Err("w_outside / w_excursion out of range".into());
+        }
+        // At most one window per horizon-length stretch of every realization.
+        if self.tube_windows > cells
+            || self
+                .tube_exceed
+                .iter()
+                .any(|v| v.len() != self.tube_exceed[0].len())
+            || self
+                .tube_exceed
+                .iter()
+                .flatten()
+                .any(|&c| c > self.tube_windows)
+        {
+            return Err("tube_windows / tube_exceed out of range".into());
         }
         self.states.check("states", len, runs)?;
         self.outputs.check("outputs", len, runs)?;
@@ -586,6 +683,16 @@ impl ControllerAccumulator {
                 + self.inputs.dropped()) as usize,
             d_outside_rate: rate(&self.d_outside),
             d_max_excursion: self.d_excursion,
+            w_outside_rate: rate(&self.w_outside),
+            w_max_excursion: self.w_excursion,
+            tightening_exceedance: {
+                let windows = self.tube_windows.max(1) as f64;
+                self.tube_exceed
+                    .iter()
+                    .map(|v| v.iter().map(|c| *c as f64 / windows).collect())
+                    .collect()
+            },
+            tightening_windows: self.tube_windows as usize,
         }
     }
 }
@@ -635,6 +742,7 @@ mod tests {
                     a: DMatrix::from_element(1, 1, 0.6),
                     b: DMatrix::from_element(1, 1, 1.0),
                     persistent: Vec::new(),
+                    noise: None,
                 },
                 model.a(),
                 model.b(),
@@ -646,6 +754,13 @@ mod tests {
                     .unwrap(),
                 ),
             )),
+            noise: Some(NoiseMonitor::new(DisturbanceSet::Box(
+                crate::sets::BoxSet::new(
+                    DVector::from_element(1, -0.1),
+                    DVector::from_element(1, 0.1),
+                )
+                .unwrap(),
+            ))),
         }
     }
 
@@ -658,6 +773,7 @@ mod tests {
             outputs: DMatrix::from_fn(1, t + 1, |_, k| f(k)),
             setpoints: DMatrix::zeros(1, t + 1),
             nominal: None,
+            disturbances: DMatrix::from_fn(1, t, |_, k| f(k + 1) * 0.3),
             fallback: (0..t)
                 .map(|k| (seed + k as u64).is_multiple_of(5))
                 .collect(),
@@ -697,17 +813,32 @@ mod tests {
             ControllerAccumulator::default(),
             ControllerAccumulator::default(),
         );
+        let mon = TighteningMonitor {
+            phi: DMatrix::from_element(1, 1, 0.5),
+            rows: DMatrix::from_element(1, 1, 1.0),
+            eta_w: vec![DVector::from_element(1, 0.2); 3],
+        };
         for s in 0..20 {
             whole.add(&real(s), &c);
-            if s.is_multiple_of(3) {
-                a.add(&real(s), &c);
-            } else {
-                b.add(&real(s), &c);
-            }
+            whole.add_tightening(&real(s), &mon);
+            let part = if s.is_multiple_of(3) { &mut a } else { &mut b };
+            part.add(&real(s), &c);
+            part.add_tightening(&real(s), &mon);
         }
         b.merge(&a);
         assert_eq!(whole.finish(), b.finish());
         let st = whole.finish();
+        // Two windows of 3 steps per realization of 6; w_k ∈ [−0.15, 0.51] leaves W = ±0.1.
+        assert_eq!(st.tightening_windows, 40);
+        assert!(st.tightening_exceedance[0]
+            .iter()
+            .all(|&r| r > 0.0 && r < 1.0));
+        assert!(st.w_outside_rate.iter().any(|&r| r > 0.0));
+        assert!(whole.check(6, 20).is_ok());
+        let mut v = serde_json::to_value(&whole).unwrap();
+        v["tube_exceed"][0][0] = serde_json::json!(41);
+        let bad: ControllerAccumulator = serde_json::from_value(v).unwrap();
+        assert!(bad.check(6, 20).unwrap_err().contains("tube_"));
         // Some realization violates x <= 1, and the cumulative fraction is monotone.
         assert!(st.violated_by_step.last().copied().unwrap_or(0.0) > 0.0);
         assert!(st.violated_by_step.windows(2).all(|w| w[0] <= w[1]));

@@ -11,6 +11,9 @@ use thiserror::Error;
 use crate::linalg::{all_finite, is_symmetric, min_symmetric_eigenvalue};
 use crate::sets::{BoxSet, HPolytope, SetError, SupportFunction};
 
+mod mixture;
+pub use mixture::{ComponentShape, MixtureComponent};
+
 /// Why an uncertainty description was rejected. `key` names the scenario key.
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
@@ -231,6 +234,21 @@ pub enum StochasticKind {
         /// The samples, one per column.
         samples: DMatrix<f64>,
     },
+    /// Independent beta coordinates on the box W: `w_i = lower_i + (upper_i − lower_i)·B_i`,
+    /// `B_i ~ Beta(a_i, b_i)`; a = b = ½ is the arcsine law. W must be a box, and the mean
+    /// zero (on a symmetric box: a = b).
+    Beta {
+        /// First shape parameter per coordinate.
+        a: DVector<f64>,
+        /// Second shape parameter per coordinate.
+        b: DVector<f64>,
+    },
+    /// A finite mixture (bimodal noise, say): with probability `weight_c`, a draw from
+    /// component c, each on its own box inside W. The weights sum to 1, the mean is zero.
+    Mixture {
+        /// The components.
+        components: Vec<MixtureComponent>,
+    },
 }
 
 /// The most samples an empirical distribution holds.
@@ -276,6 +294,8 @@ pub struct StochasticDisturbance {
     /// Per coordinate (lower bound, width, 1/(2σ²)) when every coordinate is independent and
     /// narrow enough for [`Self::sample_fast`]'s uniform proposal; computed once.
     narrow: Option<Vec<(f64, f64, f64)>>,
+    /// The components of a beta (one, on W's box) or mixture distribution.
+    components: Vec<MixtureComponent>,
     second_moment: DMatrix<f64>,
 }
 
@@ -338,6 +358,29 @@ impl StochasticDisturbance {
         if let StochasticKind::Empirical { samples } = &kind {
             check_empirical(&set, samples, &format!("{key}.samples"))?;
         }
+        let components = match &kind {
+            StochasticKind::Beta { a, b } => {
+                if !matches!(set, DisturbanceSet::Box(_)) {
+                    return Err(invalid(
+                        &format!("{key}.distribution"),
+                        "the beta distribution lives on a box: give W as lower/upper",
+                    ));
+                }
+                vec![MixtureComponent {
+                    weight: 1.0,
+                    support: bbox.clone(),
+                    shape: ComponentShape::Beta {
+                        a: a.clone(),
+                        b: b.clone(),
+                    },
+                }]
+            }
+            StochasticKind::Mixture { components } => components.clone(),
+            _ => Vec::new(),
+        };
+        if !components.is_empty() {
+            check_components(&set, &components, key)?;
+        }
         let narrow = match (&chol, independent) {
             (Some(l), true) => (0..n)
                 .map(|i| {
@@ -355,6 +398,7 @@ impl StochasticDisturbance {
             chol,
             independent,
             narrow,
+            components,
             second_moment: DMatrix::zeros(n, n),
         };
         // A pilot run measures the acceptance rate, so that sampling never spins for ever.
@@ -420,6 +464,15 @@ impl StochasticDisturbance {
     pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut DVector<f64>) {
         if let StochasticKind::Empirical { samples } = &self.kind {
             out.copy_from(&samples.column(rng.random_range(0..samples.ncols())));
+            return;
+        }
+        if !self.components.is_empty() {
+            let c = if self.components.len() == 1 {
+                0
+            } else {
+                mixture::pick_component(&self.components, rng.random::<f64>())
+            };
+            self.components[c].sample(rng, out, MAX_REJECTION_ATTEMPTS);
             return;
         }
         if self.independent {
@@ -491,6 +544,13 @@ impl StochasticDisturbance {
             return 1.0;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(0x5eed);
+        if !self.components.is_empty() {
+            return self
+                .components
+                .iter()
+                .map(|c| c.acceptance_rate(&mut rng, trials))
+                .fold(1.0, f64::min);
+        }
         let n = self.dim();
         let mut x = DVector::zeros(n);
         if self.independent {
@@ -526,6 +586,10 @@ impl StochasticDisturbance {
         let n = self.dim();
         let is_box = matches!(self.set, DisturbanceSet::Box(_));
         match (&self.kind, is_box) {
+            (StochasticKind::Beta { .. } | StochasticKind::Mixture { .. }, _) => {
+                let m = mixture::mixture_second_moment(&self.components, n);
+                (&m + m.transpose()) * 0.5
+            }
             (StochasticKind::Empirical { samples }, _) => {
                 let mut m = samples * samples.transpose() / samples.ncols() as f64;
                 m = (&m + m.transpose()) * 0.5;
@@ -565,6 +629,89 @@ impl StochasticDisturbance {
         }
     }
 }
+
+/// The checks of a beta or mixture distribution: each component's parameters, its box inside
+/// W, weights summing to 1, and mean zero (to 1e-9 of W's extent).
+fn check_components(
+    set: &DisturbanceSet,
+    components: &[MixtureComponent],
+    key: &str,
+) -> Result<(), UncertaintyError> {
+    let n = set.dim();
+    if components.is_empty() || components.len() > MAX_MIXTURE_COMPONENTS {
+        return Err(invalid(
+            &format!("{key}.components"),
+            format!(
+                "needs between 1 and {MAX_MIXTURE_COMPONENTS} components, found {}",
+                components.len()
+            ),
+        ));
+    }
+    let single = components.len() == 1 && components[0].weight == 1.0;
+    for (c, comp) in components.iter().enumerate() {
+        let ck = if single {
+            key.to_string()
+        } else {
+            format!("{key}.components[{c}]")
+        };
+        comp.check(n, &ck)
+            .map_err(|reason| match reason.split_once(": ") {
+                Some((k, r)) => invalid(k, r),
+                None => invalid(&ck, reason),
+            })?;
+        if comp.support.dim() != n {
+            return Err(invalid(
+                &ck,
+                format!(
+                    "its box needs {n} entries (one per state), found {}",
+                    comp.support.dim()
+                ),
+            ));
+        }
+        // A box lies in W iff its support along each of W's rows is within W's bound.
+        let inside = match set {
+            DisturbanceSet::Box(b) => (0..n).all(|i| {
+                comp.support.lower()[i] >= b.lower()[i] && comp.support.upper()[i] <= b.upper()[i]
+            }),
+            DisturbanceSet::Polytope(p) => (0..p.n_constraints()).all(|j| {
+                let row: DVector<f64> = p.a().row(j).transpose();
+                comp.support
+                    .support(&row)
+                    .map(|s| s <= p.b()[j] + 1e-12 * (1.0 + p.b()[j].abs()))
+                    .unwrap_or(false)
+            }),
+        };
+        if !inside {
+            return Err(invalid(&ck, "its box (lower/upper) must lie inside W"));
+        }
+    }
+    let total: f64 = components.iter().map(|c| c.weight).sum();
+    if (total - 1.0).abs() > 1e-9 {
+        return Err(invalid(
+            &format!("{key}.components"),
+            format!("the weights sum to {total}, not 1"),
+        ));
+    }
+    let mean = mixture::mixture_mean(components, n);
+    let scale = set
+        .bounding_box()
+        .map(|b| b.upper().amax().max(b.lower().amax()))
+        .unwrap_or(1.0)
+        .max(f64::MIN_POSITIVE);
+    if mean.amax() > 1e-9 * scale {
+        return Err(invalid(
+            key,
+            format!(
+                "the distribution's mean is [{}], not zero; w must have mean zero (make the shape symmetric, e.g. a = b, or move the mean into the model or D)",
+                mean.iter().map(|v| format!("{v:.6e}")).collect::<Vec<_>>().join(", ")
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The most components a mixture holds.
+pub const MAX_MIXTURE_COMPONENTS: usize = 64;
 
 /// The checks of an empirical distribution's samples: shape, finiteness, inside W, mean 0
 /// (to rounding: 1e-9 of the samples' largest magnitude per component).
