@@ -271,15 +271,25 @@ pub fn verify_cancellable(
                     Some(Recursion::Recursive | Recursion::FirstStep)
                 );
                 if recursive {
+                    // Stochastic MPC's certificate covers z_1 + W only: with a mismatch the
+                    // successor state can leave it, and the promise is not made.
+                    let applies = design.kind != Some(ControllerKind::Smpc) || d_is_zero;
                     promises.push(promise(
                         "recursive feasibility: the OCP, feasible at x0, stays feasible (Section 4.5)",
                         st.infeasible_steps == 0,
-                        true,
+                        applies,
                         premises(&[]),
-                        format!(
-                            "{} infeasible OCPs in {runs} realizations{left_note}",
-                            st.infeasible_steps
-                        ),
+                        if applies {
+                            format!(
+                                "{} infeasible OCPs in {runs} realizations{left_note}",
+                                st.infeasible_steps
+                            )
+                        } else {
+                            format!(
+                                "{} infeasible OCPs in {runs} realizations; its certificate covers w only, and D is not {{0}}",
+                                st.infeasible_steps
+                            )
+                        },
                     ));
                 }
                 let mut worst: Option<(usize, usize, usize, f64)> = None;

@@ -71,12 +71,13 @@ fn worst_row(d: &TrackingDesign, x: &DVector<f64>, theta: &DVector<f64>, y: &DVe
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
-/// Runs closed loops of the model with δ ∈ Δ and calls `check(x, y*, θ)` at each feasible step;
+/// Runs closed loops of the model with δ ∈ Δ, towards the output `setpoint`, and calls `check(x, y*, θ)` at each feasible step;
 /// returns (feasible steps, infeasible steps).
 fn closed_loops(
     s: &Scenario,
     d: &Arc<TrackingDesign>,
     runs: usize,
+    setpoint: f64,
     mut check: impl FnMut(&DVector<f64>, &DVector<f64>, &DVector<f64>),
 ) -> (usize, usize) {
     let (lo, hi, _) = delta_vertices(s);
@@ -84,7 +85,7 @@ fn closed_loops(
     let (n, m) = (model.n_states(), model.n_inputs());
     let mut solver = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap();
     let mut theta = DVector::zeros(d.target().dim());
-    let sp = DVector::from_element(1, 2.7);
+    let sp = DVector::from_element(1, setpoint);
     d.target().theta_into(&sp, &mut theta);
     let (mut feasible, mut infeasible) = (0, 0);
     for r in 0..runs {
@@ -130,7 +131,7 @@ fn recursive_tubes_keep_the_shifted_plan_feasible_for_every_vertex_of_delta() {
     let (_, _, verts) = delta_vertices(&s);
     let m = s.problem.model.n_inputs();
     let mut worst = f64::NEG_INFINITY;
-    let (feasible, infeasible) = closed_loops(&s, &d, 20, |x, y, theta| {
+    let (feasible, infeasible) = closed_loops(&s, &d, 20, 2.7, |x, y, theta| {
         let u = &d.feedback.k * x + y.rows(d.c_offset, m);
         let next = shifted(&d, y, d.c_offset);
         for v in &verts {
@@ -152,7 +153,7 @@ fn first_step_certificate_is_a_feasible_next_plan_for_every_vertex_of_delta() {
     let m = s.problem.model.n_inputs();
     let nc = d.qp.n_variables() - off;
     let mut worst = f64::NEG_INFINITY;
-    let (feasible, infeasible) = closed_loops(&s, &d, 20, |x, y, theta| {
+    let (feasible, infeasible) = closed_loops(&s, &d, 20, 2.7, |x, y, theta| {
         let u = &d.feedback.k * x + y.rows(d.c_offset, m);
         // Next plan: the certificate; next certificate: its shift.
         let mut next = DVector::zeros(d.qp.n_variables());
@@ -172,7 +173,7 @@ fn first_step_certificate_is_a_feasible_next_plan_for_every_vertex_of_delta() {
 fn plain_tubes_lose_feasibility_on_this_scenario() {
     let s = scenario();
     let d = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::Dsrmpc).unwrap());
-    let (feasible, infeasible) = closed_loops(&s, &d, 20, |_, _, _| {});
+    let (feasible, infeasible) = closed_loops(&s, &d, 20, 2.7, |_, _, _| {});
     assert!(feasible > 0);
     assert!(infeasible > 0, "the plain OCP never became infeasible");
 }
@@ -332,4 +333,74 @@ fn plain_back_offs_are_monotone_and_the_terminal_set_is_invariant() {
             "{kind:?}: the plain terminal set is exceeded by {excess:e} on its row {row}"
         );
     }
+}
+
+/// dcdc_recursive.toml without mismatch (D = {0}, the plant is the model) and the setpoint 3.2
+/// above the chance constraint x2 <= 2.8 (issue 23, items 4 and 6): the plan presses against the
+/// constraint at every step.
+fn no_mismatch_above_the_constraint() -> Scenario {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenarios/dcdc_recursive.toml"
+    ))
+    .unwrap();
+    let start = text.find("[plant]").unwrap();
+    let end = text.find("[uncertainty.stochastic]").unwrap();
+    let text = format!("{}{}", &text[..start], &text[end..])
+        .replace("value = [2.7]", "value = [3.2]")
+        .replace(
+            r#"controllers = ["dsrmpc", "dsrmpc_recursive", "dsrmpc_first_step"]"#,
+            r#"controllers = ["dsrmpc", "smpc"]"#,
+        );
+    let s = Scenario::from_toml_str(&text, "no_mismatch").unwrap();
+    assert_eq!(s.problem.d_set.bounding_box().unwrap().upper().amax(), 0.0);
+    s
+}
+
+/// Stochastic MPC as Lorenzen et al. (2017): its certificate, a plan from z_1 meeting the
+/// recursive back-offs for Δ = W, is a feasible next plan from every vertex of W.
+#[test]
+fn smpc_certificate_is_a_feasible_next_plan_for_every_vertex_of_w() {
+    let s = no_mismatch_above_the_constraint();
+    let d = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::Smpc).unwrap());
+    let off = d.certificate_offset.expect("a certificate block");
+    assert!(d.recursive_tubes.as_ref().unwrap().ignores_mismatch);
+    let (_, _, verts) = delta_vertices(&s);
+    let m = s.problem.model.n_inputs();
+    let nc = d.qp.n_variables() - off;
+    let mut worst = f64::NEG_INFINITY;
+    let (feasible, infeasible) = closed_loops(&s, &d, 20, 3.2, |x, y, theta| {
+        let u = &d.feedback.k * x + y.rows(d.c_offset, m);
+        let mut next = DVector::zeros(d.qp.n_variables());
+        next.rows_mut(0, nc).copy_from(&y.rows(off, nc));
+        next.rows_mut(off, nc).copy_from(&shifted(&d, y, off));
+        for v in &verts {
+            let xn = s.problem.model.a() * x + s.problem.model.b() * &u + v;
+            worst = worst.max(worst_row(&d, &xn, theta, &next));
+        }
+    });
+    assert_eq!(infeasible, 0, "stochastic MPC lost feasibility");
+    assert_eq!(feasible, 800);
+    assert!(worst <= 1e-9, "a certificate violates a row by {worst:e}");
+}
+
+/// The Monte Carlo case of issue 23 item 6: 2000 realizations of 40 steps. The one-candidate
+/// check stochastic MPC had before gave 1440 infeasible steps; the plain DS-RMPC tubes (no
+/// recursion) show the case is hard.
+#[test]
+fn smpc_is_recursively_feasible_without_mismatch() {
+    let mut s = no_mismatch_above_the_constraint();
+    s.simulation.runs = 2000;
+    let names = ["dsrmpc".to_string(), "smpc".to_string()];
+    let study = dsmpc::study::run_study(&s, &names, &|| {}).unwrap();
+    let infeasible = |c: &str| {
+        study
+            .statistics
+            .iter()
+            .find(|(n, _)| n == c)
+            .map(|(_, st)| st.infeasible_steps)
+            .unwrap()
+    };
+    assert_eq!(infeasible("smpc"), 0);
+    assert!(infeasible("dsrmpc") > 1000, "{}", infeasible("dsrmpc"));
 }

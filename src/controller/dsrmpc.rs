@@ -92,22 +92,33 @@ fn radius_bound(set: &dyn SupportFunction, name: &str) -> Result<f64, DesignErro
     Ok(r2.sqrt())
 }
 
-/// Δ = D ⊕ W, the one-step disturbance set of the recursive tubes (lazy support sums).
-pub(crate) fn delta_set(problem: &Problem) -> Result<MinkowskiSum<'_>, DesignError> {
-    MinkowskiSum::new(vec![&problem.d_set, problem.w.set()]).map_err(|e| DesignError::Set {
-        context: "D ⊕ W".into(),
+/// Δ, the one-step disturbance set of the recursive tubes (lazy support sums): D ⊕ W, or W
+/// alone with `ignores_mismatch` (stochastic MPC, which does not model d).
+pub(crate) fn delta_set(
+    problem: &Problem,
+    ignores_mismatch: bool,
+) -> Result<MinkowskiSum<'_>, DesignError> {
+    let (sets, context): (Vec<&dyn SupportFunction>, _) = if ignores_mismatch {
+        (vec![problem.w.set()], "W")
+    } else {
+        (vec![&problem.d_set, problem.w.set()], "D ⊕ W")
+    };
+    MinkowskiSum::new(sets).map_err(|e| DesignError::Set {
+        context: context.into(),
         cause: e,
     })
 }
 
-/// The recursive back-offs of Section 4.5 for the plain tubes `plain` and Δ = D ⊕ W.
+/// The recursive back-offs of Section 4.5 for the plain tubes `plain` and Δ = D ⊕ W (W alone
+/// with `ignores_mismatch`).
 pub(crate) fn recursive(
     problem: &Problem,
     fb: &FeedbackDesign,
     plain: &Tubes,
+    ignores_mismatch: bool,
 ) -> Result<RecursiveTubes, DesignError> {
-    let delta = delta_set(problem)?;
-    let radius = radius_bound(&delta, "D ⊕ W")?;
+    let delta = delta_set(problem, ignores_mismatch)?;
+    let radius = radius_bound(&delta, if ignores_mismatch { "W" } else { "D ⊕ W" })?;
     let c = &problem.constraints;
     Ok(recursive_tubes(
         plain,
@@ -119,6 +130,7 @@ pub(crate) fn recursive(
             delta: &delta,
             delta_radius: radius,
             tail_tolerance: problem.controller.tightening.tail_tolerance,
+            ignores_mismatch,
         },
     )?)
 }

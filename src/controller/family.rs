@@ -124,7 +124,7 @@ impl ControllerKind {
                     .unwrap_or_default();
                 let rec = match recursion {
                     Recursion::Plain => None,
-                    _ => Some(super::dsrmpc::recursive(problem, fb, &t)?),
+                    _ => Some(super::dsrmpc::recursive(problem, fb, &t, false)?),
                 };
                 Specification {
                     tracking: super::dsrmpc::spec(&t, recursion, rec),
@@ -134,8 +134,9 @@ impl ControllerKind {
             }
             Self::Smpc => {
                 let t = super::smpc::tubes(problem, fb, shared)?;
+                let rec = super::dsrmpc::recursive(problem, fb, &t, true)?;
                 Specification {
-                    tracking: super::smpc::spec(&t),
+                    tracking: super::smpc::spec(&t, rec),
                     tubes: Some(t),
                     rpi: None,
                 }

@@ -1,13 +1,16 @@
-//! Stochastic MPC after Lorenzen et al. (2015/2017): probabilistic tubes for w alone (the
-//! plant–model mismatch is not modelled), the first-step constraint for recursive feasibility,
-//! and no target update (the setpoint is never shifted).
+//! Stochastic MPC after Lorenzen et al. (2017): probabilistic tubes for w alone (the
+//! plant–model mismatch is not modelled), recursive feasibility through the first-step
+//! constraint (a certificate plan from every z_1 ⊕ W meeting the recursive back-offs, the
+//! construction of `dsrmpc_first_step` with D = {0}), and no target update (the setpoint is
+//! never shifted).
 
 use nalgebra::DVector;
 
 use super::tracking::TrackingSpec;
+use crate::design::Recursion;
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::sets::BoxSet;
-use crate::tightening::{ScenarioQuantiles, Tubes};
+use crate::tightening::{RecursiveTubes, ScenarioQuantiles, Tubes};
 
 /// The tubes η_i^w, μ_i^w (D = {0}).
 pub(crate) fn tubes(
@@ -23,16 +26,17 @@ pub(crate) fn tubes(
     super::dsrmpc::tubes_for(problem, fb, &zero, shared)
 }
 
-/// The stochastic MPC specification.
-pub(crate) fn spec(t: &Tubes) -> TrackingSpec {
+/// The stochastic MPC specification: the plain tubes for the plan, the recursive ones `rec`
+/// (for Δ = W) for the certificate.
+pub(crate) fn spec(t: &Tubes, rec: RecursiveTubes) -> TrackingSpec {
     TrackingSpec {
         state_backoff: t.eta.clone(),
         input_backoff: t.mu.clone(),
         state_bar: t.eta_bar.clone(),
         input_bar: t.mu_bar.clone(),
         initial_set: None,
-        first_step: true,
+        first_step: false,
         estimate_disturbance: false,
-        recursion: None,
+        recursion: Some((Recursion::FirstStep, rec)),
     }
 }

@@ -184,7 +184,7 @@ impl ControllerKind {
         match self {
             Self::Dsrmpc => Some(configured),
             Self::DsrmpcRecursive => Some(Recursion::Recursive),
-            Self::DsrmpcFirstStep => Some(Recursion::FirstStep),
+            Self::DsrmpcFirstStep | Self::Smpc => Some(Recursion::FirstStep),
             _ => None,
         }
     }
@@ -212,7 +212,10 @@ pub struct TrackingSpec {
     pub input_bar: DVector<f64>,
     /// Tube MPC: the nominal initial state z_0 is free with x_k − z_0 ∈ E.
     pub initial_set: Option<InitialSet>,
-    /// Stochastic MPC: the first-step constraint, robust against w ∈ W.
+    /// The one-candidate check: the shifted plan meets every row of the next OCP for every
+    /// w ∈ W (one-step robust feasibility of that candidate, not recursive feasibility). No
+    /// shipped controller uses it since stochastic MPC became Lorenzen et al. (2017)'s scheme
+    /// ([`TrackingSpec::recursion`] with Δ = W); it stays for a user's own family.
     pub first_step: bool,
     /// Estimate d and shift the setpoint (20).
     pub estimate_disturbance: bool,
@@ -346,7 +349,7 @@ pub struct TrackingDesign {
     /// The plan's nominal initial state z_0 as an affine map of (y, p), for the controllers
     /// whose z_0 is free within x_k ⊖ E (robust tube MPC); `None` when z_0 = x_k.
     pub nominal_start: Option<Affine>,
-    /// Whether the first-step constraint of stochastic MPC is imposed.
+    /// Whether the one-candidate check ([`TrackingSpec::first_step`]) is imposed.
     pub first_step: bool,
     /// DS-RMPC's recursion (`None` for the other controllers).
     pub recursion: Option<Recursion>,
@@ -539,7 +542,12 @@ impl TrackingDesign {
         let checks = started.elapsed().as_secs_f64();
         // Δ = D ⊕ W and the supports of one step of it along the rows of the tail steps
         // L + t (the recursive tubes' growth beyond the exact steps).
-        let delta = super::dsrmpc::delta_set(problem)?;
+        let delta = super::dsrmpc::delta_set(
+            problem,
+            spec.recursion
+                .as_ref()
+                .is_some_and(|(_, r)| r.ignores_mismatch),
+        )?;
         let l_steps = n_horizon + n_hat;
         let rows_l = tube_rows_of(&c.h, &c.g, &fb.k) * fb.phi.pow(l_steps as u32);
         let rec = spec.recursion.as_ref().map(|(_, r)| r);

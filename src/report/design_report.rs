@@ -100,6 +100,7 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
             "floor_state": vector_json(&t.eta_floor),
             "floor_input": vector_json(&t.mu_floor),
             "exact_steps": t.exact_steps,
+            "delta": if t.ignores_mismatch { "W" } else { "D + W" },
         });
     }
     if let (Some(off), Some(ct)) = (d.certificate_offset, &d.certificate_terminal) {
@@ -131,6 +132,11 @@ fn recursion_text(d: &TrackingDesign) -> String {
         }
         crate::design::Recursion::Recursive => {
             "recursive (Section 4.5, Kouvaritakis et al. 2010 Thm. 3): the back-offs below replace eta_i, mu_i; the shifted plan stays feasible for every d in D, w in W"
+        }
+        crate::design::Recursion::FirstStep
+            if d.recursive_tubes.as_ref().is_some_and(|t| t.ignores_mismatch) =>
+        {
+            "first_step (Lorenzen et al. 2017, w alone): the plan keeps eta_i, mu_i; a certificate plan from z_1 meets the recursive back-offs below from every point of z_1 + W"
         }
         crate::design::Recursion::FirstStep => {
             "first_step: the plan keeps eta_i, mu_i; a certificate plan from z_1 meets the recursive back-offs below from every point of z_1 + D + W"

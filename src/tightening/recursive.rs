@@ -49,6 +49,9 @@ pub struct RecursiveInput<'a> {
     pub delta_radius: f64,
     /// The tail beyond the last summed step is made smaller than this (absolute).
     pub tail_tolerance: f64,
+    /// Whether Δ is W alone (a controller that does not model the mismatch, such as stochastic
+    /// MPC): recorded in the result, so that the design's certificate uses the same Δ.
+    pub ignores_mismatch: bool,
 }
 
 /// The recursive back-offs τ_i (state) and their input counterparts, i = 0..=L.
@@ -72,6 +75,8 @@ pub struct RecursiveTubes {
     pub mu_bar: DVector<f64>,
     /// L = N + N̂.
     pub exact_steps: usize,
+    /// Whether Δ was W alone rather than D ⊕ W ([`RecursiveInput::ignores_mismatch`]).
+    pub ignores_mismatch: bool,
 }
 
 /// σ_Δ along the state rows and the input rows (through K) of Φ^t, given `rows_phi` = the
@@ -191,6 +196,7 @@ pub fn recursive_tubes(
         eta_bar,
         mu_bar,
         exact_steps: l,
+        ignores_mismatch: input.ignores_mismatch,
     })
 }
 
@@ -268,6 +274,7 @@ mod tests {
                 delta: &delta,
                 delta_radius: 1.1,
                 tail_tolerance: 1e-9,
+                ignores_mismatch: false,
             },
         )
         .unwrap();
