@@ -707,14 +707,23 @@ fn identify_writes_a_fragment_a_scenario_and_a_report() {
     let lines: Vec<&str> = fragment.lines().collect();
     let mut keys = 0;
     for (k, line) in lines.iter().enumerate() {
-        if line.starts_with('#') || line.starts_with('[') || line.trim().is_empty() {
+        // The rows of a multi-line array (the residuals under `samples = [`) belong to its key.
+        if line.starts_with('#')
+            || line.starts_with('[')
+            || line.starts_with(' ')
+            || line.starts_with(']')
+            || line.trim().is_empty()
+        {
             continue;
         }
         keys += 1;
         let above = lines[..k]
             .iter()
             .rev()
-            .find(|l| !l.contains(" = ") || l.starts_with('#'))
+            .find(|l| {
+                !(l.contains(" = ") || l.starts_with(' ') || l.starts_with(']'))
+                    || l.starts_with('#')
+            })
             .unwrap();
         assert!(
             above.starts_with('#'),

@@ -34,7 +34,7 @@ fn closed_loop_data(
     let k = feedback_design(&sc.problem).unwrap().k;
     simulate_closed_loop(
         &sc.plant,
-        &sc.problem.w,
+        sc.plant.noise_or(&sc.problem.w),
         &u_box,
         &sc.simulation.x0,
         &k,
@@ -245,5 +245,156 @@ fn masses_positions_are_noise_free() {
         // Slightly wider than the truth: the residuals carry the fit's error too.
         let truth = w_true.upper()[i];
         assert!(hw > 0.98 * truth && hw < 1.1 * truth, "x{}: {hw}", i + 1);
+    }
+}
+
+/// A fast scalar loop (Φ ≈ 0.005) whose setpoint 1.0 lies beyond the chance constraint
+/// x ≤ 0.2 (ε = 0.2): the steady state sits on the tightened row, so the per-step violation
+/// rate is P[w > η̄] and shows whether η^w bounds the true quantile. The plant has no mismatch
+/// and draws w from `noise` (its own law); the controller's w for the experiment is uniform.
+fn pressing_scalar(noise: &str) -> String {
+    format!(
+        r#"name = "pressing_scalar"
+
+[model]
+A = [[0.5]]
+B = [[1.0]]
+C = [[1.0]]
+D = [[0.0]]
+
+[plant.noise]
+{noise}
+
+[uncertainty.stochastic]
+distribution = "uniform"
+lower = [-0.1]
+upper = [0.1]
+
+[[constraints.state]]
+h = [1.0]
+f = 0.2
+epsilon = 0.2
+
+[constraints.input]
+G = [[1.0], [-1.0]]
+g = [5.0, 5.0]
+epsilon = 0.2
+
+[controller]
+horizon = 5
+Q = [[100.0]]
+R = [[1.0]]
+
+[simulation]
+x0 = [0.0]
+steps = 40
+runs = 2000
+seed = 0
+controllers = ["dsrmpc", "smpc"]
+reference = [{{ from_step = 0, value = [1.0] }}]
+"#
+    )
+}
+
+/// identify → design → run for one plant noise: the per-step violation rates (k ≥ 1) of
+/// DS-RMPC and stochastic MPC designed from 40 000 closed-loop residuals, with the tightening
+/// `tightening` (and the uniform law when it is the distribution's).
+fn violation_rates_after_identification(
+    truth: &str,
+    tightening: dsmpc::uncertainty::TighteningSource,
+) -> Vec<(String, Vec<f64>)> {
+    let sc = Scenario::from_toml_str(truth, "truth").unwrap();
+    let ex = ExcitationSettings {
+        kind: ExcitationKind::Prbs,
+        amplitude: 0.2,
+        hold: 5,
+    };
+    let data = closed_loop_data(&sc, &ex, (2000, 20, 0));
+    let settings = IdentifySettings {
+        tightening,
+        distribution: dsmpc::identify::DistributionChoice::Uniform,
+        ..Default::default()
+    };
+    let id = identify(
+        sc.problem.model.a(),
+        sc.problem.model.b(),
+        &data,
+        &settings,
+        None,
+    )
+    .unwrap();
+    let fragment = dsmpc::identify::fragment_toml(
+        &id,
+        &dsmpc::identify::FragmentSource {
+            data: "simulated".into(),
+            scenario: "pressing_scalar".into(),
+            region: "the data's bounding box".into(),
+        },
+    );
+    let merged = dsmpc::identify::merge_fragment(truth, &fragment).unwrap();
+    let scenario = Scenario::from_toml_str(&merged, "merged").unwrap();
+    assert_eq!(scenario.problem.w.tightening(), tightening);
+    // The plant keeps its own noise: the truth the controller does not know.
+    assert!(scenario.plant.noise.is_some());
+    let names = ["dsrmpc".to_string(), "smpc".to_string()];
+    let study = run_study(&scenario, &names, &|| {}).unwrap();
+    study
+        .statistics
+        .iter()
+        .map(|(n, st)| (n.clone(), st.violation_rate[0][1..].to_vec()))
+        .collect()
+}
+
+/// Issue 23, item 2: the tightening from data holds for the true law. For an arcsine and a
+/// bimodal plant noise, the tubes from blocks of the residuals keep every per-step violation
+/// rate within ε + 3σ_MC (2000 realizations), while the fitted uniform law on the same data,
+/// the old default, violates more often than ε (measured: DS-RMPC 22.4 % and 30.7 %, stochastic
+/// MPC 26.0 % and 40.0 % on average over k, against 9.0 %, 4.7 %, 15.4 % and 13.9 % from data).
+#[test]
+fn tightening_from_data_holds_for_arcsine_and_bimodal_noise_where_the_fitted_law_fails() {
+    use dsmpc::uncertainty::TighteningSource;
+    let arcsine = "distribution = \"beta\"\na = [0.5]\nb = [0.5]\nlower = [-0.1]\nupper = [0.1]";
+    let bimodal = r#"distribution = "mixture"
+lower = [-0.1]
+upper = [0.1]
+[[plant.noise.components]]
+weight = 0.5
+distribution = "uniform"
+lower = [-0.1]
+upper = [-0.06]
+[[plant.noise.components]]
+weight = 0.5
+distribution = "uniform"
+lower = [0.06]
+upper = [0.1]"#;
+    let (eps, runs) = (0.2f64, 2000.0);
+    let bound = eps + 3.0 * (eps * (1.0 - eps) / runs).sqrt();
+    for (label, noise) in [("arcsine", arcsine), ("bimodal", bimodal)] {
+        let truth = pressing_scalar(noise);
+        for (c, rates) in violation_rates_after_identification(&truth, TighteningSource::Blocks) {
+            for (k, r) in rates.iter().enumerate() {
+                assert!(
+                    *r <= bound,
+                    "{label}, {c}, blocks: k = {}: {r} > {bound}",
+                    k + 1
+                );
+            }
+        }
+        for (c, rates) in
+            violation_rates_after_identification(&truth, TighteningSource::Distribution)
+        {
+            let mean = rates.iter().sum::<f64>() / rates.len() as f64;
+            assert!(
+                mean > eps,
+                "{label}, {c}, fitted uniform: mean rate {mean} <= {eps}"
+            );
+            if c == "smpc" {
+                let worst = rates.iter().copied().fold(0.0, f64::max);
+                assert!(
+                    worst > bound,
+                    "{label}, smpc, fitted uniform: {worst} <= {bound}"
+                );
+            }
+        }
     }
 }

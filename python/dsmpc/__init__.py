@@ -415,7 +415,9 @@ def identify(
     "per_run"), ``offset_includes_zero``, ``free_delta_a``/``free_delta_b`` (rows of bools),
     ``free_offsets``, ``ridge``, ``confidence``, ``support`` ("box", "polytope"),
     ``support_margin``, ``support_beta``, ``distribution`` ("auto", "uniform",
-    "truncated_gaussian", "empirical"), ``whiteness_lags``, ``rank_tolerance``.
+    "truncated_gaussian", "empirical"), ``whiteness_lags``, ``rank_tolerance``,
+    ``tightening`` ("blocks", the default: the tubes from the residuals in time order, a
+    confidence statement for the true law; "distribution": from the fitted law, an assumption).
 
     Returns ``{"report": ..., "fragment": ...}``: the report as ``identify.json`` holds it (a
     dict) and the scenario fragment (TOML text, every number commented). Raises

@@ -49,6 +49,15 @@ pub enum Distribution {
     Empirical,
 }
 
+/// Where the designed controller's tubes come from.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Tightening {
+    /// From the residuals, by disjoint blocks (a confidence statement for the true law).
+    Blocks,
+    /// From the fitted distribution (an assumption).
+    Distribution,
+}
+
 /// Where the operating region comes from.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum Region {
@@ -113,6 +122,11 @@ pub struct IdentifyArgs {
     /// W's distribution.
     #[arg(long, value_enum, default_value = "auto")]
     pub distribution: Distribution,
+    /// Where the designed controller's tubes come from: `blocks` (from the residuals in time
+    /// order, a promise for the true law with confidence 1 - beta) or `distribution` (from the
+    /// fitted law, an assumption).
+    #[arg(long, value_enum, default_value = "blocks")]
+    pub tightening: Tightening,
     /// Lags of the whiteness test (0: min(20, N/10)).
     #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::count)]
     pub lags: usize,
@@ -254,6 +268,10 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
             Distribution::Empirical => DistributionChoice::Empirical,
         },
         whiteness_lags: args.lags,
+        tightening: match args.tightening {
+            Tightening::Blocks => dsmpc::uncertainty::TighteningSource::Blocks,
+            Tightening::Distribution => dsmpc::uncertainty::TighteningSource::Distribution,
+        },
         ..Default::default()
     };
     apply_fix(&mut settings, &args.fix, n, m)?;
@@ -328,6 +346,11 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
                 if id.report.w.distribution == "empirical" {
                     format!(
                         " (the empirical distribution writes all {} residuals; choose --distribution uniform or truncated-gaussian, or identify from fewer data)",
+                        id.report.w.samples
+                    )
+                } else if matches!(id.w.kind(), dsmpc::uncertainty::StochasticKind::Empirical { .. }) {
+                    format!(
+                        " (the tightening from data writes all {} residuals; identify from fewer data, or use --tightening distribution for the fitted law, an assumption)",
                         id.report.w.samples
                     )
                 } else {
@@ -423,6 +446,20 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
         w.support, w.half_widths, w.violation_level, w.beta
     );
     let _ = writeln!(s, "   distribution {} ({})", w.distribution, w.reason);
+    let _ = writeln!(
+        s,
+        "   tubes: {}",
+        match r.settings.tightening {
+            dsmpc::uncertainty::TighteningSource::Blocks => format!(
+                "from the {} residuals in disjoint blocks (tightening = \"blocks\"): chance constraints for the true law with confidence 1 - beta; the fitted {} is reported, an assumption",
+                w.samples, w.distribution
+            ),
+            dsmpc::uncertainty::TighteningSource::Distribution => format!(
+                "from the fitted {} (--tightening distribution): an assumption about w's law, no confidence statement",
+                w.distribution
+            ),
+        }
+    );
     let _ = writeln!(s, "   residual covariance {:?}", r.residuals.covariance);
     let _ = writeln!(s, "   E[ww'] identified   {:?}", w.second_moment);
     for (i, t) in r.residuals.whiteness.iter().enumerate() {

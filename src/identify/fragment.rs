@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use super::{Identification, IdentifyError, OffsetModel, SupportShape};
-use crate::uncertainty::StochasticKind;
+use crate::uncertainty::{StochasticKind, TighteningSource};
 
 /// Where the data and the model came from, for the fragment's header.
 #[derive(Debug, Clone)]
@@ -162,8 +162,48 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         100.0 * w.second_moment_error,
         w.reason
     );
-    let _ = writeln!(t, "distribution = \"{}\"", w.distribution);
-    if let Some(cov) = &w.gaussian_covariance {
+    let blocks = id.w.tightening() == TighteningSource::Blocks;
+    if blocks {
+        let _ = writeln!(
+            t,
+            "# The fitted law above ({}) is an assumption that no confidence statement covers. The",
+            w.distribution
+        );
+        let _ = writeln!(
+            t,
+            "# tubes come from the residuals themselves instead (tightening = \"blocks\"): step i's eta_w is"
+        );
+        let _ = writeln!(
+            t,
+            "# an order statistic of sums over disjoint blocks of i residuals, an upper bound of the true"
+        );
+        let _ = writeln!(
+            t,
+            "# quantile with confidence 1 - beta (controller.tightening.beta) per row and step, for any law"
+        );
+        let _ = writeln!(
+            t,
+            "# of independent w ({} residuals: step i has floor({}/i) blocks; docs/method.md, \"Tightening",
+            w.samples, w.samples
+        );
+        let _ = writeln!(
+            t,
+            "# from data\"). `dsmpc identify --tightening distribution` writes the fitted law instead."
+        );
+        let _ = writeln!(t, "distribution = \"empirical\"");
+        let _ = writeln!(t, "tightening = \"blocks\"");
+    } else {
+        let _ = writeln!(
+            t,
+            "# The tubes assume that w has exactly this law: an assumption that no confidence statement"
+        );
+        let _ = writeln!(
+            t,
+            "# covers (the default --tightening blocks computes them from the residuals instead)."
+        );
+        let _ = writeln!(t, "distribution = \"{}\"", w.distribution);
+    }
+    if let (false, Some(cov)) = (blocks, &w.gaussian_covariance) {
         let _ = writeln!(
             t,
             "# The Gaussian before truncation: sd per component {} matched so that its truncation to W",
@@ -214,7 +254,12 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     if let StochasticKind::Empirical { samples } = id.w.kind() {
         let _ = writeln!(
             t,
-            "# The centred residuals, one per row: w is drawn from them uniformly (resampling)."
+            "{}",
+            if blocks {
+                "# The centred residuals in time order, one per row (the simulator draws w from them uniformly)."
+            } else {
+                "# The centred residuals, one per row: w is drawn from them uniformly (resampling)."
+            }
         );
         let _ = writeln!(t, "samples = [");
         for k in 0..samples.ncols() {

@@ -24,7 +24,9 @@ use thiserror::Error;
 
 use crate::sets::{BoxSet, SetError};
 use crate::sim::IdentificationData;
-use crate::uncertainty::{MismatchBound, StochasticDisturbance, UncertaintyError};
+use crate::uncertainty::{
+    MismatchBound, StochasticDisturbance, StochasticKind, TighteningSource, UncertaintyError,
+};
 use noise::{fit_w, residual_statistics, rows_of, NoiseSpec};
 use regression::{fit, RegressionSpec, Regressors};
 
@@ -104,10 +106,18 @@ pub struct IdentifySettings {
     /// The scenario approach's confidence parameter β in (0, 1): the support holds all but
     /// `violation_level` of w's mass with confidence 1 − β. Default 1e-6.
     pub support_beta: f64,
-    /// W's distribution. Default [`DistributionChoice::Auto`].
+    /// W's distribution. Default [`DistributionChoice::Auto`]. With
+    /// [`TighteningSource::Blocks`] (the default `tightening`) it is reported, labelled an
+    /// assumption, and the scenario declares the residuals instead.
     pub distribution: DistributionChoice,
     /// Lags of the whiteness test; 0 picks min(20, N/10). Default 0.
     pub whiteness_lags: usize,
+    /// Where the designed controller's tubes come from. Default [`TighteningSource::Blocks`]:
+    /// from the residuals themselves, in time order (`tightening = "blocks"`), so that the
+    /// chance constraints hold for the true law of w with a stated confidence;
+    /// [`TighteningSource::Distribution`]: from the fitted distribution, a promise that holds
+    /// only if w has exactly that law.
+    pub tightening: TighteningSource,
 }
 
 impl Default for IdentifySettings {
@@ -127,6 +137,7 @@ impl Default for IdentifySettings {
             support_beta: 1e-6,
             distribution: DistributionChoice::Auto,
             whiteness_lags: 0,
+            tightening: TighteningSource::Blocks,
         }
     }
 }
@@ -318,8 +329,13 @@ pub struct Identification {
     pub mismatch: MismatchBound,
     /// D = the mismatch's box.
     pub d: BoxSet,
-    /// The identified w.
+    /// The identified w as the fragment declares it: with [`TighteningSource::Blocks`] the
+    /// empirical distribution of the centred residuals in time order, its tubes from blocks
+    /// of them; otherwise [`Self::fitted_w`].
     pub w: StochasticDisturbance,
+    /// The fitted distribution (`settings.distribution`): an assumption about w's law, which
+    /// no confidence statement covers.
+    pub fitted_w: StochasticDisturbance,
     /// The numbers.
     pub report: IdentificationReport,
     /// The residuals e_k (N × n), for figures.
@@ -605,6 +621,29 @@ pub fn identify(
         },
         &rounding_scale,
     )?;
+    let fitted_w = w;
+    let w = match settings.tightening {
+        TighteningSource::Distribution => fitted_w.clone(),
+        TighteningSource::Blocks => {
+            // The residuals as fit_w centred them (noise-free components at 0), in order.
+            let e = &fitres.residuals;
+            let samples = DMatrix::from_fn(n, e.nrows(), |i, k| {
+                if wrep.noise_free.contains(&i) {
+                    0.0
+                } else {
+                    e[(k, i)] - stats.mean[i]
+                }
+            });
+            let key = "uncertainty.stochastic";
+            StochasticDisturbance::new(
+                fitted_w.set().clone(),
+                StochasticKind::Empirical { samples },
+                key,
+            )
+            .and_then(|w| w.with_tightening(TighteningSource::Blocks, key))
+            .map_err(IdentifyError::Uncertainty)?
+        }
+    };
 
     // p's range: the hull of the groups' intervals.
     let (mut plo, mut phi) = (DVector::zeros(n), DVector::zeros(n));
@@ -831,6 +870,7 @@ pub fn identify(
         mismatch,
         d,
         w,
+        fitted_w,
         report,
         residuals: fitres.residuals,
     })

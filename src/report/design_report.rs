@@ -312,6 +312,8 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
             "beta": pr.controller.tightening.beta,
             "exact_steps": exact,
             "tail_steps": tail,
+            "source": d.tubes.as_ref().map(|t| t.source.name()),
+            "sampled_steps": d.tubes.as_ref().map(|t| t.sampled_steps),
         },
         "target": {
             "M_x": matrix_json(d.target().mx()),
@@ -521,11 +523,19 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         return s;
     };
     let _ = writeln!(s, "\n== DS-RMPC tubes (Proposition 2, (15)) ==");
-    let _ = writeln!(
-        s,
-        "method: {:?}, samples S = {}, discarded per row = {:?}, beta = {:e}",
-        pr.controller.tightening.method, t.samples, t.discarded, pr.controller.tightening.beta
-    );
+    if t.source == crate::uncertainty::TighteningSource::Blocks {
+        let _ = writeln!(
+            s,
+            "method: blocks of the {} measured samples of w (uncertainty.stochastic.tightening = \"blocks\"): step i's eta_w is an order statistic of floor({}/i) sums over disjoint blocks, an upper bound of the true quantile with confidence 1 - beta per row and step, beta = {:e}, for any law of independent w; steps 1..={} from the blocks (step 1 discards {:?} per row), later ones add the sure bound over W",
+            t.samples, t.samples, pr.controller.tightening.beta, t.sampled_steps, t.discarded
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "method: {:?}, samples S = {}, discarded per row = {:?}, beta = {:e}",
+            pr.controller.tightening.method, t.samples, t.discarded, pr.controller.tightening.beta
+        );
+    }
     let _ = writeln!(
         s,
         "{:>4}  {:>34}  {:>34}  {:>24}",

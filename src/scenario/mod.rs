@@ -21,7 +21,7 @@ use crate::sim::SimulationSettings;
 use crate::tightening::RpiSettings;
 use crate::uncertainty::{
     ComponentShape, DisturbanceSet, MismatchBound, MixtureComponent, StochasticDisturbance,
-    StochasticKind,
+    StochasticKind, TighteningSource,
 };
 use raw::{RawComponent, RawStochastic, Rows};
 
@@ -418,7 +418,25 @@ fn stochastic(
             ));
         }
     }
-    StochasticDisturbance::new(w_set, kind, wkey).map_err(|e| keyed(wkey, e.to_string()))
+    let source = match rs.tightening.as_deref() {
+        None | Some("distribution") => TighteningSource::Distribution,
+        Some("blocks") if wkey == "plant.noise" => {
+            return Err(invalid(
+                &format!("{wkey}.tightening"),
+                "the plant's noise is what the plant draws, not what the controller is designed for; remove it (it belongs in [uncertainty.stochastic])",
+            ))
+        }
+        Some("blocks") => TighteningSource::Blocks,
+        Some(other) => {
+            return Err(invalid(
+                &format!("{wkey}.tightening"),
+                format!("unknown \"{other}\"; expected \"distribution\" or \"blocks\""),
+            ))
+        }
+    };
+    StochasticDisturbance::new(w_set, kind, wkey)
+        .and_then(|w| w.with_tightening(source, wkey))
+        .map_err(|e| keyed(wkey, e.to_string()))
 }
 
 /// One component of a mixture, on its own box (default: W's bounding box).

@@ -139,6 +139,8 @@ pub struct RawStochastic {
     pub components: Option<Vec<RawComponent>>,
     /// The samples of the empirical distribution, one per row.
     pub samples: Option<Rows>,
+    /// `distribution` (default) or `blocks`: where the tubes come from.
+    pub tightening: Option<String>,
     /// Gaussian covariance (before truncation).
     pub covariance: Option<Rows>,
     /// Box lower bound of W.

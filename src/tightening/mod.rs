@@ -1,6 +1,7 @@
 //! Constraint tightening: the probabilistic tubes of Proposition 2 (η_i = η_i^d + η_i^w) and
 //! (15) (μ_i = μ_i^d + μ_i^w), and their bounds η̄, μ̄ used beyond the terminal horizon.
 
+mod blocks;
 mod probabilistic;
 mod recursive;
 mod robust;
@@ -135,6 +136,20 @@ pub enum TighteningError {
         /// The smallest count that works, `⌈ln β / ln(1 − ε)⌉`.
         minimum: usize,
     },
+    /// `tightening = "blocks"`: too few measured samples for a quantile bound of step 1.
+    #[error("{key} = {} with beta = {} (controller.tightening.beta) needs at least {minimum} measured samples of w for the tightening from data (uncertainty.stochastic.tightening = \"blocks\"), found {samples}; measure longer, or raise beta or epsilon", Num(*.eps), Num(*.beta))]
+    TooFewBlocks {
+        /// Scenario key of the offending ε.
+        key: String,
+        /// ε.
+        eps: f64,
+        /// β.
+        beta: f64,
+        /// The samples given.
+        samples: usize,
+        /// The fewest that work, `⌈ln β / ln(1 − ε)⌉`.
+        minimum: usize,
+    },
     /// Φ is not strictly stable, so the tubes do not converge.
     #[error("controller.feedback: the closed loop Φ = A + BK has spectral radius {} >= 1: tubes do not converge", Num(*.0))]
     Unstable(f64),
@@ -200,8 +215,15 @@ pub struct Tubes {
     pub tail_steps: usize,
     /// The bounds η̄, μ̄ hold from this step on (N + N̂).
     pub exact_steps: usize,
-    /// Scenario sample count S (0 for Chebyshev).
+    /// Scenario sample count S (0 for Chebyshev); with the tightening from data, the number
+    /// M of measured samples (step i uses ⌊M/i⌋ disjoint blocks).
     pub samples: usize,
+    /// Where η^w, μ^w came from (the stated law, or the measured samples).
+    pub source: crate::uncertainty::TighteningSource,
+    /// The steps 1..=`sampled_steps` whose η^w, μ^w are sampled quantiles (scenario draws or
+    /// blocks of data); the later ones add the sure bound Σ σ_W(Φ'^t r_j) to the last of them.
+    /// 0 for Chebyshev.
+    pub sampled_steps: usize,
     /// Samples discarded per state row then input row (scenario only).
     pub discarded: Vec<usize>,
 }

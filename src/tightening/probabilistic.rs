@@ -8,7 +8,7 @@ use super::scenario_count::{max_discarded, required_samples};
 use super::{StochasticMethod, TighteningError, TighteningSettings, Tubes};
 use crate::linalg::{solve_discrete_lyapunov, spectral_radius};
 use crate::sets::SupportFunction;
-use crate::uncertainty::StochasticDisturbance;
+use crate::uncertainty::{StochasticDisturbance, TighteningSource};
 
 /// Everything the tubes depend on.
 pub struct TubeInput<'a> {
@@ -82,13 +82,20 @@ pub struct ScenarioQuantiles {
     pub per_step: Vec<DVector<f64>>,
     /// S.
     pub samples: usize,
-    /// Samples discarded per row.
+    /// Samples discarded per row (of step 1, with blocks of data).
     pub discarded: Vec<usize>,
+    /// The steps 1..=`sampled_steps` in `per_step` that are sampled quantiles; the rest of
+    /// 0..=L (only with blocks of data, when the later steps have too few blocks) are filled
+    /// by the sure bound from the last sampled step ([`probabilistic_tubes_with`]).
+    pub sampled_steps: usize,
 }
 
 impl ScenarioQuantiles {
     fn matches(&self, rows: usize, steps: usize) -> bool {
-        self.per_step.len() == steps + 1
+        // Fewer sampled steps than L only when the data ran out of blocks, which does not
+        // depend on L.
+        self.per_step.len() == self.sampled_steps + 1
+            && self.sampled_steps <= steps
             && self.discarded.len() == rows
             && self.per_step.iter().all(|v| v.len() == rows)
     }
@@ -100,7 +107,8 @@ pub fn scenario_quantiles(
     input: &TubeInput<'_>,
     settings: &TighteningSettings,
 ) -> Result<Option<ScenarioQuantiles>, TighteningError> {
-    if settings.method != StochasticMethod::Scenario {
+    let blocks = input.w.block_samples();
+    if settings.method != StochasticMethod::Scenario && blocks.is_none() {
         return Ok(None);
     }
     let rho = spectral_radius(input.phi);
@@ -110,6 +118,23 @@ pub fn scenario_quantiles(
     let n = input.phi.nrows();
     let r = input.h.nrows();
     let (rows, eps) = tube_rows(input);
+    if let Some(data) = blocks {
+        let b = super::blocks::block_quantiles(
+            input.phi,
+            &rows,
+            &eps,
+            settings.beta,
+            data,
+            input.exact_steps,
+            |j| eps_key(j, r),
+        )?;
+        return Ok(Some(ScenarioQuantiles {
+            sampled_steps: b.per_step.len() - 1,
+            per_step: b.per_step,
+            samples: data.ncols(),
+            discarded: b.discarded,
+        }));
+    }
     let nr = rows.nrows();
     // Scenario set-up.
     let (samples, discarded) = {
@@ -176,6 +201,7 @@ pub fn scenario_quantiles(
         per_step,
         samples,
         discarded,
+        sampled_steps: input.exact_steps,
     }))
 }
 
@@ -222,17 +248,29 @@ pub fn probabilistic_tubes_with(
         }
     };
 
-    let quantiles = match (settings.method, shared) {
+    // Measured samples replace the law: their blocks give the sampled quantiles whatever
+    // controller.tightening.method says (the Chebyshev bound would need the law's moments).
+    let source = input.w.tightening();
+    let method = match source {
+        TighteningSource::Blocks => StochasticMethod::Scenario,
+        TighteningSource::Distribution => settings.method,
+    };
+    let quantiles = match (method, shared) {
         (StochasticMethod::Chebyshev, _) => None,
         (StochasticMethod::Scenario, Some(q)) if q.matches(nr, input.exact_steps) => {
             Some(q.clone())
         }
         (StochasticMethod::Scenario, _) => scenario_quantiles(input, settings)?,
     };
-    let (samples, discarded) = match &quantiles {
-        Some(q) => (q.samples, q.discarded.clone()),
-        None => (0, vec![]),
+    let (samples, discarded, sampled_steps) = match &quantiles {
+        Some(q) => (q.samples, q.discarded.clone(), q.sampled_steps),
+        None => (0, vec![], 0),
     };
+    // η^w of the last sampled step: beyond it, the sure bound of what later steps add.
+    let base_w = quantiles
+        .as_ref()
+        .map(|q| q.per_step[sampled_steps].clone())
+        .unwrap_or_else(|| DVector::zeros(nr));
     let mut cov = DMatrix::<f64>::zeros(n, n);
     let kappa: Vec<f64> = eps.iter().map(|e| ((1.0 - e) / e).sqrt()).collect();
 
@@ -256,9 +294,10 @@ pub fn probabilistic_tubes_with(
             let dir: DVector<f64> = dirs[i].row(j).transpose();
             ed[j] += input.d_set.support(&dir)?;
         }
-        match settings.method {
-            // Steps 1..=L are sampled; beyond L the bound needs only E's exact supports.
-            StochasticMethod::Scenario if i < input.exact_steps => {
+        match method {
+            // Steps 1..=L are sampled (with blocks of data, those that have enough blocks);
+            // beyond, the bound needs only W's exact supports.
+            StochasticMethod::Scenario if i < sampled_steps => {
                 if let Some(q) = &quantiles {
                     ew.copy_from(&q.per_step[i + 1]);
                 }
@@ -267,6 +306,7 @@ pub fn probabilistic_tubes_with(
                 for j in 0..nr {
                     let dir: DVector<f64> = dirs[i].row(j).transpose();
                     w_tail[j] += input.w.set().support(&dir)?;
+                    ew[j] = base_w[j] + w_tail[j];
                 }
             }
             StochasticMethod::Chebyshev => {
@@ -301,13 +341,12 @@ pub fn probabilistic_tubes_with(
                 let mut bw = DVector::zeros(nr);
                 for j in 0..nr {
                     bd[j] = max_d[j].max(ed[j] + tails[j] * input.d_radius);
-                    bw[j] = match settings.method {
-                        // ew is still η_L^w here.
-                        StochasticMethod::Scenario => ew[j] + w_tail[j] + tails[j] * w_radius,
+                    bw[j] = match method {
+                        StochasticMethod::Scenario => base_w[j] + w_tail[j] + tails[j] * w_radius,
                         StochasticMethod::Chebyshev => max_w[j].max(ew[j] + tails[j] * w_radius),
                     };
                 }
-                if settings.method == StochasticMethod::Chebyshev {
+                if method == StochasticMethod::Chebyshev {
                     // P_i ≤ P_∞ exactly, so the Chebyshev bound has a closed-form limit.
                     let p_inf =
                         solve_discrete_lyapunov(&input.phi.transpose(), input.w.second_moment())?;
@@ -344,6 +383,8 @@ pub fn probabilistic_tubes_with(
         tail_steps,
         exact_steps: input.exact_steps,
         samples,
+        source,
+        sampled_steps,
         discarded,
     };
     for (d, w) in hist_d.iter().zip(hist_w.iter()) {

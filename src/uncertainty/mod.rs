@@ -6,6 +6,7 @@ use rand::Rng;
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::linalg::{all_finite, is_symmetric, min_symmetric_eigenvalue};
@@ -251,6 +252,32 @@ pub enum StochasticKind {
     },
 }
 
+/// Where the tubes' stochastic part η^w, μ^w comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TighteningSource {
+    /// From the stated distribution, by `controller.tightening.method` (the scenario approach
+    /// on draws of it, or the Chebyshev bound of its second moment): a promise that holds if
+    /// w has exactly this law.
+    #[default]
+    Distribution,
+    /// From the empirical distribution's samples taken as a sequence of independent draws of
+    /// the true, unknown law (measured residuals, in time order): step i's quantile is an order
+    /// statistic of sums over disjoint blocks of i consecutive samples, an upper bound of the
+    /// true quantile with confidence 1 − β (`docs/method.md`, "Tightening from data").
+    Blocks,
+}
+
+impl TighteningSource {
+    /// The scenario-file name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Distribution => "distribution",
+            Self::Blocks => "blocks",
+        }
+    }
+}
+
 /// The most samples an empirical distribution holds.
 pub const MAX_EMPIRICAL_SAMPLES: usize = 1_000_000;
 
@@ -297,6 +324,7 @@ pub struct StochasticDisturbance {
     /// The components of a beta (one, on W's box) or mixture distribution.
     components: Vec<MixtureComponent>,
     second_moment: DMatrix<f64>,
+    tightening: TighteningSource,
 }
 
 impl StochasticDisturbance {
@@ -400,6 +428,7 @@ impl StochasticDisturbance {
             narrow,
             components,
             second_moment: DMatrix::zeros(n, n),
+            tightening: TighteningSource::Distribution,
         };
         // A pilot run measures the acceptance rate, so that sampling never spins for ever.
         let acceptance = me.acceptance_rate(20_000);
@@ -413,6 +442,43 @@ impl StochasticDisturbance {
         }
         me.second_moment = me.compute_second_moment();
         Ok(me)
+    }
+
+    /// The disturbance with its tubes computed from `source`. [`TighteningSource::Blocks`]
+    /// needs an empirical distribution (the samples are the data), and enough samples for
+    /// a block bound of step 1 at the design's ε and β (checked by the design).
+    ///
+    /// # Errors
+    /// `Blocks` with a distribution other than `empirical`, named by `key`.
+    pub fn with_tightening(
+        mut self,
+        source: TighteningSource,
+        key: &str,
+    ) -> Result<Self, UncertaintyError> {
+        if source == TighteningSource::Blocks
+            && !matches!(self.kind, StochasticKind::Empirical { .. })
+        {
+            return Err(invalid(
+                &format!("{key}.tightening"),
+                "\"blocks\" computes the tubes from measured samples: it needs distribution = \"empirical\" with the samples in time order",
+            ));
+        }
+        self.tightening = source;
+        Ok(self)
+    }
+
+    /// Where the tubes' stochastic part comes from ([`Self::with_tightening`]).
+    pub fn tightening(&self) -> TighteningSource {
+        self.tightening
+    }
+
+    /// The samples in their order, when the tubes come from them
+    /// ([`TighteningSource::Blocks`]; n × M, one per column).
+    pub fn block_samples(&self) -> Option<&DMatrix<f64>> {
+        match (&self.kind, self.tightening) {
+            (StochasticKind::Empirical { samples }, TighteningSource::Blocks) => Some(samples),
+            _ => None,
+        }
     }
 
     /// Dimension of w.
