@@ -7,11 +7,12 @@
 //!
 //! where E = ⊕_{t≥0} Φ^t (D ⊕ W), Φ = A + BK, is the minimal RPI set of the error
 //! `e⁺ = Φ e + d + w` (its support is `Σ_t σ_D(Φ'^t v) + σ_W(Φ'^t v)`, summed until the terms
-//! are negligible). J < 1 means every tightened constraint keeps room for the nominal state
-//! and input. The search is Nelder–Mead over the m·n entries of K, started from the LQR gain:
-//! J is continuous but not smooth (a maximum of rows), and m·n is small. It keeps the closed
-//! loop at least as fast as ρ(Φ) ≤ max(0.95, ρ of the LQR gain) ([`MAX_SPECTRAL_RADIUS`]).
-//! Deterministic.
+//! are negligible). J < 1 is necessary, not sufficient, for robust tube MPC: J uses the exact
+//! minimal RPI set, not the (larger) outer approximation of E that the QP tightens by, and it
+//! ignores the steady-state rows of the terminal set and the initial state x_0. The search is
+//! Nelder–Mead over the m·n entries of K, started from the LQR gain: J is continuous but not
+//! smooth (a maximum of rows), and m·n is small. It keeps the closed loop at least as fast as
+//! ρ(Φ) ≤ max(0.95, ρ of the LQR gain) ([`MAX_SPECTRAL_RADIUS`]). Deterministic.
 
 use nalgebra::{DMatrix, DVector};
 

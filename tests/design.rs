@@ -88,6 +88,47 @@ fn design_json_has_the_interface_keys() {
     assert!(eta.len() > 5);
     assert_eq!(eta[1].as_array().unwrap().len(), 2);
     assert_eq!(v["mu"][1].as_array().unwrap().len(), 2);
+    // DC-DC's W is a box with independent truncated Gaussians: E[ww'] in closed form.
+    assert_eq!(v["W_second_moment_exact"], true);
+    assert_eq!(v["W_second_moment_margin"], 0.0);
+    assert!(v["W_second_moment_beta"].is_null());
+    assert_eq!(v["W_second_moment_samples"], 0);
+}
+
+#[test]
+fn estimated_second_moment_is_reported_with_its_margin() {
+    // The same W = [−0.1, 0.1]² written as a polytope: a truncated Gaussian on a polytope has
+    // no exact method, so E[ww'] is a Monte Carlo estimate with the Hoeffding margin of
+    // R = ‖(0.1, 0.1)‖ = √0.02.
+    let text = common::dcdc_with(
+        "lower = [-0.1, -0.1]\nupper = [0.1, 0.1]",
+        "H = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]\nh = [0.1, 0.1, 0.1, 0.1]",
+    );
+    let path = common::write_temp("design_estimated_moment", &text);
+    let path = path.to_str().unwrap();
+    let out = dsmpc(&["design", path, "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let delta = dsmpc::uncertainty::second_moment_margin(0.02f64.sqrt(), 200_000, 2, 1e-6);
+    assert_eq!(v["W_second_moment_exact"], false);
+    let margin = v["W_second_moment_margin"].as_f64().unwrap();
+    assert!(
+        (margin - delta).abs() < 1e-15 * delta,
+        "{margin} vs {delta}"
+    );
+    assert_eq!(v["W_second_moment_beta"], 1e-6);
+    assert_eq!(v["W_second_moment_samples"], 200_000);
+    let out = dsmpc(&["design", path]);
+    assert!(out.status.success());
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        s.contains("Monte Carlo, 200000 samples; E[w w'] <= this + 4.818e-4 I with probability >= 1 - 1e-6"),
+        "{s}"
+    );
 }
 
 #[test]
@@ -97,4 +138,5 @@ fn design_text_prints_the_d_box() {
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(s.contains("-0.076000") && s.contains("0.176000"), "{s}");
     assert!(s.contains("N* ="));
+    assert!(s.contains("E[w w'] =") && s.contains("  (exact)"), "{s}");
 }

@@ -249,9 +249,8 @@ fn ks_distance(sorted: &[f64], cdf: impl Fn(f64) -> f64) -> f64 {
 }
 
 /// The σ with `E[x²] = var` for N(0, σ²) truncated to [−c, c], by bisection on ln σ over
-/// [c/100, 1000 c] (below c/100 the quadrature of [`truncated_normal_second_moment`] loses
-/// accuracy, and a support of more than 100 σ is an outlier's, not a Gaussian's); `None` when no
-/// σ there has the variance (at or above the uniform's c²/3, or below the narrowest).
+/// [c/100, 1000 c] (a support of more than 100 σ is an outlier's, not a Gaussian's); `None`
+/// when no σ there has the variance (at or above the uniform's c²/3, or below the narrowest).
 pub(crate) fn matched_sigma(var: f64, c: f64) -> Option<f64> {
     if !(var > 0.0 && c > 0.0) {
         return None;

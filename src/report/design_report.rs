@@ -6,9 +6,10 @@ use serde_json::{json, Value};
 
 use super::{matrix_json, matrix_text, vector_json, vector_text, vectors_json};
 use crate::controller::{ControllerKind, TrackingDesign};
+use crate::display::Num;
 use crate::scenario::{DeterministicSource, Scenario};
 use crate::tightening::RpiSet;
-use crate::uncertainty::DisturbanceSet;
+use crate::uncertainty::{DisturbanceSet, SecondMomentAccuracy};
 
 /// The RPI set as JSON: `{"s", "alpha", "M", "H", "h", "exact_h", "representation",
 /// "generators": {"G", "block_A", "block_b", "scale", "weights"} or null, "generator_reason",
@@ -276,6 +277,16 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
                 0,
             ),
         };
+    let (moment_exact, moment_margin, moment_beta, moment_samples) =
+        match pr.w.second_moment_accuracy() {
+            SecondMomentAccuracy::Exact => (true, 0.0, None, 0),
+            SecondMomentAccuracy::Estimated {
+                samples,
+                delta,
+                beta,
+                ..
+            } => (false, delta, Some(beta), samples),
+        };
     json!({
         "scenario": scenario.name,
         "controller": d.name,
@@ -285,6 +296,12 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
         "spectral_radius": d.feedback.spectral_radius,
         "D": dset,
         "W_second_moment": matrix_json(pr.w.second_moment()),
+        // Whether E[ww'] is exact; if not, the Chebyshev tubes use W_second_moment + margin·I,
+        // an upper bound with probability 1 − beta.
+        "W_second_moment_exact": moment_exact,
+        "W_second_moment_margin": moment_margin,
+        "W_second_moment_beta": moment_beta,
+        "W_second_moment_samples": moment_samples,
         "eta": vectors_json(&d.state_backoff),
         "eta_d": vectors_json(eta_d),
         "eta_w": vectors_json(eta_w),
@@ -509,6 +526,20 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         }
     }
     let _ = writeln!(s, "E[w w'] =\n{}", matrix_text(pr.w.second_moment()));
+    let _ = match pr.w.second_moment_accuracy() {
+        SecondMomentAccuracy::Exact => writeln!(s, "  (exact)"),
+        SecondMomentAccuracy::Estimated {
+            samples,
+            delta,
+            beta,
+            radius,
+        } => writeln!(
+            s,
+            // Four digits: δ and R are printed to be read, the JSON has them in full.
+            "  (Monte Carlo, {samples} samples; E[w w'] <= this + {delta:.3e} I with probability >= 1 - {} (matrix Hoeffding, |w| <= {radius:.4e}); the Chebyshev tubes use the bound)",
+            Num(beta),
+        ),
+    };
     let Some(t) = &d.tubes else {
         return s;
     };

@@ -270,7 +270,7 @@ pub fn probabilistic_tubes_with(
                 }
             }
             StochasticMethod::Chebyshev => {
-                cov = input.phi * &cov * input.phi.transpose() + input.w.second_moment();
+                cov = input.phi * &cov * input.phi.transpose() + input.w.second_moment_bound();
                 for j in 0..nr {
                     let rj = rows.row(j);
                     let v = (rj * &cov * rj.transpose())[(0, 0)].max(0.0);
@@ -309,8 +309,10 @@ pub fn probabilistic_tubes_with(
                 }
                 if settings.method == StochasticMethod::Chebyshev {
                     // P_i ≤ P_∞ exactly, so the Chebyshev bound has a closed-form limit.
-                    let p_inf =
-                        solve_discrete_lyapunov(&input.phi.transpose(), input.w.second_moment())?;
+                    let p_inf = solve_discrete_lyapunov(
+                        &input.phi.transpose(),
+                        input.w.second_moment_bound(),
+                    )?;
                     for j in 0..nr {
                         let rj = rows.row(j);
                         let v = (rj * &p_inf * rj.transpose())[(0, 0)].max(0.0);
@@ -557,5 +559,58 @@ mod tests {
         }
         let p_inf = (1.0 / 3.0) / 0.75;
         assert!((t.eta_bar_w[0] - 2.0 * f64::sqrt(p_inf)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn chebyshev_uses_the_bound_of_an_estimated_moment() {
+        // w ~ N(0, 1) truncated to the polytope {|w| ≤ 1}: no exact method, so E[w²] is
+        // estimated and the tubes must use M̂ + δ (P_i = (M̂ + δ) Σ_{t<i} 0.25^t), not M̂.
+        let phi = DMatrix::from_element(1, 1, 0.5);
+        let k = DMatrix::zeros(1, 1);
+        let h = DMatrix::from_element(1, 1, 1.0);
+        let g = DMatrix::from_row_slice(2, 1, &[1.0, -1.0]);
+        let d = BoxSet::new(
+            DVector::from_element(1, -0.1),
+            DVector::from_element(1, 0.2),
+        )
+        .unwrap();
+        let p = crate::sets::HPolytope::new(
+            DMatrix::from_row_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_element(2, 1.0),
+        )
+        .unwrap();
+        let w = StochasticDisturbance::new(
+            DisturbanceSet::polytope(p, "w").unwrap(),
+            StochasticKind::TruncatedGaussian {
+                covariance: DMatrix::from_element(1, 1, 1.0),
+            },
+            "w",
+        )
+        .unwrap();
+        let m_hat = w.second_moment()[(0, 0)];
+        let bound = w.second_moment_bound()[(0, 0)];
+        assert!(bound > m_hat + 1e-3, "{bound} vs {m_hat}");
+        let input = TubeInput {
+            phi: &phi,
+            k: &k,
+            h: &h,
+            eps_x: &[0.2],
+            g: &g,
+            eps_u: 0.2,
+            d_set: &d,
+            d_radius: 0.2,
+            w: &w,
+            exact_steps: 4,
+        };
+        let settings = TighteningSettings {
+            method: StochasticMethod::Chebyshev,
+            ..Default::default()
+        };
+        let t = probabilistic_tubes(&input, &settings).unwrap();
+        for i in 1..=4usize {
+            let p: f64 = (0..i as i32).map(|t| 0.25f64.powi(t)).sum::<f64>() * bound;
+            assert!((t.eta_w[i][0] - 2.0 * p.sqrt()).abs() < 1e-12, "i={i}");
+        }
+        assert!((t.eta_bar_w[0] - 2.0 * (bound / 0.75).sqrt()).abs() < 1e-9);
     }
 }

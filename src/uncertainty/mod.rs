@@ -11,6 +11,14 @@ use thiserror::Error;
 use crate::linalg::{all_finite, is_symmetric, min_symmetric_eigenvalue};
 use crate::sets::{BoxSet, HPolytope, SetError, SupportFunction};
 
+mod moments;
+
+pub use moments::{
+    polytope_radius, polytope_vertices, second_moment_margin, truncated_gaussian_box_second_moment,
+    uniform_polytope_second_moment, MomentError, MAX_SIMPLICES, MAX_VERTEX_CANDIDATES,
+    SECOND_MOMENT_BETA,
+};
+
 /// Why an uncertainty description was rejected. `key` names the scenario key.
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
@@ -245,6 +253,28 @@ pub const MIN_ACCEPTANCE: f64 = 1e-4;
 /// Samples used to estimate E[ww'] when no closed form applies (fixed seed, reproducible).
 pub const SECOND_MOMENT_SAMPLES: usize = 200_000;
 
+/// How the E[ww'] of a [`StochasticDisturbance`] was obtained.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SecondMomentAccuracy {
+    /// Exact: in closed form (uniform box, empirical distribution), by simplicial
+    /// decomposition (uniform polytope) or by quadrature to below 1e-10 relative (truncated
+    /// Gaussian on a box with a diagonal covariance, or in one or two dimensions).
+    Exact,
+    /// A Monte Carlo estimate M̂ from `samples` seeded draws, with E[ww'] ⪯ M̂ + δ I with
+    /// probability at least 1 − `beta` ([`second_moment_margin`]).
+    Estimated {
+        /// The number of draws S.
+        samples: usize,
+        /// The margin δ.
+        delta: f64,
+        /// The probability β_M that the margin fails ([`SECOND_MOMENT_BETA`]).
+        beta: f64,
+        /// The bound R of ‖w‖₂ over W that δ uses (exact for a box and for a polytope whose
+        /// vertices could be enumerated, from its bounding box otherwise).
+        radius: f64,
+    },
+}
+
 /// The stochastic disturbance: a zero-mean random vector w with realizations in W.
 ///
 /// ```
@@ -277,6 +307,9 @@ pub struct StochasticDisturbance {
     /// narrow enough for [`Self::sample_fast`]'s uniform proposal; computed once.
     narrow: Option<Vec<(f64, f64, f64)>>,
     second_moment: DMatrix<f64>,
+    /// The second moment itself when exact, M̂ + δ I when estimated.
+    second_moment_bound: DMatrix<f64>,
+    accuracy: SecondMomentAccuracy,
 }
 
 impl StochasticDisturbance {
@@ -356,6 +389,8 @@ impl StochasticDisturbance {
             independent,
             narrow,
             second_moment: DMatrix::zeros(n, n),
+            second_moment_bound: DMatrix::zeros(n, n),
+            accuracy: SecondMomentAccuracy::Exact,
         };
         // A pilot run measures the acceptance rate, so that sampling never spins for ever.
         let acceptance = me.acceptance_rate(20_000);
@@ -367,7 +402,13 @@ impl StochasticDisturbance {
                 ),
             ));
         }
-        me.second_moment = me.compute_second_moment();
+        let (m, accuracy) = me.compute_second_moment();
+        me.second_moment_bound = match accuracy {
+            SecondMomentAccuracy::Exact => m.clone(),
+            SecondMomentAccuracy::Estimated { delta, .. } => &m + DMatrix::identity(n, n) * delta,
+        };
+        me.second_moment = m;
+        me.accuracy = accuracy;
         Ok(me)
     }
 
@@ -386,9 +427,24 @@ impl StochasticDisturbance {
         &self.kind
     }
 
-    /// E[w w'] of the (truncated) distribution, used by the Chebyshev bound (14).
+    /// E[w w'] of the (truncated) distribution: exact or the best estimate
+    /// ([`Self::second_moment_accuracy`]), for the Kalman filter and the reports. The
+    /// Chebyshev bound (14) uses [`Self::second_moment_bound`].
     pub fn second_moment(&self) -> &DMatrix<f64> {
         &self.second_moment
+    }
+
+    /// An upper bound of E[w w'] in the Loewner order: the second moment itself when it is
+    /// exact, M̂ + δ I when it is a Monte Carlo estimate (valid with probability at least
+    /// 1 − β_M, [`SecondMomentAccuracy::Estimated`]). Since P ↦ Φ P Φ' + M is monotone, the
+    /// Chebyshev tubes (14) built on it bound those of the true E[ww'].
+    pub fn second_moment_bound(&self) -> &DMatrix<f64> {
+        &self.second_moment_bound
+    }
+
+    /// Whether [`Self::second_moment`] is exact, and the Monte Carlo margin if not.
+    pub fn second_moment_accuracy(&self) -> SecondMomentAccuracy {
+        self.accuracy
     }
 
     fn propose<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut DVector<f64>) {
@@ -522,24 +578,29 @@ impl StochasticDisturbance {
         acc as f64 / trials as f64
     }
 
-    fn compute_second_moment(&self) -> DMatrix<f64> {
+    /// E[ww'] and how it was obtained: exact where a closed form, a decomposition or a
+    /// quadrature applies, a seeded Monte Carlo estimate with its Hoeffding margin otherwise
+    /// (also when an exact method declines, e.g. a polytope beyond its vertex cap).
+    fn compute_second_moment(&self) -> (DMatrix<f64>, SecondMomentAccuracy) {
         let n = self.dim();
-        let is_box = matches!(self.set, DisturbanceSet::Box(_));
-        match (&self.kind, is_box) {
+        let exact = |m: DMatrix<f64>| (m, SecondMomentAccuracy::Exact);
+        match (&self.kind, &self.set) {
             (StochasticKind::Empirical { samples }, _) => {
-                let mut m = samples * samples.transpose() / samples.ncols() as f64;
-                m = (&m + m.transpose()) * 0.5;
-                m
+                let m = samples * samples.transpose() / samples.ncols() as f64;
+                return exact((&m + m.transpose()) * 0.5);
             }
-            (StochasticKind::Uniform, true) => {
+            (StochasticKind::Uniform, DisturbanceSet::Box(_)) => {
                 let mut m = DMatrix::zeros(n, n);
                 for i in 0..n {
                     let w = self.bbox.upper()[i] - self.bbox.lower()[i];
                     m[(i, i)] = w * w / 12.0;
                 }
-                m
+                return exact(m);
             }
-            (StochasticKind::TruncatedGaussian { covariance }, true) if self.independent => {
+            (StochasticKind::TruncatedGaussian { covariance }, DisturbanceSet::Box(_))
+                if self.independent =>
+            {
+                // The box is symmetric, so E[w_i w_j] = E[w_i] E[w_j] = 0 off the diagonal.
                 let mut m = DMatrix::zeros(n, n);
                 for i in 0..n {
                     m[(i, i)] = truncated_normal_second_moment(
@@ -548,21 +609,60 @@ impl StochasticDisturbance {
                         self.bbox.upper()[i],
                     );
                 }
-                m
-            }
-            _ => {
-                let mut rng = ChaCha8Rng::seed_from_u64(0x2d0e);
-                let mut x = DVector::zeros(n);
-                let mut m = DMatrix::zeros(n, n);
-                for _ in 0..SECOND_MOMENT_SAMPLES {
-                    self.sample(&mut rng, &mut x);
-                    m.ger(1.0, &x, &x, 1.0);
+                // Not finite only if the quadrature failed: then the estimate below.
+                if m.iter().all(|v| v.is_finite()) {
+                    return exact(m);
                 }
-                m /= SECOND_MOMENT_SAMPLES as f64;
-                // Symmetric by construction up to rounding; enforce it exactly.
-                (&m + m.transpose()) * 0.5
             }
+            (StochasticKind::TruncatedGaussian { covariance }, DisturbanceSet::Box(b)) => {
+                // Correlated: quadrature in one or two dimensions; otherwise (or if it fails)
+                // the estimate below.
+                if let Ok(m) =
+                    truncated_gaussian_box_second_moment(covariance, b.lower(), b.upper())
+                {
+                    return exact(m);
+                }
+            }
+            (StochasticKind::Uniform, DisturbanceSet::Polytope(p)) => {
+                if let Ok(m) = uniform_polytope_second_moment(p) {
+                    return exact(m);
+                }
+            }
+            (StochasticKind::TruncatedGaussian { .. }, DisturbanceSet::Polytope(_)) => {}
         }
+        let mut rng = ChaCha8Rng::seed_from_u64(0x2d0e);
+        let mut x = DVector::zeros(n);
+        let mut m = DMatrix::zeros(n, n);
+        for _ in 0..SECOND_MOMENT_SAMPLES {
+            self.sample(&mut rng, &mut x);
+            m.ger(1.0, &x, &x, 1.0);
+        }
+        m /= SECOND_MOMENT_SAMPLES as f64;
+        // Symmetric by construction up to rounding; enforce it exactly.
+        let m = (&m + m.transpose()) * 0.5;
+        let corner = self
+            .bbox
+            .lower()
+            .iter()
+            .zip(self.bbox.upper().iter())
+            .map(|(l, u)| l.abs().max(u.abs()).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        // The box's corner is its farthest point; a polytope's is one of its vertices.
+        let radius = match &self.set {
+            DisturbanceSet::Polytope(p) => polytope_radius(p).map_or(corner, |r| r.min(corner)),
+            DisturbanceSet::Box(_) => corner,
+        };
+        let delta = second_moment_margin(radius, SECOND_MOMENT_SAMPLES, n, SECOND_MOMENT_BETA);
+        (
+            m,
+            SecondMomentAccuracy::Estimated {
+                samples: SECOND_MOMENT_SAMPLES,
+                delta,
+                beta: SECOND_MOMENT_BETA,
+                radius,
+            },
+        )
     }
 }
 
@@ -623,26 +723,27 @@ fn check_empirical(
     Ok(())
 }
 
-/// E\[x²\] for x ~ N(0, σ²) truncated to \[lo, hi\], by composite Simpson quadrature (4000
-/// panels; the integrands are smooth, so the error is far below 1e-12 relative).
+/// E\[x²\] for x ~ N(0, σ²) truncated to \[lo, hi\], by the standardised adaptive
+/// Gauss–Kronrod quadrature of [`truncated_gaussian_box_second_moment`] (below 1e-10
+/// relative for any ratio of the interval to σ); lo² for the point lo = hi (a noise-free
+/// component), NaN when σ is not positive or the interval is empty or has no mass.
+///
+/// (A fixed Simpson rule on \[lo, hi\] was used before: it lost the Gaussian once the
+/// interval spanned more than about 1000 σ, e.g. E\[x²\] = 3.7e-12 instead of 1e-8 for
+/// σ = 1e-4 on \[−1, 1\].)
 pub fn truncated_normal_second_moment(sigma: f64, lo: f64, hi: f64) -> f64 {
-    let panels = 4000usize;
-    let h = (hi - lo) / panels as f64;
-    let (mut num, mut den) = (0.0, 0.0);
-    for k in 0..=panels {
-        let x = lo + h * k as f64;
-        let wgt = if k == 0 || k == panels {
-            1.0
-        } else if k % 2 == 1 {
-            4.0
-        } else {
-            2.0
-        };
-        let phi = (-0.5 * (x / sigma).powi(2)).exp();
-        num += wgt * x * x * phi;
-        den += wgt * phi;
+    if !(sigma > 0.0) {
+        return f64::NAN;
     }
-    num / den
+    if lo == hi && lo.is_finite() {
+        return lo * lo;
+    }
+    truncated_gaussian_box_second_moment(
+        &DMatrix::from_element(1, 1, sigma * sigma),
+        &DVector::from_element(1, lo),
+        &DVector::from_element(1, hi),
+    )
+    .map_or(f64::NAN, |m| m[(0, 0)])
 }
 
 #[cfg(test)]
@@ -663,6 +764,154 @@ mod tests {
             "uncertainty.stochastic",
         )
         .unwrap()
+    }
+
+    fn cube_rows(n: usize) -> (Vec<f64>, Vec<f64>) {
+        let mut rows = Vec::new();
+        for i in 0..n {
+            for s in [1.0, -1.0] {
+                rows.extend((0..n).map(|j| if j == i { s } else { 0.0 }));
+            }
+        }
+        (rows, vec![1.0; 2 * n])
+    }
+
+    #[test]
+    fn exact_moments_where_they_can_be_computed() {
+        // A hexagon (uniform), by decomposition: the moment is exact and is its own bound.
+        let hex = HPolytope::new(
+            DMatrix::from_row_slice(
+                6,
+                2,
+                &[
+                    1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0, 1.0, 1.0, -1.0, -1.0,
+                ],
+            ),
+            DVector::from_vec(vec![0.1, 0.1, 0.1, 0.1, 0.15, 0.15]),
+        )
+        .unwrap();
+        let set = DisturbanceSet::polytope(hex.clone(), "w").unwrap();
+        let w = StochasticDisturbance::new(set, StochasticKind::Uniform, "w").unwrap();
+        assert_eq!(w.second_moment_accuracy(), SecondMomentAccuracy::Exact);
+        // ∫ over the square minus two corner triangles (legs 0.05), over the area 0.0375.
+        let want = (0.2 * 2e-3 / 3.0 - 2.0 * 0.00125 / 12.0 * 0.085) / 0.0375;
+        assert!(
+            (w.second_moment()[(0, 0)] - want).abs() < 1e-17,
+            "{}",
+            w.second_moment()
+        );
+        assert_eq!(w.second_moment(), w.second_moment_bound());
+        // A correlated Gaussian on a 2-D box, by quadrature.
+        let cov = DMatrix::from_row_slice(2, 2, &[0.01, 0.008, 0.008, 0.01]);
+        let b = BoxSet::symmetric(DVector::from_vec(vec![0.1, 0.1])).unwrap();
+        let w = StochasticDisturbance::new(
+            DisturbanceSet::Box(b.clone()),
+            StochasticKind::TruncatedGaussian {
+                covariance: cov.clone(),
+            },
+            "w",
+        )
+        .unwrap();
+        assert_eq!(w.second_moment_accuracy(), SecondMomentAccuracy::Exact);
+        let m = truncated_gaussian_box_second_moment(&cov, b.lower(), b.upper()).unwrap();
+        assert_eq!(w.second_moment(), &m);
+        assert_eq!(w.second_moment_bound(), &m);
+    }
+
+    #[test]
+    fn declined_decomposition_falls_back_to_monte_carlo_with_its_margin() {
+        // The 6-cube with 48 strictly redundant rows: the set is [−1, 1]⁶ (E[ww'] = I/3), but
+        // C(60, 6) = 50 063 860 row subsets exceed MAX_VERTEX_CANDIDATES, so E[ww'] is
+        // estimated and carries the Hoeffding margin with R = √6 (the bounding box's corner).
+        let n = 6;
+        let (mut rows, mut h) = cube_rows(n);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for _ in 0..24 {
+            let u: Vec<f64> = (0..n).map(|_| rng.random::<f64>() * 2.0 - 1.0).collect();
+            // ‖u‖₁ is u's support on the cube: 1.5 ‖u‖₁ keeps every row off the cube.
+            let off = 1.5 * u.iter().map(|v| v.abs()).sum::<f64>();
+            rows.extend(u.iter());
+            rows.extend(u.iter().map(|v| -v));
+            h.extend([off, off]);
+        }
+        let p =
+            HPolytope::new(DMatrix::from_row_slice(60, n, &rows), DVector::from_vec(h)).unwrap();
+        assert!(matches!(
+            uniform_polytope_second_moment(&p),
+            Err(MomentError::TooLarge {
+                count: 50_063_860,
+                ..
+            })
+        ));
+        let set = DisturbanceSet::polytope(p, "w").unwrap();
+        let w = StochasticDisturbance::new(set, StochasticKind::Uniform, "w").unwrap();
+        let SecondMomentAccuracy::Estimated {
+            samples,
+            delta,
+            beta,
+            radius,
+        } = w.second_moment_accuracy()
+        else {
+            panic!("expected an estimate, got {:?}", w.second_moment_accuracy());
+        };
+        assert_eq!((samples, beta), (SECOND_MOMENT_SAMPLES, SECOND_MOMENT_BETA));
+        assert!((radius - 6f64.sqrt()).abs() < 1e-9, "{radius}");
+        assert_eq!(delta, second_moment_margin(radius, samples, n, beta));
+        let bound = w.second_moment() + DMatrix::identity(n, n) * delta;
+        assert_eq!(w.second_moment_bound(), &bound);
+        // The estimate is near I/3 (Var(x²) = 1/5 − 1/9 for x ~ U[−1, 1], Var(xy) = 1/9: five
+        // standard errors), and the bound lies above the exact moment.
+        let exact = DMatrix::<f64>::identity(n, n) / 3.0;
+        let se = ((1.0 / 9.0) / samples as f64).sqrt();
+        assert!(
+            (w.second_moment() - &exact).amax() < 5.0 * se,
+            "{}",
+            w.second_moment()
+        );
+        assert!((&bound - &exact).symmetric_eigenvalues().min() > 0.0);
+    }
+
+    #[test]
+    fn moments_without_an_exact_method_are_estimated() {
+        // A Gaussian truncated to a polytope, and a correlated one on a 3-D box.
+        let (rows, h) = cube_rows(2);
+        let square =
+            HPolytope::new(DMatrix::from_row_slice(4, 2, &rows), DVector::from_vec(h)).unwrap();
+        let cases = [
+            (
+                DisturbanceSet::polytope(square, "w").unwrap(),
+                DMatrix::identity(2, 2),
+                2f64.sqrt(),
+            ),
+            (
+                DisturbanceSet::Box(BoxSet::symmetric(DVector::from_element(3, 0.5)).unwrap()),
+                DMatrix::from_row_slice(3, 3, &[0.2, 0.1, 0.0, 0.1, 0.2, 0.1, 0.0, 0.1, 0.2]),
+                0.75f64.sqrt(),
+            ),
+        ];
+        for (set, covariance, r) in cases {
+            let n = set.dim();
+            let w = StochasticDisturbance::new(
+                set,
+                StochasticKind::TruncatedGaussian { covariance },
+                "w",
+            )
+            .unwrap();
+            let acc = w.second_moment_accuracy();
+            let SecondMomentAccuracy::Estimated { radius, delta, .. } = acc else {
+                panic!("expected an estimate, got {acc:?}");
+            };
+            assert!((radius - r).abs() < 1e-12, "{radius} vs {r}");
+            assert!(
+                delta > 0.0
+                    && delta
+                        == second_moment_margin(r, SECOND_MOMENT_SAMPLES, n, SECOND_MOMENT_BETA)
+            );
+            assert_eq!(
+                w.second_moment_bound(),
+                &(w.second_moment() + DMatrix::identity(n, n) * delta)
+            );
+        }
     }
 
     #[test]
