@@ -43,18 +43,26 @@ pub struct MixtureComponent {
     pub shape: ComponentShape,
 }
 
-/// Panels of the composite Simpson rule of the truncated-Gaussian moments: the integrands are
-/// smooth, so the error is far below 1e-12 relative.
+/// Panels of the composite Simpson rule of the truncated-Gaussian moments of a box in the far
+/// tail ([`truncated_normal_moments`]).
 const SIMPSON_PANELS: usize = 4000;
 
-/// E[x] and E[x²] of N(mean, var) truncated to [lo, hi], by Simpson quadrature, and the
-/// Gaussian mass of [lo, hi] relative to the largest density value on it (for the acceptance
-/// check).
+/// E[x] and E[x²] of N(mean, var) truncated to [lo, hi]: Kronrod panels one standard deviation
+/// wide over the standardized interval ([`super::moments`]), accurate however wide the box is
+/// against σ. A fixed Simpson grid over [lo, hi] loses the Gaussian once the box is some
+/// thousand σ wide (found in review: E[x²] of σ = 1e-4 on [−1, 1] came out 3.7e-12, not
+/// 1e-8); it remains only for a box in the far tail (beyond 40 σ), where the standardized
+/// density underflows and the grid's peak shift keeps the weights of order one.
 fn truncated_normal_moments(mean: f64, var: f64, lo: f64, hi: f64) -> (f64, f64) {
-    let h = (hi - lo) / SIMPSON_PANELS as f64;
-    if h <= 0.0 {
+    if hi <= lo {
         return (lo, lo * lo);
     }
+    let sd = var.sqrt();
+    let [m0, m1, m2] = super::moments::inner_moments((lo - mean) / sd, (hi - mean) / sd, mean, sd);
+    if m0 > 1e-300 && m0.is_finite() && m1.is_finite() && m2.is_finite() {
+        return (m1 / m0, m2 / m0);
+    }
+    let h = (hi - lo) / SIMPSON_PANELS as f64;
     let (mut m0, mut m1, mut m2) = (0.0, 0.0, 0.0);
     // The log-density is shifted by its largest value on [lo, hi], so that a box in the far
     // tail still has weights of order one (no underflow to 0/0).
@@ -253,6 +261,29 @@ mod tests {
 
     fn boxed(lo: f64, hi: f64) -> BoxSet {
         BoxSet::new(DVector::from_element(1, lo), DVector::from_element(1, hi)).unwrap()
+    }
+
+    /// The class of the review's finding on the centred truncated Gaussian: a box thousands of
+    /// σ wide. σ = 1e-4 on [−1, 1] around a mean 0.3: E[x] = 0.3, E[x²] = 0.09 + 1e-8 to
+    /// rounding (the Simpson grid alone gave E[x²] off by orders of magnitude in the variance).
+    #[test]
+    fn a_narrow_gaussian_component_in_a_wide_box_keeps_its_moments() {
+        let (m1, m2) = truncated_normal_moments(0.3, 1e-8, -1.0, 1.0);
+        assert!((m1 - 0.3).abs() < 1e-15, "{m1}");
+        assert!(
+            ((m2 - m1 * m1) - 1e-8).abs() < 1e-14,
+            "variance {}",
+            m2 - m1 * m1
+        );
+        // The box [μ − σ, μ + 40σ] (one-sided, to rounding): E[x] = μ + σ φ(1)/Φ(1).
+        let (lo, hi) = (0.3 - 1e-4, 0.3 + 40.0 * 1e-4);
+        let (m1, _) = truncated_normal_moments(0.3, 1e-8, lo, hi);
+        let phi1 = (-0.5f64).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        let mass = 0.841_344_746_068_542_9; // Φ(1)
+        assert!((m1 - (0.3 + 1e-4 * phi1 / mass)).abs() < 1e-15, "{m1}");
+        // Beyond 40 σ the standardized density underflows; the peak-shifted grid answers.
+        let (m1, m2) = truncated_normal_moments(0.0, 1e-8, 0.01, 0.0101);
+        assert!(m1 > 0.01 && m1 < 0.0101 && m2.is_finite(), "{m1} {m2}");
     }
 
     /// The closed forms against sample moments (200 000 draws: 5 standard errors).
