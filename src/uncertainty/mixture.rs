@@ -86,7 +86,7 @@ fn truncated_normal_moments(mean: f64, var: f64, lo: f64, hi: f64) -> (f64, f64)
 }
 
 impl MixtureComponent {
-    /// Per coordinate (E[x_i], E[x_i²]), exact (closed forms; Simpson quadrature for the
+    /// Per coordinate (E\[x_i\], E\[x_i²\]), exact (closed forms; adaptive quadrature for the
     /// truncated Gaussian).
     pub fn coordinate_moments(&self) -> Vec<(f64, f64)> {
         let (lo, hi) = (self.support.lower(), self.support.upper());
