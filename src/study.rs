@@ -15,7 +15,7 @@ use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{
     monte_carlo, ControllerFactory, ControllerStatistics, MismatchMonitor, MonteCarloOptions,
-    MonteCarloResult, NoiseMonitor, StatsContext, TighteningMonitor,
+    MonteCarloResult, NoiseMonitor, RegionMonitor, StatsContext, TighteningMonitor,
 };
 use crate::terminal::TerminalError;
 
@@ -354,6 +354,13 @@ pub fn stats_context(scenario: &Scenario) -> Result<StatsContext, Error> {
             pr.d_set.clone(),
         )),
         noise: Some(NoiseMonitor::new(pr.w.set().clone())),
+        region: match &scenario.d_source {
+            crate::scenario::DeterministicSource::FromMismatch(b) => Some(RegionMonitor::new(
+                b.state_region.clone(),
+                b.input_region.clone(),
+            )),
+            _ => None,
+        },
     })
 }
 

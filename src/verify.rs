@@ -220,11 +220,24 @@ pub fn verify_cancellable(
                 Num(st.w_max_excursion)
             ));
         }
+        // D holds only over its operating region: leaving it drops the premise of D even where
+        // d_k happened to stay inside (which the check of d above would not see as a failure).
+        let region_left = st.region_outside_rate.iter().any(|&r| r > 0.0);
+        if region_left {
+            left_note.push_str(&format!(
+                "; (x_k, u_k) left the operating region D was derived over (in up to {:.1} % of the realizations per step, largest excursion {})",
+                100.0 * st.region_outside_rate.iter().copied().fold(0.0, f64::max),
+                Num(st.region_max_excursion)
+            ));
+        }
         // The premises every promise below rests on, as far as the study saw them fail.
         let premises = |extra: &[Option<String>]| -> Vec<String> {
             let mut c = Vec::new();
             if d_left {
                 c.push("d left D".to_string());
+            }
+            if region_left {
+                c.push("x left D's region".to_string());
             }
             if w_left {
                 c.push("w left W".to_string());

@@ -218,3 +218,62 @@ fn verify_marks_plain_dsrmpc_conditional_on_feasibility() {
         "{text}"
     );
 }
+
+/// Issue 23, item 3 (the part built so far): D bounds d only over the operating region it was
+/// derived over, and nothing enforced that region. The state is now monitored against it: on
+/// dcdc.toml with the region's x1 cut to [-3, 1] (D derived over that smaller box) the loop
+/// starts at x1 = 2.5 outside it; `run` warns, summary.json reports region_outside_rate, and
+/// verify marks the promises conditional on "x left D's region" even though d_k may stay in D.
+#[test]
+fn leaving_the_operating_region_of_d_is_reported_and_makes_promises_conditional() {
+    let text = dcdc_with("state_upper = [3.0, 3.0]", "state_upper = [1.0, 3.0]");
+    let path = write_temp("region_left", &text);
+    let out_dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("region_left_run");
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let out = dsmpc(&[
+        "run",
+        path.to_str().unwrap(),
+        "--runs",
+        "20",
+        "--controller",
+        "dsrmpc",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("warning: dsrmpc: (x_k, u_k) left the operating region D was derived over"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let c = &summary["controllers"]["dsrmpc"];
+    // x_0 = [2.5, 2.8]: x1 outside [-3, 1] by 1.5 in every realization.
+    assert_eq!(c["region_outside_rate"][0].as_f64(), Some(1.0));
+    assert!(c["region_max_excursion"].as_f64().unwrap() >= 1.5 - 1e-12);
+    let out = dsmpc(&["verify", path.to_str().unwrap(), "--runs", "300"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("x left D's region"), "{stdout}");
+    assert!(!stdout.contains("BROKEN"), "{stdout}");
+}
+
+/// Issue 23, item 3: U ⊆ the region's inputs is checked. D derived over |u| <= 0.5 while the
+/// controller may apply |u| <= 0.8: an error naming the region's input keys and the reason.
+#[test]
+fn inputs_beyond_the_region_of_d_are_an_error() {
+    let text = dcdc_with(
+        "input_lower = [-0.8], input_upper = [0.8]",
+        "input_lower = [-0.5], input_upper = [0.5]",
+    );
+    let path = write_temp("region_inputs", &text);
+    let out = dsmpc(&["design", path.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("uncertainty.deterministic.from_mismatch.input_lower, input_upper")
+            && stderr.contains("U reaches u1 in [-0.8, 0.8], beyond the region's [-0.5, 0.5]"),
+        "{stderr}"
+    );
+}

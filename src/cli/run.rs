@@ -255,6 +255,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             );
         }
     }
+    // D holds only over the region it was derived over.
+    for (name, st) in &study.statistics {
+        let worst = st.region_outside_rate.iter().copied().fold(0.0, f64::max);
+        if worst > 0.0 {
+            eprintln!(
+                "warning: {name}: (x_k, u_k) left the operating region D was derived over in up to {:.1} % of the realizations per step (first at step {}, largest excursion {}); D does not bound the mismatch there, so guarantees that assume d_k ∈ D are conditional (summary.json: region_outside_rate, region_max_excursion)",
+                100.0 * worst,
+                st.region_outside_rate.iter().position(|&r| r > 0.0).unwrap_or(0),
+                dsmpc::display::Num(st.region_max_excursion)
+            );
+        }
+    }
     // Likewise w_k ∈ W, which can fail only when the plant draws its own noise.
     if let Some((name, st)) = study.statistics.first() {
         let worst = st.w_outside_rate.iter().copied().fold(0.0, f64::max);

@@ -439,6 +439,40 @@ fn stochastic(
         .map_err(|e| keyed(wkey, e.to_string()))
 }
 
+/// U ⊆ the region's inputs: D bounds ΔB u only for the inputs of the region it was derived
+/// over, and every input the controller applies lies in U (hard input rows and the saturating
+/// fallback), so an input of U outside that box would leave the premise of D unchecked.
+fn inputs_within_region(c: &Constraints, region: &BoxSet) -> Result<(), ScenarioError> {
+    let key = "uncertainty.deterministic.from_mismatch.input_lower, input_upper";
+    let u = crate::sets::HPolytope::new(c.g.clone(), c.g_rhs.clone())
+        .and_then(|p| p.bounding_box())
+        .map_err(|e| {
+            invalid(
+                key,
+                format!("the input set U = {{u : G u <= g}} has no bounding box to compare with the region's inputs ({e}); bound every input in constraints.input"),
+            )
+        })?;
+    for i in 0..region.dim() {
+        let (lo, hi) = (u.lower()[i], u.upper()[i]);
+        let (rlo, rhi) = (region.lower()[i], region.upper()[i]);
+        let tol = 1e-9 * (1.0 + lo.abs().max(hi.abs()));
+        if lo < rlo - tol || hi > rhi + tol {
+            return Err(invalid(
+                key,
+                format!(
+                    "U reaches u{} in [{}, {}], beyond the region's [{}, {}]: D bounds the mismatch only for the region's inputs, and the controller may apply any input of U; widen the region (and D with it) or tighten constraints.input",
+                    i + 1,
+                    Num(lo),
+                    Num(hi),
+                    Num(rlo),
+                    Num(rhi)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// One component of a mixture, on its own box (default: W's bounding box).
 fn component(
     key: &str,
@@ -938,6 +972,9 @@ impl Scenario {
         }
         let g_rhs = vector("constraints.input.g", &rc.input.g, Some(g.nrows()))?;
         let constraints = Constraints::new(h, f, eps_x, g, g_rhs, rc.input.epsilon)?;
+        if let DeterministicSource::FromMismatch(bound) = &d_source {
+            inputs_within_region(&constraints, &bound.input_region)?;
+        }
 
         // Controller: parsed here, checked by ControllerSettings::validate and Problem::new.
         let rctl = &raw.controller;

@@ -20,6 +20,7 @@ pub use monte_carlo::{
     MonteCarloOptions, MonteCarloResult,
 };
 pub use statistics::{
-    ControllerAccumulator, ControllerStatistics, MismatchMonitor, SolveTimeStats, StatsContext,
+    ControllerAccumulator, ControllerStatistics, MismatchMonitor, RegionMonitor, SolveTimeStats,
+    StatsContext,
     HARD_INPUT_TOLERANCE, MISMATCH_TOLERANCE,
 };

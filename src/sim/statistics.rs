@@ -107,6 +107,17 @@ pub struct ControllerStatistics {
     /// The largest excursion of a drawn w_k outside W (`f64::MAX` for a non-finite one).
     #[serde(default)]
     pub w_max_excursion: f64,
+    /// Per step k = 0..T−1: the fraction of realizations whose (x_k, u_k) lies outside the
+    /// operating region D was derived over (`from_mismatch`'s state and input bounds, by more
+    /// than [`MISMATCH_TOLERANCE`] of their scale). D bounds d_k only inside it, so where this
+    /// is not 0 the premise of D is not established (d_k may still happen to lie in D:
+    /// `d_outside_rate` says). Empty when D does not come from a region.
+    #[serde(default)]
+    pub region_outside_rate: Vec<f64>,
+    /// The largest distance of (x_k, u_k) outside the region (the largest violated bound;
+    /// `f64::MAX` for a non-finite state or input).
+    #[serde(default)]
+    pub region_max_excursion: f64,
     /// `[j][i − 1]`: the fraction of the disjoint windows ([`TighteningMonitor`]) in which
     /// the w-part of the i-step error on state row j exceeded the design's η_i^w; under the
     /// premise of (11) at most ε_j up to sampling. Empty for controllers without tubes.
@@ -194,6 +205,54 @@ pub struct StatsContext {
     pub mismatch: Option<MismatchMonitor>,
     /// The check of w_k ∈ W (none: not reported).
     pub noise: Option<NoiseMonitor>,
+    /// The check of (x_k, u_k) ∈ the operating region of D (none: D has no region).
+    pub region: Option<RegionMonitor>,
+}
+
+/// The operating region a mismatch bound D was derived over (`from_mismatch`), checked along
+/// the closed loop.
+#[derive(Debug, Clone)]
+pub struct RegionMonitor {
+    /// The states' box.
+    pub states: crate::sets::BoxSet,
+    /// The inputs' box.
+    pub inputs: crate::sets::BoxSet,
+    /// The absolute tolerance: [`MISMATCH_TOLERANCE`] × (1 + the largest bound).
+    pub tolerance: f64,
+}
+
+impl RegionMonitor {
+    /// The monitor of the region (`states`, `inputs`).
+    pub fn new(states: crate::sets::BoxSet, inputs: crate::sets::BoxSet) -> Self {
+        let scale = [&states, &inputs]
+            .iter()
+            .map(|b| b.lower().amax().max(b.upper().amax()))
+            .fold(0.0, f64::max);
+        Self {
+            states,
+            inputs,
+            tolerance: MISMATCH_TOLERANCE * (1.0 + scale),
+        }
+    }
+
+    /// The largest violated bound of (x, u) (0 inside; `f64::MAX` for a non-finite entry).
+    pub fn excursion(
+        &self,
+        x: &nalgebra::DVectorView<'_, f64>,
+        u: &nalgebra::DVectorView<'_, f64>,
+    ) -> f64 {
+        let mut e = 0.0f64;
+        for (v, b) in [(x, &self.states), (u, &self.inputs)] {
+            for i in 0..v.len() {
+                let vi = v[i];
+                if !vi.is_finite() {
+                    return f64::MAX;
+                }
+                e = e.max(b.lower()[i] - vi).max(vi - b.upper()[i]);
+            }
+        }
+        e
+    }
 }
 
 /// Per-step streaming statistics of one quantity (a vector per step).
@@ -344,6 +403,12 @@ pub struct ControllerAccumulator {
     /// `[j][i − 1]`: windows with the w-part of the i-step error above η_i^w on row j.
     #[serde(default)]
     tube_exceed: Vec<Vec<u64>>,
+    /// Per step: realizations with (x_k, u_k) outside D's operating region.
+    #[serde(default)]
+    region_outside: Vec<u64>,
+    /// The largest distance outside the region.
+    #[serde(default)]
+    region_excursion: f64,
 }
 
 impl ControllerAccumulator {
@@ -370,6 +435,19 @@ impl ControllerAccumulator {
                     self.d_outside[k] += 1;
                 }
                 self.d_excursion = self.d_excursion.max(e);
+            }
+        }
+        if let Some(mon) = &ctx.region {
+            let t = real.inputs.ncols();
+            if self.region_outside.len() != t {
+                self.region_outside = vec![0; t];
+            }
+            for k in 0..t {
+                let e = mon.excursion(&real.states.column(k), &real.inputs.column(k));
+                if e > mon.tolerance {
+                    self.region_outside[k] += 1;
+                }
+                self.region_excursion = self.region_excursion.max(e);
             }
         }
         if let Some(mon) = &ctx.noise {
@@ -521,6 +599,13 @@ impl ControllerAccumulator {
             *x += y;
         }
         self.w_excursion = self.w_excursion.max(other.w_excursion);
+        if self.region_outside.len() < other.region_outside.len() {
+            self.region_outside.resize(other.region_outside.len(), 0);
+        }
+        for (x, y) in self.region_outside.iter_mut().zip(other.region_outside.iter()) {
+            *x += y;
+        }
+        self.region_excursion = self.region_excursion.max(other.region_excursion);
         if self.tube_exceed.is_empty() {
             self.tube_exceed = other.tube_exceed.clone();
         } else {
@@ -597,6 +682,15 @@ impl ControllerAccumulator {
         }
         if self.w_outside.iter().any(|&c| c > runs) || !(self.w_excursion >= 0.0) {
             return Err("w_outside / w_excursion out of range".into());
+        }
+        if !(self.region_outside.is_empty() || self.region_outside.len() == steps) {
+            return Err(format!(
+                "region_outside: {} steps, expected {steps}",
+                self.region_outside.len()
+            ));
+        }
+        if self.region_outside.iter().any(|&c| c > runs) || !(self.region_excursion >= 0.0) {
+            return Err("region_outside / region_excursion out of range".into());
         }
         // At most one window per horizon-length stretch of every realization.
         if self.tube_windows > cells
@@ -685,6 +779,8 @@ impl ControllerAccumulator {
             d_max_excursion: self.d_excursion,
             w_outside_rate: rate(&self.w_outside),
             w_max_excursion: self.w_excursion,
+            region_outside_rate: rate(&self.region_outside),
+            region_max_excursion: self.region_excursion,
             tightening_exceedance: {
                 let windows = self.tube_windows.max(1) as f64;
                 self.tube_exceed
@@ -761,6 +857,19 @@ mod tests {
                 )
                 .unwrap(),
             ))),
+            // The region D would be derived over for this mismatch: |x| <= 0.5, |u| <= 100.
+            region: Some(RegionMonitor::new(
+                crate::sets::BoxSet::new(
+                    DVector::from_element(1, -0.5),
+                    DVector::from_element(1, 0.5),
+                )
+                .unwrap(),
+                crate::sets::BoxSet::new(
+                    DVector::from_element(1, -100.0),
+                    DVector::from_element(1, 100.0),
+                )
+                .unwrap(),
+            )),
         }
     }
 
@@ -859,5 +968,20 @@ mod tests {
         assert_eq!(st.d_outside_rate, expected);
         assert!(expected.iter().any(|&r| r > 0.0));
         assert!((st.d_max_excursion - worst).abs() < 1e-15);
+        // The region |x| <= 0.5 is left exactly where d leaves D (d = 0.1 x), counted with the
+        // region's own tolerance: (x_k, u_k) outside by more than 1e-9 × 101.
+        let mut region = [0usize; 6];
+        for s in 0..20 {
+            let r = real(s);
+            for (k, o) in region.iter_mut().enumerate() {
+                if r.states[(0, k)].abs() - 0.5 > MISMATCH_TOLERANCE * 101.0 {
+                    *o += 1;
+                }
+            }
+        }
+        let expected: Vec<f64> = region.iter().map(|&c| c as f64 / 20.0).collect();
+        assert_eq!(st.region_outside_rate, expected);
+        assert!(expected.iter().any(|&r| r > 0.0));
+        assert!(st.region_max_excursion > 0.0);
     }
 }
