@@ -530,6 +530,16 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
             let _ = writeln!(s, "D: box, {how}");
             let _ = writeln!(s, "  lower = {}", vector_text(b.lower()));
             let _ = writeln!(s, "  upper = {}", vector_text(b.upper()));
+            if let DeterministicSource::FromMismatch(m) = &scenario.d_source {
+                let _ = writeln!(
+                    s,
+                    "  operating region: states {} .. {}, inputs {} .. {}; U inside it (checked at load); x_k inside it: monitored by run/verify (region_outside_rate), not enforced by the OCP",
+                    vector_text(m.state_region.lower()),
+                    vector_text(m.state_region.upper()),
+                    vector_text(m.input_region.lower()),
+                    vector_text(m.input_region.upper())
+                );
+            }
         }
         DisturbanceSet::Polytope(p) => {
             let _ = writeln!(s, "D: polytope with {} rows", p.n_constraints());

@@ -21,6 +21,5 @@ pub use monte_carlo::{
 };
 pub use statistics::{
     ControllerAccumulator, ControllerStatistics, MismatchMonitor, RegionMonitor, SolveTimeStats,
-    StatsContext,
-    HARD_INPUT_TOLERANCE, MISMATCH_TOLERANCE,
+    StatsContext, HARD_INPUT_TOLERANCE, MISMATCH_TOLERANCE,
 };

@@ -602,7 +602,11 @@ impl ControllerAccumulator {
         if self.region_outside.len() < other.region_outside.len() {
             self.region_outside.resize(other.region_outside.len(), 0);
         }
-        for (x, y) in self.region_outside.iter_mut().zip(other.region_outside.iter()) {
+        for (x, y) in self
+            .region_outside
+            .iter_mut()
+            .zip(other.region_outside.iter())
+        {
             *x += y;
         }
         self.region_excursion = self.region_excursion.max(other.region_excursion);
