@@ -1,6 +1,9 @@
 //! `dsmpc verify`: runs the Monte Carlo study and checks each controller's promise.
 //!
-//! - Robust tube MPC: no state constraint is violated at any step k ≥ 1.
+//! - Robust tube MPC: no state constraint is violated at any step k ≥ 1. When W comes from data
+//!   with a bound ε_W on P[w ∉ W] (`uncertainty.stochastic.outside_probability`), this promise
+//!   and recursive feasibility, which need every w in W, are stated with probability at least
+//!   1 − T·ε_W per run of T steps ([`Promise::probability`]).
 //! - Chance-constrained controllers (DS-RMPC, stochastic MPC): at each step k ≥ 1 and for each
 //!   state constraint, the number of violating realizations is consistent with a probability of
 //!   at most ε: the exact binomial tail P[Bin(runs, ε) ≥ count] must not fall below
@@ -46,6 +49,11 @@ pub struct Promise {
     pub applies: bool,
     /// The evidence.
     pub detail: String,
+    /// For a promise that needs every w in W, when W comes from data with a bound ε_W on
+    /// P[w ∉ W] (`uncertainty.stochastic.outside_probability`): the probability per run with
+    /// which the premise holds over the T steps, max(0, 1 − T·ε_W), so the promise holds with
+    /// at least this probability. `None`: made for every w, W being sure.
+    pub probability: Option<f64>,
 }
 
 /// The report.
@@ -53,6 +61,11 @@ pub struct Promise {
 pub struct VerifyReport {
     /// Realizations.
     pub runs: usize,
+    /// T: the steps of each realization.
+    pub steps: usize,
+    /// ε_W, the bound on P[w ∉ W] of `uncertainty.stochastic.outside_probability` (W from
+    /// data), if the scenario states one.
+    pub w_outside_probability: Option<f64>,
     /// The checks.
     pub promises: Vec<Promise>,
     /// Controllers not run, and why.
@@ -72,6 +85,13 @@ impl VerifyReport {
         let mut s = String::new();
         let _ = writeln!(s, "verify: {} realizations", self.runs);
         for p in &self.promises {
+            let qualified = match (p.probability, self.w_outside_probability) {
+                (Some(prob), Some(eps)) => format!(
+                    "{} with probability >= 1 - T*eps_W = 1 - {} x {:.3e} = {:.4} per run (W from data: P[w outside W] <= eps_W)",
+                    p.promise, self.steps, eps, prob
+                ),
+                _ => p.promise.clone(),
+            };
             let _ = writeln!(
                 s,
                 "  [{}] {:<8} {}: {}",
@@ -84,7 +104,7 @@ impl VerifyReport {
                     (true, false, false) => "BROKEN".to_string(),
                 },
                 p.controller,
-                p.promise,
+                qualified,
                 p.detail
             );
         }
@@ -188,6 +208,7 @@ pub fn verify_cancellable(
         .bounding_box()
         .map(|b| b.lower().amax() == 0.0 && b.upper().amax() == 0.0)
         .unwrap_or(false);
+    let w_outside = scenario.problem.w.outside_probability();
     let mut promises = Vec::new();
     for (design, (name, st)) in study.designs.iter().zip(study.statistics.iter()) {
         promises.push(Promise {
@@ -201,6 +222,7 @@ pub fn verify_cancellable(
                 "{} violating steps; {} infeasible OCPs handled by the fallback policy",
                 st.input_violations, st.infeasible_steps
             ),
+            probability: None,
         });
         let d_left = st.d_outside_rate.iter().any(|&r| r > 0.0);
         let mut left_note = if d_left {
@@ -242,8 +264,14 @@ pub fn verify_cancellable(
                     conditional: !conditions.is_empty(),
                     conditions,
                     detail,
+                    probability: None,
                 }
             };
+        // The promises for every w ∈ W, qualified when W holds only in probability.
+        let w_sure = |mut p: Promise| {
+            p.probability = w_outside.map(|_| scenario.problem.w.inside_probability(steps));
+            p
+        };
         match design.kind {
             Some(ControllerKind::Rtmpc) => {
                 let worst = st
@@ -252,13 +280,13 @@ pub fn verify_cancellable(
                     .flat_map(|r| r.iter().skip(1))
                     .copied()
                     .fold(0.0, f64::max);
-                promises.push(promise(
+                promises.push(w_sure(promise(
                     "no state constraint violated at any k >= 1",
                     worst == 0.0,
                     true,
                     premises(&[]),
                     format!("largest per-step violation rate {:.4}{left_note}", worst),
-                ));
+                )));
             }
             Some(
                 ControllerKind::Dsrmpc
@@ -274,7 +302,7 @@ pub fn verify_cancellable(
                     // Stochastic MPC's certificate covers z_1 + W only: with a mismatch the
                     // successor state can leave it, and the promise is not made.
                     let applies = design.kind != Some(ControllerKind::Smpc) || d_is_zero;
-                    promises.push(promise(
+                    promises.push(w_sure(promise(
                         "recursive feasibility: the OCP, feasible at x0, stays feasible (Section 4.5)",
                         st.infeasible_steps == 0,
                         applies,
@@ -290,7 +318,7 @@ pub fn verify_cancellable(
                                 st.infeasible_steps
                             )
                         },
-                    ));
+                    )));
                 }
                 let mut worst: Option<(usize, usize, usize, f64)> = None;
                 for (j, rates) in st.violation_rate.iter().enumerate() {
@@ -357,6 +385,8 @@ pub fn verify_cancellable(
     }
     Ok(VerifyReport {
         runs,
+        steps,
+        w_outside_probability: w_outside,
         promises,
         skipped: study
             .skipped
@@ -441,6 +471,7 @@ mod tests {
             },
             applies,
             detail: String::new(),
+            probability: None,
         }
     }
 
@@ -449,6 +480,8 @@ mod tests {
     fn broken_conditional_and_absent_promises() {
         let report = |p: Vec<Promise>| VerifyReport {
             runs: 10,
+            steps: 40,
+            w_outside_probability: None,
             promises: p,
             skipped: Vec::new(),
         };

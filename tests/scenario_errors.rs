@@ -276,6 +276,52 @@ fn probability_outside_unit_interval() {
     );
 }
 
+/// Issue 23, item 7: `uncertainty.stochastic.outside_probability` (ε_W, the bound on
+/// P[w ∉ W] that `dsmpc identify` writes) must lie in [0, 1), and the plant's own noise has
+/// none.
+#[test]
+fn outside_probability_out_of_range() {
+    let w = "upper = [0.1, 0.1]\n\n[[constraints.state]]";
+    for (value, shown) in [
+        ("1.0", "got 1"),
+        ("-1e-3", "got -0.001"),
+        ("nan", "got NaN"),
+    ] {
+        rejects(
+            &format!("outside_probability_{shown}"),
+            &dcdc_with(
+                w,
+                &format!(
+                    "upper = [0.1, 0.1]\noutside_probability = {value}\n\n[[constraints.state]]"
+                ),
+            ),
+            &[
+                "uncertainty.stochastic.outside_probability",
+                &format!("a probability bound in [0, 1), {shown}"),
+            ],
+        );
+    }
+    // In [plant.noise]: the plant draws its noise inside its W.
+    let noise = "[plant.noise]\ndistribution = \"uniform\"\nlower = [-0.1, -0.1]\nupper = [0.1, 0.1]\noutside_probability = 1e-4\n\n[[constraints.state]]";
+    rejects(
+        "outside_probability_plant_noise",
+        &dcdc_with(w, &format!("upper = [0.1, 0.1]\n\n{noise}")),
+        &[
+            "plant.noise.outside_probability",
+            "the plant's noise is what the plant draws",
+        ],
+    );
+    // 0 and values below 1 are accepted and kept.
+    for v in [0.0, 4.171e-4] {
+        let text = dcdc_with(
+            w,
+            &format!("upper = [0.1, 0.1]\noutside_probability = {v:?}\n\n[[constraints.state]]"),
+        );
+        let sc = Scenario::from_toml_str(&text, "ok").unwrap();
+        assert_eq!(sc.problem.w.outside_probability(), Some(v));
+    }
+}
+
 #[test]
 fn setting_out_of_range() {
     rejects(

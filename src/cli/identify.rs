@@ -9,8 +9,8 @@ use clap::{Args, ValueEnum};
 use nalgebra::DVector;
 
 use dsmpc::identify::{
-    fragment_toml, identify as identify_sets, merge_fragment, DistributionChoice, FragmentSource,
-    IdentifySettings, OffsetModel, OperatingRegion, SupportShape,
+    fragment_toml, identify as identify_sets, merge_fragment, ClusterBy, DistributionChoice,
+    FragmentSource, IdentifySettings, OffsetModel, OperatingRegion, SupportShape,
 };
 use dsmpc::scenario::{DeterministicSource, DEFAULT_SCENARIO};
 use dsmpc::sets::BoxSet;
@@ -25,6 +25,18 @@ pub enum Offsets {
     Constant,
     /// One p per experiment (p's range is their hull).
     PerRun,
+}
+
+/// How the rows are clustered for the standard errors.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Clusters {
+    /// One cluster per realization of w (the `run` column): cluster-robust, t with G - 1
+    /// degrees of freedom.
+    Realization,
+    /// One cluster per draw of w (realization, step): valid when w is independent over time.
+    Draw,
+    /// Rows independent (classical standard errors).
+    Independent,
 }
 
 /// W's support shape.
@@ -110,6 +122,10 @@ pub struct IdentifyArgs {
     /// Confidence level of each parameter's interval; D is widened by the intervals.
     #[arg(long, default_value_t = 0.999)]
     pub confidence: f64,
+    /// How the rows are clustered for the standard errors: by realization (the controllers of
+    /// one realization of `dsmpc run` share its w), by draw of w, or independent.
+    #[arg(long, value_enum, default_value = "realization")]
+    pub clusters: Clusters,
     /// W's support shape.
     #[arg(long, value_enum, default_value = "box")]
     pub support: Support,
@@ -254,6 +270,11 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         offset_includes_zero: args.offset_includes_zero,
         ridge: args.ridge,
         confidence: args.confidence,
+        clusters: match args.clusters {
+            Clusters::Realization => ClusterBy::Realization,
+            Clusters::Draw => ClusterBy::Draw,
+            Clusters::Independent => ClusterBy::Independent,
+        },
         skip: args.skip,
         support: match args.support {
             Support::Box => SupportShape::Box,
@@ -408,6 +429,23 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// How the standard errors were computed, in words.
+fn standard_errors_text(r: &dsmpc::identify::IdentificationReport) -> String {
+    match r.cluster_by {
+        ClusterBy::Realization => format!(
+            "cluster-robust standard errors, {} clusters by realization, t with {} degrees of freedom",
+            r.clusters,
+            r.clusters.saturating_sub(1)
+        ),
+        ClusterBy::Draw => format!(
+            "cluster-robust standard errors, {} clusters by draw of w (realization, step), t with {} degrees of freedom",
+            r.clusters,
+            r.clusters.saturating_sub(1)
+        ),
+        ClusterBy::Independent => "classical standard errors, rows independent".to_string(),
+    }
+}
+
 fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -> String {
     let r = &id.report;
     let mut s = String::new();
@@ -416,16 +454,24 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
         "identified from {}: {} transitions in {} experiments (skipped {} each), model of {}",
         source.data, r.transitions, r.experiments, r.skipped, source.scenario
     );
+    if r.realizations < r.experiments {
+        let _ = writeln!(
+            s,
+            "  the experiments share {} realizations of w: {} transitions of one experiment per realization are the independent draws",
+            r.realizations, r.independent_transitions
+        );
+    }
     let _ = writeln!(
         s,
-        "\nmismatch d = dA x + dB u + p ({} % intervals):",
-        100.0 * r.settings.confidence
+        "\nmismatch d = dA x + dB u + p ({} % intervals; {}):",
+        100.0 * r.settings.confidence,
+        standard_errors_text(r)
     );
     for p in &r.parameters {
         let _ = writeln!(
             s,
-            "  {:<14} {:>12.6} ± {:<10.6} (se {:.2e})",
-            p.name, p.estimate, p.half_width, p.std_error
+            "  {:<14} {:>12.6} ± {:<10.6} (se {:.2e}, classical {:.2e})",
+            p.name, p.estimate, p.half_width, p.std_error, p.classical_std_error
         );
     }
     let _ = writeln!(
@@ -435,6 +481,21 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     );
     let _ = writeln!(
         s,
+        "  jointly: all {} intervals that enter D hold with probability >= 1 - {} x (1 - {}) = {:.4} (Bonferroni)",
+        r.intervals_in_d,
+        r.intervals_in_d,
+        dsmpc::display::Num(r.settings.confidence),
+        r.joint_confidence
+    );
+    if let Some(nr) = &r.new_run {
+        let _ = writeln!(
+            s,
+            "  a new run (offsets exchangeable across runs): its p leaves the range of the {} experiments' offsets with probability <= 2 x {} / ({} + 1) = {:.4}; D holds its d with probability >= {:.4}",
+            nr.experiments, nr.components, nr.experiments, nr.outside_range, nr.d_confidence
+        );
+    }
+    let _ = writeln!(
+        s,
         "\nregion ({}): states {:?} .. {:?}, inputs {:?} .. {:?}",
         source.region, r.state_lower, r.state_upper, r.input_lower, r.input_upper
     );
@@ -442,8 +503,13 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     let w = &r.w;
     let _ = writeln!(
         s,
-        "\nW: {:?} support, half-widths {:?}; P[w outside W] <= {:.3e} with confidence 1 - {:e}",
-        w.support, w.half_widths, w.violation_level, w.beta
+        "\nW: {:?} support, half-widths {:?}; P[w outside W] <= {:.3e} with confidence 1 - {:e} ({} independent residuals)",
+        w.support, w.half_widths, w.violation_level, w.beta, w.samples
+    );
+    let _ = writeln!(
+        s,
+        "   written as outside_probability: the robust promises (every w in W) hold with probability >= 1 - T x {:.3e} per run of T steps",
+        w.violation_level
     );
     let _ = writeln!(s, "   distribution {} ({})", w.distribution, w.reason);
     let _ = writeln!(

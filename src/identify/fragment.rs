@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use super::{Identification, IdentifyError, OffsetModel, SupportShape};
+use super::{ClusterBy, Identification, IdentifyError, OffsetModel, SupportShape};
 use crate::uncertainty::{StochasticKind, TighteningSource};
 
 /// Where the data and the model came from, for the fragment's header.
@@ -76,19 +76,47 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         num(s.ridge)
     );
     let dofs = r
-        .dof
+        .interval_dof
         .iter()
         .map(|d| d.to_string())
         .collect::<Vec<_>>()
         .join(", ");
+    let errors = match r.cluster_by {
+        ClusterBy::Realization => format!(
+            "cluster-robust (CR1) standard errors, {} clusters by realization of w",
+            r.clusters
+        ),
+        ClusterBy::Draw => format!(
+            "cluster-robust (CR1) standard errors, {} clusters by draw of w (realization, step)",
+            r.clusters
+        ),
+        ClusterBy::Independent => "classical standard errors, rows independent".to_string(),
+    };
     let _ = writeln!(
         t,
-        "# {} % confidence intervals (Student t with {dofs} degrees of freedom per row); D takes every",
+        "# {} % confidence intervals: {errors};",
         num(100.0 * s.confidence)
+    );
+    let _ = writeln!(t, "# Student t with {dofs} degrees of freedom per row.");
+    let _ = writeln!(
+        t,
+        "# D takes every parameter anywhere in its interval. Entries fixed at 0 by the settings have"
     );
     let _ = writeln!(
         t,
-        "# parameter anywhere in its interval. Entries fixed at 0 by the settings have radius 0."
+        "# radius 0. All {} intervals that enter D (slopes and offsets) hold together, and D holds the",
+        r.intervals_in_d
+    );
+    let _ = writeln!(
+        t,
+        "# true d of the experiments over the region, with probability >= 1 - {} x (1 - {}) = {:.4}",
+        r.intervals_in_d,
+        num(s.confidence),
+        r.joint_confidence
+    );
+    let _ = writeln!(
+        t,
+        "# (Bonferroni; asymptotically, for d of the fitted form)."
     );
     let _ = writeln!(t, "delta_A = {}", rows(&r.delta_a));
     let _ = writeln!(t, "delta_A_radius = {}", rows(&r.delta_a_radius));
@@ -119,6 +147,30 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
             ""
         }
     );
+    if let Some(nr) = &r.new_run {
+        let _ = writeln!(
+            t,
+            "# A new run: if its offset and the experiments' are exchangeable, its p leaves the range of the"
+        );
+        let _ = writeln!(
+            t,
+            "# {} experiments' true offsets with probability <= 2 x {} / ({} + 1) = {:.4} (its rank among",
+            nr.experiments, nr.components, nr.experiments, nr.outside_range
+        );
+        let _ = writeln!(
+            t,
+            "# {} exchangeable values is uniform); so D holds a new run's d with probability >= 1 - {} x",
+            nr.experiments + 1,
+            r.intervals_in_d
+        );
+        let _ = writeln!(
+            t,
+            "# (1 - {}) - {:.4} = {:.4}.",
+            num(s.confidence),
+            nr.outside_range,
+            nr.d_confidence
+        );
+    }
     let _ = writeln!(t, "persistent_lower = {}", vector(&r.persistent_lower));
     let _ = writeln!(t, "persistent_upper = {}", vector(&r.persistent_upper));
     let _ = writeln!(
@@ -144,12 +196,32 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         t,
         "# W: the residuals e_k = r_k - d_k after the fit, centred (mean {}; {}).",
         vector(&r.residuals.mean),
-        if r.residuals.mean_fitted_away.iter().all(|b| *b) {
-            "zero by the fitted offset"
-        } else {
-            "see the report's zero-mean test"
+        match (
+            r.residuals.mean_fitted_away.iter().all(|b| *b),
+            r.realizations < r.experiments,
+        ) {
+            (true, false) => "zero by the fitted offset",
+            (true, true) =>
+                "of one experiment per realization; over all rows zero by the fitted offset",
+            (false, _) => "see the report's zero-mean test",
         }
     );
+    if r.realizations < r.experiments {
+        let _ = writeln!(
+            t,
+            "# The {} experiments share {} realizations of w (the controllers of one realization saw the",
+            r.experiments, r.realizations
+        );
+        let _ = writeln!(
+            t,
+            "# same w): the {} residuals of one experiment per realization (the first) are the independent",
+            r.independent_transitions
+        );
+        let _ = writeln!(
+            t,
+            "# draws of w that the statistics below, the support's scenario count and the samples use."
+        );
+    }
     let _ = writeln!(
         t,
         "# Residual covariance {}; E[ww'] of the distribution below {} (largest relative",
@@ -190,6 +262,16 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
             t,
             "# from data\"). `dsmpc identify --tightening distribution` writes the fitted law instead."
         );
+        if r.realizations < r.experiments {
+            let _ = writeln!(
+                t,
+                "# The samples are the residuals of one experiment per realization: the experiments of one"
+            );
+            let _ = writeln!(
+                t,
+                "# realization repeat its w, which the blocks would count as independent draws."
+            );
+        }
         let _ = writeln!(t, "distribution = \"empirical\"");
         let _ = writeln!(t, "tightening = \"blocks\"");
     } else {
@@ -236,10 +318,23 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     );
     let _ = writeln!(
         t,
-        "# variables): with confidence 1 - {}, P[w outside W] <= {:.3e}.",
+        "# variables): with confidence 1 - {}, P[w outside W] <= {:.3e}. `outside_probability` carries",
         num(w.beta),
         w.violation_level
     );
+    let _ = writeln!(
+        t,
+        "# this bound into the promises that need w in W (robust tube MPC's constraints, recursive"
+    );
+    let _ = writeln!(
+        t,
+        "# feasibility): `dsmpc verify` and `dsmpc design` state them with probability >= 1 - T x"
+    );
+    let _ = writeln!(
+        t,
+        "# outside_probability per run of T steps (union bound over the steps)."
+    );
+    let _ = writeln!(t, "outside_probability = {}", num(w.violation_level));
     match w.support {
         SupportShape::Box => {
             let lo: Vec<f64> = w.half_widths.iter().map(|c| -c).collect();

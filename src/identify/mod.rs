@@ -42,6 +42,28 @@ pub enum OffsetModel {
     PerRun,
 }
 
+/// Which rows of the regression may share their error, for the standard errors (issue 23,
+/// item 7): the rows of one cluster are allowed any correlation, rows of different clusters
+/// none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClusterBy {
+    /// One cluster per realization of w ([`IdentificationData::realization`]: the controllers
+    /// of one realization of `dsmpc run` saw the same w; each experiment of `dsmpc simulate` is
+    /// its own). Cluster-robust (CR1) standard errors and t quantiles with G − 1 degrees of
+    /// freedom, G the number of realizations; no assumption on w within a realization. With a
+    /// single realization [`ClusterBy::Draw`] is taken instead (and a warning says so).
+    Realization,
+    /// One cluster per draw of w, that is per (realization, step): valid when w is independent
+    /// over time (the premise the whiteness test checks), with many more clusters than
+    /// realizations. With one experiment per realization each row is its own cluster
+    /// (heteroskedasticity-robust, HC1).
+    Draw,
+    /// Every row independent with one variance: the classical s²(ZᵀZ)⁻¹ and t with N − p
+    /// degrees of freedom. Too narrow when experiments share a realization.
+    Independent,
+}
+
 /// The shape of W's support.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -90,9 +112,13 @@ pub struct IdentifySettings {
     /// intervals are those of the ridge estimator around its own mean).
     pub ridge: f64,
     /// The confidence level of each parameter's interval, in (0, 1). Default 0.999. D is widened
-    /// by these intervals; by Bonferroni, all p of them hold together with probability at
-    /// least 1 − p (1 − confidence).
+    /// by these intervals; by Bonferroni, all P of them that enter D (every free ΔA, ΔB entry
+    /// and every offset interval, R·n of them for per-run offsets) hold together with
+    /// probability at least 1 − P (1 − confidence)
+    /// ([`IdentificationReport::joint_confidence`]).
     pub confidence: f64,
+    /// How the rows are clustered for the standard errors. Default [`ClusterBy::Realization`].
+    pub clusters: ClusterBy,
     /// Transitions dropped at the start of each experiment (a transient or a regime change).
     /// Default 0.
     pub skip: usize,
@@ -130,6 +156,7 @@ impl Default for IdentifySettings {
             offset_includes_zero: false,
             ridge: 0.0,
             confidence: 0.999,
+            clusters: ClusterBy::Realization,
             skip: 0,
             rank_tolerance: 1e-10,
             support: SupportShape::Box,
@@ -263,6 +290,27 @@ pub struct OffsetEstimate {
     pub half_width: Vec<f64>,
 }
 
+/// What D says about a run that is not in the data, with per-run offsets (issue 23, item 7).
+/// If the experiments' offsets and the new run's are exchangeable (no run is special), the new
+/// run's p_i lies outside the range of the R experiments' true p_i with probability
+/// 2/(R + 1) (its rank among R + 1 exchangeable values is uniform); over the n fitted
+/// components at most 2n/(R + 1). The hull of the R intervals contains that range when all
+/// the R·n offset intervals hold.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NewRunCoverage {
+    /// R: the experiments with an offset estimate.
+    pub experiments: usize,
+    /// n: the offset components fitted per experiment.
+    pub components: usize,
+    /// min(1, 2n/(R + 1)): the bound on P[a new run's p leaves the range of the R true
+    /// offsets].
+    pub outside_range: f64,
+    /// max(0, 1 − P (1 − confidence) − outside_range): D, with p's range the hull of the
+    /// intervals, holds a new run's d over the region with at least this probability (the
+    /// Bonferroni count P of [`IdentificationReport::intervals_in_d`]).
+    pub d_confidence: f64,
+}
+
 /// Everything [`identify`] found, with the numbers behind each choice.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct IdentificationReport {
@@ -270,6 +318,25 @@ pub struct IdentificationReport {
     pub transitions: usize,
     /// Experiments in the data.
     pub experiments: usize,
+    /// The distinct realizations of w among the experiments with transitions.
+    pub realizations: usize,
+    /// The transitions of one experiment per realization (the first in the data): the
+    /// distinct draws of w, which the W support's scenario count, the whiteness test and the
+    /// blocks' samples use.
+    pub independent_transitions: usize,
+    /// The clustering of the standard errors used (the setting, or [`ClusterBy::Draw`] when a
+    /// single realization leaves nothing to cluster by).
+    pub cluster_by: ClusterBy,
+    /// G: the clusters (the transitions when the rows are independent).
+    pub clusters: usize,
+    /// P: the intervals that enter D (every parameter of [`Self::parameters`]).
+    pub intervals_in_d: usize,
+    /// max(0, 1 − P (1 − confidence)): by Bonferroni, all P intervals hold together, and D
+    /// holds the true d of every experiment over the region, with at least this probability
+    /// (asymptotically, given the model's form).
+    pub joint_confidence: f64,
+    /// With per-run offsets: what D says about a new run.
+    pub new_run: Option<NewRunCoverage>,
     /// Transitions dropped at the start of each.
     pub skipped: usize,
     /// The settings.
@@ -292,6 +359,9 @@ pub struct IdentificationReport {
     pub persistent_upper: Vec<f64>,
     /// Per row: residual degrees of freedom.
     pub dof: Vec<usize>,
+    /// Per row: the degrees of freedom of the intervals' t quantile (G − 1 clustered, N − p
+    /// with independent rows).
+    pub interval_dof: Vec<usize>,
     /// Per row: smallest/largest eigenvalue of the scaled normal matrix.
     pub conditioning: Vec<f64>,
     /// The operating region: states, lower.
@@ -330,8 +400,9 @@ pub struct Identification {
     /// D = the mismatch's box.
     pub d: BoxSet,
     /// The identified w as the fragment declares it: with [`TighteningSource::Blocks`] the
-    /// empirical distribution of the centred residuals in time order, its tubes from blocks
-    /// of them; otherwise [`Self::fitted_w`].
+    /// empirical distribution of the centred residuals in time order (of one experiment per
+    /// realization), its tubes from blocks of them; otherwise [`Self::fitted_w`]. Both carry
+    /// the scenario bound on P[w ∉ W] ([`StochasticDisturbance::outside_probability`]).
     pub w: StochasticDisturbance,
     /// The fitted distribution (`settings.distribution`): an assumption about w's law, which
     /// no confidence statement covers.
@@ -340,6 +411,11 @@ pub struct Identification {
     pub report: IdentificationReport,
     /// The residuals e_k (N × n), for figures.
     pub residuals: DMatrix<f64>,
+}
+
+/// The number of distinct experiments among the rows (in order, each contiguous).
+fn run_count(run: &[usize]) -> usize {
+    noise::experiment_lengths(run).len()
 }
 
 fn setting(key: &str, reason: impl Into<String>) -> IdentifyError {
@@ -481,9 +557,26 @@ pub fn identify(
         }
         rows += us.ncols().saturating_sub(settings.skip);
     }
+    if !data.realization.is_empty() && data.realization.len() != data.states.len() {
+        return Err(IdentifyError::Data {
+            reason: format!(
+                "{} realization indices for {} experiments (one per experiment, or none)",
+                data.realization.len(),
+                data.states.len()
+            ),
+        });
+    }
+    let realization_of = |e: usize| {
+        if data.realization.is_empty() {
+            e
+        } else {
+            data.realization[e]
+        }
+    };
     let mut xu = DMatrix::zeros(rows, n + m);
     let mut r = DMatrix::zeros(rows, n);
     let mut run = Vec::with_capacity(rows);
+    let mut step_of_row = Vec::with_capacity(rows);
     let mut row = 0;
     let mut pred = DVector::zeros(n);
     let mut rounding_scale = vec![0.0_f64; n];
@@ -526,6 +619,7 @@ pub fn identify(
                 });
             }
             run.push(e);
+            step_of_row.push(k);
             row += 1;
         }
     }
@@ -554,11 +648,77 @@ pub fn identify(
             ),
         });
     }
+    // The realizations among the experiments with transitions, and one experiment per
+    // realization (the first): its rows are the distinct draws of w.
+    let mut first_of: std::collections::BTreeMap<usize, usize> = Default::default();
+    for &e in &run {
+        first_of.entry(realization_of(e)).or_insert(e);
+    }
+    let realizations = first_of.len();
+    let independent_row: Vec<bool> = run
+        .iter()
+        .map(|&e| first_of.get(&realization_of(e)) == Some(&e))
+        .collect();
+    let independent_rows = independent_row.iter().filter(|b| **b).count();
+    let dense = |keys: &[(usize, usize)]| -> (Vec<usize>, usize) {
+        let mut index: std::collections::HashMap<(usize, usize), usize> = Default::default();
+        let ids = keys
+            .iter()
+            .map(|key| {
+                let next = index.len();
+                *index.entry(*key).or_insert(next)
+            })
+            .collect();
+        (ids, index.len())
+    };
+    let mut cluster_warnings = Vec::new();
+    let draw_keys: Vec<(usize, usize)> = run
+        .iter()
+        .zip(&step_of_row)
+        .map(|(&e, &k)| (realization_of(e), k))
+        .collect();
+    let (mut cluster_by, mut cluster, mut clusters) = match settings.clusters {
+        ClusterBy::Independent => (ClusterBy::Independent, None, rows),
+        ClusterBy::Realization if realizations >= 2 => {
+            let keys: Vec<(usize, usize)> = run.iter().map(|&e| (realization_of(e), 0)).collect();
+            let (ids, g) = dense(&keys);
+            (ClusterBy::Realization, Some(ids), g)
+        }
+        by => {
+            if by == ClusterBy::Realization {
+                cluster_warnings.push(
+                    "the data hold a single realization of w, too few clusters for cluster-robust standard errors: the rows that share one draw of w (realization, step) are clustered instead, which assumes w independent over time (the whiteness test checks it)".to_string(),
+                );
+            }
+            let (ids, g) = dense(&draw_keys);
+            (ClusterBy::Draw, Some(ids), g)
+        }
+    };
+    if cluster.is_some() && clusters < 2 {
+        cluster_warnings.push(
+            "all transitions share one draw of w: nothing to cluster by, so the classical standard errors (rows independent) are used".to_string(),
+        );
+        (cluster_by, cluster, clusters) = (ClusterBy::Independent, None, rows);
+    }
+    if cluster_by == ClusterBy::Realization && clusters < 10 {
+        cluster_warnings.push(format!(
+            "only {clusters} realizations: the cluster-robust intervals use t with {} degrees of freedom and are wide; if w is independent over time (the whiteness test), --clusters draw (clusters = draws of w) narrows them validly",
+            clusters - 1
+        ));
+    }
+    if cluster_by == ClusterBy::Independent && realizations < run_count(&run) {
+        cluster_warnings.push(format!(
+            "the rows are taken as independent (clusters = independent), but {} experiments share {realizations} realizations of w: their errors are the same, and the intervals are too narrow; cluster by realization",
+            run_count(&run)
+        ));
+    }
     let regressors = Regressors {
         xu,
         r,
         run,
         runs: data.states.len(),
+        cluster,
+        clusters,
     };
     let spec = RegressionSpec {
         free_a: &free_a,
@@ -574,8 +734,15 @@ pub fn identify(
         .map(|i| free_p[i] && settings.offsets != OffsetModel::None)
         .collect();
     // The whiteness test's lags: at least MIN_LAG_PAIRS pairs within an experiment at the
-    // largest lag.
-    let lengths = noise::experiment_lengths(&regressors.run);
+    // largest lag (of the experiments the test uses, one per realization).
+    let independent_run: Vec<usize> = regressors
+        .run
+        .iter()
+        .zip(&independent_row)
+        .filter(|(_, b)| **b)
+        .map(|(r, _)| *r)
+        .collect();
+    let lengths = noise::experiment_lengths(&independent_run);
     let enough = |l: usize| {
         lengths.iter().map(|&t| t.saturating_sub(l)).sum::<usize>() >= noise::MIN_LAG_PAIRS
     };
@@ -608,6 +775,7 @@ pub fn identify(
         lags,
         fitted_away,
         &per_run,
+        &independent_row,
     );
 
     let (w, wrep) = fit_w(
@@ -618,20 +786,25 @@ pub fn identify(
             margin: settings.support_margin,
             beta: settings.support_beta,
             distribution: settings.distribution,
+            samples: independent_rows,
         },
         &rounding_scale,
     )?;
-    let fitted_w = w;
+    // W is a scenario bound, not a sure support: P[w ∉ W] ≤ ε_W (with confidence 1 − β).
+    let fitted_w = w.with_outside_probability(Some(wrep.violation_level));
     let w = match settings.tightening {
         TighteningSource::Distribution => fitted_w.clone(),
         TighteningSource::Blocks => {
-            // The residuals as fit_w centred them (noise-free components at 0), in order.
+            // The residuals as fit_w centred them (noise-free components at 0), in order, of
+            // one experiment per realization: the blocks take every sample as an independent
+            // draw, and the experiments of one realization saw the same w.
             let e = &fitres.residuals;
-            let samples = DMatrix::from_fn(n, e.nrows(), |i, k| {
+            let kept: Vec<usize> = (0..e.nrows()).filter(|&k| independent_row[k]).collect();
+            let samples = DMatrix::from_fn(n, kept.len(), |i, c| {
                 if wrep.noise_free.contains(&i) {
                     0.0
                 } else {
-                    e[(k, i)] - stats.mean[i]
+                    e[(kept[c], i)] - stats.mean[i]
                 }
             });
             let key = "uncertainty.stochastic";
@@ -642,6 +815,7 @@ pub fn identify(
             )
             .and_then(|w| w.with_tightening(TighteningSource::Blocks, key))
             .map_err(IdentifyError::Uncertainty)?
+            .with_outside_probability(Some(wrep.violation_level))
         }
     };
 
@@ -822,6 +996,7 @@ pub fn identify(
             fitres.empty_runs, settings.skip
         ));
     }
+    warnings.extend(cluster_warnings);
     if settings.ridge > 0.0 {
         warnings.push(format!(
             "a ridge ({}) biases the estimates toward 0 and the intervals are centred on the biased estimates: D need not contain the true d; check the fraction of residuals outside D + W, or fix entries instead",
@@ -837,9 +1012,34 @@ pub fn identify(
             half_width: half.iter().copied().collect(),
         })
         .collect();
+    // The Bonferroni count: every interval enters D (the slopes' radii, the offsets' hull).
+    let intervals_in_d = fitres.parameters.len();
+    let miss = 1.0 - settings.confidence;
+    let joint_confidence = (1.0 - intervals_in_d as f64 * miss).max(0.0);
+    let offset_components = free_p.iter().filter(|f| **f).count();
+    let new_run = (settings.offsets == OffsetModel::PerRun
+        && !fitres.offsets.is_empty()
+        && offset_components > 0)
+        .then(|| {
+            let r = fitres.offsets.len();
+            let outside = (2.0 * offset_components as f64 / (r as f64 + 1.0)).min(1.0);
+            NewRunCoverage {
+                experiments: r,
+                components: offset_components,
+                outside_range: outside,
+                d_confidence: (1.0 - intervals_in_d as f64 * miss - outside).max(0.0),
+            }
+        });
     let report = IdentificationReport {
         transitions: rows,
         experiments: data.states.len(),
+        realizations,
+        independent_transitions: independent_rows,
+        cluster_by,
+        clusters,
+        intervals_in_d,
+        joint_confidence,
+        new_run,
         skipped: settings.skip,
         settings: settings.clone(),
         parameters: fitres.parameters.clone(),
@@ -851,6 +1051,7 @@ pub fn identify(
         persistent_lower: mismatch.persistent.lower().iter().copied().collect(),
         persistent_upper: mismatch.persistent.upper().iter().copied().collect(),
         dof: fitres.dof.clone(),
+        interval_dof: fitres.interval_dof.clone(),
         conditioning: fitres.conditioning.clone(),
         state_lower: region.states.lower().iter().copied().collect(),
         state_upper: region.states.upper().iter().copied().collect(),
@@ -977,6 +1178,7 @@ mod tests {
         let scaled = IdentificationData {
             states: data.states.iter().map(|x| &s * x).collect(),
             inputs: data.inputs.clone(),
+            realization: data.realization.clone(),
         };
         let plain = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
         let big = identify(
@@ -1072,6 +1274,7 @@ mod tests {
         let few = IdentificationData {
             states: vec![data.states[0].columns(0, 4).into_owned()],
             inputs: vec![data.inputs[0].columns(0, 3).into_owned()],
+            realization: vec![],
         };
         let e = identify(&a, &b, &few, &IdentifySettings::default(), None).unwrap_err();
         assert!(
@@ -1132,6 +1335,14 @@ mod tests {
             let e = identify(&a, &b, &data, &s, None).unwrap_err();
             assert!(e.to_string().starts_with(&format!("{key}: ")), "{e}");
         }
+        let mut wrong = data.clone();
+        wrong.realization = vec![0, 1];
+        let e = identify(&a, &b, &wrong, &IdentifySettings::default(), None).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("2 realization indices for 1 experiments"),
+            "{e}"
+        );
         let mut nan = data.clone();
         nan.states[0][(1, 7)] = f64::NAN;
         let e = identify(&a, &b, &nan, &IdentifySettings::default(), None).unwrap_err();
@@ -1217,6 +1428,17 @@ mod tests {
             ..Default::default()
         };
         let id = identify(&a, &b, &data, &s, None).unwrap();
+        let independent = identify(
+            &a,
+            &b,
+            &data,
+            &IdentifySettings {
+                clusters: ClusterBy::Independent,
+                ..s.clone()
+            },
+            None,
+        )
+        .unwrap();
         let n_rows = 3 * 60;
         for i in 0..2 {
             let mut x = DMatrix::zeros(n_rows, 6);
@@ -1255,12 +1477,191 @@ mod tests {
                     theta[c]
                 );
                 assert!(
-                    (p.std_error / se - 1.0).abs() < 1e-8,
+                    (p.classical_std_error / se - 1.0).abs() < 1e-8,
                     "{name}: {} vs {se}",
-                    p.std_error
+                    p.classical_std_error
                 );
+                let q = param(&independent.report, name);
+                assert_eq!(q.std_error, q.classical_std_error, "{name}");
+                assert_eq!(q.classical_std_error, p.classical_std_error, "{name}");
             }
         }
+    }
+
+    /// The dense indicator regression y = X β + e of one state row (columns x1, x2, u1, then
+    /// one offset column per group) and its CR1 sandwich clustered by `cluster` (per row):
+    /// (β̂, the sandwich's standard errors, s² = RSS/(N − p)).
+    fn dense_cr1(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        data: &IdentificationData,
+        i: usize,
+        per_run: bool,
+        cluster: &dyn Fn(usize, usize) -> usize,
+    ) -> (DVector<f64>, DVector<f64>, f64) {
+        let runs = data.states.len();
+        let rows: usize = data.inputs.iter().map(|u| u.ncols()).sum();
+        let p = 3 + if per_run { runs } else { 1 };
+        let mut x = DMatrix::zeros(rows, p);
+        let mut y = DVector::zeros(rows);
+        let mut ids = Vec::new();
+        let mut row = 0;
+        for (e, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
+            for k in 0..us.ncols() {
+                let pred = a * xs.column(k) + b * us.column(k);
+                y[row] = xs[(i, k + 1)] - pred[i];
+                x[(row, 0)] = xs[(0, k)];
+                x[(row, 1)] = xs[(1, k)];
+                x[(row, 2)] = us[(0, k)];
+                x[(row, 3 + if per_run { e } else { 0 })] = 1.0;
+                ids.push(cluster(e, k));
+                row += 1;
+            }
+        }
+        let g = ids.iter().max().unwrap() + 1;
+        let xtx_inv = (x.transpose() * &x).try_inverse().unwrap();
+        let beta = &xtx_inv * x.transpose() * &y;
+        let res = &y - &x * &beta;
+        let mut scores = DMatrix::zeros(p, g);
+        for r in 0..rows {
+            for c in 0..p {
+                scores[(c, ids[r])] += x[(r, c)] * res[r];
+            }
+        }
+        let factor = g as f64 / (g - 1) as f64 * (rows - 1) as f64 / (rows - p) as f64;
+        let v = &xtx_inv * &scores * scores.transpose() * &xtx_inv * factor;
+        let se = DVector::from_fn(p, |c, _| v[(c, c)].sqrt());
+        (beta, se, res.norm_squared() / (rows - p) as f64)
+    }
+
+    /// Issue 23, item 7: the cluster-robust standard errors of the eliminated (FWL) fit equal
+    /// the CR1 sandwich of the dense indicator regression, clustered by realization (two
+    /// experiments sharing one) and by draw (realization, step), for a constant offset and
+    /// for per-run offsets; the intervals use t with G − 1 degrees of freedom. Per-run offsets
+    /// clustered by realization (each group inside one cluster, where the sandwich has nothing
+    /// on the group's mean) take s²/T_g for the mean, added to the slopes' part.
+    #[test]
+    fn cluster_robust_errors_equal_the_dense_sandwich() {
+        let (a, b, mut data) = setup(60, 4);
+        data.realization = vec![0, 0, 1, 2];
+        let names = |i: usize, per_run: bool| {
+            let mut v = vec![
+                format!("dA[{},1]", i + 1),
+                format!("dA[{},2]", i + 1),
+                format!("dB[{},1]", i + 1),
+            ];
+            if per_run {
+                v.extend((0..4).map(|r| format!("p[{}] run {r}", i + 1)));
+            } else {
+                v.push(format!("p[{}]", i + 1));
+            }
+            v
+        };
+        let realization = |e: usize, _k: usize| [0, 0, 1, 2][e];
+        let draw = |e: usize, k: usize| [0, 0, 1, 2][e] * 60 + k;
+        for (offsets, clusters, g) in [
+            (OffsetModel::Constant, ClusterBy::Realization, 3),
+            (OffsetModel::Constant, ClusterBy::Draw, 180),
+            (OffsetModel::PerRun, ClusterBy::Draw, 180),
+            (OffsetModel::PerRun, ClusterBy::Realization, 3),
+        ] {
+            let s = IdentifySettings {
+                offsets,
+                clusters,
+                ..Default::default()
+            };
+            let id = identify(&a, &b, &data, &s, None).unwrap();
+            assert_eq!((id.report.cluster_by, id.report.clusters), (clusters, g));
+            assert_eq!(id.report.interval_dof, vec![g - 1; 2]);
+            let t = stats::student_t_quantile(0.9995, g - 1);
+            let per_run = offsets == OffsetModel::PerRun;
+            for i in 0..2 {
+                let (beta, se, s2) = match clusters {
+                    ClusterBy::Draw => dense_cr1(&a, &b, &data, i, per_run, &draw),
+                    _ => dense_cr1(&a, &b, &data, i, per_run, &realization),
+                };
+                for (c, name) in names(i, per_run).iter().enumerate() {
+                    let p = param(&id.report, name);
+                    assert!((p.estimate - beta[c]).abs() < 1e-10, "{name}");
+                    let want = if per_run && clusters == ClusterBy::Realization && c >= 3 {
+                        (s2 / 60.0).sqrt() + se[c]
+                    } else {
+                        se[c]
+                    };
+                    assert!(
+                        (p.std_error / want - 1.0).abs() < 1e-8,
+                        "{offsets:?} {clusters:?} {name}: {} vs {want}",
+                        p.std_error
+                    );
+                    assert!((p.half_width / (t * p.std_error) - 1.0).abs() < 1e-12);
+                }
+            }
+        }
+        // One realization only: clustered by draw instead, and said so.
+        data.realization = vec![0; 4];
+        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
+        assert_eq!(
+            (id.report.cluster_by, id.report.clusters),
+            (ClusterBy::Draw, 60)
+        );
+        assert!(id
+            .report
+            .warnings
+            .iter()
+            .any(|w| w.contains("a single realization of w")));
+        assert_eq!(id.report.realizations, 1);
+        assert_eq!(id.report.independent_transitions, 60);
+        assert_eq!(id.report.w.samples, 60);
+    }
+
+    /// Issue 23, item 7: with per-run offsets the hull of R = 20 experiments' intervals does not
+    /// cover a new run's p: by exchangeability it leaves the range of R values with
+    /// probability 2/(R + 1) per component, 2·2/21 = 0.1905 for n = 2, which the report, the
+    /// fragment's comment and identify.json state; and the Bonferroni count includes the R·n
+    /// offset intervals: 6 slopes + 40 offsets = 46, jointly 1 − 46 · 0.001 = 0.954.
+    #[test]
+    fn per_run_offsets_state_a_new_runs_coverage_and_count_every_interval() {
+        let (a, b, data) = setup(30, 20);
+        let s = IdentifySettings {
+            offsets: OffsetModel::PerRun,
+            ..Default::default()
+        };
+        let id = identify(&a, &b, &data, &s, None).unwrap();
+        let r = &id.report;
+        assert_eq!(r.intervals_in_d, 46);
+        assert_eq!(r.parameters.len(), 46);
+        let miss = 1.0 - 0.999;
+        assert!((r.joint_confidence - (1.0 - 46.0 * miss)).abs() < 1e-15);
+        assert!((r.joint_confidence - 0.954).abs() < 1e-12);
+        let nr = r.new_run.as_ref().unwrap();
+        assert_eq!((nr.experiments, nr.components), (20, 2));
+        assert_eq!(nr.outside_range, 4.0 / 21.0);
+        assert!((nr.outside_range - 0.190_476_190_476).abs() < 1e-12);
+        assert!((nr.d_confidence - (0.954 - 4.0 / 21.0)).abs() < 1e-12);
+        let json = serde_json::to_value(r).unwrap();
+        assert_eq!(json["new_run"]["outside_range"], 4.0 / 21.0);
+        assert_eq!(json["intervals_in_d"], 46);
+        let source = FragmentSource {
+            data: "data.csv".into(),
+            scenario: "test".into(),
+            region: "the data".into(),
+        };
+        let text = fragment_toml(&id, &source);
+        assert!(
+            text.contains("its p leaves the range of the\n# 20 experiments' true offsets with probability <= 2 x 2 / (20 + 1) = 0.1905"),
+            "{text}"
+        );
+        assert!(
+            text.contains("All 46 intervals that enter D") && text.contains("= 0.9540"),
+            "{text}"
+        );
+        // A constant offset: 8 intervals (6 slopes, 2 offsets), no statement about new runs
+        // beyond D's (p constant).
+        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
+        assert_eq!(id.report.intervals_in_d, 8);
+        assert!((id.report.joint_confidence - 0.992).abs() < 1e-12);
+        assert!(id.report.new_run.is_none());
+        assert!(!fragment_toml(&id, &source).contains("A new run"));
     }
 
     /// Reviewer's finding: an experiment left without transitions by `skip` had no offset to
@@ -1270,6 +1671,7 @@ mod tests {
         let (a, b, mut data) = setup(200, 2);
         data.states.push(data.states[0].columns(0, 5).into_owned());
         data.inputs.push(data.inputs[0].columns(0, 4).into_owned());
+        data.realization.push(2);
         let s = IdentifySettings {
             offsets: OffsetModel::PerRun,
             skip: 10,
@@ -1311,6 +1713,7 @@ mod tests {
             let scaled = IdentificationData {
                 states: data.states.iter().map(|x| x * factor).collect(),
                 inputs: data.inputs.clone(),
+                realization: data.realization.clone(),
             };
             let e = identify(&a, &b, &scaled, &IdentifySettings::default(), None).unwrap_err();
             assert!(e.to_string().contains("rescale its units"), "{e}");
@@ -1371,12 +1774,20 @@ mod tests {
             .collect();
         let e = DMatrix::from_fn(200, 2, |k, _| v[k]);
         let run = vec![0; 200];
-        let stats = noise::residual_statistics(&e, &run, 5, vec![true, true], &[false, false]);
+        let stats = noise::residual_statistics(
+            &e,
+            &run,
+            5,
+            vec![true, true],
+            &[false, false],
+            &[true; 200],
+        );
         let spec = |support| NoiseSpec {
             support,
             margin: 0.0,
             beta: 1e-6,
             distribution: DistributionChoice::Uniform,
+            samples: 200,
         };
         let err = fit_w(&e, &stats, &spec(SupportShape::Polytope), &[1.0, 1.0]).unwrap_err();
         assert!(
@@ -1410,6 +1821,7 @@ mod tests {
                     })
                     .collect(),
                 inputs: data.inputs.clone(),
+                realization: data.realization.clone(),
             };
             let id = identify(&a, &b, &moved, &IdentifySettings::default(), None).unwrap();
             assert!(id.report.w.noise_free.is_empty(), "{shift}");

@@ -65,9 +65,9 @@ pub const TEST_LEVEL: f64 = 0.99;
 /// Statistics of the residuals e_k = r_k − d̂_k.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ResidualStatistics {
-    /// Sample mean per component.
+    /// Sample mean per component (of one experiment per realization, the independent draws).
     pub mean: Vec<f64>,
-    /// Its standard error (sample sd / √N).
+    /// Its standard error (sample sd / √N, N the independent draws).
     pub mean_std_error: Vec<f64>,
     /// Whether the mean is zero by construction (an offset was fitted on that row).
     pub mean_fitted_away: Vec<bool>,
@@ -81,34 +81,64 @@ pub struct ResidualStatistics {
 
 /// Computes the statistics; `run` is the experiment of each row (rows in step order within
 /// an experiment, without gaps); `per_run[i]`: component i's residuals were demeaned per
-/// experiment (per-run offsets fitted on its row).
+/// experiment (per-run offsets fitted on its row); `independent[k]`: row k belongs to the
+/// experiments whose residuals are independent draws (one per realization of w). Every
+/// statistic is that of these rows only: the other experiments of a realization repeat its w
+/// (copies would shrink the mean's standard error and inflate the whiteness statistic Q by
+/// the number of copies).
 pub(crate) fn residual_statistics(
     e: &DMatrix<f64>,
     run: &[usize],
     lags: usize,
     fitted_away: Vec<bool>,
     per_run: &[bool],
+    independent: &[bool],
 ) -> ResidualStatistics {
     let (rows, n) = (e.nrows(), e.ncols());
-    let nf = rows as f64;
-    let mean: Vec<f64> = (0..n).map(|i| e.column(i).sum() / nf).collect();
+    let kept: Vec<usize> = (0..rows).filter(|&k| independent[k]).collect();
+    let sub = DMatrix::from_fn(kept.len(), n, |k, i| e[(kept[k], i)]);
+    let sub_run: Vec<usize> = kept.iter().map(|&k| run[k]).collect();
+    let nf = kept.len().max(1) as f64;
+    let mean: Vec<f64> = (0..n).map(|i| sub.column(i).sum() / nf).collect();
     let mut cov = DMatrix::zeros(n, n);
-    for k in 0..rows {
+    for k in 0..sub.nrows() {
         for a in 0..n {
             for b in 0..n {
-                cov[(a, b)] += (e[(k, a)] - mean[a]) * (e[(k, b)] - mean[b]);
+                cov[(a, b)] += (sub[(k, a)] - mean[a]) * (sub[(k, b)] - mean[b]);
             }
         }
     }
-    cov /= (rows.max(2) - 1) as f64;
+    cov /= (sub.nrows().max(2) - 1) as f64;
     let z = normal_quantile(0.5 * (1.0 + TEST_LEVEL));
     let se: Vec<f64> = (0..n).map(|i| (cov[(i, i)] / nf).sqrt()).collect();
     let significant = (0..n)
         .map(|i| !fitted_away[i] && mean[i].abs() > z * se[i])
         .collect();
+    ResidualStatistics {
+        mean,
+        mean_std_error: se,
+        mean_fitted_away: fitted_away,
+        mean_significant: significant,
+        covariance: rows_of(&cov),
+        whiteness: whiteness_tests(&sub, &sub_run, lags, per_run),
+    }
+}
+
+/// The whiteness test of every component of `e` (rows of the experiments `run`, each
+/// contiguous and in step order), about the rows' own mean.
+fn whiteness_tests(
+    e: &DMatrix<f64>,
+    run: &[usize],
+    lags: usize,
+    per_run: &[bool],
+) -> Vec<WhitenessTest> {
+    let (rows, n) = (e.nrows(), e.ncols());
+    let nf = rows.max(1) as f64;
+    let mean: Vec<f64> = (0..n).map(|i| e.column(i).sum() / nf).collect();
+    let z = normal_quantile(0.5 * (1.0 + TEST_LEVEL));
     let lengths = experiment_lengths(run);
     let pairs = lag_pairs(&lengths, lags);
-    let whiteness = (0..n)
+    (0..n)
         .map(|i| {
             let c0: f64 = (0..rows)
                 .map(|k| (e[(k, i)] - mean[i]).powi(2))
@@ -160,15 +190,7 @@ pub(crate) fn residual_statistics(
                 white: q <= critical,
             }
         })
-        .collect();
-    ResidualStatistics {
-        mean,
-        mean_std_error: se,
-        mean_fitted_away: fitted_away,
-        mean_significant: significant,
-        covariance: rows_of(&cov),
-        whiteness,
-    }
+        .collect()
 }
 
 pub(crate) fn rows_of(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
@@ -197,7 +219,9 @@ pub struct WFitReport {
     /// to `samples` residuals, so with confidence 1 − `beta` a fresh w falls outside it with
     /// probability at most `violation_level`.
     pub decisions: usize,
-    /// The number of residuals.
+    /// The number of residuals that are independent draws of w: those of one experiment per
+    /// realization (the support is fitted to all residuals, a superset of theirs, so the
+    /// bound holds for it too).
     pub samples: usize,
     /// The confidence parameter β.
     pub beta: f64,
@@ -232,6 +256,9 @@ pub(crate) struct NoiseSpec {
     pub margin: f64,
     pub beta: f64,
     pub distribution: DistributionChoice,
+    /// The independent draws of w among the residuals (one experiment per realization): the
+    /// scenario count and the KS critical distance use it.
+    pub samples: usize,
 }
 
 fn ks_distance(sorted: &[f64], cdf: impl Fn(f64) -> f64) -> f64 {
@@ -501,16 +528,16 @@ pub(crate) fn fit_w(
         polytope_rhs: h_rhs,
         margin: spec.margin,
         decisions,
-        samples: rows,
+        samples: spec.samples,
         beta: spec.beta,
-        violation_level: scenario_violation_level(rows, decisions, spec.beta),
+        violation_level: scenario_violation_level(spec.samples, decisions, spec.beta),
         distribution: name.into(),
         reason,
         gaussian_covariance,
         matched_sigma: sigma,
         ks_uniform: ks_u,
         ks_truncated_gaussian: ks_g,
-        ks_critical: 1.628 / (rows as f64).sqrt(),
+        ks_critical: 1.628 / (spec.samples.max(1) as f64).sqrt(),
         second_moment: rows_of(sm),
         second_moment_error,
     };
@@ -531,7 +558,8 @@ mod tests {
         let (runs, len, comps) = (400, 25, 40);
         let e = DMatrix::from_fn(runs * len, comps, |_, _| rng.random::<f64>() - 0.5);
         let run: Vec<usize> = (0..runs * len).map(|k| k / len).collect();
-        let st = residual_statistics(&e, &run, 20, vec![true; comps], &vec![false; comps]);
+        let all = vec![true; runs * len];
+        let st = residual_statistics(&e, &run, 20, vec![true; comps], &vec![false; comps], &all);
         let mean_q = st.whiteness.iter().map(|t| t.ljung_box).sum::<f64>() / comps as f64;
         // sd of the mean of 40 χ²(20) values: √40 / 40 · √40 ≈ 1.
         assert!((mean_q - 20.0).abs() < 3.5, "{mean_q}");
@@ -547,7 +575,7 @@ mod tests {
                 }
             }
         }
-        let st = residual_statistics(&d, &run, 20, vec![true; comps], &vec![true; comps]);
+        let st = residual_statistics(&d, &run, 20, vec![true; comps], &vec![true; comps], &all);
         let mean_q = st.whiteness.iter().map(|t| t.ljung_box).sum::<f64>() / comps as f64;
         assert!((mean_q - 20.0).abs() < 3.5, "{mean_q}");
     }

@@ -1,6 +1,8 @@
 //! The structured least-squares fit of the mismatch (issue 14, item 2): per state row i,
 //! `r_{k,i} = Σ_j ΔA_ij x_{k,j} + Σ_j ΔB_ij u_{k,j} + p_i + w_{k,i}` over the declared free
-//! entries, with confidence intervals from the residual variance.
+//! entries, with confidence intervals from cluster-robust standard errors (issue 23, item 7:
+//! the rows of one cluster, e.g. the controllers of one realization, share their w) or, with
+//! independent rows, from the residual variance.
 //!
 //! The offsets (one constant, or one per experiment) enter as indicator columns that are
 //! eliminated exactly (Frisch–Waugh–Lovell): the slopes are fitted to the data less their
@@ -21,9 +23,14 @@ pub struct FittedParameter {
     pub name: String,
     /// The estimate.
     pub estimate: f64,
-    /// Its standard error.
+    /// Its standard error: cluster-robust (CR1, clustered as [`super::ClusterBy`] says), or
+    /// the classical one when the rows are taken as independent.
     pub std_error: f64,
-    /// Half-width of the interval at the fit's confidence: estimate ± half_width.
+    /// The classical standard error s²(ZᵀZ)⁻¹ (rows independent, one variance), for
+    /// comparison: smaller than `std_error` when rows of a cluster share their w.
+    pub classical_std_error: f64,
+    /// Half-width of the interval at the fit's confidence: estimate ± half_width, with the t
+    /// quantile of [`super::IdentificationReport::interval_dof`] degrees of freedom.
     pub half_width: f64,
 }
 
@@ -38,6 +45,11 @@ pub(crate) struct Regressors {
     pub run: Vec<usize>,
     /// Number of experiments.
     pub runs: usize,
+    /// The cluster of each row (dense indices 0..clusters, each nonempty), or `None`: rows
+    /// independent, classical standard errors.
+    pub cluster: Option<Vec<usize>>,
+    /// Number of clusters (at least 2 when `cluster` is given).
+    pub clusters: usize,
 }
 
 /// An offset group's estimate: the experiment (for per-run offsets), p̂ and half-widths.
@@ -61,8 +73,16 @@ pub(crate) struct MismatchFit {
     pub residuals: DMatrix<f64>,
     /// Per row: residual degrees of freedom.
     pub dof: Vec<usize>,
+    /// Per row: the degrees of freedom of the intervals' t quantile (G − 1 clustered,
+    /// N − p classical).
+    pub interval_dof: Vec<usize>,
     /// Per row: the reciprocal condition number of the scaled normal matrix.
     pub conditioning: Vec<f64>,
+    /// Offset intervals (over rows and groups) whose group's rows all lie in one cluster
+    /// (per-run offsets clustered by realization): their mean residual has no cluster-robust
+    /// variance, and the classical s²/T_g is taken for it (added to the slopes' part by the
+    /// triangle inequality).
+    pub nested_offsets: usize,
 }
 
 /// What the regression needs from the settings.
@@ -169,7 +189,9 @@ pub(crate) fn fit(
         parameters: Vec::new(),
         residuals: data.r.clone(),
         dof: vec![rows; n],
+        interval_dof: vec![rows; n],
         conditioning: vec![1.0; n],
+        nested_offsets: 0,
     };
     let value = |c: Column, k: usize| -> f64 {
         match c {
@@ -261,6 +283,8 @@ pub(crate) fn fit(
         }
         let mut theta = vec![0.0; q];
         let mut cov_theta = DMatrix::zeros(q, q);
+        // M⁻¹ (scaled units), for the cluster-robust sandwich.
+        let mut minv = DMatrix::zeros(q, q);
         let mut rss;
         if q > 0 {
             let mut g = DMatrix::zeros(q, q);
@@ -318,7 +342,7 @@ pub(crate) fn fit(
             let dof = rows - p;
             let s2 = rss / dof as f64;
             // Cov(θ_s) = s²/N · M⁻¹ G M⁻¹ (the ridge's sandwich; M = G without a ridge).
-            let minv = chol.inverse();
+            minv = chol.inverse();
             let cov_s = &minv * &g * &minv * (s2 / rows as f64);
             cov_theta = DMatrix::from_fn(q, q, |a, c| cov_s[(a, c)] / (scale[a] * scale[c]));
         } else {
@@ -332,9 +356,45 @@ pub(crate) fn fit(
         let dof = rows - p;
         out.dof[i] = dof;
         let s2 = rss / dof as f64;
-        let t = student_t_quantile(0.5 * (1.0 + spec.confidence), dof);
+        // The cluster-robust sandwich (CR1): the estimator is linear in the errors,
+        // θ̂ − θ = Σ_k ψ_k e_k, so Cov = c Σ_G (Σ_{k∈G} ψ_k ê_k)(…)ᵀ with the small-sample factor
+        // c = G/(G − 1) · (N − 1)/(N − p). For the slopes ψ_k = D⁻¹ M⁻¹ z_k / N (z scaled and
+        // centred, D the scales); for offset group g, ψ_k = 1{k ∈ g}/T_g − z̄_gᵀ(slopes' ψ_k).
+        let robust = data
+            .cluster
+            .as_ref()
+            .filter(|_| data.clusters >= 2)
+            .map(|cl| {
+                let gc = data.clusters;
+                let mut u = DMatrix::zeros(q, gc);
+                for k in 0..rows {
+                    let e = out.residuals[(k, i)];
+                    for a in 0..q {
+                        u[(a, cl[k])] += centred(a, k) / scale[a] * e;
+                    }
+                }
+                let mut phi = &minv * u / rows as f64;
+                for a in 0..q {
+                    for c in 0..gc {
+                        phi[(a, c)] /= scale[a];
+                    }
+                }
+                let factor = gc as f64 / (gc - 1) as f64 * (rows - 1) as f64 / (rows - p) as f64;
+                let cov = &phi * phi.transpose() * factor;
+                (phi, factor, cov)
+            });
+        let t_dof = match &robust {
+            Some(_) => data.clusters - 1,
+            None => dof,
+        };
+        out.interval_dof[i] = t_dof;
+        let t = student_t_quantile(0.5 * (1.0 + spec.confidence), t_dof);
         for (a, c) in cols.iter().enumerate() {
-            let se = cov_theta[(a, a)].max(0.0).sqrt();
+            let classical = cov_theta[(a, a)].max(0.0).sqrt();
+            let se = match &robust {
+                Some((_, _, cov)) => cov[(a, a)].max(0.0).sqrt(),
+                None => classical,
+            };
             let half = t * se;
             match c {
                 Column::State(j) => {
@@ -350,16 +410,58 @@ pub(crate) fn fit(
                 name: c.parameter(i),
                 estimate: theta[a],
                 std_error: se,
+                classical_std_error: classical,
                 half_width: half,
             });
         }
         if has_offset {
+            // Per (group, cluster): the sum of the group's residuals in the cluster over T_g,
+            // and the number of clusters each group spans.
+            let robust_offsets = match (&robust, &data.cluster) {
+                (Some((phi, factor, cov)), Some(cl)) => {
+                    let mut cells: std::collections::HashMap<(usize, usize), f64> =
+                        std::collections::HashMap::new();
+                    for (k, &g) in group_of_row.iter().enumerate() {
+                        *cells.entry((g, cl[k])).or_insert(0.0) +=
+                            out.residuals[(k, i)] / size[g] as f64;
+                    }
+                    let mut saa = vec![0.0; groups];
+                    let mut sap = DMatrix::zeros(q, groups);
+                    let mut spans = vec![0usize; groups];
+                    for (&(g, c), &v) in &cells {
+                        saa[g] += v * v;
+                        for a in 0..q {
+                            sap[(a, g)] += v * phi[(a, c)];
+                        }
+                        spans[g] += 1;
+                    }
+                    Some((saa, sap, spans, *factor, cov.clone()))
+                }
+                _ => None,
+            };
             // p_g = ȳ_g − z̄_gᵀθ; ȳ_g is uncorrelated with θ, which sees only the centred data.
             for g in 0..groups {
                 let zbar = DVector::from_fn(q, |a, _| means[(g, a)]);
                 let est = means[(g, q)] - (0..q).map(|a| zbar[a] * theta[a]).sum::<f64>();
                 let var = s2 / size[g] as f64 + (zbar.transpose() * &cov_theta * &zbar)[(0, 0)];
-                let se = var.max(0.0).sqrt();
+                let classical = var.max(0.0).sqrt();
+                let se = match &robust_offsets {
+                    None => classical,
+                    Some((saa, sap, spans, factor, cov)) => {
+                        let slopes = (zbar.transpose() * cov * &zbar)[(0, 0)].max(0.0);
+                        if spans[g] <= 1 {
+                            // The group lies in one cluster: its residuals sum to 0 there, so
+                            // the sandwich has no information on ē_g. Its variance under
+                            // w independent over time, s²/T_g, plus the slopes' part, by the
+                            // triangle inequality whatever their correlation.
+                            out.nested_offsets += 1;
+                            (s2 / size[g] as f64).sqrt() + slopes.sqrt()
+                        } else {
+                            let cross = (zbar.transpose() * sap.column(g))[(0, 0)];
+                            (factor * (saa[g] - 2.0 * cross) + slopes).max(0.0).sqrt()
+                        }
+                    }
+                };
                 out.offsets[g].1[i] = est;
                 out.offsets[g].2[i] = t * se;
                 out.parameters.push(FittedParameter {
@@ -369,6 +471,7 @@ pub(crate) fn fit(
                     },
                     estimate: est,
                     std_error: se,
+                    classical_std_error: classical,
                     half_width: t * se,
                 });
             }

@@ -120,9 +120,26 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
     v
 }
 
-/// The recursion of a DS-RMPC design (Section 4.5) as text: what it guarantees, the recursive
-/// back-offs τ_i and μ_i with what one realized step adds, and the certificate's size.
-fn recursion_text(d: &TrackingDesign) -> String {
+/// The qualification of a promise for every w ∈ W when W comes from data with a bound ε_W on
+/// P[w ∉ W] (`uncertainty.stochastic.outside_probability`): " with probability >= 1 − T·ε_W
+/// per run", T = `simulation.steps`; empty when W is sure.
+pub fn w_premise_text(scenario: &Scenario) -> String {
+    match scenario.problem.w.outside_probability() {
+        None => String::new(),
+        Some(eps) => {
+            let t = scenario.simulation.steps;
+            format!(
+                " with probability >= 1 - T*eps_W = 1 - {t} x {eps:.3e} = {:.4} per run (W from data: P[w outside W] <= eps_W, uncertainty.stochastic.outside_probability; T = simulation.steps)",
+                scenario.problem.w.inside_probability(t)
+            )
+        }
+    }
+}
+
+/// The recursion of a DS-RMPC design (Section 4.5) as text: what it guarantees (qualified by
+/// `w_premise`, [`w_premise_text`]), the recursive back-offs τ_i and μ_i with what one realized
+/// step adds, and the certificate's size.
+fn recursion_text(d: &TrackingDesign, w_premise: &str) -> String {
     let mut s = String::new();
     let Some(r) = d.recursion else {
         return s;
@@ -143,7 +160,12 @@ fn recursion_text(d: &TrackingDesign) -> String {
             "first_step: the plan keeps eta_i, mu_i; a certificate plan from z_1 meets the recursive back-offs below from every point of z_1 + D + W"
         }
     };
-    let _ = writeln!(s, "recursion: {what}");
+    let qualified = if r == crate::design::Recursion::Plain {
+        ""
+    } else {
+        w_premise
+    };
+    let _ = writeln!(s, "recursion: {what}{qualified}");
     if let Some(t) = &d.recursive_tubes {
         let _ = writeln!(
             s,
@@ -228,6 +250,14 @@ pub fn design_json(
         }
     }
     v["controllers"] = Value::Object(ctrls);
+    if let Some(eps) = scenario.problem.w.outside_probability() {
+        let t = scenario.simulation.steps;
+        v["w_outside_probability"] = json!({
+            "eps_w": eps,
+            "steps": t,
+            "robust_promise_probability": scenario.problem.w.inside_probability(t),
+        });
+    }
     v
 }
 
@@ -412,6 +442,13 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
                 vector_text(&d.state_bar),
                 vector_text(&d.input_bar)
             );
+            if d.kind == Some(ControllerKind::Rtmpc) {
+                let _ = writeln!(
+                    s,
+                    "promise: no state constraint violated at any k >= 1, for every d in D and w in W{}",
+                    w_premise_text(scenario)
+                );
+            }
         } else if let (true, Some(t)) = (d.kind.is_some_and(ControllerKind::is_dsrmpc), &d.tubes) {
             let _ = writeln!(
                 s,
@@ -439,7 +476,7 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
                 "first-step constraint: on (robust one-step feasibility of the shifted plan)"
             );
         }
-        s.push_str(&recursion_text(d));
+        s.push_str(&recursion_text(d, &w_premise_text(scenario)));
         let _ = writeln!(
             s,
             "terminal set: N* = {}, {} rows; QP: {} variables, {} rows",
@@ -550,6 +587,14 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
             Num(beta),
         ),
     };
+    if let Some(eps) = pr.w.outside_probability() {
+        let _ = writeln!(
+            s,
+            "W from data: P[w outside W] <= eps_W = {eps:.3e} (uncertainty.stochastic.outside_probability); the promises for every w in W (robust tube MPC's constraints, recursive feasibility) hold with probability >= 1 - T*eps_W = {:.4} per run of T = {} steps (union bound)",
+            pr.w.inside_probability(scenario.simulation.steps),
+            scenario.simulation.steps
+        );
+    }
     let Some(t) = &d.tubes else {
         return s;
     };
@@ -617,7 +662,7 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         .is_some_and(|r| r != crate::design::Recursion::Plain)
     {
         let _ = writeln!(s, "\n== Recursive feasibility (Section 4.5) ==");
-        s.push_str(&recursion_text(d));
+        s.push_str(&recursion_text(d, &w_premise_text(scenario)));
     }
     let _ = writeln!(s, "\n== DS-RMPC OCP (17) as a QP ==");
     let _ = writeln!(

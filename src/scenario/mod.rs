@@ -434,8 +434,25 @@ fn stochastic(
             ))
         }
     };
+    let outside = match rs.outside_probability {
+        None => None,
+        Some(_) if wkey == "plant.noise" => {
+            return Err(invalid(
+                &format!("{wkey}.outside_probability"),
+                "the plant's noise is what the plant draws, inside its W by construction; remove it (a bound from data belongs in [uncertainty.stochastic])",
+            ))
+        }
+        Some(v) if (0.0..1.0).contains(&v) => Some(v),
+        Some(v) => {
+            return Err(invalid(
+                &format!("{wkey}.outside_probability"),
+                format!("a probability bound in [0, 1), got {v}"),
+            ))
+        }
+    };
     StochasticDisturbance::new(w_set, kind, wkey)
         .and_then(|w| w.with_tightening(source, wkey))
+        .map(|w| w.with_outside_probability(outside))
         .map_err(|e| keyed(wkey, e.to_string()))
 }
 

@@ -141,6 +141,9 @@ pub struct RawStochastic {
     pub samples: Option<Rows>,
     /// `distribution` (default) or `blocks`: where the tubes come from.
     pub tightening: Option<String>,
+    /// A bound ε_W on P[w ∉ W] (W from data, e.g. the scenario bound `dsmpc identify`
+    /// writes), in [0, 1): the robust promises then hold with probability ≥ 1 − T·ε_W per run.
+    pub outside_probability: Option<f64>,
     /// Gaussian covariance (before truncation).
     pub covariance: Option<Rows>,
     /// Box lower bound of W.

@@ -94,7 +94,9 @@ struct Experiment {
 
 /// Reads `text` for a model of `n` states and `m` inputs. Experiments are told apart by the
 /// `run` column (and `controller`, when there is one); each must list steps 0, 1, 2, … in
-/// order, with an input at every step but possibly the last. `min_transitions` is the fewest
+/// order, with an input at every step but possibly the last. Experiments with the same `run`
+/// value (the controllers of one realization of `dsmpc run`) saw the same w and get the same
+/// [`IdentificationData::realization`]. `min_transitions` is the fewest
 /// (x_k, u_k, x_{k+1}) triples accepted (the number of parameters to fit).
 pub fn read_identification_csv(
     text: &str,
@@ -222,9 +224,16 @@ pub fn read_identification_csv(
     let mut data = IdentificationData {
         states: vec![],
         inputs: vec![],
+        realization: vec![],
     };
+    // The realization of each experiment: the index of its `run` value among the distinct
+    // values in order of appearance (the controllers of one realization share it).
+    let mut realizations: BTreeMap<&str, usize> = BTreeMap::new();
     let mut transitions = 0;
     for key in &order {
+        let next = realizations.len();
+        data.realization
+            .push(*realizations.entry(key.1.as_str()).or_insert(next));
         let e = &experiments[key];
         let t = e.states.len() - 1;
         for k in 0..t {
@@ -269,6 +278,7 @@ mod tests {
                 DMatrix::from_row_slice(1, 2, &[0.1, -0.1]),
                 DMatrix::from_row_slice(1, 1, &[0.3]),
             ],
+            realization: vec![0, 1],
         };
         let mut csv = Vec::new();
         write_identification_csv(&mut csv, &data).unwrap();
@@ -281,6 +291,11 @@ mod tests {
         let d = read_identification_csv(traj, 2, 1, 1).unwrap();
         assert_eq!(d.states.len(), 2);
         assert_eq!(d.inputs[1][(0, 0)], 0.25);
+        // Both controllers saw realization 0: one cluster.
+        assert_eq!(d.realization, vec![0, 0]);
+        let two = format!("{traj}a,7,0,1,2,0.5,2,0,0\na,7,1,3,4,,4,0,\n");
+        let d = read_identification_csv(&two, 2, 1, 1).unwrap();
+        assert_eq!(d.realization, vec![0, 0, 1]);
     }
 
     #[test]

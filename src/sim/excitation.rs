@@ -48,13 +48,18 @@ impl Default for ExcitationSettings {
     }
 }
 
-/// Measured trajectories of open-loop experiments.
+/// Measured trajectories of experiments (open or closed loop).
 #[derive(Debug, Clone, PartialEq)]
 pub struct IdentificationData {
     /// Per experiment, x_0..x_T (n × (T + 1)).
     pub states: Vec<DMatrix<f64>>,
     /// Per experiment, u_0..u_{T−1} (m × T).
     pub inputs: Vec<DMatrix<f64>>,
+    /// Per experiment, the realization of w it saw: experiments with the same index saw the
+    /// same w_0, w_1, … step by step (the controllers of one realization of `dsmpc run`, whose
+    /// `trajectories.csv` names it in the `run` column). Identification treats them as one
+    /// cluster. Empty: every experiment saw its own realization.
+    pub realization: Vec<usize>,
 }
 
 /// Why an experiment could not be simulated.
@@ -187,6 +192,7 @@ fn experiments(
     let mut data = IdentificationData {
         states: Vec::with_capacity(runs),
         inputs: Vec::with_capacity(runs),
+        realization: (0..runs).collect(),
     };
     let (mut x, mut xn) = (x0.clone(), DVector::zeros(n));
     let (mut u, mut wk) = (DVector::zeros(m), DVector::zeros(n));
@@ -255,7 +261,8 @@ fn experiments(
 
 /// Writes the data as CSV: the header `run,step,x1..xn,u1..um` and one row per step, u empty
 /// at the last step of each experiment — the columns of `trajectories.csv` that
-/// identification reads, in the same layout.
+/// identification reads, in the same layout. `run` is the experiment's index, so each
+/// experiment is read back as its own realization.
 pub fn write_identification_csv(
     w: &mut impl std::io::Write,
     data: &IdentificationData,
@@ -430,6 +437,7 @@ mod tests {
         let data = IdentificationData {
             states: vec![DMatrix::from_row_slice(1, 3, &[1.0, 2.0, 3.0])],
             inputs: vec![DMatrix::from_row_slice(1, 2, &[0.5, -0.5])],
+            realization: vec![0],
         };
         let mut out = Vec::new();
         write_identification_csv(&mut out, &data).unwrap();

@@ -357,6 +357,8 @@ pub struct StochasticDisturbance {
     /// The second moment itself when exact, M̂ + δ I when estimated.
     second_moment_bound: DMatrix<f64>,
     accuracy: SecondMomentAccuracy,
+    /// A bound ε_W on P[w ∉ W] when W comes from data ([`Self::with_outside_probability`]).
+    outside_probability: Option<f64>,
 }
 
 impl StochasticDisturbance {
@@ -463,6 +465,7 @@ impl StochasticDisturbance {
             tightening: TighteningSource::Distribution,
             second_moment_bound: DMatrix::zeros(n, n),
             accuracy: SecondMomentAccuracy::Exact,
+            outside_probability: None,
         };
         // A pilot run measures the acceptance rate, so that sampling never spins for ever.
         let acceptance = me.acceptance_rate(20_000);
@@ -510,6 +513,31 @@ impl StochasticDisturbance {
     /// Where the tubes' stochastic part comes from ([`Self::with_tightening`]).
     pub fn tightening(&self) -> TighteningSource {
         self.tightening
+    }
+
+    /// The disturbance with a bound ε_W on P[w ∉ W] (`outside_probability` of
+    /// `[uncertainty.stochastic]`): W is then not a sure support but one from data, as the
+    /// scenario approach gives it in `dsmpc identify`, and a promise for every w ∈ W holds
+    /// over T steps with probability at least 1 − T·ε_W (union bound). `None`: w ∈ W surely.
+    /// The caller checks 0 ≤ ε_W < 1 (the scenario parser names the key).
+    pub fn with_outside_probability(mut self, bound: Option<f64>) -> Self {
+        self.outside_probability = bound;
+        self
+    }
+
+    /// The bound ε_W on P[w ∉ W], if W is declared to hold only in probability
+    /// ([`Self::with_outside_probability`]).
+    pub fn outside_probability(&self) -> Option<f64> {
+        self.outside_probability
+    }
+
+    /// The probability, at least, with which every w_0..w_{T−1} of a run of `steps` steps lies
+    /// in W: 1 when W is sure, max(0, 1 − T·ε_W) with a bound ε_W (union bound over the steps).
+    pub fn inside_probability(&self, steps: usize) -> f64 {
+        match self.outside_probability {
+            None => 1.0,
+            Some(e) => (1.0 - steps as f64 * e).max(0.0),
+        }
     }
 
     /// The samples in their order, when the tubes come from them
