@@ -248,7 +248,7 @@ fn masses_positions_are_noise_free() {
     }
 }
 
-/// A fast scalar loop (Φ ≈ 0.005) whose setpoint 1.0 lies beyond the chance constraint
+/// A fast scalar loop (Φ ≈ 0.005, |u| <= 2) whose setpoint 1.0 lies beyond the chance constraint
 /// x ≤ 0.2 (ε = 0.2): the steady state sits on the tightened row, so the per-step violation
 /// rate is P[w > η̄] and shows whether η^w bounds the true quantile. The plant has no mismatch
 /// and draws w from `noise` (its own law); the controller's w for the experiment is uniform.
@@ -277,7 +277,7 @@ epsilon = 0.2
 
 [constraints.input]
 G = [[1.0], [-1.0]]
-g = [5.0, 5.0]
+g = [2.0, 2.0]
 epsilon = 0.2
 
 [controller]
@@ -306,10 +306,16 @@ fn violation_rates_after_identification(
     let sc = Scenario::from_toml_str(truth, "truth").unwrap();
     let ex = ExcitationSettings {
         kind: ExcitationKind::Prbs,
-        amplitude: 0.2,
+        amplitude: 0.5,
         hold: 5,
     };
     let data = closed_loop_data(&sc, &ex, (2000, 20, 0));
+    // D over the states the data and the closed loops visit and over all of U (a region whose
+    // inputs miss part of U is refused when the merged scenario loads).
+    let region = OperatingRegion {
+        states: BoxSet::new(dvector![-1.5], dvector![1.5]).unwrap(),
+        inputs: BoxSet::new(dvector![-2.0], dvector![2.0]).unwrap(),
+    };
     let settings = IdentifySettings {
         tightening,
         distribution: dsmpc::identify::DistributionChoice::Uniform,
@@ -320,7 +326,7 @@ fn violation_rates_after_identification(
         sc.problem.model.b(),
         &data,
         &settings,
-        None,
+        Some(&region),
     )
     .unwrap();
     let fragment = dsmpc::identify::fragment_toml(
@@ -328,7 +334,7 @@ fn violation_rates_after_identification(
         &dsmpc::identify::FragmentSource {
             data: "simulated".into(),
             scenario: "pressing_scalar".into(),
-            region: "the data's bounding box".into(),
+            region: "|x| <= 1.5, |u| <= 2".into(),
         },
     );
     let merged = dsmpc::identify::merge_fragment(truth, &fragment).unwrap();
@@ -348,8 +354,11 @@ fn violation_rates_after_identification(
 /// Issue 23, item 2: the tightening from data holds for the true law. For an arcsine and a
 /// bimodal plant noise, the tubes from blocks of the residuals keep every per-step violation
 /// rate within ε + 3σ_MC (2000 realizations), while the fitted uniform law on the same data,
-/// the old default, violates more often than ε (measured: DS-RMPC 22.4 % and 30.7 %, stochastic
-/// MPC 26.0 % and 40.0 % on average over k, against 9.0 %, 4.7 %, 15.4 % and 13.9 % from data).
+/// the old default, violates more often than ε (measured with the same steps on the command line,
+/// `simulate --closed-loop --amplitude 0.5 --hold 5 --steps 2000 --runs 20`, `identify
+/// --state-lower=-1.5 --state-upper=1.5 [--tightening distribution --distribution uniform]`,
+/// `run --runs 2000`: mean rate over k for DS-RMPC 21.6 % and 26.1 %, stochastic MPC 26.0 % and
+/// 40.0 % (arcsine, bimodal), against 7.0 %, 0.4 %, 15.4 % and 13.9 % from data).
 #[test]
 fn tightening_from_data_holds_for_arcsine_and_bimodal_noise_where_the_fitted_law_fails() {
     use dsmpc::uncertainty::TighteningSource;

@@ -277,3 +277,94 @@ fn inputs_beyond_the_region_of_d_are_an_error() {
         "{stderr}"
     );
 }
+
+/// Found while building item 3: with U ⊆ the region's inputs checked, `identify` on a model
+/// scenario without `from_mismatch` took the inputs' region from the data (|u| <= 1.55 here)
+/// and its merged scenario (U = |u| <= 5) no longer loaded. The region's inputs now default to
+/// U's bounding box, so D covers every input the controller may apply.
+#[test]
+fn identify_takes_the_regions_inputs_from_u() {
+    let scenario = r#"name = "scalar"
+[model]
+A = [[0.5]]
+B = [[1.0]]
+C = [[1.0]]
+D = [[0.0]]
+[uncertainty.stochastic]
+distribution = "uniform"
+lower = [-0.1]
+upper = [0.1]
+[[constraints.state]]
+h = [1.0]
+f = 1.0
+epsilon = 0.2
+[constraints.input]
+G = [[1.0], [-1.0]]
+g = [5.0, 5.0]
+epsilon = 0.2
+[controller]
+horizon = 5
+Q = [[100.0]]
+R = [[1.0]]
+[simulation]
+x0 = [0.0]
+steps = 40
+runs = 100
+seed = 0
+reference = [{ from_step = 0, value = [0.5] }]
+"#;
+    let model = write_temp("region_inputs_from_u", scenario);
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("region_inputs_from_u");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let data = dir.join("data.csv");
+    let out = dsmpc(&[
+        "simulate",
+        model.to_str().unwrap(),
+        "--closed-loop",
+        "--amplitude",
+        "0.2",
+        "--steps",
+        "400",
+        "--runs",
+        "5",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let merged = dir.join("merged.toml");
+    let out = dsmpc(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--out",
+        dir.join("fragment.toml").to_str().unwrap(),
+        "--merged",
+        merged.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("inputs from the bounding box of the model scenario's U"),
+        "{stdout}"
+    );
+    let sc = dsmpc::scenario::Scenario::from_file(&merged).unwrap();
+    match &sc.d_source {
+        dsmpc::scenario::DeterministicSource::FromMismatch(m) => {
+            assert_eq!(m.input_region.upper()[0], 5.0);
+            assert_eq!(m.input_region.lower()[0], -5.0);
+        }
+        _ => panic!("D should come from the identified mismatch"),
+    }
+}

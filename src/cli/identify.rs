@@ -73,9 +73,10 @@ pub enum Tightening {
 /// Where the operating region comes from.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum Region {
-    /// The model scenario's `from_mismatch` region (the data's box when it has none).
+    /// The model scenario's `from_mismatch` region (when it has none: the data's box for the
+    /// states, U's bounding box for the inputs).
     Scenario,
-    /// The bounding box of the data.
+    /// The bounding box of the data (U's bounding box for the inputs).
     Data,
 }
 
@@ -310,11 +311,28 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
             .as_ref()
             .map(|r| (r.0.clone(), "the model scenario's from_mismatch")),
     };
+    // Without a region's inputs, U's bounding box rather than the data's: D must bound the
+    // mismatch for every input the controller may apply, and a scenario whose U reaches beyond
+    // the region's inputs is refused at load (issue 23, item 3).
+    let u_box = dsmpc::sets::HPolytope::new(
+        scenario.problem.constraints.g.clone(),
+        scenario.problem.constraints.g_rhs.clone(),
+    )
+    .and_then(|p| p.bounding_box())
+    .ok();
     let inputs = match (&args.input_lower, &args.input_upper) {
         (Some(l), Some(h)) => Some((region_box("input", l, h, m)?, "--input-lower/--input-upper")),
         _ => from_scenario
             .as_ref()
-            .map(|r| (r.1.clone(), "the model scenario's from_mismatch")),
+            .map(|r| (r.1.clone(), "the model scenario's from_mismatch"))
+            .or_else(|| {
+                u_box.map(|b| {
+                    (
+                        b,
+                        "the bounding box of the model scenario's U (every input the controller may apply)",
+                    )
+                })
+            }),
     };
     let text = std::fs::read_to_string(&args.data)
         .with_context(|| format!("reading {}", args.data.display()))?;
