@@ -409,9 +409,9 @@ def identify(
     ``data`` is the path of a CSV file with the header ``run,step,x1..xn,u1..um`` (what
     ``dsmpc simulate`` writes; ``trajectories.csv`` of ``dsmpc run`` is read as it is).
     ``region`` holds ``state_lower``, ``state_upper``, ``input_lower``, ``input_upper`` (the
-    operating region D bounds d over); None takes the data's bounding box (the command line's
-    ``--region data``; its default takes the scenario's ``from_mismatch`` region). ``settings`` are the
-    fields of the library's ``IdentifySettings``: ``skip``, ``offsets`` ("none", "constant",
+    operating region D bounds d over); None takes the data's bounding box for the states and U's
+    bounding box for the inputs (the command line's ``--region data``; its default takes the
+    scenario's ``from_mismatch`` region). ``settings`` are the fields of the library's ``IdentifySettings``: ``skip``, ``offsets`` ("none", "constant",
     "per_run"), ``offset_includes_zero``, ``free_delta_a``/``free_delta_b`` (rows of bools),
     ``free_offsets``, ``ridge``, ``confidence``, ``support`` ("box", "polytope"),
     ``support_margin``, ``support_beta``, ``distribution`` ("auto", "uniform",

@@ -831,18 +831,47 @@ fn identify(
         let data = dsmpc::sim::read_identification_csv(&text, n, m, n + m + 2)
             .map_err(|e| e.to_string())?;
         let (a, b) = (sc.problem.model.a(), sc.problem.model.b());
-        let id = dsmpc::identify::identify(a, b, &data, &settings, region.as_ref())
+        // No region: as the command line's `--region data`, the data's box for the states and
+        // U's bounding box for the inputs (D must cover every input the controller may apply;
+        // a scenario whose U reaches beyond its region's inputs is refused at load).
+        let (region, region_text) = match region {
+            Some(r) => (r, "given".to_string()),
+            None => {
+                let data_box = dsmpc::identify::identify(a, b, &data, &settings, None)
+                    .map_err(|e| error_chain(&e))?;
+                let u_box = dsmpc::sets::HPolytope::new(
+                    sc.problem.constraints.g.clone(),
+                    sc.problem.constraints.g_rhs.clone(),
+                )
+                .and_then(|p| p.bounding_box())
+                .ok();
+                let (inputs, it) = match u_box {
+                    Some(b) => (
+                        b,
+                        "the bounding box of the model scenario's U (every input the controller may apply)",
+                    ),
+                    None => (
+                        data_box.mismatch.input_region.clone(),
+                        "the data's bounding box",
+                    ),
+                };
+                (
+                    OperatingRegion {
+                        states: data_box.mismatch.state_region.clone(),
+                        inputs,
+                    },
+                    format!("states from the data's bounding box, inputs from {it}"),
+                )
+            }
+        };
+        let id = dsmpc::identify::identify(a, b, &data, &settings, Some(&region))
             .map_err(|e| error_chain(&e))?;
         let fragment = fragment_toml(
             &id,
             &FragmentSource {
                 data: data_name.to_string(),
                 scenario: sc.name.clone(),
-                region: if region.is_some() {
-                    "given".into()
-                } else {
-                    "the bounding box of the data".into()
-                },
+                region: region_text,
             },
         );
         let json = serde_json::to_string_pretty(&id.report).map_err(|e| e.to_string())?;
