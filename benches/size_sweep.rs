@@ -177,6 +177,7 @@ fn problem_draw(c: Combo, draw: u64) -> Result<Problem, String> {
         w,
         constraints: Constraints {
             eps_x: vec![0.2; h.nrows()],
+            region_rows: 0,
             h,
             f,
             g,

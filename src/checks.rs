@@ -176,6 +176,21 @@ pub(crate) fn probability(key: &str, p: f64) -> Result<f64, InputError> {
     Ok(p)
 }
 
+/// The ε of a state row: in [0, 1), where 0 makes the row hard (tightened for the worst case
+/// over D ⊕ W rather than in probability).
+pub(crate) fn state_probability(key: &str, p: f64) -> Result<f64, InputError> {
+    if !(0.0..1.0).contains(&p) {
+        return Err(invalid(
+            key,
+            format!(
+                "must lie in [0, 1) (a violation probability; 0 makes the row a hard constraint), got {}",
+                Num(p)
+            ),
+        ));
+    }
+    Ok(p)
+}
+
 /// A symmetric n×n weight, positive definite (`definite`) or semidefinite.
 pub(crate) fn weight(
     key: &str,

@@ -224,14 +224,23 @@ pub struct ControllerSettings {
 }
 
 /// The chance constraints (2a) and hard input constraints (2b).
+///
+/// A state row with ε_j = 0 is a hard state constraint: its back-off is the worst case over
+/// D ⊕ W (`Σ_{t<i} σ_{D⊕W}(Φ'^t h_j)`, no sampling), so a plan that meets it keeps
+/// `h_j'x_{k+1} ≤ f_j` for every d ∈ D, w ∈ W. The operating region of a D derived from a
+/// mismatch bound enters this way ([`Constraints::with_region`]).
 #[derive(Debug, Clone)]
 pub struct Constraints {
     /// H (r×n): rows h_j'.
     pub h: DMatrix<f64>,
     /// f (r).
     pub f: DVector<f64>,
-    /// ε_j per state row.
+    /// ε_j per state row, in [0, 1); 0 marks a hard (robust) row.
     pub eps_x: Vec<f64>,
+    /// How many of the last state rows are the operating region of D, appended by
+    /// [`Constraints::with_region`] (hard rows, ε = 0); 0 without a region. Reports name them
+    /// by the region rather than as `constraints.state[j]`, and the figures leave them out.
+    pub region_rows: usize,
     /// G (q×m).
     pub g: DMatrix<f64>,
     /// g (q).
@@ -536,12 +545,82 @@ impl Constraints {
             h,
             f,
             eps_x,
+            region_rows: 0,
             g,
             g_rhs,
             eps_u,
         };
         me.validate()?;
         Ok(me)
+    }
+
+    /// These constraints with the operating region of D appended as hard state rows
+    /// (ε = 0): `x_i ≤ upper_i` and `−x_i ≤ −lower_i` for each state, in that order. D derived
+    /// over a region ([`crate::uncertainty::MismatchBound`]) bounds the mismatch only there;
+    /// with these rows every controller that tightens for D ⊕ W keeps x_{k+1} in the region
+    /// for every d ∈ D, w ∈ W whenever its OCP is feasible (`docs/method.md`, "What each
+    /// promise assumes"). Replaces a region appended before.
+    ///
+    /// ```
+    /// use dsmpc::design::Constraints;
+    /// use dsmpc::sets::BoxSet;
+    /// use nalgebra::{dmatrix, dvector};
+    ///
+    /// let c = Constraints::new(
+    ///     dmatrix![1.0, 0.0], dvector![2.0], vec![0.2], dmatrix![1.0; -1.0], dvector![0.8, 0.8], 0.2,
+    /// )?;
+    /// let region = BoxSet::new(dvector![-3.0, -1.0], dvector![3.0, 1.0])?;
+    /// let c = c.with_region(&region)?;
+    /// assert_eq!((c.h.nrows(), c.region_rows), (5, 4));
+    /// assert_eq!((c.f[4], c.eps_x[4]), (1.0, 0.0)); // -x2 <= 1, hard
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn with_region(mut self, region: &crate::sets::BoxSet) -> Result<Self, InputError> {
+        let n = self.h.ncols();
+        if region.dim() != n {
+            return Err(invalid(
+                "uncertainty.deterministic.from_mismatch.state_lower",
+                format!(
+                    "the operating region has {} states but the constraints {n} columns",
+                    region.dim()
+                ),
+            ));
+        }
+        let keep = self.h.nrows() - self.region_rows.min(self.h.nrows());
+        let r = keep + 2 * n;
+        let mut h = DMatrix::zeros(r, n);
+        let mut f = DVector::zeros(r);
+        h.rows_mut(0, keep).copy_from(&self.h.rows(0, keep));
+        f.rows_mut(0, keep).copy_from(&self.f.rows(0, keep));
+        self.eps_x.truncate(keep);
+        for i in 0..n {
+            h[(keep + 2 * i, i)] = 1.0;
+            f[keep + 2 * i] = region.upper()[i];
+            h[(keep + 2 * i + 1, i)] = -1.0;
+            f[keep + 2 * i + 1] = -region.lower()[i];
+            self.eps_x.extend([0.0, 0.0]);
+        }
+        self.h = h;
+        self.f = f;
+        self.region_rows = 2 * n;
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// The name of state row j in reports and messages: `constraints.state[j]`, or for a row
+    /// of the operating region e.g. `the region's x1 >= -3`.
+    pub fn state_row_name(&self, j: usize) -> String {
+        state_row_label(
+            j,
+            self.h.nrows(),
+            self.region_rows,
+            self.f.get(j).copied().unwrap_or(0.0),
+        )
+    }
+
+    /// The state rows given as constraints (all but the region's), for figures and reports.
+    pub fn given_rows(&self) -> usize {
+        self.h.nrows() - self.region_rows.min(self.h.nrows())
     }
 
     /// The checks of [`Constraints::new`], for a value built or changed field by field.
@@ -557,6 +636,19 @@ impl Constraints {
                 ),
             ));
         }
+        if self.region_rows > r
+            || self.eps_x[r - self.region_rows.min(r)..]
+                .iter()
+                .any(|&e| e != 0.0)
+        {
+            return Err(invalid(
+                "constraints.region_rows",
+                format!(
+                    "{} region rows among {r} state rows: the region's rows are the last ones, hard (epsilon 0)",
+                    self.region_rows
+                ),
+            ));
+        }
         for j in 0..r {
             let key = format!("constraints.state[{j}]");
             let row: Vec<f64> = self.h.row(j).iter().copied().collect();
@@ -567,7 +659,7 @@ impl Constraints {
             }
             let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
             checks::offset(&format!("{key}.f"), self.f[j], norm, "states")?;
-            checks::probability(&format!("{key}.epsilon"), self.eps_x[j])?;
+            checks::state_probability(&format!("{key}.epsilon"), self.eps_x[j])?;
         }
         let q = self.g.nrows();
         if q == 0 || self.g.ncols() == 0 {
@@ -631,6 +723,21 @@ impl Constraints {
             }
         }
         Ok(())
+    }
+}
+
+/// The name of state row j of r, the last `region_rows` of them the operating region's
+/// (`x_i <= upper_i`, `-x_i <= -lower_i` per state), f_j its bound.
+pub(crate) fn state_row_label(j: usize, r: usize, region_rows: usize, f_j: f64) -> String {
+    if j < r && j + region_rows >= r {
+        let k = j + region_rows - r;
+        if k.is_multiple_of(2) {
+            format!("the region's x{} <= {}", k / 2 + 1, Num(f_j))
+        } else {
+            format!("the region's x{} >= {}", k / 2 + 1, Num(-f_j))
+        }
+    } else {
+        format!("constraints.state[{j}]")
     }
 }
 

@@ -128,9 +128,11 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
         Nums(e.bounding_box.upper().as_slice())
     );
     for j in 0..c.h.nrows() {
-        let _ = writeln!(
+        let _ =
+            writeln!(
             out,
-            "  constraints.state[{j}]: f = {:.4}, support of E along h = {:.4}, left for the nominal state: {:.4}{}",
+            "  {}: f = {:.4}, support of E along h = {:.4}, left for the nominal state: {:.4}{}",
+            c.state_row_name(j),
             Num(c.f[j]),
             Num(sx[j]),
             Num(c.f[j] - sx[j]),

@@ -126,6 +126,9 @@ pub struct TerminalInput<'a> {
     /// `None`: the constant bounds η̄, μ̄ from step N + N̂ on (Section 4.3). Otherwise the
     /// growing back-offs of the recursive tubes (Section 4.5), all below η̄, μ̄.
     pub tail: Option<TerminalTail<'a>>,
+    /// How many of the last state rows are the operating region of D (for the names in
+    /// errors, [`crate::design::Constraints::region_rows`]).
+    pub region_rows: usize,
 }
 
 /// The back-offs of the mode-2 steps L + t, t = 0, 1, …, L = N + N̂, when they are not
@@ -434,7 +437,7 @@ pub fn terminal_set(
     for j in 0..r {
         if xbar[j] <= 0.0 {
             return Err(TerminalError::NoSteadyStateMargin {
-                key: format!("constraints.state[{j}]"),
+                key: crate::design::state_row_label(j, r, inp.region_rows, inp.f[j]),
                 bound: inp.f[j],
                 tightening: inp.eta_bar[j],
                 margin: xbar[j],

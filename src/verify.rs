@@ -15,7 +15,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use crate::controller::ControllerKind;
+use crate::controller::{ControllerKind, RegionEnforcement};
 use crate::design::Recursion;
 use crate::display::Num;
 use crate::error::Error;
@@ -170,19 +170,25 @@ pub fn verify_cancellable(
     let chance = crate::study::controllers_for(scenario, names)?
         .iter()
         .any(|k| k.is_dsrmpc() || *k == ControllerKind::Smpc);
-    let need = minimum_runs(
-        &scenario.problem.constraints.eps_x,
-        scenario.simulation.steps,
-    );
+    // The hard rows (ε = 0, the operating region's) are tested as a sure promise, not here.
+    let chance_eps: Vec<f64> = scenario
+        .problem
+        .constraints
+        .eps_x
+        .iter()
+        .copied()
+        .filter(|&e| e > 0.0)
+        .collect();
+    let need = minimum_runs(&chance_eps, scenario.simulation.steps);
     if chance && scenario.simulation.runs < need {
         return Err(crate::scenario::ScenarioError::Invalid {
             key: "simulation.runs (or --runs)".into(),
             reason: format!(
                 "{} realizations cannot test the chance constraints: even a violation at every step of every realization would be consistent with epsilon = {} at the level {VERIFY_DELTA} over {} steps and {} rows; use at least {need}",
                 scenario.simulation.runs,
-                scenario.problem.constraints.eps_x.iter().copied().fold(0.0f64, f64::max),
+                chance_eps.iter().copied().fold(0.0f64, f64::max),
                 scenario.simulation.steps,
-                scenario.problem.constraints.eps_x.len(),
+                chance_eps.len(),
             ),
         }
         .into());
@@ -201,7 +207,8 @@ pub fn verify_cancellable(
     let runs = scenario.simulation.runs;
     let c = &scenario.problem.constraints;
     let steps = scenario.simulation.steps;
-    let threshold = VERIFY_DELTA / (steps.max(1) * c.h.nrows().max(1)) as f64;
+    let chance_rows = c.eps_x.iter().filter(|&&e| e > 0.0).count();
+    let threshold = VERIFY_DELTA / (steps.max(1) * chance_rows.max(1)) as f64;
     let d_is_zero = scenario
         .problem
         .d_set
@@ -224,6 +231,7 @@ pub fn verify_cancellable(
             ),
             probability: None,
         });
+        let region_enforcement = design.region_enforcement();
         let d_left = st.d_outside_rate.iter().any(|&r| r > 0.0);
         let mut left_note = if d_left {
             format!(
@@ -285,6 +293,37 @@ pub fn verify_cancellable(
             p.probability = w_outside.map(|_| scenario.problem.w.inside_probability(steps));
             p
         };
+        // The region's rows are hard rows tightened for D ⊕ W: x_k stays in the region
+        // (recursively feasible designs) or does after every feasible step (plain DS-RMPC).
+        if matches!(
+            region_enforcement,
+            RegionEnforcement::Enforced | RegionEnforcement::EnforcedAtFeasibleSteps
+        ) {
+            let worst = st.region_outside_rate.iter().copied().fold(0.0, f64::max);
+            let infeasible = (region_enforcement == RegionEnforcement::EnforcedAtFeasibleSteps
+                && st.infeasible_steps > 0)
+                .then(|| format!("{} infeasible OCPs", st.infeasible_steps));
+            let mut c = Vec::new();
+            if d_left {
+                c.push("d left D".to_string());
+            }
+            if w_left {
+                c.push("w left W".to_string());
+            }
+            c.extend(infeasible);
+            promises.push(w_sure(promise(
+                "x_k stays in the operating region D was derived over, at every k >= 1",
+                worst == 0.0,
+                true,
+                c,
+                format!(
+                    "{}: largest per-step rate outside {:.4}, largest excursion {}",
+                    region_enforcement.name(),
+                    worst,
+                    Num(st.region_max_excursion)
+                ),
+            )));
+        }
         match design.kind {
             Some(ControllerKind::Rtmpc) => {
                 let worst = st
@@ -336,6 +375,9 @@ pub fn verify_cancellable(
                 let mut worst: Option<(usize, usize, usize, f64)> = None;
                 for (j, rates) in st.violation_rate.iter().enumerate() {
                     let eps = c.eps_x[j];
+                    if eps == 0.0 {
+                        continue;
+                    }
                     for (k, r) in rates.iter().enumerate().skip(1) {
                         let count = (r * runs as f64).round() as usize;
                         let tail = binomial_upper_tail(count, runs, eps);
@@ -348,7 +390,8 @@ pub fn verify_cancellable(
                     Some((j, k, count, tail)) => (
                         tail >= threshold,
                         format!(
-                            "least likely: constraints.state[{j}] at k = {k}, {count}/{runs} violations (rate {:.3}, epsilon {}), P[Bin >= count] = {:.2e} vs threshold {:.2e}",
+                            "least likely: {} at k = {k}, {count}/{runs} violations (rate {:.3}, epsilon {}), P[Bin >= count] = {:.2e} vs threshold {:.2e}",
+                            c.state_row_name(j),
                             count as f64 / runs as f64,
                             Num(c.eps_x[j]),
                             tail,
@@ -432,7 +475,10 @@ fn tightening_check(
     let threshold = VERIFY_DELTA / tests as f64;
     let mut worst: Option<(usize, usize, usize, f64)> = None;
     for (j, rates) in st.tightening_exceedance.iter().enumerate() {
-        let Some(&e) = eps.get(j) else { continue };
+        // A hard row's η^w is the worst case over W: w ∈ W is checked by w_outside_rate.
+        let Some(&e) = eps.get(j).filter(|&&e| e > 0.0) else {
+            continue;
+        };
         for (i, r) in rates.iter().enumerate() {
             let count = (r * windows as f64).round() as usize;
             let tail = binomial_upper_tail(count, windows, e);

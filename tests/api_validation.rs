@@ -106,7 +106,7 @@ fn each_field_changed_by_hand_is_caught_with_its_key() {
         ),
         (
             "constraints.state[1].epsilon",
-            Box::new(|p| p.constraints.eps_x[1] = 0.0),
+            Box::new(|p| p.constraints.eps_x[1] = 1.0),
         ),
         (
             "constraints.state[0].f",
@@ -385,6 +385,10 @@ fn an_empty_h_needs_n_columns() {
     assert_eq!(e.key, "constraints.state");
     assert!(e.reason.contains("DMatrix::zeros(0, 2)"), "{e}");
     p.constraints.h = DMatrix::zeros(0, 2);
+    // The default scenario's operating region adds four hard rows; without rows, none.
+    let e = p.validate().unwrap_err();
+    assert_eq!(e.key, "constraints.region_rows", "{e}");
+    p.constraints.region_rows = 0;
     p.validate().expect("no state constraints");
     TrackingDesign::new(&p, ControllerKind::Nominal).expect("a design without state constraints");
 }

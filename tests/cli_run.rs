@@ -46,7 +46,8 @@ fn run_writes_summary_and_trajectories() {
     ] {
         assert!(c.get(key).is_some(), "missing {key}");
     }
-    assert_eq!(c["violation_rate"].as_array().unwrap().len(), 2);
+    // Two chance rows, then the operating region's four hard rows (D from a mismatch bound).
+    assert_eq!(c["violation_rate"].as_array().unwrap().len(), 6);
     assert_eq!(c["violation_rate"][0].as_array().unwrap().len(), 13);
     assert_eq!(c["mean_state"].as_array().unwrap().len(), 13);
     assert!(c["solve_time_us"]["median"].is_number() && c["solve_time_us"]["p99"].is_number());
@@ -490,15 +491,17 @@ fn a_failing_tube_design_keeps_its_table() {
     let o = dsmpc(&["design", path, "--controller", "rtmpc"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("support of E along h = 2.0293"), "{err}");
+    assert!(err.contains("support of E along h = 2.0656"), "{err}");
+    // The operating region's hard rows are named by the region.
+    assert!(err.contains("the region's x1 <= 2.6: f = 2.6000"), "{err}");
     assert!(err.contains("<- no room"), "{err}");
     let last = err.lines().last().unwrap();
     assert!(
-        last.starts_with("error: ") && last.contains("2 - 2.0293 = -0.0293"),
+        last.starts_with("error: ") && last.contains("2 - 2.0656 = -0.0656"),
         "{last}"
     );
     // No full-precision floats in the report.
-    assert!(!err.contains("2.0292801286"), "{err}");
+    assert!(!err.contains("2.0656442042"), "{err}");
 }
 
 /// Found in review: `--force` once removed the earlier outputs before anything was checked,

@@ -86,7 +86,20 @@ fn design_json_has_the_interface_keys() {
     // One array per prediction step, one value per constraint row.
     let eta = v["eta"].as_array().unwrap();
     assert!(eta.len() > 5);
-    assert_eq!(eta[1].as_array().unwrap().len(), 2);
+    // Two chance rows, then the operating region's four hard rows, whose η_1 is σ_{D⊕W}(h).
+    assert_eq!(eta[1].as_array().unwrap().len(), 6);
+    let rows = v["state_rows"].as_array().unwrap();
+    assert_eq!(rows[2]["name"], "the region's x1 <= 3");
+    assert_eq!(
+        (rows[2]["hard"].as_bool(), rows[0]["hard"].as_bool()),
+        (Some(true), Some(false))
+    );
+    let eta1_region = eta[1][2].as_f64().unwrap();
+    assert!((eta1_region - (0.176 + 0.1)).abs() < 1e-12, "{eta1_region}");
+    assert_eq!(
+        v["controllers"]["dsrmpc"]["region"]["enforcement"],
+        "enforced_at_feasible_steps"
+    );
     assert_eq!(v["mu"][1].as_array().unwrap().len(), 2);
     // DC-DC's W is a box with independent truncated Gaussians: E[ww'] in closed form.
     assert_eq!(v["W_second_moment_exact"], true);

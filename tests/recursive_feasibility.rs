@@ -10,6 +10,8 @@
 //! - the plain design, on the same states, does run into infeasible QPs (so the scenario shows
 //!   what the options are for).
 
+mod common;
+
 use std::sync::Arc;
 
 use nalgebra::DVector;
@@ -17,7 +19,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use dsmpc::controller::{ControllerKind, TrackingDesign};
-use dsmpc::qp::{ActiveSetQp, QpSolver, QpStatus};
 use dsmpc::scenario::Scenario;
 use dsmpc::sets::{solve_lp, LpOutcome};
 
@@ -28,15 +29,7 @@ fn scenario() -> Scenario {
 
 /// The corners of the box D ⊕ W (both are boxes here).
 fn delta_vertices(s: &Scenario) -> (DVector<f64>, DVector<f64>, Vec<DVector<f64>>) {
-    let d = s.problem.d_set.bounding_box().unwrap();
-    let w = s.problem.w.set().bounding_box().unwrap();
-    let lo = d.lower() + w.lower();
-    let hi = d.upper() + w.upper();
-    let n = lo.len();
-    let verts = (0..1usize << n)
-        .map(|mask| DVector::from_fn(n, |i, _| if mask >> i & 1 == 1 { hi[i] } else { lo[i] }))
-        .collect();
-    (lo, hi, verts)
+    common::delta::delta_box(s)
 }
 
 /// The plan (c_0..c_{N−1}, θ̃) starting at `off` in y, shifted by one step: c_1..c_{N−1}, then
@@ -71,58 +64,6 @@ fn worst_row(d: &TrackingDesign, x: &DVector<f64>, theta: &DVector<f64>, y: &DVe
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
-/// Runs closed loops of the model with δ ∈ Δ, towards the output `setpoint`, and calls `check(x, y*, θ)` at each feasible step;
-/// returns (feasible steps, infeasible steps).
-fn closed_loops(
-    s: &Scenario,
-    d: &Arc<TrackingDesign>,
-    runs: usize,
-    setpoint: f64,
-    mut check: impl FnMut(&DVector<f64>, &DVector<f64>, &DVector<f64>),
-) -> (usize, usize) {
-    let (lo, hi, _) = delta_vertices(s);
-    let model = &s.problem.model;
-    let (n, m) = (model.n_states(), model.n_inputs());
-    let mut solver = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap();
-    let mut theta = DVector::zeros(d.target().dim());
-    let sp = DVector::from_element(1, setpoint);
-    d.target().theta_into(&sp, &mut theta);
-    let (mut feasible, mut infeasible) = (0, 0);
-    for r in 0..runs {
-        let mut rng = ChaCha8Rng::seed_from_u64(r as u64);
-        let mut x = s.simulation.x0.clone();
-        for _ in 0..40 {
-            let mut p = DVector::zeros(n + theta.len());
-            p.rows_mut(0, n).copy_from(&x);
-            p.rows_mut(n, theta.len()).copy_from(&theta);
-            let mut q = DVector::zeros(d.qp.n_variables());
-            let mut b = DVector::zeros(d.qp.n_constraints());
-            d.qp.online_data(&p, &mut q, &mut b);
-            let mut y = DVector::zeros(d.qp.n_variables());
-            let u = if solver.solve(&q, &b, &mut y) == QpStatus::Solved {
-                feasible += 1;
-                check(&x, &y, &theta);
-                &d.feedback.k * &x + y.rows(d.c_offset, m)
-            } else {
-                infeasible += 1;
-                // Keep the loop going with the saturated LQR input.
-                (&d.feedback.k * &x).map(|v| v.clamp(-0.8, 0.8))
-            };
-            // δ mostly near the corners of Δ (the worst case the guarantees are about).
-            let delta = DVector::from_fn(n, |i, _| {
-                let t: f64 = rng.random::<f64>().powf(0.2);
-                if rng.random::<bool>() {
-                    lo[i] + (hi[i] - lo[i]) * t
-                } else {
-                    hi[i] - (hi[i] - lo[i]) * t
-                }
-            });
-            x = model.a() * &x + model.b() * &u + delta;
-        }
-    }
-    (feasible, infeasible)
-}
-
 #[test]
 fn recursive_tubes_keep_the_shifted_plan_feasible_for_every_vertex_of_delta() {
     let s = scenario();
@@ -131,7 +72,7 @@ fn recursive_tubes_keep_the_shifted_plan_feasible_for_every_vertex_of_delta() {
     let (_, _, verts) = delta_vertices(&s);
     let m = s.problem.model.n_inputs();
     let mut worst = f64::NEG_INFINITY;
-    let (feasible, infeasible) = closed_loops(&s, &d, 20, 2.7, |x, y, theta| {
+    let (feasible, infeasible) = common::delta::closed_loops(&s, &d, 20, 2.7, |x, y, theta| {
         let u = &d.feedback.k * x + y.rows(d.c_offset, m);
         let next = shifted(&d, y, d.c_offset);
         for v in &verts {
@@ -153,7 +94,7 @@ fn first_step_certificate_is_a_feasible_next_plan_for_every_vertex_of_delta() {
     let m = s.problem.model.n_inputs();
     let nc = d.qp.n_variables() - off;
     let mut worst = f64::NEG_INFINITY;
-    let (feasible, infeasible) = closed_loops(&s, &d, 20, 2.7, |x, y, theta| {
+    let (feasible, infeasible) = common::delta::closed_loops(&s, &d, 20, 2.7, |x, y, theta| {
         let u = &d.feedback.k * x + y.rows(d.c_offset, m);
         // Next plan: the certificate; next certificate: its shift.
         let mut next = DVector::zeros(d.qp.n_variables());
@@ -173,7 +114,7 @@ fn first_step_certificate_is_a_feasible_next_plan_for_every_vertex_of_delta() {
 fn plain_tubes_lose_feasibility_on_this_scenario() {
     let s = scenario();
     let d = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::Dsrmpc).unwrap());
-    let (feasible, infeasible) = closed_loops(&s, &d, 20, 2.7, |_, _, _| {});
+    let (feasible, infeasible) = common::delta::closed_loops(&s, &d, 20, 2.7, |_, _, _| {});
     assert!(feasible > 0);
     assert!(infeasible > 0, "the plain OCP never became infeasible");
 }
@@ -369,7 +310,7 @@ fn smpc_certificate_is_a_feasible_next_plan_for_every_vertex_of_w() {
     let m = s.problem.model.n_inputs();
     let nc = d.qp.n_variables() - off;
     let mut worst = f64::NEG_INFINITY;
-    let (feasible, infeasible) = closed_loops(&s, &d, 20, 3.2, |x, y, theta| {
+    let (feasible, infeasible) = common::delta::closed_loops(&s, &d, 20, 3.2, |x, y, theta| {
         let u = &d.feedback.k * x + y.rows(d.c_offset, m);
         let mut next = DVector::zeros(d.qp.n_variables());
         next.rows_mut(0, nc).copy_from(&y.rows(off, nc));

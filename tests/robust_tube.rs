@@ -85,7 +85,8 @@ fn design_json_reports_rpi_and_robust_tightening() {
         assert!(v["rpi"].get(k).is_some(), "rpi.{k}");
     }
     assert!(v["rpi"]["bounding_box"]["lower"].is_array());
-    assert_eq!(v["robust_tightening"]["state"].as_array().unwrap().len(), 2);
+    // The two chance rows, then the operating region's four hard rows.
+    assert_eq!(v["robust_tightening"]["state"].as_array().unwrap().len(), 6);
     assert_eq!(v["robust_tightening"]["input"].as_array().unwrap().len(), 2);
     for c in ["dsrmpc", "rtmpc", "smpc", "nominal"] {
         assert!(v["controllers"].get(c).is_some(), "controllers.{c}");

@@ -219,14 +219,19 @@ fn verify_marks_plain_dsrmpc_conditional_on_feasibility() {
     );
 }
 
-/// Issue 23, item 3 (the part built so far): D bounds d only over the operating region it was
-/// derived over, and nothing enforced that region. The state is now monitored against it: on
-/// dcdc.toml with the region's x1 cut to [-3, 1] (D derived over that smaller box) the loop
-/// starts at x1 = 2.5 outside it; `run` warns, summary.json reports region_outside_rate, and
-/// verify marks the promises conditional on "x left D's region" even though d_k may stay in D.
+/// Issue 23, item 3: D bounds the mismatch only over the region it was derived over. The
+/// region's rows now keep the state inside whenever the premises hold (tests/region.rs), and x0
+/// outside it is refused at load; what remains is monitoring the state when a premise fails.
+/// On dcdc.toml with a plant whose persistent disturbance (3.0 on x1 from step 5) is far beyond
+/// D, the loop leaves the region at step 6: `run` warns, summary.json reports
+/// region_outside_rate, and verify marks the promises conditional on "x left D's region" (and
+/// "d left D") instead of broken.
 #[test]
 fn leaving_the_operating_region_of_d_is_reported_and_makes_promises_conditional() {
-    let text = dcdc_with("state_upper = [3.0, 3.0]", "state_upper = [1.0, 3.0]");
+    let text = dcdc_with(
+        "persistent = [{ from_step = 5, value = [0.1, 0.1] }]",
+        "persistent = [{ from_step = 5, value = [3.0, 0.0] }]",
+    );
     let path = write_temp("region_left", &text);
     let out_dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("region_left_run");
     let _ = std::fs::remove_dir_all(&out_dir);
@@ -250,12 +255,23 @@ fn leaving_the_operating_region_of_d_is_reported_and_makes_promises_conditional(
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
             .unwrap();
     let c = &summary["controllers"]["dsrmpc"];
-    // x_0 = [2.5, 2.8]: x1 outside [-3, 1] by 1.5 in every realization.
-    assert_eq!(c["region_outside_rate"][0].as_f64(), Some(1.0));
-    assert!(c["region_max_excursion"].as_f64().unwrap() >= 1.5 - 1e-12);
+    let rate: Vec<f64> = c["region_outside_rate"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    // Inside until the disturbance lands (x_6), then outside in every realization.
+    assert!(rate[..6].iter().all(|&r| r == 0.0), "{rate:?}");
+    assert_eq!(rate[6], 1.0, "{rate:?}");
+    assert!(c["region_max_excursion"].as_f64().unwrap() > 1.0);
     let out = dsmpc(&["verify", path.to_str().unwrap(), "--runs", "300"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("x left D's region"), "{stdout}");
+    assert!(
+        stdout.contains("x_k stays in the operating region D was derived over"),
+        "{stdout}"
+    );
     assert!(!stdout.contains("BROKEN"), "{stdout}");
 }
 

@@ -271,7 +271,22 @@ fn probability_outside_unit_interval() {
         &dcdc_with("f = 3.0\nepsilon = 0.2", "f = 3.0\nepsilon = 1.5"),
         &[
             "constraints.state[1].epsilon",
-            "a probability must lie in the open interval (0, 1), got 1.5",
+            "must lie in [0, 1) (a violation probability; 0 makes the row a hard constraint), got 1.5",
+        ],
+    );
+    rejects(
+        "probability",
+        &dcdc_with(
+            "epsilon = 0.2
+
+[controller]",
+            "epsilon = 0.0
+
+[controller]",
+        ),
+        &[
+            "constraints.input.epsilon",
+            "a probability must lie in the open interval (0, 1), got 0",
         ],
     );
 }
@@ -651,7 +666,11 @@ fn tightening_leaves_no_steady_state_margin() {
     // x1 <= -0.5: the tightened set is a nonempty half-plane that excludes the origin.
     rejects(
         "no_steady_state_margin",
-        &dcdc_with("h = [1.0, 0.0]\nf = 2.0", "h = [1.0, 0.0]\nf = -0.5"),
+        // With D given as a box: a derived D's region rows would empty the set first.
+        &box_d(&dcdc_with(
+            "h = [1.0, 0.0]\nf = 2.0",
+            "h = [1.0, 0.0]\nf = -0.5",
+        )),
         &[
             "constraints.state[0]",
             "the tightening leaves no margin for steady states: -0.5 - ",
@@ -761,9 +780,33 @@ fn recursion_does_not_fit() {
     );
 }
 
+/// dcdc.toml with D given as the paper's box instead of derived over an operating region.
+fn box_d(text: &str) -> String {
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("from_mismatch = "))
+        .expect("dcdc.toml derives D");
+    text.replace(line, "lower = [-0.02, -0.02]\nupper = [0.15, 0.15]")
+}
+
+/// Issue 23, item 3: D derived over a region bounds the mismatch only there, so x0 must lie in
+/// it (the OCP's region rows start at step 1).
+#[test]
+fn x0_outside_the_region_of_d() {
+    rejects(
+        "x0_outside_region",
+        &dcdc_with("x0 = [2.5, 2.8]", "x0 = [2.5, 3.2]"),
+        &[
+            "simulation.x0",
+            "x0[1] = 3.2 lies outside the operating region [-3, 3] over which D was derived",
+        ],
+    );
+}
+
 #[test]
 fn initial_state_infeasible() {
-    let text = dcdc_with("x0 = [2.5, 2.8]", "x0 = [10.0, 10.0]");
+    // With D given as a box (a derived D refuses an x0 outside its region at load).
+    let text = box_d(&dcdc_with("x0 = [2.5, 2.8]", "x0 = [10.0, 10.0]"));
     let out = scratch_out("initial_state_infeasible");
     rejects_with(
         "initial_state_infeasible",

@@ -4,12 +4,14 @@ mod dsrmpc;
 mod fallback;
 mod family;
 mod nominal;
+mod region;
 mod rtmpc;
 mod smpc;
 mod tracking;
 
 pub use fallback::InputProjector;
 pub use family::{ControllerFamily, Specification};
+pub use region::RegionEnforcement;
 pub use rtmpc::{robust_tightening, robust_tube};
 pub use tracking::{
     ControllerKind, DesignTimings, InitialSet, TrackingDesign, TrackingMpc, TrackingSpec,

@@ -370,9 +370,9 @@ pub struct TrackingDesign {
     estimator_proto: Estimator,
 }
 
-/// The row names used in emptiness messages.
-fn xname(j: usize) -> String {
-    format!("constraints.state[{j}]")
+/// The row names used in emptiness messages (the region's rows by the region).
+fn xnames(c: &crate::design::Constraints) -> impl Fn(usize) -> String + '_ {
+    move |j| c.state_row_name(j)
 }
 fn uname(j: usize) -> String {
     format!("constraints.input row {j}")
@@ -525,7 +525,7 @@ impl TrackingDesign {
                             &format!("the certificate's Z_{i} = {{z : H z <= f - tau_{i} - sigma_Delta(Phi'^{i} h)}}"),
                             &c.h,
                             &(&c.f - &rec.eta[i] - &rec.step_x[i]),
-                            &xname,
+                            &xnames(c),
                         )?;
                     }
                     check_nonempty(
@@ -583,6 +583,7 @@ impl TrackingDesign {
                     f: &c.f,
                     g: &c.g,
                     g_rhs: &c.g_rhs,
+                    region_rows: c.region_rows,
                     mx: target.mx(),
                     mu: target.mu(),
                     eta_mode2: &em,
@@ -1095,7 +1096,7 @@ fn check_backoffs(
             &format!("Z_{i} = {{z : H z <= f - {symbol}_{i}}}"),
             &c.h,
             &(&c.f - &state[i]),
-            &xname,
+            &xnames(c),
         )?;
         check_nonempty(
             &format!("V_{i} = {{v : G v <= g - mu_{i}}}"),
@@ -1114,7 +1115,7 @@ fn check_backoffs(
         &format!("Z_bar = {{z : H z <= f - {symbol}_bar}}"),
         &c.h,
         &(&c.f - state_bar),
-        &xname,
+        &xnames(c),
     )?;
     check_nonempty(
         "V_bar = {v : G v <= g - mu_bar}",

@@ -90,6 +90,13 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
     if let Some(r) = d.recursion {
         v["recursion"] = Value::from(r.name());
     }
+    let region = d.region_enforcement();
+    if region != crate::controller::RegionEnforcement::NoRegion {
+        v["region"] = json!({
+            "enforcement": region.name(),
+            "statement": region.statement(),
+        });
+    }
     if let Some(t) = &d.recursive_tubes {
         v["recursive_tubes"] = json!({
             "tau": vectors_json(&t.eta),
@@ -323,9 +330,23 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
                 ..
             } => (false, delta, Some(beta), samples),
         };
+    let c = &pr.constraints;
+    let state_rows: Vec<Value> = (0..c.h.nrows())
+        .map(|j| {
+            json!({
+                "name": c.state_row_name(j),
+                "h": vector_json(&c.h.row(j).transpose()),
+                "f": c.f[j],
+                "epsilon": c.eps_x[j],
+                "hard": c.eps_x[j] == 0.0,
+                "region": j >= c.given_rows(),
+            })
+        })
+        .collect();
     json!({
         "scenario": scenario.name,
         "controller": d.name,
+        "state_rows": state_rows,
         "K": matrix_json(&d.feedback.k),
         "P": matrix_json(&d.feedback.p),
         "Phi": matrix_json(&d.feedback.phi),
@@ -477,6 +498,7 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
             );
         }
         s.push_str(&recursion_text(d, &w_premise_text(scenario)));
+        s.push_str(&region_text(d));
         let _ = writeln!(
             s,
             "terminal set: N* = {}, {} rows; QP: {} variables, {} rows",
@@ -570,11 +592,14 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
             if let DeterministicSource::FromMismatch(m) = &scenario.d_source {
                 let _ = writeln!(
                     s,
-                    "  operating region: states {} .. {}, inputs {} .. {}; U inside it (checked at load); x_k inside it: monitored by run/verify (region_outside_rate), not enforced by the OCP",
+                    "  operating region: states {} .. {}, inputs {} .. {}; U inside it and x0 inside it (checked at load); its {} rows are the hard state rows {}..{} of every OCP, below",
                     vector_text(m.state_region.lower()),
                     vector_text(m.state_region.upper()),
                     vector_text(m.input_region.lower()),
-                    vector_text(m.input_region.upper())
+                    vector_text(m.input_region.upper()),
+                    pr.constraints.region_rows,
+                    pr.constraints.given_rows(),
+                    pr.constraints.h.nrows() - 1
                 );
             }
         }
@@ -622,6 +647,12 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
             pr.controller.tightening.method, t.samples, t.discarded, pr.controller.tightening.beta
         );
     }
+    let _ = writeln!(
+        s,
+        "state rows (one entry per row in eta): {}",
+        state_rows_text(pr)
+    );
+    s.push_str(&region_text(d));
     let _ = writeln!(
         s,
         "{:>4}  {:>34}  {:>34}  {:>24}",
@@ -682,6 +713,31 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         d.qp.n_constraints()
     );
     s
+}
+
+/// The state rows by name, with ε (or "hard" for ε = 0, whose back-off is the worst case).
+fn state_rows_text(pr: &crate::design::Problem) -> String {
+    let c = &pr.constraints;
+    (0..c.h.nrows())
+        .map(|j| {
+            let e = c.eps_x[j];
+            if e == 0.0 {
+                format!("{j}: {} (hard)", c.state_row_name(j))
+            } else {
+                format!("{j}: {} (epsilon {})", c.state_row_name(j), Num(e))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// What the design guarantees about the operating region of D, one line (empty without one).
+fn region_text(d: &TrackingDesign) -> String {
+    let r = d.region_enforcement();
+    if r == crate::controller::RegionEnforcement::NoRegion {
+        return String::new();
+    }
+    format!("operating region of D: {}: {}\n", r.name(), r.statement())
 }
 
 /// `[[a, b], [c, d]]`, rows as [`super::vector_text`] writes them.

@@ -81,6 +81,14 @@ fn generator_outline(e: &crate::tightening::RpiSet) -> Vec<[f64; 2]> {
     projected_polygon(&a, &b)
 }
 
+/// The given state rows of `c` (not the operating region's, which the figures leave out to
+/// show the constraints the scenario states) with the right-hand sides `rhs`.
+fn state_halfplanes(c: &crate::design::Constraints, rhs: &DVector<f64>) -> Vec<Halfplane> {
+    let mut v = halfplanes(&c.h, rhs);
+    v.truncate(c.given_rows());
+    v
+}
+
 fn halfplanes(h: &DMatrix<f64>, rhs: &DVector<f64>) -> Vec<Halfplane> {
     (0..h.nrows())
         .map(|j| Halfplane {
@@ -129,7 +137,7 @@ fn phase_window(scenario: &Scenario) -> [[f64; 2]; 2] {
             w[0] = w[0].min(v);
             w[1] = w[1].max(v);
         }
-        for j in 0..c.h.nrows() {
+        for j in 0..c.given_rows() {
             let row = c.h.row(j);
             let single = row.iter().enumerate().all(|(l, v)| l == i || *v == 0.0);
             if single && row[i] != 0.0 {
@@ -197,14 +205,14 @@ pub fn figure_frame(scenario: &Scenario, designs: &[Arc<TrackingDesign>]) -> Fig
                 design
                     .state_backoff
                     .iter()
-                    .map(|eta| halfplanes(&c.h, &(&c.f - eta)))
+                    .map(|eta| state_halfplanes(c, &(&c.f - eta)))
                     .collect(),
             ),
         };
         let tightened = if design.kind == Some(ControllerKind::Nominal) {
             vec![]
         } else {
-            vec![(label, halfplanes(&c.h, &(&c.f - &design.state_bar)))]
+            vec![(label, state_halfplanes(c, &(&c.f - &design.state_bar)))]
         };
         let tube = match &design.rpi {
             Some(e) if e.generators.is_some() => generator_outline(e),
@@ -247,7 +255,7 @@ pub fn figure_frame(scenario: &Scenario, designs: &[Arc<TrackingDesign>]) -> Fig
     FigureData {
         title: scenario.name.clone(),
         controllers,
-        state_constraints: halfplanes(&c.h, &c.f),
+        state_constraints: state_halfplanes(c, &c.f),
         epsilon: c.eps_x.first().copied().unwrap_or(0.0),
         epsilon_band: None,
         disturbance_step: persistent_switch_step(scenario),

@@ -988,9 +988,12 @@ impl Scenario {
             ));
         }
         let g_rhs = vector("constraints.input.g", &rc.input.g, Some(g.nrows()))?;
-        let constraints = Constraints::new(h, f, eps_x, g, g_rhs, rc.input.epsilon)?;
+        let mut constraints = Constraints::new(h, f, eps_x, g, g_rhs, rc.input.epsilon)?;
         if let DeterministicSource::FromMismatch(bound) = &d_source {
             inputs_within_region(&constraints, &bound.input_region)?;
+            // D holds only over its region: the region's rows enter the OCP as hard rows,
+            // tightened for D ⊕ W (issue 23, item 3).
+            constraints = constraints.with_region(&bound.state_region)?;
         }
 
         // Controller: parsed here, checked by ControllerSettings::validate and Problem::new.
@@ -1050,6 +1053,20 @@ impl Scenario {
         // Simulation.
         let rsim = &raw.simulation;
         let x0 = vector("simulation.x0", &rsim.x0, Some(n))?;
+        if let DeterministicSource::FromMismatch(bound) = &d_source {
+            let r = &bound.state_region;
+            if let Some(i) = (0..n).find(|&i| !(r.lower()[i] <= x0[i] && x0[i] <= r.upper()[i])) {
+                return Err(invalid(
+                    "simulation.x0",
+                    format!(
+                        "x0[{i}] = {} lies outside the operating region [{}, {}] over which D was derived (uncertainty.deterministic.from_mismatch): D does not bound the mismatch at the start; move x0 into the region or widen it",
+                        Num(x0[i]),
+                        Num(r.lower()[i]),
+                        Num(r.upper()[i])
+                    ),
+                ));
+            }
+        }
         check_counts(
             ("simulation.runs", "simulation.steps"),
             rsim.runs,

@@ -268,7 +268,8 @@ impl HPolytope {
     ///
     /// # Errors
     /// [`SetError::InvalidTolerance`] for a negative or non-finite `tol`,
-    /// [`SetError::Solver`] if an LP fails.
+    /// [`SetError::Solver`] if the Chebyshev-ball LP fails. A redundancy LP that fails keeps
+    /// its row (the result may then hold redundant rows, never fewer than the set needs).
     pub fn remove_redundant(&self, tol: f64) -> Result<HPolytope, SetError> {
         check_tolerance("HPolytope::remove_redundant", tol)?;
         let n = self.dim();
@@ -290,7 +291,14 @@ impl HPolytope {
         // to shoot rays from.
         let scale = unit.b.amax().max(f64::MIN_POSITIVE);
         let keep = if radius > 1e-9 * scale.max(1e-300) && radius > 0.0 {
-            unit.clarkson(&center, tol)?
+            match unit.clarkson(&center, tol) {
+                Ok(keep) => keep,
+                // An LP that lost its way on badly scaled rows (a row of 9.2e18 next to unit
+                // rows, tests/cli_hostile.rs) costs no soundness: one LP per row keeps every
+                // row it cannot prove redundant.
+                Err(SetError::Solver { .. }) => unit.one_lp_per_row(tol, &vec![true; m])?,
+                Err(e) => return Err(e),
+            }
         } else {
             unit.one_lp_per_row(tol, &vec![true; m])?
         };
@@ -405,7 +413,12 @@ impl HPolytope {
                 continue;
             }
             let others: Vec<usize> = (0..m).filter(|&k| k != j && kept[k]).collect();
-            let (value, _) = self.max_over(j, &others)?;
+            // A row whose LP fails is kept: keeping a row never changes the set.
+            let value = match self.max_over(j, &others) {
+                Ok((value, _)) => value,
+                Err(SetError::Solver { .. }) => continue,
+                Err(e) => return Err(e),
+            };
             if value <= self.b[j] + tol {
                 kept[j] = false;
             }

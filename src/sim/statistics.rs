@@ -30,9 +30,11 @@ pub struct SolveTimeStats {
 /// What `summary.json` reports for one controller (keys are an interface).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ControllerStatistics {
-    /// Per state constraint j, per step k = 0..T: the fraction of realizations with h_j'x_k > f_j.
+    /// Per state row j, per step k = 0..T: the fraction of realizations with h_j'x_k > f_j
+    /// (the given rows, then those of D's operating region, as in the design's `state_rows`).
     pub violation_rate: Vec<Vec<f64>>,
-    /// Per step: the fraction violating any state constraint.
+    /// Per step: the fraction violating any given state constraint (the region's rows are
+    /// counted in `violation_rate` and `region_outside_rate`).
     pub violation_rate_any: Vec<f64>,
     /// Per step k: the fraction of realizations that violated some state constraint at least
     /// once in steps 1..=k (the paper's "95% in the first 8 steps" reads as this at k = 8).
@@ -466,6 +468,9 @@ impl ControllerAccumulator {
         }
         self.runs += 1;
         let mut seen_violation = false;
+        // "Any violation" is of the given state constraints; the rows of D's operating region
+        // (appended hard rows) have their own per-row counts and region_outside_rate.
+        let given = c.given_rows();
         for k in 0..steps.min(self.violations_any.len()) {
             let x = real.states.column(k);
             let mut any = false;
@@ -473,7 +478,7 @@ impl ControllerAccumulator {
                 // `!(v <= f)`: a NaN state violates, as the input checks treat it.
                 if !((c.h.row(j) * x)[(0, 0)] <= c.f[j]) {
                     counts[k] += 1;
-                    any = true;
+                    any |= j < given;
                 }
             }
             if any {
@@ -827,6 +832,7 @@ mod tests {
                 h: DMatrix::from_element(1, 1, 1.0),
                 f: DVector::from_element(1, 1.0),
                 eps_x: vec![0.2],
+                region_rows: 0,
                 g: DMatrix::from_row_slice(2, 1, &[1.0, -1.0]),
                 g_rhs: DVector::from_element(2, 1.0),
                 eps_u: 0.2,

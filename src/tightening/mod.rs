@@ -224,6 +224,7 @@ pub struct Tubes {
     /// blocks of data); the later ones add the sure bound Σ σ_W(Φ'^t r_j) to the last of them.
     /// 0 for Chebyshev.
     pub sampled_steps: usize,
-    /// Samples discarded per state row then input row (scenario only).
+    /// Samples discarded per state row then input row (scenario only; 0 for a hard row, whose
+    /// η^w is the worst case over W and is not sampled).
     pub discarded: Vec<usize>,
 }

@@ -73,8 +73,26 @@ fn tube_rows(input: &TubeInput<'_>) -> (DMatrix<f64>, Vec<f64>) {
     (rows, eps)
 }
 
-/// The sampled part of the scenario method: η_i^w (state rows, then input rows) for
-/// i = 0..=L, the sample count and the discards. It does not depend on D, so DS-RMPC and
+/// The rows of `rows` with ε_j > 0 (the hard rows, ε_j = 0, are not sampled: their
+/// stochastic part is the worst case Σ σ_W) and, for each row, its index among them.
+fn sampled_rows(rows: &DMatrix<f64>, eps: &[f64]) -> (DMatrix<f64>, Vec<f64>, Vec<Option<usize>>) {
+    let mut map = Vec::with_capacity(eps.len());
+    let mut keep = Vec::new();
+    for (j, &e) in eps.iter().enumerate() {
+        if e > 0.0 {
+            map.push(Some(keep.len()));
+            keep.push(j);
+        } else {
+            map.push(None);
+        }
+    }
+    let picked = DMatrix::from_fn(keep.len(), rows.ncols(), |a, b| rows[(keep[a], b)]);
+    let eps = keep.iter().map(|&j| eps[j]).collect();
+    (picked, eps, map)
+}
+
+/// The sampled part of the scenario method: η_i^w (the sampled rows: state rows with ε > 0,
+/// then input rows) for i = 0..=L, the sample count and the discards. It does not depend on D, so DS-RMPC and
 /// stochastic MPC of one problem share it ([`probabilistic_tubes_with`]).
 #[derive(Debug, Clone)]
 pub struct ScenarioQuantiles {
@@ -117,7 +135,11 @@ pub fn scenario_quantiles(
     }
     let n = input.phi.nrows();
     let r = input.h.nrows();
-    let (rows, eps) = tube_rows(input);
+    let (all_rows, all_eps) = tube_rows(input);
+    let (rows, eps, map) = sampled_rows(&all_rows, &all_eps);
+    // Keys name the rows of the problem, not their index among the sampled ones.
+    let index: Vec<usize> = (0..map.len()).filter(|&j| map[j].is_some()).collect();
+    let eps_key = |j: usize| eps_key(index[j], r);
     if let Some(data) = blocks {
         let b = super::blocks::block_quantiles(
             input.phi,
@@ -126,7 +148,7 @@ pub fn scenario_quantiles(
             settings.beta,
             data,
             input.exact_steps,
-            |j| eps_key(j, r),
+            eps_key,
         )?;
         return Ok(Some(ScenarioQuantiles {
             sampled_steps: b.per_step.len() - 1,
@@ -155,7 +177,7 @@ pub fn scenario_quantiles(
                         )
                         .ok_or_else(|| {
                             TighteningError::TooManySamples {
-                                key: eps_key(j, r),
+                                key: eps_key(j),
                                 eps: e,
                                 beta: settings.beta,
                                 cap: settings.max_samples,
@@ -175,7 +197,7 @@ pub fn scenario_quantiles(
                 }
                 ks.push(max_discarded(s, e, settings.beta).ok_or_else(|| {
                     TighteningError::TooFewSamples {
-                        key: eps_key(j, r),
+                        key: eps_key(j),
                         eps: e,
                         beta: settings.beta,
                         samples: s,
@@ -222,6 +244,9 @@ pub fn probabilistic_tubes_with(
     let q = input.g.nrows();
     let (rows, eps) = tube_rows(input);
     let nr = r + q;
+    // Hard rows (ε = 0) take the worst case over W instead of a quantile.
+    let (_, _, map) = sampled_rows(&rows, &eps);
+    let n_sampled = map.iter().filter(|m| m.is_some()).count();
 
     let (m_pow, geo) = contraction_power(input.phi)?;
     let w_radius = {
@@ -257,22 +282,36 @@ pub fn probabilistic_tubes_with(
     };
     let quantiles = match (method, shared) {
         (StochasticMethod::Chebyshev, _) => None,
-        (StochasticMethod::Scenario, Some(q)) if q.matches(nr, input.exact_steps) => {
+        (StochasticMethod::Scenario, Some(q)) if q.matches(n_sampled, input.exact_steps) => {
             Some(q.clone())
         }
         (StochasticMethod::Scenario, _) => scenario_quantiles(input, settings)?,
     };
+    // Per row of the tubes (0 for a hard row, which is not sampled).
     let (samples, discarded, sampled_steps) = match &quantiles {
-        Some(q) => (q.samples, q.discarded.clone(), q.sampled_steps),
+        Some(q) => (
+            q.samples,
+            map.iter()
+                .map(|m| m.map_or(0, |i| q.discarded[i]))
+                .collect(),
+            q.sampled_steps,
+        ),
         None => (0, vec![], 0),
     };
+    // The sampled quantiles of step i, spread over the rows of the tubes.
+    let spread = |v: &DVector<f64>| DVector::from_fn(nr, |j, _| map[j].map_or(0.0, |i| v[i]));
     // η^w of the last sampled step: beyond it, the sure bound of what later steps add.
     let base_w = quantiles
         .as_ref()
-        .map(|q| q.per_step[sampled_steps].clone())
+        .map(|q| spread(&q.per_step[sampled_steps]))
         .unwrap_or_else(|| DVector::zeros(nr));
     let mut cov = DMatrix::<f64>::zeros(n, n);
-    let kappa: Vec<f64> = eps.iter().map(|e| ((1.0 - e) / e).sqrt()).collect();
+    let kappa: Vec<f64> = eps
+        .iter()
+        .map(|&e| if e > 0.0 { ((1.0 - e) / e).sqrt() } else { 0.0 })
+        .collect();
+    // Σ_{t < i} σ_W(Φ'^t r_j) for the hard rows: their η^w at every step.
+    let mut w_sure = DVector::<f64>::zeros(nr);
 
     let mut ed = DVector::<f64>::zeros(nr);
     let mut ew = DVector::<f64>::zeros(nr);
@@ -299,7 +338,7 @@ pub fn probabilistic_tubes_with(
             // beyond, the bound needs only W's exact supports.
             StochasticMethod::Scenario if i < sampled_steps => {
                 if let Some(q) = &quantiles {
-                    ew.copy_from(&q.per_step[i + 1]);
+                    ew.copy_from(&spread(&q.per_step[i + 1]));
                 }
             }
             StochasticMethod::Scenario => {
@@ -317,6 +356,11 @@ pub fn probabilistic_tubes_with(
                     ew[j] = kappa[j] * v.sqrt();
                 }
             }
+        }
+        for j in (0..nr).filter(|&j| map[j].is_none()) {
+            let dir: DVector<f64> = dirs[i].row(j).transpose();
+            w_sure[j] += input.w.set().support(&dir)?;
+            ew[j] = w_sure[j];
         }
         i += 1;
         if i <= input.exact_steps {
@@ -357,6 +401,9 @@ pub fn probabilistic_tubes_with(
                         let v = (rj * &p_inf * rj.transpose())[(0, 0)].max(0.0);
                         bw[j] = kappa[j] * v.sqrt();
                     }
+                }
+                for j in (0..nr).filter(|&j| map[j].is_none()) {
+                    bw[j] = w_sure[j] + tails[j] * w_radius;
                 }
                 break (bd, bw, i);
             }

@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod corpus;
+pub mod delta;
 
 use std::path::PathBuf;
 use std::process::Output;
