@@ -517,6 +517,10 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
         "\nregion ({}): states {:?} .. {:?}, inputs {:?} .. {:?}",
         source.region, r.state_lower, r.state_upper, r.input_lower, r.input_upper
     );
+    let _ = writeln!(
+        s,
+        "  the merged scenario's OCP keeps x_k in this region (its rows are hard rows tightened for D + W, docs/method.md): a region as small as the data's box can leave no room for them; widen it with --state-lower/--state-upper (D grows with it)"
+    );
     let _ = writeln!(s, "D = {:?} .. {:?}", r.d_lower, r.d_upper);
     let w = &r.w;
     let _ = writeln!(
