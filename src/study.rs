@@ -27,7 +27,7 @@ pub fn parse_controllers(names: &[String]) -> Result<Vec<ControllerKind>, Error>
     if names.is_empty() {
         return Ok(ControllerKind::ALL.to_vec());
     }
-    names
+    let kinds = names
         .iter()
         .map(|n| {
             ControllerKind::from_name(n).ok_or_else(|| {
@@ -40,7 +40,22 @@ pub fn parse_controllers(names: &[String]) -> Result<Vec<ControllerKind>, Error>
                 })
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>, _>>()?;
+    // A controller twice would print its row twice and key summary.json once (issue 24, #4),
+    // as `simulation.controllers` refuses too.
+    for (i, k) in kinds.iter().enumerate() {
+        if kinds[..i].contains(k) {
+            return Err(ScenarioError::Invalid {
+                key: "--controller".into(),
+                reason: format!(
+                    "\"{}\" is given more than once; name each controller once",
+                    k.name()
+                ),
+            }
+            .into());
+        }
+    }
+    Ok(kinds)
 }
 
 /// The controllers a study of `scenario` runs: those named (`--controller`), else the

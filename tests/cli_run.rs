@@ -864,3 +864,25 @@ fn identify_refuses_a_scenario_too_large_to_load() {
     assert!(err.contains("writes all 400000 residuals"), "{err}");
     assert!(!std::path::Path::new(&out).exists() && !std::path::Path::new(&merged).exists());
 }
+
+/// Issue 24, #4: a controller named twice printed its row twice and keyed summary.json once;
+/// it is refused, as `simulation.controllers` refuses duplicates.
+#[test]
+fn a_controller_named_twice_is_refused() {
+    let o = dsmpc(&[
+        "run",
+        "--controller",
+        "dsrmpc",
+        "--controller",
+        "dsrmpc",
+        "--runs",
+        "1",
+        "--quiet",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--controller: \"dsrmpc\" is given more than once; name each controller once"),
+        "{err}"
+    );
+}

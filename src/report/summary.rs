@@ -40,6 +40,18 @@ fn mean_from(v: &[f64], from: usize) -> f64 {
     tail.iter().sum::<f64>() / tail.len() as f64
 }
 
+/// The "viol. after" cell: the mean per-step violation rate from the step the persistent
+/// disturbance starts, and from k >= 1 like the other rates (x_0 is given, not a result; issue
+/// 24, #8). Without a persistent disturbance within the steps there is no "after": a dash, not
+/// `NaN%`.
+fn after_cell(any: &[f64], switch_step: Option<usize>) -> String {
+    switch_step
+        .map(|k| k.max(1))
+        .filter(|&k| k < any.len())
+        .map(|k| format!("{:.1}%", 100.0 * mean_from(any, k)))
+        .unwrap_or_else(|| "-".into())
+}
+
 /// The summary table printed by `dsmpc run`.
 pub fn summary_table(
     stats: &[(String, ControllerStatistics)],
@@ -67,10 +79,7 @@ pub fn summary_table(
     for (name, st) in stats {
         let any = &st.violation_rate_any;
         let max_v = any.iter().skip(1).copied().fold(0.0f64, f64::max);
-        // Without a persistent disturbance there is no "after": a dash, not NaN %.
-        let after = switch_step
-            .map(|k| format!("{:.1}%", 100.0 * mean_from(any, k)))
-            .unwrap_or_else(|| "-".into());
+        let after = after_cell(any, switch_step);
         let offset = st
             .mean_output_offset
             .iter()
@@ -171,4 +180,22 @@ pub fn write_trajectories(w: &mut impl Write, mc: &MonteCarloResult) -> std::io:
         }
     }
     w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 24, #8: a disturbance from step 0 does not count the given x_0 "after", and one
+    /// that starts beyond the steps gives a dash, not `NaN%`.
+    #[test]
+    fn viol_after_starts_at_step_one_and_is_a_dash_beyond_the_steps() {
+        // x_0 violates (the given state), no step after it does.
+        let any = [1.0, 0.0, 0.0, 0.0];
+        assert_eq!(after_cell(&any, Some(0)), "0.0%");
+        assert_eq!(after_cell(&[1.0, 0.5, 0.0, 0.0], Some(1)), "16.7%");
+        assert_eq!(after_cell(&any, Some(4)), "-");
+        assert_eq!(after_cell(&any, Some(40)), "-");
+        assert_eq!(after_cell(&any, None), "-");
+    }
 }

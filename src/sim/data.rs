@@ -37,6 +37,16 @@ pub enum DataError {
         /// The model's count.
         expected: usize,
     },
+    /// A column the reader uses is named twice in the header (the second would be ignored).
+    #[error("line 1: column `{column}` appears more than once (columns {first} and {second}); name each column once")]
+    DuplicateColumn {
+        /// The column.
+        column: String,
+        /// Its first position (1-based).
+        first: usize,
+        /// Its second position (1-based).
+        second: usize,
+    },
     /// A value could not be read or is not finite.
     #[error("line {line}, column `{column}`: {reason}")]
     BadValue {
@@ -104,11 +114,29 @@ pub fn read_identification_csv(
     m: usize,
     min_transitions: usize,
 ) -> Result<IdentificationData, DataError> {
+    // A UTF-8 byte-order mark, as spreadsheets write one, is not part of the first column's
+    // name (issue 24, #17).
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.lines().enumerate();
     let header: Vec<&str> = lines
         .next()
         .map(|(_, h)| h.split(',').map(str::trim).collect())
         .unwrap_or_default();
+    // Every named column once: a second `x1` would be ignored silently (issue 24, #10). Columns
+    // the reader does not use may repeat (they are ignored anyway).
+    for (j, h) in header.iter().enumerate() {
+        let used = matches!(*h, "run" | "step" | "k" | "controller")
+            || h.strip_prefix('x')
+                .or_else(|| h.strip_prefix('u'))
+                .is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()));
+        if let Some(i) = header[..j].iter().position(|g| g == h).filter(|_| used) {
+            return Err(DataError::DuplicateColumn {
+                column: (*h).to_string(),
+                first: i + 1,
+                second: j + 1,
+            });
+        }
+    }
     let col = |name: &str| header.iter().position(|h| *h == name);
     let missing = |column: String| DataError::MissingColumn {
         column,
@@ -298,6 +326,17 @@ mod tests {
         assert_eq!(d.realization, vec![0, 0, 1]);
     }
 
+    /// Issue 24, #17: a spreadsheet's UTF-8 byte-order mark before the header is skipped, and
+    /// columns the reader ignores may repeat.
+    #[test]
+    fn a_byte_order_mark_and_repeated_ignored_columns_are_read() {
+        let text = "\u{feff}run,step,x1,x2,u1,note,note\n0,0,1,2,0.5,a,b\n0,1,1.5,2.5,0.4,c,d\n0,2,2,3,,e,f\n";
+        let d = read_identification_csv(text, 2, 1, 1).unwrap();
+        assert_eq!(d.states.len(), 1);
+        assert_eq!(d.states[0][(0, 2)], 2.0);
+        assert_eq!(d.inputs[0][(0, 1)], 0.4);
+    }
+
     #[test]
     fn bad_data_names_the_line_and_column() {
         let h = "run,step,x1,x2,u1\n";
@@ -341,6 +380,11 @@ mod tests {
                 "line 2, column `step`: \"-1\" is not a step number",
             ),
             (String::new(), "line 1: no column `run`"),
+            // Issue 24, #10: the duplicated header of the hostile round.
+            (
+                "run,step,x1,x2,u1,x1\n0,0,1,2,3,4\n".into(),
+                "line 1: column `x1` appears more than once (columns 3 and 6)",
+            ),
         ];
         for (text, want) in cases {
             let e = read_identification_csv(&text, 2, 1, 5)

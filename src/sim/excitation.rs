@@ -76,7 +76,7 @@ pub enum ExcitationError {
     },
     /// The open-loop plant left every representable range: open-loop data of an unstable
     /// plant cannot identify anything.
-    #[error("experiment {run}: the state reached {magnitude:e} at step {step} (the plant is not stable in this loop, or the excitation is too strong); lower --amplitude or --steps, or close the loop (--closed-loop)")]
+    #[error("experiment {run}: the state reached {magnitude:e} at step {step} (the plant is not stable in this loop, or the excitation is too strong); {}", if *.closed_loop { "lower --amplitude or --steps (the loop is closed with the model's LQR gain, which does not stabilize the plant)" } else { "lower --amplitude or --steps, or close the loop (--closed-loop)" })]
     Diverged {
         /// The experiment.
         run: usize,
@@ -84,6 +84,8 @@ pub enum ExcitationError {
         step: usize,
         /// The largest |x_i| reached (infinite or NaN included).
         magnitude: f64,
+        /// Whether the experiments were closed-loop (the advice differs).
+        closed_loop: bool,
     },
 }
 
@@ -155,8 +157,10 @@ fn experiments(
     let (n, m) = (plant.a.nrows(), plant.b.ncols());
     let bytes = (steps as u128 + 1) * runs as u128 * (n + m) as u128 * 8;
     if bytes > MAX_DATA_BYTES {
+        // Name --steps when one experiment alone is too large, --runs otherwise (issue 24, #16).
+        let one = (steps as u128 + 1) * (n + m) as u128 * 8;
         return Err(bad(
-            "--steps",
+            if one > MAX_DATA_BYTES { "--steps" } else { "--runs" },
             format!(
                 "{runs} experiments of {steps} steps would hold about {:.1} GiB of data (at most {} GiB); lower --steps or --runs",
                 bytes as f64 / (1u128 << 30) as f64,
@@ -247,6 +251,7 @@ fn experiments(
                     run,
                     step: k + 1,
                     magnitude,
+                    closed_loop: gain.is_some(),
                 });
             }
             inputs.set_column(k, &u);
@@ -414,6 +419,39 @@ mod tests {
         // Sizes whose data would not fit are refused before anything is allocated.
         let e = run(&g, (usize::MAX, usize::MAX, 0)).unwrap_err();
         assert!(e.to_string().starts_with("--steps: "), "{e}");
+        // Issue 24, #16: `--runs 18446744073709551615` with a few steps names --runs.
+        let e = run(&g, (10, usize::MAX, 0)).unwrap_err();
+        assert!(e.to_string().starts_with("--runs: "), "{e}");
+    }
+
+    /// Issue 24, #19: a closed loop that diverges is not told to close the loop.
+    #[test]
+    fn a_diverging_closed_loop_gets_advice_that_fits() {
+        let (mut sc, u_box) = dcdc_parts();
+        sc.plant.a = DMatrix::identity(2, 2) * 3.0;
+        let k = DMatrix::zeros(1, 2);
+        let e = simulate_closed_loop(
+            &sc.plant,
+            &sc.problem.w,
+            &u_box,
+            &sc.simulation.x0,
+            &k,
+            &ExcitationSettings::default(),
+            (100, 1, 0),
+        )
+        .unwrap_err();
+        let text = e.to_string();
+        assert!(
+            matches!(
+                e,
+                ExcitationError::Diverged {
+                    closed_loop: true,
+                    ..
+                }
+            ),
+            "{text}"
+        );
+        assert!(!text.contains("close the loop"), "{text}");
     }
 
     #[test]
