@@ -315,3 +315,56 @@ fn verify_and_design_state_the_robust_promises_with_t_eps_w() {
         "{out}"
     );
 }
+
+/// Found by the Python package's CLI-equality test: the cluster-robust errors of the offsets
+/// summed over a HashMap, whose order changes with each process's hash seed, so the same data
+/// gave reports that differed in the last digit (d_upper 0.4629941749844169 against
+/// 0.462994174984417). Every identify of the same data must write the same report.
+#[test]
+fn identify_reports_the_same_numbers_in_every_process() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("identify_repeat");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let data = dir.join("data.csv");
+    let o = dsmpc(&[
+        "simulate",
+        "--closed-loop",
+        "--amplitude",
+        "0.2",
+        "--hold",
+        "5",
+        "--steps",
+        "505",
+        "--runs",
+        "4",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut reports = Vec::new();
+    for i in 0..6 {
+        let (out, report) = (
+            dir.join(format!("id{i}.toml")),
+            dir.join(format!("report{i}")),
+        );
+        let o = dsmpc(&[
+            "identify",
+            data.to_str().unwrap(),
+            "--skip",
+            "5",
+            "--offset-includes-zero",
+            "--region",
+            "data",
+            "--out",
+            out.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        reports.push(std::fs::read_to_string(report.join("identify.json")).unwrap());
+    }
+    assert!(
+        reports.iter().all(|r| *r == reports[0]),
+        "the reports differ between processes"
+    );
+}

@@ -419,8 +419,10 @@ pub(crate) fn fit(
             // and the number of clusters each group spans.
             let robust_offsets = match (&robust, &data.cluster) {
                 (Some((phi, factor, cov)), Some(cl)) => {
-                    let mut cells: std::collections::HashMap<(usize, usize), f64> =
-                        std::collections::HashMap::new();
+                    // Ordered: the sums below must not depend on a hash seed (a HashMap here
+                    // made the offsets' errors differ in the last digit from run to run).
+                    let mut cells: std::collections::BTreeMap<(usize, usize), f64> =
+                        std::collections::BTreeMap::new();
                     for (k, &g) in group_of_row.iter().enumerate() {
                         *cells.entry((g, cl[k])).or_insert(0.0) +=
                             out.residuals[(k, i)] / size[g] as f64;
