@@ -541,7 +541,7 @@ fn a_failed_forced_run_keeps_the_earlier_outputs() {
     assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), before);
     assert!(out.join("fig1.svg").is_file() && out.join("trajectories.csv").is_file());
     // A temporary file left by a killed write neither blocks nor survives.
-    std::fs::write(out.join(".summary.json.tmp"), "half").unwrap();
+    std::fs::write(out.join(".summary.json.4242.0.tmp"), "half").unwrap();
     let o = dsmpc(&[
         "run",
         "--runs",
@@ -554,7 +554,7 @@ fn a_failed_forced_run_keeps_the_earlier_outputs() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(!out.join(".summary.json.tmp").exists());
+    assert!(!out.join(".summary.json.4242.0.tmp").exists());
 }
 
 /// Found in review: shard files whose realization ids are local (an older dsmpc) were glued
@@ -627,7 +627,7 @@ fn simulate_writes_identification_data() {
     assert!(lines[32].starts_with("1,0,2.5,2.8,"));
     // An existing file is kept unless --force; the same seed gives the same file.
     let o = dsmpc(&args);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("exists; pass --force"));
     let mut forced = args.to_vec();
     forced.push("--force");
@@ -755,7 +755,7 @@ fn identify_writes_a_fragment_a_scenario_and_a_report() {
     );
     // Outputs are kept unless --force.
     let o = dsmpc(&args);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("exists; pass --force"));
 
     // Bad data: a non-number, named by line and column.

@@ -25,11 +25,40 @@ pub struct BenchArgs {
     /// ../shared/anchors/daqp/README.md), for timing other solvers on the same instances.
     #[arg(long, value_name = "DIR")]
     pub qpseq: Option<PathBuf>,
+    /// Replace existing DIR/<controller>.qpseq files.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Runs the subcommand.
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     let scenario = super::load_scenario(&args.scenario)?;
+    // The files are claimed (checked, locked) before any work, as every command's outputs.
+    let mut _locks = Vec::new();
+    if let Some(dir) = &args.qpseq {
+        if let Ok(meta) = std::fs::symlink_metadata(dir) {
+            if !meta.is_dir() {
+                return Err(super::output::refuse(
+                    "--qpseq",
+                    format!(
+                        "{} is {}, not a directory",
+                        dir.display(),
+                        dsmpc::report::file_kind(&meta.file_type())
+                    ),
+                ));
+            }
+        }
+        std::fs::create_dir_all(dir).map_err(|e| {
+            super::output::refuse("--qpseq", format!("cannot create {}: {e}", dir.display()))
+        })?;
+        for k in &scenario.controllers {
+            let p = dir.join(format!("{}.qpseq", k.name()));
+            if let Some(sc) = &args.scenario {
+                super::output::refuse_overlaps(&[("SCENARIO", sc)], &[("--qpseq", &p)])?;
+            }
+            _locks.push(super::output::claim_file(&p, "--qpseq", args.force)?);
+        }
+    }
     let r = run_bench_with(&scenario, args.runs, args.repeats, args.qpseq.as_deref())?;
     if args.json {
         super::out(&format!("{}\n", serde_json::to_string_pretty(&r)?))?;

@@ -230,29 +230,51 @@ fn apply_fix(s: &mut IdentifySettings, fix: &[String], n: usize, m: usize) -> an
     Ok(())
 }
 
+/// The files `identify --report DIR` writes.
+const REPORT_FILES: [&str; 3] = [
+    "identify.json",
+    "identify_residuals.svg",
+    "identify_residuals.png",
+];
+
 /// Runs the subcommand.
 pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
-    super::check_out_file(&args.out, args.force, "--out")?;
+    // Every output claimed (checked and locked) before any work, and none of them an input
+    // or another output.
+    let mut outputs: Vec<(&str, PathBuf)> = vec![("--out", args.out.clone())];
     if let Some(p) = &args.merged {
-        super::check_out_file(p, args.force, "--merged")?;
+        outputs.push(("--merged", p.clone()));
     }
     if let Some(d) = &args.report {
-        if d.exists() && !d.is_dir() {
-            anyhow::bail!("--report {}: exists and is not a directory", d.display());
-        }
-        for f in [
-            "identify.json",
-            "identify_residuals.svg",
-            "identify_residuals.png",
-        ] {
-            if d.join(f).exists() && !args.force {
-                anyhow::bail!(
-                    "--report {}: {f} exists; pass --force to replace it or name another directory",
-                    d.display()
-                );
+        if let Ok(meta) = std::fs::symlink_metadata(d) {
+            if !meta.is_dir() {
+                return Err(super::output::refuse(
+                    "--report",
+                    format!(
+                        "{} is {}, not a directory",
+                        d.display(),
+                        dsmpc::report::file_kind(&meta.file_type())
+                    ),
+                ));
             }
         }
+        std::fs::create_dir_all(d)
+            .with_context(|| format!("--report: creating {}", d.display()))?;
+        for f in REPORT_FILES {
+            outputs.push(("--report", d.join(f)));
+        }
     }
+    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("DATA", &args.data)];
+    if let Some(p) = &args.model {
+        inputs.push(("--model", p));
+    }
+    let borrowed: Vec<(&str, &std::path::Path)> =
+        outputs.iter().map(|(o, p)| (*o, p.as_path())).collect();
+    super::output::refuse_overlaps(&inputs, &borrowed)?;
+    let _locks = outputs
+        .iter()
+        .map(|(o, p)| super::output::claim_file(p, o, args.force))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let scenario = super::load_scenario(&args.model)?;
     let model_text = match &args.model {
         Some(p) => {

@@ -4,6 +4,7 @@ mod bench;
 mod design;
 mod identify;
 mod merge;
+mod output;
 mod progress;
 mod run;
 mod simulate;
@@ -53,25 +54,6 @@ pub(crate) fn load_scenario(path: &Option<PathBuf>) -> Result<Scenario, dsmpc::E
         Some(p) => Scenario::from_file(p)?,
         None => Scenario::default_dcdc()?,
     })
-}
-
-/// Checks an output file named by `flag` before any work: not a directory, and not an
-/// existing file unless `force`.
-pub(crate) fn check_out_file(
-    path: &std::path::Path,
-    force: bool,
-    flag: &str,
-) -> anyhow::Result<()> {
-    if path.is_dir() {
-        anyhow::bail!("{flag} {}: is a directory; name a file", path.display());
-    }
-    if path.exists() && !force {
-        anyhow::bail!(
-            "{flag} {}: exists; pass --force to replace it or name another file",
-            path.display()
-        );
-    }
-    Ok(())
 }
 
 /// The help of `--controller`: every controller name (a unit test keeps it complete).
@@ -142,11 +124,11 @@ pub(crate) const OUTPUT_FILES: &[&str] = &[
     "phase.png",
 ];
 
-/// `.NAME.tmp` for one of the [`OUTPUT_FILES`]: what an interrupted atomic write leaves.
+/// A temporary file of one of the [`OUTPUT_FILES`]: what an interrupted atomic write leaves.
 fn is_leftover_temporary(name: &str) -> bool {
     OUTPUT_FILES
         .iter()
-        .any(|f| name == format!(".{f}.tmp").as_str())
+        .any(|f| dsmpc::report::is_temporary_of(name, f))
 }
 
 /// Removes the [`OUTPUT_FILES`] of an earlier run that this run did not write (e.g. figures
@@ -205,12 +187,19 @@ pub(crate) fn lock_output_dir(
                 .map(|e| e.file_name().to_string_lossy().into_owned())
                 .filter(|n| n != LOCK_FILE)
                 .collect();
-            // Temporary files of a write that was killed (`.NAME.tmp`, see report::write_atomic)
+            // Temporary files of a write that was killed (`.NAME.PID.N.tmp`, see report::write_atomic)
             // are ours and incomplete: removed, never a reason to refuse.
             for n in present.iter().filter(|n| is_leftover_temporary(n)) {
                 let _ = std::fs::remove_file(dir.join(n));
             }
             present.retain(|n| !is_leftover_temporary(n));
+            // An output name held by anything but a regular file (a symlink, a device, a
+            // directory) is never replaced, --force or not.
+            for name in OUTPUT_FILES {
+                if let Err(e) = dsmpc::report::check_replaceable(&dir.join(name)) {
+                    return Err(refuse(e.to_string()));
+                }
+            }
             if present.is_empty() {
                 return Ok(file);
             }

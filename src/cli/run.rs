@@ -224,6 +224,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         cancel: Some(super::interrupt_flag()),
     };
     let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
+    if let Some(sc) = &args.scenario {
+        let outs: Vec<PathBuf> = super::OUTPUT_FILES
+            .iter()
+            .map(|f| args.out.join(f))
+            .collect();
+        let outs: Vec<(&str, &std::path::Path)> =
+            outs.iter().map(|p| ("--out", p.as_path())).collect();
+        super::output::refuse_overlaps(&[("SCENARIO", sc)], &outs)?;
+    }
     let kinds = controllers_for(&scenario, &names)?;
     let design_progress = super::progress::DesignProgress::start(&kinds, args.quiet);
     let study = run_study_observed(

@@ -60,8 +60,11 @@ pub struct SimulateArgs {
 
 /// Runs the subcommand.
 pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
-    // Checked before any work, as `run` checks its directory.
-    super::check_out_file(&args.out, args.force, "--out")?;
+    // Checked and locked before any work, as `run` locks its directory.
+    let _lock = super::output::claim_file(&args.out, "--out", args.force)?;
+    if let Some(sc) = &args.scenario {
+        super::output::refuse_overlaps(&[("SCENARIO", sc)], &[("--out", &args.out)])?;
+    }
     let scenario = super::load_scenario(&args.scenario)?;
     let c = &scenario.problem.constraints;
     let u_box = HPolytope::new(c.g.clone(), c.g_rhs.clone())

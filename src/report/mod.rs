@@ -9,7 +9,10 @@ pub mod plots;
 mod shards;
 mod summary;
 
-pub use atomic::{temporary_path, write_atomic, write_atomic_bytes};
+pub use atomic::{
+    check_replaceable, file_kind, is_temporary_of, short_name, temporary_path, write_atomic,
+    write_atomic_bytes,
+};
 pub use design_report::{design_json, design_text};
 #[cfg(feature = "figures")]
 pub use figures::{
