@@ -50,9 +50,38 @@ impl fmt::Display for Nums<'_> {
     }
 }
 
+/// Text for one line of a message, a comment or a terminal: every control character (a
+/// newline, a tab, BEL, ESC) is written as its escape (`\n`, `\t`, `\u{7}`), so a file name
+/// or a label cannot break the line it is pasted into, inject a line into a file, or drive the
+/// terminal (issue 24 #5). Other text is unchanged.
+#[derive(Debug, Clone, Copy)]
+pub struct OneLine<'a>(pub &'a str);
+
+impl fmt::Display for OneLine<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for c in self.0.chars() {
+            if c.is_control() {
+                write!(f, "{}", c.escape_debug())?;
+            } else {
+                write!(f, "{c}")?;
+            }
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn control_characters_are_escaped_on_one_line() {
+        assert_eq!(
+            OneLine("evil\nname = \"x\"\u{7}\té").to_string(),
+            "evil\\nname = \"x\"\\u{7}\\té"
+        );
+        assert_eq!(OneLine("plain/path.csv").to_string(), "plain/path.csv");
+    }
 
     #[test]
     fn plain_for_ordinary_magnitudes_exponent_outside() {

@@ -314,7 +314,8 @@ fn scenario_files_are_regular_and_bounded() {
     assert_eq!(code, Some(2), "{stderr}");
 }
 
-/// A scenario name with control characters (\u0000) still gives well-formed SVG text.
+/// A scenario name with control characters (\u0000, ESC) once reached the SVG figures (made
+/// well-formed there); since issue 24 #5 it is refused at load, before any figure is drawn.
 #[test]
 fn control_characters_do_not_break_the_figures() {
     let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
@@ -324,6 +325,7 @@ fn control_characters_do_not_break_the_figures() {
     let f = tmp.join("hostile_nul.toml");
     std::fs::write(&f, text).unwrap();
     let out = tmp.join("hostile_nul_out");
+    let _ = std::fs::remove_dir_all(&out);
     let (code, stderr) = run_code(&[
         "run",
         f.to_str().unwrap(),
@@ -336,15 +338,13 @@ fn control_characters_do_not_break_the_figures() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(code, Some(0), "{stderr}");
-    for fig in ["fig1.svg", "violation.svg", "phase.svg"] {
-        let svg = std::fs::read_to_string(out.join(fig)).unwrap();
-        assert!(
-            !svg.chars()
-                .any(|c| c.is_control() && !matches!(c, '\t' | '\n' | '\r')),
-            "{fig} holds a control character"
-        );
-    }
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("U+0000"), "{stderr}");
+    assert!(
+        !stderr.contains('\u{1b}') && !stderr.contains('\0'),
+        "{stderr}"
+    );
+    assert!(!out.join("fig1.svg").exists());
 }
 
 /// Two commands cannot write into one output directory at once (they once left one study's
@@ -639,4 +639,58 @@ fn tube_gain_that_cannot_fit_is_not_applicable() {
         "{err}"
     );
     assert_short_numbers("tube_g_1e-300", &err);
+}
+
+/// Issue 24 #5: a newline in the scenario name once injected a line into the fragment's
+/// comments (an invalid fragment, exit 0), and BEL reached the terminal raw. The name is
+/// refused with its key; a newline in the data path is escaped in the fragment's comment.
+#[test]
+fn control_characters_in_names_and_paths_stay_on_their_line() {
+    let evil = common::dcdc_with(
+        "name = \"dcdc\"",
+        "name = \"evil\\nname = \\\"injected\\\"\"",
+    );
+    let p = common::write_temp("evil_name", &evil);
+    let o = common::dsmpc(&["design", p.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("name: ") && err.contains("U+000A"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let bel = common::dcdc_with("name = \"dcdc\"", "name = \"ring\\u0007\"");
+    let p = common::write_temp("bel_name", &bel);
+    let o = common::dsmpc(&["design", p.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(!err.contains('\u{7}') && err.contains("U+0007"), "{err}");
+    // A data path with a newline and BEL: the fragment stays valid TOML, the path escaped.
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("evil\nname = 1\u{7}");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let data = dir.join("data.csv");
+    let frag = dir.join("frag.toml");
+    let o = common::dsmpc(&[
+        "simulate",
+        "--out",
+        data.to_str().unwrap(),
+        "--steps",
+        "40",
+        "--runs",
+        "4",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!String::from_utf8_lossy(&o.stderr).contains('\u{7}'));
+    let o = common::dsmpc(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--out",
+        frag.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(!err.contains('\u{7}'), "{err}");
+    let text = std::fs::read_to_string(&frag).unwrap();
+    let parsed: toml::Value = toml::from_str(&text).expect("the fragment is valid TOML");
+    assert!(parsed.get("name").is_none(), "a line was injected: {text}");
+    assert!(text.contains("evil\\nname = 1\\u{7}"), "{text}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

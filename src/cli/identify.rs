@@ -465,7 +465,7 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         }
     }
     super::out(&summary_text(&id, &source))?;
-    eprintln!("wrote {}", written.join(", "));
+    eprintln!("wrote {}", dsmpc::display::OneLine(&written.join(", ")));
     Ok(())
 }
 

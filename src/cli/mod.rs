@@ -15,6 +15,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+use dsmpc::display::OneLine;
 use dsmpc::scenario::Scenario;
 
 /// Robust and stochastic MPC for linear systems with mixed uncertainty.
@@ -309,10 +310,11 @@ fn report(err: anyhow::Error) -> ExitCode {
         return ExitCode::from(BROKEN_PIPE_EXIT);
     }
     if let Some(dsmpc::Error::Interrupted { .. }) = err.downcast_ref::<dsmpc::Error>() {
-        eprintln!("stopped: {}", chain_text(&err));
+        eprintln!("stopped: {}", OneLine(&chain_text(&err)));
         return ExitCode::from(INTERRUPTED_EXIT);
     }
-    eprintln!("error: {}", chain_text(&err));
+    // One line, whatever a file name or a value in the message holds (issue 24 #5).
+    eprintln!("error: {}", OneLine(&chain_text(&err)));
     // Shards that do not form one study are the user's input, like a bad scenario.
     let invalid = err
         .downcast_ref::<dsmpc::Error>()

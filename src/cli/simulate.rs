@@ -96,7 +96,7 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
         "wrote {}: {} {} experiments of {} steps of scenario {} ({:?}, amplitude {}, hold {}, seed {seed})",
-        args.out.display(),
+        dsmpc::display::OneLine(&args.out.display().to_string()),
         args.runs,
         if args.closed_loop { "closed-loop (dithered feedback)" } else { "open-loop" },
         args.steps,

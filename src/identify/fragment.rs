@@ -4,6 +4,7 @@
 use std::fmt::Write as _;
 
 use super::{ClusterBy, Identification, IdentifyError, OffsetModel, SupportShape};
+use crate::display::OneLine;
 use crate::uncertainty::{StochasticKind, TighteningSource};
 
 /// Where the data and the model came from, for the fragment's header.
@@ -46,7 +47,7 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     let _ = writeln!(
         t,
         "# D and W identified by `dsmpc identify` from {} ({} transitions in {} experiments{})",
-        source.data,
+        OneLine(&source.data),
         r.transitions,
         r.experiments,
         if r.skipped > 0 {
@@ -58,7 +59,7 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     let _ = writeln!(
         t,
         "# against the model (A, B) of scenario \"{}\". These tables replace a scenario's [uncertainty]",
-        source.scenario
+        OneLine(&source.scenario)
     );
     let _ = writeln!(
         t,
@@ -176,7 +177,7 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     let _ = writeln!(
         t,
         "# The operating region D bounds d over: {}. {:.2} % of the transitions lie outside it.",
-        source.region,
+        OneLine(&source.region),
         100.0 * r.outside_region
     );
     let _ = writeln!(t, "state_lower = {}", vector(&r.state_lower));

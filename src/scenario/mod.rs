@@ -1111,6 +1111,18 @@ impl Scenario {
             }
         };
 
+        // The name is a label: in messages, the fragment's comments, summary.json and the
+        // figures' titles. A control character (a newline, BEL) would break the lines it is
+        // written into or reach the terminal raw (issue 24 #5).
+        if let Some(c) = raw.name.chars().find(|c| c.is_control()) {
+            return Err(invalid(
+                "name",
+                format!(
+                    "{:?} contains the control character U+{:04X}; a scenario name is one line of text",
+                    raw.name, c as u32
+                ),
+            ));
+        }
         Ok(Self {
             name: raw.name,
             state_names,
