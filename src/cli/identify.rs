@@ -576,7 +576,7 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
         if t.autocorrelation.is_empty() {
             let _ = writeln!(
                 s,
-                "   x{}: mean {:.2e} (se {:.1e}), whiteness not tested (too few consecutive transitions)",
+                "   x{}: mean {:.2e} (se {:.1e}), whiteness not tested (no power: too few consecutive transitions, see the warnings)",
                 i + 1,
                 r.residuals.mean[i],
                 r.residuals.mean_std_error[i]

@@ -984,6 +984,16 @@ pub fn identify(
             noise::MIN_LAG_PAIRS
         ));
     }
+    let untested: Vec<usize> = (0..n)
+        .filter(|&i| lags > 0 && stats.whiteness[i].autocorrelation.is_empty())
+        .map(|i| i + 1)
+        .collect();
+    if !untested.is_empty() {
+        warnings.push(format!(
+            "the residuals of x{untested:?} are not tested for whiteness: per-run offsets leave experiments of two transitions no information on correlation over time (their two residuals are e and -e), and the longer experiments hold fewer than {} pairs at lag 1; record longer experiments",
+            noise::MIN_LAG_PAIRS
+        ));
+    }
     if !wrep.noise_free.is_empty() {
         warnings.push(format!(
             "x{:?} show no noise (residuals at rounding level): W has no extent there",

@@ -126,71 +126,101 @@ pub(crate) fn residual_statistics(
 
 /// The whiteness test of every component of `e` (rows of the experiments `run`, each
 /// contiguous and in step order), about the rows' own mean.
+///
+/// A component demeaned per experiment (`per_run`) is tested on its experiments of at least
+/// three transitions only: two residuals less their mean are e and −e, their lag-1
+/// correlation is −1 whatever w does, and the correction for the demeaning removes exactly
+/// that — such experiments add pairs but no power (300 experiments of two transitions once
+/// gave Q ≡ 0, read as "white"; issue 24 #9). Where fewer than [`MIN_LAG_PAIRS`] pairs remain
+/// at lag 1 the component is not tested (empty autocorrelations), and fewer lags are used
+/// where the largest has too few.
 fn whiteness_tests(
     e: &DMatrix<f64>,
     run: &[usize],
     lags: usize,
     per_run: &[bool],
 ) -> Vec<WhitenessTest> {
-    let (rows, n) = (e.nrows(), e.ncols());
-    let nf = rows.max(1) as f64;
-    let mean: Vec<f64> = (0..n).map(|i| e.column(i).sum() / nf).collect();
-    let z = normal_quantile(0.5 * (1.0 + TEST_LEVEL));
     let lengths = experiment_lengths(run);
-    let pairs = lag_pairs(&lengths, lags);
-    (0..n)
+    // The length of each row's experiment.
+    let mut row_length = Vec::with_capacity(run.len());
+    for &t in &lengths {
+        row_length.extend(std::iter::repeat_n(t, t));
+    }
+    (0..e.ncols())
         .map(|i| {
-            let c0: f64 = (0..rows)
-                .map(|k| (e[(k, i)] - mean[i]).powi(2))
-                .sum::<f64>()
-                / nf;
-            let mut rho = Vec::with_capacity(lags);
-            let mut q = 0.0;
-            for l in 1..=lags {
-                let mut s = 0.0;
-                for k in 0..rows.saturating_sub(l) {
-                    if run[k] == run[k + l] {
-                        s += (e[(k, i)] - mean[i]) * (e[(k + l, i)] - mean[i]);
-                    }
+            if per_run[i] && lengths.iter().any(|&t| t < 3) {
+                let rows: Vec<usize> = (0..e.nrows()).filter(|&k| row_length[k] >= 3).collect();
+                let col: Vec<f64> = rows.iter().map(|&k| e[(k, i)]).collect();
+                let sub_run: Vec<usize> = rows.iter().map(|&k| run[k]).collect();
+                let sub_lengths = experiment_lengths(&sub_run);
+                let mut l = lags;
+                while l > 0 && lag_pairs(&sub_lengths, l)[l - 1] < MIN_LAG_PAIRS {
+                    l -= 1;
                 }
-                let nl = pairs[l - 1] as f64;
-                // Residuals demeaned over groups of T rows have E[e_a e_b] = −σ²/T for a ≠ b
-                // in a group: white residuals less their experiment's mean have ρ_l ≈ −1/(T−1),
-                // which summed over many short experiments would read as correlation. Removed
-                // here: ρ_l less its expectation under whiteness.
-                let expected = if per_run[i] {
-                    let within: f64 = lengths
-                        .iter()
-                        .map(|&t| t.saturating_sub(l) as f64 / t as f64)
-                        .sum();
-                    -(within / nl) / ((nf - lengths.len() as f64) / nf)
-                } else {
-                    -1.0 / (nf - 1.0)
-                };
-                let r = if c0 > 0.0 && nl > 0.0 {
-                    s / nl / c0 - expected
-                } else {
-                    0.0
-                };
-                q += nl * r * r;
-                rho.push(r);
-            }
-            let q = (nf + 2.0) / nf * q;
-            let critical = if lags > 0 {
-                chi_square_quantile(TEST_LEVEL, lags)
+                whiteness_test(&col, &sub_run, l, true)
             } else {
-                0.0
-            };
-            WhitenessTest {
-                autocorrelation: rho,
-                pairs: pairs.clone(),
-                band: pairs.last().map_or(0.0, |&p| z / (p as f64).sqrt()),
-                ljung_box: q,
-                critical,
-                white: q <= critical,
+                let col: Vec<f64> = e.column(i).iter().copied().collect();
+                whiteness_test(&col, run, lags, per_run[i])
             }
         })
         .collect()
+}
+
+/// The whiteness test of one component `e` (rows of the experiments `run`), over lags 1..=lags.
+fn whiteness_test(e: &[f64], run: &[usize], lags: usize, per_run: bool) -> WhitenessTest {
+    let rows = e.len();
+    let nf = rows.max(1) as f64;
+    let mean = e.iter().sum::<f64>() / nf;
+    let z = normal_quantile(0.5 * (1.0 + TEST_LEVEL));
+    let lengths = experiment_lengths(run);
+    let pairs = lag_pairs(&lengths, lags);
+    let c0: f64 = e.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / nf;
+    let mut rho = Vec::with_capacity(lags);
+    let mut q = 0.0;
+    for l in 1..=lags {
+        let mut s = 0.0;
+        for k in 0..rows.saturating_sub(l) {
+            if run[k] == run[k + l] {
+                s += (e[k] - mean) * (e[k + l] - mean);
+            }
+        }
+        let nl = pairs[l - 1] as f64;
+        // Residuals demeaned over groups of T rows have E[e_a e_b] = −σ²/T for a ≠ b in a
+        // group: white residuals less their experiment's mean have ρ_l ≈ −1/(T−1), which
+        // summed over many short experiments would read as correlation. Removed here: ρ_l
+        // less its expectation under whiteness.
+        let expected = if per_run {
+            let within: f64 = lengths
+                .iter()
+                .map(|&t| t.saturating_sub(l) as f64 / t as f64)
+                .sum();
+            -(within / nl) / ((nf - lengths.len() as f64) / nf)
+        } else {
+            -1.0 / (nf - 1.0)
+        };
+        let r = if c0 > 0.0 && nl > 0.0 {
+            s / nl / c0 - expected
+        } else {
+            0.0
+        };
+        q += nl * r * r;
+        rho.push(r);
+    }
+    let q = (nf + 2.0) / nf * q;
+    let critical = if lags > 0 {
+        chi_square_quantile(TEST_LEVEL, lags)
+    } else {
+        0.0
+    };
+    let band = pairs.last().map_or(0.0, |&p| z / (p as f64).sqrt());
+    WhitenessTest {
+        autocorrelation: rho,
+        pairs,
+        band,
+        ljung_box: q,
+        critical,
+        white: q <= critical,
+    }
 }
 
 pub(crate) fn rows_of(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
@@ -578,6 +608,44 @@ mod tests {
         let st = residual_statistics(&d, &run, 20, vec![true; comps], &vec![true; comps], &all);
         let mean_q = st.whiteness.iter().map(|t| t.ljung_box).sum::<f64>() / comps as f64;
         assert!((mean_q - 20.0).abs() < 3.5, "{mean_q}");
+    }
+
+    /// Issue 24 #9: 300 experiments of two transitions with per-run offsets gave Q ≡ 0 and
+    /// "white" for any residuals, strongly correlated ones included; the test has no power
+    /// there and says so (no autocorrelations), while three transitions keep it.
+    #[test]
+    fn experiments_of_two_demeaned_transitions_are_not_tested() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let demeaned = |runs: usize, len: usize, rng: &mut rand_chacha::ChaCha8Rng| {
+            // A random walk within each experiment: correlated, then less its mean.
+            let mut d = DMatrix::zeros(runs * len, 1);
+            for r in 0..runs {
+                let mut acc = 0.0;
+                for k in 0..len {
+                    acc += rng.random::<f64>() - 0.5;
+                    d[(r * len + k, 0)] = acc;
+                }
+                let m = (0..len).map(|k| d[(r * len + k, 0)]).sum::<f64>() / len as f64;
+                for k in 0..len {
+                    d[(r * len + k, 0)] -= m;
+                }
+            }
+            let run: Vec<usize> = (0..runs * len).map(|k| k / len).collect();
+            (d, run)
+        };
+        let (d, run) = demeaned(300, 2, &mut rng);
+        let all = vec![true; d.nrows()];
+        let st = residual_statistics(&d, &run, 1, vec![true], &[true], &all);
+        assert!(
+            st.whiteness[0].autocorrelation.is_empty(),
+            "{:?}",
+            st.whiteness[0]
+        );
+        let (d, run) = demeaned(300, 3, &mut rng);
+        let all = vec![true; d.nrows()];
+        let st = residual_statistics(&d, &run, 1, vec![true], &[true], &all);
+        assert_eq!(st.whiteness[0].autocorrelation.len(), 1);
+        assert!(!st.whiteness[0].white, "{:?}", st.whiteness[0]);
     }
 
     /// Reviewer's finding: below c/100 the quadrature is wrong; such a σ is an outlier's.
