@@ -60,7 +60,7 @@ pub const MAX_QP_ENTRIES: u128 = 50_000_000;
 /// The largest `controller.tightening.max_samples` (and `samples`) accepted.
 pub const MAX_SAMPLES: usize = 10_000_000;
 /// The largest `controller.rpi_max_s` accepted.
-pub const MAX_RPI_S: usize = 1_000_000;
+pub const MAX_RPI_S: usize = 100_000;
 /// Smallest ratio disturbance_variance / measurement_variance of the Kalman estimator (and
 /// the reciprocal of the largest).
 pub const MIN_VARIANCE_RATIO: f64 = 1e-100;

@@ -82,10 +82,15 @@ pub enum DesignError {
     },
     /// An explicit feedback gain does not stabilize the model.
     #[error(
-        "controller.feedback: Φ = A + BK has spectral radius {:.6} >= 1; K must stabilize (A, B)",
-        Num(*.0)
+        "{key}: Φ = A + BK has spectral radius {:.6} >= 1; K must stabilize (A, B)",
+        Num(*.rho)
     )]
-    FeedbackNotStabilizing(f64),
+    FeedbackNotStabilizing {
+        /// The scenario key of the gain (`controller.feedback`, `controller.rtmpc.feedback`).
+        key: String,
+        /// ρ(A + BK).
+        rho: f64,
+    },
     /// An invalid setting.
     #[error("{key}: {reason}")]
     Settings {
@@ -118,7 +123,11 @@ impl DesignError {
                         | TerminalError::NotFinitelyDetermined(_)
                         | TerminalError::Empty
                 )
-                | Self::Rpi(RpiError::OriginNotInterior { .. } | RpiError::SCap { .. })
+                | Self::Rpi(
+                    RpiError::OriginNotInterior { .. }
+                        | RpiError::SCap { .. }
+                        | RpiError::NoRoom(_)
+                )
                 | Self::TubeDoesNotFit { .. }
         ) || matches!(self, Self::RecursionDoesNotFit { cause, .. } if cause.is_not_applicable())
     }
@@ -964,9 +973,23 @@ pub fn feedback_design_with(
     let phi = model.a() + model.b() * &k;
     let rho = spectral_radius(&phi);
     if !(rho < 1.0) {
-        return Err(DesignError::FeedbackNotStabilizing(rho));
+        return Err(DesignError::FeedbackNotStabilizing {
+            key: key.into(),
+            rho,
+        });
     }
     let qk = &s.q + k.transpose() * &s.r * &k;
+    // A gain so large that Q + K'RK overflows is the setting's fault, not the Lyapunov
+    // solver's ("Q contains NaN" named neither the key nor the reason).
+    if qk.iter().any(|v| !v.is_finite()) || phi.iter().any(|v| !v.is_finite()) {
+        return Err(DesignError::Settings {
+            key: key.into(),
+            reason: format!(
+                "K is too large for floating point: A + BK or Q + K'RK overflows (largest |K| entry {})",
+                Num(k.amax())
+            ),
+        });
+    }
     let p = solve_discrete_lyapunov(&phi, &qk).map_err(|e| DesignError::Linalg {
         context: "terminal weight P (Lyapunov equation of Section 4.1)".into(),
         cause: e,

@@ -126,13 +126,12 @@ pub fn initially_feasible(design: &TrackingDesign, scenario: &Scenario) -> Resul
 
 /// A plain account of the robust tube's extent against each constraint (for when robust
 /// tube MPC cannot be used).
-pub fn tube_extent_report(scenario: &Scenario) -> String {
+/// `None` when E itself cannot be computed: the design's error says why, and a report
+/// repeating it would print the same message twice.
+pub fn tube_extent_report(scenario: &Scenario) -> Option<String> {
     let pr = &scenario.problem;
     let mut out = String::new();
-    let (e, sx, su) = match robust_tube(pr) {
-        Ok(t) => t,
-        Err(err) => return format!("the RPI set E could not be computed: {err}"),
-    };
+    let (e, sx, su) = robust_tube(pr).ok()?;
     let c = &pr.constraints;
     let _ = writeln!(
         out,
@@ -164,7 +163,7 @@ pub fn tube_extent_report(scenario: &Scenario) -> String {
             if c.g_rhs[j] - su[j] <= 0.0 { "  <- no room" } else { "" }
         );
     }
-    out
+    Some(out)
 }
 
 /// A controller that was not run, and why.
@@ -226,9 +225,23 @@ fn is_conservatism(e: &DesignError) -> bool {
         e,
         DesignError::TighteningEmpties { .. }
             | DesignError::TubeDoesNotFit { .. }
+            | DesignError::Rpi(crate::tightening::RpiError::NoRoom(_))
+            | DesignError::Rpi(crate::tightening::RpiError::Unstable(_))
             | DesignError::Terminal(TerminalError::NoSteadyStateMargin { .. })
             | DesignError::Terminal(TerminalError::Empty)
     )
+}
+
+/// Whether the error is about robust tube MPC's own gain (`[controller.rtmpc] feedback`,
+/// which no other controller uses): not stabilizing, or too large. Among other controllers it
+/// is skipped with that reason, as when its tube does not fit.
+fn is_own_gain_unfit(e: &DesignError) -> bool {
+    const KEY: &str = "controller.rtmpc.feedback";
+    match e {
+        DesignError::FeedbackNotStabilizing { key, .. } => key == KEY,
+        DesignError::Settings { key, .. } => key == KEY,
+        _ => false,
+    }
 }
 
 /// Designs the controllers. Robust tube MPC is skipped with a plain reason when its tubes
@@ -274,7 +287,9 @@ pub fn design_all_observed(
                         }
                         .into());
                     }
-                    let report = (k == ControllerKind::Rtmpc).then(|| tube_extent_report(scenario));
+                    let report = (k == ControllerKind::Rtmpc)
+                        .then(|| tube_extent_report(scenario))
+                        .flatten();
                     skipped.push(Skipped {
                         kind: k,
                         reason,
@@ -284,13 +299,18 @@ pub fn design_all_observed(
             }
             Err(e)
                 if k == ControllerKind::Rtmpc
-                    && is_conservatism(&e)
+                    && (is_conservatism(&e) || is_own_gain_unfit(&e))
                     && !(explicit && kinds.len() == 1) =>
             {
                 // A failed gain search already states its best tube; E with that search
                 // would fail again with the same words.
-                let report = (!matches!(e, DesignError::TubeDoesNotFit { .. }))
-                    .then(|| tube_extent_report(scenario));
+                let report = (!matches!(
+                    e,
+                    DesignError::TubeDoesNotFit { .. }
+                        | DesignError::Rpi(crate::tightening::RpiError::NoRoom(_))
+                ))
+                .then(|| tube_extent_report(scenario))
+                .flatten();
                 skipped.push(Skipped {
                     kind: k,
                     reason: format!("robust tube MPC is not applicable: {e}"),

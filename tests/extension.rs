@@ -368,7 +368,7 @@ fn a_user_feedback_that_does_not_fit_is_refused() {
         }),
     );
     assert!(
-        matches!(r, Err(DesignError::FeedbackNotStabilizing(rho)) if rho > 5.0),
+        matches!(r, Err(DesignError::FeedbackNotStabilizing { rho, .. }) if rho > 5.0),
         "{:?}",
         r.err()
     );

@@ -4,6 +4,8 @@
 //! F_∞ = [−2, 2]. Raković's α(s) = 0.5^s and E = (1 − α)⁻¹ ⊕_{i<s} 0.5^i Δ = [−2, 2] exactly.
 //! With x ≤ 3 and |u| ≤ 2: X ⊖ E = {x ≤ 1}, U ⊖ KE = {|v| ≤ 2 − 0.8}.
 
+mod common;
+
 use dsmpc::controller::{ControllerKind, TrackingDesign};
 use dsmpc::scenario::Scenario;
 
@@ -322,5 +324,117 @@ fn the_nominal_trajectory_is_recorded_and_inside_the_tube() {
         } else {
             assert!(st.mean_nominal_state.is_empty(), "{name}");
         }
+    }
+}
+
+/// The shipped scenario with robust tube MPC's own gain replaced by `feedback`.
+fn dcdc_with_tube_gain(feedback: &str, extra_controller_key: &str) -> std::path::PathBuf {
+    let text = dsmpc::scenario::DEFAULT_SCENARIO.replacen(
+        "feedback = \"min_tightening\"",
+        &format!("feedback = {feedback}"),
+        1,
+    );
+    let text = text.replacen(
+        "feedback = \"lqr\"",
+        &format!("feedback = \"lqr\"\n{extra_controller_key}"),
+        1,
+    );
+    assert_ne!(text, dsmpc::scenario::DEFAULT_SCENARIO, "test setup");
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let tag: String = format!("{feedback}{extra_controller_key}")
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    let file = dir.join(format!("dcdc_tube_{tag}.toml"));
+    std::fs::write(&file, text).unwrap();
+    file
+}
+
+/// Issue 24 #11 and #13: robust tube MPC with a slow or unstable own gain. `feedback =
+/// [[0.0, 0.0]]` (Φ = A, ρ = 0.978) once printed nothing in 400 s, `rpi_epsilon = 0.1` took
+/// 62 s to say "no room", a non-stabilizing gain's message was printed twice and glued to the
+/// next and named `controller.feedback`, and a study without --controller exited 2.
+#[test]
+fn slow_or_unstable_tube_gains_are_answered_at_once_and_once() {
+    let design = |file: &std::path::Path, extra: &[&str]| {
+        let o = common::dsmpc_within(
+            &[
+                &["design".as_ref(), file.as_os_str()],
+                &extra.iter().map(|s| s.as_ref()).collect::<Vec<_>>()[..],
+            ]
+            .concat(),
+            std::time::Duration::from_secs(60),
+        );
+        o.expect("the design did not end within 60 s")
+    };
+    for (feedback, extra) in [("[[0.0, 0.0]]", ""), ("[[0.0, 0.0]]", "rpi_epsilon = 0.1")] {
+        let f = dcdc_with_tube_gain(feedback, extra);
+        let (code, err) = design(&f, &["--controller", "rtmpc"]);
+        assert_eq!(code, Some(2), "{feedback} {extra}: {err}");
+        assert!(
+            err.contains("leaves no room") && err.contains("s = "),
+            "{err}"
+        );
+        assert_eq!(err.lines().count(), 1, "{err}");
+        // Among the others, robust tube MPC is skipped with that reason.
+        let (code, err) = design(&f, &[]);
+        assert_eq!(code, Some(0), "{err}");
+    }
+    let f = dcdc_with_tube_gain("[[1.0, 1.0]]", "");
+    let (code, err) = design(&f, &["--controller", "rtmpc"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with("error: controller.rtmpc.feedback: "),
+        "{err}"
+    );
+    let o = common::dsmpc(&["design", f.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        out.contains("rtmpc not designed") && out.contains("controller.rtmpc.feedback"),
+        "{out}"
+    );
+    let f = dcdc_with_tube_gain("[[-1e300, 0.0]]", "");
+    let (code, err) = design(&f, &["--controller", "rtmpc"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("controller.rtmpc.feedback: K is too large") && !err.contains("NaN"),
+        "{err}"
+    );
+    let f = dcdc_with_tube_gain("\"min_tightening\"", "rpi_max_s = 1");
+    let (code, err) = design(&f, &["--controller", "rtmpc"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("rpi_max_s"), "{err}");
+}
+
+/// Issue 24 #11: the search for s is bounded by the ρ(Φ) estimate: a slow loop with a cap
+/// far below the s it needs is refused at once, with the estimate.
+#[test]
+fn the_rpi_search_stops_early_with_its_estimate() {
+    use dsmpc::sets::BoxSet;
+    use dsmpc::tightening::{mrpi_outer, RpiError, RpiSettings};
+    use dsmpc::uncertainty::DisturbanceSet;
+    use nalgebra::{dmatrix, dvector, DMatrix};
+    let phi = dmatrix![0.9999, 0.0; 0.0, 0.5];
+    let delta = DisturbanceSet::Box(BoxSet::new(dvector![-1.0, -1.0], dvector![1.0, 1.0]).unwrap());
+    let settings = RpiSettings {
+        max_s: 1000,
+        ..Default::default()
+    };
+    match mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 2), &settings) {
+        Err(
+            e @ RpiError::SCap {
+                at,
+                estimate: Some(est),
+                ..
+            },
+        ) => {
+            assert!(at < 100, "{e}");
+            assert!(est > 100_000, "{e}");
+            assert!(e.to_string().contains("would be needed"), "{e}");
+        }
+        other => panic!("{other:?}"),
     }
 }

@@ -100,10 +100,9 @@ pub(crate) fn explain_tube_failure(
 ) {
     if kinds == [dsmpc::controller::ControllerKind::Rtmpc] && matches!(err, dsmpc::Error::Design(_))
     {
-        eprint!(
-            "robust tube MPC, E against the constraints:\n{}",
-            dsmpc::study::tube_extent_report(scenario)
-        );
+        if let Some(report) = dsmpc::study::tube_extent_report(scenario) {
+            eprint!("robust tube MPC, E against the constraints:\n{report}");
+        }
     }
 }
 

@@ -7,7 +7,8 @@ use nalgebra::{DMatrix, DVector};
 
 use super::tracking::{InitialSet, TrackingSpec};
 use crate::design::{DesignError, FeedbackDesign, Problem};
-use crate::tightening::{disturbance_sum, mrpi_outer, RpiSet};
+use crate::display::Num;
+use crate::tightening::{disturbance_sum, mrpi_outer_checked, RpiError, RpiSet};
 
 /// E for Δ = D ⊕ W (Raković et al. 2005).
 pub(crate) fn rpi(problem: &Problem, fb: &FeedbackDesign) -> Result<RpiSet, DesignError> {
@@ -20,7 +21,44 @@ pub(crate) fn rpi(problem: &Problem, fb: &FeedbackDesign) -> Result<RpiSet, Desi
     let mut extra = DMatrix::zeros(c.h.nrows() + gk.nrows(), fb.phi.nrows());
     extra.rows_mut(0, c.h.nrows()).copy_from(&c.h);
     extra.rows_mut(c.h.nrows(), gk.nrows()).copy_from(&gk);
-    mrpi_outer(&fb.phi, &delta, &extra, &problem.controller.rpi).map_err(DesignError::from)
+    // Room is checked on E's exact support as soon as s and α are known: a slow Φ makes the
+    // representation costly (issue 24 #11), and an E that does not fit needs none.
+    let room = |e: &RpiSet| -> Result<(), RpiError> {
+        let mut short = Vec::new();
+        let support = |d: DVector<f64>| e.support_exact(&d).map_err(RpiError::from);
+        for j in 0..c.h.nrows() {
+            let sx = support(c.h.row(j).transpose())?;
+            if c.f[j] - sx <= 0.0 {
+                short.push(format!(
+                    "{}: f = {:.4}, support of E along h = {:.4}",
+                    c.state_row_name(j),
+                    Num(c.f[j]),
+                    Num(sx)
+                ));
+            }
+        }
+        for j in 0..c.g.nrows() {
+            let su = support(fb.k.transpose() * c.g.row(j).transpose())?;
+            if c.g_rhs[j] - su <= 0.0 {
+                short.push(format!(
+                    "constraints.input row {j}: g = {:.4}, support of KE = {:.4}",
+                    Num(c.g_rhs[j]),
+                    Num(su)
+                ));
+            }
+        }
+        if short.is_empty() {
+            return Ok(());
+        }
+        Err(RpiError::NoRoom(format!(
+            "the tube E (s = {}, ρ(A + BK) = {:.3}) leaves no room for the nominal state or input: {}",
+            e.s,
+            crate::linalg::spectral_radius(&fb.phi),
+            short.join("; ")
+        )))
+    };
+    mrpi_outer_checked(&fb.phi, &delta, &extra, &problem.controller.rpi, &room)
+        .map_err(DesignError::from)
 }
 
 /// The support of E along each state row and of KE along each input row (the robust

@@ -893,7 +893,10 @@ fn check_feedback(
     }
     let rho = crate::linalg::spectral_radius(&fb.phi);
     if !(rho < 1.0) {
-        return Err(DesignError::FeedbackNotStabilizing(rho));
+        return Err(DesignError::FeedbackNotStabilizing {
+            key: "feedback Phi".into(),
+            rho,
+        });
     }
     Ok(())
 }

@@ -12,7 +12,8 @@ pub use probabilistic::{
 };
 pub use recursive::{recursive_tubes, step_supports, tube_rows_of, RecursiveInput, RecursiveTubes};
 pub use robust::{
-    disturbance_sum, mrpi_outer, RpiError, RpiGenerators, RpiRepresentation, RpiSet, RpiSettings,
+    disturbance_sum, mrpi_outer, mrpi_outer_checked, RpiError, RpiGenerators, RpiRepresentation,
+    RpiSet, RpiSettings,
 };
 
 use crate::display::Num;

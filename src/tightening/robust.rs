@@ -101,15 +101,19 @@ pub enum RpiError {
         /// Its right-hand side.
         offset: f64,
     },
-    /// s passed the cap.
-    #[error("controller.rpi_epsilon: no s <= {cap} satisfies α(s) <= ε/(ε + M(s)) (α({cap}) = {alpha:.3e}, M = {m:.3e}); the closed loop is too slow for this ε — raise rpi_epsilon")]
+    /// s passed the cap, or would pass it (or the work budget) by the estimate from ρ(Φ).
+    #[error("controller.rpi_epsilon: no s <= {cap} (controller.rpi_max_s, and at most {} support evaluations) satisfies α(s) <= ε/(ε + M(s)) (at s = {at}: α = {}, M = {}{}); the closed loop is too slow for this ε — raise rpi_epsilon or use a faster feedback", Num(RPI_WORK_BUDGET as f64), Num(*.alpha), Num(*.m), .estimate.map(|e| format!("; α decays like ρ(Φ)^s, so s ≈ {e} would be needed")).unwrap_or_default())]
     SCap {
         /// The cap.
         cap: usize,
-        /// α at the cap.
+        /// The s reached when the search stopped.
+        at: usize,
+        /// α at that s.
         alpha: f64,
-        /// M at the cap.
+        /// M at that s.
         m: f64,
+        /// The s the decay rate ρ(Φ) predicts, when the search stopped early on it.
+        estimate: Option<u64>,
     },
     /// ρ(Φ) ≥ 1.
     #[error("Φ is not strictly stable (spectral radius {}); no bounded RPI set exists", Num(*.0))]
@@ -122,6 +126,20 @@ pub enum RpiError {
         /// Iterations done.
         iterations: usize,
     },
+    /// The half-space form would need more normals than its LPs can afford.
+    #[error("controller.rpi_representation = \"halfspaces\": E's H-representation needs {normals} normals (s = {s} summands, a slow error dynamics Φ), more than the {cap} whose invariance LPs stay within seconds; use \"generators\" (or \"auto\"), which is exact for every s, or a faster feedback")]
+    TooManyNormals {
+        /// Normals the template would have.
+        normals: usize,
+        /// s.
+        s: usize,
+        /// The cap ([`MAX_HALFSPACE_NORMALS`]).
+        cap: usize,
+    },
+    /// E, already from its exact support, leaves no room in some constraint: found before its
+    /// representation is built (which can take long for a slow Φ).
+    #[error("{0}")]
+    NoRoom(String),
     /// A set operation failed.
     #[error("RPI set: {0}")]
     Set(#[from] SetError),
@@ -129,6 +147,17 @@ pub enum RpiError {
     #[error("controller.rpi_epsilon: must be positive and finite, got {}", Num(*.0))]
     Epsilon(f64),
 }
+
+/// The most support evaluations (each weighted by its cost: 1 for a box, one per row for a
+/// polytope's LP) the search for s may spend, so that `rpi_max_s` bounds the wall time too.
+pub const RPI_WORK_BUDGET: u64 = 200_000_000;
+
+/// The most normals of E's half-space form: each invariance round solves one LP over all of
+/// them per normal (k² work), which at this size takes about a second; beyond it `auto` uses
+/// the generator form, and `halfspaces` is refused ([`RpiError::TooManyNormals`]). In 2-D the
+/// normals grow with s (a slow Φ = A, ρ = 0.978, once gave thousands and a design that did
+/// not end in 400 s).
+pub const MAX_HALFSPACE_NORMALS: usize = 1000;
 
 /// E = (1 − α)⁻¹ ⊕_{i<s} Φ^i Δ̂, with Δ̂ ⊇ D ⊕ W an H-polytope.
 #[derive(Debug, Clone, Serialize)]
@@ -281,6 +310,19 @@ pub fn mrpi_outer(
     extra_normals: &DMatrix<f64>,
     settings: &RpiSettings,
 ) -> Result<RpiSet, RpiError> {
+    mrpi_outer_checked(phi, delta_set, extra_normals, settings, &|_| Ok(()))
+}
+
+/// [`mrpi_outer`], calling `check` with E once s and α are known and only its exact support
+/// ([`RpiSet::support_exact`]) is available, before the representation is built: a design
+/// whose E cannot fit is refused in milliseconds, not after the half-space LPs.
+pub fn mrpi_outer_checked(
+    phi: &DMatrix<f64>,
+    delta_set: &DisturbanceSet,
+    extra_normals: &DMatrix<f64>,
+    settings: &RpiSettings,
+    check: &dyn Fn(&RpiSet) -> Result<(), RpiError>,
+) -> Result<RpiSet, RpiError> {
     if !(settings.epsilon > 0.0 && settings.epsilon.is_finite()) {
         return Err(RpiError::Epsilon(settings.epsilon));
     }
@@ -310,6 +352,13 @@ pub fn mrpi_outer(
         .collect();
     let mut m_sums = vec![0.0; n];
     let mut s = 0usize;
+    // The cost of one step of the search: 2n + rows supports of Δ̂, each O(1) per row for a
+    // box and an LP over Δ̂'s rows for a polytope.
+    let support_cost = match delta {
+        DisturbanceSet::Box(_) => n as u64,
+        DisturbanceSet::Polytope(p) => (p.a().nrows() * n) as u64,
+    };
+    let work_per_s = ((2 * n + rows.nrows()) as u64 * support_cost).max(1);
     let (alpha, m) = loop {
         // Add the i = s term of M, then advance to Φ'^{s+1}.
         for (j, e) in e_dirs.iter_mut().enumerate() {
@@ -327,15 +376,30 @@ pub fn mrpi_outer(
             alpha = alpha.max(delta.support(f)? / delta_h.b()[i]);
         }
         let m = m_sums.iter().copied().fold(0.0, f64::max);
-        if alpha <= settings.epsilon / (settings.epsilon + m) {
+        let target = settings.epsilon / (settings.epsilon + m);
+        if alpha <= target {
             break (alpha, m);
         }
-        if s >= settings.max_s {
-            return Err(RpiError::SCap {
-                cap: settings.max_s,
-                alpha,
-                m,
-            });
+        let stop = |estimate| RpiError::SCap {
+            cap: settings.max_s,
+            at: s,
+            alpha,
+            m,
+            estimate,
+        };
+        if s >= settings.max_s || (s as u64).saturating_mul(work_per_s) > RPI_WORK_BUDGET {
+            return Err(stop(None));
+        }
+        // Asymptotically α(s) shrinks by ρ(Φ) per step: once that rate predicts an s more than
+        // twice beyond the cap (or the budget), the search is refused now, with the estimate,
+        // instead of running to the cap (a slow loop at rpi_max_s = 1e6 took minutes).
+        if s >= 32 && alpha > 0.0 && rho > 0.0 {
+            let more = ((target / alpha).ln() / rho.ln()).ceil();
+            let estimate = s as f64 + more;
+            let limit = (settings.max_s as f64).min((RPI_WORK_BUDGET / work_per_s) as f64);
+            if estimate.is_finite() && estimate > 2.0 * limit {
+                return Err(stop(Some(estimate.min(u64::MAX as f64) as u64)));
+            }
         }
     };
     let mut set = RpiSet {
@@ -352,6 +416,7 @@ pub fn mrpi_outer(
         phi: phi.clone(),
         delta: delta.clone(),
     };
+    check(&set)?;
     match settings.representation {
         RpiRepresentation::Generators => {
             set.generator_reason = Some("controller.rpi_representation = \"generators\"".into());
@@ -362,13 +427,14 @@ pub fn mrpi_outer(
         }
         RpiRepresentation::Auto => match halfspace_form(&mut set, &rows, extra_normals, rho) {
             Ok(()) => return Ok(set),
-            Err(e @ RpiError::NotInvariant { .. }) => {
+            Err(RpiError::NotInvariant { normals, .. }) => {
                 set.generator_reason = Some(format!(
-                    "the half-space template with {} normals did not become invariant",
-                    match e {
-                        RpiError::NotInvariant { normals, .. } => normals,
-                        _ => 0,
-                    }
+                    "the half-space template with {normals} normals did not become invariant"
+                ));
+            }
+            Err(RpiError::TooManyNormals { normals, cap, .. }) => {
+                set.generator_reason = Some(format!(
+                    "the half-space form would need {normals} normals (s = {s}), more than {cap}"
                 ));
             }
             Err(e) => return Err(e),
@@ -439,6 +505,9 @@ fn halfspace_form(
             for _ in 0..s {
                 push(rot90(&edge), &mut normals);
                 edge = phi * edge;
+                if normals.len() > MAX_HALFSPACE_NORMALS {
+                    break;
+                }
             }
         }
     } else {
@@ -451,6 +520,13 @@ fn halfspace_form(
         }
     }
     let k = normals.len();
+    if k > MAX_HALFSPACE_NORMALS {
+        return Err(RpiError::TooManyNormals {
+            normals: k,
+            s,
+            cap: MAX_HALFSPACE_NORMALS,
+        });
+    }
     let mut a = DMatrix::zeros(k, n);
     let mut b = DVector::zeros(k);
     for (i, nv) in normals.iter().enumerate() {
