@@ -1,6 +1,10 @@
 //! `dsmpc merge DIR_1 ... DIR_N --out DIR`: adds up the shards of a study into the outputs an
 //! unsplit `run` writes: the table, summary.json, accumulators.json and trajectories.csv with
-//! the kept realizations of every shard in realization order.
+//! the kept realizations of every shard in realization order. Each shard's trajectories.csv
+//! and figures.json are first checked against what its accumulators.json records about them
+//! (the --keep setting, every kept realization's row count and checksum, the frame's
+//! checksum), so that a truncated, missing, replaced or edited file is refused, naming the
+//! shard and the file, instead of reaching the merged outputs.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, Write};
@@ -10,15 +14,16 @@ use anyhow::Context;
 use clap::Args;
 
 use dsmpc::report::{
-    fill_runs, fill_statistics, merge_parts, part_summary, read_part, summary_table, write_atomic,
-    write_atomic_bytes, FigureData, KeptRun, MergeError, StudyPart, ACCUMULATORS_FILE,
+    checksum_hex, fill_runs, fill_statistics, merge_parts, part_summary, read_part, summary_table,
+    write_atomic, write_atomic_bytes, FigureData, Fnv1a, KeptChecksum, KeptRun, MergeError,
+    ShardFiles, StudyPart, TrajectoryChecksums, ACCUMULATORS_FILE,
 };
 
 /// Arguments of `dsmpc merge`.
 #[derive(Debug, Args)]
 pub struct MergeArgs {
-    /// The shards' output directories (each with accumulators.json, and trajectories.csv for
-    /// the kept realizations).
+    /// The shards' output directories (each with accumulators.json, figures.json, and
+    /// trajectories.csv for the kept realizations), as `run --shard` wrote them.
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
     /// Where to write the merged summary.json, accumulators.json and trajectories.csv. Must
@@ -92,43 +97,153 @@ fn kept_from_rows(
 /// Every shard's trajectories.csv: the header and the rows per controller and realization id.
 type Rows = (String, BTreeMap<String, BTreeMap<usize, Vec<String>>>);
 
-/// Reads the rows of every shard's trajectories.csv, grouped by controller and realization.
-/// Refused: shards with different headers (state, input or output counts), a realization id
-/// that is not a shard's own (r ≡ I mod N; files of an older version numbered them locally),
-/// and an id that two files both claim.
-fn read_trajectories(dirs: &[PathBuf], parts: &[StudyPart]) -> anyhow::Result<Option<Rows>> {
+/// The file of the kept realizations in a shard's directory.
+const TRAJECTORIES_FILE: &str = "trajectories.csv";
+
+/// The largest figures.json read: the frame holds constraints and outlines, a few hundred
+/// KiB at most; a larger file (or a device) is not the one `run` wrote.
+const MAX_FIGURES_BYTES: u64 = 64 << 20;
+
+/// An error about `file` in the shard directory `dir`.
+fn shard_file(dir: &Path, file: &str, reason: String) -> MergeError {
+    MergeError::ShardFile {
+        dir: dir.display().to_string(),
+        file: file.to_string(),
+        reason,
+    }
+}
+
+/// Every shard's record of the files it wrote (its accumulators.json's `files`), checked
+/// before any of those files is read: present (files of older versions have none, and then
+/// nothing could be verified), written with the same --keep (shards kept with different ones
+/// would merge into a set of realizations that no unsplit run keeps; values at or above the
+/// study's realizations all mean "every one"), and listing exactly the realizations that --keep
+/// keeps of the shard.
+fn shard_records<'a>(
+    dirs: &[PathBuf],
+    parts: &'a [StudyPart],
+) -> Result<Vec<&'a ShardFiles>, MergeError> {
+    let mut records: Vec<&ShardFiles> = Vec::with_capacity(parts.len());
+    for (d, part) in dirs.iter().zip(parts) {
+        let rec = part.files.as_ref().ok_or_else(|| {
+            shard_file(
+                d,
+                ACCUMULATORS_FILE,
+                format!("no record of the {TRAJECTORIES_FILE} and {} beside it (written by an older dsmpc, or edited), so they cannot be verified; rerun the shard", super::run::FIGURES_FILE),
+            )
+        })?;
+        if let (Some(first), Some(d0)) = (records.first(), dirs.first()) {
+            if first.keep.min(part.runs) != rec.keep.min(part.runs) {
+                return Err(shard_file(
+                    d,
+                    ACCUMULATORS_FILE,
+                    format!(
+                        "records --keep {}, but shard {} was run with --keep {}: together they keep realizations no unsplit run keeps; rerun the shards with one --keep",
+                        rec.keep,
+                        d0.display(),
+                        first.keep
+                    ),
+                ));
+            }
+        }
+        if let Some(why) = rec.kept_difference(part) {
+            return Err(shard_file(d, ACCUMULATORS_FILE, why));
+        }
+        records.push(rec);
+    }
+    Ok(records)
+}
+
+/// Reads the rows of every shard's trajectories.csv, grouped by controller and realization,
+/// and checks each file against its shard's record: the header and every kept realization's
+/// row count and checksum (of the exact bytes), none missing and none extra; a file may be
+/// absent only when its shard kept nothing. Also refused: shards with different headers
+/// (state, input or output counts), a realization id that is not a shard's own (r ≡ I mod N;
+/// files of an older version numbered them locally), and an id that two files both claim.
+fn read_trajectories(
+    dirs: &[PathBuf],
+    parts: &[StudyPart],
+    records: &[&ShardFiles],
+) -> Result<Option<Rows>, MergeError> {
     let mut header: Option<(String, PathBuf)> = None;
     let mut rows: BTreeMap<String, BTreeMap<usize, Vec<String>>> = BTreeMap::new();
     let mut owner: BTreeMap<(String, usize), usize> = BTreeMap::new();
-    for (di, (d, part)) in dirs.iter().zip(parts).enumerate() {
-        let p = d.join("trajectories.csv");
-        if !p.is_file() {
-            continue;
-        }
-        let file = std::fs::File::open(&p).with_context(|| format!("opening {}", p.display()))?;
-        let mut lines = std::io::BufReader::new(file).lines();
-        let Some(h) = lines.next().transpose()? else {
-            continue;
-        };
-        match &header {
-            None => header = Some((h.clone(), p.clone())),
-            Some((h0, p0)) if *h0 != h => {
-                return Err(MergeError::Inconsistent(format!(
-                    "{} has the columns \"{h}\" but {} has \"{h0}\"",
-                    p.display(),
-                    p0.display()
-                ))
-                .into())
+    for (di, ((d, part), rec)) in dirs.iter().zip(parts).zip(records).enumerate() {
+        let bad_file = |reason: String| shard_file(d, TRAJECTORIES_FILE, reason);
+        let p = d.join(TRAJECTORIES_FILE);
+        let file = match std::fs::File::open(&p) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                let n = rec.trajectories.realizations();
+                if n > 0 {
+                    return Err(bad_file(format!(
+                        "missing, but {ACCUMULATORS_FILE} records {n} kept realizations (--keep {})",
+                        rec.keep
+                    )));
+                }
+                continue;
             }
-            Some(_) => {}
-        }
-        let (si, sn) = part.shard;
-        for (i, line) in lines.enumerate() {
-            let line = line?;
+            Err(e) => return Err(bad_file(format!("cannot be read: {e}"))),
+        };
+        // What the file holds, checksummed line by line from its bytes as read.
+        let mut found = TrajectoryChecksums::default();
+        let mut sums: BTreeMap<(String, usize), (usize, Fnv1a)> = BTreeMap::new();
+        // The file may not hold more rows than recorded, so a runaway file stops early.
+        let recorded_rows: usize = rec
+            .trajectories
+            .kept
+            .values()
+            .flatten()
+            .map(|k| k.rows)
+            .sum();
+        let mut reader = std::io::BufReader::new(file);
+        let mut buf = Vec::new();
+        let mut line_no = 0usize;
+        loop {
+            buf.clear();
+            let n = reader
+                .read_until(b'\n', &mut buf)
+                .map_err(|e| bad_file(format!("cannot be read: {e}")))?;
+            if n == 0 {
+                break;
+            }
+            line_no += 1;
+            let text = std::str::from_utf8(&buf)
+                .map_err(|_| bad_file(format!("line {line_no} is not UTF-8 text")))?;
+            let line = text.strip_suffix('\n').unwrap_or(text);
+            let line = line.strip_suffix('\r').unwrap_or(line);
+            if line_no == 1 {
+                found.header = checksum_hex(&buf);
+                let header_only = TrajectoryChecksums {
+                    header: found.header.clone(),
+                    kept: rec.trajectories.kept.clone(),
+                };
+                if let Some(why) = rec.trajectories.difference(&header_only) {
+                    return Err(bad_file(why));
+                }
+                match &header {
+                    None => header = Some((line.to_string(), p.clone())),
+                    Some((h0, p0)) if h0 != line => {
+                        return Err(MergeError::Inconsistent(format!(
+                            "{} has the columns \"{line}\" but {} has \"{h0}\"",
+                            p.display(),
+                            p0.display()
+                        )))
+                    }
+                    Some(_) => {}
+                }
+                continue;
+            }
+            if line_no - 1 > recorded_rows {
+                return Err(bad_file(format!(
+                    "more than the {recorded_rows} rows {ACCUMULATORS_FILE} records (line {line_no} and on)"
+                )));
+            }
+            let (si, sn) = part.shard;
             let mut f = line.splitn(3, ',');
             let (name, run) = (f.next().unwrap_or(""), f.next().unwrap_or(""));
             let bad = |why: String| {
-                MergeError::Inconsistent(format!("{} line {}: {why}", p.display(), i + 2))
+                MergeError::Inconsistent(format!("{} line {line_no}: {why}", p.display()))
             };
             let run: usize = run
                 .parse()
@@ -136,25 +251,36 @@ fn read_trajectories(dirs: &[PathBuf], parts: &[StudyPart]) -> anyhow::Result<Op
             if run % sn.max(1) != si {
                 return Err(bad(format!(
                     "realization {run} does not belong to shard {si}/{sn} (r = {si} mod {sn}); a file of an older dsmpc numbers them locally"
-                ))
-                .into());
+                )));
             }
             if let Some(&other) = owner.get(&(name.to_string(), run)) {
                 if other != di {
                     return Err(bad(format!(
                         "realization {run} of {name} is also in {}",
-                        dirs[other].join("trajectories.csv").display()
-                    ))
-                    .into());
+                        dirs[other].join(TRAJECTORIES_FILE).display()
+                    )));
                 }
             } else {
                 owner.insert((name.to_string(), run), di);
             }
+            let sum = sums.entry((name.to_string(), run)).or_default();
+            sum.0 += 1;
+            sum.1.update(&buf);
             rows.entry(name.to_string())
                 .or_default()
                 .entry(run)
                 .or_default()
-                .push(line);
+                .push(line.to_string());
+        }
+        for ((name, run), (n, h)) in sums {
+            found.kept.entry(name).or_default().push(KeptChecksum {
+                run,
+                rows: n,
+                checksum: h.hex(),
+            });
+        }
+        if let Some(why) = rec.trajectories.difference(&found) {
+            return Err(bad_file(why));
         }
     }
     Ok(header.map(|(h, _)| (h, rows)))
@@ -183,26 +309,52 @@ fn write_trajectories(out: &Path, (h, rows): &Rows, order: &[String]) -> anyhow:
     Ok(kept)
 }
 
-/// The first shard's figures.json (the frame of the figures; the shards ran one scenario):
-/// `None` when it does not exist (a shard of an older version), an error when it cannot be read.
-fn read_frame(dir: &Path) -> anyhow::Result<Option<(String, FigureData)>> {
-    let fp = dir.join(super::run::FIGURES_FILE);
-    let text = match std::fs::read_to_string(&fp) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => {
-            return Err(MergeError::Read {
-                path: fp.display().to_string(),
-                reason: e.to_string(),
+/// Every shard's figures.json, checked against its shard's record (the checksum of the bytes
+/// `run` wrote) and parsed, in every shard alike; returns the first shard's text and frame
+/// (the shards ran one scenario, so their frames describe the same figures).
+fn read_frames(
+    dirs: &[PathBuf],
+    records: &[&ShardFiles],
+) -> Result<(String, FigureData), MergeError> {
+    use std::io::Read;
+    let name = super::run::FIGURES_FILE;
+    let mut first = None;
+    for (d, rec) in dirs.iter().zip(records) {
+        let bad = |reason: String| shard_file(d, name, reason);
+        let fp = d.join(name);
+        let mut bytes = Vec::new();
+        match std::fs::File::open(&fp) {
+            Ok(f) => f
+                .take(MAX_FIGURES_BYTES + 1)
+                .read_to_end(&mut bytes)
+                .map_err(|e| bad(format!("cannot be read: {e}")))?,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(bad(format!(
+                    "missing ({ACCUMULATORS_FILE} records the checksum of the one run wrote)"
+                )))
             }
-            .into())
+            Err(e) => return Err(bad(format!("cannot be read: {e}"))),
+        };
+        if bytes.len() as u64 > MAX_FIGURES_BYTES {
+            return Err(bad(format!(
+                "larger than the {MAX_FIGURES_BYTES} bytes a figure frame may have"
+            )));
         }
-    };
-    let data: FigureData = serde_json::from_str(&text).map_err(|e| MergeError::Read {
-        path: fp.display().to_string(),
-        reason: e.to_string(),
-    })?;
-    Ok(Some((text, data)))
+        let sum = checksum_hex(&bytes);
+        if sum != rec.figures {
+            return Err(bad(format!(
+                "differs from the one run wrote (checksum {sum}, {ACCUMULATORS_FILE} records {})",
+                rec.figures
+            )));
+        }
+        let text = String::from_utf8(bytes).map_err(|_| bad("not UTF-8 text".into()))?;
+        let data: FigureData =
+            serde_json::from_str(&text).map_err(|e| bad(format!("cannot be read: {e}")))?;
+        if first.is_none() {
+            first = Some((text, data));
+        }
+    }
+    first.ok_or_else(|| MergeError::Inconsistent("no parts given".into()))
 }
 
 /// Runs the subcommand.
@@ -225,12 +377,13 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
         .map(|d| read_part(d))
         .collect::<Result<Vec<_>, _>>()?;
     let merged = merge_parts(&parts)?;
+    let records = shard_records(&args.dirs, &parts)?;
     let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
     let order = controller_order(&args.dirs[0], &merged);
     // Everything is read and checked before the first file is written, so a refused merge
     // leaves --out as it was.
-    let rows = read_trajectories(&args.dirs, &parts)?;
-    let frame = read_frame(&args.dirs[0])?;
+    let rows = read_trajectories(&args.dirs, &parts, &records)?;
+    let (frame_text, mut frame) = read_frames(&args.dirs, &records)?;
     let stats: Vec<(String, dsmpc::sim::ControllerStatistics)> = order
         .iter()
         .filter_map(|n| merged.controllers.get(n).map(|a| (n.clone(), a.finish())))
@@ -251,29 +404,17 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
         None => None,
     };
     // The figures: the frame, the merged statistics and every shard's kept realizations.
-    let figures = match frame {
-        Some((text, mut data)) => {
-            fill_statistics(&mut data, &stats, merged.runs);
-            if let Some((h, r)) = &rows {
-                fill_runs(&mut data, &kept_from_rows(h, r));
-            }
-            let out_fp = args.out.join(super::run::FIGURES_FILE);
-            write_atomic_bytes(&out_fp, text.as_bytes())
-                .with_context(|| format!("writing {}", out_fp.display()))?;
-            written.push(super::run::FIGURES_FILE.into());
-            let (desc, names) = super::run::figures_written(&args.out, &data)?;
-            written.extend(names);
-            format!(", {} and {desc}", super::run::FIGURES_FILE)
-        }
-        None => {
-            eprintln!(
-                "warning: {} has no {} (a shard of an older dsmpc): no figures",
-                args.dirs[0].display(),
-                super::run::FIGURES_FILE
-            );
-            String::new()
-        }
-    };
+    fill_statistics(&mut frame, &stats, merged.runs);
+    if let Some((h, r)) = &rows {
+        fill_runs(&mut frame, &kept_from_rows(h, r));
+    }
+    let out_fp = args.out.join(super::run::FIGURES_FILE);
+    write_atomic_bytes(&out_fp, frame_text.as_bytes())
+        .with_context(|| format!("writing {}", out_fp.display()))?;
+    written.push(super::run::FIGURES_FILE.into());
+    let (desc, names) = super::run::figures_written(&args.out, &frame)?;
+    written.extend(names);
+    let figures = format!(", {} and {desc}", super::run::FIGURES_FILE);
     let written: Vec<&str> = written.iter().map(String::as_str).collect();
     super::remove_stale_outputs(&args.out, &written)?;
     let mut text = String::new();

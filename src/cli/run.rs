@@ -8,11 +8,11 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use dsmpc::qp::QpBackend;
+use dsmpc::report::{checksum_hex, part_summary, ShardFiles, StudyPart, ACCUMULATORS_FILE};
 use dsmpc::report::{
     figure_frame, fill_runs, fill_statistics, kept_runs, summary_table, write_atomic_bytes,
     write_figure_files, write_trajectories_csv, FigureData,
 };
-use dsmpc::report::{part_summary, StudyPart, ACCUMULATORS_FILE};
 use dsmpc::sim::MonteCarloOptions;
 use dsmpc::study::{controllers_for, run_study_observed};
 
@@ -280,20 +280,30 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
     let summary = part_summary(&part, &order);
-    let ap = args.out.join(ACCUMULATORS_FILE);
-    write_atomic_bytes(&ap, serde_json::to_string(&part)?.as_bytes())
-        .with_context(|| format!("writing {}", ap.display()))?;
     let sp = args.out.join("summary.json");
     write_atomic_bytes(&sp, serde_json::to_string_pretty(&summary)?.as_bytes())
         .with_context(|| format!("writing {}", sp.display()))?;
     let tp = args.out.join("trajectories.csv");
-    write_trajectories_csv(&tp, &study.result)
+    let trajectories = write_trajectories_csv(&tp, &study.result)
         .with_context(|| format!("writing {}", tp.display()))?;
     // The part of the figures that does not depend on the realizations, for `merge`.
     let frame = figure_frame(&scenario, &study.designs);
+    let frame_text = serde_json::to_string(&frame)?;
     let fp = args.out.join(FIGURES_FILE);
-    write_atomic_bytes(&fp, serde_json::to_string(&frame)?.as_bytes())
+    write_atomic_bytes(&fp, frame_text.as_bytes())
         .with_context(|| format!("writing {}", fp.display()))?;
+    // accumulators.json last: it records the checksums of the bytes just written, which
+    // `merge` checks the files against. A run interrupted before this point leaves an earlier
+    // run's record beside new files, which `merge` then refuses instead of mixing them.
+    let mut part = part;
+    part.files = Some(ShardFiles {
+        keep: args.keep,
+        trajectories,
+        figures: checksum_hex(frame_text.as_bytes()),
+    });
+    let ap = args.out.join(ACCUMULATORS_FILE);
+    write_atomic_bytes(&ap, serde_json::to_string(&part)?.as_bytes())
+        .with_context(|| format!("writing {}", ap.display()))?;
     let mut data = frame;
     fill_statistics(&mut data, &study.statistics, part.realizations());
     fill_runs(&mut data, &kept_runs(&study.result));

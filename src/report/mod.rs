@@ -1,6 +1,7 @@
 //! Reports: `summary.json`, `trajectories.csv`, the design as JSON and as text.
 
 mod atomic;
+mod checksum;
 mod design_report;
 #[cfg(feature = "figures")]
 mod figures;
@@ -10,6 +11,7 @@ mod shards;
 mod summary;
 
 pub use atomic::{temporary_path, write_atomic, write_atomic_bytes};
+pub use checksum::{checksum_hex, Fnv1a, HashingWriter};
 pub use design_report::{design_json, design_text};
 #[cfg(feature = "figures")]
 pub use figures::{
@@ -18,8 +20,8 @@ pub use figures::{
 #[cfg(feature = "figures")]
 pub use plots::{write_figure_files, FigureData, PlotError};
 pub use shards::{
-    merge_parts, part_summary, read_part, scenario_fingerprint, study_part, MergeError, StudyPart,
-    ACCUMULATORS_FILE,
+    merge_parts, part_summary, read_part, scenario_fingerprint, study_part, KeptChecksum,
+    MergeError, ShardFiles, StudyPart, TrajectoryChecksums, ACCUMULATORS_FILE,
 };
 pub use summary::{summary_json, summary_table, write_trajectories_csv};
 

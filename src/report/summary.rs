@@ -6,6 +6,8 @@ use std::path::Path;
 
 use serde_json::{json, Map, Value};
 
+use super::checksum::HashingWriter;
+use super::shards::{KeptChecksum, TrajectoryChecksums};
 use crate::sim::{ControllerStatistics, MonteCarloResult};
 
 /// `summary.json`: `{"scenario", "runs", "steps", "seed", "controllers": {name: stats}}`.
@@ -128,19 +130,34 @@ pub fn summary_table(
 /// Writes `trajectories.csv` (atomically, see [`super::write_atomic`]): one row per
 /// (controller, realization, step) with the state, input (empty at the last step), output and
 /// setpoint, and whether the fallback acted. `run` is the global realization index r (for a
-/// shard I/N, r ≡ I mod N), so the files of a study's shards never share an id.
-pub fn write_trajectories_csv(path: &Path, mc: &MonteCarloResult) -> std::io::Result<()> {
-    super::write_atomic(path, |w| write_trajectories(w, mc))
+/// shard I/N, r ≡ I mod N), so the files of a study's shards never share an id. Returns the
+/// checksums of what was written, for `accumulators.json`.
+pub fn write_trajectories_csv(
+    path: &Path,
+    mc: &MonteCarloResult,
+) -> std::io::Result<TrajectoryChecksums> {
+    let mut sums = TrajectoryChecksums::default();
+    super::write_atomic(path, |w| {
+        sums = write_trajectories(w, mc)?;
+        Ok(())
+    })?;
+    Ok(sums)
 }
 
-/// The contents of `trajectories.csv` (see [`write_trajectories_csv`]).
-pub fn write_trajectories(w: &mut impl Write, mc: &MonteCarloResult) -> std::io::Result<()> {
+/// The contents of `trajectories.csv` (see [`write_trajectories_csv`]), and their checksums:
+/// computed from the bytes as they pass to `w`, so that they are of exactly what was written.
+pub fn write_trajectories(
+    w: &mut impl Write,
+    mc: &MonteCarloResult,
+) -> std::io::Result<TrajectoryChecksums> {
+    let mut sums = TrajectoryChecksums::default();
     let Some((_, first)) = mc.controllers.first() else {
-        return Ok(());
+        return Ok(sums);
     };
     let Some(r0) = first.first() else {
-        return Ok(());
+        return Ok(sums);
     };
+    let mut w = HashingWriter::new(w);
     let (n, m, p) = (r0.states.nrows(), r0.inputs.nrows(), r0.outputs.nrows());
     let mut header = vec!["controller".to_string(), "run".into(), "step".into()];
     header.extend((1..=n).map(|i| format!("x{i}")));
@@ -149,9 +166,11 @@ pub fn write_trajectories(w: &mut impl Write, mc: &MonteCarloResult) -> std::io:
     header.extend((1..=p).map(|i| format!("setpoint{i}")));
     header.push("fallback".into());
     writeln!(w, "{}", header.join(","))?;
+    sums.header = w.take_hex();
     // Written value by value into the buffer: a row of Strings per step cost more than the
     // study itself (1000 kept realizations × 4 controllers × 41 steps).
     for (name, reals) in &mc.controllers {
+        let kept = sums.kept.entry(name.clone()).or_default();
         for (j, r) in reals.iter().enumerate() {
             let run = mc.kept_runs.get(j).copied().unwrap_or(j);
             let t = r.states.ncols();
@@ -177,9 +196,15 @@ pub fn write_trajectories(w: &mut impl Write, mc: &MonteCarloResult) -> std::io:
                 w.write_all(f.unwrap_or(",").as_bytes())?;
                 w.write_all(b"\n")?;
             }
+            kept.push(KeptChecksum {
+                run,
+                rows: t,
+                checksum: w.take_hex(),
+            });
         }
     }
-    w.flush()
+    w.flush()?;
+    Ok(sums)
 }
 
 #[cfg(test)]
