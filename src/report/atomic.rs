@@ -27,15 +27,7 @@ pub fn short_name(name: &str) -> String {
     while !name.is_char_boundary(end) {
         end -= 1;
     }
-    format!("{}~{:016x}", &name[..end], fnv1a(name.as_bytes()))
-}
-
-/// FNV-1a, 64 bits: a hash whose value is fixed by its definition (std's hasher may change
-/// between Rust releases), for names that two processes must compute alike.
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+    format!("{}~{}", &name[..end], super::checksum_hex(name.as_bytes()))
 }
 
 /// The file name of `path` as text (lossy), empty when it has none.

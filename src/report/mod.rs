@@ -1,6 +1,7 @@
 //! Reports: `summary.json`, `trajectories.csv`, the design as JSON and as text.
 
 mod atomic;
+mod checksum;
 mod design_report;
 #[cfg(feature = "figures")]
 mod figures;
@@ -13,6 +14,7 @@ pub use atomic::{
     check_replaceable, file_kind, is_temporary_of, short_name, temporary_path, write_atomic,
     write_atomic_bytes,
 };
+pub use checksum::{checksum_hex, Fnv1a, HashingWriter};
 pub use design_report::{design_json, design_text};
 #[cfg(feature = "figures")]
 pub use figures::{
@@ -21,8 +23,8 @@ pub use figures::{
 #[cfg(feature = "figures")]
 pub use plots::{write_figure_files, FigureData, PlotError};
 pub use shards::{
-    merge_parts, part_summary, read_part, scenario_fingerprint, study_part, MergeError, StudyPart,
-    ACCUMULATORS_FILE,
+    merge_parts, part_summary, read_part, scenario_fingerprint, study_part, KeptChecksum,
+    MergeError, ShardFiles, StudyPart, TrajectoryChecksums, ACCUMULATORS_FILE,
 };
 pub use summary::{summary_json, summary_table, write_trajectories_csv};
 
