@@ -155,19 +155,11 @@ fn problem_draw(c: Combo, draw: u64) -> Result<Problem, String> {
     let estimator = EstimatorSettings::default();
     // The design builds the estimator last, after the (possibly long) tubes and terminal set;
     // its gains are checked first so that a rejected draw costs nothing.
-    if let EstimatorSettings::Kalman {
-        disturbance_variance,
-        measurement_variance,
-    } = estimator
-    {
-        KalmanEstimator::new(
-            model.a(),
-            model.b(),
-            w.second_moment(),
-            disturbance_variance,
-            measurement_variance,
-        )
-        .map_err(|e| format!("Kalman gains of the estimator (21) rejected: {e}"))?;
+    if let EstimatorSettings::Kalman { .. } = estimator {
+        // The defaults for this W (a box of half-width 0.01 in every state).
+        let (dv, mv) = dsmpc::estimator::default_kalman_variances(&vec![0.01; n]);
+        KalmanEstimator::new_diagonal(model.a(), model.b(), w.second_moment(), &dv, &mv)
+            .map_err(|e| format!("Kalman gains of the estimator (21) rejected: {e}"))?;
     }
     let (h, f) = abs_rows(n, 10.0);
     let (g, g_rhs) = abs_rows(m, 5.0);

@@ -458,32 +458,39 @@ fn check_estimator(e: &EstimatorSettings) -> Result<(), InputError> {
             disturbance_variance,
             measurement_variance,
         } => {
-            if !(*disturbance_variance > 0.0 && disturbance_variance.is_finite()) {
-                return Err(invalid(
-                    "controller.estimator.disturbance_variance",
-                    "must be positive and finite",
-                ));
+            if let Some(v) = disturbance_variance {
+                if !(*v > 0.0 && v.is_finite()) {
+                    return Err(invalid(
+                        "controller.estimator.disturbance_variance",
+                        "must be positive and finite",
+                    ));
+                }
             }
-            if !(*measurement_variance > 0.0 && measurement_variance.is_finite()) {
-                return Err(invalid(
-                    "controller.estimator.measurement_variance",
-                    "must be positive and finite",
-                ));
+            if let Some(v) = measurement_variance {
+                if !(*v > 0.0 && v.is_finite()) {
+                    return Err(invalid(
+                        "controller.estimator.measurement_variance",
+                        "must be positive and finite",
+                    ));
+                }
             }
             // The gain depends on the ratio only and reaches its limit to double precision
-            // long before 1e±100; beyond that the Riccati iterates lose all digits.
-            let ratio = disturbance_variance / measurement_variance;
-            let lo = checks::MIN_VARIANCE_RATIO;
-            if !(lo..=1.0 / lo).contains(&ratio) {
-                return Err(invalid(
-                    "controller.estimator",
-                    format!(
-                        "disturbance_variance / measurement_variance = {} / {} = {} must lie in [1e-100, 1e100]; the Kalman gain reaches its limit to double precision well inside that range, and beyond it the Riccati iterates lose all digits",
-                        Num(*disturbance_variance),
-                        Num(*measurement_variance),
-                        Num(ratio)
-                    ),
-                ));
+            // long before 1e±100; beyond that the Riccati iterates lose all digits. (The
+            // defaults, scaled to W, have the ratio 1e3.)
+            if let (Some(dv), Some(mv)) = (disturbance_variance, measurement_variance) {
+                let ratio = dv / mv;
+                let lo = checks::MIN_VARIANCE_RATIO;
+                if !(lo..=1.0 / lo).contains(&ratio) {
+                    return Err(invalid(
+                        "controller.estimator",
+                        format!(
+                            "disturbance_variance / measurement_variance = {} / {} = {} must lie in [1e-100, 1e100]; the Kalman gain reaches its limit to double precision well inside that range, and beyond it the Riccati iterates lose all digits",
+                            Num(*dv),
+                            Num(*mv),
+                            Num(ratio)
+                        ),
+                    ));
+                }
             }
         }
         EstimatorSettings::Filter { lambda } => {

@@ -13,6 +13,14 @@ use crate::sets::{
     row_misses_box, HPolytope, LpOutcome, PreparedLp, RowGenerationLp, RowGenerationOutcome,
 };
 
+/// Relative tolerance of the finite-determination test: block t + 1 is implied when no LP
+/// value exceeds its bound by more than this times (|b| + the row's magnitude over the outer
+/// box).
+const TEST_TOLERANCE: f64 = 1e-9;
+
+/// Tolerance of the redundancy removal, as a fraction of the set's extent per coordinate.
+const REDUNDANCY_TOLERANCE: f64 = 1e-9;
+
 /// Settings of the terminal set (the paper leaves N̂, the bound for N* and the margin open).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -275,6 +283,42 @@ impl<'a> GilbertTan<'a> {
         })
     }
 
+    /// Σ_i |a_i| r_i, r_i = max(|lower_i|, |upper_i|) of the outer box (finite entries): the
+    /// largest |a'x| over the box, the magnitude the row's LP values are accurate relative to.
+    /// It scales with the units of each coordinate as the row does, so a test against it is
+    /// the same in any units; `f64::MIN_POSITIVE` when the box gives nothing finite.
+    fn row_magnitude(&self, row: impl Iterator<Item = f64>) -> f64 {
+        let m: f64 = row
+            .zip(self.lower.iter().zip(&self.upper))
+            .map(|(a, (l, u))| {
+                let r = l.abs().max(u.abs());
+                if r.is_finite() {
+                    a.abs() * r
+                } else {
+                    0.0
+                }
+            })
+            .sum();
+        m.max(f64::MIN_POSITIVE)
+    }
+
+    /// Per coordinate, max(|lower_i|, |upper_i|) of the outer box, or 1 where that is not a
+    /// positive finite number: the coordinates' own units.
+    fn coordinate_scales(&self) -> Vec<f64> {
+        self.lower
+            .iter()
+            .zip(&self.upper)
+            .map(|(l, u)| {
+                let r = l.abs().max(u.abs());
+                if r.is_finite() && r > 0.0 {
+                    r
+                } else {
+                    1.0
+                }
+            })
+            .collect()
+    }
+
     /// The rows of `(a, b)` that can bind in the outer box.
     fn binding(&self, a: &DMatrix<f64>, b: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
         let keep: Vec<usize> = (0..a.nrows())
@@ -363,7 +407,11 @@ impl<'a> GilbertTan<'a> {
             let d: DVector<f64> = a_n.row(row).transpose();
             match lp.maximize(&d).map_err(lp_err)? {
                 RowGenerationOutcome::Optimal(value) => {
-                    if value > b_n[row] + 1e-9 * (1.0 + b_n[row].abs()) {
+                    // Relative to the row's magnitude over the outer box (the LP's accuracy
+                    // is relative to |a'x|, not to 1): an absolute 1e-9 passed every test of a
+                    // problem stated in units of 1e-9 at t = 1 (issue 24, #7).
+                    let scale = self.row_magnitude(a_n.row(row).iter().copied());
+                    if value > b_n[row] + TEST_TOLERANCE * (scale + b_n[row].abs()) {
                         passed = false;
                         break;
                     }
@@ -488,6 +536,11 @@ pub fn terminal_set(
     let n_star_seconds = started.elapsed().as_secs_f64();
     let started = Instant::now();
     let rows_before = a.nrows();
+    // The redundancy removal runs in coordinates divided by the outer box's extent per
+    // coordinate (each of order 1 there), so its tolerance (a distance) is relative to the
+    // set's size in every coordinate: an absolute 1e-9 dropped rows of a set stated in units
+    // of 1e-9 (issue 24, #7). Rows and offsets are mapped back and normalized after.
+    let scales = gt.coordinate_scales();
     let poly = HPolytope::new(a, b)?;
     match poly.is_empty() {
         Ok(true) => return Err(TerminalError::Empty),
@@ -495,7 +548,16 @@ pub fn terminal_set(
         Err(e) => return Err(TerminalError::Lp(e)),
     }
     let poly = if settings.remove_redundant {
-        poly.remove_redundant(1e-9)?
+        let scaled = HPolytope::new(
+            poly.a() * DMatrix::from_diagonal(&DVector::from_vec(scales.clone())),
+            poly.b().clone(),
+        )?;
+        let reduced = scaled.remove_redundant(REDUNDANCY_TOLERANCE)?;
+        let back = DMatrix::from_diagonal(&DVector::from_iterator(
+            scales.len(),
+            scales.iter().map(|s| 1.0 / s),
+        ));
+        HPolytope::new(reduced.a() * back, reduced.b().clone())?.with_unit_rows()
     } else {
         poly
     };

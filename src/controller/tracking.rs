@@ -1264,24 +1264,37 @@ fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
         EstimatorSettings::Kalman {
             disturbance_variance,
             measurement_variance,
-        } => Estimator::Kalman(
-            KalmanEstimator::new(
-                model.a(),
-                model.b(),
-                problem.w.second_moment(),
-                *disturbance_variance,
-                *measurement_variance,
+        } => {
+            let n = model.n_states();
+            // The defaults are scaled to W's extent per state (see `default_kalman_variances`).
+            let half: Vec<f64> = match problem.w.set().bounding_box() {
+                Ok(bb) => (0..n)
+                    .map(|i| 0.5 * (bb.upper()[i] - bb.lower()[i]))
+                    .collect(),
+                Err(_) => vec![f64::NAN; n],
+            };
+            let (dd, md) = crate::estimator::default_kalman_variances(&half);
+            let dv = disturbance_variance.map_or(dd, |v| vec![v; n]);
+            let mv = measurement_variance.map_or(md, |v| vec![v; n]);
+            let largest = |v: &[f64]| v.iter().copied().fold(0.0f64, f64::max);
+            Estimator::Kalman(
+                KalmanEstimator::new_diagonal(model.a(), model.b(), problem.w.second_moment(), &dv, &mv)
+                    .map_err(|e| DesignError::Linalg {
+                        context: format!(
+                            "controller.estimator: Kalman gains of the estimator (21) for disturbance_variance = {} and measurement_variance = {} (largest per state{}) against E[ww'] (largest entry {})",
+                            Num(largest(&dv)),
+                            Num(largest(&mv)),
+                            if disturbance_variance.is_none() || measurement_variance.is_none() {
+                                "; omitted ones scaled to W's half-widths"
+                            } else {
+                                ""
+                            },
+                            Num(problem.w.second_moment().amax())
+                        ),
+                        cause: e,
+                    })?,
             )
-            .map_err(|e| DesignError::Linalg {
-                context: format!(
-                    "controller.estimator: Kalman gains of the estimator (21) for disturbance_variance = {} and measurement_variance = {} relative to E[ww'] (largest entry {})",
-                    Num(*disturbance_variance),
-                    Num(*measurement_variance),
-                    Num(problem.w.second_moment().amax())
-                ),
-                cause: e,
-            })?,
-        ),
+        }
         EstimatorSettings::Filter { lambda } => {
             Estimator::Filter(FilterEstimator::new(model.a(), model.b(), *lambda))
         }

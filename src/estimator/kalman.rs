@@ -30,6 +30,25 @@ impl KalmanEstimator {
         disturbance_variance: f64,
         measurement_variance: f64,
     ) -> Result<Self, LinalgError> {
+        let n = a.nrows();
+        Self::new_diagonal(
+            a,
+            b,
+            w_cov,
+            &vec![disturbance_variance; n],
+            &vec![measurement_variance; n],
+        )
+    }
+
+    /// As [`Self::new`] with a variance per state: `diag(disturbance)` for d's random walk and
+    /// `diag(measurement)` for the measurement noise (both of length n).
+    pub fn new_diagonal(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        w_cov: &DMatrix<f64>,
+        disturbance: &[f64],
+        measurement: &[f64],
+    ) -> Result<Self, LinalgError> {
         let (n, m) = (a.nrows(), b.ncols());
         let mut aa = DMatrix::zeros(2 * n, 2 * n);
         aa.view_mut((0, 0), (n, n)).copy_from(a);
@@ -44,19 +63,54 @@ impl KalmanEstimator {
             .copy_from(&DMatrix::identity(n, n));
         // The gain depends only on the ratios of the three covariances: dividing by the largest
         // keeps the Riccati iterates representable for variances of any magnitude.
-        let scale = w_cov
-            .amax()
-            .max(disturbance_variance)
-            .max(measurement_variance);
+        // The Riccati equation is solved in coordinates x̃ = T⁻¹x, d̃ = T⁻¹d with
+        // T = diag(σ_d,i): the gain is the same mathematically, but states in very different
+        // units (x1 in 1e-3, x2 in 1e3) made E[ww'] span 1e-12..1 and the solver's
+        // stabilizability test fail (issue 24, #7). Then L = diag(T, T) L̃ T⁻¹.
+        let t: Vec<f64> = disturbance
+            .iter()
+            .map(|v| {
+                if *v > 0.0 && v.is_finite() {
+                    v.sqrt()
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let t_inv = DMatrix::from_diagonal(&DVector::from_iterator(n, t.iter().map(|v| 1.0 / v)));
+        let t_mat = DMatrix::from_diagonal(&DVector::from_vec(t.clone()));
+        let w_n = &t_inv * w_cov * &t_inv;
+        let dist_n: Vec<f64> = disturbance
+            .iter()
+            .zip(&t)
+            .map(|(v, s)| v / (s * s))
+            .collect();
+        let meas_n: Vec<f64> = measurement
+            .iter()
+            .zip(&t)
+            .map(|(v, s)| v / (s * s))
+            .collect();
+        let mut aa_n = aa.clone();
+        aa_n.view_mut((0, 0), (n, n))
+            .copy_from(&(&t_inv * a * &t_mat));
+        let largest = |v: &[f64]| v.iter().copied().fold(0.0f64, f64::max);
+        let scale = w_n.amax().max(largest(&dist_n)).max(largest(&meas_n));
+        let diag = |v: &[f64]| {
+            DMatrix::from_diagonal(&DVector::from_iterator(n, v.iter().map(|x| x / scale)))
+        };
         let mut qw = DMatrix::zeros(2 * n, 2 * n);
-        qw.view_mut((0, 0), (n, n)).copy_from(&(w_cov / scale));
-        qw.view_mut((n, n), (n, n))
-            .copy_from(&(DMatrix::identity(n, n) * (disturbance_variance / scale)));
-        let rv = DMatrix::identity(n, n) * (measurement_variance / scale);
+        qw.view_mut((0, 0), (n, n)).copy_from(&(w_n / scale));
+        qw.view_mut((n, n), (n, n)).copy_from(&diag(&dist_n));
+        let rv = diag(&meas_n);
         // Filter DARE by duality with the control DARE: (A_aᵀ, C_aᵀ).
-        let sol = solve_dare(&aa.transpose(), &ca.transpose(), &qw, &rv)?;
-        // The dual gain is K = −(R_v + C_a Σ C_aᵀ)⁻¹ C_a Σ A_aᵀ, so L = −Kᵀ.
-        let l = -sol.k.transpose();
+        let sol = solve_dare(&aa_n.transpose(), &ca.transpose(), &qw, &rv)?;
+        // The dual gain is K = −(R_v + C_a Σ C_aᵀ)⁻¹ C_a Σ A_aᵀ, so L̃ = −Kᵀ.
+        let l_n = -sol.k.transpose();
+        let mut l = DMatrix::zeros(2 * n, n);
+        l.view_mut((0, 0), (n, n))
+            .copy_from(&(&t_mat * l_n.view((0, 0), (n, n)) * &t_inv));
+        l.view_mut((n, 0), (n, n))
+            .copy_from(&(&t_mat * l_n.view((n, 0), (n, n)) * &t_inv));
         Ok(Self {
             aa,
             ba,

@@ -18,12 +18,14 @@ pub enum EstimatorSettings {
     /// with the steady-state Kalman predictor gain for process noise covariance
     /// `diag(E[ww'], σ_d² I)` and measurement noise `σ_v² I`.
     Kalman {
-        /// σ_d²: the variance of the random walk that models d. Default 1e-3.
-        #[serde(default = "default_disturbance_variance")]
-        disturbance_variance: f64,
-        /// σ_v²: the variance of the (state) measurement noise. Default 1e-6: x is measured.
-        #[serde(default = "default_measurement_variance")]
-        measurement_variance: f64,
+        /// σ_d²: the variance of the random walk that models d (every state's). Omitted: scaled
+        /// to W per state, see [`default_kalman_variances`] (1e-3 for the DC-DC's W).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        disturbance_variance: Option<f64>,
+        /// σ_v²: the variance of the (state) measurement noise. Omitted: scaled to W per state,
+        /// see [`default_kalman_variances`] (1e-6 for the DC-DC's W: x is measured).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        measurement_variance: Option<f64>,
     },
     /// The filter (22) `d̂_k = λ_f d̂_{k−1} + (1 − λ_f)(x_k − A x_{k−1} − B u_{k−1})`.
     Filter {
@@ -34,18 +36,55 @@ pub enum EstimatorSettings {
     None,
 }
 
-fn default_disturbance_variance() -> f64 {
-    1e-3
-}
-fn default_measurement_variance() -> f64 {
-    1e-6
+/// The default σ_d² of state i is `DEFAULT_DISTURBANCE_VARIANCE · (r_i / REFERENCE_HALF_WIDTH)²`.
+pub const DEFAULT_DISTURBANCE_VARIANCE: f64 = 1e-3;
+/// The default σ_v² of state i is `DEFAULT_MEASUREMENT_VARIANCE · (r_i / REFERENCE_HALF_WIDTH)²`.
+pub const DEFAULT_MEASUREMENT_VARIANCE: f64 = 1e-6;
+/// The half-width of W (the DC-DC's ‖w‖∞ ≤ 0.1) at which the defaults are the constants above.
+pub const REFERENCE_HALF_WIDTH: f64 = 0.1;
+
+/// The Kalman estimator's default variances per state, from the half-widths `r` of W's
+/// bounding box: σ_d,i² = 1e-3 (r_i/0.1)² and σ_v,i² = 1e-6 (r_i/0.1)², i.e. a tenth and a
+/// ten-thousandth of r_i². Scaled to the noise, not absolute: the estimator's gain depends on
+/// the ratios of these to E[ww'], so constants tuned for one set of units silently lost
+/// offset-free tracking in others (the DC-DC in units of 1e3..1e8: offsets of 0.36 instead of
+/// 0.001; issue 24, #7). A state without noise (r_i = 0) takes the largest r_j; with W = {0}
+/// the constants themselves (r = 0.1) are used.
+pub fn default_kalman_variances(r: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let largest = r
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let fallback = if largest > 0.0 {
+        largest
+    } else {
+        REFERENCE_HALF_WIDTH
+    };
+    let ratio = |v: f64| {
+        let v = if v.is_finite() && v > 0.0 {
+            v
+        } else {
+            fallback
+        };
+        let q = v / REFERENCE_HALF_WIDTH;
+        q * q
+    };
+    (
+        r.iter()
+            .map(|&v| DEFAULT_DISTURBANCE_VARIANCE * ratio(v))
+            .collect(),
+        r.iter()
+            .map(|&v| DEFAULT_MEASUREMENT_VARIANCE * ratio(v))
+            .collect(),
+    )
 }
 
 impl Default for EstimatorSettings {
     fn default() -> Self {
         Self::Kalman {
-            disturbance_variance: default_disturbance_variance(),
-            measurement_variance: default_measurement_variance(),
+            disturbance_variance: None,
+            measurement_variance: None,
         }
     }
 }

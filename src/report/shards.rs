@@ -142,7 +142,7 @@ pub fn read_part(dir: &Path) -> Result<StudyPart, MergeError> {
 }
 
 /// Merges the parts of one study: same scenario, runs, steps, seed and shard count, every
-/// shard index exactly once, the same controllers. Counts, fixed-point sums and quantile
+/// shard index exactly once, the same controllers. Counts, exact sums and quantile
 /// sketches add exactly, so the result equals the unsplit study's.
 pub fn merge_parts(parts: &[StudyPart]) -> Result<StudyPart, MergeError> {
     let first = parts

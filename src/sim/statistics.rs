@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::closed_loop::Realization;
 use super::monitor::{NoiseMonitor, TighteningMonitor};
-use super::sketch::{FixedSum, QuantileSketch};
+use super::sketch::{ExactSum, QuantileSketch};
 use crate::design::Constraints;
 use crate::plant::{schedule_value, ScheduleEntry};
 use crate::target::TargetCalculator;
@@ -260,7 +260,7 @@ impl RegionMonitor {
 /// Per-step streaming statistics of one quantity (a vector per step).
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct SeriesAccumulator {
-    sums: Vec<Vec<FixedSum>>,
+    sums: Vec<Vec<ExactSum>>,
     sketches: Vec<Vec<QuantileSketch>>,
     counts: Vec<u64>,
 }
@@ -276,11 +276,11 @@ impl SeriesAccumulator {
         self.add_columns(m, true);
     }
     /// Adds every column of `m` (a non-finite value is then counted as not summed by the
-    /// fixed sums), or with `skip_undefined` only the columns whose values are all finite.
+    /// exact sums), or with `skip_undefined` only the columns whose values are all finite.
     fn add_columns(&mut self, m: &DMatrix<f64>, skip_undefined: bool) {
         let (dim, steps) = m.shape();
         if self.sums.is_empty() {
-            self.sums = vec![vec![FixedSum::default(); dim]; steps];
+            self.sums = vec![vec![ExactSum::default(); dim]; steps];
             self.sketches = vec![vec![QuantileSketch::default(); dim]; steps];
             self.counts = vec![0; steps];
         }
@@ -360,7 +360,7 @@ impl SeriesAccumulator {
 }
 
 /// Streaming statistics of one controller: memory independent of the number of realizations,
-/// exact under merging (integer counts, fixed-point sums, DDSketch buckets), so that results do
+/// exact under merging (integer counts, exact sums, DDSketch buckets), so that results do
 /// not depend on threads or on how a study is split into shards.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct ControllerAccumulator {
@@ -373,8 +373,8 @@ pub struct ControllerAccumulator {
     input_violations: u64,
     infeasible_steps: u64,
     step_times_us: QuantileSketch,
-    cost: FixedSum,
-    offset: Vec<FixedSum>,
+    cost: ExactSum,
+    offset: Vec<ExactSum>,
     tail_steps: usize,
     non_finite: u64,
     /// Realizations with a state that is not finite or of magnitude ≥ `FIXED_SUM_LIMIT`.
@@ -422,7 +422,7 @@ impl ControllerAccumulator {
             self.violations = vec![vec![0; steps]; c.h.nrows()];
             self.violations_any = vec![0; steps];
             self.first_violation = vec![0; steps];
-            self.offset = vec![FixedSum::default(); real.outputs.nrows()];
+            self.offset = vec![ExactSum::default(); real.outputs.nrows()];
             self.tail_steps = ctx.tail_steps.min(steps);
         }
         if let Some(mon) = &ctx.mismatch {
