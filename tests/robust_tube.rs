@@ -375,7 +375,12 @@ fn slow_or_unstable_tube_gains_are_answered_at_once_and_once() {
             err.contains("leaves no room") && err.contains("s = "),
             "{err}"
         );
-        assert_eq!(err.lines().count(), 1, "{err}");
+        // E's table against the constraints, then the error once, on its own line.
+        assert_eq!(err.matches("leaves no room").count(), 1, "{err}");
+        assert!(
+            err.lines().last().unwrap().starts_with("error: the tube E"),
+            "{err}"
+        );
         // Among the others, robust tube MPC is skipped with that reason.
         let (code, err) = design(&f, &[]);
         assert_eq!(code, Some(0), "{err}");

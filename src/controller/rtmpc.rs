@@ -12,6 +12,17 @@ use crate::tightening::{disturbance_sum, mrpi_outer_checked, RpiError, RpiSet};
 
 /// E for Δ = D ⊕ W (Raković et al. 2005).
 pub(crate) fn rpi(problem: &Problem, fb: &FeedbackDesign) -> Result<RpiSet, DesignError> {
+    rpi_with(problem, fb, true)
+}
+
+/// [`rpi`]; `check_room`: refuse an E whose exact support leaves no room before its
+/// representation is built (the controller's design), or build it anyway (the reports that
+/// show E against the constraints when the controller cannot be used).
+fn rpi_with(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+    check_room: bool,
+) -> Result<RpiSet, DesignError> {
     let delta = disturbance_sum(&problem.d_set, problem.w.set()).map_err(|e| DesignError::Set {
         context: "Δ = D ⊕ W".into(),
         cause: e,
@@ -47,7 +58,7 @@ pub(crate) fn rpi(problem: &Problem, fb: &FeedbackDesign) -> Result<RpiSet, Desi
                 ));
             }
         }
-        if short.is_empty() {
+        if short.is_empty() || !check_room {
             return Ok(());
         }
         Err(RpiError::NoRoom(format!(
@@ -96,7 +107,7 @@ pub fn robust_tightening(
 /// row) for the problem's feedback, also when robust tube MPC itself is not applicable.
 pub fn robust_tube(problem: &Problem) -> Result<(RpiSet, DVector<f64>, DVector<f64>), DesignError> {
     let fb = crate::design::tube_feedback_design(problem)?;
-    let e = rpi(problem, &fb)?;
+    let e = rpi_with(problem, &fb, false)?;
     let (sx, su) = robust_tightening(problem, &fb, &e)?;
     Ok((e, sx, su))
 }
