@@ -305,8 +305,8 @@ pub fn design_all_observed(
                 // A failed gain search already states its best tube; E with that search
                 // would fail again with the same words.
                 let report = (!matches!(e, DesignError::TubeDoesNotFit { .. }))
-                .then(|| tube_extent_report(scenario))
-                .flatten();
+                    .then(|| tube_extent_report(scenario))
+                    .flatten();
                 skipped.push(Skipped {
                     kind: k,
                     reason: format!("robust tube MPC is not applicable: {e}"),
