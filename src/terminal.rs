@@ -473,7 +473,10 @@ pub fn terminal_set(
     if !(settings.lambda > 0.0 && settings.lambda < 1.0) {
         return Err(TerminalError::Settings {
             key: "controller.terminal.lambda".into(),
-            reason: format!("must lie in (0, 1), got {}", settings.lambda),
+            reason: format!(
+                "must lie in (0, 1), got {}",
+                crate::display::Num(settings.lambda)
+            ),
         });
     }
     let n = inp.phi.nrows();

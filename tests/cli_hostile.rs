@@ -694,3 +694,43 @@ fn control_characters_in_names_and_paths_stay_on_their_line() {
     assert!(text.contains("evil\\nname = 1\\u{7}"), "{text}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 24 #12: `identify /dev/zero` read until out of memory, `identify FIFO` blocked
+/// forever, and a missing, non-UTF-8 or directory data file exited 1 where a bad scenario
+/// exits 2. Every data file is now checked like a scenario file, before it is opened.
+#[test]
+fn data_files_are_regular_bounded_and_bad_ones_exit_2() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bad_data_files");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("pipe.csv");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let latin1 = dir.join("latin1.csv");
+    std::fs::write(&latin1, b"run,step,x1,x2,u1\n0,0,1,2,\xe9\n").unwrap();
+    let missing = dir.join("missing.csv");
+    let out = dir.join("frag.toml");
+    for (data, needle) in [
+        (std::path::PathBuf::from("/dev/zero"), "not a regular file"),
+        (fifo.clone(), "not a regular file"),
+        (dir.clone(), "a directory"),
+        (missing, "No such file"),
+        (latin1, "not UTF-8 text (line 2"),
+    ] {
+        let args: Vec<&std::ffi::OsStr> = vec![
+            "identify".as_ref(),
+            data.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--force".as_ref(),
+        ];
+        let (code, err) = common::dsmpc_within(&args, std::time::Duration::from_secs(30))
+            .unwrap_or_else(|| panic!("identify {} did not end", data.display()));
+        assert_eq!(code, Some(2), "{}: {err}", data.display());
+        assert!(err.contains(needle), "{}: {err}", data.display());
+        assert!(!out.exists());
+    }
+}

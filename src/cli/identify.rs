@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
+use dsmpc::display::Num;
 use nalgebra::DVector;
 
 use dsmpc::identify::{
@@ -118,10 +119,10 @@ pub struct IdentifyArgs {
     #[arg(long = "fix", value_name = "PARAM")]
     pub fix: Vec<String>,
     /// Ridge weight (>= 0) on dA and dB, relative to unit-RMS regressors.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     pub ridge: f64,
     /// Confidence level of each parameter's interval; D is widened by the intervals.
-    #[arg(long, default_value_t = 0.999)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.999)]
     pub confidence: f64,
     /// How the rows are clustered for the standard errors: by realization (the controllers of
     /// one realization of `dsmpc run` share its w), by draw of w, or independent.
@@ -131,10 +132,10 @@ pub struct IdentifyArgs {
     #[arg(long, value_enum, default_value = "box")]
     pub support: Support,
     /// Widen W's support beyond the residuals by this fraction.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     pub support_margin: f64,
     /// The scenario approach's confidence parameter beta for W's support.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1e-6)]
     pub support_beta: f64,
     /// W's distribution.
     #[arg(long, value_enum, default_value = "auto")]
@@ -356,8 +357,7 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
                 })
             }),
     };
-    let text = std::fs::read_to_string(&args.data)
-        .with_context(|| format!("reading {}", args.data.display()))?;
+    let text = dsmpc::sim::read_data_file(&args.data)?;
     let data = read_identification_csv(&text, n, m, n + m + 2)
         .with_context(|| format!("{}", args.data.display()))?;
     // A region given for only the states (or only the inputs) takes the rest from the data.
@@ -510,8 +510,12 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     for p in &r.parameters {
         let _ = writeln!(
             s,
-            "  {:<14} {:>12.6} ± {:<10.6} (se {:.2e}, classical {:.2e})",
-            p.name, p.estimate, p.half_width, p.std_error, p.classical_std_error
+            "  {:<14} {:>12} ± {:<10} (se {:.2e}, classical {:.2e})",
+            p.name,
+            format!("{:.6}", Num(p.estimate)),
+            format!("{:.6}", Num(p.half_width)),
+            p.std_error,
+            p.classical_std_error
         );
     }
     let _ = writeln!(

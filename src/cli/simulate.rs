@@ -31,7 +31,7 @@ pub struct SimulateArgs {
     #[arg(long, value_enum, default_value = "prbs")]
     pub excitation: Excitation,
     /// Amplitude as a fraction in (0, 1] of each input's half-range in U.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.5)]
     pub amplitude: f64,
     /// Closed loop: u = sat(K x + dither) with the scenario's feedback gain K (controller.Q,
     /// controller.R, controller.feedback) and the excitation as the dither around 0. Keeps the

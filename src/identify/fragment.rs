@@ -74,7 +74,7 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     let _ = writeln!(
         t,
         "# (row by row, regressors scaled to unit RMS, ridge {}). The radii are the half-widths of the",
-        num(s.ridge)
+        crate::display::Num(s.ridge)
     );
     let dofs = r
         .interval_dof

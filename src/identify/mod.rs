@@ -18,6 +18,7 @@ pub use noise::{
 };
 pub use regression::{FittedParameter, VARIATION_FLOOR};
 
+use crate::display::Num;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -445,36 +446,44 @@ fn flags(
     }
 }
 
+/// The largest `confidence` (and `support_beta`) accepted: 1 − 1e-10.
+pub const MAX_CONFIDENCE: f64 = 1.0 - 1e-10;
+
 impl IdentifySettings {
     fn check(&self) -> Result<(), IdentifyError> {
-        if !(self.confidence > 0.0 && self.confidence < 1.0) {
+        // Beyond 1 − 1e-10 the t and normal quantiles of the intervals lose their accuracy in
+        // double precision (0.9999999999999999 once gave a NaN bound, issue 24 #15).
+        if !(self.confidence > 0.0 && self.confidence <= MAX_CONFIDENCE) {
             return Err(setting(
                 "confidence",
-                format!("must lie in (0, 1), got {}", self.confidence),
+                format!(
+                    "must lie in (0, 1 - 1e-10] (closer to 1 the intervals' quantiles are not accurate in double precision), got {}",
+                    Num(self.confidence)
+                ),
             ));
         }
         if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
             return Err(setting(
                 "ridge",
-                format!("must be finite and >= 0, got {}", self.ridge),
+                format!("must be finite and >= 0, got {}", Num(self.ridge)),
             ));
         }
         if !(self.rank_tolerance >= 0.0 && self.rank_tolerance < 1.0) {
             return Err(setting(
                 "rank_tolerance",
-                format!("must lie in [0, 1), got {}", self.rank_tolerance),
+                format!("must lie in [0, 1), got {}", Num(self.rank_tolerance)),
             ));
         }
         if !(self.support_margin >= 0.0 && self.support_margin <= 10.0) {
             return Err(setting(
                 "support_margin",
-                format!("must lie in [0, 10], got {}", self.support_margin),
+                format!("must lie in [0, 10], got {}", Num(self.support_margin)),
             ));
         }
-        if !(self.support_beta > 0.0 && self.support_beta < 1.0) {
+        if !(self.support_beta > 0.0 && self.support_beta <= MAX_CONFIDENCE) {
             return Err(setting(
                 "support_beta",
-                format!("must lie in (0, 1), got {}", self.support_beta),
+                format!("must lie in (0, 1 - 1e-10], got {}", Num(self.support_beta)),
             ));
         }
         Ok(())
@@ -1010,7 +1019,7 @@ pub fn identify(
     if settings.ridge > 0.0 {
         warnings.push(format!(
             "a ridge ({}) biases the estimates toward 0 and the intervals are centred on the biased estimates: D need not contain the true d; check the fraction of residuals outside D + W, or fix entries instead",
-            settings.ridge
+            Num(settings.ridge)
         ));
     }
     let offsets = fitres

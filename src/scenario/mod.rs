@@ -446,7 +446,7 @@ fn stochastic(
         Some(v) => {
             return Err(invalid(
                 &format!("{wkey}.outside_probability"),
-                format!("a probability bound in [0, 1), got {v}"),
+                format!("a probability bound in [0, 1), got {}", Num(v)),
             ))
         }
     };

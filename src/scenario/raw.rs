@@ -572,9 +572,45 @@ pub(super) fn key_by_line(text: &str, offset: usize) -> Option<String> {
     let line_start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
     let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
     let line = &text[line_start..line_end];
-    let (key, _) = line.split_once('=')?;
-    let key = key.trim().trim_matches('"');
-    if key.is_empty() || key.contains(['{', '[', '#']) {
+    // The key path up to the offset, through inline tables: in `tightening = { seed = 1e99 }`
+    // an error at the number is about `tightening.seed` (issue 24 #19), not `tightening`.
+    let mut stack: Vec<String> = Vec::new();
+    let mut current = String::new();
+    let mut last_key: Option<String> = None;
+    for c in line[..offset - line_start].chars() {
+        match c {
+            '=' => {
+                last_key = Some(current.trim().trim_matches('"').to_string());
+                current.clear();
+            }
+            '{' => {
+                if let Some(k) = last_key.take() {
+                    stack.push(k);
+                }
+                current.clear();
+            }
+            '}' => {
+                stack.pop();
+                last_key = None;
+                current.clear();
+            }
+            ',' if !stack.is_empty() => {
+                last_key = None;
+                current.clear();
+            }
+            _ => current.push(c),
+        }
+    }
+    if let Some(k) = last_key {
+        stack.push(k);
+    }
+    if stack.is_empty() {
+        // The offset is before the first `=`: the line's own key.
+        let (k, _) = line.split_once('=')?;
+        stack.push(k.trim().trim_matches('"').to_string());
+    }
+    let key = stack.join(".");
+    if stack.iter().any(|k| k.is_empty()) || key.contains(['{', '[', '#']) {
         return None;
     }
     let mut table = String::new();
@@ -615,6 +651,12 @@ mod tests {
         assert_eq!(at("9999").as_deref(), Some("simulation.runs"));
         assert_eq!(at("1e999x").as_deref(), Some("constraints.state[1].f"));
         assert_eq!(at("\"x\"").as_deref(), Some("name"));
+        // Issue 24 #19: through inline tables, to the key of the value.
+        let text = "[controller]\ntightening = { beta = 0.1, seed = 18446744073709551615 }\nx = { a = { b = 1 }, c = 99999999999999999999 }\n";
+        let at = |needle: &str| super::key_by_line(text, text.find(needle).unwrap());
+        assert_eq!(at("1844").as_deref(), Some("controller.tightening.seed"));
+        assert_eq!(at("9999").as_deref(), Some("controller.x.c"));
+        assert_eq!(at("tightening").as_deref(), Some("controller.tightening"));
     }
 
     fn at(text: &str, needle: &str, exact: bool) -> Option<String> {

@@ -30,9 +30,9 @@ pub enum SetError {
         what: &'static str,
     },
     /// A box bound pair with `lower > upper`.
-    #[error("invalid box: lower bound {} exceeds upper bound {} in coordinate {index}", Num(*.lower), Num(*.upper))]
+    #[error("invalid box: lower bound {} exceeds upper bound {} in entry {} (1-based)", Num(*.lower), Num(*.upper), .index + 1)]
     InvalidBox {
-        /// Offending coordinate.
+        /// Offending coordinate (0-based; messages show it 1-based, as the docs count entries).
         index: usize,
         /// Its lower bound.
         lower: f64,

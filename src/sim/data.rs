@@ -93,6 +93,65 @@ pub enum DataError {
         /// Transitions needed.
         needed: usize,
     },
+    /// The data file cannot be read as a CSV file: missing, not a regular file (a directory, a
+    /// device such as /dev/zero, a named pipe that would block), larger than
+    /// [`MAX_DATA_BYTES`], or not UTF-8 text.
+    #[error("{path}: {reason}")]
+    File {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The largest identification data file read: 1 GiB (about 15 million transitions of a
+/// 2-state model; 500 000 transitions take 2.6 s). A bound like the scenario reader's, so that
+/// `/dev/zero` or a runaway file cannot take all memory.
+pub const MAX_DATA_BYTES: u64 = 1 << 30;
+
+/// Reads an identification data file as text, bounded and type-checked like a scenario: a
+/// regular file of at most [`MAX_DATA_BYTES`] bytes of UTF-8 (checked before opening, so a
+/// named pipe is never opened and cannot block; the read stops one byte past the bound if the
+/// file grows meanwhile).
+pub fn read_data_file(path: &std::path::Path) -> Result<String, DataError> {
+    use std::io::Read;
+    let fail = |reason: String| DataError::File {
+        path: crate::display::OneLine(&path.display().to_string()).to_string(),
+        reason,
+    };
+    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(fail(format!(
+            "is {}, not a regular file (the data are a CSV file)",
+            if meta.is_dir() {
+                "a directory"
+            } else {
+                "a device, a pipe or a socket"
+            }
+        )));
+    }
+    if meta.len() > MAX_DATA_BYTES {
+        return Err(fail(format!(
+            "{} bytes; a data file may have at most {MAX_DATA_BYTES}",
+            meta.len()
+        )));
+    }
+    let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    file.take(MAX_DATA_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| fail(e.to_string()))?;
+    if bytes.len() as u64 > MAX_DATA_BYTES {
+        return Err(fail(format!(
+            "more than {MAX_DATA_BYTES} bytes; a data file may have at most that"
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        fail(format!("not UTF-8 text (line {line}, byte {at})"))
+    })
 }
 
 /// One experiment being read: states, inputs (None where empty), the last step.

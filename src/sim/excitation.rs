@@ -142,7 +142,10 @@ fn experiments(
     if !(excitation.amplitude > 0.0 && excitation.amplitude <= 1.0) {
         return Err(bad(
             "--amplitude",
-            format!("must lie in (0, 1], got {}", excitation.amplitude),
+            format!(
+                "must lie in (0, 1], got {}",
+                crate::display::Num(excitation.amplitude)
+            ),
         ));
     }
     if excitation.hold == 0 {

@@ -9,7 +9,7 @@ pub mod sketch;
 mod statistics;
 
 pub use closed_loop::{simulate, Realization, SimulationSettings};
-pub use data::{read_identification_csv, DataError};
+pub use data::{read_data_file, read_identification_csv, DataError, MAX_DATA_BYTES};
 pub use excitation::{
     simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationError,
     ExcitationKind, ExcitationSettings, IdentificationData, MAX_EXPERIMENT_STATE,
