@@ -462,3 +462,101 @@ pub fn run_study_observed(
         statistics,
     })
 }
+
+/// A setpoint of `simulation.reference` that no admissible steady state reaches (issue 24
+/// #14): no (x̄, ū) with (A − I)x̄ + Bū = 0, x̄ in X and ū in U has the output C x̄ + D ū equal
+/// to it. Tracking MPC then settles at the admissible steady state closest in its offset cost,
+/// with an offset that is no fault of the controller; this says so before the study.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct UnreachableSetpoint {
+    /// The entry of `simulation.reference`.
+    pub entry: usize,
+    /// The setpoint.
+    pub value: Vec<f64>,
+    /// Per output, the smallest output an admissible steady state reaches (each output on its
+    /// own; −inf when unbounded).
+    pub lower: Vec<f64>,
+    /// Per output, the largest.
+    pub upper: Vec<f64>,
+}
+
+impl std::fmt::Display for UnreachableSetpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "simulation.reference[{}].value = {} is not the output of any steady state inside the constraints (the steady states' outputs reach {} .. {}, each output on its own): the controllers settle at an admissible one, with an offset",
+            self.entry,
+            Nums(&self.value),
+            Nums(&self.lower),
+            Nums(&self.upper)
+        )
+    }
+}
+
+/// The setpoints of the scenario that no steady state inside the (untightened) constraints
+/// reaches: an LP per setpoint over θ of the steady states M_θ θ (8), and per output its range.
+/// The check uses the model without offsets; a persistent disturbance moves the steady states.
+pub fn unreachable_setpoints(scenario: &Scenario) -> Result<Vec<UnreachableSetpoint>, Error> {
+    use crate::sets::{solve_lp_eq, LpOutcome};
+    let pr = &scenario.problem;
+    let c = &pr.constraints;
+    let target = crate::target::TargetCalculator::new(&pr.model, &pr.controller.r)
+        .map_err(|e| Error::from(DesignError::from(e)))?;
+    let (mx, mu, nt) = (target.mx(), target.mu(), target.n_theta());
+    let dim = target.dim();
+    // H M_x θ ≤ f, G M_u θ ≤ g.
+    let (rx, ru) = (c.h.nrows(), c.g.nrows());
+    let mut a = nalgebra::DMatrix::zeros(rx + ru, dim);
+    a.rows_mut(0, rx).copy_from(&(&c.h * mx));
+    a.rows_mut(rx, ru).copy_from(&(&c.g * mu));
+    let mut b = DVector::zeros(rx + ru);
+    b.rows_mut(0, rx).copy_from(&c.f);
+    b.rows_mut(rx, ru).copy_from(&c.g_rhs);
+    let lp_err = |e| {
+        Error::from(DesignError::Set {
+            context: "the admissible steady states' outputs".into(),
+            cause: e,
+        })
+    };
+    let p = nt.nrows();
+    let mut out = Vec::new();
+    let mut range: Option<(Vec<f64>, Vec<f64>)> = None;
+    for (i, e) in scenario.simulation.reference.iter().enumerate() {
+        let s = DVector::from_column_slice(&e.value);
+        let reachable = !matches!(
+            solve_lp_eq(&DVector::zeros(dim), &a, &b, nt, &s).map_err(lp_err)?,
+            LpOutcome::Infeasible
+        );
+        if reachable {
+            continue;
+        }
+        if range.is_none() {
+            let (mut lo, mut hi) = (vec![f64::NEG_INFINITY; p], vec![f64::INFINITY; p]);
+            for j in 0..p {
+                let row = nt.row(j).transpose();
+                for (sign, slot) in [(1.0, &mut lo[j]), (-1.0, &mut hi[j])] {
+                    if let LpOutcome::Optimal { value, .. } = solve_lp_eq(
+                        &(&row * sign),
+                        &a,
+                        &b,
+                        &nalgebra::DMatrix::zeros(0, dim),
+                        &DVector::zeros(0),
+                    )
+                    .map_err(lp_err)?
+                    {
+                        *slot = sign * value;
+                    }
+                }
+            }
+            range = Some((lo, hi));
+        }
+        let (lower, upper) = range.clone().unwrap_or_default();
+        out.push(UnreachableSetpoint {
+            entry: i,
+            value: e.value.clone(),
+            lower,
+            upper,
+        });
+    }
+    Ok(out)
+}

@@ -734,3 +734,74 @@ fn data_files_are_regular_bounded_and_bad_ones_exit_2() {
         assert!(!out.exists());
     }
 }
+
+/// Issue 24 #14: setpoints outside the constraints ran with exit 0 and only an offset as a
+/// hint, and `[1e300]` was blamed on x0. Now a warning names the reachable range, and a
+/// setpoint beyond any representable constraint is refused with its own key.
+#[test]
+fn setpoints_are_checked_against_the_admissible_steady_states() {
+    for (v, code, needle) in [
+        ("5.0", 0, "reach [-3] .. [3]"),
+        ("-50.0", 0, "reach [-3] .. [3]"),
+        (
+            "1e300",
+            2,
+            "simulation.reference[0].value: 1e300 is beyond 1e150",
+        ),
+    ] {
+        let text = common::dcdc_with(
+            "reference = [{ from_step = 0, value = [0.0] }]",
+            &format!("reference = [{{ from_step = 0, value = [{v}] }}]"),
+        );
+        let p = common::write_temp(&format!("setpoint_{}", v.replace(['.', '-'], "_")), &text);
+        let o = common::dsmpc(&["design", p.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(code), "{v}: {err}");
+        assert!(err.contains(needle), "{v}: {err}");
+        assert!(!err.contains("x0"), "{v}: {err}");
+    }
+    // A reachable setpoint gives no warning.
+    let o = common::dsmpc(&["design"]);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"));
+}
+
+/// Issue 24 #20: with plant A = 30 I the nominal controller's fallback applied u1 = 3.5e14
+/// against |u| <= 0.8 at step 10 (the projection failed and kept the candidate). Every
+/// applied input is now inside U.
+#[test]
+fn fallback_inputs_stay_inside_u() {
+    let text = common::dcdc_with(
+        "A = [[1.0, 0.0075], [-0.143, 0.996]]",
+        "A = [[30.0, 0.0], [0.0, 30.0]]",
+    );
+    let p = common::write_temp("plant_a30", &text);
+    let out = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("plant_a30_out");
+    let o = common::dsmpc(&[
+        "run",
+        p.to_str().unwrap(),
+        "--controller",
+        "nominal",
+        "--steps",
+        "400",
+        "--runs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("trajectories.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "u1").unwrap();
+    let mut checked = 0;
+    for l in lines {
+        let v = l.split(',').nth(col).unwrap_or("");
+        if let Ok(u) = v.parse::<f64>() {
+            assert!(u.abs() <= 0.8, "{l}");
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 400);
+}

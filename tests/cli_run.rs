@@ -497,7 +497,9 @@ fn a_failing_tube_design_keeps_its_table() {
     assert!(err.contains("<- no room"), "{err}");
     let last = err.lines().last().unwrap();
     assert!(
-        last.starts_with("error: ") && last.contains("2 - 2.0656 = -0.0656"),
+        last.starts_with("error: ")
+            && last.contains("leaves no room")
+            && last.contains("constraints.state[0]: f = 2.0000, support of E along h = 2.0656"),
         "{last}"
     );
     // No full-precision floats in the report.

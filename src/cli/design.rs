@@ -22,6 +22,7 @@ pub struct DesignArgs {
 /// Runs the subcommand.
 pub fn design(args: DesignArgs) -> anyhow::Result<()> {
     let scenario = super::load_scenario(&args.scenario)?;
+    super::warn_unreachable_setpoints(&scenario);
     let kinds = controllers_for(&scenario, &args.controllers)?;
     let progress = super::progress::DesignProgress::start(&kinds, false);
     let result = design_all_observed(&scenario, &kinds, !args.controllers.is_empty(), &|k, s| {

@@ -57,6 +57,23 @@ pub(crate) fn load_scenario(path: &Option<PathBuf>) -> Result<Scenario, dsmpc::E
     })
 }
 
+/// Warns on stderr of every setpoint that no steady state inside the constraints reaches
+/// (issue 24 #14): the study still runs (the offset it shows is the constraints', not the
+/// controller's), but the user reads why first.
+pub(crate) fn warn_unreachable_setpoints(scenario: &Scenario) {
+    match dsmpc::study::unreachable_setpoints(scenario) {
+        Ok(list) => {
+            for w in list {
+                eprintln!("warning: {}", OneLine(&w.to_string()));
+            }
+        }
+        Err(e) => eprintln!(
+            "warning: the setpoints could not be checked against the steady states: {}",
+            OneLine(&e.to_string())
+        ),
+    }
+}
+
 /// The help of `--controller`: every controller name (a unit test keeps it complete).
 pub(crate) const CONTROLLER_HELP: &str = "Controller to run (repeatable; all of the scenario's when omitted): dsrmpc, dsrmpc_recursive, dsrmpc_first_step, rtmpc, smpc or nominal";
 

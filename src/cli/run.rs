@@ -192,6 +192,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             args.keep,
         )
         .map_err(dsmpc::Error::from)?;
+    super::warn_unreachable_setpoints(&scenario);
     let names = args.controllers.clone();
     let runs = scenario.simulation.runs;
     let bar = if args.quiet || !std::io::stderr().is_terminal() {

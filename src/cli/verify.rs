@@ -33,6 +33,7 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
             .check_simulation(("--runs", "simulation.steps", "--keep"), 0)
             .map_err(dsmpc::Error::from)?;
     }
+    super::warn_unreachable_setpoints(&scenario);
     let report = verify_cancellable(&scenario, &args.controllers, Some(cancel))?;
     if args.json {
         super::out(&format!("{}\n", serde_json::to_string_pretty(&report)?))?;

@@ -5,7 +5,9 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::qp::{ClarabelQp, QpError, QpSolver, QpStatus};
 
-/// Euclidean projection onto `{u : G u ≤ g}`.
+/// Euclidean projection onto `{u : G u ≤ g}`, and when the projection fails (a candidate of
+/// 1e14 once came back unprojected, issue 24 #20) the point of U on the segment from an
+/// interior point towards the candidate: the input applied is inside U in every case.
 pub struct InputProjector {
     g: DMatrix<f64>,
     g_rhs: DVector<f64>,
@@ -13,6 +15,11 @@ pub struct InputProjector {
     q: DVector<f64>,
     out: DVector<f64>,
     gu: DVector<f64>,
+    cand: DVector<f64>,
+    /// A point of U (its Chebyshev centre, radius capped at 1): the anchor of the clip.
+    inner: Option<DVector<f64>>,
+    /// Candidates that had to be clipped because the projection failed.
+    clipped: usize,
 }
 
 impl std::fmt::Debug for InputProjector {
@@ -25,14 +32,24 @@ impl InputProjector {
     /// For the hard input constraints G u ≤ g.
     pub fn new(g: &DMatrix<f64>, g_rhs: &DVector<f64>) -> Result<Self, QpError> {
         let m = g.ncols();
-        Ok(Self {
+        let mut p = Self {
             g: g.clone(),
             g_rhs: g_rhs.clone(),
             solver: ClarabelQp::new(&DMatrix::identity(m, m), g)?,
             q: DVector::zeros(m),
             out: DVector::zeros(m),
             gu: DVector::zeros(g.nrows()),
-        })
+            cand: DVector::zeros(m),
+            inner: None,
+            clipped: 0,
+        };
+        p.inner = chebyshev_centre(g, g_rhs);
+        Ok(p)
+    }
+
+    /// How many candidates were clipped to U because the projection failed.
+    pub fn clipped(&self) -> usize {
+        self.clipped
     }
 
     /// Whether `u` satisfies G u ≤ g (to 1e-9).
@@ -47,21 +64,132 @@ impl InputProjector {
         self.gu.max()
     }
 
-    /// Replaces `u` by its projection onto U when it is outside; returns false if U is empty
-    /// or the projection failed (u is then left unchanged).
+    /// Replaces `u` by its projection onto U when it is outside. When the projection fails
+    /// (or leaves u outside U by more than the solver's tolerance), u becomes the point of U
+    /// on the segment from the anchor (a point of U) towards u, the last one inside every row
+    /// (a non-finite u becomes the anchor), and [`Self::clipped`] counts it. Returns false
+    /// only if U is empty (no anchor; u is then left unchanged).
     pub fn project(&mut self, u: &mut DVector<f64>) -> bool {
         if self.admissible(u) {
             return true;
         }
-        self.q.copy_from(u);
-        self.q.neg_mut();
-        match self.solver.solve(&self.q, &self.g_rhs, &mut self.out) {
-            QpStatus::Solved => {
+        if u.iter().all(|v| v.is_finite()) {
+            self.cand.copy_from(u);
+            self.q.copy_from(u);
+            self.q.neg_mut();
+            if self.solver.solve(&self.q, &self.g_rhs, &mut self.out) == QpStatus::Solved {
                 u.copy_from(&self.out);
-                // Interior-point solutions sit within the solver tolerance of the boundary.
-                self.max_violation(u) <= 1e-7
+                // Interior-point solutions sit within the solver tolerance of the boundary;
+                // the last of that is removed by the same shrink towards the anchor.
+                let v = self.max_violation(u);
+                if v <= 1e-7 {
+                    if v > 0.0 {
+                        self.shrink_into(u);
+                    }
+                    return true;
+                }
             }
-            _ => false,
+            u.copy_from(&self.cand);
         }
+        if self.inner.is_none() {
+            return false;
+        }
+        self.clipped += 1;
+        self.shrink_into(u);
+        true
+    }
+
+    /// u ← c + t (u − c) with the largest t in [0, 1] that keeps every row (c the anchor); a
+    /// non-finite u becomes c. Rounding in c + t (u − c) can leave u outside by an ulp: t is
+    /// then lowered until G u ≤ g holds exactly (c itself, the last resort, is interior).
+    fn shrink_into(&mut self, u: &mut DVector<f64>) {
+        let Some(inner) = self.inner.take() else {
+            return;
+        };
+        if !u.iter().all(|v| v.is_finite()) {
+            u.copy_from(&inner);
+            self.inner = Some(inner);
+            return;
+        }
+        // t = min over rows with G_i (u − c) > 0 of (g_i − G_i c) / (G_i (u − c)), in [0, 1].
+        let mut t = 1.0f64;
+        for i in 0..self.g.nrows() {
+            let row = self.g.row(i);
+            let (mut gd, mut gc) = (0.0, 0.0);
+            for j in 0..u.len() {
+                gd += row[j] * (u[j] - inner[j]);
+                gc += row[j] * inner[j];
+            }
+            if gd > 0.0 {
+                t = t.min(((self.g_rhs[i] - gc) / gd).max(0.0));
+            }
+        }
+        self.out.copy_from(u);
+        for attempt in 0..64 {
+            for j in 0..u.len() {
+                u[j] = inner[j] + t * (self.out[j] - inner[j]);
+            }
+            if self.max_violation(u) <= 0.0 {
+                self.inner = Some(inner);
+                return;
+            }
+            t *= if attempt < 12 {
+                1.0 - f64::EPSILON * 4f64.powi(attempt)
+            } else {
+                0.5
+            };
+        }
+        u.copy_from(&inner);
+        self.inner = Some(inner);
+    }
+}
+
+/// The centre of the largest ball in {u : G u ≤ g} (radius capped at 1, so that an unbounded
+/// U still has one): an LP over (u, r). `None` when U is empty or the LP fails.
+fn chebyshev_centre(g: &DMatrix<f64>, g_rhs: &DVector<f64>) -> Option<DVector<f64>> {
+    let (r, m) = (g.nrows(), g.ncols());
+    let mut a = DMatrix::zeros(r + 1, m + 1);
+    a.view_mut((0, 0), (r, m)).copy_from(g);
+    for i in 0..r {
+        a[(i, m)] = g.row(i).norm();
+    }
+    a[(r, m)] = 1.0;
+    let mut b = DVector::zeros(r + 1);
+    b.rows_mut(0, r).copy_from(g_rhs);
+    b[r] = 1.0;
+    let mut c = DVector::zeros(m + 1);
+    c[m] = -1.0;
+    match crate::sets::solve_lp(&c, &a, &b) {
+        Ok(crate::sets::LpOutcome::Optimal { x, .. }) if x[m] >= 0.0 => {
+            Some(x.rows(0, m).into_owned())
+        }
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 24 #20: a candidate far outside U (u1 = 3.5e14 against |u| <= 0.8) once came
+    /// back unprojected; whatever the projection does, the result is inside U.
+    #[test]
+    fn every_candidate_ends_inside_u() {
+        let g = DMatrix::from_row_slice(2, 1, &[1.0, -1.0]);
+        let rhs = DVector::from_vec(vec![0.8, 0.8]);
+        let mut p = InputProjector::new(&g, &rhs).unwrap();
+        for v in [3.5e14, -1e300, f64::NAN, f64::INFINITY, 0.5, 0.81] {
+            let mut u = DVector::from_vec(vec![v]);
+            assert!(p.project(&mut u));
+            assert!(u[0].abs() <= 0.8, "{v} -> {}", u[0]);
+        }
+        assert!(p.clipped() >= 2, "{}", p.clipped());
+        // A polytope in 2-D, far outside along a diagonal.
+        let g = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, -1.0, -1.0]);
+        let rhs = DVector::from_vec(vec![1.0, 1.0, 1.0]);
+        let mut p = InputProjector::new(&g, &rhs).unwrap();
+        let mut u = DVector::from_vec(vec![1e15, -3e15]);
+        assert!(p.project(&mut u));
+        assert!((&g * &u - &rhs).max() <= 1e-15, "{u}");
     }
 }

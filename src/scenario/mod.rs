@@ -587,7 +587,24 @@ fn weight(key: &str, rows: &Rows, n: usize, definite: bool) -> Result<DMatrix<f6
 
 fn schedule(key: &str, s: &[ScheduleEntry], len: usize) -> Result<(), ScenarioError> {
     for (i, e) in s.iter().enumerate() {
-        vector(&format!("{key}[{i}].value"), &e.value, Some(len))?;
+        let k = format!("{key}[{i}].value");
+        vector(&k, &e.value, Some(len))?;
+        // A setpoint of 1e300 overflowed in the design's offset terms and was blamed on x0
+        // (issue 24 #14): bounded like a constraint's offset.
+        if let Some(v) = e
+            .value
+            .iter()
+            .find(|v| v.abs() > crate::checks::MAX_CONSTRAINT_OFFSET)
+        {
+            return Err(invalid(
+                &k,
+                format!(
+                    "{} is beyond {} in magnitude: no constraint the design can represent admits such a steady state",
+                    Num(*v),
+                    Num(crate::checks::MAX_CONSTRAINT_OFFSET)
+                ),
+            ));
+        }
     }
     Ok(())
 }
