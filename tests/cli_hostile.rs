@@ -805,3 +805,64 @@ fn fallback_inputs_stay_inside_u() {
     }
     assert_eq!(checked, 400);
 }
+
+/// Issue 24 #21: `identify --model` refused a scenario without `[uncertainty]`, the very
+/// tables it produces. The model loads without them, and the merged scenario loads too.
+#[test]
+fn identify_takes_a_model_without_uncertainty() {
+    let mut text = String::new();
+    let mut skip = false;
+    for line in dsmpc::scenario::DEFAULT_SCENARIO.lines() {
+        if line.starts_with('[') {
+            skip = line.starts_with("[uncertainty");
+        }
+        if !skip {
+            text.push_str(line);
+            text.push('\n');
+        }
+    }
+    assert!(!text.contains("[uncertainty"), "test setup");
+    let model = common::write_temp("model_without_uncertainty", &text);
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("model_without_uncertainty");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (data, frag, merged) = (dir.join("d.csv"), dir.join("f.toml"), dir.join("m.toml"));
+    let o = common::dsmpc(&[
+        "simulate",
+        "--out",
+        data.to_str().unwrap(),
+        "--steps",
+        "100",
+        "--runs",
+        "10",
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = common::dsmpc(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--out",
+        frag.to_str().unwrap(),
+        "--merged",
+        merged.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let merged_text = std::fs::read_to_string(&merged).unwrap();
+    let sc = dsmpc::scenario::Scenario::from_toml_str(&merged_text, "merged").unwrap();
+    assert_eq!(sc.problem.model.n_states(), 2);
+    // A model without [model] still gets the loader's message, not a placeholder's.
+    let bad = common::write_temp("model_without_model", "name = \"x\"\n");
+    let o = common::dsmpc(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--model",
+        bad.to_str().unwrap(),
+        "--out",
+        frag.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}

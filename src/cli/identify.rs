@@ -276,13 +276,17 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         .iter()
         .map(|(o, p)| super::output::claim_file(p, o, args.force))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let scenario = super::load_scenario(&args.model)?;
-    let model_text = match &args.model {
-        Some(p) => {
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
-        }
-        None => DEFAULT_SCENARIO.to_string(),
+    // The model may lack [uncertainty]: identification makes it (issue 24 #21). The text is
+    // read once, so the merged scenario is the file that was loaded.
+    let (model_text, source) = match &args.model {
+        Some(p) => (
+            dsmpc::scenario::Scenario::read_text(p).map_err(dsmpc::Error::from)?,
+            p.display().to_string(),
+        ),
+        None => (DEFAULT_SCENARIO.to_string(), "the embedded scenario".into()),
     };
+    let scenario = dsmpc::scenario::Scenario::from_model_toml_str(&model_text, &source)
+        .map_err(dsmpc::Error::from)?;
     let (a, b) = (scenario.problem.model.a(), scenario.problem.model.b());
     let (n, m) = (a.nrows(), b.ncols());
     let mut settings = IdentifySettings {

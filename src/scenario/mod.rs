@@ -709,6 +709,45 @@ impl Scenario {
     /// Only a regular file of at most [`MAX_SCENARIO_BYTES`] is read (a device such as
     /// `/dev/zero` or a FIFO without writer would otherwise fill the memory or block).
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = Self::read_text(path)?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// A model scenario for `dsmpc identify` (issue 24 #21): as [`Scenario::from_toml_str`],
+    /// but the `[uncertainty]` tables may be missing — identification produces them. Only
+    /// the model, the constraints and the scenario's name are then meaningful: a placeholder
+    /// D = W = [−1, 1]^n (a uniform W) is appended for loading, after the text so that every
+    /// line number in a message is the file's own.
+    pub fn from_model_toml_str(text: &str, source_name: &str) -> Result<Self, ScenarioError> {
+        let n = match text.parse::<toml_edit::DocumentMut>() {
+            Ok(doc) if doc.get("uncertainty").is_none() => doc
+                .get("model")
+                .and_then(|m| m.get("A"))
+                .and_then(|a| a.as_array())
+                .map(|a| a.len()),
+            _ => None,
+        };
+        match n {
+            // The placeholder is a few bytes per state; a text of absurd size is refused by the loader.
+            Some(n) if n > 0 && n <= 10_000 => {
+                let ones = vec!["1.0"; n].join(", ");
+                let minus = vec!["-1.0"; n].join(", ");
+                let mut t = text.to_string();
+                if !t.ends_with('\n') {
+                    t.push('\n');
+                }
+                t.push_str(&format!(
+                    "\n[uncertainty.deterministic]\nlower = [{minus}]\nupper = [{ones}]\n\n[uncertainty.stochastic]\ndistribution = \"uniform\"\nlower = [{minus}]\nupper = [{ones}]\n"
+                ));
+                Self::from_toml_str(&t, source_name)
+            }
+            _ => Self::from_toml_str(text, source_name),
+        }
+    }
+
+    /// The text of a scenario file, read as [`Scenario::from_file`] reads it: a regular file
+    /// of at most [`MAX_SCENARIO_BYTES`] bytes of UTF-8.
+    pub fn read_text(path: &Path) -> Result<String, ScenarioError> {
         use std::io::Read;
         let io = |reason: String| ScenarioError::Io {
             path: path.display().to_string(),
@@ -735,13 +774,12 @@ impl Scenario {
                 "more than {MAX_SCENARIO_BYTES} bytes; a scenario file may have at most that"
             )));
         }
-        let text = String::from_utf8(bytes).map_err(|e| {
+        String::from_utf8(bytes).map_err(|e| {
             io(format!(
                 "not UTF-8 text (byte {})",
                 e.utf8_error().valid_up_to()
             ))
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        })
     }
 
     /// Parses and validates scenario text; `source_name` appears in parse errors.

@@ -416,9 +416,25 @@ use svg::*;
 /// hold, become U+FFFD.
 pub(super) fn state_name(data: &FigureData, i: usize) -> String {
     match data.state_names.get(i) {
-        Some(s) if !s.trim().is_empty() => xml_safe(s),
+        Some(s) if !s.trim().is_empty() => xml_safe(&shortened(s, MAX_LABEL_CHARS)),
         _ => format!("x{}", i + 1),
     }
+}
+
+/// The most characters of a state name or scenario name drawn in a figure: a panel's axis
+/// label and the legend have room for about this many at their font (a 5000-character state
+/// name ran over the neighbouring panel, issue 24 #22). Longer ones end in "…"; the full
+/// names stay in the scenario and summary.json.
+pub(super) const MAX_LABEL_CHARS: usize = 40;
+
+/// `text` cut to at most `max` characters, the last being "…" when it was cut.
+pub(super) fn shortened(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
+    if text.chars().count() <= max {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    let mut s: String = text.chars().take(max.saturating_sub(1)).collect();
+    s.push('…');
+    std::borrow::Cow::Owned(s)
 }
 
 /// The axis label of state i: "x1" or, with a scenario name, "x1: name".

@@ -575,3 +575,18 @@ fn stroke_opacity_draws_as_element_opacity() {
         .unwrap_or(0);
     assert!(worst <= 2, "pixels differ by up to {worst} levels");
 }
+
+/// Issue 24 #22: a 5000-character state name ran over the neighbouring panel of fig1; names
+/// drawn are cut to MAX_LABEL_CHARS with an ellipsis, short ones are kept.
+#[test]
+fn long_names_are_cut_to_the_room_of_a_label() {
+    let long = "v".repeat(5000);
+    let cut = shortened(&long, MAX_LABEL_CHARS);
+    assert_eq!(cut.chars().count(), MAX_LABEL_CHARS);
+    assert!(cut.ends_with('…'));
+    assert_eq!(shortened("voltage", MAX_LABEL_CHARS), "voltage");
+    let wide = "é".repeat(100);
+    assert_eq!(shortened(&wide, 10).chars().count(), 10);
+    let title = fig_title(&"s".repeat(500), "what");
+    assert!(title.chars().count() <= 2 * MAX_LABEL_CHARS + 6, "{title}");
+}
