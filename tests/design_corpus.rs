@@ -148,6 +148,9 @@ fn classify_inner(err: &DesignError) -> Outcome {
         DesignError::Rpi(RpiError::OriginNotInterior { .. }) => {
             Outcome::NotApplicable(format!("RpiOriginNotInterior: {msg}"))
         }
+        DesignError::Rpi(RpiError::NoRoom(_)) => {
+            Outcome::NotApplicable(format!("RpiNoRoom: {msg}"))
+        }
         DesignError::Rpi(RpiError::SCap { .. }) => {
             Outcome::NotApplicable(format!("RpiSCap: {msg}"))
         }

@@ -3,6 +3,7 @@
 
 pub mod corpus;
 pub mod delta;
+pub mod mutation;
 
 use std::path::PathBuf;
 use std::process::Output;

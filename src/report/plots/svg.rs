@@ -69,7 +69,10 @@ pub(super) fn fig_title(scenario: &str, what: &str) -> String {
             .map(|f| f.to_uppercase().chain(c).collect())
             .unwrap_or_default()
     } else {
-        format!("{}: {what}", xml_safe(&super::shortened(scenario, 2 * super::MAX_LABEL_CHARS)))
+        format!(
+            "{}: {what}",
+            xml_safe(&super::shortened(scenario, 2 * super::MAX_LABEL_CHARS))
+        )
     }
 }
 
