@@ -804,6 +804,13 @@ fn fallback_inputs_stay_inside_u() {
         }
     }
     assert_eq!(checked, 400);
+    // The clips are counted, among the fallback steps.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let c = &summary["controllers"]["nominal"];
+    let clipped = c["clipped_inputs"].as_u64().unwrap();
+    assert!(clipped > 0, "{c}");
+    assert!(clipped <= c["infeasible_steps"].as_u64().unwrap(), "{c}");
 }
 
 /// Issue 24 #21: `identify --model` refused a scenario without `[uncertainty]`, the very

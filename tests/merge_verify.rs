@@ -94,6 +94,12 @@ fn refused(dir: &Path, dirs: &[&Path], shard: &Path, file: &str) -> String {
     ] {
         assert!(!out_dir.join(f).exists(), "a refused merge wrote {f}");
     }
+    // Not even the directory: the shards are checked before --out is created.
+    assert!(
+        !out_dir.exists(),
+        "a refused merge created {}",
+        out_dir.display()
+    );
     err
 }
 

@@ -36,21 +36,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     // The files are claimed (checked, locked) before any work, as every command's outputs.
     let mut _locks = Vec::new();
     if let Some(dir) = &args.qpseq {
-        if let Ok(meta) = std::fs::symlink_metadata(dir) {
-            if !meta.is_dir() {
-                return Err(super::output::refuse(
-                    "--qpseq",
-                    format!(
-                        "{} is {}, not a directory",
-                        dir.display(),
-                        dsmpc::report::file_kind(&meta.file_type())
-                    ),
-                ));
-            }
-        }
-        std::fs::create_dir_all(dir).map_err(|e| {
-            super::output::refuse("--qpseq", format!("cannot create {}: {e}", dir.display()))
-        })?;
+        super::output::prepare_dir(dir, "--qpseq")?;
         for k in &scenario.controllers {
             let p = dir.join(format!("{}.qpseq", k.name()));
             if let Some(sc) = &args.scenario {

@@ -247,20 +247,7 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         outputs.push(("--merged", p.clone()));
     }
     if let Some(d) = &args.report {
-        if let Ok(meta) = std::fs::symlink_metadata(d) {
-            if !meta.is_dir() {
-                return Err(super::output::refuse(
-                    "--report",
-                    format!(
-                        "{} is {}, not a directory",
-                        d.display(),
-                        dsmpc::report::file_kind(&meta.file_type())
-                    ),
-                ));
-            }
-        }
-        std::fs::create_dir_all(d)
-            .with_context(|| format!("--report: creating {}", d.display()))?;
+        super::output::prepare_dir(d, "--report")?;
         for f in REPORT_FILES {
             outputs.push(("--report", d.join(f)));
         }

@@ -378,12 +378,12 @@ pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
         .collect::<Result<Vec<_>, _>>()?;
     let merged = merge_parts(&parts)?;
     let records = shard_records(&args.dirs, &parts)?;
-    let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
     let order = controller_order(&args.dirs[0], &merged);
-    // Everything is read and checked before the first file is written, so a refused merge
-    // leaves --out as it was.
+    // Everything is read and checked before --out is created or locked, so a refused merge
+    // leaves --out as it was (a missing one is not created).
     let rows = read_trajectories(&args.dirs, &parts, &records)?;
     let (frame_text, mut frame) = read_frames(&args.dirs, &records)?;
+    let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
     let stats: Vec<(String, dsmpc::sim::ControllerStatistics)> = order
         .iter()
         .filter_map(|n| merged.controllers.get(n).map(|a| (n.clone(), a.finish())))

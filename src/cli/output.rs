@@ -128,6 +128,26 @@ pub(crate) fn claim_file(path: &Path, option: &str, force: bool) -> anyhow::Resu
     Ok(lock)
 }
 
+/// Prepares the output directory `dir` of `option` (files are then claimed in it one by one):
+/// refused when something other than a directory is there (a symlink to one included: the
+/// files would land elsewhere), created otherwise.
+pub(crate) fn prepare_dir(dir: &Path, option: &str) -> anyhow::Result<()> {
+    if let Ok(meta) = std::fs::symlink_metadata(dir) {
+        if !meta.is_dir() {
+            return Err(refuse(
+                option,
+                format!(
+                    "{} is {}, not a directory",
+                    dir.display(),
+                    dsmpc::report::file_kind(&meta.file_type())
+                ),
+            ));
+        }
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| refuse(option, format!("cannot create {}: {e}", dir.display())))
+}
+
 /// The identity of a path for comparisons: the file's device and inode when it exists (so
 /// that a hard link or another spelling of one file is recognized), otherwise the absolute
 /// path with its directory resolved.

@@ -73,6 +73,9 @@ pub struct StepReport {
     pub qp_status: QpStatus,
     /// Wall time of the whole step (estimator, data, solve).
     pub solve_time: Duration,
+    /// The fallback's candidate input could not be projected onto U and was clipped into it
+    /// ([`InputProjector::project`](crate::controller::InputProjector::project)).
+    pub input_clipped: bool,
 }
 
 /// A receding-horizon controller: at each step it maps the measured state and the desired

@@ -1560,6 +1560,7 @@ impl Controller for TrackingMpc {
                 qp_status = b.solve(&self.q, &self.b, &mut self.y);
             }
         }
+        let mut clipped = false;
         let status = if qp_status == QpStatus::Solved {
             u.copy_from(&self.y.rows(d.c_offset, m));
             add_mat_vec(&d.feedback.k, x.as_slice(), 1.0, u.as_mut_slice());
@@ -1606,7 +1607,9 @@ impl Controller for TrackingMpc {
                 self.projector = InputProjector::new(&c.g, &c.g_rhs).ok();
             }
             if let Some(p) = self.projector.as_mut() {
+                let before = p.clipped();
                 p.project(u);
+                clipped = p.clipped() > before;
             }
             StepStatus::Fallback
         };
@@ -1615,6 +1618,7 @@ impl Controller for TrackingMpc {
             status,
             qp_status,
             solve_time: t0.elapsed(),
+            input_clipped: clipped,
         })
     }
 }

@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Bytes of the target's name kept in its temporary and lock names: with the dot, the
 /// process id, a counter and the suffix they stay within the 255 bytes of a file name.
-const NAME_PREFIX_BYTES: usize = 180;
+pub const NAME_PREFIX_BYTES: usize = 180;
 
 /// The longest prefix of `name` of at most [`NAME_PREFIX_BYTES`] bytes that ends on a
 /// character boundary, followed by a hash of the whole name when it was cut (so that two

@@ -12,7 +12,7 @@ mod summary;
 
 pub use atomic::{
     check_replaceable, file_kind, is_temporary_of, short_name, temporary_path, write_atomic,
-    write_atomic_bytes,
+    write_atomic_bytes, NAME_PREFIX_BYTES,
 };
 pub use checksum::{checksum_hex, Fnv1a, HashingWriter};
 pub use design_report::{design_json, design_text};

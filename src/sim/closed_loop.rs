@@ -55,6 +55,8 @@ pub struct Realization {
     pub disturbances: DMatrix<f64>,
     /// Whether step k used the fallback policy.
     pub fallback: Vec<bool>,
+    /// Steps whose fallback input had to be clipped into U (the projection failed).
+    pub clipped_inputs: usize,
     /// Step times.
     pub step_times: Vec<Duration>,
 }
@@ -78,6 +80,7 @@ pub fn simulate(
     let mut outputs = DMatrix::zeros(p, t + 1);
     let mut setpoints = DMatrix::zeros(p, t + 1);
     let mut fallback = Vec::with_capacity(t);
+    let mut clipped_inputs = 0usize;
     let mut nominal: Option<DMatrix<f64>> = None;
     let mut step_times = Vec::with_capacity(t);
     let mut x = settings.x0.clone();
@@ -93,6 +96,7 @@ pub fn simulate(
         setpoints.set_column(k, &s);
         let rep = controller.step(&x, &s, &mut u)?;
         fallback.push(rep.status == StepStatus::Fallback);
+        clipped_inputs += usize::from(rep.input_clipped);
         step_times.push(rep.solve_time);
         inputs.set_column(k, &u);
         if let Some(z) = controller.nominal_state() {
@@ -123,6 +127,7 @@ pub fn simulate(
         nominal,
         disturbances: w.columns(0, t).into_owned(),
         fallback,
+        clipped_inputs,
         step_times,
     })
 }

@@ -71,6 +71,9 @@ pub struct ControllerStatistics {
     /// Number of (realization, step) pairs where the OCP was infeasible or failed and the
     /// fallback policy chose the input.
     pub infeasible_steps: usize,
+    /// Of those, the steps whose fallback input could not be projected onto U and was clipped
+    /// into it (along the segment from U's Chebyshev centre; issue 24 #20).
+    pub clipped_inputs: usize,
     /// Step time statistics in µs.
     pub solve_time_us: SolveTimeStats,
     /// Mean over realizations of Σ_{k<T} ‖x_k − x_s‖²_Q + ‖u_k − u_s‖²_R, where (x_s, u_s) is
@@ -372,6 +375,10 @@ pub struct ControllerAccumulator {
     inputs: SeriesAccumulator,
     input_violations: u64,
     infeasible_steps: u64,
+    /// Fallback inputs clipped into U because the projection failed (issue 24 #20); absent
+    /// in accumulators of older versions (0).
+    #[serde(default)]
+    clipped_inputs: u64,
     step_times_us: QuantileSketch,
     cost: ExactSum,
     offset: Vec<ExactSum>,
@@ -527,6 +534,7 @@ impl ControllerAccumulator {
         }
         self.cost.add(cost);
         self.infeasible_steps += real.fallback.iter().filter(|f| **f).count() as u64;
+        self.clipped_inputs += real.clipped_inputs as u64;
         for t in &real.step_times {
             self.step_times_us.add(t.as_secs_f64() * 1e6);
         }
@@ -583,6 +591,7 @@ impl ControllerAccumulator {
         self.inputs.merge(&other.inputs);
         self.input_violations += other.input_violations;
         self.infeasible_steps += other.infeasible_steps;
+        self.clipped_inputs += other.clipped_inputs;
         self.step_times_us.merge(&other.step_times_us);
         self.cost.merge(&other.cost);
         for (a, b) in self.offset.iter_mut().zip(other.offset.iter()) {
@@ -766,6 +775,7 @@ impl ControllerAccumulator {
             q95_input: self.inputs.quantile(0.95),
             input_violations: self.input_violations as usize,
             infeasible_steps: self.infeasible_steps as usize,
+            clipped_inputs: self.clipped_inputs as usize,
             solve_time_us: SolveTimeStats {
                 median: self.step_times_us.quantile(0.5),
                 p99: self.step_times_us.quantile(0.99),
@@ -896,6 +906,7 @@ mod tests {
             fallback: (0..t)
                 .map(|k| (seed + k as u64).is_multiple_of(5))
                 .collect(),
+            clipped_inputs: 0,
             step_times: (0..t)
                 .map(|k| Duration::from_nanos(100 + seed * k as u64))
                 .collect(),
