@@ -182,6 +182,11 @@ fn rescaled(text: &str, u: &Units) -> String {
     }
     set_vector(&mut doc["constraints"]["input"]["g"], scale_u);
 
+    // Robust tube MPC's ε (E ⊆ F_∞ ⊕ B_∞(ε), Raković et al.) is a length in state units,
+    // stated by the scenario (default 1e-4): restated like every other datum. Left at 1e-4, the
+    // restated problem asks a different accuracy (η then differs at 1e-5 relative).
+    let eps = 1e-4 * u.sx.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+    doc["controller"]["rpi_epsilon"] = toml_edit::value(eps);
     set_matrix(&mut doc["controller"]["Q"], |q| &s_inv * q * &s_inv * c);
     set_matrix(&mut doc["controller"]["R"], |r| r * c / (su * su));
     set_vector(&mut doc["simulation"]["x0"], scale_x);
@@ -360,19 +365,16 @@ fn restated_dcdc_in_units_of_1e_minus_6() {
 }
 
 #[test]
-#[ignore = "open (issue 24, #7): robust tube MPC's RPI set / tube gain has absolute tolerances; eta[0][0] differs at 1e-5 relative"]
 fn restated_dcdc_in_units_of_1e_minus_3() {
     uniform(1e-3);
 }
 
 #[test]
-#[ignore = "open (issue 24, #7): robust tube MPC's RPI set / tube gain has absolute tolerances; eta[0][0] differs at 1e-5 relative"]
 fn restated_dcdc_in_units_of_1e3() {
     uniform(1e3);
 }
 
 #[test]
-#[ignore = "open (issue 24, #7): robust tube MPC's RPI set / tube gain has absolute tolerances; eta[0][0] differs at 1e-5 relative"]
 fn restated_dcdc_in_units_of_1e6() {
     uniform(1e6);
 }
@@ -380,7 +382,7 @@ fn restated_dcdc_in_units_of_1e6() {
 /// Different units per state (x1 in thousandths, x2 in thousands), the input in millis and
 /// the output (x2) in its own state's units, the cost kept in the input's units.
 #[test]
-#[ignore = "open (issue 24, #7): robust tube MPC's terminal set has 10 rows instead of 9 in mixed units"]
+#[ignore = "open (issue 24, #7): rpi_epsilon is an ∞-norm ball in state units, which no single ε restates under per-state scaling (rtmpc's terminal set: 10 rows instead of 9); needs a per-state (relative) ε"]
 fn restated_dcdc_is_the_same_problem_mixed_units() {
     let base = study(DEFAULT_SCENARIO, RUNS);
     let u = Units {
