@@ -311,3 +311,54 @@ pub(crate) fn w_centred(key: &str, w: &DisturbanceSet) -> Result<(), InputError>
     }
     Ok(())
 }
+
+/// Why [`read_bounded_text`] could not read a file as text.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum ReadFailure {
+    /// The operating system's error (missing, no permission, …).
+    Io(String),
+    /// Not a regular file: a directory (`true`), or a device, a pipe or a socket.
+    NotRegular {
+        /// Whether it is a directory.
+        is_dir: bool,
+    },
+    /// Larger than the bound: its size when known before reading, `None` when it grew past
+    /// the bound while being read.
+    TooLarge(Option<u64>),
+    /// Not UTF-8: the 1-based line and the byte offset of the first invalid byte.
+    NotUtf8 {
+        /// Line.
+        line: usize,
+        /// Byte offset.
+        byte: usize,
+    },
+}
+
+/// Reads `path` as UTF-8 text of at most `max` bytes: checked to be a regular file before it
+/// is opened (a named pipe is never opened, so it cannot block; `/dev/zero` is refused), and
+/// read one byte past the bound at most (a file may grow after the check). The one reader of
+/// the scenario and the identification data files; each formats the failure in its words.
+pub(crate) fn read_bounded_text(path: &std::path::Path, max: u64) -> Result<String, ReadFailure> {
+    use std::io::Read;
+    let io = |e: std::io::Error| ReadFailure::Io(e.to_string());
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(ReadFailure::NotRegular {
+            is_dir: meta.is_dir(),
+        });
+    }
+    if meta.len() > max {
+        return Err(ReadFailure::TooLarge(Some(meta.len())));
+    }
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    file.take(max + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > max {
+        return Err(ReadFailure::TooLarge(None));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let byte = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..byte].iter().filter(|&&b| b == b'\n').count() + 1;
+        ReadFailure::NotUtf8 { line, byte }
+    })
+}

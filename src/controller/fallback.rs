@@ -16,7 +16,7 @@ pub struct InputProjector {
     out: DVector<f64>,
     gu: DVector<f64>,
     cand: DVector<f64>,
-    /// A point of U (its Chebyshev centre, radius capped at 1): the anchor of the clip.
+    /// A point of U (its Chebyshev centre): the anchor of the clip.
     inner: Option<DVector<f64>>,
     /// Candidates that had to be clipped because the projection failed.
     clipped: usize,
@@ -144,27 +144,15 @@ impl InputProjector {
     }
 }
 
-/// The centre of the largest ball in {u : G u ≤ g} (radius capped at 1, so that an unbounded
-/// U still has one): an LP over (u, r). `None` when U is empty or the LP fails.
+/// A point of U = {u : G u ≤ g} to clip towards: its Chebyshev centre
+/// ([`HPolytope::chebyshev_center`](crate::sets::HPolytope::chebyshev_center)). `None` when U
+/// is empty or the LP fails.
 fn chebyshev_centre(g: &DMatrix<f64>, g_rhs: &DVector<f64>) -> Option<DVector<f64>> {
-    let (r, m) = (g.nrows(), g.ncols());
-    let mut a = DMatrix::zeros(r + 1, m + 1);
-    a.view_mut((0, 0), (r, m)).copy_from(g);
-    for i in 0..r {
-        a[(i, m)] = g.row(i).norm();
-    }
-    a[(r, m)] = 1.0;
-    let mut b = DVector::zeros(r + 1);
-    b.rows_mut(0, r).copy_from(g_rhs);
-    b[r] = 1.0;
-    let mut c = DVector::zeros(m + 1);
-    c[m] = -1.0;
-    match crate::sets::solve_lp(&c, &a, &b) {
-        Ok(crate::sets::LpOutcome::Optimal { x, .. }) if x[m] >= 0.0 => {
-            Some(x.rows(0, m).into_owned())
-        }
-        _ => None,
-    }
+    crate::sets::HPolytope::new(g.clone(), g_rhs.clone())
+        .and_then(|p| p.chebyshev_center())
+        .ok()
+        .flatten()
+        .map(|(centre, _)| centre)
 }
 
 #[cfg(test)]

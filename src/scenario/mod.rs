@@ -748,37 +748,22 @@ impl Scenario {
     /// The text of a scenario file, read as [`Scenario::from_file`] reads it: a regular file
     /// of at most [`MAX_SCENARIO_BYTES`] bytes of UTF-8.
     pub fn read_text(path: &Path) -> Result<String, ScenarioError> {
-        use std::io::Read;
-        let io = |reason: String| ScenarioError::Io {
+        use crate::checks::ReadFailure;
+        crate::checks::read_bounded_text(path, MAX_SCENARIO_BYTES).map_err(|f| ScenarioError::Io {
             path: path.display().to_string(),
-            reason,
-        };
-        let meta = std::fs::metadata(path).map_err(|e| io(e.to_string()))?;
-        if !meta.is_file() {
-            return Err(io("not a regular file (a scenario is a TOML file)".into()));
-        }
-        if meta.len() > MAX_SCENARIO_BYTES {
-            return Err(io(format!(
-                "{} bytes; a scenario file may have at most {MAX_SCENARIO_BYTES}",
-                meta.len()
-            )));
-        }
-        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
-        let mut bytes = Vec::new();
-        // The file may grow after the check: read one byte past the limit at most.
-        file.take(MAX_SCENARIO_BYTES + 1)
-            .read_to_end(&mut bytes)
-            .map_err(|e| io(e.to_string()))?;
-        if bytes.len() as u64 > MAX_SCENARIO_BYTES {
-            return Err(io(format!(
-                "more than {MAX_SCENARIO_BYTES} bytes; a scenario file may have at most that"
-            )));
-        }
-        String::from_utf8(bytes).map_err(|e| {
-            io(format!(
-                "not UTF-8 text (byte {})",
-                e.utf8_error().valid_up_to()
-            ))
+            reason: match f {
+                ReadFailure::Io(e) => e,
+                ReadFailure::NotRegular { .. } => {
+                    "not a regular file (a scenario is a TOML file)".into()
+                }
+                ReadFailure::TooLarge(Some(len)) => {
+                    format!("{len} bytes; a scenario file may have at most {MAX_SCENARIO_BYTES}")
+                }
+                ReadFailure::TooLarge(None) => format!(
+                    "more than {MAX_SCENARIO_BYTES} bytes; a scenario file may have at most that"
+                ),
+                ReadFailure::NotUtf8 { byte, .. } => format!("not UTF-8 text (byte {byte})"),
+            },
         })
     }
 

@@ -115,42 +115,29 @@ pub const MAX_DATA_BYTES: u64 = 1 << 30;
 /// named pipe is never opened and cannot block; the read stops one byte past the bound if the
 /// file grows meanwhile).
 pub fn read_data_file(path: &std::path::Path) -> Result<String, DataError> {
-    use std::io::Read;
-    let fail = |reason: String| DataError::File {
+    use crate::checks::ReadFailure;
+    crate::checks::read_bounded_text(path, MAX_DATA_BYTES).map_err(|f| DataError::File {
         path: crate::display::OneLine(&path.display().to_string()).to_string(),
-        reason,
-    };
-    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
-    if !meta.is_file() {
-        return Err(fail(format!(
-            "is {}, not a regular file (the data are a CSV file)",
-            if meta.is_dir() {
-                "a directory"
-            } else {
-                "a device, a pipe or a socket"
+        reason: match f {
+            ReadFailure::Io(e) => e,
+            ReadFailure::NotRegular { is_dir } => format!(
+                "is {}, not a regular file (the data are a CSV file)",
+                if is_dir {
+                    "a directory"
+                } else {
+                    "a device, a pipe or a socket"
+                }
+            ),
+            ReadFailure::TooLarge(Some(len)) => {
+                format!("{len} bytes; a data file may have at most {MAX_DATA_BYTES}")
             }
-        )));
-    }
-    if meta.len() > MAX_DATA_BYTES {
-        return Err(fail(format!(
-            "{} bytes; a data file may have at most {MAX_DATA_BYTES}",
-            meta.len()
-        )));
-    }
-    let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
-    file.take(MAX_DATA_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| fail(e.to_string()))?;
-    if bytes.len() as u64 > MAX_DATA_BYTES {
-        return Err(fail(format!(
-            "more than {MAX_DATA_BYTES} bytes; a data file may have at most that"
-        )));
-    }
-    String::from_utf8(bytes).map_err(|e| {
-        let at = e.utf8_error().valid_up_to();
-        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
-        fail(format!("not UTF-8 text (line {line}, byte {at})"))
+            ReadFailure::TooLarge(None) => {
+                format!("more than {MAX_DATA_BYTES} bytes; a data file may have at most that")
+            }
+            ReadFailure::NotUtf8 { line, byte } => {
+                format!("not UTF-8 text (line {line}, byte {byte})")
+            }
+        },
     })
 }
 
