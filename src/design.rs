@@ -406,7 +406,7 @@ impl ControllerSettings {
         let eps = self.rpi.epsilon;
         if !(eps > 0.0 && eps.is_finite()) {
             return Err(invalid(
-                "controller.rpi_epsilon",
+                self.rpi.accuracy.key(),
                 format!("must be positive and finite, got {}", Num(eps)),
             ));
         }

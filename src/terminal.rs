@@ -244,7 +244,7 @@ impl<'a> GilbertTan<'a> {
             Some(t) => (t.start_x.clone(), t.start_u.clone()),
             None => (inp.eta_bar.clone(), inp.mu_bar.clone()),
         };
-        let block0 = mode2_rows(inp, &eye, &start.0, &start.1);
+        let block0 = mode2_rows(inp, &eye, &(inp.f - &start.0), &(inp.g_rhs - &start.1));
         let base = stack(&[(ss_a.clone(), ss_b.clone()), block0], cols);
         let lp_err = TerminalError::Lp;
         let Some(mut lp) = PreparedLp::new(&base.0, &base.1).map_err(lp_err)? else {
@@ -345,10 +345,16 @@ impl<'a> GilbertTan<'a> {
                 None => (self.inp.eta_bar.clone(), self.inp.mu_bar.clone()),
             };
             let phi_t = &self.powers[next - 1] * self.inp.phi;
-            let (a, b) = mode2_rows(self.inp, &phi_t, &bound.0, &bound.1);
+            let (f, g) = (self.inp.f, self.inp.g_rhs);
+            let (a, b) = mode2_rows(self.inp, &phi_t, &(f - &bound.0), &(g - &bound.1));
             let exact = self.binding(&a, &b);
             let limit = if self.inp.tail.is_some() {
-                let (_, bl) = mode2_rows(self.inp, &phi_t, self.inp.eta_bar, self.inp.mu_bar);
+                let (_, bl) = mode2_rows(
+                    self.inp,
+                    &phi_t,
+                    &(f - self.inp.eta_bar),
+                    &(g - self.inp.mu_bar),
+                );
                 self.binding(&a, &bl)
             } else {
                 exact.clone()

@@ -92,13 +92,25 @@ pub fn min_tightening_gain(problem: &Problem, start: &DMatrix<f64>) -> (DMatrix<
         tightening_ratio(problem, &k)
     };
     let x0: Vec<f64> = start.as_slice().to_vec();
-    let scale = start.amax().max(1e-3);
-    // Initial simplex: the start and one step along each entry (a fifth of the entry, at least
-    // a twentieth of the gain's size).
+    // Initial simplex: the start and one step along each entry, a fifth of the entry, at
+    // least a twentieth of the entry's natural size |K|_row i · |K|_column j / |K|_max. That
+    // size scales like the entry when inputs and states change units (K' = S_u K S_x⁻¹), so
+    // the search, whose moves are affine, finds the same gain in any units; one size for all
+    // entries (|K|_max) did not (issue 24, #7: robust tube MPC's α differed by 9 % between two
+    // statements of DC-DC).
+    let top = start.amax();
+    let natural = |e: usize| -> f64 {
+        let (i, j) = (e % m, e / m);
+        if top > 0.0 && top.is_finite() {
+            start.row(i).amax() * start.column(j).amax() / top
+        } else {
+            1e-3
+        }
+    };
     let mut pts: Vec<(Vec<f64>, f64)> = vec![(x0.clone(), f(&x0))];
     for e in 0..dim {
         let mut x = x0.clone();
-        x[e] += (0.2 * x0[e].abs()).max(0.05 * scale);
+        x[e] += (0.2 * x0[e].abs()).max(0.05 * natural(e));
         let v = f(&x);
         pts.push((x, v));
     }

@@ -77,8 +77,15 @@ fn each_field_changed_by_hand_is_caught_with_its_key() {
             Box::new(|p| p.controller.terminal.lambda = 1.0),
         ),
         (
-            "controller.rpi_epsilon",
+            "controller.rpi_relative_epsilon",
             Box::new(|p| p.controller.rpi.epsilon = f64::NAN),
+        ),
+        (
+            "controller.rpi_epsilon",
+            Box::new(|p| {
+                p.controller.rpi.epsilon = f64::NAN;
+                p.controller.rpi.accuracy = dsmpc::tightening::RpiAccuracy::Absolute;
+            }),
         ),
         (
             "controller.rpi_max_s",

@@ -144,13 +144,16 @@ fn summary_of(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
-/// A diverging plant: values the exact sums cannot hold make the means NaN (`null`) and are
-/// counted, NaN states count as violations, the divergence is reported per controller, and the
-/// study still ends with a complete summary (no figures, said on stderr).
+/// A diverging plant: the exact sums hold every finite value (a mean cost of 1e22 is a number,
+/// not NaN), values they cannot hold (non-finite) make the means NaN (`null`) and are counted,
+/// NaN states count as violations, the divergence is reported per controller, and the study
+/// still ends with a complete summary (no figures, said on stderr).
 #[test]
 fn diverging_closed_loops_are_counted_not_dropped() {
     let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-    // A = 1.5 I, 58 steps: states reach ~1e10, costs ~1e21 exceed what the sums hold.
+    // A = 1.5 I, 58 steps: states reach ~1e10, costs ~1e21. The sums' old limit of 1e20 made
+    // this mean NaN; the sums are exact at any magnitude, and a state of 1e10 is not yet
+    // "diverged" (1e20 times the scale the constraints give it, issue 24, #7).
     let f = tmp.join("hostile_a15.toml");
     std::fs::write(&f, dcdc_with_plant_a("[[1.5, 0.0], [0.0, 1.5]]")).unwrap();
     let out = tmp.join("hostile_a15_out");
@@ -158,8 +161,10 @@ fn diverging_closed_loops_are_counted_not_dropped() {
     assert_eq!(code, Some(0), "{stderr}");
     let v = summary_of(&out);
     let c = &v["controllers"]["dsrmpc"];
-    assert!(c["mean_cost"].is_null(), "{}", c["mean_cost"]);
-    assert!(c["values_not_summed"].as_u64().unwrap() >= 6);
+    let cost = c["mean_cost"].as_f64().expect("a finite mean cost");
+    assert!(cost > 1e20 && cost.is_finite(), "{cost:e}");
+    assert_eq!(c["values_not_summed"].as_u64(), Some(0));
+    assert_eq!(c["diverged_runs"].as_u64(), Some(0));
 
     // A = 3 I, 1000 steps: states overflow to inf and NaN from step ~650 on; every step still
     // counts as violated, and every realization as diverged.

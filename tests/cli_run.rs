@@ -491,7 +491,7 @@ fn a_failing_tube_design_keeps_its_table() {
     let o = dsmpc(&["design", path, "--controller", "rtmpc"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("support of E along h = 2.0656"), "{err}");
+    assert!(err.contains("support of E along h = 2.0657"), "{err}");
     // The operating region's hard rows are named by the region.
     assert!(err.contains("the region's x1 <= 2.6: f = 2.6000"), "{err}");
     assert!(err.contains("<- no room"), "{err}");
@@ -499,11 +499,11 @@ fn a_failing_tube_design_keeps_its_table() {
     assert!(
         last.starts_with("error: ")
             && last.contains("leaves no room")
-            && last.contains("constraints.state[0]: f = 2.0000, support of E along h = 2.0656"),
+            && last.contains("constraints.state[0]: f = 2.0000, support of E along h = 2.0657"),
         "{last}"
     );
     // No full-precision floats in the report.
-    assert!(!err.contains("2.0656442042"), "{err}");
+    assert!(!err.contains("2.0657207"), "{err}");
 }
 
 /// Found in review: `--force` once removed the earlier outputs before anything was checked,

@@ -345,3 +345,47 @@ fn smpc_is_recursively_feasible_without_mismatch() {
     assert_eq!(infeasible("smpc"), 0);
     assert!(infeasible("dsrmpc") > 1000, "{}", infeasible("dsrmpc"));
 }
+
+/// The terminal set of every shipped scenario and every controller with constant mode-2
+/// back-offs maps into itself under the mode-2 step. Regression (issue 24, #7): Gilbert–Tan's
+/// test ran on rows with the back-offs η̄ as their right-hand sides instead of f − η̄; for
+/// nominal MPC (η̄ = 0) the base set was the single point 0, every test passed at t = 0, and
+/// N* was 0 whatever the system. On masses.toml the nominal terminal set was then exceeded by
+/// 0.57 on its row 304 (not invariant), and the other controllers' N* was found for the
+/// wrong set (43 on DC-DC, now 1, with the same 12 rows left after the redundancy removal).
+#[test]
+fn every_shipped_terminal_set_maps_into_itself() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios");
+    let mut checked = 0;
+    for name in [
+        "dcdc.toml",
+        "dcdc_paper.toml",
+        "dcdc_recursive.toml",
+        "dcdc_small_d.toml",
+        "dcdc_tight_d.toml",
+        "masses.toml",
+        "tube_n3.toml",
+    ] {
+        let s = Scenario::from_file(&std::path::Path::new(dir).join(name)).unwrap();
+        for kind in [
+            ControllerKind::Nominal,
+            ControllerKind::Dsrmpc,
+            ControllerKind::Smpc,
+        ] {
+            let d = match TrackingDesign::new(&s.problem, kind) {
+                Ok(d) => d,
+                Err(e) if e.is_not_applicable() => continue,
+                Err(e) => panic!("{name} {kind:?}: {e}"),
+            };
+            let (excess, row) = terminal_invariance_excess(&d);
+            let scale = d.terminal.b.amax();
+            assert!(
+                excess <= 1e-9 * scale,
+                "{name} {kind:?}: the terminal set (N* = {}) is exceeded by {excess:e} on its row {row}",
+                d.terminal.n_star
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 18, "only {checked} designs checked");
+}

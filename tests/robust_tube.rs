@@ -426,6 +426,7 @@ fn the_rpi_search_stops_early_with_its_estimate() {
     let delta = DisturbanceSet::Box(BoxSet::new(dvector![-1.0, -1.0], dvector![1.0, 1.0]).unwrap());
     let settings = RpiSettings {
         max_s: 1000,
+        accuracy: dsmpc::tightening::RpiAccuracy::Absolute,
         ..Default::default()
     };
     match mrpi_outer(&phi, &delta, &DMatrix::zeros(0, 2), &settings) {

@@ -182,11 +182,9 @@ fn rescaled(text: &str, u: &Units) -> String {
     }
     set_vector(&mut doc["constraints"]["input"]["g"], scale_u);
 
-    // Robust tube MPC's ε (E ⊆ F_∞ ⊕ B_∞(ε), Raković et al.) is a length in state units,
-    // stated by the scenario (default 1e-4): restated like every other datum. Left at 1e-4, the
-    // restated problem asks a different accuracy (η then differs at 1e-5 relative).
-    let eps = 1e-4 * u.sx.iter().fold(0.0f64, |m, a| m.max(a.abs()));
-    doc["controller"]["rpi_epsilon"] = toml_edit::value(eps);
+    // Robust tube MPC's ε is relative by default (E ⊆ (1 + ε) F_∞, `rpi_relative_epsilon`), so
+    // it needs no restating; the absolute `rpi_epsilon` (a length in state units, which no one
+    // value restates under per-state scaling) is not used here.
     set_matrix(&mut doc["controller"]["Q"], |q| &s_inv * q * &s_inv * c);
     set_matrix(&mut doc["controller"]["R"], |r| r * c / (su * su));
     set_vector(&mut doc["simulation"]["x0"], scale_x);
@@ -353,13 +351,11 @@ fn uniform(s: f64) {
 }
 
 #[test]
-#[ignore = "open (issue 24, #7): the terminal set's LPs (src/sets/simplex.rs) have absolute tolerances; N* not found below 1000"]
 fn restated_dcdc_in_units_of_1e_minus_9() {
     uniform(1e-9);
 }
 
 #[test]
-#[ignore = "open (issue 24, #7): the terminal set's LPs (src/sets/simplex.rs) have absolute tolerances; N* not found below 1000"]
 fn restated_dcdc_in_units_of_1e_minus_6() {
     uniform(1e-6);
 }
@@ -379,10 +375,25 @@ fn restated_dcdc_in_units_of_1e6() {
     uniform(1e6);
 }
 
+/// The far ends (issue 24, #7): at 1e-15 every tolerance that had an absolute part (the
+/// active-set QP's `1 + |b_i|`, the row generation's `1 +`, the RPI raise test, the
+/// redundancy LP's cap `b_j + 1`) decided wrongly; at 1e9 and 1e12 the sums' old limit 1e20
+/// made every mean cost NaN and the redundancy cap dropped every row of E.
+#[test]
+fn restated_dcdc_in_units_of_1e_minus_15_and_1e_minus_12() {
+    uniform(1e-15);
+    uniform(1e-12);
+}
+
+#[test]
+fn restated_dcdc_in_units_of_1e9_and_1e12() {
+    uniform(1e9);
+    uniform(1e12);
+}
+
 /// Different units per state (x1 in thousandths, x2 in thousands), the input in millis and
 /// the output (x2) in its own state's units, the cost kept in the input's units.
 #[test]
-#[ignore = "open (issue 24, #7): rpi_epsilon is an ∞-norm ball in state units, which no single ε restates under per-state scaling (rtmpc's terminal set: 10 rows instead of 9); needs a per-state (relative) ε"]
 fn restated_dcdc_is_the_same_problem_mixed_units() {
     let base = study(DEFAULT_SCENARIO, RUNS);
     let u = Units {
@@ -403,4 +414,41 @@ fn restatement_at_unit_scale_is_the_identity() {
     assert_eq!(a.problem.model.a(), b.problem.model.a());
     assert_eq!(a.problem.constraints.f, b.problem.constraints.f);
     assert_eq!(a.simulation.x0, b.simulation.x0);
+}
+
+/// Identification experiments (`dsmpc simulate`) in any units: the same data up to the scale.
+/// An absolute divergence limit (|x| ≤ 1e12) refused the DC-DC plant stated in units of 1e12
+/// (its x0 is 2.5e12, issue 24, #7); the limit is now relative to each state's own scale.
+#[test]
+fn identification_experiments_in_units_of_1e12() {
+    use dsmpc::sets::HPolytope;
+    use dsmpc::sim::{simulate_open_loop, ExcitationKind, ExcitationSettings};
+    let data = |text: &str| {
+        let sc = Scenario::from_toml_str(text, "x").expect("scenario");
+        let c = &sc.problem.constraints;
+        let u_box = HPolytope::new(c.g.clone(), c.g_rhs.clone())
+            .and_then(|p| p.bounding_box())
+            .unwrap();
+        let ex = ExcitationSettings {
+            kind: ExcitationKind::Prbs,
+            amplitude: 0.5,
+            hold: 2,
+        };
+        let w = sc.plant.noise_or(&sc.problem.w);
+        simulate_open_loop(&sc.plant, w, &u_box, &sc.simulation.x0, &ex, (40, 3, 7))
+            .expect("experiments")
+    };
+    let s = 1e12;
+    let base = data(DEFAULT_SCENARIO);
+    let scaled = data(&rescaled(DEFAULT_SCENARIO, &Units::uniform(s)));
+    for (x1, x0) in scaled.states.iter().zip(&base.states) {
+        for (a, b) in x1.iter().zip(x0.iter()) {
+            close(a / s, *b, 3.0, "experiment state");
+        }
+    }
+    for (u1, u0) in scaled.inputs.iter().zip(&base.inputs) {
+        for (a, b) in u1.iter().zip(u0.iter()) {
+            close(a / s, *b, 0.8, "experiment input");
+        }
+    }
 }

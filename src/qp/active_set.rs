@@ -32,7 +32,10 @@ pub struct ActiveSetSettings {
     /// Iteration cap (additions plus removals); reaching it returns [`QpStatus::Failed`], and
     /// the controllers then re-solve with Clarabel. Default 50·(n + m).
     pub max_iter: Option<usize>,
-    /// A constraint counts as satisfied when `A_i y − b_i ≤ feas_tol (1 + |b_i|)`. Default 1e-10.
+    /// A constraint counts as satisfied when `A_i y − b_i ≤ feas_tol (|b_i| + ‖A_i‖₁ ‖y‖_∞)`,
+    /// relative to the magnitude of the row's terms, so the same QP stated in other units is
+    /// solved alike (an absolute `1 +` accepted rows violated by 10 % of their size when the
+    /// states were in units of 1e-9, issue 24, #7). Default 1e-10.
     pub feas_tol: f64,
 }
 
@@ -133,6 +136,9 @@ pub struct ActiveSetQp {
     m: usize,
     /// −A, row-major (m × n): constraint i is n_iᵀy + b_i ≥ 0.
     nrm: Vec<f64>,
+    /// ‖A_i‖₁ per row: with ‖y‖_∞ the magnitude of the row's term A_i y, for the relative
+    /// feasibility test.
+    row_l1: Vec<f64>,
     /// A (m × n, column-major): all slacks b − A y at once by one gemv, vectorized over rows.
     a: DMatrix<f64>,
     /// J₀ = L⁻ᵀ (n × n).
@@ -202,9 +208,11 @@ impl ActiveSetQp {
         let hinv = &lt_inv * lt_inv.transpose();
         let m = a.nrows();
         let mut nrm = vec![0.0; m * n];
+        let mut row_l1 = vec![0.0; m];
         for i in 0..m {
             for k in 0..n {
                 nrm[i * n + k] = -a[(i, k)];
+                row_l1[i] += a[(i, k)].abs();
             }
         }
         let max_iter = settings.max_iter.unwrap_or(50 * (n + m));
@@ -212,6 +220,7 @@ impl ActiveSetQp {
             n,
             m,
             nrm,
+            row_l1,
             a: a.clone(),
             j0: lt_inv,
             hinv,
@@ -470,6 +479,7 @@ impl ActiveSetQp {
             }
         }
         let tol = self.settings.feas_tol;
+        let xmax = self.x.amax();
         // A branch-free first pass (four lanes, so it vectorizes): is any row violated, and is
         // every slack finite (s·0 is NaN exactly for a non-finite s)? In most solves the answer
         // is "none violated" and the search below is skipped.
@@ -477,15 +487,20 @@ impl ActiveSetQp {
         let mut bad = [0.0f64; 4];
         let (s_body, s_rest) = s_all.split_at(m - m % 4);
         let (b_body, b_rest) = b.as_slice().split_at(m - m % 4);
-        for (sv, bv) in s_body.chunks_exact(4).zip(b_body.chunks_exact(4)) {
+        let (l_body, l_rest) = self.row_l1.split_at(m - m % 4);
+        for ((sv, bv), lv) in s_body
+            .chunks_exact(4)
+            .zip(b_body.chunks_exact(4))
+            .zip(l_body.chunks_exact(4))
+        {
             for l in 0..4 {
-                let v = sv[l] + tol * (1.0 + bv[l].abs());
+                let v = sv[l] + tol * (bv[l].abs() + lv[l] * xmax);
                 lo[l] = if v < lo[l] { v } else { lo[l] };
                 bad[l] += sv[l] * 0.0;
             }
         }
-        for (&sv, &bv) in s_rest.iter().zip(b_rest) {
-            let v = sv + tol * (1.0 + bv.abs());
+        for ((&sv, &bv), &lv) in s_rest.iter().zip(b_rest).zip(l_rest) {
+            let v = sv + tol * (bv.abs() + lv * xmax);
             lo[0] = if v < lo[0] { v } else { lo[0] };
             bad[0] += sv * 0.0;
         }
@@ -499,7 +514,7 @@ impl ActiveSetQp {
         let mut best_warm: Option<(usize, f64)> = None;
         for i in 0..m {
             let s = self.s[i];
-            if s < -tol * (1.0 + b[i].abs()) && !self.is_active[i] {
+            if s < -tol * (b[i].abs() + self.row_l1[i] * xmax) && !self.is_active[i] {
                 if best.map(|(_, v)| s < v).unwrap_or(true) {
                     best = Some((i, s));
                 }
@@ -604,7 +619,8 @@ impl ActiveSetQp {
                 self.delete_constraint(l, iq);
                 iq -= 1;
                 sp = self.slack(ip, b);
-                if sp >= -self.settings.feas_tol * (1.0 + b[ip].abs()) {
+                let scale = b[ip].abs() + self.row_l1[ip] * self.x.amax();
+                if sp >= -self.settings.feas_tol * scale {
                     // n_p became satisfied by the partial step; it stays inactive.
                     break;
                 }

@@ -18,7 +18,7 @@ use crate::model::LinearModel;
 use crate::plant::{Plant, ScheduleEntry};
 use crate::sets::{BoxSet, HPolytope};
 use crate::sim::SimulationSettings;
-use crate::tightening::RpiSettings;
+use crate::tightening::{RpiAccuracy, RpiSettings};
 use crate::uncertainty::{
     ComponentShape, DisturbanceSet, MismatchBound, MixtureComponent, StochasticDisturbance,
     StochasticKind, TighteningSource,
@@ -1064,6 +1064,20 @@ impl Scenario {
                 }
             },
         };
+        let (rpi_epsilon, rpi_accuracy) = match (rctl.rpi_epsilon, rctl.rpi_relative_epsilon) {
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "controller.rpi_relative_epsilon",
+                    "cannot be combined with controller.rpi_epsilon: the first is unitless (E ⊆ (1 + ε) F_∞), the second a length in the states' units (E ⊆ F_∞ ⊕ B_∞(ε)); choose one",
+                ))
+            }
+            (Some(e), None) => (e, RpiAccuracy::Absolute),
+            (None, Some(e)) => (e, RpiAccuracy::Relative),
+            (None, None) => {
+                let d = RpiSettings::default();
+                (d.epsilon, d.accuracy)
+            }
+        };
         let q = matrix("controller.Q", &rctl.Q, Some((n, n)))?;
         let rw = matrix("controller.R", &rctl.R, Some((m, m)))?;
         let t = match &rctl.T {
@@ -1083,7 +1097,8 @@ impl Scenario {
             terminal: rctl.terminal.clone(),
             offset_correction: rctl.offset_correction,
             rpi: RpiSettings {
-                epsilon: rctl.rpi_epsilon.unwrap_or(RpiSettings::default().epsilon),
+                epsilon: rpi_epsilon,
+                accuracy: rpi_accuracy,
                 max_s: rctl.rpi_max_s.unwrap_or(RpiSettings::default().max_s),
                 representation: rctl.rpi_representation.unwrap_or_default(),
             },

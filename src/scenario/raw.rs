@@ -282,8 +282,11 @@ pub struct RawController {
     /// Terminal set settings.
     #[serde(default)]
     pub terminal: TerminalSettings,
-    /// ε of the RPI outer approximation (Raković et al. 2005) for robust tube MPC.
+    /// ε of the RPI outer approximation (Raković et al. 2005) for robust tube MPC, a length in
+    /// the states' units (E ⊆ F_∞ ⊕ B_∞(ε)).
     pub rpi_epsilon: Option<f64>,
+    /// The same ε, unitless (E ⊆ (1 + ε) F_∞); the default reading (1e-4).
+    pub rpi_relative_epsilon: Option<f64>,
     /// The cap on s of the RPI approximation.
     pub rpi_max_s: Option<usize>,
     /// How E enters robust tube MPC's OCP (`auto`, `halfspaces`, `generators`).

@@ -380,9 +380,17 @@ impl HPolytope {
         Self::from_parts_unchecked(a, b)
     }
 
-    /// `max a_j'x` over the rows `others` plus the cap `a_j'x <= b_j + 1` (which keeps the LP
-    /// bounded without hiding redundancy): the value and the maximizer.
-    fn max_over(&self, j: usize, others: &[usize]) -> Result<(f64, DVector<f64>), SetError> {
+    /// `max a_j'x` over the rows `others` plus the cap `a_j'x <= b_j + δ` (which keeps the LP
+    /// bounded without hiding redundancy): the value and the maximizer. δ is the set's size
+    /// (its largest |offset|, 1 if all are 0), and more than the tolerance `tol` of the caller's
+    /// test `value <= b_j + tol`, so a capped maximum never passes for redundant: an absolute
+    /// δ = 1 dropped every row of a set of size 1e12, whose tolerance is larger (issue 24, #7).
+    fn max_over(
+        &self,
+        j: usize,
+        others: &[usize],
+        tol: f64,
+    ) -> Result<(f64, DVector<f64>), SetError> {
         let n = self.dim();
         let rows = others.len() + 1;
         let mut a = DMatrix::<f64>::zeros(rows, n);
@@ -392,7 +400,13 @@ impl HPolytope {
             b[r] = self.b[k];
         }
         a.row_mut(rows - 1).copy_from(&self.a.row(j));
-        b[rows - 1] = self.b[j] + 1.0;
+        let size = self.b.amax();
+        let size = if size > 0.0 && size.is_finite() {
+            size
+        } else {
+            1.0
+        };
+        b[rows - 1] = self.b[j] + size.max(2.0 * tol);
         let c: DVector<f64> = -self.a.row(j).transpose();
         match solve_lp(&c, &a, &b)? {
             LpOutcome::Optimal { x, value } => Ok((-value, x)),
@@ -414,7 +428,7 @@ impl HPolytope {
             }
             let others: Vec<usize> = (0..m).filter(|&k| k != j && kept[k]).collect();
             // A row whose LP fails is kept: keeping a row never changes the set.
-            let value = match self.max_over(j, &others) {
+            let value = match self.max_over(j, &others, tol) {
                 Ok((value, _)) => value,
                 Err(SetError::Solver { .. }) => continue,
                 Err(e) => return Err(e),
@@ -527,7 +541,7 @@ impl HPolytope {
                         continue;
                     }
                     // R does not bound a_j yet (or has no rows): the capped LP gives a point.
-                    LpOutcome::Unbounded => self.max_over(j, &r_rows)?,
+                    LpOutcome::Unbounded => self.max_over(j, &r_rows, tol)?,
                     LpOutcome::Infeasible => {
                         return Err(SetError::Solver {
                             reason: format!(
@@ -572,7 +586,7 @@ impl HPolytope {
                 .copied()
                 .filter(|&i| i != k && kept[i])
                 .collect();
-            let (value, _) = self.max_over(k, &others)?;
+            let (value, _) = self.max_over(k, &others, tol)?;
             if value <= self.b[k] + tol {
                 kept[k] = false;
             }

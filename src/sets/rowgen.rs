@@ -11,7 +11,8 @@ use nalgebra::{DMatrix, DVector};
 use super::{LpOutcome, PreparedLp, SetError};
 
 /// A row outside the working set enters when the maximizer violates it by more than this,
-/// relative to `1 + |a_i| |x| + |b_i|`.
+/// relative to `|a_i| |x| + |b_i|` (no absolute part: a `1 +` let rows of a set stated in
+/// units of 1e-9 be violated by 10 % of their size, issue 24, #7).
 const ROW_TOL: f64 = 1e-10;
 
 /// `max d'x s.t. A x ≤ b` for several d over fixed rows, with a working set kept across the
@@ -110,7 +111,7 @@ impl<'a> RowGenerationLp<'a> {
                 .filter_map(|i| {
                     let scale = self.a.row(i).amax() * xmax + self.b[i].abs();
                     let rel = slack[i] / scale.max(f64::MIN_POSITIVE);
-                    (slack[i] < -ROW_TOL * (1.0 + scale)).then_some((rel, i))
+                    (slack[i] < -ROW_TOL * scale).then_some((rel, i))
                 })
                 .collect();
             if violated.is_empty() {

@@ -11,8 +11,9 @@ use crate::sets::lp::{solve_lp, LpOutcome};
 use crate::sets::polytope::HPolytope;
 use crate::sets::validate::{check_direction, check_same_dim};
 
-/// Tolerance of the redundancy removal that follows [`minkowski_sum`]: rows whose
-/// constraint is implied to within this distance are dropped.
+/// Tolerance of the redundancy removal that follows [`minkowski_sum`], relative to the sum's
+/// size (its largest offset with unit rows): rows whose constraint is implied to within this
+/// fraction of the size are dropped, in any units.
 const MINKOWSKI_REDUNDANCY_TOL: f64 = 1e-9;
 
 /// A convex set described by its support function `sigma_S(d) = sup_{x in S} d'x`.
@@ -249,7 +250,7 @@ pub(crate) fn finite_support(value: Result<f64, SetError>) -> Result<Option<f64>
 
 /// Minkowski sum `P + Q` of two H-polytopes, computed as [`minkowski_sum_outer`] over the
 /// union of both constraint normal sets, followed by [`HPolytope::remove_redundant`] with
-/// tolerance `1e-9`.
+/// tolerance `1e-9` times the sum's size (its largest offset with unit rows).
 ///
 /// This is exact in two dimensions (every edge normal of a sum of polygons is an edge normal
 /// of a summand) and whenever both sets share their normal directions, such as boxes.
@@ -266,7 +267,9 @@ pub fn minkowski_sum(p: &HPolytope, q: &HPolytope) -> Result<HPolytope, SetError
         return Err(SetError::Empty);
     }
     let normals = p.intersect(q)?;
-    minkowski_sum_outer(p, q, normals.a())?.remove_redundant(MINKOWSKI_REDUNDANCY_TOL)
+    let sum = minkowski_sum_outer(p, q, normals.a())?;
+    let size = sum.with_unit_rows().b().amax().max(f64::MIN_POSITIVE);
+    sum.remove_redundant(MINKOWSKI_REDUNDANCY_TOL * size)
 }
 
 #[cfg(test)]

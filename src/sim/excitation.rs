@@ -89,9 +89,52 @@ pub enum ExcitationError {
     },
 }
 
-/// States beyond this magnitude count as diverged (identification in such units is
-/// meaningless and the residuals would lose all digits).
+/// A state beyond this many times its scale counts as diverged (the residuals of such data
+/// would lose all digits). The scale of state i is the largest of |x0_i|, W's extent in i and
+/// the reach Σ_j |B_ij| |u_j| of one input in U ([`experiment_scales`]): relative, so that the
+/// same plant in other units diverges alike (an absolute 1e12 refused DC-DC stated in units of
+/// 1e12, issue 24, #7).
 pub const MAX_EXPERIMENT_STATE: f64 = 1e12;
+
+/// Per state, the scale [`MAX_EXPERIMENT_STATE`] is relative to (see there); a state with no
+/// positive scale gets the largest of the others (1 if none has one).
+pub fn experiment_scales(
+    plant: &Plant,
+    w: &StochasticDisturbance,
+    u_box: &BoxSet,
+    x0: &DVector<f64>,
+) -> Vec<f64> {
+    let n = x0.len();
+    let w_box = w.set().bounding_box().ok();
+    let reach = |v: f64| if v.is_finite() { v.abs() } else { 0.0 };
+    let mut scales: Vec<f64> = (0..n)
+        .map(|i| {
+            let mut s = reach(x0[i]);
+            if let Some(b) = &w_box {
+                if i < b.dim() {
+                    s = s.max(reach(b.lower()[i])).max(reach(b.upper()[i]));
+                }
+            }
+            if i < plant.b.nrows() {
+                let u: f64 = (0..plant.b.ncols().min(u_box.dim()))
+                    .map(|j| {
+                        reach(plant.b[(i, j)])
+                            * reach(u_box.lower()[j]).max(reach(u_box.upper()[j]))
+                    })
+                    .sum();
+                s = s.max(reach(u));
+            }
+            s
+        })
+        .collect();
+    let top = scales.iter().copied().fold(0.0f64, f64::max);
+    let fill = if top > 0.0 { top } else { 1.0 };
+    scales
+        .iter_mut()
+        .filter(|s| !(**s > 0.0))
+        .for_each(|s| *s = fill);
+    scales
+}
 
 /// The most data one call holds in memory (4 GiB, as a study's trajectories).
 pub const MAX_DATA_BYTES: u128 = 4 << 30;
@@ -201,6 +244,10 @@ fn experiments(
         inputs: Vec::with_capacity(runs),
         realization: (0..runs).collect(),
     };
+    let limits: Vec<f64> = experiment_scales(plant, w, u_box, x0)
+        .into_iter()
+        .map(|s| MAX_EXPERIMENT_STATE * s)
+        .collect();
     let (mut x, mut xn) = (x0.clone(), DVector::zeros(n));
     let (mut u, mut wk) = (DVector::zeros(m), DVector::zeros(n));
     let mut dither = DVector::zeros(m);
@@ -249,7 +296,7 @@ fn experiments(
                     f64::INFINITY
                 }
             });
-            if !(magnitude <= MAX_EXPERIMENT_STATE) {
+            if xn.iter().zip(&limits).any(|(v, l)| !(v.abs() <= *l)) {
                 return Err(ExcitationError::Diverged {
                     run,
                     step: k + 1,

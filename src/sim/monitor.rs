@@ -13,7 +13,7 @@ use crate::uncertainty::DisturbanceSet;
 pub struct NoiseMonitor {
     /// The model's W.
     pub set: DisturbanceSet,
-    /// The absolute tolerance: [`super::MISMATCH_TOLERANCE`] × (1 + the largest bound of W).
+    /// The absolute tolerance: [`super::MISMATCH_TOLERANCE`] × the largest bound of W.
     pub tolerance: f64,
 }
 
@@ -26,7 +26,7 @@ impl NoiseMonitor {
             .unwrap_or(0.0);
         Self {
             set,
-            tolerance: super::MISMATCH_TOLERANCE * (1.0 + scale),
+            tolerance: super::MISMATCH_TOLERANCE * scale,
         }
     }
 }

@@ -128,10 +128,39 @@ impl QuantileSketch {
     }
 }
 
-/// Values of this magnitude or more are not summed (counted instead, and every mean over them
-/// reads as NaN), and a state this large marks a diverged closed loop. The sums themselves are
-/// exact for every finite value; the limit is what "diverged" means.
-pub const FIXED_SUM_LIMIT: f64 = 1e20;
+/// A state this many times its scale (the largest |f_j / h_ji| of the state rows that bound
+/// it, [`state_scales`]) marks a diverged closed loop. Relative, so that the same problem
+/// stated in other units diverges alike: an absolute 1e20 (the earlier limit, also on the
+/// sums) turned every mean cost of the DC-DC problem in units of 1e9 into NaN (issue 24, #7).
+pub const DIVERGENCE_FACTOR: f64 = 1e20;
+
+/// Per state i, the largest |f_j / h_ji| over the state rows h_j'x ≤ f_j with h_ji ≠ 0 and
+/// f_j ≠ 0: the extent the constraints give state i, in its own units. A state no such row
+/// touches gets the largest scale of the others (1 when no row has one).
+pub fn state_scales(h: &nalgebra::DMatrix<f64>, f: &nalgebra::DVector<f64>) -> Vec<f64> {
+    let n = h.ncols();
+    let mut scales = vec![0.0f64; n];
+    for j in 0..h.nrows().min(f.len()) {
+        if f[j] == 0.0 || !f[j].is_finite() {
+            continue;
+        }
+        for (i, s) in scales.iter_mut().enumerate() {
+            let hji = h[(j, i)];
+            if hji != 0.0 && hji.is_finite() {
+                let v = (f[j] / hji).abs();
+                if v.is_finite() {
+                    *s = s.max(v);
+                }
+            }
+        }
+    }
+    let top = scales.iter().copied().fold(0.0f64, f64::max);
+    let fill = if top > 0.0 { top } else { 1.0 };
+    scales
+        .into_iter()
+        .map(|s| if s > 0.0 { s } else { fill })
+        .collect()
+}
 
 /// Bit position of 2^0 in an [`ExactSum`]: limb k holds the bits of 2^(64k − 1074) and up, so
 /// the smallest subnormal f64, 2^−1074, is bit 0 and every finite f64 is an integer multiple.
@@ -143,9 +172,9 @@ const LIMB: i128 = 1 << 64;
 /// result does not depend on the order of additions nor on the values' scale, so parallel
 /// and sharded runs agree bit for bit, and sums of 1e-16 or of 1e12 are as exact as sums of
 /// 1 (the fixed-point sum at 2^−40 this replaces read every value below 4.5e-13 as 0).
-/// [`Self::value`] is the exact sum rounded once to the nearest f64. Values it does not sum
-/// (non-finite, or of magnitude ≥ [`FIXED_SUM_LIMIT`]) are counted, and the sum then reads as
-/// NaN: a mean over them is not a number, never a silently smaller one.
+/// [`Self::value`] is the exact sum rounded once to the nearest f64. Values it cannot sum
+/// (non-finite) are counted, and the sum then reads as NaN: a mean over them is not a
+/// number, never a silently smaller one.
 ///
 /// Serialized canonically as `[-]<hex>p<e>` (the sum is the hexadecimal integer times 2^e;
 /// `0` for zero), with `!N` appended when N values were not summed. A plain decimal integer
@@ -247,7 +276,7 @@ impl ExactSum {
 
     /// Adds a value; one it does not sum is counted instead (see the type's doc).
     pub fn add(&mut self, x: f64) {
-        if !(x.is_finite() && x.abs() < FIXED_SUM_LIMIT) {
+        if !x.is_finite() {
             self.dropped = self.dropped.saturating_add(1);
             return;
         }
@@ -437,9 +466,9 @@ mod tests {
         }
 
         /// The sum is exact at any scale: s·v summed equals s times v summed, for s a power of
-        /// two (so that s·v is exact), from 2^-1000 to 2^60 (below `FIXED_SUM_LIMIT`).
+        /// two (so that s·v is exact), from 2^-1000 to 2^1000.
         #[test]
-        fn exact_sum_is_scale_free(v in proptest::collection::vec(-5.0f64..5.0, 1..50), e in -1000i32..60) {
+        fn exact_sum_is_scale_free(v in proptest::collection::vec(-5.0f64..5.0, 1..50), e in -1000i32..1000) {
             let s = 2f64.powi(e);
             let (mut a, mut b) = (ExactSum::default(), ExactSum::default());
             for x in &v { a.add(*x); b.add(*x * s); }

@@ -11,8 +11,11 @@ use crate::plant::{schedule_value, ScheduleEntry};
 use crate::target::TargetCalculator;
 use crate::uncertainty::DisturbanceSet;
 
-/// A hard input constraint counts as violated when `G u > g + HARD_INPUT_TOLERANCE` (the QP
-/// solvers satisfy constraints to about 1e-10).
+/// A hard input constraint counts as violated when
+/// `G_i u > g_i + HARD_INPUT_TOLERANCE · (|g_i| + ‖G_i‖₁ ‖u‖_∞)` (the QP solvers satisfy
+/// constraints to about 1e-10 of that magnitude). Relative, so that a violation is seen in any
+/// units: an absolute 1e-8 was 12 times the input bound of DC-DC stated in units of 1e-9
+/// (issue 24, #7).
 pub const HARD_INPUT_TOLERANCE: f64 = 1e-8;
 
 /// Per-step series: one vector per step.
@@ -84,14 +87,16 @@ pub struct ControllerStatistics {
     /// The number of final steps averaged in `mean_output_offset`.
     pub tail_steps: usize,
     /// State entries that were NaN or infinite (a diverging closed loop). They count as
-    /// violations of every state constraint, and a mean over them (or over values of magnitude
-    /// ≥ `FIXED_SUM_LIMIT`) is NaN, never a sum with them left out.
+    /// violations of every state constraint, and a mean over them is NaN, never a sum with
+    /// them left out.
     pub non_finite_states: usize,
-    /// Realizations whose state became non-finite or reached magnitude `FIXED_SUM_LIMIT`
-    /// (1e20): the closed loop diverged.
+    /// Realizations whose state became non-finite or reached
+    /// [`DIVERGENCE_FACTOR`](crate::sim::sketch::DIVERGENCE_FACTOR) (1e20) times its scale (the
+    /// extent its constraint rows give it): the closed loop diverged.
     pub diverged_runs: usize,
-    /// Values (costs, offsets, states, outputs, inputs) too large or not finite for the exact
-    /// sums; every mean over one of them is NaN (`null` in JSON), not a sum without it.
+    /// Values (costs, offsets, states, outputs, inputs) that are not finite, which the exact
+    /// sums cannot take; every mean over one of them is NaN (`null` in JSON), not a sum
+    /// without it.
     pub values_not_summed: usize,
     /// Per step k = 0..T−1: the fraction of realizations whose true mismatch
     /// d_k = (A_p − A) x_k + (B_p − B) u_k + p_k lies outside D (by more than
@@ -134,9 +139,10 @@ pub struct ControllerStatistics {
     pub tightening_windows: usize,
 }
 
-/// d_k counts as outside D when its excursion exceeds this, relative to 1 + the largest
-/// bound of D (D derived from the mismatch by interval arithmetic is tight, so d_k on its
-/// boundary is common).
+/// d_k counts as outside D when its excursion exceeds this, relative to the largest bound of D
+/// (D derived from the mismatch by interval arithmetic is tight, so d_k on its boundary is
+/// common). No absolute part: `1 +` the bound let d_k leave a D stated in units of 1e-9 by its
+/// whole size unseen (issue 24, #7). The same holds for W's and the region's monitors.
 pub const MISMATCH_TOLERANCE: f64 = 1e-9;
 
 /// What the simulator knows and the controller does not: the true mismatch of each step, to
@@ -151,7 +157,7 @@ pub struct MismatchMonitor {
     pub persistent: Vec<ScheduleEntry>,
     /// D.
     pub set: DisturbanceSet,
-    /// The absolute tolerance: [`MISMATCH_TOLERANCE`] × (1 + the largest bound of D).
+    /// The absolute tolerance: [`MISMATCH_TOLERANCE`] × the largest bound of D.
     pub tolerance: f64,
 }
 
@@ -172,7 +178,7 @@ impl MismatchMonitor {
             delta_b: &plant.b - b,
             persistent: plant.persistent.clone(),
             set,
-            tolerance: MISMATCH_TOLERANCE * (1.0 + scale),
+            tolerance: MISMATCH_TOLERANCE * scale,
         }
     }
 
@@ -222,7 +228,7 @@ pub struct RegionMonitor {
     pub states: crate::sets::BoxSet,
     /// The inputs' box.
     pub inputs: crate::sets::BoxSet,
-    /// The absolute tolerance: [`MISMATCH_TOLERANCE`] × (1 + the largest bound).
+    /// The absolute tolerance: [`MISMATCH_TOLERANCE`] × the largest bound.
     pub tolerance: f64,
 }
 
@@ -236,7 +242,7 @@ impl RegionMonitor {
         Self {
             states,
             inputs,
-            tolerance: MISMATCH_TOLERANCE * (1.0 + scale),
+            tolerance: MISMATCH_TOLERANCE * scale,
         }
     }
 
@@ -384,7 +390,8 @@ pub struct ControllerAccumulator {
     offset: Vec<ExactSum>,
     tail_steps: usize,
     non_finite: u64,
-    /// Realizations with a state that is not finite or of magnitude ≥ `FIXED_SUM_LIMIT`.
+    /// Realizations with a state that is not finite or of magnitude ≥ `DIVERGENCE_FACTOR` times
+    /// its scale.
     #[serde(default)]
     diverged: u64,
     /// Realizations whose first state-constraint violation at k ≥ 1 is at step k.
@@ -499,11 +506,13 @@ impl ControllerAccumulator {
             }
         }
         self.non_finite += real.states.iter().filter(|v| !v.is_finite()).count() as u64;
-        if real
-            .states
-            .iter()
-            .any(|v| !(v.abs() < crate::sim::sketch::FIXED_SUM_LIMIT))
-        {
+        let scales = super::sketch::state_scales(&c.h, &c.f);
+        let n = real.states.nrows().max(1);
+        if real.states.iter().enumerate().any(|(e, v)| {
+            // Column-major: entry e is state e % n.
+            let scale = scales.get(e % n).copied().unwrap_or(1.0);
+            !(v.abs() < super::sketch::DIVERGENCE_FACTOR * scale)
+        }) {
             self.diverged += 1;
         }
         self.states.add(&real.states);
@@ -517,10 +526,15 @@ impl ControllerAccumulator {
         for k in 0..real.inputs.ncols() {
             let u = real.inputs.column(k);
             let gu = &c.g * u;
+            let umax = u.amax();
             if gu
                 .iter()
                 .zip(c.g_rhs.iter())
-                .any(|(a, b)| *a > b + HARD_INPUT_TOLERANCE || !a.is_finite())
+                .enumerate()
+                .any(|(i, (a, b))| {
+                    let l1: f64 = c.g.row(i).iter().map(|v| v.abs()).sum();
+                    *a > b + HARD_INPUT_TOLERANCE * (b.abs() + l1 * umax) || !a.is_finite()
+                })
             {
                 self.input_violations += 1;
             }
@@ -979,7 +993,7 @@ mod tests {
             let r = real(s);
             for (k, o) in outside.iter_mut().enumerate() {
                 let e = (0.1 * r.states[(0, k)]).abs() - 0.05;
-                if e > MISMATCH_TOLERANCE * 1.05 {
+                if e > MISMATCH_TOLERANCE * 0.05 {
                     *o += 1;
                 }
                 worst = worst.max(e);
@@ -990,12 +1004,12 @@ mod tests {
         assert!(expected.iter().any(|&r| r > 0.0));
         assert!((st.d_max_excursion - worst).abs() < 1e-15);
         // The region |x| <= 0.5 is left exactly where d leaves D (d = 0.1 x), counted with the
-        // region's own tolerance: (x_k, u_k) outside by more than 1e-9 × 101.
+        // region's own tolerance: (x_k, u_k) outside by more than 1e-9 × 100.
         let mut region = [0usize; 6];
         for s in 0..20 {
             let r = real(s);
             for (k, o) in region.iter_mut().enumerate() {
-                if r.states[(0, k)].abs() - 0.5 > MISMATCH_TOLERANCE * 101.0 {
+                if r.states[(0, k)].abs() - 0.5 > MISMATCH_TOLERANCE * 100.0 {
                     *o += 1;
                 }
             }

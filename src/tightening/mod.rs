@@ -12,8 +12,8 @@ pub use probabilistic::{
 };
 pub use recursive::{recursive_tubes, step_supports, tube_rows_of, RecursiveInput, RecursiveTubes};
 pub use robust::{
-    disturbance_sum, mrpi_outer, mrpi_outer_checked, RpiError, RpiGenerators, RpiRepresentation,
-    RpiSet, RpiSettings, MAX_HALFSPACE_NORMALS, RPI_WORK_BUDGET,
+    disturbance_sum, mrpi_outer, mrpi_outer_checked, RpiAccuracy, RpiError, RpiGenerators,
+    RpiRepresentation, RpiSet, RpiSettings, MAX_HALFSPACE_NORMALS, RPI_WORK_BUDGET,
 };
 
 use crate::display::Num;

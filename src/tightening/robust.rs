@@ -14,8 +14,14 @@ use crate::uncertainty::DisturbanceSet;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RpiSettings {
-    /// ε of Raković et al.: E ⊆ F_∞ ⊕ B_∞(ε). Scenario key `controller.rpi_epsilon`. Default 1e-4.
+    /// ε of the approximation, read as [`Self::accuracy`] says: relative (unitless,
+    /// E ⊆ (1 + ε) F_∞; scenario key `controller.rpi_relative_epsilon`) or absolute (a length
+    /// in the states' units, E ⊆ F_∞ ⊕ B_∞(ε) of Raković et al.; scenario key
+    /// `controller.rpi_epsilon`). Default 1e-4.
     pub epsilon: f64,
+    /// How ε is measured. Default [`RpiAccuracy::Relative`], the same in any units.
+    #[serde(default)]
+    pub accuracy: RpiAccuracy,
     /// The largest s searched. Default 10 000.
     pub max_s: usize,
     /// How E enters the OCP of robust tube MPC. Scenario key `controller.rpi_representation`.
@@ -27,8 +33,40 @@ impl Default for RpiSettings {
     fn default() -> Self {
         Self {
             epsilon: 1e-4,
+            accuracy: RpiAccuracy::Relative,
             max_s: 10_000,
             representation: RpiRepresentation::Auto,
+        }
+    }
+}
+
+/// How the accuracy ε of the mRPI outer approximation E = (1 − α)⁻¹ F_s is measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RpiAccuracy {
+    /// α(s) ≤ ε/(1 + ε): then α/(1 − α) ≤ ε and E ⊆ F_∞ ⊕ ε F_s ⊆ (1 + ε) F_∞, whatever the
+    /// units of each state (a per-state rescaling leaves s, α and E's shape unchanged).
+    #[default]
+    Relative,
+    /// α(s) ≤ ε/(ε + M(s)) (Raković et al. 2005, Theorem 1): E ⊆ F_∞ ⊕ B_∞(ε), ε a length
+    /// in the states' units (one ε for all states, so its meaning changes with their units).
+    Absolute,
+}
+
+impl RpiAccuracy {
+    /// The scenario key that sets ε in this reading.
+    pub fn key(self) -> &'static str {
+        match self {
+            Self::Relative => "controller.rpi_relative_epsilon",
+            Self::Absolute => "controller.rpi_epsilon",
+        }
+    }
+
+    /// The stopping rule on α(s), for messages.
+    pub fn rule(self) -> &'static str {
+        match self {
+            Self::Relative => "α(s) <= ε/(1 + ε)",
+            Self::Absolute => "α(s) <= ε/(ε + M(s))",
         }
     }
 }
@@ -102,8 +140,10 @@ pub enum RpiError {
         offset: f64,
     },
     /// s passed the cap, or would pass it (or the work budget) by the estimate from ρ(Φ).
-    #[error("controller.rpi_epsilon: no s <= {cap} (controller.rpi_max_s, and at most {} support evaluations) satisfies α(s) <= ε/(ε + M(s)) (at s = {at}: α = {}, M = {}{}); the closed loop is too slow for this ε — raise rpi_epsilon or use a faster feedback", Num(RPI_WORK_BUDGET as f64), Num(*.alpha), Num(*.m), .estimate.map(|e| format!("; α decays like ρ(Φ)^s, so s ≈ {e} would be needed")).unwrap_or_default())]
+    #[error("{}: no s <= {cap} (controller.rpi_max_s, and at most {} support evaluations) satisfies {} (at s = {at}: α = {}, M = {}{}); the closed loop is too slow for this ε — raise {} or use a faster feedback", .accuracy.key(), Num(RPI_WORK_BUDGET as f64), .accuracy.rule(), Num(*.alpha), Num(*.m), .estimate.map(|e| format!("; α decays like ρ(Φ)^s, so s ≈ {e} would be needed")).unwrap_or_default(), .accuracy.key())]
     SCap {
+        /// How ε was measured (names the key and the rule in the message).
+        accuracy: RpiAccuracy,
         /// The cap.
         cap: usize,
         /// The s reached when the search stopped.
@@ -144,8 +184,8 @@ pub enum RpiError {
     #[error("RPI set: {0}")]
     Set(#[from] SetError),
     /// Invalid settings.
-    #[error("controller.rpi_epsilon: must be positive and finite, got {}", Num(*.0))]
-    Epsilon(f64),
+    #[error("{}: must be positive and finite, got {}", .1.key(), Num(*.0))]
+    Epsilon(f64, RpiAccuracy),
 }
 
 /// The most support evaluations (each weighted by its cost: 1 for a box, one per row for a
@@ -294,10 +334,12 @@ fn rot90(v: &DVector<f64>) -> DVector<f64> {
 }
 
 /// Computes the outer ε-approximation of the mRPI set (Raković et al. 2005, Theorem 1 and
-/// Algorithm 1): the smallest s ≥ 1 with α(s) ≤ ε/(ε + M(s)), where
+/// Algorithm 1): the smallest s ≥ 1 with α(s) ≤ ε/(ε + M(s)) ([`RpiAccuracy::Absolute`]) or
+/// α(s) ≤ ε/(1 + ε) ([`RpiAccuracy::Relative`]), where
 /// α(s) = max_i σ_Δ̂(Φ'^s f_i)/g_i over the rows f_i'δ ≤ g_i of Δ̂ and
 /// M(s) = max_j Σ_{i<s} max(σ_Δ̂(Φ'^i e_j), σ_Δ̂(−Φ'^i e_j)); then
-/// E = (1 − α)⁻¹ ⊕_{i<s} Φ^i Δ̂ satisfies Φ E ⊕ Δ̂ ⊆ E and F_∞ ⊆ E ⊆ F_∞ ⊕ B_∞(ε).
+/// E = (1 − α)⁻¹ ⊕_{i<s} Φ^i Δ̂ satisfies Φ E ⊕ Δ̂ ⊆ E and F_∞ ⊆ E ⊆ F_∞ ⊕ B_∞(ε), or
+/// E ⊆ F_∞ ⊕ ε F_s ⊆ (1 + ε) F_∞ (since E = F_s ⊕ α/(1 − α) F_s).
 ///
 /// The H-representation uses support functions only: in 2-D the facet normals of the
 /// Minkowski sum are those of the summands Φ^i Δ̂ (perpendicular to Φ^i times the edges of Δ̂),
@@ -324,14 +366,18 @@ pub fn mrpi_outer_checked(
     check: &dyn Fn(&RpiSet) -> Result<(), RpiError>,
 ) -> Result<RpiSet, RpiError> {
     if !(settings.epsilon > 0.0 && settings.epsilon.is_finite()) {
-        return Err(RpiError::Epsilon(settings.epsilon));
+        return Err(RpiError::Epsilon(settings.epsilon, settings.accuracy));
     }
     let rho = crate::linalg::spectral_radius(phi);
     if !(rho < 1.0) {
         return Err(RpiError::Unstable(rho));
     }
     let n = phi.nrows();
-    let delta_h = as_polytope(delta_set).remove_redundant(1e-12)?;
+    // Tolerances of set operations are distances: relative to the set's own size, so that the
+    // same set stated in other units gives the same rows (issue 24, #7).
+    let delta_p = as_polytope(delta_set);
+    let delta_size = delta_p.with_unit_rows().b().amax().max(f64::MIN_POSITIVE);
+    let delta_h = delta_p.remove_redundant(1e-12 * delta_size)?;
     let delta = delta_set;
     for (i, g) in delta_h.b().iter().enumerate() {
         if *g <= 0.0 {
@@ -376,11 +422,16 @@ pub fn mrpi_outer_checked(
             alpha = alpha.max(delta.support(f)? / delta_h.b()[i]);
         }
         let m = m_sums.iter().copied().fold(0.0, f64::max);
-        let target = settings.epsilon / (settings.epsilon + m);
+        let eps = settings.epsilon;
+        let target = match settings.accuracy {
+            RpiAccuracy::Relative => eps / (1.0 + eps),
+            RpiAccuracy::Absolute => eps / (eps + m),
+        };
         if alpha <= target {
             break (alpha, m);
         }
         let stop = |estimate| RpiError::SCap {
+            accuracy: settings.accuracy,
             cap: settings.max_s,
             at: s,
             alpha,
@@ -472,6 +523,30 @@ fn halfspace_form(
     let delta = &delta;
     let pt = phi.transpose();
     let (n, s) = (phi.nrows(), set.s);
+    // The normals are generated in coordinates x̃ = T⁻¹x with T = diag(E's extent per state),
+    // where every state is of order 1: their de-duplication (a cosine test) and unit length
+    // then mean the same in any units. In the states' own units, with x1 in thousandths and x2
+    // in thousands, normals that differ only in x1 looked equal, facets were lost and the
+    // outer template gave robust tube MPC a 4× input back-off (issue 24, #7). A normal ñ of
+    // x̃ is the normal T⁻¹ñ of x.
+    let mut t = vec![1.0f64; n];
+    for (j, tj) in t.iter_mut().enumerate() {
+        let mut e = DVector::zeros(n);
+        e[j] = 1.0;
+        let up = set.support_exact(&e)?;
+        let dn = set.support_exact(&(-e))?;
+        let r = up.abs().max(dn.abs());
+        if r.is_finite() && r > 0.0 {
+            *tj = r;
+        }
+    }
+    let t_inv = DVector::from_iterator(n, t.iter().map(|v| 1.0 / v));
+    // Φ̃ = T⁻¹ Φ T, rows (covectors) r̃ = T r.
+    let phi_s = DMatrix::from_fn(n, n, |i, j| phi[(i, j)] * t[j] / t[i]);
+    let pt_s = phi_s.transpose();
+    let scale_cols = |m: &DMatrix<f64>| DMatrix::from_fn(m.nrows(), n, |i, j| m[(i, j)] * t[j]);
+    let rows_s = scale_cols(rows);
+    let extra_s = scale_cols(extra_normals);
     // Normals.
     let mut normals: Vec<DVector<f64>> = Vec::new();
     // Unit normals, both signs, without (near-)duplicates: for large i the edges Φ^i t align
@@ -494,31 +569,40 @@ fn halfspace_form(
         e[j] = 1.0;
         push(e, &mut normals);
     }
-    for r in 0..extra_normals.nrows() {
-        push(extra_normals.row(r).transpose(), &mut normals);
+    for r in 0..extra_s.nrows() {
+        push(extra_s.row(r).transpose(), &mut normals);
     }
     if n == 1 {
         // ±e_1 already describes an interval exactly.
     } else if n == 2 {
-        for r in 0..rows.nrows() {
-            let mut edge = rot90(&rows.row(r).transpose());
+        for r in 0..rows_s.nrows() {
+            let mut edge = rot90(&rows_s.row(r).transpose());
             for _ in 0..s {
                 push(rot90(&edge), &mut normals);
-                edge = phi * edge;
+                edge = &phi_s * edge;
                 if normals.len() > MAX_HALFSPACE_NORMALS {
                     break;
                 }
             }
         }
     } else {
-        for r in 0..rows.nrows() {
-            let mut d = rows.row(r).transpose();
+        for r in 0..rows_s.nrows() {
+            let mut d = rows_s.row(r).transpose();
             for _ in 0..=n {
                 push(d.clone(), &mut normals);
-                d = &pt * d;
+                d = &pt_s * d;
             }
         }
     }
+    // Back to the states' units, unit length there.
+    let normals: Vec<DVector<f64>> = normals
+        .into_iter()
+        .map(|v| {
+            let w = v.component_mul(&t_inv);
+            let nw = w.norm();
+            w / nw
+        })
+        .collect();
     let k = normals.len();
     if k > MAX_HALFSPACE_NORMALS {
         return Err(RpiError::TooManyNormals {
@@ -554,7 +638,9 @@ fn halfspace_form(
         for i in 0..k {
             let nv = &normals[i];
             let need = support_of(&mut lp, &(&pt * nv))? + delta.support(nv)?;
-            if need > b[i] + 1e-9 * (1.0 + b[i].abs()) {
+            // Relative to the set's size: an absolute part (1e-9 · (1 + |b_i|)) let a set
+            // stated in units of 1e-9 grow by its whole size unnoticed (issue 24, #7).
+            if need > b[i] + 1e-9 * (scale + b[i].abs()) {
                 max_raise = max_raise.max(need - b[i]);
                 b[i] = need + (need - b[i]) * extrapolate;
                 changed = true;
@@ -589,7 +675,8 @@ fn halfspace_form(
             iterations: rounds,
         });
     }
-    let poly = HPolytope::new(a, b)?.remove_redundant(1e-10)?;
+    let size = b.amax().max(f64::MIN_POSITIVE);
+    let poly = HPolytope::new(a, b)?.remove_redundant(1e-10 * size)?;
     set.bounding_box = poly.bounding_box()?;
     set.h_mat = poly.a().clone();
     set.h_vec = poly.b().clone();
@@ -642,6 +729,7 @@ mod tests {
         );
         let st = RpiSettings {
             epsilon: 1e-3,
+            accuracy: RpiAccuracy::Absolute,
             max_s: 100,
             ..RpiSettings::default()
         };
@@ -733,6 +821,7 @@ mod tests {
         assert!((rho - 0.98).abs() < 1e-3, "{rho}");
         let st = RpiSettings {
             epsilon: 1e-3,
+            accuracy: RpiAccuracy::Absolute,
             max_s: 10_000,
             representation: RpiRepresentation::Halfspaces,
         };
