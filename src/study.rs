@@ -394,6 +394,7 @@ pub fn stats_context(scenario: &Scenario) -> Result<StatsContext, Error> {
             )),
             _ => None,
         },
+        output_scales: crate::sim::output_scales(pr.model.c(), pr.model.d(), &pr.constraints),
     })
 }
 

@@ -317,6 +317,23 @@ fn assert_same(base: &(Scenario, Study), u: &Units, label: &str) {
                 x0[i]
             );
         }
+        // Quantiles (DDSketch, relative accuracy 0.5 %): the same buckets in any units, since
+        // the sketches hold each state relative to its scale (an absolute floor of 1e-9 read
+        // every quantile of the 1e-12 statement as 0).
+        for (q1s, q0s, what) in [
+            (&s1.q05_state, &s0.q05_state, "q05"),
+            (&s1.q95_state, &s0.q95_state, "q95"),
+        ] {
+            for (k, (q1, q0)) in q1s.iter().zip(q0s.iter()).enumerate() {
+                for i in 0..q0.len() {
+                    let (a, b) = (q1[i] / u.sx[i], q0[i]);
+                    assert!(
+                        (a - b).abs() <= 0.011 * b.abs() + 1e-6 * bsc.simulation.x0[i].abs(),
+                        "{who}: {what} of state {i} at k = {k}: {a} in unit terms against {b}"
+                    );
+                }
+            }
+        }
         for (k, (m1, m0)) in s1.mean_state.iter().zip(&s0.mean_state).enumerate() {
             for i in 0..m0.len() {
                 close(

@@ -11,8 +11,8 @@ mod statistics;
 pub use closed_loop::{simulate, Realization, SimulationSettings};
 pub use data::{read_data_file, read_identification_csv, DataError, MAX_DATA_BYTES};
 pub use excitation::{
-    simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationError,
-    ExcitationKind, ExcitationSettings, IdentificationData, MAX_EXPERIMENT_STATE,
+    experiment_scales, simulate_closed_loop, simulate_open_loop, write_identification_csv,
+    ExcitationError, ExcitationKind, ExcitationSettings, IdentificationData, MAX_EXPERIMENT_STATE,
 };
 pub use monitor::{NoiseMonitor, TighteningMonitor};
 pub use monte_carlo::{
@@ -20,6 +20,6 @@ pub use monte_carlo::{
     MonteCarloOptions, MonteCarloResult,
 };
 pub use statistics::{
-    ControllerAccumulator, ControllerStatistics, MismatchMonitor, RegionMonitor, SolveTimeStats,
-    StatsContext, HARD_INPUT_TOLERANCE, MISMATCH_TOLERANCE,
+    output_scales, ControllerAccumulator, ControllerStatistics, MismatchMonitor, RegionMonitor,
+    SolveTimeStats, StatsContext, HARD_INPUT_TOLERANCE, MISMATCH_TOLERANCE,
 };

@@ -218,6 +218,45 @@ pub struct StatsContext {
     pub noise: Option<NoiseMonitor>,
     /// The check of (x_k, u_k) ∈ the operating region of D (none: D has no region).
     pub region: Option<RegionMonitor>,
+    /// Per output, the scale its quantiles are kept relative to: Σ_j |C_ij| s_j + Σ_j |D_ij| v_j
+    /// with the states' and inputs' scales s, v ([`super::sketch::state_scales`] of the state
+    /// and input rows; [`output_scales`]). Empty: 1.
+    pub output_scales: Vec<f64>,
+}
+
+/// The scales of the outputs y = C x + D u for [`StatsContext::output_scales`].
+pub fn output_scales(
+    c_mat: &DMatrix<f64>,
+    d_mat: &DMatrix<f64>,
+    constraints: &Constraints,
+) -> Vec<f64> {
+    let sx = super::sketch::state_scales(&constraints.h, &constraints.f);
+    let su = super::sketch::state_scales(&constraints.g, &constraints.g_rhs);
+    let scales: Vec<f64> = (0..c_mat.nrows())
+        .map(|i| {
+            let x: f64 = (0..c_mat.ncols().min(sx.len()))
+                .map(|j| c_mat[(i, j)].abs() * sx[j])
+                .sum();
+            let u: f64 = if i < d_mat.nrows() {
+                (0..d_mat.ncols().min(su.len()))
+                    .map(|j| d_mat[(i, j)].abs() * su[j])
+                    .sum()
+            } else {
+                0.0
+            };
+            x + u
+        })
+        .collect();
+    let top = scales
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let fill = if top > 0.0 { top } else { 1.0 };
+    scales
+        .into_iter()
+        .map(|v| if v > 0.0 && v.is_finite() { v } else { fill })
+        .collect()
 }
 
 /// The operating region a mismatch bound D was derived over (`from_mismatch`), checked along
@@ -272,26 +311,40 @@ pub struct SeriesAccumulator {
     sums: Vec<Vec<ExactSum>>,
     sketches: Vec<Vec<QuantileSketch>>,
     counts: Vec<u64>,
+    /// Per component, the scale its sketches hold values relative to (x / scale), so that the
+    /// sketches' floor [`SKETCH_FLOOR`](super::sketch::SKETCH_FLOOR), below which a value
+    /// counts as 0, is relative to the quantity's units: with an absolute floor every quantile
+    /// of DC-DC stated in units of 1e-12 read 0 (issue 24, #7). Empty: 1 (older files).
+    #[serde(default)]
+    scales: Vec<f64>,
 }
 
 impl SeriesAccumulator {
-    fn add(&mut self, m: &DMatrix<f64>) {
-        self.add_columns(m, false);
+    fn add(&mut self, m: &DMatrix<f64>, scales: &[f64]) {
+        self.add_columns(m, false, scales);
     }
     /// Adds the columns of `m` that are defined (all finite); a column with a NaN (no value
     /// at that step, e.g. no nominal plan after a fallback step) is skipped, and each step
     /// counts the realizations that had a value there.
-    fn add_defined(&mut self, m: &DMatrix<f64>) {
-        self.add_columns(m, true);
+    fn add_defined(&mut self, m: &DMatrix<f64>, scales: &[f64]) {
+        self.add_columns(m, true, scales);
+    }
+    fn scale(&self, i: usize) -> f64 {
+        self.scales
+            .get(i)
+            .copied()
+            .filter(|s| *s > 0.0 && s.is_finite())
+            .unwrap_or(1.0)
     }
     /// Adds every column of `m` (a non-finite value is then counted as not summed by the
     /// exact sums), or with `skip_undefined` only the columns whose values are all finite.
-    fn add_columns(&mut self, m: &DMatrix<f64>, skip_undefined: bool) {
+    fn add_columns(&mut self, m: &DMatrix<f64>, skip_undefined: bool, scales: &[f64]) {
         let (dim, steps) = m.shape();
         if self.sums.is_empty() {
             self.sums = vec![vec![ExactSum::default(); dim]; steps];
             self.sketches = vec![vec![QuantileSketch::default(); dim]; steps];
             self.counts = vec![0; steps];
+            self.scales = scales.to_vec();
         }
         for k in 0..steps.min(self.sums.len()) {
             if skip_undefined && m.column(k).iter().any(|v| !v.is_finite()) {
@@ -299,8 +352,9 @@ impl SeriesAccumulator {
             }
             self.counts[k] += 1;
             for i in 0..dim.min(self.sums[k].len()) {
+                let scale = self.scale(i);
                 self.sums[k][i].add(m[(i, k)]);
-                self.sketches[k][i].add(m[(i, k)]);
+                self.sketches[k][i].add(m[(i, k)] / scale);
             }
         }
     }
@@ -363,7 +417,12 @@ impl SeriesAccumulator {
     fn quantile(&self, q: f64) -> Series {
         self.sketches
             .iter()
-            .map(|row| row.iter().map(|s| s.quantile(q)).collect())
+            .map(|row| {
+                row.iter()
+                    .enumerate()
+                    .map(|(i, s)| s.quantile(q) * self.scale(i))
+                    .collect()
+            })
             .collect()
     }
 }
@@ -515,12 +574,13 @@ impl ControllerAccumulator {
         }) {
             self.diverged += 1;
         }
-        self.states.add(&real.states);
+        let input_scales = super::sketch::state_scales(&c.g, &c.g_rhs);
+        self.states.add(&real.states, &scales);
         if let Some(z) = &real.nominal {
-            self.nominal.add_defined(z);
+            self.nominal.add_defined(z, &scales);
         }
-        self.outputs.add(&real.outputs);
-        self.inputs.add(&real.inputs);
+        self.outputs.add(&real.outputs, &ctx.output_scales);
+        self.inputs.add(&real.inputs, &input_scales);
         let mut theta = DVector::zeros(ctx.target.dim());
         let mut cost = 0.0;
         for k in 0..real.inputs.ncols() {
@@ -865,6 +925,7 @@ mod tests {
             r: DMatrix::identity(1, 1),
             target: TargetCalculator::new(&model, &DMatrix::identity(1, 1)).unwrap(),
             tail_steps: 2,
+            output_scales: Vec::new(),
             // Plant A = 0.6 against the model's 0.5: d_k = 0.1 x_k, D = [−0.05, 0.05], so d_k
             // leaves D where |x_k| > 0.5.
             mismatch: Some(MismatchMonitor::new(
