@@ -344,6 +344,26 @@ fn setting_out_of_range() {
         &dcdc_with(ESTIMATOR, "estimator = { kind = \"filter\", lambda = 1.0 }"),
         &["controller.estimator.lambda", "must lie in [0, 1), got 1"],
     );
+    // The two readings of robust tube MPC's ε exclude each other (issue 24, #7).
+    rejects(
+        "setting_out_of_range",
+        &dcdc_with(
+            "horizon = 5",
+            "horizon = 5\nrpi_epsilon = 1e-4\nrpi_relative_epsilon = 1e-4",
+        ),
+        &[
+            "controller.rpi_relative_epsilon",
+            "cannot be combined with controller.rpi_epsilon",
+        ],
+    );
+    rejects(
+        "setting_out_of_range",
+        &dcdc_with("horizon = 5", "horizon = 5\nrpi_relative_epsilon = -1.0"),
+        &[
+            "controller.rpi_relative_epsilon",
+            "must be positive and finite",
+        ],
+    );
 }
 
 #[test]
