@@ -75,6 +75,7 @@ pub mod identify;
 pub mod linalg;
 pub mod model;
 pub mod plant;
+pub mod prelude;
 pub mod qp;
 pub mod report;
 pub mod scenario;
@@ -88,4 +89,13 @@ pub mod tube_gain;
 pub mod uncertainty;
 pub mod verify;
 
-pub use error::Error;
+pub use error::{Error, Report};
+
+/// The `nalgebra` dsmpc is built with (0.33): every matrix and vector of its API is one of
+/// its types. Use `dsmpc::nalgebra` (or add `nalgebra = "0.33"`): another version's
+/// `DMatrix` is a different type ("expected `Matrix<…>`, found a different `Matrix<…>`").
+pub use nalgebra;
+
+/// The `rand` dsmpc is built with (0.9), for the generators its samplers take
+/// ([`uncertainty::StochasticDisturbance::sample`]): use `dsmpc::rand` (or `rand = "0.9"`).
+pub use rand;

@@ -420,6 +420,12 @@ pub fn run_study_observed(
 ) -> Result<Study, Error> {
     let kinds = controllers_for(scenario, names)?;
     let (designs, skipped) = design_all_observed(scenario, &kinds, !names.is_empty(), designed)?;
+    if !names.is_empty() && !skipped.is_empty() && !options.allow_skip {
+        return Err(Error::NotRun {
+            controllers: skipped.iter().map(|s| s.kind.name().to_string()).collect(),
+            reasons: skipped.iter().map(|s| s.reason.clone()).collect(),
+        });
+    }
     if designs.is_empty() {
         let why: Vec<String> = skipped
             .iter()

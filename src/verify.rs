@@ -201,6 +201,8 @@ pub fn verify_cancellable(
             keep: 0,
             shard: None,
             cancel,
+            // A promise of a controller asked for by name cannot be verified by leaving it out.
+            allow_skip: false,
         },
         &|| {},
     )?;

@@ -888,3 +888,36 @@ fn a_controller_named_twice_is_refused() {
         "{err}"
     );
 }
+
+/// Issue 25 #3: a controller named by --controller that cannot be run stops the run with exit
+/// status 3 (naming it and the reason, with the --allow-skip hint); with --allow-skip the others
+/// run and the skip is said on stderr even under --quiet; the default list skips with the same
+/// warning.
+#[test]
+fn a_named_controller_that_cannot_run_is_an_error_unless_allowed() {
+    let tmp = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("skips_loud");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_tight_d.toml");
+    let out = tmp.to_str().unwrap();
+    let base = [
+        "run", path, "--runs", "2", "--steps", "5", "--quiet", "--force", "--out", out,
+    ];
+    let named = ["--controller", "dsrmpc", "--controller", "rtmpc"];
+    let o = dsmpc(&[&base[..], &named[..]].concat());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains(
+            "error: rtmpc asked for by name but not run: robust tube MPC is not applicable"
+        ),
+        "{err}"
+    );
+    assert!(err.contains("--allow-skip"), "{err}");
+    let o = dsmpc(&[&base[..], &named[..], &["--allow-skip"][..]].concat());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains("warning: rtmpc was not run: "), "{err}");
+    let o = dsmpc(&base);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains("warning: rtmpc was not run: "), "{err}");
+}

@@ -46,6 +46,71 @@ fn infeasible_step_uses_the_fallback_and_respects_the_input_bound() {
     }
 }
 
+/// Issue 25 #4: a NaN or infinite measurement (or setpoint) is an error that carries the safe
+/// input policy — u is U's Chebyshev centre, never NaN — and leaves the estimator and warm
+/// start alone (the next finite step equals that of a controller that never saw the reading);
+/// a state of 1e16 gets an input inside U (was u = 1.8e15 against |u| <= 0.8), counted as
+/// clipped. Every controller, both backends.
+#[test]
+fn non_finite_measurements_and_huge_states_give_inputs_inside_u() {
+    use dsmpc::controller::ControllerError;
+    let s = Scenario::default_dcdc().unwrap();
+    let sp = DVector::from_vec(vec![0.0]);
+    for backend in [QpBackend::ActiveSet, QpBackend::Clarabel] {
+        for kind in [
+            ControllerKind::Dsrmpc,
+            ControllerKind::Rtmpc,
+            ControllerKind::Smpc,
+            ControllerKind::Nominal,
+        ] {
+            let d = Arc::new(TrackingDesign::new(&s.problem, kind).unwrap());
+            let mut c = TrackingMpc::with_backend(d.clone(), backend).unwrap();
+            let mut clean = TrackingMpc::with_backend(d, backend).unwrap();
+            let x0 = DVector::from_vec(vec![2.5, 2.8]);
+            let (mut u, mut uc) = (DVector::zeros(1), DVector::zeros(1));
+            c.reset(&x0).unwrap();
+            clean.reset(&x0).unwrap();
+            c.step(&x0, &sp, &mut u).unwrap();
+            clean.step(&x0, &sp, &mut uc).unwrap();
+            for (x, what) in [
+                (DVector::from_vec(vec![f64::NAN, 2.0]), "measured state"),
+                (
+                    DVector::from_vec(vec![1.0, f64::INFINITY]),
+                    "measured state",
+                ),
+            ] {
+                u[0] = 7.0;
+                match c.step(&x, &sp, &mut u) {
+                    Err(ControllerError::NonFiniteMeasurement { what: w }) => assert_eq!(w, what),
+                    other => panic!("{kind:?}: {other:?}"),
+                }
+                assert!(
+                    u[0].is_finite() && u[0].abs() < 1e-9,
+                    "{kind:?}: safe u = {}",
+                    u[0]
+                );
+            }
+            let nan_sp = DVector::from_vec(vec![f64::NAN]);
+            assert!(matches!(
+                c.step(&x0, &nan_sp, &mut u),
+                Err(ControllerError::NonFiniteMeasurement { what: "setpoint" })
+            ));
+            let x1 = DVector::from_vec(vec![2.2, 2.5]);
+            c.step(&x1, &sp, &mut u).unwrap();
+            clean.step(&x1, &sp, &mut uc).unwrap();
+            assert!(
+                (u[0] - uc[0]).abs() <= 1e-9,
+                "{kind:?} {backend:?}: {} after the bad readings, {} without",
+                u[0],
+                uc[0]
+            );
+            let huge = DVector::from_vec(vec![1e16, 1e16]);
+            c.step(&huge, &sp, &mut u).unwrap();
+            assert!(u[0].abs() <= 0.8, "{kind:?} {backend:?}: u = {:e}", u[0]);
+        }
+    }
+}
+
 #[test]
 fn infeasible_steps_are_counted_and_inputs_stay_admissible() {
     // A persistent disturbance ten times the one D was derived for pushes the state beyond

@@ -32,7 +32,15 @@ import numpy as np
 
 from . import _dsmpc
 from ._dsmpc import Scenario
-from .errors import ControllerError, DesignError, DsmpcError, IdentifyError, ScenarioError
+from .errors import (
+    ControllerError,
+    DesignError,
+    DsmpcError,
+    IdentifyError,
+    NotRunError,
+    ScenarioError,
+    SkippedWarning,
+)
 
 __version__: str = _dsmpc.__version__
 
@@ -332,8 +340,16 @@ def run_study(
     seed: int | None = None,
     keep: int | None = None,
     solver: str = "active-set",
+    allow_skip: bool = False,
 ) -> dict[str, Any]:
     """Runs a Monte Carlo study as ``dsmpc run`` does.
+
+    A controller named in ``controllers`` that cannot be run on the scenario (robust tube MPC
+    whose tube leaves no room, …) raises :class:`NotRunError`, as ``dsmpc run --controller``
+    exits with status 3; with ``allow_skip=True`` (``--allow-skip``) the others run and each
+    skipped one is reported by a :class:`SkippedWarning` and in ``["skipped"]``. The default
+    controllers (``controllers=None``) are always skipped with a warning. An empty list of
+    controllers is an error (it would otherwise mean the defaults).
 
     ``controllers`` (names, default the scenario's ``simulation.controllers``), ``runs``,
     ``steps`` and ``seed`` override the scenario as ``--controller``, ``--runs``, ``--steps``
@@ -357,6 +373,11 @@ def run_study(
         names = [controllers]
     else:
         names = list(controllers)
+        if not names:
+            raise ScenarioError(
+                "controllers: an empty list names no controller; pass None for the "
+                "scenario's simulation.controllers"
+            )
         for c in names:
             if not isinstance(c, str):
                 raise ScenarioError(
@@ -371,6 +392,7 @@ def run_study(
         _count("seed", seed),
         DEFAULT_KEEP if keep_n is None else keep_n,
         solver,
+        bool(allow_skip),
     )
     ids = np.array(run_ids, dtype=np.int64)
     out_ctrl: dict[str, dict[str, Any]] = {}
@@ -395,6 +417,8 @@ def run_study(
                 "(summary: d_outside_rate, d_max_excursion)",
                 stacklevel=2,
             )
+    for name, why in skipped:
+        warnings.warn(f"{name} was not run: {why}", SkippedWarning, stacklevel=2)
     return {"summary": summary_dict, "controllers": out_ctrl, "skipped": dict(skipped)}
 
 
@@ -472,8 +496,10 @@ __all__ = [
     "DesignError",
     "DsmpcError",
     "IdentifyError",
+    "NotRunError",
     "Scenario",
     "ScenarioError",
+    "SkippedWarning",
     "default_scenario_dict",
     "design",
     "identify",

@@ -36,7 +36,28 @@ class IdentifyError(DsmpcError, ValueError):
 
 
 class ControllerError(DsmpcError, RuntimeError):
-    """A controller failed online (exit status 1 in the command line)."""
+    """A controller failed online (exit status 1 in the command line). For a NaN or infinite
+    measurement, ``err.safe_input`` is the input the controller chose instead (U's Chebyshev
+    centre)."""
 
 
-__all__ = ["DsmpcError", "ScenarioError", "DesignError", "IdentifyError", "ControllerError"]
+class NotRunError(DsmpcError, ValueError):
+    """Controllers asked for by name cannot be run on this scenario (exit status 3 in the
+    command line); ``run_study(..., allow_skip=True)`` runs the others and warns with
+    :class:`SkippedWarning`."""
+
+
+class SkippedWarning(UserWarning):
+    """A controller of the study was not run (not applicable to the scenario); the reason is
+    the message and ``run_study(...)["skipped"]``."""
+
+
+__all__ = [
+    "DsmpcError",
+    "ScenarioError",
+    "DesignError",
+    "IdentifyError",
+    "ControllerError",
+    "NotRunError",
+    "SkippedWarning",
+]

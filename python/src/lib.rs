@@ -70,6 +70,12 @@ fn library_error(py: Python<'_>, e: &dsmpc::Error) -> PyErr {
         dsmpc::Error::Scenario(s) => scenario_error(py, s),
         dsmpc::Error::Design(d) => design_error(py, d),
         dsmpc::Error::Controller(c) => dsmpc_error(py, "ControllerError", c.to_string(), None),
+        dsmpc::Error::NotRun { .. } => dsmpc_error(
+            py,
+            "NotRunError",
+            format!("{e} (allow_skip=True runs the others)"),
+            Some("controllers".into()),
+        ),
         dsmpc::Error::Interrupted { .. } => {
             pyo3::exceptions::PyKeyboardInterrupt::new_err(e.to_string())
         }
@@ -114,6 +120,18 @@ fn vector_py<'py>(py: Python<'py>, v: &DVector<f64>) -> Bound<'py, PyArray1<f64>
 /// The vector argument `name` of length `expected` (any 1-D array-like of numbers), every
 /// entry finite.
 fn vector_arg(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResult<DVector<f64>> {
+    let v = vector_arg_any(obj, name, expected)?;
+    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{name}[{i}]: must be finite, found {x}"
+        )));
+    }
+    Ok(v)
+}
+
+/// [`vector_arg`] without the finiteness check (a measurement may be NaN: the controller's
+/// step answers it with its safe input).
+fn vector_arg_any(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResult<DVector<f64>> {
     let arr: PyArrayLike1<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
         let shape = obj
             .getattr("shape")
@@ -132,11 +150,6 @@ fn vector_arg(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResult<D
         return Err(PyValueError::new_err(format!(
             "{name}: expected length {expected}, found {}",
             view.len()
-        )));
-    }
-    if let Some((i, v)) = view.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(PyValueError::new_err(format!(
-            "{name}[{i}]: must be finite, found {v}"
         )));
     }
     Ok(DVector::from_iterator(expected, view.iter().copied()))
@@ -559,25 +572,40 @@ impl PyController {
 
     /// The input u_k (length m) for the measured state `x` (length n) and the desired
     /// setpoint `setpoint` (length p). The first step after construction resets the
-    /// controller to `x` (as a closed loop starts from x_0).
+    /// controller to `x` (as a closed loop starts from x_0). A NaN or infinite entry in `x` or
+    /// `setpoint` (a failed sensor) raises `ControllerError` whose attribute `safe_input` is
+    /// the input to apply instead: U's Chebyshev centre, the input farthest from every bound of
+    /// U. The estimator and the warm start do not see the reading; the next finite step goes
+    /// on as if it had not happened.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
         setpoint: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let xv = vector_arg(x, "x", self.n)?;
-        let sv = vector_arg(setpoint, "setpoint", self.p)?;
-        if self.needs_reset {
+        // A NaN or infinite measurement reaches the step, which writes its safe input (U's
+        // Chebyshev centre) and reports it: raised as ControllerError with `safe_input`.
+        let xv = vector_arg_any(x, "x", self.n)?;
+        let sv = vector_arg_any(setpoint, "setpoint", self.p)?;
+        let finite = xv.iter().chain(sv.iter()).all(|v| v.is_finite());
+        if self.needs_reset && finite {
             self.mpc
                 .reset(&xv)
                 .map_err(|e| dsmpc_error(py, "ControllerError", e.to_string(), None))?;
             self.needs_reset = false;
         }
-        let rep = self
-            .mpc
-            .step(&xv, &sv, &mut self.u)
-            .map_err(|e| library_error(py, &dsmpc::Error::from(e)))?;
+        let rep = match self.mpc.step(&xv, &sv, &mut self.u) {
+            Ok(rep) => rep,
+            Err(e @ dsmpc::controller::ControllerError::NonFiniteMeasurement { .. }) => {
+                self.status = None;
+                let err = dsmpc_error(py, "ControllerError", e.to_string(), None);
+                if let Err(set) = err.value(py).setattr("safe_input", vector_py(py, &self.u)) {
+                    return Err(set);
+                }
+                return Err(err);
+            }
+            Err(e) => return Err(library_error(py, &dsmpc::Error::from(e))),
+        };
         self.status = Some((rep.status, rep.qp_status, rep.solve_time.as_secs_f64()));
         Ok(vector_py(py, &self.u))
     }
@@ -664,12 +692,14 @@ fn run_cancellable(
     names: &[String],
     backend: QpBackend,
     keep: usize,
+    allow_skip: bool,
 ) -> PyResult<Study> {
     let cancel = CancelFlag::new();
     let options = MonteCarloOptions {
         keep,
         shard: None,
         cancel: Some(cancel.clone()),
+        allow_skip,
     };
     let outcome = std::thread::scope(|s| -> PyResult<Result<Study, dsmpc::Error>> {
         let handle = s.spawn(|| run_study_opts(scenario, names, backend, &options, &|| {}));
@@ -690,7 +720,7 @@ fn run_cancellable(
 /// Runs a Monte Carlo study as `dsmpc run` does; returns the text of its `summary.json`, the
 /// kept realizations per controller, their realization ids, and the skipped controllers.
 #[pyfunction]
-#[pyo3(signature = (scenario, controllers, runs, steps, seed, keep, solver))]
+#[pyo3(signature = (scenario, controllers, runs, steps, seed, keep, solver, allow_skip))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn run_study<'py>(
     py: Python<'py>,
@@ -701,6 +731,7 @@ fn run_study<'py>(
     seed: Option<u64>,
     keep: usize,
     solver: &str,
+    allow_skip: bool,
 ) -> PyResult<(
     String,
     Vec<Trajectories<'py>>,
@@ -736,7 +767,7 @@ fn run_study<'py>(
     );
     sc.check_simulation(keys, keep)
         .map_err(|e| scenario_error(py, &e))?;
-    let study = run_cancellable(py, &sc, &controllers, backend, keep)?;
+    let study = run_cancellable(py, &sc, &controllers, backend, keep, allow_skip)?;
     // The summary exactly as `dsmpc run` writes it (src/cli/run.rs).
     let part = study_part(&sc, &study, (0, 1));
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();

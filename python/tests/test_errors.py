@@ -144,8 +144,6 @@ def test_wrong_lengths(scenario: dsmpc.Scenario) -> None:
         ctrl.step([1.0, 2.0], [0.0, 1.0])
     with pytest.raises(ValueError, match=r"^x: expected a 1-D array of 2 numbers, got ndarray of shape \(2, 2\)"):
         ctrl.step(np.zeros((2, 2)), [0.0])
-    with pytest.raises(ValueError, match=r"^x\[1\]: must be finite, found NaN"):
-        ctrl.step([1.0, float("nan")], [0.0])
     with pytest.raises(ValueError, match="^x0: expected length 2, found 1$"):
         ctrl.reset([1.0])
     with pytest.raises(ValueError, match="^x: expected a 1-D array of 2 numbers, got str"):
@@ -154,6 +152,31 @@ def test_wrong_lengths(scenario: dsmpc.Scenario) -> None:
         dsmpc.Controller(scenario)
     # Nothing above changed the controller: it still steps.
     assert ctrl.step(scenario.x0, [0.0]).shape == (1,)
+
+
+def test_a_nan_measurement_gets_the_safe_input(scenario: dsmpc.Scenario) -> None:
+    """Issue 25 #4: a NaN reading raises ControllerError with the safe input (U's Chebyshev
+    centre, u = 0 for |u| <= 0.8), never a NaN command, and the next finite step is the same
+    as without the bad reading; a huge state gets an input inside U."""
+    d = dsmpc.design(scenario)
+    ctrl, clean = dsmpc.Controller(d), dsmpc.Controller(d)
+    x = np.asarray(scenario.x0, dtype=float)
+    u_clean = clean.step(x, [0.0])
+    ctrl.step(x, [0.0])
+    for bad in ([1.0, float("nan")], [float("inf"), 0.0]):
+        with pytest.raises(dsmpc.ControllerError, match="measured state: contains a NaN") as e:
+            ctrl.step(bad, [0.0])
+        assert np.all(np.isfinite(e.value.safe_input))
+        assert abs(e.value.safe_input[0]) < 1e-9
+    with pytest.raises(dsmpc.ControllerError, match="setpoint: contains a NaN") as e:
+        ctrl.step(x, [float("nan")])
+    x1 = x * 0.9
+    assert np.allclose(ctrl.step(x1, [0.0]), clean.step(x1, [0.0]), rtol=1e-9, atol=1e-12)
+    assert u_clean.shape == (1,)
+    for name in ("dsrmpc", "smpc", "nominal"):
+        c = dsmpc.Controller(dsmpc.design(scenario, name))
+        u = c.step([1e16, 1e16], [0.0])
+        assert np.all(np.abs(u) <= 0.8), (name, u)
 
 
 def test_identify_errors_name_the_input(scenario: dsmpc.Scenario, tmp_path) -> None:
@@ -181,3 +204,21 @@ def test_identify_errors_name_the_input(scenario: dsmpc.Scenario, tmp_path) -> N
     # numpy scalars are settings like Python numbers.
     with pytest.raises(dsmpc.IdentifyError, match="u1 does not vary"):
         dsmpc.identify(scenario, flat, skip=np.int64(1))
+
+
+def test_skips_are_loud() -> None:
+    """Issue 25 #3: a controller asked for by name that cannot be run is an error (NotRunError,
+    exit 3 in the CLI) unless allow_skip=True, which warns; an empty list is an error."""
+    sc = dsmpc.load_scenario(ROOT / "scenarios" / "dcdc_tight_d.toml")
+    with pytest.raises(dsmpc.NotRunError, match=r"^rtmpc asked for by name but not run: ") as e:
+        dsmpc.run_study(sc, controllers=["dsrmpc", "rtmpc"], runs=2, steps=5)
+    assert e.value.key == "controllers"
+    with pytest.warns(dsmpc.SkippedWarning, match="^rtmpc was not run: "):
+        study = dsmpc.run_study(sc, controllers=["dsrmpc", "rtmpc"], runs=2, steps=5, allow_skip=True)
+    assert list(study["controllers"]) == ["dsrmpc"]
+    assert "rtmpc" in study["skipped"]
+    # The scenario's own list (no names): skipped with a warning, as the CLI does.
+    with pytest.warns(dsmpc.SkippedWarning):
+        dsmpc.run_study(sc, runs=2, steps=5)
+    with pytest.raises(dsmpc.ScenarioError, match="^controllers: an empty list"):
+        dsmpc.run_study(sc, controllers=[], runs=2, steps=5)

@@ -254,6 +254,10 @@ pub(crate) fn lock_output_dir(
     }
 }
 
+/// The exit status when controllers named by `--controller` cannot be run on the scenario
+/// and `--allow-skip` was not given ([`dsmpc::Error::NotRun`]).
+pub(crate) const NOT_RUN_EXIT: u8 = 3;
+
 /// The exit status of a study stopped by Ctrl-C: 128 + SIGINT, as the shell reports.
 pub(crate) const INTERRUPTED_EXIT: u8 = 130;
 
@@ -331,6 +335,10 @@ fn report(err: anyhow::Error) -> ExitCode {
     }
     // One line, whatever a file name or a value in the message holds (issue 24 #5).
     eprintln!("error: {}", OneLine(&chain_text(&err)));
+    if let Some(dsmpc::Error::NotRun { .. }) = err.downcast_ref::<dsmpc::Error>() {
+        eprintln!("(--allow-skip runs the other controllers)");
+        return ExitCode::from(NOT_RUN_EXIT);
+    }
     // Shards that do not form one study are the user's input, like a bad scenario.
     let invalid = err
         .downcast_ref::<dsmpc::Error>()

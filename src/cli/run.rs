@@ -53,6 +53,10 @@ pub struct RunArgs {
     /// Realizations kept whole for trajectories.csv and the figures (the statistics use all).
     #[arg(long, default_value_t = 1000, allow_negative_numbers = true, value_parser = super::count)]
     pub keep: usize,
+    /// Run the other controllers when one named by --controller cannot be run on the scenario
+    /// (its reason is printed on stderr); without it the run stops with exit status 3.
+    #[arg(long)]
+    pub allow_skip: bool,
 }
 
 fn invalid(key: &str, reason: String) -> anyhow::Error {
@@ -223,6 +227,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         keep: args.keep,
         shard,
         cancel: Some(super::interrupt_flag()),
+        allow_skip: args.allow_skip,
     };
     let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
     if let Some(sc) = &args.scenario {
@@ -326,6 +331,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     ];
     written.extend(figure_files.iter().map(String::as_str));
     super::remove_stale_outputs(&args.out, &written)?;
+    // A controller left out changes what the study answers: said on stderr, --quiet or not.
+    for s in &study.skipped {
+        eprintln!("warning: {} was not run: {}", s.kind.name(), s.explained());
+    }
     if !args.quiet {
         let mut text = study_header(&part);
         text.push_str(&summary_table(
@@ -333,13 +342,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             part.realizations(),
             part.switch_step,
         ));
-        for s in &study.skipped {
-            text.push_str(&format!(
-                "{} was not run: {}\n",
-                s.kind.name(),
-                s.explained()
-            ));
-        }
         text.push_str(&format!(
             "wrote summary.json, {ACCUMULATORS_FILE}, trajectories.csv, {FIGURES_FILE} and {figures} in {}\n",
             args.out.display()

@@ -16,8 +16,10 @@ pub struct InputProjector {
     out: DVector<f64>,
     gu: DVector<f64>,
     cand: DVector<f64>,
-    /// A point of U (its Chebyshev centre): the anchor of the clip.
+    /// A point of U (its Chebyshev centre): the anchor of the clip and the safe input.
     inner: Option<DVector<f64>>,
+    /// max_i |g_i| (1 if all are 0): the scale of the admissibility tolerance.
+    g_scale: f64,
     /// Candidates that had to be clipped because the projection failed.
     clipped: usize,
 }
@@ -42,6 +44,14 @@ impl InputProjector {
             cand: DVector::zeros(m),
             inner: None,
             clipped: 0,
+            g_scale: {
+                let s = g_rhs.amax();
+                if s > 0.0 && s.is_finite() {
+                    s
+                } else {
+                    1.0
+                }
+            },
         };
         p.inner = chebyshev_centre(g, g_rhs);
         Ok(p)
@@ -52,9 +62,31 @@ impl InputProjector {
         self.clipped
     }
 
-    /// Whether `u` satisfies G u ≤ g (to 1e-9).
+    /// Whether `u` is finite and satisfies G u ≤ g to 1e-9 of the row's bound
+    /// (`(G u − g)_i ≤ 1e-9 (|g_i| + max_j |g_j|)`: relative, so the same in any input units).
     pub fn admissible(&mut self, u: &DVector<f64>) -> bool {
-        self.max_violation(u) <= 1e-9
+        if !u.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        self.gu.copy_from(&self.g_rhs);
+        self.gu.gemv(1.0, &self.g, u, -1.0);
+        let scale = self.g_scale;
+        self.gu
+            .iter()
+            .zip(self.g_rhs.iter())
+            .all(|(v, g)| *v <= 1e-9 * (g.abs() + scale))
+    }
+
+    /// Writes the safe input, U's Chebyshev centre (the point of U farthest from every bound),
+    /// into `u`; false (u unchanged) when U has no such point.
+    pub fn safe_input(&self, u: &mut DVector<f64>) -> bool {
+        match &self.inner {
+            Some(c) if c.len() == u.len() => {
+                u.copy_from(c);
+                true
+            }
+            _ => false,
+        }
     }
 
     /// max_i (G u − g)_i.
@@ -82,7 +114,7 @@ impl InputProjector {
                 // Interior-point solutions sit within the solver tolerance of the boundary;
                 // the last of that is removed by the same shrink towards the anchor.
                 let v = self.max_violation(u);
-                if v <= 1e-7 {
+                if v <= 1e-7 * self.g_scale {
                     if v > 0.0 {
                         self.shrink_into(u);
                     }

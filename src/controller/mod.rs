@@ -51,6 +51,17 @@ pub enum ControllerError {
         /// Which vector.
         what: &'static str,
     },
+    /// The measured state or the setpoint given to the step has a NaN or infinite entry (a
+    /// failed sensor, a diverged loop). The step applied the safe input policy: it wrote the
+    /// safe input — U's Chebyshev centre, the input farthest from every bound of U — into `u`,
+    /// and left the estimator and the warm start untouched, so that the next finite
+    /// measurement is controlled as if this one had not happened. A NaN reading never becomes
+    /// a NaN actuator command.
+    #[error("{what}: contains a NaN or infinite entry; the safe input (the Chebyshev centre of U) was applied")]
+    NonFiniteMeasurement {
+        /// `"measured state"` or `"setpoint"`.
+        what: &'static str,
+    },
 }
 
 /// What happened in one step.
@@ -73,8 +84,10 @@ pub struct StepReport {
     pub qp_status: QpStatus,
     /// Wall time of the whole step (estimator, data, solve).
     pub solve_time: Duration,
-    /// The fallback's candidate input could not be projected onto U and was clipped into it
-    /// ([`InputProjector::project`](crate::controller::InputProjector::project)).
+    /// The input was outside U and was brought into it: the fallback's candidate could not be
+    /// projected onto U and was clipped
+    /// ([`InputProjector::project`](crate::controller::InputProjector::project)), or the QP's
+    /// solution for a huge state left U by more than 1e-9 of its bounds and was projected.
     pub input_clipped: bool,
 }
 

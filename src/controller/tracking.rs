@@ -1433,7 +1433,10 @@ impl TrackingMpc {
             use_backup: false,
             estimator,
             check_estimate: false,
-            projector: None,
+            projector: {
+                let c = &design.problem.constraints;
+                InputProjector::new(&c.g, &c.g_rhs).ok()
+            },
             p: DVector::zeros(np),
             q: DVector::zeros(ny),
             b: DVector::zeros(nc),
@@ -1518,6 +1521,20 @@ impl Controller for TrackingMpc {
                 found: u.len(),
             });
         }
+        // The safe input policy (documented on the error): a non-finite measurement or setpoint
+        // gets U's Chebyshev centre, and neither the estimator nor the warm start sees it.
+        let bad_x = !x.iter().all(|v| v.is_finite());
+        if bad_x || !setpoint.iter().all(|v| v.is_finite()) {
+            let safe = self.projector.as_ref().is_some_and(|p| p.safe_input(u));
+            if !safe {
+                u.fill(0.0);
+            }
+            self.has_prev = false;
+            self.z0_valid = false;
+            return Err(ControllerError::NonFiniteMeasurement {
+                what: if bad_x { "measured state" } else { "setpoint" },
+            });
+        }
         // (20): shift the setpoint by the estimated disturbance's effect on the mean output.
         let d_hat = self.estimator.observe(x);
         if d_hat.len() != d.offset_gain.ncols() {
@@ -1572,6 +1589,15 @@ impl Controller for TrackingMpc {
             }
             self.y_prev.copy_from(&self.y);
             self.has_prev = true;
+            // The QP's rows hold to a tolerance relative to their terms, which for a huge state
+            // (1e16) is far beyond U's bounds (u = 1.8e15 against |u| <= 0.8 came out): the
+            // input is checked against U itself and clipped into it, counted.
+            if let Some(p) = self.projector.as_mut() {
+                if !p.admissible(u) {
+                    p.project(u);
+                    clipped = true;
+                }
+            }
             StepStatus::Optimal
         } else {
             self.z0_valid = false;
@@ -1601,10 +1627,6 @@ impl Controller for TrackingMpc {
                 self.xs.gemv(-1.0, d.target.mx(), &self.theta, 1.0);
                 u.gemv(1.0, d.target.mu(), &self.theta, 0.0);
                 u.gemv(1.0, &d.feedback.k, &self.xs, 1.0);
-            }
-            if self.projector.is_none() {
-                let c = &d.problem.constraints;
-                self.projector = InputProjector::new(&c.g, &c.g_rhs).ok();
             }
             if let Some(p) = self.projector.as_mut() {
                 let before = p.clipped();

@@ -94,10 +94,21 @@ pub fn simulate(
         states.set_column(k, &x);
         settings.setpoint_into(k, &mut s);
         setpoints.set_column(k, &s);
-        let rep = controller.step(&x, &s, &mut u)?;
-        fallback.push(rep.status == StepStatus::Fallback);
-        clipped_inputs += usize::from(rep.input_clipped);
-        step_times.push(rep.solve_time);
+        // A diverged loop (a non-finite state) gets the controller's safe input and goes on,
+        // so that the statistics count the divergence; the step counts as a fallback.
+        let t_step = std::time::Instant::now();
+        match controller.step(&x, &s, &mut u) {
+            Ok(rep) => {
+                fallback.push(rep.status == StepStatus::Fallback);
+                clipped_inputs += usize::from(rep.input_clipped);
+                step_times.push(rep.solve_time);
+            }
+            Err(crate::controller::ControllerError::NonFiniteMeasurement { .. }) => {
+                fallback.push(true);
+                step_times.push(t_step.elapsed());
+            }
+            Err(e) => return Err(e),
+        }
         inputs.set_column(k, &u);
         if let Some(z) = controller.nominal_state() {
             nominal

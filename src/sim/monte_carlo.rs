@@ -88,6 +88,11 @@ pub struct MonteCarloOptions {
     pub shard: Option<(usize, usize)>,
     /// Stops the study when set: the result then says [`MonteCarloResult::interrupted`].
     pub cancel: Option<CancelFlag>,
+    /// Whether a study of controllers asked for by name may leave out those that cannot be
+    /// run (their reasons go to [`crate::study::Study::skipped`]). Default false: the study is
+    /// refused with [`crate::Error::NotRun`]. Controllers chosen by default (no names) are
+    /// always skipped with their reasons.
+    pub allow_skip: bool,
 }
 
 impl Default for MonteCarloOptions {
@@ -96,6 +101,7 @@ impl Default for MonteCarloOptions {
             keep: 1000,
             shard: None,
             cancel: None,
+            allow_skip: false,
         }
     }
 }
