@@ -50,6 +50,52 @@ impl fmt::Display for Nums<'_> {
     }
 }
 
+/// Numbers rounded to `digits` significant digits and written as [`Num`] writes them
+/// (`[0.10225, -2.6e-5]`): what a report for a reader prints, where `{:?}` of a `Vec<f64>`
+/// printed 17 digits (issue 25 #13). A vector as `[a, b]`; rows of a matrix as `[[..], [..]]`
+/// through [`SigRows`].
+#[derive(Debug, Clone, Copy)]
+pub struct SigNums<'a>(pub &'a [f64], pub usize);
+
+/// `x` rounded to `digits` significant digits (non-finite and 0 unchanged).
+pub fn round_significant(x: f64, digits: usize) -> f64 {
+    if !x.is_finite() || x == 0.0 {
+        return x;
+    }
+    let d = digits.clamp(1, 17);
+    format!("{x:.*e}", d - 1).parse().unwrap_or(x)
+}
+
+impl fmt::Display for SigNums<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("[")?;
+        for (i, &x) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "{}", Num(round_significant(x, self.1)))?;
+        }
+        f.write_str("]")
+    }
+}
+
+/// The rows of a matrix (as `Vec<Vec<f64>>`) through [`SigNums`].
+#[derive(Debug, Clone, Copy)]
+pub struct SigRows<'a>(pub &'a [Vec<f64>], pub usize);
+
+impl fmt::Display for SigRows<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("[")?;
+        for (i, row) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "{}", SigNums(row, self.1))?;
+        }
+        f.write_str("]")
+    }
+}
+
 /// Text for one line of a message, a comment or a terminal: every control character (a
 /// newline, a tab, BEL, ESC) is written as its escape (`\n`, `\t`, `\u{7}`), so a file name
 /// or a label cannot break the line it is pasted into, inject a line into a file, or drive the

@@ -567,3 +567,92 @@ pub fn unreachable_setpoints(scenario: &Scenario) -> Result<Vec<UnreachableSetpo
     }
     Ok(out)
 }
+
+/// Where identification takes the operating region D is derived over when it is not given
+/// (`dsmpc identify --region`, Python `identify(region=...)`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RegionSource {
+    /// The model scenario's `from_mismatch` region (states and inputs), the default of the
+    /// command line and of Python: the region the scenario says D holds over. A scenario
+    /// without one falls back to [`RegionSource::Data`].
+    #[default]
+    Scenario,
+    /// The bounding box of the data for the states, U's bounding box for the inputs.
+    Data,
+}
+
+/// The operating region identification derives D over, and a sentence saying where it came
+/// from (for the fragment's comments): `states` and `inputs` given (each with the words that
+/// name its source) win; otherwise `source` decides; inputs without a region take U's bounding
+/// box (D must bound the mismatch for every input the controller may apply; a scenario whose U
+/// reaches beyond its region's inputs is refused at load); what is still missing comes from the
+/// data's bounding box. `None` (the data's box for both) only when nothing else exists. One
+/// rule for the command line and Python (issue 25: Python once used the data's box by default
+/// and its D did not contain the true one).
+///
+/// # Errors
+/// [`crate::identify::IdentifyError`] when the data cannot be identified (only needed when part
+/// of the region comes from the data).
+pub fn identification_region(
+    scenario: &Scenario,
+    source: RegionSource,
+    states: Option<(crate::sets::BoxSet, String)>,
+    inputs: Option<(crate::sets::BoxSet, String)>,
+    data: &crate::sim::IdentificationData,
+    settings: &crate::identify::IdentifySettings,
+) -> Result<(Option<crate::identify::OperatingRegion>, String), crate::identify::IdentifyError> {
+    use crate::identify::{identify, OperatingRegion};
+    let from_scenario = match (&scenario.d_source, source) {
+        (crate::scenario::DeterministicSource::FromMismatch(mb), RegionSource::Scenario) => {
+            Some((mb.state_region.clone(), mb.input_region.clone()))
+        }
+        _ => None,
+    };
+    let named = "the model scenario's from_mismatch".to_string();
+    let states = states.or_else(|| from_scenario.as_ref().map(|r| (r.0.clone(), named.clone())));
+    let u_box = crate::sets::HPolytope::new(
+        scenario.problem.constraints.g.clone(),
+        scenario.problem.constraints.g_rhs.clone(),
+    )
+    .and_then(|p| p.bounding_box())
+    .ok();
+    let inputs = inputs
+        .or_else(|| from_scenario.as_ref().map(|r| (r.1.clone(), named.clone())))
+        .or_else(|| {
+            u_box.map(|b| {
+                (
+                    b,
+                    "the bounding box of the model scenario's U (every input the controller may apply)"
+                        .to_string(),
+                )
+            })
+        });
+    match (states, inputs) {
+        (None, None) => Ok((None, "the bounding box of the data".to_string())),
+        (s, i) => {
+            let model = &scenario.problem.model;
+            let data_box = || identify(model.a(), model.b(), data, settings, None);
+            let (sb, st) = match s {
+                Some(v) => v,
+                None => (
+                    data_box()?.mismatch.state_region.clone(),
+                    "the data's bounding box".to_string(),
+                ),
+            };
+            let (ib, it) = match i {
+                Some(v) => v,
+                None => (
+                    data_box()?.mismatch.input_region.clone(),
+                    "the data's bounding box".to_string(),
+                ),
+            };
+            Ok((
+                Some(OperatingRegion {
+                    states: sb,
+                    inputs: ib,
+                }),
+                format!("states from {st}, inputs from {it}"),
+            ))
+        }
+    }
+}

@@ -920,4 +920,6 @@ fn a_named_controller_that_cannot_run_is_an_error_unless_allowed() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(0), "{err}");
     assert!(err.contains("warning: rtmpc was not run: "), "{err}");
+    // Issue 25 #13: the directory's lock is gone when the command ends.
+    assert!(!tmp.join(".dsmpc.lock").exists(), "the lock file was left");
 }

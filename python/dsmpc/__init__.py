@@ -84,10 +84,14 @@ def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any] | None = No
 
 
 def _array(value: Any, ncols: int | None = None) -> np.ndarray:
-    """A JSON matrix (rows) or vector as a float array; an empty matrix keeps ``ncols``."""
+    """A JSON matrix (rows) or vector as a read-only float array; an empty matrix keeps
+    ``ncols``. Each access returns a new array, so an assignment into it would change nothing:
+    read-only, it raises numpy's "assignment destination is read-only" instead (copy it with
+    ``np.array(...)`` to modify)."""
     a = np.array(value, dtype=float)
     if a.size == 0 and ncols is not None:
-        return a.reshape(0, ncols)
+        a = a.reshape(0, ncols)
+    a.flags.writeable = False
     return a
 
 
@@ -425,17 +429,21 @@ def run_study(
 def identify(
     scenario: Scenario,
     data: str | os.PathLike[str],
-    region: Mapping[str, Iterable[float]] | None = None,
+    region: str | Mapping[str, Iterable[float]] | None = None,
+    merged: str | os.PathLike[str] | None = None,
     **settings: Any,
 ) -> dict[str, Any]:
     """D and W from data against ``scenario``'s model, as ``dsmpc identify`` (docs/identify.md).
 
     ``data`` is the path of a CSV file with the header ``run,step,x1..xn,u1..um`` (what
     ``dsmpc simulate`` writes; ``trajectories.csv`` of ``dsmpc run`` is read as it is).
-    ``region`` holds ``state_lower``, ``state_upper``, ``input_lower``, ``input_upper`` (the
-    operating region D bounds d over); None takes the data's bounding box for the states and U's
-    bounding box for the inputs (the command line's ``--region data``; its default takes the
-    scenario's ``from_mismatch`` region). ``settings`` are the fields of the library's ``IdentifySettings``: ``skip``, ``offsets`` ("none", "constant",
+    ``region`` is where the operating region D bounds d over comes from, with the command
+    line's rule: None or ``"scenario"`` (the default, ``--region scenario``) takes the scenario's
+    ``from_mismatch`` region; ``"data"`` (``--region data``) the data's bounding box for the
+    states and U's bounding box for the inputs; a mapping of ``state_lower``, ``state_upper``,
+    ``input_lower``, ``input_upper`` gives it (``--state-lower`` ... ``--input-upper``).
+    ``merged`` (``--merged``), a path: also write the scenario with its ``[uncertainty]``
+    tables replaced by the fragment (checked to load). ``settings`` are the fields of the library's ``IdentifySettings``: ``skip``, ``offsets`` ("none", "constant",
     "per_run"), ``offset_includes_zero``, ``free_delta_a``/``free_delta_b`` (rows of bools),
     ``free_offsets``, ``ridge``, ``confidence``, ``support`` ("box", "polytope"),
     ``support_margin``, ``support_beta``, ``distribution`` ("auto", "uniform",
@@ -443,8 +451,9 @@ def identify(
     ``tightening`` ("blocks", the default: the tubes from the residuals in time order, a
     confidence statement for the true law; "distribution": from the fitted law, an assumption).
 
-    Returns ``{"report": ..., "fragment": ...}``: the report as ``identify.json`` holds it (a
-    dict) and the scenario fragment (TOML text, every number commented). Raises
+    Returns ``{"report": ..., "fragment": ..., "merged": ...}``: the report as ``identify.json``
+    holds it (a dict), the scenario fragment (TOML text, every number commented) and, with
+    ``merged``, the merged scenario (TOML text; else None). Raises
     :class:`IdentifyError` naming the line and column of bad data, the direction of a
     rank-deficient regression or the setting out of range.
     """
@@ -452,7 +461,14 @@ def identify(
     with open(path, encoding="utf-8") as f:
         text = f.read()
     reg = None
-    if region is not None:
+    source = "scenario"
+    if isinstance(region, str):
+        if region not in ("scenario", "data"):
+            raise IdentifyError(
+                f'region: expected "scenario", "data" or a mapping of bounds, got "{region}"'
+            )
+        source = region
+    elif region is not None:
         keys = ("state_lower", "state_upper", "input_lower", "input_upper")
         unknown = set(region) - set(keys)
         if unknown:
@@ -482,8 +498,13 @@ def identify(
         return value
 
     settings_json = json.dumps({k: plain(k, v) for k, v in settings.items()})
-    report, fragment = _dsmpc.identify(scenario, text, settings_json, reg, path)
-    return {"report": json.loads(report), "fragment": fragment}
+    report, fragment, merged_text = _dsmpc.identify(
+        scenario, text, settings_json, reg, source, path, merged is not None
+    )
+    if merged is not None:
+        with open(os.fspath(merged), "w", encoding="utf-8") as f:
+            f.write(merged_text)
+    return {"report": json.loads(report), "fragment": fragment, "merged": merged_text}
 
 
 __all__ = [

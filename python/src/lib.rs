@@ -117,6 +117,16 @@ fn vector_py<'py>(py: Python<'py>, v: &DVector<f64>) -> Bound<'py, PyArray1<f64>
     Array1::from_iter(v.iter().copied()).into_pyarray(py)
 }
 
+/// `a` made read-only: a property returns a fresh copy of the object's data, so an assignment
+/// into it (`scenario.x0[0] = 100`) would change nothing; read-only, it raises numpy's
+/// "assignment destination is read-only" instead of being silently lost.
+fn read_only<'py, T>(a: Bound<'py, T>) -> Bound<'py, T> {
+    if let Ok(flags) = a.as_any().getattr("flags") {
+        let _ = flags.setattr("writeable", false);
+    }
+    a
+}
+
 /// The vector argument `name` of length `expected` (any 1-D array-like of numbers), every
 /// entry finite.
 fn vector_arg(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResult<DVector<f64>> {
@@ -160,6 +170,9 @@ fn vector_arg_any(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResu
 #[pyclass(frozen, name = "Scenario", module = "dsmpc._dsmpc")]
 struct PyScenario {
     inner: Arc<Scenario>,
+    /// The TOML text it was loaded from (a dict's generated TOML): what `identify(merged=...)`
+    /// replaces the [uncertainty] tables of.
+    text: Arc<str>,
 }
 
 #[pymethods]
@@ -187,32 +200,32 @@ impl PyScenario {
     /// The model's A (n × n).
     #[getter(A)]
     fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix_py(py, self.inner.problem.model.a())
+        read_only(matrix_py(py, self.inner.problem.model.a()))
     }
     /// The model's B (n × m).
     #[getter(B)]
     fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix_py(py, self.inner.problem.model.b())
+        read_only(matrix_py(py, self.inner.problem.model.b()))
     }
     /// The model's C (p × n).
     #[getter(C)]
     fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix_py(py, self.inner.problem.model.c())
+        read_only(matrix_py(py, self.inner.problem.model.c()))
     }
     /// The model's D (p × m).
     #[getter(D)]
     fn d<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix_py(py, self.inner.problem.model.d())
+        read_only(matrix_py(py, self.inner.problem.model.d()))
     }
     /// The true plant's A (the model's A plus the mismatch), n × n.
     #[getter]
     fn plant_a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix_py(py, &self.inner.plant.a)
+        read_only(matrix_py(py, &self.inner.plant.a))
     }
     /// The true plant's B, n × m.
     #[getter]
     fn plant_b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix_py(py, &self.inner.plant.b)
+        read_only(matrix_py(py, &self.inner.plant.b))
     }
     /// Realizations of a study (`simulation.runs`).
     #[getter]
@@ -232,7 +245,7 @@ impl PyScenario {
     /// The initial state x_0 (`simulation.x0`).
     #[getter]
     fn x0<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vector_py(py, &self.inner.simulation.x0)
+        read_only(vector_py(py, &self.inner.simulation.x0))
     }
     /// The controllers a study runs by default (`simulation.controllers`).
     #[getter]
@@ -251,7 +264,10 @@ impl PyScenario {
         py: Python<'py>,
     ) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>) {
         let c = &self.inner.problem.constraints;
-        (matrix_py(py, &c.h), vector_py(py, &c.f))
+        (
+            read_only(matrix_py(py, &c.h)),
+            read_only(vector_py(py, &c.f)),
+        )
     }
     /// The input constraints G u ≤ g as (G, g).
     #[getter]
@@ -260,7 +276,10 @@ impl PyScenario {
         py: Python<'py>,
     ) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>) {
         let c = &self.inner.problem.constraints;
-        (matrix_py(py, &c.g), vector_py(py, &c.g_rhs))
+        (
+            read_only(matrix_py(py, &c.g)),
+            read_only(vector_py(py, &c.g_rhs)),
+        )
     }
     /// The first step at which the true plant's persistent disturbance is nonzero, or None
     /// (the dashed line of Fig. 1).
@@ -303,14 +322,22 @@ impl PyScenario {
 #[pyfunction]
 fn load_default(py: Python<'_>) -> PyResult<PyScenario> {
     let s = Scenario::default_dcdc().map_err(|e| scenario_error(py, &e))?;
-    Ok(PyScenario { inner: Arc::new(s) })
+    Ok(PyScenario {
+        inner: Arc::new(s),
+        text: Arc::from(dsmpc::scenario::DEFAULT_SCENARIO),
+    })
 }
 
 /// A scenario file (TOML), read and validated as `dsmpc run FILE` does.
 #[pyfunction]
 fn load_file(py: Python<'_>, path: &str) -> PyResult<PyScenario> {
-    let s = Scenario::from_file(std::path::Path::new(path)).map_err(|e| scenario_error(py, &e))?;
-    Ok(PyScenario { inner: Arc::new(s) })
+    let text =
+        Scenario::read_text(std::path::Path::new(path)).map_err(|e| scenario_error(py, &e))?;
+    let s = Scenario::from_toml_str(&text, path).map_err(|e| scenario_error(py, &e))?;
+    Ok(PyScenario {
+        inner: Arc::new(s),
+        text: Arc::from(text.as_str()),
+    })
 }
 
 /// A scenario given as TOML text; `source_name` names it in parse errors.
@@ -318,7 +345,10 @@ fn load_file(py: Python<'_>, path: &str) -> PyResult<PyScenario> {
 #[pyo3(signature = (text, source_name = "<string>"))]
 fn load_toml(py: Python<'_>, text: &str, source_name: &str) -> PyResult<PyScenario> {
     let s = Scenario::from_toml_str(text, source_name).map_err(|e| scenario_error(py, &e))?;
-    Ok(PyScenario { inner: Arc::new(s) })
+    Ok(PyScenario {
+        inner: Arc::new(s),
+        text: Arc::from(text),
+    })
 }
 
 /// The deepest nesting of dicts and lists accepted in a scenario dict. The scenario layout
@@ -599,9 +629,8 @@ impl PyController {
             Err(e @ dsmpc::controller::ControllerError::NonFiniteMeasurement { .. }) => {
                 self.status = None;
                 let err = dsmpc_error(py, "ControllerError", e.to_string(), None);
-                if let Err(set) = err.value(py).setattr("safe_input", vector_py(py, &self.u)) {
-                    return Err(set);
-                }
+                err.value(py)
+                    .setattr("safe_input", vector_py(py, &self.u))?;
                 return Err(err);
             }
             Err(e) => return Err(library_error(py, &dsmpc::Error::from(e))),
@@ -818,17 +847,34 @@ fn run_study<'py>(
 /// `IdentifySettings` (unknown fields are an error naming them); `region` is
 /// (state_lower, state_upper, input_lower, input_upper) or None for the data's bounding box.
 #[pyfunction]
-#[pyo3(signature = (scenario, csv_text, settings_json, region, data_name))]
-#[allow(clippy::type_complexity)]
+#[pyo3(signature = (scenario, csv_text, settings_json, region, region_source, data_name, want_merged))]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn identify(
     py: Python<'_>,
     scenario: &PyScenario,
     csv_text: &str,
     settings_json: &str,
     region: Option<(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)>,
+    region_source: &str,
     data_name: &str,
-) -> PyResult<(String, String)> {
-    use dsmpc::identify::{fragment_toml, FragmentSource, IdentifySettings, OperatingRegion};
+    want_merged: bool,
+) -> PyResult<(String, String, Option<String>)> {
+    use dsmpc::identify::{fragment_toml, merge_fragment, FragmentSource, IdentifySettings};
+    use dsmpc::study::{identification_region, RegionSource};
+    let source = match region_source {
+        "scenario" => RegionSource::Scenario,
+        "data" => RegionSource::Data,
+        other => {
+            return Err(identify_error(
+                py,
+                Some("region"),
+                format!(
+                "region: expected \"scenario\", \"data\" or a mapping of bounds, got \"{other}\""
+            ),
+            ))
+        }
+    };
+    let model_text = scenario.text.clone();
     let sc = scenario.inner.clone();
     let (n, m) = (sc.problem.model.a().nrows(), sc.problem.model.b().ncols());
     let settings: IdentifySettings = serde_json::from_str(settings_json)
@@ -851,10 +897,10 @@ fn identify(
                 dsmpc::sets::BoxSet::new(DVector::from_vec(lo), DVector::from_vec(hi))
                     .map_err(|e| identify_error(py, Some(key), format!("{key}: {e}")))
             };
-            Some(OperatingRegion {
-                states: bx("region.states", sl, su, n)?,
-                inputs: bx("region.inputs", il, iu, m)?,
-            })
+            Some((
+                bx("region.states", sl, su, n)?,
+                bx("region.inputs", il, iu, m)?,
+            ))
         }
     };
     let text = csv_text.to_string();
@@ -862,40 +908,18 @@ fn identify(
         let data = dsmpc::sim::read_identification_csv(&text, n, m, n + m + 2)
             .map_err(|e| e.to_string())?;
         let (a, b) = (sc.problem.model.a(), sc.problem.model.b());
-        // No region: as the command line's `--region data`, the data's box for the states and
-        // U's bounding box for the inputs (D must cover every input the controller may apply;
-        // a scenario whose U reaches beyond its region's inputs is refused at load).
-        let (region, region_text) = match region {
-            Some(r) => (r, "given".to_string()),
-            None => {
-                let data_box = dsmpc::identify::identify(a, b, &data, &settings, None)
-                    .map_err(|e| error_chain(&e))?;
-                let u_box = dsmpc::sets::HPolytope::new(
-                    sc.problem.constraints.g.clone(),
-                    sc.problem.constraints.g_rhs.clone(),
-                )
-                .and_then(|p| p.bounding_box())
-                .ok();
-                let (inputs, it) = match u_box {
-                    Some(b) => (
-                        b,
-                        "the bounding box of the model scenario's U (every input the controller may apply)",
-                    ),
-                    None => (
-                        data_box.mismatch.input_region.clone(),
-                        "the data's bounding box",
-                    ),
-                };
-                (
-                    OperatingRegion {
-                        states: data_box.mismatch.state_region.clone(),
-                        inputs,
-                    },
-                    format!("states from the data's bounding box, inputs from {it}"),
-                )
-            }
+        // The same rule as `dsmpc identify` (the scenario's from_mismatch region by default).
+        let (states, inputs) = match region {
+            Some((s, i)) => (
+                Some((s, "given".to_string())),
+                Some((i, "given".to_string())),
+            ),
+            None => (None, None),
         };
-        let id = dsmpc::identify::identify(a, b, &data, &settings, Some(&region))
+        let (region, region_text) =
+            identification_region(&sc, source, states, inputs, &data, &settings)
+                .map_err(|e| error_chain(&e))?;
+        let id = dsmpc::identify::identify(a, b, &data, &settings, region.as_ref())
             .map_err(|e| error_chain(&e))?;
         let fragment = fragment_toml(
             &id,
@@ -906,7 +930,17 @@ fn identify(
             },
         );
         let json = serde_json::to_string_pretty(&id.report).map_err(|e| e.to_string())?;
-        Ok::<_, String>((json, fragment))
+        // The model scenario with its [uncertainty] replaced; it must load, as the command
+        // line's --merged checks.
+        let merged = if want_merged {
+            let merged = merge_fragment(&model_text, &fragment).map_err(|e| error_chain(&e))?;
+            Scenario::from_toml_str(&merged, "the merged scenario")
+                .map_err(|e| format!("merged: the merged scenario does not load: {e}"))?;
+            Some(merged)
+        } else {
+            None
+        };
+        Ok::<_, String>((json, fragment, merged))
     });
     result.map_err(|msg| identify_error(py, None, msg))
 }

@@ -156,8 +156,20 @@ def test_identify_equals_cli(scenario: dsmpc.Scenario, dsmpc_bin: str, tmp_path:
     out, report = tmp_path / "id.toml", tmp_path / "report"
     run_cli(dsmpc_bin, "identify", str(data), "--skip", "5", "--offset-includes-zero",
             "--region", "data", "--out", str(out), "--report", str(report))
-    res = dsmpc.identify(scenario, data, skip=5, offset_includes_zero=True)
+    res = dsmpc.identify(scenario, data, region="data", skip=5, offset_includes_zero=True)
     cli_report = json.loads((report / "identify.json").read_text())
     assert res["report"] == cli_report
     assert res["fragment"] == out.read_text()
     assert res["report"]["transitions"] == 2000
+    # Issue 25 #1: one default on both sides (the scenario's from_mismatch region), and
+    # --merged as merged=.
+    out2, report2, merged = tmp_path / "id2.toml", tmp_path / "report2", tmp_path / "m.toml"
+    run_cli(dsmpc_bin, "identify", str(data), "--skip", "5", "--offset-includes-zero",
+            "--out", str(out2), "--report", str(report2), "--merged", str(merged))
+    py_merged = tmp_path / "py_m.toml"
+    res2 = dsmpc.identify(scenario, data, merged=py_merged, skip=5, offset_includes_zero=True)
+    assert res2["report"] == json.loads((report2 / "identify.json").read_text())
+    assert res2["fragment"] == out2.read_text()
+    assert "from_mismatch" in res2["fragment"]
+    assert py_merged.read_text() == merged.read_text() == res2["merged"]
+    dsmpc.load_scenario(py_merged)

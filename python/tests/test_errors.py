@@ -222,3 +222,18 @@ def test_skips_are_loud() -> None:
         dsmpc.run_study(sc, runs=2, steps=5)
     with pytest.raises(dsmpc.ScenarioError, match="^controllers: an empty list"):
         dsmpc.run_study(sc, controllers=[], runs=2, steps=5)
+
+
+def test_properties_are_read_only(scenario: dsmpc.Scenario) -> None:
+    """Issue 25 #5: each property access returns a new array; an assignment into it raises
+    instead of changing nothing."""
+    for arr in (scenario.x0, scenario.A, scenario.plant_b, scenario.state_constraints[1]):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 100.0
+    d = dsmpc.design(scenario)
+    with pytest.raises(ValueError, match="read-only"):
+        d.K[0, 0] = 0.0
+    # A copy is the documented way to modify.
+    x = np.array(scenario.x0)
+    x[0] = 100.0
+    assert scenario.x0[0] != 100.0

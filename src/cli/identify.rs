@@ -6,16 +6,17 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use dsmpc::display::Num;
+use dsmpc::display::{Num, SigNums, SigRows};
 use nalgebra::DVector;
 
 use dsmpc::identify::{
     fragment_toml, identify as identify_sets, merge_fragment, ClusterBy, DistributionChoice,
-    FragmentSource, IdentifySettings, OffsetModel, OperatingRegion, SupportShape,
+    FragmentSource, IdentifySettings, OffsetModel, SupportShape,
 };
-use dsmpc::scenario::{DeterministicSource, DEFAULT_SCENARIO};
+use dsmpc::scenario::DEFAULT_SCENARIO;
 use dsmpc::sets::BoxSet;
 use dsmpc::sim::read_identification_csv;
+use dsmpc::study::{identification_region, RegionSource};
 
 /// How p enters the fit.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -312,62 +313,31 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
     };
     apply_fix(&mut settings, &args.fix, n, m)?;
 
-    // The region: flags, else the scenario's from_mismatch, else the data.
-    let from_scenario = match (&scenario.d_source, args.region) {
-        (DeterministicSource::FromMismatch(mb), Region::Scenario) => {
-            Some((mb.state_region.clone(), mb.input_region.clone()))
-        }
+    // The region: flags, else --region (the scenario's from_mismatch by default), else the
+    // data; one rule with Python (dsmpc::study::identification_region).
+    let states = match (&args.state_lower, &args.state_upper) {
+        (Some(l), Some(h)) => Some((
+            region_box("state", l, h, n)?,
+            "--state-lower/--state-upper".to_string(),
+        )),
         _ => None,
     };
-    let states = match (&args.state_lower, &args.state_upper) {
-        (Some(l), Some(h)) => Some((region_box("state", l, h, n)?, "--state-lower/--state-upper")),
-        _ => from_scenario
-            .as_ref()
-            .map(|r| (r.0.clone(), "the model scenario's from_mismatch")),
-    };
-    // Without a region's inputs, U's bounding box rather than the data's: D must bound the
-    // mismatch for every input the controller may apply, and a scenario whose U reaches beyond
-    // the region's inputs is refused at load (issue 23, item 3).
-    let u_box = dsmpc::sets::HPolytope::new(
-        scenario.problem.constraints.g.clone(),
-        scenario.problem.constraints.g_rhs.clone(),
-    )
-    .and_then(|p| p.bounding_box())
-    .ok();
     let inputs = match (&args.input_lower, &args.input_upper) {
-        (Some(l), Some(h)) => Some((region_box("input", l, h, m)?, "--input-lower/--input-upper")),
-        _ => from_scenario
-            .as_ref()
-            .map(|r| (r.1.clone(), "the model scenario's from_mismatch"))
-            .or_else(|| {
-                u_box.map(|b| {
-                    (
-                        b,
-                        "the bounding box of the model scenario's U (every input the controller may apply)",
-                    )
-                })
-            }),
+        (Some(l), Some(h)) => Some((
+            region_box("input", l, h, m)?,
+            "--input-lower/--input-upper".to_string(),
+        )),
+        _ => None,
     };
     let text = dsmpc::sim::read_data_file(&args.data)?;
     let data = read_identification_csv(&text, n, m, n + m + 2)
         .with_context(|| format!("{}", args.data.display()))?;
-    // A region given for only the states (or only the inputs) takes the rest from the data.
-    let (region, region_text) = match (states, inputs) {
-        (None, None) => (None, "the bounding box of the data".to_string()),
-        (s, i) => {
-            let data_box = identify_sets(a, b, &data, &settings, None)?;
-            let dr = &data_box.mismatch;
-            let (sb, st) = s.unwrap_or((dr.state_region.clone(), "the data's bounding box"));
-            let (ib, it) = i.unwrap_or((dr.input_region.clone(), "the data's bounding box"));
-            (
-                Some(OperatingRegion {
-                    states: sb,
-                    inputs: ib,
-                }),
-                format!("states from {st}, inputs from {it}"),
-            )
-        }
+    let source = match args.region {
+        Region::Scenario => RegionSource::Scenario,
+        Region::Data => RegionSource::Data,
     };
+    let (region, region_text) =
+        identification_region(&scenario, source, states, inputs, &data, &settings)?;
     let id = identify_sets(a, b, &data, &settings, region.as_ref())?;
     let source = FragmentSource {
         data: args.data.display().to_string(),
@@ -511,8 +481,9 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     }
     let _ = writeln!(
         s,
-        "  p range        {:?} .. {:?}",
-        r.persistent_lower, r.persistent_upper
+        "  p range        {} .. {}",
+        SigNums(&r.persistent_lower, 5),
+        SigNums(&r.persistent_upper, 5)
     );
     let _ = writeln!(
         s,
@@ -531,19 +502,35 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     }
     let _ = writeln!(
         s,
-        "\nregion ({}): states {:?} .. {:?}, inputs {:?} .. {:?}",
-        source.region, r.state_lower, r.state_upper, r.input_lower, r.input_upper
+        "\nregion ({}): states {} .. {}, inputs {} .. {}",
+        source.region,
+        SigNums(&r.state_lower, 5),
+        SigNums(&r.state_upper, 5),
+        SigNums(&r.input_lower, 5),
+        SigNums(&r.input_upper, 5)
     );
     let _ = writeln!(
         s,
         "  the merged scenario's OCP keeps x_k in this region (its rows are hard rows tightened for D + W, docs/method.md): a region as small as the data's box can leave no room for them; widen it with --state-lower/--state-upper (D grows with it)"
     );
-    let _ = writeln!(s, "D = {:?} .. {:?}", r.d_lower, r.d_upper);
+    let _ = writeln!(
+        s,
+        "D = {} .. {}",
+        SigNums(&r.d_lower, 4),
+        SigNums(&r.d_upper, 4)
+    );
     let w = &r.w;
     let _ = writeln!(
         s,
-        "\nW: {:?} support, half-widths {:?}; P[w outside W] <= {:.3e} with confidence 1 - {:e} ({} independent residuals)",
-        w.support, w.half_widths, w.violation_level, w.beta, w.samples
+        "\nW: {} support, half-widths {}; P[w outside W] <= {:.3e} with confidence 1 - {:e} ({} independent residuals)",
+        match w.support {
+            SupportShape::Box => "box",
+            SupportShape::Polytope => "polytope",
+        },
+        SigNums(&w.half_widths, 5),
+        w.violation_level,
+        w.beta,
+        w.samples
     );
     let _ = writeln!(
         s,
@@ -565,8 +552,12 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
             ),
         }
     );
-    let _ = writeln!(s, "   residual covariance {:?}", r.residuals.covariance);
-    let _ = writeln!(s, "   E[ww'] identified   {:?}", w.second_moment);
+    let _ = writeln!(
+        s,
+        "   residual covariance {}",
+        SigRows(&r.residuals.covariance, 4)
+    );
+    let _ = writeln!(s, "   E[ww'] identified   {}", SigRows(&w.second_moment, 4));
     for (i, t) in r.residuals.whiteness.iter().enumerate() {
         if t.autocorrelation.is_empty() {
             let _ = writeln!(

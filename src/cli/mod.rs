@@ -172,7 +172,7 @@ pub(crate) fn lock_output_dir(
     dir: &std::path::Path,
     option: &str,
     force: bool,
-) -> anyhow::Result<std::fs::File> {
+) -> anyhow::Result<output::OutputLock> {
     use anyhow::Context;
     let refuse = |reason: String| -> anyhow::Error {
         dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
@@ -190,68 +190,60 @@ pub(crate) fn lock_output_dir(
     std::fs::create_dir_all(dir)
         .with_context(|| format!("creating the output directory {}", dir.display()))?;
     let path = dir.join(LOCK_FILE);
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("opening {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => {
-            let mut present: Vec<String> = std::fs::read_dir(dir)
-                .with_context(|| format!("listing {}", dir.display()))?
-                .filter_map(|e| e.ok())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n != LOCK_FILE)
-                .collect();
-            // Temporary files of a write that was killed (`.NAME.PID.N.tmp`, see report::write_atomic)
-            // are ours and incomplete: removed, never a reason to refuse.
-            for n in present.iter().filter(|n| is_leftover_temporary(n)) {
-                let _ = std::fs::remove_file(dir.join(n));
-            }
-            present.retain(|n| !is_leftover_temporary(n));
-            // An output name held by anything but a regular file (a symlink, a device, a
-            // directory) is never replaced, --force or not.
-            for name in OUTPUT_FILES {
-                if let Err(e) = dsmpc::report::check_replaceable(&dir.join(name)) {
-                    return Err(refuse(e.to_string()));
-                }
-            }
-            if present.is_empty() {
-                return Ok(file);
-            }
-            if !force {
-                present.sort();
-                let shown = present
-                    .iter()
-                    .take(4)
-                    .cloned()
-                    .collect::<Vec<_>>()
-                    .join(", ");
-                let more = if present.len() > 4 {
-                    format!(" and {} more", present.len() - 4)
-                } else {
-                    String::new()
-                };
-                return Err(refuse(format!(
-                    "{} is not empty ({shown}{more}); pass --force to replace an earlier run's outputs, or choose another directory",
-                    dir.display()
-                )));
-            }
-            // Nothing is removed yet: a run that fails or is interrupted must leave the earlier
-            // outputs as they were. The new files replace them atomically, and
-            // `remove_stale_outputs` removes those this run did not write, at the end.
-            Ok(file)
-        }
-        Err(std::fs::TryLockError::WouldBlock) => Err(refuse(format!(
+    // Removed when the command ends (the guard's drop, or a second Ctrl-C's exit), so a
+    // finished or interrupted run leaves no `.dsmpc.lock` in its directory.
+    let busy = || {
+        refuse(format!(
             "{} is in use by another dsmpc command (lock {}); choose another directory or wait",
             dir.display(),
             path.display()
-        ))),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(anyhow::Error::new(e).context(format!("locking {}", path.display())))
+        ))
+    };
+    let file = output::take_lock(&path, option, &busy)?;
+    let mut present: Vec<String> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n != LOCK_FILE)
+        .collect();
+    // Temporary files of a write that was killed (`.NAME.PID.N.tmp`, see report::write_atomic)
+    // are ours and incomplete: removed, never a reason to refuse.
+    for n in present.iter().filter(|n| is_leftover_temporary(n)) {
+        let _ = std::fs::remove_file(dir.join(n));
+    }
+    present.retain(|n| !is_leftover_temporary(n));
+    // An output name held by anything but a regular file (a symlink, a device, a
+    // directory) is never replaced, --force or not.
+    for name in OUTPUT_FILES {
+        if let Err(e) = dsmpc::report::check_replaceable(&dir.join(name)) {
+            return Err(refuse(e.to_string()));
         }
     }
+    if present.is_empty() {
+        return Ok(file);
+    }
+    if !force {
+        present.sort();
+        let shown = present
+            .iter()
+            .take(4)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(", ");
+        let more = if present.len() > 4 {
+            format!(" and {} more", present.len() - 4)
+        } else {
+            String::new()
+        };
+        return Err(refuse(format!(
+            "{} is not empty ({shown}{more}); pass --force to replace an earlier run's outputs, or choose another directory",
+            dir.display()
+        )));
+    }
+    // Nothing is removed yet: a run that fails or is interrupted must leave the earlier
+    // outputs as they were. The new files replace them atomically, and
+    // `remove_stale_outputs` removes those this run did not write, at the end.
+    Ok(file)
 }
 
 /// The exit status when controllers named by `--controller` cannot be run on the scenario
@@ -273,6 +265,7 @@ pub(crate) fn interrupt_flag() -> dsmpc::sim::CancelFlag {
         // which ends the process; the outputs are still written atomically.
         let _ = ctrlc::set_handler(move || {
             if handler.is_cancelled() {
+                output::remove_held_locks();
                 std::process::exit(i32::from(INTERRUPTED_EXIT));
             }
             handler.cancel();

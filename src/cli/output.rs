@@ -33,7 +33,63 @@ impl Drop for OutputLock {
         // Removed while still locked: a command that opened the old file before the removal
         // finds, after its lock, that the path no longer names its file, and starts again.
         let _ = std::fs::remove_file(&self.path);
+        if let Ok(mut held) = HELD_LOCKS.lock() {
+            held.retain(|p| p != &self.path);
+        }
     }
+}
+
+/// The lock files this process holds, for a second Ctrl-C, which ends the process at once
+/// (no destructor runs): [`remove_held_locks`] removes them first, so an interrupted command
+/// leaves no `.dsmpc.lock` behind (issue 25 #13).
+static HELD_LOCKS: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Removes every lock file this process holds (before `std::process::exit`).
+pub(crate) fn remove_held_locks() {
+    if let Ok(held) = HELD_LOCKS.lock() {
+        for p in held.iter() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// Takes the lock file `lp` (created if missing) for `option`; `busy` is the refusal when
+/// another command holds it.
+pub(crate) fn take_lock(
+    lp: &Path,
+    option: &str,
+    busy: &dyn Fn() -> anyhow::Error,
+) -> anyhow::Result<OutputLock> {
+    // A few attempts: each failed one means another command removed its lock file between
+    // our open and our lock, i.e. it just finished.
+    for _ in 0..8 {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(lp)
+            .with_context(|| format!("{option}: opening the lock file {}", lp.display()))?;
+        match file.try_lock() {
+            Ok(()) if same_file(&file, lp) => {
+                if let Ok(mut held) = HELD_LOCKS.lock() {
+                    held.push(lp.to_path_buf());
+                }
+                return Ok(OutputLock {
+                    path: lp.to_path_buf(),
+                    _file: file,
+                });
+            }
+            Ok(()) => continue,
+            Err(std::fs::TryLockError::WouldBlock) => return Err(busy()),
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(anyhow::Error::new(e).context(format!("locking {}", lp.display())))
+            }
+        }
+    }
+    Err(refuse(
+        option,
+        format!("could not take the lock {}", lp.display()),
+    ))
 }
 
 /// The lock file of `path`: `.NAME.lock` in the same directory.
@@ -66,42 +122,16 @@ fn same_file(file: &File, path: &Path) -> bool {
 /// holds it.
 fn lock_output_file(path: &Path, option: &str) -> anyhow::Result<OutputLock> {
     let lp = lock_path(path);
-    // A few attempts: each failed one means another command removed its lock file between
-    // our open and our lock, i.e. it just finished.
-    for _ in 0..8 {
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&lp)
-            .with_context(|| format!("{option}: opening the lock file {}", lp.display()))?;
-        match file.try_lock() {
-            Ok(()) if same_file(&file, &lp) => {
-                return Ok(OutputLock {
-                    path: lp,
-                    _file: file,
-                })
-            }
-            Ok(()) => continue,
-            Err(std::fs::TryLockError::WouldBlock) => {
-                return Err(refuse(
-                    option,
-                    format!(
-                        "{} is being written by another dsmpc command (lock {}); wait for it or name another file",
-                        path.display(),
-                        lp.display()
-                    ),
-                ))
-            }
-            Err(std::fs::TryLockError::Error(e)) => {
-                return Err(anyhow::Error::new(e).context(format!("locking {}", lp.display())))
-            }
-        }
-    }
-    Err(refuse(
-        option,
-        format!("could not take the lock {}", lp.display()),
-    ))
+    take_lock(&lp, option, &|| {
+        refuse(
+            option,
+            format!(
+                "{} is being written by another dsmpc command (lock {}); wait for it or name another file",
+                path.display(),
+                lp.display()
+            ),
+        )
+    })
 }
 
 /// Claims the output file `path` of `option` before any work: refused when a directory, a

@@ -95,14 +95,17 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     dsmpc::report::write_atomic(&args.out, |w| write_identification_csv(w, &data))
         .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
-        "wrote {}: {} {} experiments of {} steps of scenario {} ({:?}, amplitude {}, hold {}, seed {seed})",
+        "wrote {}: {} {} experiments of {} steps of scenario {} ({} excitation, amplitude {}, hold {}, seed {seed})",
         dsmpc::display::OneLine(&args.out.display().to_string()),
         args.runs,
         if args.closed_loop { "closed-loop (dithered feedback)" } else { "open-loop" },
         args.steps,
         scenario.name,
-        args.excitation,
-        args.amplitude,
+        match args.excitation {
+            Excitation::Prbs => "prbs",
+            Excitation::Gaussian => "gaussian",
+        },
+        dsmpc::display::Num(args.amplitude),
         args.hold
     );
     Ok(())
