@@ -656,3 +656,62 @@ pub fn identification_region(
         }
     }
 }
+
+/// A setpoint of the scenario's reference schedule that a designed controller cannot reach
+/// after its tightening (outside [`TrackingDesign::admissible_setpoints`]): the loop settles at
+/// the closest admissible steady state, with an offset, although every step may be "optimal".
+#[derive(Debug, Clone, PartialEq)]
+pub struct UntrackableSetpoint {
+    /// The controller's name.
+    pub controller: String,
+    /// The schedule entry (`simulation.reference[entry]`), the first such one.
+    pub entry: usize,
+    /// Its value.
+    pub value: Vec<f64>,
+    /// The admissible range per output, lower ends.
+    pub lower: Vec<f64>,
+    /// Upper ends.
+    pub upper: Vec<f64>,
+}
+
+impl std::fmt::Display for UntrackableSetpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} cannot reach simulation.reference[{}].value = {} after its tightening: its admissible steady-state outputs are {} .. {}; it settles at the closest admissible one, with an offset",
+            self.controller,
+            self.entry,
+            Nums(&self.value),
+            Nums(&self.lower),
+            Nums(&self.upper)
+        )
+    }
+}
+
+/// For each design, the first entry of the scenario's reference schedule it cannot reach after
+/// its tightening (issue 25 #2: an unreachable setpoint was silent, every step "optimal").
+pub fn untrackable_setpoints(
+    scenario: &Scenario,
+    designs: &[Arc<TrackingDesign>],
+) -> Vec<UntrackableSetpoint> {
+    let mut out = Vec::new();
+    for d in designs {
+        let a = &d.admissible_setpoints;
+        if let Some((entry, e)) = scenario
+            .simulation
+            .reference
+            .iter()
+            .enumerate()
+            .find(|(_, e)| !a.contains(&e.value))
+        {
+            out.push(UntrackableSetpoint {
+                controller: d.name.clone(),
+                entry,
+                value: e.value.clone(),
+                lower: a.lower.clone(),
+                upper: a.upper.clone(),
+            });
+        }
+    }
+    out
+}

@@ -508,8 +508,8 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
         );
         assert_eq!(r.unwrap_err(), expected);
     }
-    // Once the measured state is not finite (a diverged loop), a non-finite estimate is not
-    // an error: the step goes on and reports, as with the built-in estimators.
+    // Once the measured state is not finite (a diverged loop), the estimator is not asked:
+    // the step answers with the safe input (issue 25 #4), an error that names the state.
     let mut c =
         TrackingMpc::with_estimator(d, QpBackend::default(), Box::new(faulty(nan_value(n))))
             .unwrap();
@@ -519,7 +519,13 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
     }
     let mut diverged = x0.clone();
     diverged[0] = f64::INFINITY;
-    assert!(c.step(&diverged, &s, &mut u).is_ok());
+    assert!(matches!(
+        c.step(&diverged, &s, &mut u),
+        Err(dsmpc::controller::ControllerError::NonFiniteMeasurement {
+            what: "measured state"
+        })
+    ));
+    assert!(u.iter().all(|v| v.is_finite()));
 }
 
 fn nan_value(n: usize) -> DVector<f64> {

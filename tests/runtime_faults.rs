@@ -449,3 +449,67 @@ reference = [{ from_step = 0, value = [0.5] }]
         _ => panic!("D should come from the identified mismatch"),
     }
 }
+
+/// Issue 25 #2: a setpoint inside the constraints but beyond what a controller reaches after
+/// its tightening (x2 = 2.5 against DS-RMPC's admissible outputs up to 1.88) is no longer
+/// silent: the design states the range, each step says the setpoint was not admissible, `run`
+/// warns once per controller that cannot reach it (not for those that can), and the loop does
+/// settle at the range's end, which the warning promises.
+#[test]
+fn an_unreachable_setpoint_after_tightening_is_said() {
+    let text = dcdc_with(
+        "reference = [{ from_step = 0, value = [0.0] }]",
+        "reference = [{ from_step = 0, value = [2.5] }]",
+    );
+    let s = Scenario::from_toml_str(&text, "high_setpoint").unwrap();
+    let d = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::Dsrmpc).unwrap());
+    let hi = d.admissible_setpoints.upper[0];
+    assert!(hi > 1.5 && hi < 2.5, "{hi}");
+    let n = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::Nominal).unwrap());
+    assert!(n.admissible_setpoints.contains(&[2.5]));
+    let mut c = TrackingMpc::new(d.clone()).unwrap();
+    let (mut x, sp, mut u) = (
+        DVector::from_vec(vec![0.5, 0.5]),
+        DVector::from_vec(vec![2.5]),
+        DVector::zeros(1),
+    );
+    c.reset(&x).unwrap();
+    let a = s.problem.model.a().clone();
+    let b = s.problem.model.b().clone();
+    let mut last = None;
+    for _ in 0..60 {
+        let r = c.step(&x, &sp, &mut u).unwrap();
+        last = Some(r.setpoint_admissible);
+        x = &a * &x + &b * &u;
+    }
+    assert_eq!(last, Some(false));
+    // The model's loop (no disturbance) settles at the admissible end, not at 2.5.
+    assert!(
+        (x[1] - hi).abs() < 0.05,
+        "x2 = {} against the range's end {hi}",
+        x[1]
+    );
+
+    let path = write_temp("high_setpoint", &text);
+    let out = std::env::temp_dir().join("dsmpc_high_setpoint_out");
+    let o = dsmpc(&[
+        "run",
+        path.to_str().unwrap(),
+        "--runs",
+        "2",
+        "--steps",
+        "5",
+        "--quiet",
+        "--force",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("warning: dsrmpc cannot reach simulation.reference[0].value = [2.5] after its tightening"),
+        "{err}"
+    );
+    assert!(!err.contains("nominal cannot reach"), "{err}");
+    assert!(!err.contains("smpc cannot reach"), "{err}");
+}

@@ -26,7 +26,7 @@ import os
 import threading
 import tomllib
 import warnings
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Union
 
 import numpy as np
 
@@ -39,6 +39,7 @@ from .errors import (
     IdentifyError,
     NotRunError,
     ScenarioError,
+    SetpointWarning,
     SkippedWarning,
 )
 
@@ -200,6 +201,16 @@ class Design:
         return out
 
     @property
+    def admissible_setpoints(self) -> dict[str, np.ndarray]:
+        """The setpoints this design reaches after its tightening: ``{"lower", "upper"}`` per
+        output, the range of the admissible artificial steady states' outputs (±inf for an
+        unbounded side). Outside it the loop settles at the closest admissible steady state,
+        with an offset."""
+        a = self._report["admissible_setpoints"]
+        side = lambda v, inf: _array([inf if x is None else x for x in v])  # noqa: E731
+        return {"lower": side(a["lower"], -np.inf), "upper": side(a["upper"], np.inf)}
+
+    @property
     def terminal(self) -> dict[str, Any]:
         """The terminal set Z_f: ``{"A", "b", "n_star", "n_hat", "lambda", "variables"}``."""
         t = self._report["terminal"]
@@ -222,13 +233,32 @@ class Design:
         return f"Design({self.controller!r}, spectral_radius={self.spectral_radius:.4g})"
 
 
-def design(scenario: Scenario, controller: str = "dsrmpc") -> Design:
+ScenarioLike = Union[Scenario, str, "os.PathLike[str]", Mapping[str, Any]]
+
+
+def _as_scenario(scenario: Any, where: str) -> Scenario:
+    """A Scenario from a Scenario, a path or a dict (as :func:`load_scenario` takes them)."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, (str, os.PathLike, Mapping)):
+        return load_scenario(scenario)
+    raise TypeError(
+        f"{where}: expected a dsmpc.Scenario, a path to a scenario file or a dict with the "
+        f"scenario layout, got {type(scenario).__name__}"
+    )
+
+
+def design(scenario: ScenarioLike, controller: str = "dsrmpc") -> Design:
     """Designs one controller for ``scenario`` as ``dsmpc design --controller NAME`` does.
+
+    ``scenario`` is a :class:`Scenario`, a path or a dict (loaded as :func:`load_scenario`
+    does).
 
     ``controller`` is one of :data:`CONTROLLERS`. Raises :class:`DesignError` when the design
     cannot be built and :class:`ScenarioError` for an unknown name or an OCP that is infeasible
     at the scenario's x_0.
     """
+    scenario = _as_scenario(scenario, "design")
     handle, text = _dsmpc.design(scenario, controller)
     return Design(handle, json.loads(text), scenario)
 
@@ -269,7 +299,8 @@ class Controller:
     def step(self, x: Any, setpoint: Any) -> np.ndarray:
         """The input u_k (length m) for the measured state ``x`` (length n) and the desired
         setpoint (length p). The first step of a new controller resets it to ``x`` (as a closed
-        loop starts at x_0). Wrong lengths or non-finite entries raise ValueError."""
+        loop starts at x_0). Wrong lengths raise ValueError; a NaN or infinite measurement raises
+        ControllerError whose ``safe_input`` is the input to apply instead (U's Chebyshev centre)."""
         return self._own().step(x, setpoint)
 
     @property
@@ -287,6 +318,14 @@ class Controller:
     def step_seconds(self) -> float | None:
         """Wall time of the last step in seconds, or None."""
         return self._own().step_seconds
+
+    @property
+    def setpoint_admissible(self) -> bool | None:
+        """Whether the last step's setpoint (after the disturbance estimate's shift) lies in
+        the range the design reaches after its tightening (``Design.admissible_setpoints``);
+        False: the loop settles at the closest admissible steady state, with an offset. None
+        before the first step."""
+        return self._own().setpoint_admissible
 
     @property
     def nominal_state(self) -> np.ndarray | None:
@@ -317,27 +356,35 @@ class Controller:
         return f"Controller({self._inner.name!r}, status={self._inner.status!r})"
 
 
+def _keyed(name: str, message: str) -> ScenarioError:
+    """A ScenarioError about the argument ``name`` (``err.key == name``), as the library's
+    errors name their scenario key."""
+    err = ScenarioError(message)
+    err.key = name
+    return err
+
+
 def _count(name: str, value: Any) -> int | None:
     """A nonnegative integer argument (None passes through)."""
     if value is None:
         return None
     if isinstance(value, bool):
-        raise ScenarioError(f"{name}: expected a whole number (0, 1, 2, ...), got {value!r}")
+        raise _keyed(name, f"{name}: expected a whole number (0, 1, 2, ...), got {value!r}")
     try:
         v = int(value.__index__())
     except (AttributeError, TypeError):
-        raise ScenarioError(
-            f"{name}: expected a whole number (0, 1, 2, ...), got {value!r}"
+        raise _keyed(
+            name, f"{name}: expected a whole number (0, 1, 2, ...), got {value!r}"
         ) from None
     if v < 0:
-        raise ScenarioError(f"{name}: must not be negative, got {v}")
+        raise _keyed(name, f"{name}: must not be negative, got {v}")
     if v >= 2**64:
-        raise ScenarioError(f"{name}: {v} is too large")
+        raise _keyed(name, f"{name}: {v} is too large")
     return v
 
 
 def run_study(
-    scenario: Scenario,
+    scenario: ScenarioLike,
     controllers: str | Iterable[str] | None = None,
     runs: int | None = None,
     steps: int | None = None,
@@ -371,6 +418,7 @@ def run_study(
       (the realizations' ids: realization r draws its disturbances from (seed, r));
     - ``skipped``: controllers not run, and why.
     """
+    scenario = _as_scenario(scenario, "run_study")
     if controllers is None:
         names: list[str] = []
     elif isinstance(controllers, str):
@@ -388,7 +436,7 @@ def run_study(
                     f"controllers: expected controller names (str), got {type(c).__name__}"
                 )
     keep_n = _count("keep", keep)
-    summary, trajectories, run_ids, skipped = _dsmpc.run_study(
+    summary, trajectories, run_ids, skipped, untrackable = _dsmpc.run_study(
         scenario,
         names,
         _count("runs", runs),
@@ -423,11 +471,14 @@ def run_study(
             )
     for name, why in skipped:
         warnings.warn(f"{name} was not run: {why}", SkippedWarning, stacklevel=2)
+    # As `dsmpc run` warns: a setpoint a controller cannot reach after its tightening.
+    for message in untrackable:
+        warnings.warn(message, SetpointWarning, stacklevel=2)
     return {"summary": summary_dict, "controllers": out_ctrl, "skipped": dict(skipped)}
 
 
 def identify(
-    scenario: Scenario,
+    scenario: ScenarioLike,
     data: str | os.PathLike[str],
     region: str | Mapping[str, Iterable[float]] | None = None,
     merged: str | os.PathLike[str] | None = None,
@@ -457,6 +508,7 @@ def identify(
     :class:`IdentifyError` naming the line and column of bad data, the direction of a
     rank-deficient regression or the setting out of range.
     """
+    scenario = _as_scenario(scenario, "identify")
     path = os.fspath(data)
     with open(path, encoding="utf-8") as f:
         text = f.read()
@@ -520,6 +572,7 @@ __all__ = [
     "NotRunError",
     "Scenario",
     "ScenarioError",
+    "SetpointWarning",
     "SkippedWarning",
     "default_scenario_dict",
     "design",

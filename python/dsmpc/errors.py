@@ -52,6 +52,13 @@ class SkippedWarning(UserWarning):
     the message and ``run_study(...)["skipped"]``."""
 
 
+class SetpointWarning(UserWarning):
+    """A setpoint of the scenario's reference schedule that a controller cannot reach after
+    its tightening: the loop settles at the closest admissible steady state, with an offset
+    (``Design.admissible_setpoints`` has the range; ``Controller.setpoint_admissible`` says it
+    per step)."""
+
+
 __all__ = [
     "DsmpcError",
     "ScenarioError",
@@ -59,5 +66,6 @@ __all__ = [
     "IdentifyError",
     "ControllerError",
     "NotRunError",
+    "SetpointWarning",
     "SkippedWarning",
 ]

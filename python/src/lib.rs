@@ -142,6 +142,33 @@ fn vector_arg(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResult<D
 /// [`vector_arg`] without the finiteness check (a measurement may be NaN: the controller's
 /// step answers it with its safe input).
 fn vector_arg_any(obj: &Bound<'_, PyAny>, name: &str, expected: usize) -> PyResult<DVector<f64>> {
+    // numpy's view of the argument first: a complex value would be cast to its real part
+    // without a word, and an object array (of floats) would not be taken at all.
+    let np = obj.py().import("numpy")?;
+    let as_array = np.call_method1("asarray", (obj,)).ok();
+    let kind = as_array
+        .as_ref()
+        .and_then(|a| a.getattr("dtype").ok())
+        .and_then(|d| d.getattr("kind").ok())
+        .and_then(|k| k.extract::<String>().ok())
+        .unwrap_or_default();
+    let converted;
+    let obj = match (kind.as_str(), &as_array) {
+        ("c", _) => {
+            return Err(PyValueError::new_err(format!(
+            "{name}: expected real numbers, got complex ones (an imaginary part would be dropped)"
+        )))
+        }
+        ("O", Some(a)) => {
+            converted = a.call_method1("astype", ("float64",)).map_err(|e| {
+                PyValueError::new_err(format!(
+                    "{name}: expected numbers, got an object array that does not convert to float ({e})"
+                ))
+            })?;
+            &converted
+        }
+        _ => obj,
+    };
     let arr: PyArrayLike1<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
         let shape = obj
             .getattr("shape")
@@ -298,10 +325,28 @@ impl PyScenario {
         self.inner.output_names.clone()
     }
     /// The desired setpoint s_k (length p) at step `k` of the scenario's reference schedule.
-    fn setpoint<'py>(&self, py: Python<'py>, k: usize) -> Bound<'py, PyArray1<f64>> {
+    /// A negative or non-integer `k` raises ValueError naming it.
+    fn setpoint<'py>(
+        &self,
+        py: Python<'py>,
+        k: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        // Any integer (numpy's too, through __index__), not a bool or a float.
+        let index = (!k.is_instance_of::<pyo3::types::PyBool>())
+            .then(|| k.call_method0("__index__").ok())
+            .flatten();
+        let step = match index.map(|i| i.extract::<u64>()) {
+            Some(Ok(v)) => usize::try_from(v).unwrap_or(usize::MAX),
+            _ => {
+                let shown = k.repr().map(|r| r.to_string()).unwrap_or_default();
+                return Err(PyValueError::new_err(format!(
+                    "k: expected a step index (0, 1, 2, ...), got {shown}"
+                )));
+            }
+        };
         let mut s = DVector::zeros(self.inner.problem.model.n_outputs());
-        self.inner.simulation.setpoint_into(k, &mut s);
-        vector_py(py, &s)
+        self.inner.simulation.setpoint_into(step, &mut s);
+        Ok(vector_py(py, &s))
     }
     fn __repr__(&self) -> String {
         let m = &self.inner.problem.model;
@@ -544,7 +589,7 @@ struct PyController {
     p: usize,
     needs_reset: bool,
     u: DVector<f64>,
-    status: Option<(StepStatus, QpStatus, f64)>,
+    status: Option<(StepStatus, QpStatus, f64, bool)>,
 }
 
 #[pymethods]
@@ -635,7 +680,12 @@ impl PyController {
             }
             Err(e) => return Err(library_error(py, &dsmpc::Error::from(e))),
         };
-        self.status = Some((rep.status, rep.qp_status, rep.solve_time.as_secs_f64()));
+        self.status = Some((
+            rep.status,
+            rep.qp_status,
+            rep.solve_time.as_secs_f64(),
+            rep.setpoint_admissible,
+        ));
         Ok(vector_py(py, &self.u))
     }
 
@@ -643,7 +693,7 @@ impl PyController {
     /// the fallback policy chose u), or None before the first step.
     #[getter]
     fn status(&self) -> Option<&'static str> {
-        self.status.map(|(s, _, _)| match s {
+        self.status.map(|(s, _, _, _)| match s {
             StepStatus::Optimal => "optimal",
             StepStatus::Fallback => "fallback",
         })
@@ -651,7 +701,7 @@ impl PyController {
     /// The last step's QP status: `"solved"`, `"infeasible"`, `"failed"`, or None.
     #[getter]
     fn qp_status(&self) -> Option<&'static str> {
-        self.status.map(|(_, q, _)| match q {
+        self.status.map(|(_, q, _, _)| match q {
             QpStatus::Solved => "solved",
             QpStatus::Infeasible => "infeasible",
             QpStatus::Failed => "failed",
@@ -660,7 +710,15 @@ impl PyController {
     /// Wall time of the last step in seconds, or None.
     #[getter]
     fn step_seconds(&self) -> Option<f64> {
-        self.status.map(|(_, _, t)| t)
+        self.status.map(|(_, _, t, _)| t)
+    }
+    /// Whether the last step's setpoint (after the disturbance estimate's shift) lies in the
+    /// range the design reaches after its tightening (`Design.admissible_setpoints`); False:
+    /// the loop settles at the closest admissible steady state, with an offset. None before
+    /// the first step.
+    #[getter]
+    fn setpoint_admissible(&self) -> Option<bool> {
+        self.status.map(|(_, _, _, a)| a)
     }
     /// The nominal state z_0 of the last plan (robust tube MPC), else None.
     #[getter]
@@ -766,6 +824,7 @@ fn run_study<'py>(
     Vec<Trajectories<'py>>,
     Vec<usize>,
     Vec<(String, String)>,
+    Vec<String>,
 )> {
     let backend = backend_arg(py, solver)?;
     for name in &controllers {
@@ -832,11 +891,16 @@ fn run_study<'py>(
         .iter()
         .map(|s| (s.kind.name().to_string(), s.explained()))
         .collect();
+    let untrackable = dsmpc::study::untrackable_setpoints(&sc, &study.designs)
+        .iter()
+        .map(|u| u.to_string())
+        .collect();
     Ok((
         summary,
         trajectories,
         study.result.kept_runs.clone(),
         skipped,
+        untrackable,
     ))
 }
 

@@ -117,6 +117,18 @@ def test_bad_counts(scenario: dsmpc.Scenario) -> None:
         dsmpc.run_study(scenario, runs=0)
     with pytest.raises(dsmpc.ScenarioError, match="^steps: must be at least 1"):
         dsmpc.run_study(scenario, steps=0)
+    # Issue 25 #9: every refusal of an argument names it in err.key, as runs=0 does.
+    for kwargs, key in (
+        ({"runs": -3}, "runs"),
+        ({"runs": "10"}, "runs"),
+        ({"runs": 10.0}, "runs"),
+        ({"seed": -1}, "seed"),
+        ({"keep": -1}, "keep"),
+        ({"runs": 0}, "runs"),
+    ):
+        with pytest.raises(dsmpc.ScenarioError, match=f"^{key}: ") as e:
+            dsmpc.run_study(scenario, **kwargs)
+        assert e.value.key == key, (kwargs, e.value.key)
     with pytest.raises(dsmpc.ScenarioError, match="^runs: must not be negative, got -3"):
         dsmpc.run_study(scenario, runs=-3)
     with pytest.raises(dsmpc.ScenarioError, match=r"^seed: expected a whole number"):
@@ -237,3 +249,59 @@ def test_properties_are_read_only(scenario: dsmpc.Scenario) -> None:
     x = np.array(scenario.x0)
     x[0] = 100.0
     assert scenario.x0[0] != 100.0
+
+
+def test_setpoint_index(scenario: dsmpc.Scenario) -> None:
+    """Issue 25 #9: a negative or non-integer step is a ValueError naming k (was an
+    OverflowError about unsigned ints); numpy integers work."""
+    assert scenario.setpoint(np.int64(3)).shape == (1,)
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match=r"^k: expected a step index"):
+            scenario.setpoint(bad)
+
+
+def test_complex_and_object_arrays(scenario: dsmpc.Scenario) -> None:
+    """Issue 25 #9: a complex input is refused (its imaginary part was dropped silently); an
+    object array of numbers is taken as floats."""
+    ctrl = dsmpc.Controller(dsmpc.design(scenario))
+    with pytest.raises(ValueError, match=r"^x: expected real numbers, got complex"):
+        ctrl.step(np.array([1.0 + 2j, 0.5]), [0.0])
+    with pytest.raises(ValueError, match=r"^x: expected real numbers, got complex"):
+        ctrl.step([1.0, 0.5j], [0.0])
+    u = ctrl.step(np.array([1.0, 0.5], dtype=object), [0.0])
+    assert u.shape == (1,)
+    with pytest.raises(ValueError, match=r"^x: expected numbers, got an object array"):
+        ctrl.step(np.array([1.0, "a"], dtype=object), [0.0])
+
+
+def test_design_and_study_take_a_path_or_a_dict() -> None:
+    """Issue 25 #8: design/run_study accept a path or a dict (once: TypeError 'dict' object is
+    not an instance of 'Scenario'); anything else gets a TypeError that says what is taken."""
+    path = ROOT / "scenarios" / "dcdc.toml"
+    a = dsmpc.design(str(path)).K
+    b = dsmpc.design(dsmpc.default_scenario_dict()).K
+    assert np.array_equal(a, b)
+    s = dsmpc.run_study(path, runs=2, steps=5, controllers="dsrmpc")
+    assert list(s["controllers"]) == ["dsrmpc"]
+    with pytest.raises(TypeError, match="^design: expected a dsmpc.Scenario, a path"):
+        dsmpc.design(42)
+
+
+def test_an_unreachable_setpoint_is_said() -> None:
+    """Issue 25 #2: x2 = 2.5 is inside the constraints but beyond DS-RMPC's reach after its
+    tightening: the design says the range, each step says the setpoint was not admissible,
+    run_study warns (SetpointWarning) for that controller only."""
+    d = dsmpc.default_scenario_dict()
+    d["simulation"]["reference"] = [{"from_step": 0, "value": [2.5]}]
+    sc = dsmpc.load_scenario(d)
+    des = dsmpc.design(sc, "dsrmpc")
+    hi = des.admissible_setpoints["upper"][0]
+    assert 1.5 < hi < 2.5
+    ctrl = dsmpc.Controller(des)
+    assert ctrl.setpoint_admissible is None
+    ctrl.step([0.5, 0.5], [2.5])
+    assert ctrl.setpoint_admissible is False
+    ctrl.step([0.5, 0.5], [0.0])
+    assert ctrl.setpoint_admissible is True
+    with pytest.warns(dsmpc.SetpointWarning, match=r"^dsrmpc cannot reach simulation.reference\[0\]"):
+        dsmpc.run_study(sc, controllers=["dsrmpc", "nominal"], runs=2, steps=5)

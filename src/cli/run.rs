@@ -331,6 +331,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     ];
     written.extend(figure_files.iter().map(String::as_str));
     super::remove_stale_outputs(&args.out, &written)?;
+    // A setpoint a controller cannot reach after its tightening: said once per controller.
+    for u in dsmpc::study::untrackable_setpoints(&scenario, &study.designs) {
+        eprintln!("warning: {}", dsmpc::display::OneLine(&u.to_string()));
+    }
     // A controller left out changes what the study answers: said on stderr, --quiet or not.
     for s in &study.skipped {
         eprintln!("warning: {} was not run: {}", s.kind.name(), s.explained());

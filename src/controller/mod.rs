@@ -14,8 +14,8 @@ pub use family::{ControllerFamily, Specification};
 pub use region::RegionEnforcement;
 pub use rtmpc::{robust_tightening, robust_tube};
 pub use tracking::{
-    ControllerKind, DesignTimings, InitialSet, TrackingDesign, TrackingMpc, TrackingSpec,
-    CERTIFICATE_RIDGE, GENERATOR_RIDGE,
+    AdmissibleSetpoints, ControllerKind, DesignTimings, InitialSet, TrackingDesign, TrackingMpc,
+    TrackingSpec, CERTIFICATE_RIDGE, GENERATOR_RIDGE,
 };
 
 use std::time::Duration;
@@ -89,6 +89,11 @@ pub struct StepReport {
     /// ([`InputProjector::project`](crate::controller::InputProjector::project)), or the QP's
     /// solution for a huge state left U by more than 1e-9 of its bounds and was projected.
     pub input_clipped: bool,
+    /// The setpoint the step tracked (s = s_des − G_off d̂) lies in the range the design can
+    /// reach after its tightening ([`TrackingDesign::admissible_setpoints`]); false: the loop
+    /// settles at the closest admissible steady state instead, with an offset, and the step
+    /// says so (an unreachable setpoint was silent, issue 25 #2).
+    pub setpoint_admissible: bool,
 }
 
 /// A receding-horizon controller: at each step it maps the measured state and the desired

@@ -267,6 +267,72 @@ impl InitialSet {
 /// never affects feasibility: every z_0 with x_k − z_0 ∈ E stays available.
 pub const GENERATOR_RIDGE: f64 = 1e-6;
 
+/// The setpoints a design can reach after its tightening ([`TrackingDesign::admissible_setpoints`]):
+/// per output, the range of the admissible artificial steady states' outputs.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct AdmissibleSetpoints {
+    /// Per output, the smallest admissible steady-state output (−∞ when unbounded below).
+    pub lower: Vec<f64>,
+    /// Per output, the largest (+∞ when unbounded above).
+    pub upper: Vec<f64>,
+}
+
+impl AdmissibleSetpoints {
+    /// Whether `s` lies in the per-output ranges (a box around the admissible set: exact for
+    /// one output; for several, a setpoint outside is certainly not admissible, one inside
+    /// may still not be).
+    pub fn contains(&self, s: &[f64]) -> bool {
+        s.len() == self.lower.len()
+            && s.iter()
+                .zip(self.lower.iter().zip(&self.upper))
+                .all(|(v, (lo, hi))| {
+                    let tol = 1e-9 * (lo.abs().max(hi.abs()).min(f64::MAX) + v.abs());
+                    *v >= lo - tol && *v <= hi + tol
+                })
+    }
+}
+
+/// The per-output range of N_θ θ over H M_x θ ≤ λ(f − η̄), G M_u θ ≤ λ(g − μ̄).
+fn admissible_setpoints(
+    problem: &Problem,
+    target: &TargetCalculator,
+    state_bar: &DVector<f64>,
+    input_bar: &DVector<f64>,
+) -> Result<AdmissibleSetpoints, DesignError> {
+    let c = &problem.constraints;
+    let lambda = problem.controller.terminal.lambda;
+    let (mx, mu, nt) = (target.mx(), target.mu(), target.n_theta());
+    let dim = target.dim();
+    let (rx, ru) = (c.h.nrows(), c.g.nrows());
+    let mut a = DMatrix::zeros(rx + ru, dim);
+    a.rows_mut(0, rx).copy_from(&(&c.h * mx));
+    a.rows_mut(rx, ru).copy_from(&(&c.g * mu));
+    let mut b = DVector::zeros(rx + ru);
+    b.rows_mut(0, rx).copy_from(&((&c.f - state_bar) * lambda));
+    b.rows_mut(rx, ru)
+        .copy_from(&((&c.g_rhs - input_bar) * lambda));
+    let p = nt.nrows();
+    let (mut lower, mut upper) = (vec![f64::NEG_INFINITY; p], vec![f64::INFINITY; p]);
+    for j in 0..p {
+        let row: DVector<f64> = nt.row(j).transpose();
+        for (sign, slot) in [(1.0, &mut lower[j]), (-1.0, &mut upper[j])] {
+            match solve_lp(&(&row * sign), &a, &b).map_err(|e| DesignError::Set {
+                context: "the admissible setpoints after tightening".into(),
+                cause: e,
+            })? {
+                LpOutcome::Optimal { value, .. } => *slot = sign * value,
+                LpOutcome::Unbounded => {}
+                // The terminal set's steady-state rows are nonempty whenever the design got
+                // this far (it checked f − η̄ > 0); an empty set reaches no setpoint.
+                LpOutcome::Infeasible => {
+                    *slot = f64::NAN;
+                }
+            }
+        }
+    }
+    Ok(AdmissibleSetpoints { lower, upper })
+}
+
 /// Wall-clock seconds of the parts of an offline design (printed by `dsmpc design`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct DesignTimings {
@@ -333,6 +399,11 @@ pub struct TrackingDesign {
     pub input_bar: DVector<f64>,
     /// Z_f^e over (z_N, θ̃).
     pub terminal: TerminalSet,
+    /// The setpoints this design can reach: per output, the smallest and largest output N_θ θ
+    /// of an admissible artificial steady state, H M_x θ ≤ λ(f − η̄), G M_u θ ≤ λ(g − μ̄) (the
+    /// terminal set's steady-state rows, after tightening). A setpoint outside is tracked to
+    /// the closest admissible one, with an offset (Limón et al. 2008).
+    pub admissible_setpoints: AdmissibleSetpoints,
     /// The condensed OCP; y = (\[z_0 or ξ,\] c_0, …, c_{N−1}, θ̃), p = (x_k, θ_k).
     pub qp: CondensedQp,
     /// T of (16).
@@ -744,6 +815,8 @@ impl TrackingDesign {
             Some(k) => k.recursion(problem.controller.dsrmpc_recursion),
             None => spec.recursion.as_ref().map(|(r, _)| *r),
         };
+        let admissible_setpoints =
+            admissible_setpoints(problem, &target, &spec.state_bar, &spec.input_bar)?;
         Ok(Self {
             kind,
             name: name.to_string(),
@@ -775,6 +848,7 @@ impl TrackingDesign {
                 total: started.elapsed().as_secs_f64(),
                 ..DesignTimings::default()
             },
+            admissible_setpoints,
             terminal,
             target,
             problem: problem.clone(),
@@ -1641,6 +1715,7 @@ impl Controller for TrackingMpc {
             qp_status,
             solve_time: t0.elapsed(),
             input_clipped: clipped,
+            setpoint_admissible: d.admissible_setpoints.contains(self.s.as_slice()),
         })
     }
 }

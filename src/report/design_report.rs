@@ -81,6 +81,7 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
         "offset_gain": matrix_json(&d.offset_gain),
         "unconstrained_gain": matrix_json(&d.unconstrained_gain),
         "terminal": terminal_json(d),
+        "admissible_setpoints": admissible_json(d),
         "qp": qp_json(d),
         "design_seconds": serde_json::to_value(&d.timings).unwrap_or(Value::Null),
     });
@@ -392,7 +393,28 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
         "unconstrained_gain": matrix_json(&d.unconstrained_gain),
         "offset_gain": matrix_json(&d.offset_gain),
         "terminal": terminal_json(d),
+        "admissible_setpoints": admissible_json(d),
         "qp": qp_json(d),
+    })
+}
+
+/// `{"lower": [...], "upper": [...]}` of [`TrackingDesign::admissible_setpoints`] (null for an
+/// unbounded side).
+fn admissible_json(d: &TrackingDesign) -> Value {
+    let side = |v: &[f64]| -> Value {
+        Value::Array(
+            v.iter()
+                .map(|x| {
+                    serde_json::Number::from_f64(*x)
+                        .map(Value::Number)
+                        .unwrap_or(Value::Null)
+                })
+                .collect(),
+        )
+    };
+    json!({
+        "lower": side(&d.admissible_setpoints.lower),
+        "upper": side(&d.admissible_setpoints.upper),
     })
 }
 
@@ -506,6 +528,25 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
             d.terminal.a.nrows(),
             d.qp.n_variables(),
             d.qp.n_constraints()
+        );
+        let a = &d.admissible_setpoints;
+        let ranges: Vec<String> = scenario
+            .output_names
+            .iter()
+            .zip(a.lower.iter().zip(&a.upper))
+            .map(|(name, (lo, hi))| {
+                format!(
+                    "{} in [{:.4}, {:.4}]",
+                    crate::display::OneLine(name),
+                    crate::display::Num(*lo),
+                    crate::display::Num(*hi)
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "admissible setpoints after tightening (steady states in the terminal set's rows): {}",
+            ranges.join(", ")
         );
     }
     let _ = writeln!(s, "\n{}", timings_text(designs));
