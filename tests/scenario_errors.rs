@@ -1025,3 +1025,37 @@ fn empirical_distribution_loads_and_designs() {
     dsmpc::controller::TrackingDesign::new(&sc.problem, dsmpc::controller::ControllerKind::Dsrmpc)
         .unwrap();
 }
+
+/// The embedded list of shipped scenarios (`SHIPPED_SCENARIOS`, what Python's
+/// `dsmpc.scenarios` loads) is exactly `scenarios/*.toml`: a file added there and not embedded
+/// fails here; every one loads.
+#[test]
+fn shipped_scenarios_are_every_file_in_scenarios() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let mut files: Vec<(String, String)> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| {
+            (
+                p.file_stem().unwrap().to_string_lossy().into_owned(),
+                std::fs::read_to_string(&p).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    let mut shipped: Vec<(String, String)> = dsmpc::scenario::SHIPPED_SCENARIOS
+        .iter()
+        .map(|(n, t)| (n.to_string(), t.to_string()))
+        .collect();
+    shipped.sort();
+    assert_eq!(
+        shipped.iter().map(|s| &s.0).collect::<Vec<_>>(),
+        files.iter().map(|s| &s.0).collect::<Vec<_>>()
+    );
+    for ((name, text), (_, file)) in shipped.iter().zip(&files) {
+        assert_eq!(text, file, "{name}");
+        Scenario::from_toml_str(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}

@@ -30,7 +30,7 @@ from typing import Any, Iterable, Mapping, Union
 
 import numpy as np
 
-from . import _dsmpc
+from . import _dsmpc, scenarios
 from ._dsmpc import Scenario
 from .errors import (
     ControllerError,
@@ -120,8 +120,22 @@ class Design:
     def __init__(self, handle: Any, report: dict[str, Any], scenario: Scenario) -> None:
         self._handle = handle
         self._report = report
+        self._scenario = scenario
         self._n = scenario.n_states
         self._m = scenario.n_inputs
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickling (multiprocessing, Dask, Ray): a design travels as its scenario and
+        controller name and is designed again on the other side (designs are deterministic:
+        the scenario samples are seeded), giving the same K, P, tubes and QP."""
+        return (design, (self._scenario, self.controller))
+
+    def __copy__(self) -> "Design":
+        # Immutable: a copy may share everything.
+        return self
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> "Design":
+        return self
 
     @property
     def controller(self) -> str:
@@ -283,6 +297,21 @@ class Controller:
         self._inner = _dsmpc.Controller(design._handle, solver)
         self._thread = threading.get_ident()
 
+    def __copy__(self) -> "Controller":
+        raise TypeError(
+            "a Controller holds its solver's warm start and its estimator's state, which "
+            "cannot be shared or duplicated; make another with dsmpc.Controller(design)"
+        )
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> "Controller":
+        return self.__copy__()
+
+    def __reduce__(self) -> Any:
+        raise TypeError(
+            "a Controller cannot be pickled (its solver state lives in this process); pickle "
+            "its Design and make a Controller from it on the other side"
+        )
+
     def _own(self) -> Any:
         if threading.get_ident() != self._thread:
             raise RuntimeError(
@@ -392,6 +421,7 @@ def run_study(
     keep: int | None = None,
     solver: str = "active-set",
     allow_skip: bool = False,
+    progress: Any = None,
 ) -> dict[str, Any]:
     """Runs a Monte Carlo study as ``dsmpc run`` does.
 
@@ -401,6 +431,12 @@ def run_study(
     skipped one is reported by a :class:`SkippedWarning` and in ``["skipped"]``. The default
     controllers (``controllers=None``) are always skipped with a warning. An empty list of
     controllers is an error (it would otherwise mean the defaults).
+
+    ``progress``, a callable, is called every 0.2 s while the study runs, on the calling
+    thread, as ``progress(done, total, seconds_left)`` (realizations finished, realizations
+    to run, the estimate from the rate so far or None before the first), and once more when
+    the study is done (``seconds_left`` 0); an exception it raises stops the study. Without it, a study estimated to need more than a minute warns
+    once with the estimate.
 
     ``controllers`` (names, default the scenario's ``simulation.controllers``), ``runs``,
     ``steps`` and ``seed`` override the scenario as ``--controller``, ``--runs``, ``--steps``
@@ -445,6 +481,7 @@ def run_study(
         DEFAULT_KEEP if keep_n is None else keep_n,
         solver,
         bool(allow_skip),
+        progress,
     )
     ids = np.array(run_ids, dtype=np.int64)
     out_ctrl: dict[str, dict[str, Any]] = {}
@@ -549,6 +586,11 @@ def identify(
             return [plain(key, v) for v in value]
         return value
 
+    # The command line's spellings of the choices (`per-run`, `truncated-gaussian`) are
+    # accepted as well as the library's (`per_run`, `truncated_gaussian`).
+    for key in ("offsets", "distribution", "support", "tightening", "clusters"):
+        if isinstance(settings.get(key), str):
+            settings[key] = settings[key].replace("-", "_")
     settings_json = json.dumps({k: plain(k, v) for k, v in settings.items()})
     report, fragment, merged_text = _dsmpc.identify(
         scenario, text, settings_json, reg, source, path, merged is not None
@@ -579,4 +621,5 @@ __all__ = [
     "identify",
     "load_scenario",
     "run_study",
+    "scenarios",
 ]

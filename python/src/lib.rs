@@ -348,6 +348,67 @@ impl PyScenario {
         self.inner.simulation.setpoint_into(step, &mut s);
         Ok(vector_py(py, &s))
     }
+    /// The TOML text the scenario was loaded from (a dict's generated TOML): every table as
+    /// written, the persistent schedule and W's distribution included.
+    #[getter]
+    fn toml(&self) -> &str {
+        &self.text
+    }
+    /// Every table as a dict (`tomllib.loads(scenario.toml)`): `[plant] persistent`,
+    /// `[uncertainty.stochastic]` (W and its distribution) and the rest, as written.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        py.import("tomllib")?.call_method1("loads", (&*self.text,))
+    }
+    /// The disturbance sequence w_0..w_{T−1} (T × n; T = `steps`, default `simulation.steps`)
+    /// of realization `run` of a study with this scenario's seed (or `seed`): the very draws
+    /// `run_study` gives realization `run` (the true plant's noise when the scenario gives
+    /// one, else the model's W), from a generator seeded by (seed, run).
+    #[pyo3(signature = (run, steps = None, seed = None))]
+    fn sample_w<'py>(
+        &self,
+        py: Python<'py>,
+        run: u64,
+        steps: Option<usize>,
+        seed: Option<u64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let sc = &self.inner;
+        let steps = steps.unwrap_or(sc.simulation.steps);
+        if steps > dsmpc::scenario::MAX_STEPS {
+            return Err(PyValueError::new_err(format!(
+                "steps: at most {}, got {steps}",
+                dsmpc::scenario::MAX_STEPS
+            )));
+        }
+        let w = sc.plant.noise_or(&sc.problem.w);
+        let ws =
+            dsmpc::sim::disturbance_sequence(w, seed.unwrap_or(sc.simulation.seed), run, steps);
+        Ok(matrix_py(py, &ws.transpose()))
+    }
+    /// One step of the true plant: x_{k+1} = A_p x + B_p u + p_k + w (p_k the persistent
+    /// disturbance of step `k`), as `run_study` simulates it.
+    fn plant_step<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+        k: usize,
+        w: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let sc = &self.inner;
+        let (n, m) = (sc.problem.model.n_states(), sc.problem.model.n_inputs());
+        let xv = vector_arg(x, "x", n)?;
+        let uv = vector_arg(u, "u", m)?;
+        let wv = vector_arg(w, "w", n)?;
+        let mut xn = DVector::zeros(n);
+        sc.plant.step(&xv, &uv, k, &wv, &mut xn);
+        Ok(vector_py(py, &xn))
+    }
+    /// Pickling (multiprocessing, Dask, Ray): a scenario travels as its TOML text and is loaded
+    /// and validated again on the other side.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String, String))> {
+        let load = py.import("dsmpc._dsmpc")?.getattr("load_toml")?;
+        Ok((load, (self.text.to_string(), self.inner.name.clone())))
+    }
     fn __repr__(&self) -> String {
         let m = &self.inner.problem.model;
         format!(
@@ -361,6 +422,12 @@ impl PyScenario {
             self.inner.simulation.seed
         )
     }
+}
+
+/// The shipped scenarios as (name, TOML text) (`dsmpc::scenario::SHIPPED_SCENARIOS`).
+#[pyfunction]
+fn shipped_scenarios() -> Vec<(&'static str, &'static str)> {
+    dsmpc::scenario::SHIPPED_SCENARIOS.to_vec()
 }
 
 /// The embedded DC-DC scenario of Section 5 (`scenarios/dcdc.toml`).
@@ -780,7 +847,9 @@ fn run_cancellable(
     backend: QpBackend,
     keep: usize,
     allow_skip: bool,
+    progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Study> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
     let cancel = CancelFlag::new();
     let options = MonteCarloOptions {
         keep,
@@ -788,15 +857,58 @@ fn run_cancellable(
         cancel: Some(cancel.clone()),
         allow_skip,
     };
+    let total = scenario.simulation.runs;
+    let done = AtomicUsize::new(0);
+    let started = std::time::Instant::now();
+    let count = || {
+        done.fetch_add(1, Ordering::Relaxed);
+    };
     let outcome = std::thread::scope(|s| -> PyResult<Result<Study, dsmpc::Error>> {
-        let handle = s.spawn(|| run_study_opts(scenario, names, backend, &options, &|| {}));
-        while !handle.is_finished() {
+        let handle = s.spawn(|| run_study_opts(scenario, names, backend, &options, &count));
+        let (mut polls, mut warned) = (0u64, false);
+        let mut failed: Option<PyErr> = None;
+        while failed.is_none() && !handle.is_finished() {
             py.detach(|| std::thread::sleep(Duration::from_millis(10)));
+            polls += 1;
             if let Err(e) = py.check_signals() {
-                cancel.cancel();
-                let _ = py.detach(|| handle.join());
-                return Err(e);
+                failed = Some(e);
+                break;
             }
+            // Every 0.2 s: the progress callback (done, total, seconds left or None); without
+            // one, a study that will take more than a minute says so once, with the estimate.
+            if polls % 20 != 0 {
+                continue;
+            }
+            let d = done.load(Ordering::Relaxed);
+            let elapsed = started.elapsed().as_secs_f64();
+            let eta = (d > 0).then(|| elapsed / d as f64 * total.saturating_sub(d) as f64);
+            if let Some(cb) = progress {
+                if let Err(e) = cb.call1((d, total, eta)) {
+                    failed = Some(e);
+                }
+            } else if let (false, Some(left)) = (warned, eta) {
+                if elapsed > 2.0 && left > 60.0 {
+                    warned = true;
+                    let msg = std::ffi::CString::new(format!(
+                        "run_study: about {left:.0} s left for {total} realizations ({d} done); pass progress=callable(done, total, seconds_left) to follow it; Ctrl-C stops it"
+                    ))
+                    .unwrap_or_default();
+                    let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+                    if let Err(e) = PyErr::warn(py, &category, &msg, 1) {
+                        failed = Some(e);
+                    }
+                }
+            }
+        }
+        if let Some(e) = failed {
+            cancel.cancel();
+            let _ = py.detach(|| handle.join());
+            return Err(e);
+        }
+        // A last call when the study is done, so that a callback always sees the end.
+        if let Some(cb) = progress {
+            let d = done.load(Ordering::Relaxed);
+            cb.call1((d, total, Some(0.0)))?;
         }
         py.detach(|| handle.join())
             .map_err(|_| PyRuntimeError::new_err("the study failed unexpectedly (a panic)"))
@@ -807,7 +919,7 @@ fn run_cancellable(
 /// Runs a Monte Carlo study as `dsmpc run` does; returns the text of its `summary.json`, the
 /// kept realizations per controller, their realization ids, and the skipped controllers.
 #[pyfunction]
-#[pyo3(signature = (scenario, controllers, runs, steps, seed, keep, solver, allow_skip))]
+#[pyo3(signature = (scenario, controllers, runs, steps, seed, keep, solver, allow_skip, progress))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn run_study<'py>(
     py: Python<'py>,
@@ -819,6 +931,7 @@ fn run_study<'py>(
     keep: usize,
     solver: &str,
     allow_skip: bool,
+    progress: Option<Bound<'py, PyAny>>,
 ) -> PyResult<(
     String,
     Vec<Trajectories<'py>>,
@@ -855,7 +968,15 @@ fn run_study<'py>(
     );
     sc.check_simulation(keys, keep)
         .map_err(|e| scenario_error(py, &e))?;
-    let study = run_cancellable(py, &sc, &controllers, backend, keep, allow_skip)?;
+    let study = run_cancellable(
+        py,
+        &sc,
+        &controllers,
+        backend,
+        keep,
+        allow_skip,
+        progress.as_ref(),
+    )?;
     // The summary exactly as `dsmpc run` writes it (src/cli/run.rs).
     let part = study_part(&sc, &study, (0, 1));
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
@@ -941,8 +1062,13 @@ fn identify(
     let model_text = scenario.text.clone();
     let sc = scenario.inner.clone();
     let (n, m) = (sc.problem.model.a().nrows(), sc.problem.model.b().ncols());
-    let settings: IdentifySettings = serde_json::from_str(settings_json)
-        .map_err(|e| identify_error(py, None, format!("settings: {e}")))?;
+    let settings: IdentifySettings = serde_json::from_str(settings_json).map_err(|e| {
+        // The settings are keyword arguments, not a JSON document the user wrote: no
+        // "at line 1 column 6" (issue 25 #9).
+        let text = e.to_string();
+        let text = text.split(" at line ").next().unwrap_or(&text).to_string();
+        identify_error(py, None, format!("settings: {text}"))
+    })?;
     let region = match region {
         None => None,
         Some((sl, su, il, iu)) => {
@@ -1035,6 +1161,7 @@ fn _dsmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyDesign>()?;
     m.add_class::<PyController>()?;
     m.add_function(wrap_pyfunction!(load_default, m)?)?;
+    m.add_function(wrap_pyfunction!(shipped_scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(load_file, m)?)?;
     m.add_function(wrap_pyfunction!(load_toml, m)?)?;
     m.add_function(wrap_pyfunction!(load_dict, m)?)?;

@@ -234,3 +234,42 @@ def test_ctrl_c_stops_a_study() -> None:
         assert time.monotonic() - sent < 20
     finally:
         proc.kill()
+
+
+def test_shipped_scenarios_pickling_and_a_hand_loop() -> None:
+    """Issue 25 #7 #8: the shipped scenarios load without the repository; Scenario and Design
+    pickle (a Controller refuses, as copy does, instead of sharing its state); a hand loop
+    with sample_w and plant_step reproduces realization r of run_study exactly."""
+    import copy
+    import pickle
+
+    assert {"dcdc", "dcdc_paper", "masses"} <= set(dsmpc.scenarios.names())
+    sc = dsmpc.scenarios.load("dcdc_paper")
+    assert sc.name == "dcdc_paper"
+    back = pickle.loads(pickle.dumps(sc))
+    assert back.toml == sc.toml and np.array_equal(back.A, sc.A)
+    assert sc.to_dict()["plant"]["persistent"][0]["from_step"] == sc.persistent_from
+    d = dsmpc.design(sc, "dsrmpc")
+    d2 = pickle.loads(pickle.dumps(d))
+    assert np.array_equal(d.K, d2.K) and np.array_equal(d.eta, d2.eta)
+    ctrl = dsmpc.Controller(d)
+    with pytest.raises(TypeError, match="make another with dsmpc.Controller"):
+        copy.copy(ctrl)
+    with pytest.raises(TypeError, match="cannot be pickled"):
+        pickle.dumps(ctrl)
+    # Realization 3 of a study, by hand.
+    steps, r = 12, 3
+    study = dsmpc.run_study(sc, controllers="dsrmpc", runs=5, steps=steps)
+    kept = study["controllers"]["dsrmpc"]
+    idx = list(kept["run_ids"]).index(r)
+    w = sc.sample_w(r, steps=steps)
+    assert w.shape == (steps, sc.n_states)
+    x = np.array(sc.x0)
+    hand = dsmpc.Controller(d)
+    states = [x]
+    for k in range(steps):
+        u = hand.step(x, sc.setpoint(k))
+        assert np.array_equal(u, kept["inputs"][idx, k]), k
+        x = sc.plant_step(x, u, k, w[k])
+        states.append(x)
+    assert np.array_equal(np.array(states), kept["states"][idx])

@@ -196,8 +196,13 @@ def test_identify_errors_name_the_input(scenario: dsmpc.Scenario, tmp_path) -> N
     bad.write_text("run,step,x1,x2,u1\n0,0,1.0,2.0,0.1\n0,1,1.5,oops,0.2\n0,2,1.0,1.0,\n")
     with pytest.raises(dsmpc.IdentifyError, match="line 3, column `x2`"):
         dsmpc.identify(scenario, bad)
-    with pytest.raises(dsmpc.IdentifyError, match="unknown field `skp`"):
+    with pytest.raises(dsmpc.IdentifyError, match="unknown field `skp`") as e:
         dsmpc.identify(scenario, bad, skp=5)
+    # Issue 25 #9: keyword arguments are not a JSON text: no "at line 1 column 6".
+    assert "at line" not in str(e.value)
+    # The command line's spelling of a choice is accepted (the library's too).
+    with pytest.raises(dsmpc.IdentifyError, match="line 3, column `x2`"):
+        dsmpc.identify(scenario, bad, offsets="per-run", distribution="truncated-gaussian")
     with pytest.raises(dsmpc.IdentifyError, match="region: missing"):
         dsmpc.identify(scenario, bad, region={"state_lower": [0, 0]})
     with pytest.raises(dsmpc.IdentifyError, match="^ridge: must be finite"):
@@ -305,3 +310,19 @@ def test_an_unreachable_setpoint_is_said() -> None:
     assert ctrl.setpoint_admissible is True
     with pytest.warns(dsmpc.SetpointWarning, match=r"^dsrmpc cannot reach simulation.reference\[0\]"):
         dsmpc.run_study(sc, controllers=["dsrmpc", "nominal"], runs=2, steps=5)
+
+
+def test_progress_callback(scenario: dsmpc.Scenario) -> None:
+    """Issue 25 #11: a progress callback sees (done, total, seconds_left) and the end; an
+    exception it raises stops the study."""
+    calls = []
+    dsmpc.run_study(scenario, runs=40, steps=10, controllers="nominal",
+                    progress=lambda d, t, eta: calls.append((d, t, eta)))
+    assert calls and calls[-1] == (40, 40, 0.0)
+    assert all(t == 40 and 0 <= d <= 40 for d, t, _ in calls)
+
+    def stop(d, t, eta):
+        raise RuntimeError("enough")
+
+    with pytest.raises(RuntimeError, match="enough"):
+        dsmpc.run_study(scenario, runs=40, steps=10, controllers="nominal", progress=stop)

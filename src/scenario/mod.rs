@@ -28,6 +28,30 @@ use raw::{RawComponent, RawStochastic, Rows};
 /// The DC-DC converter scenario of Section 5 (identical to `scenarios/dcdc.toml`).
 pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/dcdc.toml");
 
+/// The shipped scenarios (`scenarios/*.toml`), each as (name, TOML text), embedded so that a
+/// program (or the Python package's `dsmpc.scenarios.load`) has them without the repository.
+pub const SHIPPED_SCENARIOS: [(&str, &str); 7] = [
+    ("dcdc", DEFAULT_SCENARIO),
+    (
+        "dcdc_paper",
+        include_str!("../../scenarios/dcdc_paper.toml"),
+    ),
+    (
+        "dcdc_recursive",
+        include_str!("../../scenarios/dcdc_recursive.toml"),
+    ),
+    (
+        "dcdc_small_d",
+        include_str!("../../scenarios/dcdc_small_d.toml"),
+    ),
+    (
+        "dcdc_tight_d",
+        include_str!("../../scenarios/dcdc_tight_d.toml"),
+    ),
+    ("masses", include_str!("../../scenarios/masses.toml")),
+    ("tube_n3", include_str!("../../scenarios/tube_n3.toml")),
+];
+
 /// Why a scenario was rejected.
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
