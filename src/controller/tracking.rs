@@ -286,9 +286,35 @@ impl AdmissibleSetpoints {
             && s.iter()
                 .zip(self.lower.iter().zip(&self.upper))
                 .all(|(v, (lo, hi))| {
-                    let tol = 1e-9 * (lo.abs().max(hi.abs()).min(f64::MAX) + v.abs());
-                    *v >= lo - tol && *v <= hi + tol
+                    // Relative to the finite ends only: an infinite end must not make the
+                    // tolerance of the other one infinite.
+                    let size = [*lo, *hi]
+                        .iter()
+                        .filter(|e| e.is_finite())
+                        .fold(0.0f64, |m, e| m.max(e.abs()));
+                    let tol = 1e-9 * (size + v.abs());
+                    v.is_finite() && *v >= lo - tol && *v <= hi + tol
                 })
+    }
+}
+
+#[cfg(test)]
+mod admissible_tests {
+    use super::AdmissibleSetpoints;
+
+    /// One end unbounded: the other still decides (an infinite end once made the tolerance of
+    /// both infinite); a NaN setpoint is never admissible.
+    #[test]
+    fn an_unbounded_end_leaves_the_other_in_force() {
+        let a = AdmissibleSetpoints {
+            lower: vec![f64::NEG_INFINITY],
+            upper: vec![1.5],
+        };
+        assert!(a.contains(&[-1e300]));
+        assert!(a.contains(&[1.5]));
+        assert!(!a.contains(&[1.6]));
+        assert!(!a.contains(&[f64::NAN]));
+        assert!(!a.contains(&[1.0, 2.0]));
     }
 }
 
