@@ -101,8 +101,17 @@ pub fn min_tightening_gain(problem: &Problem, start: &DMatrix<f64>) -> (DMatrix<
     let top = start.amax();
     let natural = |e: usize| -> f64 {
         let (i, j) = (e % m, e / m);
-        if top > 0.0 && top.is_finite() {
+        let size = if top > 0.0 && top.is_finite() {
             start.row(i).amax() * start.column(j).amax() / top
+        } else {
+            0.0
+        };
+        // An entry in a zero row or column of K has no natural size: the gain's, so that the
+        // search still moves it (1e-3 for K = 0).
+        if size > 0.0 {
+            size
+        } else if top > 0.0 && top.is_finite() {
+            top
         } else {
             1e-3
         }

@@ -422,6 +422,24 @@ fn restated_dcdc_is_the_same_problem_mixed_units() {
     assert_same(&base, &u, "x1·1e-3, x2·1e3, u·1e-2");
 }
 
+/// A strong mix (x1 in ten-thousandths, x2 in ten-thousands, eight decades apart; at twelve the
+/// target calculator refuses the data as badly scaled, naming the units): every tolerance of
+/// E's half-space form is per state (the raise test by Σ_j |n_j| t_j, the redundancy removal in
+/// coordinates scaled by E's extent), not one global size, which in this mix was hundreds of
+/// times x1's whole extent (review of issue 24, #7).
+#[test]
+#[ignore = "open: in this mix stochastic MPC is designed but skipped as infeasible at x0 (study::initially_feasible's QP check); the other three controllers design as in unit scale"]
+fn restated_dcdc_in_strongly_mixed_units() {
+    let base = study(DEFAULT_SCENARIO, RUNS);
+    let u = Units {
+        sx: vec![1e-4, 1e4],
+        su: 1e-3,
+        sy: 1e4,
+        c: 1.0,
+    };
+    assert_same(&base, &u, "x1·1e-4, x2·1e4, u·1e-3");
+}
+
 /// The restatement itself: at s = 1 it is the identity (so the test compares like with like).
 #[test]
 fn restatement_at_unit_scale_is_the_identity() {

@@ -335,7 +335,8 @@ class Controller:
     @property
     def status(self) -> str | None:
         """The last step's status: ``"optimal"`` (the OCP was solved) or ``"fallback"`` (it was
-        not, and the fallback policy chose u); None before the first step."""
+        not, and the fallback policy chose u); None before the first step and after a step
+        that raised on a non-finite measurement (no plan; its ``safe_input`` was the input)."""
         return self._own().status
 
     @property
@@ -567,6 +568,8 @@ def identify(
             raise IdentifyError(f"region: missing {missing}")
         bounds = []
         for k in keys:
+            if np.iscomplexobj(region[k]):
+                raise IdentifyError(f"region.{k}: expected real numbers, got complex ones")
             v = np.asarray(region[k], dtype=float)
             if v.ndim != 1:
                 raise IdentifyError(f"region.{k}: expected a vector, got shape {v.shape}")

@@ -782,7 +782,7 @@ impl PyController {
     /// Whether the last step's setpoint (after the disturbance estimate's shift) lies in the
     /// range the design reaches after its tightening (`Design.admissible_setpoints`); False:
     /// the loop settles at the closest admissible steady state, with an offset. None before
-    /// the first step.
+    /// the first step and after a step that got a non-finite measurement (no plan).
     #[getter]
     fn setpoint_admissible(&self) -> Option<bool> {
         self.status.map(|(_, _, _, a)| a)

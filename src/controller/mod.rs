@@ -53,10 +53,11 @@ pub enum ControllerError {
     },
     /// The measured state or the setpoint given to the step has a NaN or infinite entry (a
     /// failed sensor, a diverged loop). The step applied the safe input policy: it wrote the
-    /// safe input — U's Chebyshev centre, the input farthest from every bound of U — into `u`,
-    /// and left the estimator and the warm start untouched, so that the next finite
-    /// measurement is controlled as if this one had not happened. A NaN reading never becomes
-    /// a NaN actuator command.
+    /// safe input — U's Chebyshev centre, the input farthest from every bound of U (for an
+    /// unbounded U, the point of U nearest to 0) — into `u`, and left the estimator, the warm
+    /// start and the previous plan untouched, so that the next finite measurement is
+    /// controlled as if this one had not happened. A NaN reading never becomes a NaN actuator
+    /// command.
     #[error("{what}: contains a NaN or infinite entry; the safe input (the Chebyshev centre of U) was applied")]
     NonFiniteMeasurement {
         /// `"measured state"` or `"setpoint"`.

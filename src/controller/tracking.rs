@@ -1627,9 +1627,14 @@ impl Controller for TrackingMpc {
         if bad_x || !setpoint.iter().all(|v| v.is_finite()) {
             let safe = self.projector.as_ref().is_some_and(|p| p.safe_input(u));
             if !safe {
+                // U without a Chebyshev centre (unbounded): the point of U nearest to 0.
                 u.fill(0.0);
+                if let Some(p) = self.projector.as_mut() {
+                    p.project(u);
+                }
             }
-            self.has_prev = false;
+            // The previous plan stays (a later fallback still shifts it); only this step has
+            // no plan of its own to report.
             self.z0_valid = false;
             return Err(ControllerError::NonFiniteMeasurement {
                 what: if bad_x { "measured state" } else { "setpoint" },

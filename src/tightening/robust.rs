@@ -638,9 +638,12 @@ fn halfspace_form(
         for i in 0..k {
             let nv = &normals[i];
             let need = support_of(&mut lp, &(&pt * nv))? + delta.support(nv)?;
-            // Relative to the set's size: an absolute part (1e-9 · (1 + |b_i|)) let a set
-            // stated in units of 1e-9 grow by its whole size unnoticed (issue 24, #7).
-            if need > b[i] + 1e-9 * (scale + b[i].abs()) {
+            // Relative to the normal's own scale Σ_j |n_j| t_j (E's extent along it, per state):
+            // an absolute part (1e-9 · (1 + |b_i|)) let a set stated in units of 1e-9 grow by
+            // its whole size unnoticed, and one global size (the largest offset) was hundreds
+            // of times a small-unit state's extent in a per-state mix (issue 24, #7).
+            let own: f64 = nv.iter().zip(&t).map(|(n, tj)| n.abs() * tj).sum();
+            if need > b[i] + 1e-9 * (own + b[i].abs()) {
                 max_raise = max_raise.max(need - b[i]);
                 b[i] = need + (need - b[i]) * extrapolate;
                 changed = true;
@@ -675,8 +678,13 @@ fn halfspace_form(
             iterations: rounds,
         });
     }
-    let size = b.amax().max(f64::MIN_POSITIVE);
-    let poly = HPolytope::new(a, b)?.remove_redundant(1e-10 * size)?;
+    // The redundancy removal runs in the coordinates x̃ = T⁻¹x (each state of order 1), so
+    // that its tolerance, a distance, is relative to every state's extent; rows mapped back.
+    let scaled = HPolytope::new(DMatrix::from_fn(a.nrows(), n, |i, j| a[(i, j)] * t[j]), b)?;
+    let size = scaled.with_unit_rows().b().amax().max(f64::MIN_POSITIVE);
+    let reduced = scaled.remove_redundant(1e-10 * size)?;
+    let back = DMatrix::from_fn(reduced.a().nrows(), n, |i, j| reduced.a()[(i, j)] / t[j]);
+    let poly = HPolytope::new(back, reduced.b().clone())?.with_unit_rows();
     set.bounding_box = poly.bounding_box()?;
     set.h_mat = poly.a().clone();
     set.h_vec = poly.b().clone();
