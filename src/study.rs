@@ -509,16 +509,9 @@ pub fn unreachable_setpoints(scenario: &Scenario) -> Result<Vec<UnreachableSetpo
     let c = &pr.constraints;
     let target = crate::target::TargetCalculator::new(&pr.model, &pr.controller.r)
         .map_err(|e| Error::from(DesignError::from(e)))?;
-    let (mx, mu, nt) = (target.mx(), target.mu(), target.n_theta());
-    let dim = target.dim();
+    let (nt, dim) = (target.n_theta(), target.dim());
     // H M_x θ ≤ f, G M_u θ ≤ g.
-    let (rx, ru) = (c.h.nrows(), c.g.nrows());
-    let mut a = nalgebra::DMatrix::zeros(rx + ru, dim);
-    a.rows_mut(0, rx).copy_from(&(&c.h * mx));
-    a.rows_mut(rx, ru).copy_from(&(&c.g * mu));
-    let mut b = DVector::zeros(rx + ru);
-    b.rows_mut(0, rx).copy_from(&c.f);
-    b.rows_mut(rx, ru).copy_from(&c.g_rhs);
+    let (a, b) = target.steady_state_rows(&c.h, &c.f, &c.g, &c.g_rhs);
     let lp_err = |e| {
         Error::from(DesignError::Set {
             context: "the admissible steady states' outputs".into(),
@@ -538,24 +531,13 @@ pub fn unreachable_setpoints(scenario: &Scenario) -> Result<Vec<UnreachableSetpo
             continue;
         }
         if range.is_none() {
-            let (mut lo, mut hi) = (vec![f64::NEG_INFINITY; p], vec![f64::INFINITY; p]);
-            for j in 0..p {
-                let row = nt.row(j).transpose();
-                for (sign, slot) in [(1.0, &mut lo[j]), (-1.0, &mut hi[j])] {
-                    if let LpOutcome::Optimal { value, .. } = solve_lp_eq(
-                        &(&row * sign),
-                        &a,
-                        &b,
-                        &nalgebra::DMatrix::zeros(0, dim),
-                        &DVector::zeros(0),
-                    )
+            // No steady state at all inside the constraints: the ranges say nothing (±∞).
+            range = Some(
+                target
+                    .output_ranges(&a, &b)
                     .map_err(lp_err)?
-                    {
-                        *slot = sign * value;
-                    }
-                }
-            }
-            range = Some((lo, hi));
+                    .unwrap_or_else(|| (vec![f64::NEG_INFINITY; p], vec![f64::INFINITY; p])),
+            );
         }
         let (lower, upper) = range.clone().unwrap_or_default();
         out.push(UnreachableSetpoint {

@@ -117,6 +117,52 @@ impl TargetCalculator {
     pub fn steady_state(&self, theta: &DVector<f64>) -> (DVector<f64>, DVector<f64>) {
         (&self.mx * theta, &self.mu * theta)
     }
+
+    /// The steady states inside given bounds as rows over θ:
+    /// `[H M_x; G M_u] θ ≤ [x_rhs; u_rhs]`.
+    pub fn steady_state_rows(
+        &self,
+        h: &DMatrix<f64>,
+        x_rhs: &DVector<f64>,
+        g: &DMatrix<f64>,
+        u_rhs: &DVector<f64>,
+    ) -> (DMatrix<f64>, DVector<f64>) {
+        let (rx, ru) = (h.nrows(), g.nrows());
+        let mut a = DMatrix::zeros(rx + ru, self.dim());
+        a.rows_mut(0, rx).copy_from(&(h * &self.mx));
+        a.rows_mut(rx, ru).copy_from(&(g * &self.mu));
+        let mut b = DVector::zeros(rx + ru);
+        b.rows_mut(0, rx).copy_from(x_rhs);
+        b.rows_mut(rx, ru).copy_from(u_rhs);
+        (a, b)
+    }
+
+    /// Per output, the smallest and largest N_θ θ over the rows `a θ ≤ b` (±∞ for an
+    /// unbounded side), two LPs per output; `None` when the rows admit no θ.
+    ///
+    /// # Errors
+    /// [`crate::sets::SetError`] when an LP fails.
+    #[allow(clippy::type_complexity)]
+    pub fn output_ranges(
+        &self,
+        a: &DMatrix<f64>,
+        b: &DVector<f64>,
+    ) -> Result<Option<(Vec<f64>, Vec<f64>)>, crate::sets::SetError> {
+        use crate::sets::{solve_lp, LpOutcome};
+        let p = self.n_theta.nrows();
+        let (mut lo, mut hi) = (vec![f64::NEG_INFINITY; p], vec![f64::INFINITY; p]);
+        for j in 0..p {
+            let row: DVector<f64> = self.n_theta.row(j).transpose();
+            for (sign, slot) in [(1.0, &mut lo[j]), (-1.0, &mut hi[j])] {
+                match solve_lp(&(&row * sign), a, b)? {
+                    LpOutcome::Optimal { value, .. } => *slot = sign * value,
+                    LpOutcome::Unbounded => {}
+                    LpOutcome::Infeasible => return Ok(None),
+                }
+            }
+        }
+        Ok(Some((lo, hi)))
+    }
 }
 
 #[cfg(test)]

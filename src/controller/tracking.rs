@@ -327,35 +327,20 @@ fn admissible_setpoints(
 ) -> Result<AdmissibleSetpoints, DesignError> {
     let c = &problem.constraints;
     let lambda = problem.controller.terminal.lambda;
-    let (mx, mu, nt) = (target.mx(), target.mu(), target.n_theta());
-    let dim = target.dim();
-    let (rx, ru) = (c.h.nrows(), c.g.nrows());
-    let mut a = DMatrix::zeros(rx + ru, dim);
-    a.rows_mut(0, rx).copy_from(&(&c.h * mx));
-    a.rows_mut(rx, ru).copy_from(&(&c.g * mu));
-    let mut b = DVector::zeros(rx + ru);
-    b.rows_mut(0, rx).copy_from(&((&c.f - state_bar) * lambda));
-    b.rows_mut(rx, ru)
-        .copy_from(&((&c.g_rhs - input_bar) * lambda));
-    let p = nt.nrows();
-    let (mut lower, mut upper) = (vec![f64::NEG_INFINITY; p], vec![f64::INFINITY; p]);
-    for j in 0..p {
-        let row: DVector<f64> = nt.row(j).transpose();
-        for (sign, slot) in [(1.0, &mut lower[j]), (-1.0, &mut upper[j])] {
-            match solve_lp(&(&row * sign), &a, &b).map_err(|e| DesignError::Set {
-                context: "the admissible setpoints after tightening".into(),
-                cause: e,
-            })? {
-                LpOutcome::Optimal { value, .. } => *slot = sign * value,
-                LpOutcome::Unbounded => {}
-                // The terminal set's steady-state rows are nonempty whenever the design got
-                // this far (it checked f − η̄ > 0); an empty set reaches no setpoint.
-                LpOutcome::Infeasible => {
-                    *slot = f64::NAN;
-                }
-            }
-        }
-    }
+    let (a, b) = target.steady_state_rows(
+        &c.h,
+        &((&c.f - state_bar) * lambda),
+        &c.g,
+        &((&c.g_rhs - input_bar) * lambda),
+    );
+    let ranges = target.output_ranges(&a, &b).map_err(|e| DesignError::Set {
+        context: "the admissible setpoints after tightening".into(),
+        cause: e,
+    })?;
+    // The terminal set's steady-state rows are nonempty whenever the design got this far (it
+    // checked f − η̄ > 0); an empty set would reach no setpoint.
+    let p = target.n_theta().nrows();
+    let (lower, upper) = ranges.unwrap_or_else(|| (vec![f64::NAN; p], vec![f64::NAN; p]));
     Ok(AdmissibleSetpoints { lower, upper })
 }
 
