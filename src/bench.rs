@@ -1,9 +1,7 @@
 //! `dsmpc bench`: per-step solve times of every controller with both QP backends on the same
 //! recorded sequence of QPs, and the offline design times — in one process, side by side.
 
-use std::cell::RefCell;
-use std::rc::Rc;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use nalgebra::DVector;
@@ -86,12 +84,15 @@ type QpData = (DVector<f64>, DVector<f64>);
 /// controllers' own Clarabel retry behind it, as in any closed loop).
 struct Recorder {
     inner: ActiveSetQp,
-    log: Rc<RefCell<Vec<QpData>>>,
+    log: Arc<Mutex<Vec<QpData>>>,
 }
 
 impl QpSolver for Recorder {
     fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus {
-        self.log.borrow_mut().push((q.clone(), b.clone()));
+        self.log
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push((q.clone(), b.clone()));
         self.inner.solve(q, b, y)
     }
     fn n_variables(&self) -> usize {
@@ -315,7 +316,7 @@ pub fn write_qpseq(
 }
 
 fn record(d: &Arc<TrackingDesign>, scenario: &Scenario, runs: usize) -> Result<Vec<QpData>, Error> {
-    let log = Rc::new(RefCell::new(Vec::new()));
+    let log = Arc::new(Mutex::new(Vec::new()));
     let pr = &scenario.problem;
     for r in 0..runs {
         let inner = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, ActiveSetSettings::default())
@@ -340,7 +341,7 @@ fn record(d: &Arc<TrackingDesign>, scenario: &Scenario, runs: usize) -> Result<V
             &ws,
         )?;
     }
-    let out = log.borrow().clone();
+    let out = log.lock().unwrap_or_else(|e| e.into_inner()).clone();
     Ok(out)
 }
 

@@ -732,10 +732,29 @@ impl Constraints {
             let x_poly = HPolytope::new(self.h.clone(), self.f.clone())
                 .map_err(|e| invalid("constraints.state", e.to_string()))?;
             if let Ok(true) = x_poly.is_empty() {
-                return Err(invalid(
-                    "constraints.state",
-                    "the state constraint set {x : H x <= f} is empty",
-                ));
+                // With the operating region's rows appended, say whether the given rows alone
+                // are empty or only their intersection with the region D was derived over.
+                let given = self.given_rows();
+                let alone_empty = given == 0
+                    || given == r
+                    || HPolytope::new(
+                        self.h.rows(0, given).into_owned(),
+                        self.f.rows(0, given).into_owned(),
+                    )
+                    .ok()
+                    .and_then(|p| p.is_empty().ok())
+                    .unwrap_or(true);
+                return Err(if alone_empty {
+                    invalid(
+                        "constraints.state",
+                        "the state constraint set {x : H x <= f} is empty",
+                    )
+                } else {
+                    invalid(
+                        "uncertainty.deterministic.from_mismatch.state_lower",
+                        "the operating region D is derived over (state_lower .. state_upper), which the controllers keep the state in, has no point in common with the state constraints: D holds nowhere the constraints allow; widen the region or move it over the constraints",
+                    )
+                });
             }
         }
         Ok(())

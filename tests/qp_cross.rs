@@ -1,9 +1,7 @@
 //! Cross-validation of the active-set solver against Clarabel on every controller's QPs along
 //! Monte Carlo trajectories: same minimizer and objective within 1e-7, same infeasibility verdict.
 
-use std::cell::RefCell;
-use std::rc::Rc;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use nalgebra::{DMatrix, DVector};
 
@@ -34,7 +32,7 @@ struct CrossCheck {
     fast: ActiveSetQp,
     reference: ClarabelQp,
     h: DMatrix<f64>,
-    log: Rc<RefCell<Log>>,
+    log: Arc<Mutex<Log>>,
     y_ref: DVector<f64>,
 }
 
@@ -42,7 +40,7 @@ impl QpSolver for CrossCheck {
     fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus {
         let s1 = self.fast.solve(q, b, y);
         let s2 = self.reference.solve(q, b, &mut self.y_ref);
-        let mut log = self.log.borrow_mut();
+        let mut log = self.log.lock().unwrap();
         if s1 != s2 {
             log.mismatched_status += 1;
         } else if s1 == QpStatus::Solved {
@@ -81,7 +79,7 @@ impl QpSolver for CrossCheck {
 
 fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
     let d = Arc::new(TrackingDesign::new(&scenario.problem, kind).unwrap());
-    let log = Rc::new(RefCell::new(Log {
+    let log = Arc::new(Mutex::new(Log {
         skip: if d.rpi.as_ref().is_some_and(|e| e.generators.is_some()) {
             d.c_offset
         } else {
@@ -113,7 +111,7 @@ fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
         )
         .unwrap();
     }
-    let l = log.borrow();
+    let l = log.lock().unwrap();
     assert_eq!(
         l.mismatched_status, 0,
         "{kind:?}: backends disagree on feasibility"
@@ -168,7 +166,7 @@ fn generator_form_tube_agrees_with_clarabel() {
 }
 
 /// The (q, b) of every QP met, in order.
-type Seen = Rc<RefCell<Vec<(DVector<f64>, DVector<f64>)>>>;
+type Seen = Arc<Mutex<Vec<(DVector<f64>, DVector<f64>)>>>;
 
 /// Records every QP a controller meets, solving it with the active-set solver.
 struct Recorder {
@@ -178,7 +176,7 @@ struct Recorder {
 
 impl QpSolver for Recorder {
     fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus {
-        self.seen.borrow_mut().push((q.clone(), b.clone()));
+        self.seen.lock().unwrap().push((q.clone(), b.clone()));
         self.fast.solve(q, b, y)
     }
     fn n_variables(&self) -> usize {
@@ -208,7 +206,7 @@ fn long_warm_chains_match_cold_solves() {
         ControllerKind::Nominal,
     ] {
         let d = Arc::new(TrackingDesign::new(pr, kind).unwrap());
-        let seen = Rc::new(RefCell::new(Vec::new()));
+        let seen = Arc::new(Mutex::new(Vec::new()));
         for r in 0..20u64 {
             let rec = Recorder {
                 fast: ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap(),
@@ -226,7 +224,7 @@ fn long_warm_chains_match_cold_solves() {
             )
             .unwrap();
         }
-        let seen = seen.borrow();
+        let seen = seen.lock().unwrap();
         let mut warm = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap();
         let mut cold = ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap();
         let n = d.qp.n_variables();

@@ -132,7 +132,7 @@ fn wrong_value_type() {
         &dcdc_with("horizon = 5", "horizon = -1"),
         &[
             "line 43, column 11",
-            "controller.horizon: invalid value: integer `-1`, expected usize",
+            "controller.horizon: invalid value: integer `-1`, expected a whole number (0, 1, 2, ...)",
         ],
     );
 }

@@ -1,8 +1,6 @@
 //! Helpers shared by the benchmarks.
 
-use std::cell::RefCell;
-use std::rc::Rc;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use nalgebra::DVector;
 
@@ -13,13 +11,13 @@ use dsmpc::qp::{ActiveSetQp, ActiveSetSettings, QpSolver, QpStatus};
 /// iteration count.
 struct CountingActiveSet {
     inner: ActiveSetQp,
-    log: Rc<RefCell<Vec<(QpStatus, usize)>>>,
+    log: Arc<Mutex<Vec<(QpStatus, usize)>>>,
 }
 
 impl QpSolver for CountingActiveSet {
     fn solve(&mut self, q: &DVector<f64>, b: &DVector<f64>, y: &mut DVector<f64>) -> QpStatus {
         let st = self.inner.solve(q, b, y);
-        self.log.borrow_mut().push((st, self.inner.iterations()));
+        self.log.lock().unwrap().push((st, self.inner.iterations()));
         st
     }
     fn n_variables(&self) -> usize {
@@ -38,7 +36,7 @@ pub fn active_set_report(
     states: &[DVector<f64>],
     setpoints: &[DVector<f64>],
 ) -> String {
-    let log = Rc::new(RefCell::new(Vec::new()));
+    let log = Arc::new(Mutex::new(Vec::new()));
     let inner = ActiveSetQp::new(
         &design.qp.hessian,
         &design.qp.a,
@@ -58,7 +56,7 @@ pub fn active_set_report(
             ctrl.step(x, s, &mut u).expect("step");
         }
     }
-    let log = log.borrow();
+    let log = log.lock().unwrap();
     let count = |st: QpStatus| log.iter().filter(|(s, _)| *s == st).count();
     let iters: Vec<usize> = log.iter().map(|(_, i)| *i).collect();
     format!(

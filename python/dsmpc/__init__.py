@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 import tomllib
 import warnings
 from typing import Any, Iterable, Mapping, Union
@@ -37,6 +36,7 @@ from .errors import (
     DesignError,
     DsmpcError,
     IdentifyError,
+    MergeError,
     NotRunError,
     ScenarioError,
     SetpointWarning,
@@ -283,11 +283,12 @@ class Controller:
     start).
 
     ``solver`` is the QP backend: ``"active-set"`` (the default, with Clarabel as its backup)
-    or ``"clarabel"``. A controller belongs to the thread that made it (its solver state may
-    not move between threads): using it from another raises RuntimeError; make one per thread.
+    or ``"clarabel"``. A controller may be made in one thread and used (and collected) in
+    another, e.g. the thread of a control loop; it is one closed loop's state, so give each
+    loop its own.
     """
 
-    __slots__ = ("_inner", "_thread")
+    __slots__ = ("_inner",)
 
     def __init__(self, design: Design, solver: str = "active-set") -> None:
         if not isinstance(design, Design):
@@ -295,7 +296,6 @@ class Controller:
                 f"design: expected a dsmpc.Design (from dsmpc.design), got {type(design).__name__}"
             )
         self._inner = _dsmpc.Controller(design._handle, solver)
-        self._thread = threading.get_ident()
 
     def __copy__(self) -> "Controller":
         raise TypeError(
@@ -312,42 +312,34 @@ class Controller:
             "its Design and make a Controller from it on the other side"
         )
 
-    def _own(self) -> Any:
-        if threading.get_ident() != self._thread:
-            raise RuntimeError(
-                "Controller: used from a thread other than the one that made it; "
-                "make one Controller per thread"
-            )
-        return self._inner
-
     def reset(self, x0: Any) -> None:
         """Restarts from the initial state ``x0`` (length n): clears the disturbance estimator
         and the warm start, so the next steps behave as those of a fresh controller."""
-        self._own().reset(x0)
+        self._inner.reset(x0)
 
     def step(self, x: Any, setpoint: Any) -> np.ndarray:
         """The input u_k (length m) for the measured state ``x`` (length n) and the desired
         setpoint (length p). The first step of a new controller resets it to ``x`` (as a closed
         loop starts at x_0). Wrong lengths raise ValueError; a NaN or infinite measurement raises
         ControllerError whose ``safe_input`` is the input to apply instead (U's Chebyshev centre)."""
-        return self._own().step(x, setpoint)
+        return self._inner.step(x, setpoint)
 
     @property
     def status(self) -> str | None:
         """The last step's status: ``"optimal"`` (the OCP was solved) or ``"fallback"`` (it was
         not, and the fallback policy chose u); None before the first step and after a step
         that raised on a non-finite measurement (no plan; its ``safe_input`` was the input)."""
-        return self._own().status
+        return self._inner.status
 
     @property
     def qp_status(self) -> str | None:
         """The last step's QP status: ``"solved"``, ``"infeasible"``, ``"failed"`` or None."""
-        return self._own().qp_status
+        return self._inner.qp_status
 
     @property
     def step_seconds(self) -> float | None:
         """Wall time of the last step in seconds, or None."""
-        return self._own().step_seconds
+        return self._inner.step_seconds
 
     @property
     def setpoint_admissible(self) -> bool | None:
@@ -355,32 +347,32 @@ class Controller:
         the range the design reaches after its tightening (``Design.admissible_setpoints``);
         False: the loop settles at the closest admissible steady state, with an offset. None
         before the first step."""
-        return self._own().setpoint_admissible
+        return self._inner.setpoint_admissible
 
     @property
     def nominal_state(self) -> np.ndarray | None:
         """The nominal state z_0 of the last plan (robust tube MPC), else None."""
-        return self._own().nominal_state
+        return self._inner.nominal_state
 
     @property
     def name(self) -> str:
         """The controller's short name."""
-        return self._own().name
+        return self._inner.name
 
     @property
     def n_states(self) -> int:
         """n, the length of x."""
-        return self._own().n_states
+        return self._inner.n_states
 
     @property
     def n_inputs(self) -> int:
         """m, the length of u."""
-        return self._own().n_inputs
+        return self._inner.n_inputs
 
     @property
     def n_outputs(self) -> int:
         """p, the length of the setpoint."""
-        return self._own().n_outputs
+        return self._inner.n_outputs
 
     def __repr__(self) -> str:
         return f"Controller({self._inner.name!r}, status={self._inner.status!r})"
@@ -423,8 +415,14 @@ def run_study(
     solver: str = "active-set",
     allow_skip: bool = False,
     progress: Any = None,
+    shard: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """Runs a Monte Carlo study as ``dsmpc run`` does.
+
+    ``shard=(i, n)`` (``--shard i/n``) runs only the realizations r with r mod n = i, so that
+    n processes or machines can share one study; :func:`merge` adds their results up into
+    what the unsplit study returns (the summary equal, the kept realizations in order). Each
+    shard is given the same scenario and arguments; 0 <= i < n <= runs.
 
     A controller named in ``controllers`` that cannot be run on the scenario (robust tube MPC
     whose tube leaves no room, …) raises :class:`NotRunError`, as ``dsmpc run --controller``
@@ -453,9 +451,17 @@ def run_study(
       (runs_kept × (T+1) × p), ``fallback`` (runs_kept × T, bool: the step used the fallback
       policy), ``nominal`` (runs_kept × T × n, robust tube MPC's z_0, else None), ``run_ids``
       (the realizations' ids: realization r draws its disturbances from (seed, r));
-    - ``skipped``: controllers not run, and why.
+    - ``skipped``: controllers not run, and why;
+    - ``setpoint_warnings``: the messages of the :class:`SetpointWarning` issued;
+    - ``shard`` ((i, n), (0, 1) for an unsplit study), ``keep``, and ``accumulators``: the
+      text of the ``accumulators.json`` that ``dsmpc run`` writes (the streaming statistics
+      :func:`merge` adds up).
+
+    The result is plain data (dicts, lists, numpy arrays, str): it pickles, so it can come
+    back from a worker process.
     """
     scenario = _as_scenario(scenario, "run_study")
+    shard_t = _shard(shard)
     if controllers is None:
         names: list[str] = []
     elif isinstance(controllers, str):
@@ -473,13 +479,15 @@ def run_study(
                     f"controllers: expected controller names (str), got {type(c).__name__}"
                 )
     keep_n = _count("keep", keep)
-    summary, trajectories, run_ids, skipped, untrackable = _dsmpc.run_study(
+    keep_v = DEFAULT_KEEP if keep_n is None else keep_n
+    summary, trajectories, run_ids, skipped, untrackable, part = _dsmpc.run_study(
         scenario,
         names,
         _count("runs", runs),
         _count("steps", steps),
         _count("seed", seed),
-        DEFAULT_KEEP if keep_n is None else keep_n,
+        keep_v,
+        shard_t,
         solver,
         bool(allow_skip),
         progress,
@@ -497,22 +505,143 @@ def run_study(
             "run_ids": ids.copy(),
         }
     summary_dict = json.loads(summary)
+    _study_warnings(summary_dict, skipped, untrackable)
+    return {
+        "summary": summary_dict,
+        "controllers": out_ctrl,
+        "skipped": dict(skipped),
+        "setpoint_warnings": list(untrackable),
+        "shard": shard_t or (0, 1),
+        "keep": keep_v,
+        "accumulators": part,
+    }
+
+
+def _shard(shard: Any) -> tuple[int, int] | None:
+    """``shard=(i, n)`` checked for its form; its range is checked against ``runs`` later."""
+    if shard is None:
+        return None
+    if isinstance(shard, str) or not isinstance(shard, Iterable):
+        raise _keyed("shard", f"shard: expected a pair (i, n) of whole numbers, got {shard!r}")
+    pair = list(shard)
+    if len(pair) != 2:
+        raise _keyed("shard", f"shard: expected a pair (i, n) of whole numbers, got {shard!r}")
+    i, n = (_count("shard", v) for v in pair)
+    assert i is not None and n is not None
+    return (i, n)
+
+
+def _study_warnings(
+    summary: dict[str, Any], skipped: Iterable[tuple[str, str]], untrackable: Iterable[str]
+) -> None:
+    """The warnings ``dsmpc run`` prints on stderr, issued by run_study and again by merge
+    (a worker's warnings may never reach the user)."""
     # As `dsmpc run` warns on stderr: the guarantees assume d_k in D.
-    for name, st in summary_dict["controllers"].items():
+    for name, st in summary["controllers"].items():
         rates = [r for r in st.get("d_outside_rate", []) if r is not None]
         if rates and max(rates) > 0:
             warnings.warn(
                 f"{name}: the true mismatch d_k left D in up to {100 * max(rates):.1f} % of the "
                 "realizations; guarantees that assume d_k in D are conditional here "
                 "(summary: d_outside_rate, d_max_excursion)",
-                stacklevel=2,
+                stacklevel=3,
             )
     for name, why in skipped:
-        warnings.warn(f"{name} was not run: {why}", SkippedWarning, stacklevel=2)
+        warnings.warn(f"{name} was not run: {why}", SkippedWarning, stacklevel=3)
     # As `dsmpc run` warns: a setpoint a controller cannot reach after its tightening.
     for message in untrackable:
-        warnings.warn(message, SetpointWarning, stacklevel=2)
-    return {"summary": summary_dict, "controllers": out_ctrl, "skipped": dict(skipped)}
+        warnings.warn(message, SetpointWarning, stacklevel=3)
+
+
+_STUDY_KEYS = ("summary", "controllers", "skipped", "shard", "keep", "accumulators")
+
+
+def merge(results: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Adds up the shards of one study, as ``dsmpc merge`` does: ``results`` are what
+    ``run_study(..., shard=(i, n))`` returned for i = 0 .. n-1, in any order.
+
+    Returns what the unsplit ``run_study`` returns: ``summary`` equal to its summary (counts,
+    exact sums and quantile sketches add exactly, whatever the split), the kept realizations
+    of every shard in realization order, ``shard`` (0, 1). The shards must be parts of one
+    study: the same scenario with the same overrides (runs, steps, seed), the same
+    controllers and ``keep``, every shard exactly once; otherwise :class:`MergeError` says
+    which differ. The warnings of the shards (mismatch outside D, skipped controllers,
+    untrackable setpoints) are issued again for the merged study.
+
+    Across processes (``examples/python/parallel_study.py``; Dask and Ray in
+    ``python/README.md``)::
+
+        from concurrent.futures import ProcessPoolExecutor
+        n = 4
+        with ProcessPoolExecutor(n) as pool:
+            jobs = [pool.submit(dsmpc.run_study, sc, runs=2000, shard=(i, n)) for i in range(n)]
+            study = dsmpc.merge(job.result() for job in jobs)
+    """
+    if isinstance(results, Mapping):
+        raise MergeError("merge: expected the list of run_study results, got one result")
+    parts = list(results)
+    if not parts:
+        raise MergeError("merge: no results given")
+    for i, r in enumerate(parts):
+        if not isinstance(r, Mapping) or any(k not in r for k in _STUDY_KEYS):
+            raise MergeError(
+                f"merge: result {i} is not a run_study result (expected the keys "
+                f"{', '.join(_STUDY_KEYS)})"
+            )
+    keeps = {int(r["keep"]) for r in parts}
+    if len(keeps) > 1:
+        raise MergeError(
+            f"merge: the shards were run with different keep ({sorted(keeps)}): together they "
+            "keep realizations no unsplit study keeps; run them with one keep"
+        )
+    first = parts[0]
+    order = list(first["summary"].get("controller_order", first["controllers"].keys()))
+    summary, part = _dsmpc.merge_parts([str(r["accumulators"]) for r in parts], order)
+    summary_dict = json.loads(summary)
+    names = list(first["controllers"].keys())
+    for i, r in enumerate(parts):
+        if list(r["controllers"].keys()) != names:
+            raise MergeError(
+                f"merge: result {i} kept the controllers {list(r['controllers'].keys())}, "
+                f"result 0 {names}"
+            )
+    out_ctrl: dict[str, dict[str, Any]] = {}
+    for name in names:
+        runs = [r["controllers"][name] for r in parts]
+        ids = np.concatenate([np.asarray(c["run_ids"], dtype=np.int64) for c in runs])
+        for i, (r, c) in enumerate(zip(parts, runs)):
+            si, sn = r["shard"]
+            own = np.asarray(c["run_ids"], dtype=np.int64)
+            if own.size and np.any(own % sn != si):
+                raise MergeError(
+                    f"merge: result {i} (shard {si}/{sn}) keeps realizations of another shard"
+                )
+            if len(c["states"]) != own.size:
+                raise MergeError(
+                    f"merge: result {i}, controller {name}: {len(c['states'])} kept "
+                    f"realizations but {own.size} run ids"
+                )
+        order_ids = np.argsort(ids, kind="stable")
+        merged: dict[str, Any] = {"run_ids": ids[order_ids]}
+        for key in ("states", "inputs", "outputs", "setpoints", "fallback", "nominal"):
+            arrays = [c[key] for c in runs]
+            if any(a is None for a in arrays):
+                merged[key] = None
+                continue
+            merged[key] = np.concatenate([np.asarray(a) for a in arrays])[order_ids]
+        out_ctrl[name] = merged
+    skipped = dict(first["skipped"])
+    untrackable = list(first.get("setpoint_warnings", []))
+    _study_warnings(summary_dict, skipped.items(), untrackable)
+    return {
+        "summary": summary_dict,
+        "controllers": out_ctrl,
+        "skipped": skipped,
+        "setpoint_warnings": untrackable,
+        "shard": (0, 1),
+        "keep": keeps.pop(),
+        "accumulators": part,
+    }
 
 
 def identify(
@@ -623,6 +752,8 @@ __all__ = [
     "design",
     "identify",
     "load_scenario",
+    "merge",
+    "MergeError",
     "run_study",
     "scenarios",
 ]

@@ -62,12 +62,18 @@ def run_study(
     steps: int | None,
     seed: int | None,
     keep: int,
+    shard: tuple[int, int] | None,
     solver: str,
-) -> tuple[str, list[tuple[Any, ...]], list[int], list[tuple[str, str]]]: ...
+    allow_skip: bool,
+    progress: Any,
+) -> tuple[str, list[tuple[Any, ...]], list[int], list[tuple[str, str]], list[str], str]: ...
+def merge_parts(parts: list[str], order: list[str]) -> tuple[str, str]: ...
 def identify(
     scenario: Scenario,
     csv_text: str,
     settings_json: str,
     region: tuple[list[float], list[float], list[float], list[float]] | None,
+    region_source: str,
     data_name: str,
-) -> tuple[str, str]: ...
+    want_merged: bool,
+) -> tuple[str, str, str | None]: ...

@@ -47,6 +47,12 @@ class NotRunError(DsmpcError, ValueError):
     :class:`SkippedWarning`."""
 
 
+class MergeError(DsmpcError, ValueError):
+    """Shards that are not the parts of one study (another scenario, overrides, seed or
+    ``keep``; a shard missing or given twice; edited results), as ``dsmpc merge`` refuses
+    them (exit status 2 in the command line)."""
+
+
 class SkippedWarning(UserWarning):
     """A controller of the study was not run (not applicable to the scenario); the reason is
     the message and ``run_study(...)["skipped"]``."""
@@ -65,6 +71,7 @@ __all__ = [
     "DesignError",
     "IdentifyError",
     "ControllerError",
+    "MergeError",
     "NotRunError",
     "SetpointWarning",
     "SkippedWarning",

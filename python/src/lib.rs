@@ -54,6 +54,41 @@ fn dsmpc_error(py: Python<'_>, class: &str, message: String, key: Option<String>
     }
 }
 
+/// The thread pool of this process: the library's parallel loops (designs' sample batches,
+/// Monte Carlo realizations) run in it. Not rayon's global pool: a worker process forked from
+/// one that had used it (`multiprocessing` starts workers with fork on Linux) inherits a pool
+/// whose threads do not exist in the child, and the first parallel loop there waits forever.
+/// The pool is made per process id, so a forked child makes its own; the threads follow
+/// `RAYON_NUM_THREADS` as rayon's would.
+fn pool() -> Option<std::sync::Arc<rayon::ThreadPool>> {
+    use std::sync::{Arc, Mutex};
+    static POOL: Mutex<Option<(u32, Arc<rayon::ThreadPool>)>> = Mutex::new(None);
+    let pid = std::process::id();
+    // A lock poisoned by a panic elsewhere still holds a usable pool (or none).
+    let mut slot = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((owner, p)) = slot.as_ref() {
+        if *owner == pid {
+            return Some(p.clone());
+        }
+        // The parent's pool: its threads are not in this process. Dropping it would signal
+        // threads that are not there; forget it instead.
+        if let Some((_, p)) = slot.take() {
+            std::mem::forget(p);
+        }
+    }
+    let made = Arc::new(rayon::ThreadPoolBuilder::new().build().ok()?);
+    *slot = Some((pid, made.clone()));
+    Some(made)
+}
+
+/// Runs `f` in this process's pool ([`pool`]); in the global one if no pool can be made.
+fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    match pool() {
+        Some(p) => p.install(f),
+        None => f(),
+    }
+}
+
 /// A scenario error: the library's message and its key.
 fn scenario_error(py: Python<'_>, e: &ScenarioError) -> PyErr {
     let key = match e {
@@ -576,7 +611,28 @@ fn load_dict(py: Python<'_>, scenario: &Bound<'_, PyDict>) -> PyResult<PyScenari
     let table = toml_table(py, scenario, "", 0)?;
     let text = toml::to_string(&toml::Value::Table(table))
         .map_err(|e| invalid(py, "<dict>", format!("cannot be written as TOML: {e}")))?;
-    load_toml(py, &text, "<dict>")
+    let s = Scenario::from_toml_str(&text, "<dict>").map_err(|e| match e {
+        // The line and column are of the TOML written from the dict, which the user never
+        // saw (issue 25 #9): the key alone, as for every other error of a dict.
+        ScenarioError::Parse {
+            key: Some(key),
+            message,
+            ..
+        } => dsmpc_error(py, "ScenarioError", format!("{key}: {message}"), Some(key)),
+        ScenarioError::Parse {
+            key: None, message, ..
+        } => dsmpc_error(
+            py,
+            "ScenarioError",
+            format!("scenario dict: {message}"),
+            None,
+        ),
+        other => scenario_error(py, &other),
+    })?;
+    Ok(PyScenario {
+        inner: Arc::new(s),
+        text: Arc::from(text.as_str()),
+    })
 }
 
 /// A controller kind from its name; the key of errors is `key`.
@@ -627,7 +683,7 @@ fn design(py: Python<'_>, scenario: &PyScenario, controller: &str) -> PyResult<(
     let kind = kind_arg(py, controller, "controller")?;
     let sc = scenario.inner.clone();
     let (designs, skipped) = py
-        .detach(|| design_all(&sc, &[kind], true))
+        .detach(|| in_pool(|| design_all(&sc, &[kind], true)))
         .map_err(|e| library_error(py, &e))?;
     let Some(d) = designs.into_iter().next() else {
         // With one controller asked for by name, design_all fails rather than skipping it.
@@ -646,17 +702,27 @@ fn design(py: Python<'_>, scenario: &PyScenario, controller: &str) -> PyResult<(
 }
 
 /// The online controller of a design: u_k = K x_k + c*_{0|k} from the OCP solved at each step.
-/// It holds solver state that may not move between threads (`unsendable`): `dsmpc.Controller`
-/// wraps it and refuses use from another thread with a RuntimeError before it gets here.
-#[pyclass(unsendable, name = "Controller", module = "dsmpc._dsmpc")]
+/// Its solver state is `Send`, so it may be used and collected on any thread (issue 25 #10: an
+/// `unsendable` controller made in a worker thread warned and leaked when collected on
+/// another); PyO3's borrow flag keeps two threads from stepping it at once.
+#[pyclass(name = "Controller", module = "dsmpc._dsmpc")]
 struct PyController {
-    mpc: TrackingMpc,
+    /// A `Mutex` only for `Sync` (PyO3 shares a class between threads): the methods that step
+    /// take `&mut self` and reach it without locking; the getters lock it for a moment.
+    mpc: std::sync::Mutex<TrackingMpc>,
     n: usize,
     m: usize,
     p: usize,
     needs_reset: bool,
     u: DVector<f64>,
     status: Option<(StepStatus, QpStatus, f64, bool)>,
+}
+
+impl PyController {
+    /// The online controller, for a method that holds `&mut self` (no lock needed).
+    fn online(&mut self) -> &mut TrackingMpc {
+        self.mpc.get_mut().unwrap_or_else(|e| e.into_inner())
+    }
 }
 
 #[pymethods]
@@ -690,7 +756,7 @@ impl PyController {
         let mpc = TrackingMpc::with_backend(d, backend)
             .map_err(|e| library_error(py, &dsmpc::Error::from(e)))?;
         Ok(Self {
-            mpc,
+            mpc: std::sync::Mutex::new(mpc),
             n,
             m,
             p,
@@ -704,7 +770,7 @@ impl PyController {
     /// and the warm start, so the next steps behave as those of a fresh controller.
     fn reset(&mut self, py: Python<'_>, x0: &Bound<'_, PyAny>) -> PyResult<()> {
         let x0 = vector_arg(x0, "x0", self.n)?;
-        self.mpc
+        self.online()
             .reset(&x0)
             .map_err(|e| dsmpc_error(py, "ControllerError", e.to_string(), None))?;
         self.needs_reset = false;
@@ -731,12 +797,14 @@ impl PyController {
         let sv = vector_arg_any(setpoint, "setpoint", self.p)?;
         let finite = xv.iter().chain(sv.iter()).all(|v| v.is_finite());
         if self.needs_reset && finite {
-            self.mpc
+            self.online()
                 .reset(&xv)
                 .map_err(|e| dsmpc_error(py, "ControllerError", e.to_string(), None))?;
             self.needs_reset = false;
         }
-        let rep = match self.mpc.step(&xv, &sv, &mut self.u) {
+        // A poisoned lock (a panic in an earlier step) still holds a usable controller.
+        let mpc = self.mpc.get_mut().unwrap_or_else(|e| e.into_inner());
+        let rep = match mpc.step(&xv, &sv, &mut self.u) {
             Ok(rep) => rep,
             Err(e @ dsmpc::controller::ControllerError::NonFiniteMeasurement { .. }) => {
                 self.status = None;
@@ -790,12 +858,14 @@ impl PyController {
     /// The nominal state z_0 of the last plan (robust tube MPC), else None.
     #[getter]
     fn nominal_state<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
-        self.mpc.nominal_state().map(|z| vector_py(py, z))
+        let mpc = self.mpc.lock().unwrap_or_else(|e| e.into_inner());
+        mpc.nominal_state().map(|z| vector_py(py, z))
     }
     /// The controller's short name.
     #[getter]
-    fn name(&self) -> &str {
-        &self.mpc.design().name
+    fn name(&self) -> String {
+        let mpc = self.mpc.lock().unwrap_or_else(|e| e.into_inner());
+        mpc.design().name.clone()
     }
     /// Number of states n (the length of x).
     #[getter]
@@ -845,26 +915,26 @@ fn run_cancellable(
     scenario: &Scenario,
     names: &[String],
     backend: QpBackend,
-    keep: usize,
-    allow_skip: bool,
+    options: MonteCarloOptions,
     progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Study> {
     use std::sync::atomic::{AtomicUsize, Ordering};
     let cancel = CancelFlag::new();
     let options = MonteCarloOptions {
-        keep,
-        shard: None,
         cancel: Some(cancel.clone()),
-        allow_skip,
+        ..options
     };
-    let total = scenario.simulation.runs;
+    let shard = options.shard.unwrap_or((0, 1));
+    // A shard runs its own share of the realizations; progress counts those.
+    let total = dsmpc::sim::shard_share(scenario.simulation.runs, shard.0, shard.1);
     let done = AtomicUsize::new(0);
     let started = std::time::Instant::now();
     let count = || {
         done.fetch_add(1, Ordering::Relaxed);
     };
     let outcome = std::thread::scope(|s| -> PyResult<Result<Study, dsmpc::Error>> {
-        let handle = s.spawn(|| run_study_opts(scenario, names, backend, &options, &count));
+        let handle =
+            s.spawn(|| in_pool(|| run_study_opts(scenario, names, backend, &options, &count)));
         let (mut polls, mut warned) = (0u64, false);
         let mut failed: Option<PyErr> = None;
         while failed.is_none() && !handle.is_finished() {
@@ -916,10 +986,12 @@ fn run_cancellable(
     outcome.map_err(|e| library_error(py, &e))
 }
 
-/// Runs a Monte Carlo study as `dsmpc run` does; returns the text of its `summary.json`, the
-/// kept realizations per controller, their realization ids, and the skipped controllers.
+/// Runs a Monte Carlo study (or shard `shard` = (I, N) of it) as `dsmpc run` does; returns
+/// the text of its `summary.json`, the kept realizations per controller, their realization
+/// ids, the skipped controllers, the untrackable setpoints' warnings, and the text of its
+/// `accumulators.json` (what [`merge`] adds up).
 #[pyfunction]
-#[pyo3(signature = (scenario, controllers, runs, steps, seed, keep, solver, allow_skip, progress))]
+#[pyo3(signature = (scenario, controllers, runs, steps, seed, keep, shard, solver, allow_skip, progress))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn run_study<'py>(
     py: Python<'py>,
@@ -929,6 +1001,7 @@ fn run_study<'py>(
     steps: Option<usize>,
     seed: Option<u64>,
     keep: usize,
+    shard: Option<(usize, usize)>,
     solver: &str,
     allow_skip: bool,
     progress: Option<Bound<'py, PyAny>>,
@@ -938,6 +1011,7 @@ fn run_study<'py>(
     Vec<usize>,
     Vec<(String, String)>,
     Vec<String>,
+    String,
 )> {
     let backend = backend_arg(py, solver)?;
     for name in &controllers {
@@ -968,17 +1042,25 @@ fn run_study<'py>(
     );
     sc.check_simulation(keys, keep)
         .map_err(|e| scenario_error(py, &e))?;
+    let shard = shard.unwrap_or((0, 1));
+    check_shard(py, shard, sc.simulation.runs)?;
     let study = run_cancellable(
         py,
         &sc,
         &controllers,
         backend,
-        keep,
-        allow_skip,
+        MonteCarloOptions {
+            keep,
+            shard: (shard.1 > 1).then_some(shard),
+            cancel: None,
+            allow_skip,
+        },
         progress.as_ref(),
     )?;
     // The summary exactly as `dsmpc run` writes it (src/cli/run.rs).
-    let part = study_part(&sc, &study, (0, 1));
+    let part = study_part(&sc, &study, shard);
+    let part_json = serde_json::to_string(&part)
+        .map_err(|e| PyRuntimeError::new_err(format!("accumulators as JSON: {e}")))?;
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
     let summary = serde_json::to_string(&part_summary(&part, &order))
         .map_err(|e| PyRuntimeError::new_err(format!("summary as JSON: {e}")))?;
@@ -1022,7 +1104,62 @@ fn run_study<'py>(
         study.result.kept_runs.clone(),
         skipped,
         untrackable,
+        part_json,
     ))
+}
+
+/// `shard` = (I, N) as `run --shard I/N` takes it: 0 ≤ I < N ≤ runs.
+fn check_shard(py: Python<'_>, (i, n): (usize, usize), runs: usize) -> PyResult<()> {
+    let why = if n == 0 || i >= n {
+        format!("expected (I, N) with 0 <= I < N, got ({i}, {n})")
+    } else if n > runs {
+        format!("N = {n} shards exceed the {runs} realizations: shard {runs} would be empty (N <= runs)")
+    } else {
+        return Ok(());
+    };
+    Err(dsmpc_error(
+        py,
+        "ScenarioError",
+        format!("shard: {why}"),
+        Some("shard".into()),
+    ))
+}
+
+/// Adds up the parts of one study (each the `accumulators.json` text a shard returned), with
+/// `dsmpc merge`'s checks (one scenario with the same overrides, every shard once, counts that
+/// agree); returns the merged `summary.json` text in the controller order `order` and the
+/// merged `accumulators.json` text.
+#[pyfunction]
+fn merge_parts(
+    py: Python<'_>,
+    parts: Vec<String>,
+    order: Vec<String>,
+) -> PyResult<(String, String)> {
+    let bad = |message: String| dsmpc_error(py, "MergeError", message, None);
+    let parts: Vec<dsmpc::report::StudyPart> = parts
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            serde_json::from_str(t).map_err(|e| {
+                bad(format!(
+                    "part {i}: its \"accumulators\" is not a study part ({e}); pass run_study's results unchanged"
+                ))
+            })
+        })
+        .collect::<PyResult<_>>()?;
+    let merged = dsmpc::report::merge_parts(&parts).map_err(|e| bad(e.to_string()))?;
+    let order: Vec<String> = if order.iter().all(|n| merged.controllers.contains_key(n))
+        && order.len() == merged.controllers.len()
+    {
+        order
+    } else {
+        merged.controllers.keys().cloned().collect()
+    };
+    let summary = serde_json::to_string(&part_summary(&merged, &order))
+        .map_err(|e| PyRuntimeError::new_err(format!("summary as JSON: {e}")))?;
+    let part = serde_json::to_string(&merged)
+        .map_err(|e| PyRuntimeError::new_err(format!("accumulators as JSON: {e}")))?;
+    Ok((summary, part))
 }
 
 /// The compiled module.
@@ -1095,42 +1232,44 @@ fn identify(
     };
     let text = csv_text.to_string();
     let result = py.detach(move || {
-        let data = dsmpc::sim::read_identification_csv(&text, n, m, n + m + 2)
-            .map_err(|e| e.to_string())?;
-        let (a, b) = (sc.problem.model.a(), sc.problem.model.b());
-        // The same rule as `dsmpc identify` (the scenario's from_mismatch region by default).
-        let (states, inputs) = match region {
-            Some((s, i)) => (
-                Some((s, "given".to_string())),
-                Some((i, "given".to_string())),
-            ),
-            None => (None, None),
-        };
-        let (region, region_text) =
-            identification_region(&sc, source, states, inputs, &data, &settings)
+        in_pool(move || {
+            let data = dsmpc::sim::read_identification_csv(&text, n, m, n + m + 2)
+                .map_err(|e| e.to_string())?;
+            let (a, b) = (sc.problem.model.a(), sc.problem.model.b());
+            // The same rule as `dsmpc identify` (the scenario's from_mismatch region by default).
+            let (states, inputs) = match region {
+                Some((s, i)) => (
+                    Some((s, "given".to_string())),
+                    Some((i, "given".to_string())),
+                ),
+                None => (None, None),
+            };
+            let (region, region_text) =
+                identification_region(&sc, source, states, inputs, &data, &settings)
+                    .map_err(|e| error_chain(&e))?;
+            let id = dsmpc::identify::identify(a, b, &data, &settings, region.as_ref())
                 .map_err(|e| error_chain(&e))?;
-        let id = dsmpc::identify::identify(a, b, &data, &settings, region.as_ref())
-            .map_err(|e| error_chain(&e))?;
-        let fragment = fragment_toml(
-            &id,
-            &FragmentSource {
-                data: data_name.to_string(),
-                scenario: sc.name.clone(),
-                region: region_text,
-            },
-        );
-        let json = serde_json::to_string_pretty(&id.report).map_err(|e| e.to_string())?;
-        // The model scenario with its [uncertainty] replaced; it must load, as the command
-        // line's --merged checks.
-        let merged = if want_merged {
-            let merged = merge_fragment(&model_text, &fragment).map_err(|e| error_chain(&e))?;
-            Scenario::from_toml_str(&merged, "the merged scenario")
-                .map_err(|e| format!("merged: the merged scenario does not load: {e}"))?;
-            Some(merged)
-        } else {
-            None
-        };
-        Ok::<_, String>((json, fragment, merged))
+            let fragment = fragment_toml(
+                &id,
+                &FragmentSource {
+                    data: data_name.to_string(),
+                    scenario: sc.name.clone(),
+                    region: region_text,
+                },
+            );
+            let json = serde_json::to_string_pretty(&id.report).map_err(|e| e.to_string())?;
+            // The model scenario with its [uncertainty] replaced; it must load, as the command
+            // line's --merged checks.
+            let merged = if want_merged {
+                let merged = merge_fragment(&model_text, &fragment).map_err(|e| error_chain(&e))?;
+                Scenario::from_toml_str(&merged, "the merged scenario")
+                    .map_err(|e| format!("merged: the merged scenario does not load: {e}"))?;
+                Some(merged)
+            } else {
+                None
+            };
+            Ok::<_, String>((json, fragment, merged))
+        })
     });
     result.map_err(|msg| identify_error(py, None, msg))
 }
@@ -1167,6 +1306,7 @@ fn _dsmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_dict, m)?)?;
     m.add_function(wrap_pyfunction!(design, m)?)?;
     m.add_function(wrap_pyfunction!(run_study, m)?)?;
+    m.add_function(wrap_pyfunction!(merge_parts, m)?)?;
     m.add_function(wrap_pyfunction!(identify, m)?)?;
     m.add("DEFAULT_SCENARIO", dsmpc::scenario::DEFAULT_SCENARIO)?;
     m.add(

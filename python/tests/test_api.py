@@ -170,35 +170,41 @@ def test_robust_tube_controller_reports_its_nominal_state(scenario: dsmpc.Scenar
     assert dsmpc.Controller(dsmpc.design(scenario, "smpc")).nominal_state is None
 
 
-def test_controller_refuses_another_thread(scenario: dsmpc.Scenario) -> None:
-    """A Controller used from another thread raises RuntimeError (not a Rust panic), and
-    stays usable in its own."""
+def test_controller_moves_between_threads(scenario: dsmpc.Scenario) -> None:
+    """A Controller made in one thread steps in another (a control loop's thread) exactly as
+    in its own, and one made in a worker thread is collected in this one without PyO3's
+    "unsendable ... dropped on another thread" warning (issue 25 #10)."""
+    import subprocess
+    import sys
     import threading
 
-    ctrl = dsmpc.Controller(dsmpc.design(scenario))
-    errors: list[BaseException] = []
-
-    def use() -> None:
-        try:
-            ctrl.step(scenario.x0, scenario.setpoint(0))
-        except BaseException as e:  # noqa: BLE001 (the test looks at the class)
-            errors.append(e)
-
-    t = threading.Thread(target=use)
-    t.start()
-    t.join()
-    assert len(errors) == 1 and type(errors[0]) is RuntimeError
-    assert "make one Controller per thread" in str(errors[0])
-    assert ctrl.step(scenario.x0, scenario.setpoint(0)).shape == (1,)
-    # One per thread works.
-    got: list[np.ndarray] = []
     d = dsmpc.design(scenario)
+    here = dsmpc.Controller(d)
+    expected = [here.step(scenario.x0, scenario.setpoint(k)) for k in range(5)]
+    moved = dsmpc.Controller(d)
+    got: list[np.ndarray] = []
     t = threading.Thread(
-        target=lambda: got.append(dsmpc.Controller(d).step(scenario.x0, scenario.setpoint(0)))
+        target=lambda: got.extend(moved.step(scenario.x0, scenario.setpoint(k)) for k in range(5))
     )
     t.start()
     t.join()
-    np.testing.assert_array_equal(got[0], dsmpc.Controller(d).step(scenario.x0, scenario.setpoint(0)))
+    np.testing.assert_array_equal(np.array(got), np.array(expected))
+    script = (
+        "import gc, threading, dsmpc\n"
+        "d = dsmpc.design(dsmpc.load_scenario())\n"
+        "made = []\n"
+        "t = threading.Thread(target=lambda: made.append(dsmpc.Controller(d)))\n"
+        "t.start(); t.join()\n"
+        "made[0].step([2.5, 2.8], [0.0])\n"
+        "del made[0]; gc.collect()\n"
+        "print('done')\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "done"
+    assert proc.stderr == ""
 
 
 def test_ctrl_c_stops_a_study() -> None:

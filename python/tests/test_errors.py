@@ -70,6 +70,35 @@ def test_bad_dicts() -> None:
         dsmpc.load_scenario(42)
 
 
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        (
+            {"controller__horizon": -3},
+            "controller.horizon: invalid value: integer `-3`, expected a whole number (0, 1, 2, ...)",
+        ),
+        (
+            {"controller__horizon": 2.5},
+            "controller.horizon: invalid type: floating point `2.5`, expected a whole number "
+            "(0, 1, 2, ...)",
+        ),
+        (
+            {"simulation__runs": -1},
+            "simulation.runs: invalid value: integer `-1`, expected a whole number (0, 1, 2, ...)",
+        ),
+        ({"model__A": "x"}, 'model.A: invalid type: string "x", expected an array'),
+        ({"simulation": 5}, "simulation: invalid type: integer `5`, expected a table"),
+    ],
+)
+def test_dict_errors_name_the_key_not_a_generated_line(changes: dict, message: str) -> None:
+    # Issue 25 #9: no "<dict>: line 44, column 2" of a TOML the user never wrote, no Rust type
+    # names ("expected usize", "struct RawSimulation").
+    with pytest.raises(dsmpc.ScenarioError) as e:
+        dsmpc.load_scenario(modified(**changes))
+    assert str(e.value) == message
+    assert e.value.key == message.split(":")[0]
+
+
 def test_self_containing_dicts_are_errors_not_crashes() -> None:
     # A dict or list that contains itself once overflowed the Rust stack and ended the
     # interpreter.

@@ -337,10 +337,12 @@ fn admissible_setpoints(
         context: "the admissible setpoints after tightening".into(),
         cause: e,
     })?;
-    // The terminal set's steady-state rows are nonempty whenever the design got this far (it
-    // checked f − η̄ > 0); an empty set would reach no setpoint.
-    let p = target.n_theta().nrows();
-    let (lower, upper) = ranges.unwrap_or_else(|| (vec![f64::NAN; p], vec![f64::NAN; p]));
+    // No steady state inside the tightened constraints: no setpoint is reachable. Said as an
+    // error, not as NaN ranges (which JSON and Python would read as unbounded).
+    let (lower, upper) = ranges.ok_or_else(|| DesignError::TighteningEmpties {
+        set: "the set of admissible steady states (the terminal set for tracking's θ)".into(),
+        detail: "no steady state (x̄, ū) of the model lies inside the tightened constraints, so no setpoint can be tracked".into(),
+    })?;
     Ok(AdmissibleSetpoints { lower, upper })
 }
 
@@ -1413,10 +1415,10 @@ fn build_estimator(problem: &Problem) -> Result<Estimator, DesignError> {
 /// ```
 pub struct TrackingMpc {
     design: Arc<TrackingDesign>,
-    solver: Box<dyn QpSolver>,
+    solver: Box<dyn QpSolver + Send>,
     /// Clarabel as the backup of the active-set solver, built on first use (its setup costs
     /// ~100 µs, more than thousands of fast solves).
-    backup: Option<Box<dyn QpSolver>>,
+    backup: Option<Box<dyn QpSolver + Send>>,
     use_backup: bool,
     /// The estimator of d for the setpoint shift (20): the design's ([`TrackingDesign::estimator`])
     /// unless the user gave one ([`TrackingMpc::with_estimator`]).
@@ -1496,10 +1498,12 @@ impl TrackingMpc {
         Ok(me)
     }
 
-    /// A controller instance with the given QP backend (set up for `design.qp`).
+    /// A controller instance with the given QP backend (set up for `design.qp`). The solver is
+    /// `Send` so that a controller can move to the thread that runs the loop (and a Python
+    /// controller be collected on any thread).
     pub fn with_solver(
         design: Arc<TrackingDesign>,
-        solver: Box<dyn QpSolver>,
+        solver: Box<dyn QpSolver + Send>,
     ) -> Result<Self, ControllerError> {
         let estimator: Box<dyn DisturbanceEstimator + Send> = Box::new(design.estimator());
         let c = &design.problem.constraints;

@@ -108,8 +108,84 @@ fn shorten_numbers(message: &str) -> String {
     out
 }
 
+/// The parser's names of Rust types (`expected usize`, `expected struct RawSimulation`, `expected
+/// a sequence`) in the words of a scenario file (issue 25 #9): what the user should write.
+fn plain_types(message: &str) -> String {
+    const WORDS: [(&str, &str); 14] = [
+        ("usize", "a whole number (0, 1, 2, ...)"),
+        ("u64", "a whole number (0, 1, 2, ...)"),
+        ("u32", "a whole number (0, 1, 2, ...)"),
+        ("u16", "a whole number (0, 1, 2, ...)"),
+        ("u8", "a whole number (0, 1, 2, ...)"),
+        ("i64", "an integer"),
+        ("i32", "an integer"),
+        ("f64", "a number"),
+        ("f32", "a number"),
+        ("a sequence", "an array"),
+        ("a map", "a table"),
+        ("a string", "a string (in quotes)"),
+        ("a boolean", "true or false"),
+        ("a borrowed string", "a string (in quotes)"),
+    ];
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(at) = rest.find("expected ") {
+        let (head, tail) = rest.split_at(at + "expected ".len());
+        out.push_str(head);
+        rest = tail;
+        let ends_word = |w: &str| {
+            rest.starts_with(w)
+                && !rest[w.len()..]
+                    .chars()
+                    .next()
+                    .is_some_and(|c| c.is_alphanumeric() || c == '_')
+        };
+        if let Some((w, plain)) = WORDS.iter().find(|(w, _)| ends_word(w)) {
+            out.push_str(plain);
+            rest = &rest[w.len()..];
+        } else if let Some(after) = rest.strip_prefix("struct ") {
+            // `struct RawSimulation`: a table of the scenario.
+            let len = after
+                .find(|c: char| !(c.is_alphanumeric() || c == '_'))
+                .unwrap_or(after.len());
+            out.push_str("a table");
+            rest = &after[len..];
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
 fn key_prefix(key: &Option<String>) -> String {
     key.as_ref().map(|k| format!("{k}: ")).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod plain_types_tests {
+    use super::plain_types;
+
+    #[test]
+    fn rust_type_names_become_the_words_of_a_scenario_file() {
+        assert_eq!(
+            plain_types("invalid value: integer `-1`, expected usize"),
+            "invalid value: integer `-1`, expected a whole number (0, 1, 2, ...)"
+        );
+        assert_eq!(
+            plain_types("invalid type: integer `5`, expected struct RawSimulation"),
+            "invalid type: integer `5`, expected a table"
+        );
+        assert_eq!(
+            plain_types("invalid type: string \"x\", expected a sequence; expected f64"),
+            "invalid type: string \"x\", expected an array; expected a number"
+        );
+        // Not a type name: left alone (`usizes` is not `usize`, the field list stays).
+        assert_eq!(plain_types("expected usizes"), "expected usizes");
+        assert_eq!(
+            plain_types("unknown field `hrizon`, expected one of `horizon`, `Q`"),
+            "unknown field `hrizon`, expected one of `horizon`, `Q`"
+        );
+        assert_eq!(plain_types("expected "), "expected ");
+    }
 }
 
 pub use crate::checks::{
@@ -795,7 +871,9 @@ impl Scenario {
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ScenarioError> {
         let raw: RawScenario = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
-            let message = shorten_numbers(&e.message().trim_end().replace('\n', "; "));
+            let message = plain_types(&shorten_numbers(
+                &e.message().trim_end().replace('\n', "; "),
+            ));
             // A missing key is reported at the table that lacks it (the top-level table when
             // no key or value has that span), an unknown key of an inline table at the table:
             // name the key itself.
