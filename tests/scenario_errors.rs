@@ -1059,3 +1059,31 @@ fn shipped_scenarios_are_every_file_in_scenarios() {
         Scenario::from_toml_str(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
     }
 }
+
+/// State constraints that are not empty but miss the operating region D is derived over:
+/// the error names the region, not "the state constraint set is empty" (which it is not).
+#[test]
+fn constraints_outside_the_operating_region() {
+    let text = dcdc_with(
+        "h = [1.0, 0.0]\nf = 2.0",
+        "h = [1.0, 0.0]\nf = -20.0\nepsilon = 0.2\n\n[[constraints.state]]\nh = [-1.0, 0.0]\nf = 25.0",
+    );
+    rejects(
+        "constraints_outside_the_operating_region",
+        &text,
+        &[
+            "uncertainty.deterministic.from_mismatch.state_lower",
+            "has no point in common with the state constraints",
+        ],
+    );
+    // Rows that are empty by themselves are still said to be.
+    let text = dcdc_with(
+        "h = [1.0, 0.0]\nf = 2.0",
+        "h = [1.0, 0.0]\nf = -20.0\nepsilon = 0.2\n\n[[constraints.state]]\nh = [-1.0, 0.0]\nf = 19.0",
+    );
+    rejects(
+        "constraints_empty_by_themselves",
+        &text,
+        &["constraints.state: the state constraint set {x : H x <= f} is empty"],
+    );
+}
