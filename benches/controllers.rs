@@ -196,7 +196,9 @@ fn record_states(
             pr.w.sample(&mut rng, &mut wk);
             ws.set_column(k, &wk);
         }
-        let mut ctrl = TrackingMpc::with_backend(design.clone(), QpBackend::ActiveSet)
+        let mut ctrl = TrackingMpc::builder(design.clone())
+            .backend(QpBackend::ActiveSet)
+            .build()
             .expect("controller setup");
         let real = simulate(
             &mut ctrl,
@@ -257,8 +259,10 @@ fn bench_step(c: &mut Criterion) {
                 active_set_report(&design, &states, &setpoints)
             );
             for backend in BACKENDS {
-                let mut ctrl =
-                    TrackingMpc::with_backend(design.clone(), backend).expect("controller setup");
+                let mut ctrl = TrackingMpc::builder(design.clone())
+                    .backend(backend)
+                    .build()
+                    .expect("controller setup");
                 ctrl.reset(&states[0]).expect("reset");
                 let mut u = DVector::zeros(scenario.problem.model.n_inputs());
                 // One untimed pass: counts the steps that do not end optimal.
@@ -275,8 +279,10 @@ fn bench_step(c: &mut Criterion) {
                         states.len()
                     );
                 }
-                let ctrl =
-                    TrackingMpc::with_backend(design.clone(), backend).expect("controller setup");
+                let ctrl = TrackingMpc::builder(design.clone())
+                    .backend(backend)
+                    .build()
+                    .expect("controller setup");
                 let id = BenchmarkId::new(design.name.as_str(), backend.name());
                 let t = bench_cycle(&mut g, id, ctrl, &states, &setpoints);
                 rows.push((format!("{}/{}", design.name.as_str(), backend.name()), t));
@@ -288,8 +294,10 @@ fn bench_step(c: &mut Criterion) {
                 Arc::new(TrackingDesign::new(&sc.problem, ControllerKind::Dsrmpc).expect("design"));
             let (states, setpoints) = record_states(&design, &sc);
             for backend in BACKENDS {
-                let ctrl =
-                    TrackingMpc::with_backend(design.clone(), backend).expect("controller setup");
+                let ctrl = TrackingMpc::builder(design.clone())
+                    .backend(backend)
+                    .build()
+                    .expect("controller setup");
                 let id = BenchmarkId::new("dsrmpc_no_estimator", backend.name());
                 let t = bench_cycle(&mut g, id, ctrl, &states, &setpoints);
                 rows.push((format!("dsrmpc_no_estimator/{}", backend.name()), t));
@@ -313,7 +321,9 @@ fn bench_step(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(3));
     let mut rows = Vec::new();
     for design in &all {
-        let ctrl = TrackingMpc::with_backend(design.clone(), QpBackend::ActiveSet)
+        let ctrl = TrackingMpc::builder(design.clone())
+            .backend(QpBackend::ActiveSet)
+            .build()
             .expect("controller setup");
         let id = BenchmarkId::new(design.name.as_str(), QpBackend::ActiveSet.name());
         let t = bench_cycle(&mut g, id, ctrl, &states, &setpoints);

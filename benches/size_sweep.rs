@@ -346,8 +346,10 @@ fn record(c: Combo, p: &Problem, d: &Arc<TrackingDesign>) -> (Vec<DVector<f64>>,
     let mut rng = ChaCha8Rng::seed_from_u64(c.loop_seed() + 1);
     let mut x0 = DVector::from_fn(n, |_, _| rng.random_range(-2.0..2.0));
     for _ in 0..20 {
-        let mut ctrl =
-            TrackingMpc::with_backend(d.clone(), QpBackend::Clarabel).expect("controller setup");
+        let mut ctrl = TrackingMpc::builder(d.clone())
+            .backend(QpBackend::Clarabel)
+            .build()
+            .expect("controller setup");
         ctrl.reset(&x0).expect("reset");
         let mut u = DVector::zeros(m);
         let rep = ctrl.step(&x0, &setpoint, &mut u).expect("step");
@@ -385,8 +387,10 @@ fn record(c: Combo, p: &Problem, d: &Arc<TrackingDesign>) -> (Vec<DVector<f64>>,
             p.w.sample(&mut rng, &mut wk);
             ws.set_column(k, &wk);
         }
-        let mut ctrl =
-            TrackingMpc::with_backend(d.clone(), QpBackend::ActiveSet).expect("controller setup");
+        let mut ctrl = TrackingMpc::builder(d.clone())
+            .backend(QpBackend::ActiveSet)
+            .build()
+            .expect("controller setup");
         let real =
             simulate(&mut ctrl, &plant, p.model.c(), p.model.d(), &sim, &ws).expect("closed loop");
         fallbacks += real.fallback.iter().filter(|&&f| f).count();
@@ -469,7 +473,10 @@ fn sweep(crit: &mut Criterion) {
             active_set_report(&d, &states, &setpoints)
         );
         for backend in [QpBackend::ActiveSet, QpBackend::Clarabel] {
-            let mut ctrl = TrackingMpc::with_backend(d.clone(), backend).expect("controller setup");
+            let mut ctrl = TrackingMpc::builder(d.clone())
+                .backend(backend)
+                .build()
+                .expect("controller setup");
             ctrl.reset(&states[0]).expect("reset");
             let mut u = DVector::zeros(c.m);
             let mut i = 0usize;

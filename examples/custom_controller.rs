@@ -188,11 +188,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "dsrmpc_moving_average",
             Arc::new(move || {
                 let estimator = Box::new(MovingAverage::new(&a, &b, 5));
-                Ok(Box::new(TrackingMpc::with_estimator(
-                    design.clone(),
-                    QpBackend::default(),
-                    estimator,
-                )?) as Box<dyn Controller>)
+                Ok(Box::new(
+                    TrackingMpc::builder(design.clone())
+                        .backend(QpBackend::default())
+                        .estimator(estimator)
+                        .build()?,
+                ) as Box<dyn Controller>)
             }),
         )
     };

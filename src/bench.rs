@@ -15,7 +15,7 @@ use crate::sim::{disturbance_sequence, simulate};
 use crate::study::design_all;
 
 /// Timing statistics of one backend, in microseconds, over every solve of every pass (each
-/// solve timed on its own, as `../shared/anchors/daqp/run.sh` times DAQP).
+/// solve timed on its own, as an external solver's harness times its solves).
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct BackendTiming {
     /// Median per-solve time.
@@ -284,7 +284,7 @@ pub fn run_bench_with(
     })
 }
 
-/// Writes the recorded QPs of `d` in the qpseq format of `../shared/anchors/daqp/README.md`:
+/// Writes the recorded QPs of `d` in the qpseq format (docs/performance.md, "The qpseq format"):
 /// `qpseq n m K 1`, H and A row-major, then per instance q, b and the project's solution y
 /// (NaN for an infeasible instance), every number in shortest round-trip form.
 pub fn write_qpseq(
@@ -325,7 +325,9 @@ fn record(d: &Arc<TrackingDesign>, scenario: &Scenario, runs: usize) -> Result<V
             inner,
             log: log.clone(),
         };
-        let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(rec))?;
+        let mut ctrl = TrackingMpc::builder(d.clone())
+            .solver(Box::new(rec))
+            .build()?;
         let ws = disturbance_sequence(
             &pr.w,
             scenario.simulation.seed,

@@ -52,7 +52,7 @@ impl fmt::Display for Nums<'_> {
 
 /// Numbers rounded to `digits` significant digits and written as [`Num`] writes them
 /// (`[0.10225, -2.6e-5]`): what a report for a reader prints, where `{:?}` of a `Vec<f64>`
-/// printed 17 digits (issue 25 #13). A vector as `[a, b]`; rows of a matrix as `[[..], [..]]`
+/// printed 17 digits. A vector as `[a, b]`; rows of a matrix as `[[..], [..]]`
 /// through [`SigRows`].
 #[derive(Debug, Clone, Copy)]
 pub struct SigNums<'a>(pub &'a [f64], pub usize);
@@ -99,7 +99,7 @@ impl fmt::Display for SigRows<'_> {
 /// Text for one line of a message, a comment or a terminal: every control character (a
 /// newline, a tab, BEL, ESC) is written as its escape (`\n`, `\t`, `\u{7}`), so a file name
 /// or a label cannot break the line it is pasted into, inject a line into a file, or drive the
-/// terminal (issue 24 #5). Other text is unchanged.
+/// terminal. Other text is unchanged.
 #[derive(Debug, Clone, Copy)]
 pub struct OneLine<'a>(pub &'a str);
 

@@ -60,6 +60,7 @@
 
 // `!(x < bound)` is used on purpose throughout: it also rejects NaN, which `x >= bound` would
 // let through.
+#![warn(missing_docs)]
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bench;

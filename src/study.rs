@@ -41,7 +41,7 @@ pub fn parse_controllers(names: &[String]) -> Result<Vec<ControllerKind>, Error>
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    // A controller twice would print its row twice and key summary.json once (issue 24, #4),
+    // A controller twice would print its row twice and key summary.json once,
     // as `simulation.controllers` refuses too.
     for (i, k) in kinds.iter().enumerate() {
         if kinds[..i].contains(k) {
@@ -77,7 +77,10 @@ pub fn factory(design: &Arc<TrackingDesign>, backend: QpBackend) -> ControllerFa
     ControllerFactory {
         name: design.name.clone(),
         make: Arc::new(move || {
-            Ok(Box::new(TrackingMpc::with_backend(d.clone(), backend)?) as Box<dyn Controller>)
+            Ok(
+                Box::new(TrackingMpc::builder(d.clone()).backend(backend).build()?)
+                    as Box<dyn Controller>,
+            )
         }),
         tightening: design.tubes.as_ref().map(|t| {
             Arc::new(TighteningMonitor::new(
@@ -470,8 +473,7 @@ pub fn run_study_observed(
     })
 }
 
-/// A setpoint of `simulation.reference` that no admissible steady state reaches (issue 24
-/// #14): no (x̄, ū) with (A − I)x̄ + Bū = 0, x̄ in X and ū in U has the output C x̄ + D ū equal
+/// A setpoint of `simulation.reference` that no admissible steady state reaches: no (x̄, ū) with (A − I)x̄ + Bū = 0, x̄ in X and ū in U has the output C x̄ + D ū equal
 /// to it. Tracking MPC then settles at the admissible steady state closest in its offset cost,
 /// with an offset that is no fault of the controller; this says so before the study.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -569,7 +571,7 @@ pub enum RegionSource {
 /// box (D must bound the mismatch for every input the controller may apply; a scenario whose U
 /// reaches beyond its region's inputs is refused at load); what is still missing comes from the
 /// data's bounding box. `None` (the data's box for both) only when nothing else exists. One
-/// rule for the command line and Python (issue 25: Python once used the data's box by default
+/// rule for the command line and Python ( Python once used the data's box by default
 /// and its D did not contain the true one).
 ///
 /// # Errors
@@ -671,7 +673,7 @@ impl std::fmt::Display for UntrackableSetpoint {
 }
 
 /// For each design, the first entry of the scenario's reference schedule it cannot reach after
-/// its tightening (issue 25 #2: an unreachable setpoint was silent, every step "optimal").
+/// its tightening ( an unreachable setpoint was silent, every step "optimal").
 pub fn untrackable_setpoints(
     scenario: &Scenario,
     designs: &[Arc<TrackingDesign>],

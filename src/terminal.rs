@@ -415,7 +415,7 @@ impl<'a> GilbertTan<'a> {
                 RowGenerationOutcome::Optimal(value) => {
                     // Relative to the row's magnitude over the outer box (the LP's accuracy
                     // is relative to |a'x|, not to 1): an absolute 1e-9 passed every test of a
-                    // problem stated in units of 1e-9 at t = 1 (issue 24, #7).
+                    // problem stated in units of 1e-9 at t = 1.
                     let scale = self.row_magnitude(a_n.row(row).iter().copied());
                     if value > b_n[row] + TEST_TOLERANCE * (scale + b_n[row].abs()) {
                         passed = false;
@@ -548,7 +548,7 @@ pub fn terminal_set(
     // The redundancy removal runs in coordinates divided by the outer box's extent per
     // coordinate (each of order 1 there), so its tolerance (a distance) is relative to the
     // set's size in every coordinate: an absolute 1e-9 dropped rows of a set stated in units
-    // of 1e-9 (issue 24, #7). Rows and offsets are mapped back and normalized after.
+    // of 1e-9. Rows and offsets are mapped back and normalized after.
     let scales = gt.coordinate_scales();
     let poly = HPolytope::new(a, b)?;
     match poly.is_empty() {

@@ -1,4 +1,4 @@
-//! The tube gain chosen for the tube (`feedback = "min_tightening"`, issue 10): the stabilizing
+//! The tube gain chosen for the tube (`feedback = "min_tightening"`): the stabilizing
 //! K that minimizes the largest ratio of the robust tightening to the constraint bound,
 //!
 //! ```text
@@ -96,7 +96,7 @@ pub fn min_tightening_gain(problem: &Problem, start: &DMatrix<f64>) -> (DMatrix<
     // least a twentieth of the entry's natural size |K|_row i · |K|_column j / |K|_max. That
     // size scales like the entry when inputs and states change units (K' = S_u K S_x⁻¹), so
     // the search, whose moves are affine, finds the same gain in any units; one size for all
-    // entries (|K|_max) did not (issue 24, #7: robust tube MPC's α differed by 9 % between two
+    // entries (|K|_max) did not ( robust tube MPC's α differed by 9 % between two
     // statements of DC-DC).
     let top = start.amax();
     let natural = |e: usize| -> f64 {

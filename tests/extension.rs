@@ -390,23 +390,21 @@ fn a_user_estimator_replaces_the_built_in_one() {
     let d = Arc::new(TrackingDesign::new(&sc.problem, ControllerKind::Dsrmpc).unwrap());
     let (a, b) = (sc.problem.model.a(), sc.problem.model.b());
     let mut builtin = TrackingMpc::new(d.clone()).unwrap();
-    let mut user = TrackingMpc::with_estimator(
-        d.clone(),
-        QpBackend::default(),
-        Box::new(MovingAverage::new(a, b, 1)),
-    )
-    .unwrap();
+    let mut user = TrackingMpc::builder(d.clone())
+        .backend(QpBackend::default())
+        .estimator(Box::new(MovingAverage::new(a, b, 1)))
+        .build()
+        .unwrap();
     for run in 0..3 {
         assert_eq!(inputs(&mut builtin, &sc, run), inputs(&mut user, &sc, run));
     }
     // A longer window is a different estimator, and the estimate matters: the inputs differ
     // once the persistent disturbance is on.
-    let mut longer = TrackingMpc::with_estimator(
-        d,
-        QpBackend::default(),
-        Box::new(MovingAverage::new(a, b, 8)),
-    )
-    .unwrap();
+    let mut longer = TrackingMpc::builder(d)
+        .backend(QpBackend::default())
+        .estimator(Box::new(MovingAverage::new(a, b, 8)))
+        .build()
+        .unwrap();
     assert_ne!(inputs(&mut builtin, &sc, 0), inputs(&mut longer, &sc, 0));
 }
 
@@ -420,11 +418,12 @@ fn a_user_estimator_in_a_monte_carlo_study() {
     let make = {
         let d = d.clone();
         Arc::new(move || {
-            Ok(Box::new(TrackingMpc::with_estimator(
-                d.clone(),
-                QpBackend::default(),
-                Box::new(MovingAverage::new(&a, &b, 4)),
-            )?) as Box<dyn Controller>)
+            Ok(Box::new(
+                TrackingMpc::builder(d.clone())
+                    .backend(QpBackend::default())
+                    .estimator(Box::new(MovingAverage::new(&a, &b, 4)))
+                    .build()?,
+            ) as Box<dyn Controller>)
         })
     };
     let result = monte_carlo(
@@ -485,9 +484,11 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
         ),
     ];
     for (value, expected) in cases {
-        let mut c =
-            TrackingMpc::with_estimator(d.clone(), QpBackend::default(), Box::new(faulty(value)))
-                .unwrap();
+        let mut c = TrackingMpc::builder(d.clone())
+            .backend(QpBackend::default())
+            .estimator(Box::new(faulty(value)))
+            .build()
+            .unwrap();
         c.reset(x0).expect("reset");
         // The first two steps see d̂ = 0 and run.
         for _ in 0..2 {
@@ -510,9 +511,11 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
     }
     // Once the measured state is not finite (a diverged loop), the estimator is not asked:
     // the step answers with the safe input (issue 25 #4), an error that names the state.
-    let mut c =
-        TrackingMpc::with_estimator(d, QpBackend::default(), Box::new(faulty(nan_value(n))))
-            .unwrap();
+    let mut c = TrackingMpc::builder(d)
+        .backend(QpBackend::default())
+        .estimator(Box::new(faulty(nan_value(n))))
+        .build()
+        .unwrap();
     c.reset(x0).expect("reset");
     for _ in 0..2 {
         assert!(c.step(x0, &s, &mut u).is_ok());

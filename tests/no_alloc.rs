@@ -52,7 +52,11 @@ fn online_step_allocates_nothing() {
         let d = Arc::new(TrackingDesign::new(&s.problem, kind).unwrap());
         let mut c = if user_estimator {
             let e = Box::new(MovingAverage::new(a, b, 4));
-            TrackingMpc::with_estimator(d, QpBackend::default(), e).unwrap()
+            TrackingMpc::builder(d)
+                .backend(QpBackend::default())
+                .estimator(e)
+                .build()
+                .unwrap()
         } else {
             TrackingMpc::new(d).unwrap()
         };

@@ -85,7 +85,7 @@ fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
         } else {
             0
         },
-        certificate: d.certificate_offset,
+        certificate: d.certificate.as_ref().map(|c| c.offset),
         ..Log::default()
     }));
     let pr = &scenario.problem;
@@ -99,7 +99,10 @@ fn check(scenario: &Scenario, kind: ControllerKind, runs: usize) {
             log: log.clone(),
             y_ref: DVector::zeros(d.qp.n_variables()),
         };
-        let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(cc)).unwrap();
+        let mut ctrl = TrackingMpc::builder(d.clone())
+            .solver(Box::new(cc))
+            .build()
+            .unwrap();
         let ws = disturbance_sequence(&pr.w, 7, r as u64, scenario.simulation.steps);
         simulate(
             &mut ctrl,
@@ -212,7 +215,10 @@ fn long_warm_chains_match_cold_solves() {
                 fast: ActiveSetQp::new(&d.qp.hessian, &d.qp.a, Default::default()).unwrap(),
                 seen: seen.clone(),
             };
-            let mut ctrl = TrackingMpc::with_solver(d.clone(), Box::new(rec)).unwrap();
+            let mut ctrl = TrackingMpc::builder(d.clone())
+                .solver(Box::new(rec))
+                .build()
+                .unwrap();
             let ws = disturbance_sequence(&pr.w, dcdc.simulation.seed, r, dcdc.simulation.steps);
             simulate(
                 &mut ctrl,

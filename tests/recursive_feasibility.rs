@@ -68,7 +68,7 @@ fn worst_row(d: &TrackingDesign, x: &DVector<f64>, theta: &DVector<f64>, y: &DVe
 fn recursive_tubes_keep_the_shifted_plan_feasible_for_every_vertex_of_delta() {
     let s = scenario();
     let d = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::DsrmpcRecursive).unwrap());
-    assert!(d.certificate_offset.is_none());
+    assert!(d.certificate.is_none());
     let (_, _, verts) = delta_vertices(&s);
     let m = s.problem.model.n_inputs();
     let mut worst = f64::NEG_INFINITY;
@@ -89,7 +89,7 @@ fn recursive_tubes_keep_the_shifted_plan_feasible_for_every_vertex_of_delta() {
 fn first_step_certificate_is_a_feasible_next_plan_for_every_vertex_of_delta() {
     let s = scenario();
     let d = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::DsrmpcFirstStep).unwrap());
-    let off = d.certificate_offset.expect("a certificate block");
+    let off = d.certificate.as_ref().expect("a certificate block").offset;
     let (_, _, verts) = delta_vertices(&s);
     let m = s.problem.model.n_inputs();
     let nc = d.qp.n_variables() - off;
@@ -133,7 +133,7 @@ fn recursive_terminal_set_shifts_into_itself() {
         let d = TrackingDesign::new(&s.problem, kind).unwrap();
         let t = match kind {
             ControllerKind::DsrmpcRecursive => d.terminal.clone(),
-            _ => d.certificate_terminal.clone().unwrap(),
+            _ => d.certificate.clone().unwrap().terminal,
         };
         let n = d.feedback.phi.nrows();
         let nt = d.target().dim();
@@ -304,7 +304,7 @@ fn no_mismatch_above_the_constraint() -> Scenario {
 fn smpc_certificate_is_a_feasible_next_plan_for_every_vertex_of_w() {
     let s = no_mismatch_above_the_constraint();
     let d = Arc::new(TrackingDesign::new(&s.problem, ControllerKind::Smpc).unwrap());
-    let off = d.certificate_offset.expect("a certificate block");
+    let off = d.certificate.as_ref().expect("a certificate block").offset;
     assert!(d.recursive_tubes.as_ref().unwrap().ignores_mismatch);
     let (_, _, verts) = delta_vertices(&s);
     let m = s.problem.model.n_inputs();

@@ -24,7 +24,7 @@ fn infeasible_step_uses_the_fallback_and_respects_the_input_bound() {
             ControllerKind::Nominal,
         ] {
             let d = Arc::new(TrackingDesign::new(&s.problem, kind).unwrap());
-            let mut c = TrackingMpc::with_backend(d, backend).unwrap();
+            let mut c = TrackingMpc::builder(d).backend(backend).build().unwrap();
             let sp = DVector::from_vec(vec![0.0]);
             let mut u = DVector::zeros(1);
             // A feasible step first, so that a previous plan exists.
@@ -64,8 +64,11 @@ fn non_finite_measurements_and_huge_states_give_inputs_inside_u() {
             ControllerKind::Nominal,
         ] {
             let d = Arc::new(TrackingDesign::new(&s.problem, kind).unwrap());
-            let mut c = TrackingMpc::with_backend(d.clone(), backend).unwrap();
-            let mut clean = TrackingMpc::with_backend(d, backend).unwrap();
+            let mut c = TrackingMpc::builder(d.clone())
+                .backend(backend)
+                .build()
+                .unwrap();
+            let mut clean = TrackingMpc::builder(d).backend(backend).build().unwrap();
             let x0 = DVector::from_vec(vec![2.5, 2.8]);
             let (mut u, mut uc) = (DVector::zeros(1), DVector::zeros(1));
             c.reset(&x0).unwrap();

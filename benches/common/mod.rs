@@ -29,7 +29,7 @@ impl QpSolver for CountingActiveSet {
 }
 
 /// Three passes of the active-set solver alone over the sequence: how many solves it does not
-/// finish (those go to the Clarabel backup in `TrackingMpc::with_backend`), and the mean and
+/// finish (those go to the Clarabel backup in `TrackingMpc::builder`), and the mean and
 /// largest iteration counts.
 pub fn active_set_report(
     design: &Arc<TrackingDesign>,
@@ -47,7 +47,10 @@ pub fn active_set_report(
         inner,
         log: log.clone(),
     };
-    let mut ctrl = TrackingMpc::with_solver(design.clone(), Box::new(solver)).expect("setup");
+    let mut ctrl = TrackingMpc::builder(design.clone())
+        .solver(Box::new(solver))
+        .build()
+        .expect("setup");
     let mut u = DVector::zeros(design.problem().model.n_inputs());
     ctrl.reset(&states[0]).expect("reset");
     // Three passes, like the benchmark's cycling (the estimator state carries over).

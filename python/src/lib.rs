@@ -613,7 +613,7 @@ fn load_dict(py: Python<'_>, scenario: &Bound<'_, PyDict>) -> PyResult<PyScenari
         .map_err(|e| invalid(py, "<dict>", format!("cannot be written as TOML: {e}")))?;
     let s = Scenario::from_toml_str(&text, "<dict>").map_err(|e| match e {
         // The line and column are of the TOML written from the dict, which the user never
-        // saw (issue 25 #9): the key alone, as for every other error of a dict.
+        // saw: the key alone, as for every other error of a dict.
         ScenarioError::Parse {
             key: Some(key),
             message,
@@ -702,7 +702,7 @@ fn design(py: Python<'_>, scenario: &PyScenario, controller: &str) -> PyResult<(
 }
 
 /// The online controller of a design: u_k = K x_k + c*_{0|k} from the OCP solved at each step.
-/// Its solver state is `Send`, so it may be used and collected on any thread (issue 25 #10: an
+/// Its solver state is `Send`, so it may be used and collected on any thread ( an
 /// `unsendable` controller made in a worker thread warned and leaked when collected on
 /// another); PyO3's borrow flag keeps two threads from stepping it at once.
 #[pyclass(name = "Controller", module = "dsmpc._dsmpc")]
@@ -753,7 +753,9 @@ impl PyController {
         let d = handle.get().design.clone();
         let model = &d.problem().model;
         let (n, m, p) = (model.n_states(), model.n_inputs(), model.n_outputs());
-        let mpc = TrackingMpc::with_backend(d, backend)
+        let mpc = TrackingMpc::builder(d)
+            .backend(backend)
+            .build()
             .map_err(|e| library_error(py, &dsmpc::Error::from(e)))?;
         Ok(Self {
             mpc: std::sync::Mutex::new(mpc),
@@ -1201,7 +1203,7 @@ fn identify(
     let (n, m) = (sc.problem.model.a().nrows(), sc.problem.model.b().ncols());
     let settings: IdentifySettings = serde_json::from_str(settings_json).map_err(|e| {
         // The settings are keyword arguments, not a JSON document the user wrote: no
-        // "at line 1 column 6" (issue 25 #9).
+        // "at line 1 column 6".
         let text = e.to_string();
         let text = text.split(" at line ").next().unwrap_or(&text).to_string();
         identify_error(py, None, format!("settings: {text}"))

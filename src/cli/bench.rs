@@ -22,7 +22,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 50, allow_negative_numbers = true, value_parser = super::bench_count)]
     pub repeats: usize,
     /// Also write each controller's recorded QPs to DIR/<controller>.qpseq (the format of
-    /// ../shared/anchors/daqp/README.md), for timing other solvers on the same instances.
+    /// docs/performance.md, "The qpseq format"), for timing other solvers on the same instances.
     #[arg(long, value_name = "DIR")]
     pub qpseq: Option<PathBuf>,
     /// Replace existing DIR/<controller>.qpseq files.

@@ -264,7 +264,7 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         .iter()
         .map(|(o, p)| super::output::claim_file(p, o, args.force))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    // The model may lack [uncertainty]: identification makes it (issue 24 #21). The text is
+    // The model may lack [uncertainty]: identification makes it. The text is
     // read once, so the merged scenario is the file that was loaded.
     let (model_text, source) = match &args.model {
         Some(p) => (

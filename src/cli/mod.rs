@@ -58,7 +58,7 @@ pub(crate) fn load_scenario(path: &Option<PathBuf>) -> Result<Scenario, dsmpc::E
 }
 
 /// Warns on stderr of every setpoint that no steady state inside the constraints reaches
-/// (issue 24 #14): the study still runs (the offset it shows is the constraints', not the
+///: the study still runs (the offset it shows is the constraints', not the
 /// controller's), but the user reads why first.
 pub(crate) fn warn_unreachable_setpoints(scenario: &Scenario) {
     match dsmpc::study::unreachable_setpoints(scenario) {
@@ -326,7 +326,7 @@ fn report(err: anyhow::Error) -> ExitCode {
         eprintln!("stopped: {}", OneLine(&chain_text(&err)));
         return ExitCode::from(INTERRUPTED_EXIT);
     }
-    // One line, whatever a file name or a value in the message holds (issue 24 #5).
+    // One line, whatever a file name or a value in the message holds.
     eprintln!("error: {}", OneLine(&chain_text(&err)));
     if let Some(dsmpc::Error::NotRun { .. }) = err.downcast_ref::<dsmpc::Error>() {
         eprintln!("(--allow-skip runs the other controllers)");

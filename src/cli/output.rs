@@ -1,4 +1,4 @@
-//! The one path by which a command claims the files it writes (issue 24 #1, #2, #6): before
+//! The one path by which a command claims the files it writes: before
 //! any work, each output is checked (nothing or a regular file at the path, replaced only with
 //! `--force`), locked against a second command writing the same path, and compared with the
 //! command's inputs and its other outputs. The write itself is `report::write_atomic`.
@@ -41,7 +41,7 @@ impl Drop for OutputLock {
 
 /// The lock files this process holds, for a second Ctrl-C, which ends the process at once
 /// (no destructor runs): [`remove_held_locks`] removes them first, so an interrupted command
-/// leaves no `.dsmpc.lock` behind (issue 25 #13).
+/// leaves no `.dsmpc.lock` behind.
 static HELD_LOCKS: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
 /// Removes every lock file this process holds (before `std::process::exit`).

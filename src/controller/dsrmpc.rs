@@ -2,7 +2,7 @@
 //! Proposition 2 and (15) for the mixed uncertainty d ∈ D, w ∈ W, the terminal set for
 //! tracking of Section 4.3, and the offset-free setpoint shift (20) with an estimator.
 
-use super::tracking::TrackingSpec;
+use super::TrackingSpec;
 use crate::design::{DesignError, FeedbackDesign, Problem, Recursion};
 use crate::sets::{MinkowskiSum, SupportFunction};
 use crate::tightening::{

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::qp::{ClarabelQp, QpError, QpSolver, QpStatus};
 
 /// Euclidean projection onto `{u : G u ≤ g}`, and when the projection fails (a candidate of
-/// 1e14 once came back unprojected, issue 24 #20) the point of U on the segment from an
+/// 1e14 once came back unprojected) the point of U on the segment from an
 /// interior point towards the candidate: the input applied is inside U in every case.
 pub struct InputProjector {
     g: DMatrix<f64>,

@@ -9,11 +9,10 @@
 //! the trait); a user adds one by implementing the trait on a type of their own, without
 //! editing the crate (see `examples/custom_controller.rs`).
 
-use super::tracking::{ControllerKind, TrackingDesign, TrackingSpec};
-use crate::design::{
-    feedback_design, tube_feedback_design, DesignError, FeedbackDesign, Problem, Recursion,
-};
-use crate::tightening::{RpiSet, ScenarioQuantiles, Tubes};
+use super::kind::ControllerKind;
+use super::spec::TrackingSpec;
+use crate::design::{feedback_design, DesignError, FeedbackDesign, Problem};
+use crate::tightening::{RpiSet, Tubes};
 
 /// What a [`ControllerFamily`] makes for one problem: the OCP's specification and, for the
 /// reports, the sets it was computed from.
@@ -44,7 +43,7 @@ impl Specification {
 /// A family of tracking MPCs: given the problem, it chooses the feedback K of the law (18) and
 /// the constraint back-offs (η_i, μ_i) of the OCP (17), and whether the disturbance is
 /// estimated for the setpoint shift (20). The crate does the rest (terminal set for tracking of
-/// Section 4.3, condensed QP, online step); [`TrackingDesign::from_family`] designs a family.
+/// Section 4.3, condensed QP, online step); [`TrackingDesign::from_family`](super::TrackingDesign::from_family) designs a family.
 ///
 /// Implementations must be deterministic (a design is reproducible) and must not panic; a
 /// specification that does not fit the problem (wrong dimensions, non-finite numbers, a
@@ -103,100 +102,5 @@ pub trait ControllerFamily: Send + Sync {
     /// answer for a user's family — treats the controller by its specification alone.
     fn builtin(&self) -> Option<ControllerKind> {
         None
-    }
-}
-
-impl ControllerKind {
-    /// [`ControllerFamily::specify`] for a built-in, with the scenario samples' quantiles
-    /// η_i^w when computed beforehand for this problem and gain (`shared`, DS-RMPC and
-    /// stochastic MPC: [`TrackingDesign::new_many`]).
-    pub(crate) fn specify_shared(
-        self,
-        problem: &Problem,
-        fb: &FeedbackDesign,
-        shared: Option<&ScenarioQuantiles>,
-    ) -> Result<Specification, DesignError> {
-        Ok(match self {
-            Self::Dsrmpc | Self::DsrmpcRecursive | Self::DsrmpcFirstStep => {
-                let t = super::dsrmpc::tubes(problem, fb, shared)?;
-                let recursion = self
-                    .recursion(problem.controller.dsrmpc_recursion)
-                    .unwrap_or_default();
-                let rec = match recursion {
-                    Recursion::Plain => None,
-                    _ => Some(super::dsrmpc::recursive(problem, fb, &t, false)?),
-                };
-                Specification {
-                    tracking: super::dsrmpc::spec(&t, recursion, rec),
-                    tubes: Some(t),
-                    rpi: None,
-                }
-            }
-            Self::Smpc => {
-                let t = super::smpc::tubes(problem, fb, shared)?;
-                let rec = super::dsrmpc::recursive(problem, fb, &t, true)?;
-                Specification {
-                    tracking: super::smpc::spec(&t, rec),
-                    tubes: Some(t),
-                    rpi: None,
-                }
-            }
-            Self::Rtmpc => {
-                let e = super::rtmpc::rpi(problem, fb)?;
-                Specification {
-                    tracking: super::rtmpc::spec(problem, fb, &e)?,
-                    tubes: None,
-                    rpi: Some(e),
-                }
-            }
-            Self::Nominal => Specification::new(super::nominal::spec(problem)),
-        })
-    }
-}
-
-/// The built-in controllers: DS-RMPC (the tubes of Proposition 2 for D ⊕ W, estimator (21) or
-/// (22) and the shift (20)), its recursive variants of Section 4.5, robust tube MPC (E, z_0
-/// free), stochastic MPC (tubes for w alone, first-step constraint) and nominal MPC.
-impl ControllerFamily for ControllerKind {
-    fn name(&self) -> &str {
-        ControllerKind::name(*self)
-    }
-
-    fn label(&self) -> &str {
-        ControllerKind::label(*self)
-    }
-
-    /// Robust tube MPC uses its own gain when the scenario gives one
-    /// (`[controller.rtmpc] feedback`); the others the scenario's.
-    fn feedback(&self, problem: &Problem) -> Result<FeedbackDesign, DesignError> {
-        match self {
-            Self::Rtmpc => tube_feedback_design(problem),
-            _ => feedback_design(problem),
-        }
-    }
-
-    fn specify(
-        &self,
-        problem: &Problem,
-        fb: &FeedbackDesign,
-    ) -> Result<Specification, DesignError> {
-        self.specify_shared(problem, fb, None)
-    }
-
-    fn builtin(&self) -> Option<ControllerKind> {
-        Some(*self)
-    }
-}
-
-impl TrackingDesign {
-    /// The offline design of a controller family for `problem`: its feedback, its
-    /// specification, then the terminal set, the condensed OCP (17) and the estimator of the
-    /// settings (when the specification estimates d). Built-in and user families take the same
-    /// path ([`TrackingDesign::new`] calls this with a [`ControllerKind`]).
-    pub fn from_family(
-        problem: &Problem,
-        family: &dyn ControllerFamily,
-    ) -> Result<Self, DesignError> {
-        Self::design_with(problem, family, &|fb| family.specify(problem, fb))
     }
 }

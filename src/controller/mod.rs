@@ -1,22 +1,30 @@
 //! Online controllers behind one [`Controller`] trait.
 
+mod admissible;
+mod builtin;
+mod certificate;
+mod design;
 mod dsrmpc;
 mod fallback;
 mod family;
+mod kind;
 mod nominal;
+mod online;
 mod region;
 mod rtmpc;
 mod smpc;
-mod tracking;
+mod spec;
+mod spec_check;
 
+pub use admissible::AdmissibleSetpoints;
+pub use design::{Certificate, DesignTimings, TrackingDesign, CERTIFICATE_RIDGE};
 pub use fallback::InputProjector;
 pub use family::{ControllerFamily, Specification};
+pub use kind::ControllerKind;
+pub use online::{TrackingMpc, TrackingMpcBuilder};
 pub use region::RegionEnforcement;
 pub use rtmpc::{robust_tightening, robust_tube};
-pub use tracking::{
-    AdmissibleSetpoints, ControllerKind, DesignTimings, InitialSet, TrackingDesign, TrackingMpc,
-    TrackingSpec, CERTIFICATE_RIDGE, GENERATOR_RIDGE,
-};
+pub use spec::{InitialSet, TrackingSpec, GENERATOR_RIDGE};
 
 use std::time::Duration;
 
@@ -45,7 +53,7 @@ pub enum ControllerError {
     Setup(#[from] crate::qp::QpError),
     /// A vector had a NaN or infinite entry: the estimate d̂ of a user's
     /// [`crate::estimator::DisturbanceEstimator`] for a finite measurement
-    /// ([`TrackingMpc::with_estimator`]); the step did not run.
+    /// ([`TrackingMpcBuilder::estimator`]); the step did not run.
     #[error("{what}: contains a NaN or infinite entry")]
     NonFinite {
         /// Which vector.
@@ -93,7 +101,7 @@ pub struct StepReport {
     /// The setpoint the step tracked (s = s_des − G_off d̂) lies in the range the design can
     /// reach after its tightening ([`TrackingDesign::admissible_setpoints`]); false: the loop
     /// settles at the closest admissible steady state instead, with an offset, and the step
-    /// says so (an unreachable setpoint was silent, issue 25 #2).
+    /// says so (an unreachable setpoint was silent).
     pub setpoint_admissible: bool,
 }
 

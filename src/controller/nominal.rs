@@ -3,7 +3,7 @@
 
 use nalgebra::DVector;
 
-use super::tracking::TrackingSpec;
+use super::TrackingSpec;
 use crate::design::Problem;
 
 /// The nominal specification: zero back-offs.

@@ -1,10 +1,9 @@
-//! How a design keeps the state in the operating region over which D was derived (issue 23,
-//! item 3): the region's rows are hard state rows of the OCP ([`crate::design::Constraints::
+//! How a design keeps the state in the operating region over which D was derived: the region's rows are hard state rows of the OCP ([`crate::design::Constraints::
 //! with_region`]); what that guarantees depends on the controller's tightening and recursion.
 
 use serde::Serialize;
 
-use super::tracking::{ControllerKind, TrackingDesign};
+use super::{ControllerKind, TrackingDesign};
 use crate::design::Recursion;
 
 /// What a design guarantees about x_k staying in the operating region of D (the premise of

@@ -5,7 +5,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::tracking::{InitialSet, TrackingSpec};
+use super::{InitialSet, TrackingSpec};
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::display::Num;
 use crate::tightening::{disturbance_sum, mrpi_outer_checked, RpiError, RpiSet};
@@ -33,7 +33,7 @@ fn rpi_with(
     extra.rows_mut(0, c.h.nrows()).copy_from(&c.h);
     extra.rows_mut(c.h.nrows(), gk.nrows()).copy_from(&gk);
     // Room is checked on E's exact support as soon as s and α are known: a slow Φ makes the
-    // representation costly (issue 24 #11), and an E that does not fit needs none.
+    // representation costly, and an E that does not fit needs none.
     let room = |e: &RpiSet| -> Result<(), RpiError> {
         let mut short = Vec::new();
         let support = |d: DVector<f64>| e.support_exact(&d).map_err(RpiError::from);

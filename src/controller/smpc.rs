@@ -6,7 +6,7 @@
 
 use nalgebra::DVector;
 
-use super::tracking::TrackingSpec;
+use super::TrackingSpec;
 use crate::design::Recursion;
 use crate::design::{DesignError, FeedbackDesign, Problem};
 use crate::sets::BoxSet;

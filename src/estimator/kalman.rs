@@ -66,7 +66,7 @@ impl KalmanEstimator {
         // The Riccati equation is solved in coordinates x̃ = T⁻¹x, d̃ = T⁻¹d with
         // T = diag(σ_d,i): the gain is the same mathematically, but states in very different
         // units (x1 in 1e-3, x2 in 1e3) made E[ww'] span 1e-12..1 and the solver's
-        // stabilizability test fail (issue 24, #7). Then L = diag(T, T) L̃ T⁻¹.
+        // stabilizability test fail. Then L = diag(T, T) L̃ T⁻¹.
         let t: Vec<f64> = disturbance
             .iter()
             .map(|v| {

@@ -48,7 +48,7 @@ pub const REFERENCE_HALF_WIDTH: f64 = 0.1;
 /// ten-thousandth of r_i². Scaled to the noise, not absolute: the estimator's gain depends on
 /// the ratios of these to E[ww'], so constants tuned for one set of units silently lost
 /// offset-free tracking in others (the DC-DC in units of 1e3..1e8: offsets of 0.36 instead of
-/// 0.001; issue 24, #7). A state without noise (r_i = 0) takes the largest r_j; with W = {0}
+/// 0.001). A state without noise (r_i = 0) takes the largest r_j; with W = {0}
 /// the constants themselves (r = 0.1) are used.
 pub fn default_kalman_variances(r: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let largest = r
@@ -94,7 +94,7 @@ impl Default for EstimatorSettings {
 /// of the offset-free tracking MPC (Section 4.4). The built-ins are the augmented-state
 /// estimator (21) ([`KalmanEstimator`]), the filter (22) ([`FilterEstimator`]) and
 /// [`NoEstimator`]; the design's settings choose one ([`EstimatorSettings`]), and
-/// `TrackingMpc::with_estimator` (in [`crate::controller`]) takes any other.
+/// `TrackingMpc::builder(design).estimator(..)` (in [`crate::controller`]) takes any other.
 ///
 /// # Contract
 ///

@@ -1,4 +1,4 @@
-//! The scenario fragment `dsmpc identify` writes (issue 14, item 3): `[uncertainty.*]` tables
+//! The scenario fragment `dsmpc identify` writes: `[uncertainty.*]` tables
 //! with a comment on the origin of every number, and their merge into a scenario.
 
 use std::fmt::Write as _;

@@ -1,4 +1,4 @@
-//! D and W from data (issue 14; the paper's Sect. 2 premise and Sect. 6 future work): the
+//! D and W from data (the paper's Sect. 2 premise and Sect. 6 future work): the
 //! residuals `r_k = x_{k+1} − A x_k − B u_k = d_k + w_k` of measured trajectories against the
 //! model are separated into a structured mismatch `d = ΔA x + ΔB u + p`, fitted by least
 //! squares with confidence intervals, and what is left, the stochastic w, whose support and
@@ -43,8 +43,8 @@ pub enum OffsetModel {
     PerRun,
 }
 
-/// Which rows of the regression may share their error, for the standard errors (issue 23,
-/// item 7): the rows of one cluster are allowed any correlation, rows of different clusters
+/// Which rows of the regression may share their error, for the standard errors: the
+/// rows of one cluster are allowed any correlation, rows of different clusters
 /// none.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -291,7 +291,7 @@ pub struct OffsetEstimate {
     pub half_width: Vec<f64>,
 }
 
-/// What D says about a run that is not in the data, with per-run offsets (issue 23, item 7).
+/// What D says about a run that is not in the data, with per-run offsets.
 /// If the experiments' offsets and the new run's are exchangeable (no run is special), the new
 /// run's p_i lies outside the range of the R experiments' true p_i with probability
 /// 2/(R + 1) (its rank among R + 1 exchangeable values is uniform); over the n fitted
@@ -452,7 +452,7 @@ pub const MAX_CONFIDENCE: f64 = 1.0 - 1e-10;
 impl IdentifySettings {
     fn check(&self) -> Result<(), IdentifyError> {
         // Beyond 1 − 1e-10 the t and normal quantiles of the intervals lose their accuracy in
-        // double precision (0.9999999999999999 once gave a NaN bound, issue 24 #15).
+        // double precision (0.9999999999999999 once gave a NaN bound).
         if !(self.confidence > 0.0 && self.confidence <= MAX_CONFIDENCE) {
             return Err(setting(
                 "confidence",

@@ -1,4 +1,4 @@
-//! What is left after the mismatch fit (issue 14, item 2): the residuals' mean, covariance
+//! What is left after the mismatch fit: the residuals' mean, covariance
 //! and whiteness, and W's support and distribution.
 
 use nalgebra::{DMatrix, DVector};
@@ -131,7 +131,7 @@ pub(crate) fn residual_statistics(
 /// three transitions only: two residuals less their mean are e and −e, their lag-1
 /// correlation is −1 whatever w does, and the correction for the demeaning removes exactly
 /// that — such experiments add pairs but no power (300 experiments of two transitions once
-/// gave Q ≡ 0, read as "white"; issue 24 #9). Where fewer than [`MIN_LAG_PAIRS`] pairs remain
+/// gave Q ≡ 0, read as "white"). Where fewer than [`MIN_LAG_PAIRS`] pairs remain
 /// at lag 1 the component is not tested (empty autocorrelations), and fewer lags are used
 /// where the largest has too few.
 fn whiteness_tests(

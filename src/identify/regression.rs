@@ -1,6 +1,6 @@
-//! The structured least-squares fit of the mismatch (issue 14, item 2): per state row i,
+//! The structured least-squares fit of the mismatch: per state row i,
 //! `r_{k,i} = Σ_j ΔA_ij x_{k,j} + Σ_j ΔB_ij u_{k,j} + p_i + w_{k,i}` over the declared free
-//! entries, with confidence intervals from cluster-robust standard errors (issue 23, item 7:
+//! entries, with confidence intervals from cluster-robust standard errors (
 //! the rows of one cluster, e.g. the controllers of one realization, share their w) or, with
 //! independent rows, from the residual variance.
 //!

@@ -35,7 +35,7 @@ pub struct ActiveSetSettings {
     /// A constraint counts as satisfied when `A_i y − b_i ≤ feas_tol (|b_i| + ‖A_i‖₁ ‖y‖_∞)`,
     /// relative to the magnitude of the row's terms, so the same QP stated in other units is
     /// solved alike (an absolute `1 +` accepted rows violated by 10 % of their size when the
-    /// states were in units of 1e-9, issue 24, #7). Default 1e-10.
+    /// states were in units of 1e-9). Default 1e-10.
     pub feas_tol: f64,
 }
 

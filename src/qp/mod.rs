@@ -36,7 +36,7 @@ pub enum QpStatus {
 /// The online QP `min ½ yᵀ H y + qᵀ y  s.t.  A y ≤ b` with fixed H and A, where `q` and `b`
 /// change at every step (they depend on x_k and the setpoint).
 ///
-/// A solver given to [`crate::controller::TrackingMpc::with_solver`] must also be `Send`, so
+/// A solver given to [`crate::controller::TrackingMpcBuilder::solver`] must also be `Send`, so
 /// that the controller can move to the thread of the control loop: a recorder that logs the
 /// solves shares its log through `Arc<Mutex<_>>`, not `Rc<RefCell<_>>`.
 pub trait QpSolver {

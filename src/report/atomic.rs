@@ -3,7 +3,7 @@
 //! either the previous file or the complete new one, never a truncated one.
 //!
 //! The temporary name is unique to the process and the write (two commands writing the same
-//! path never share one, issue 24 #2), fits the file system's 255-byte name limit whatever the
+//! path never share one), fits the file system's 255-byte name limit whatever the
 //! target's name (#19), and only a regular file is ever replaced: a symlink, a device node, a
 //! pipe or a directory at the path is refused, not renamed over (#1).
 

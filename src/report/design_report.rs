@@ -5,7 +5,7 @@ use std::fmt::Write;
 use serde_json::{json, Value};
 
 use super::{matrix_json, matrix_text, vector_json, vector_text, vectors_json};
-use crate::controller::{ControllerKind, TrackingDesign};
+use crate::controller::{Certificate, ControllerKind, TrackingDesign};
 use crate::display::Num;
 use crate::scenario::{DeterministicSource, Scenario};
 use crate::tightening::RpiSet;
@@ -112,7 +112,11 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
             "delta": if t.ignores_mismatch { "W" } else { "D + W" },
         });
     }
-    if let (Some(off), Some(ct)) = (d.certificate_offset, &d.certificate_terminal) {
+    if let Some(Certificate {
+        offset: off,
+        terminal: ct,
+    }) = &d.certificate
+    {
         v["certificate"] = json!({
             "offset": off,
             "variables": "(c'_0, ..., c'_{N-1}, theta_tilde') after the plan",
@@ -198,7 +202,11 @@ fn recursion_text(d: &TrackingDesign, w_premise: &str) -> String {
             t.exact_steps
         );
     }
-    if let (Some(off), Some(ct)) = (d.certificate_offset, &d.certificate_terminal) {
+    if let Some(Certificate {
+        offset: off,
+        terminal: ct,
+    }) = &d.certificate
+    {
         let _ = writeln!(
             s,
             "  certificate: {} variables from y[{off}], its terminal set N* = {}, {} rows; ridge {:e}",

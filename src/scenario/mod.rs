@@ -109,7 +109,7 @@ fn shorten_numbers(message: &str) -> String {
 }
 
 /// The parser's names of Rust types (`expected usize`, `expected struct RawSimulation`, `expected
-/// a sequence`) in the words of a scenario file (issue 25 #9): what the user should write.
+/// a sequence`) in the words of a scenario file: what the user should write.
 fn plain_types(message: &str) -> String {
     const WORDS: [(&str, &str); 14] = [
         ("usize", "a whole number (0, 1, 2, ...)"),
@@ -690,7 +690,7 @@ fn schedule(key: &str, s: &[ScheduleEntry], len: usize) -> Result<(), ScenarioEr
         let k = format!("{key}[{i}].value");
         vector(&k, &e.value, Some(len))?;
         // A setpoint of 1e300 overflowed in the design's offset terms and was blamed on x0
-        // (issue 24 #14): bounded like a constraint's offset.
+        //: bounded like a constraint's offset.
         if let Some(v) = e
             .value
             .iter()
@@ -813,7 +813,7 @@ impl Scenario {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
-    /// A model scenario for `dsmpc identify` (issue 24 #21): as [`Scenario::from_toml_str`],
+    /// A model scenario for `dsmpc identify`: as [`Scenario::from_toml_str`],
     /// but the `[uncertainty]` tables may be missing — identification produces them. Only
     /// the model, the constraints and the scenario's name are then meaningful: a placeholder
     /// D = W = [−1, 1]^n (a uniform W) is appended for loading, after the text so that every
@@ -1134,7 +1134,7 @@ impl Scenario {
         if let DeterministicSource::FromMismatch(bound) = &d_source {
             inputs_within_region(&constraints, &bound.input_region)?;
             // D holds only over its region: the region's rows enter the OCP as hard rows,
-            // tightened for D ⊕ W (issue 23, item 3).
+            // tightened for D ⊕ W.
             constraints = constraints.with_region(&bound.state_region)?;
         }
 
@@ -1270,7 +1270,7 @@ impl Scenario {
 
         // The name is a label: in messages, the fragment's comments, summary.json and the
         // figures' titles. A control character (a newline, BEL) would break the lines it is
-        // written into or reach the terminal raw (issue 24 #5).
+        // written into or reach the terminal raw.
         if let Some(c) = raw.name.chars().find(|c| c.is_control()) {
             return Err(invalid(
                 "name",

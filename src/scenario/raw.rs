@@ -576,7 +576,7 @@ pub(super) fn key_by_line(text: &str, offset: usize) -> Option<String> {
     let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
     let line = &text[line_start..line_end];
     // The key path up to the offset, through inline tables: in `tightening = { seed = 1e99 }`
-    // an error at the number is about `tightening.seed` (issue 24 #19), not `tightening`.
+    // an error at the number is about `tightening.seed`, not `tightening`.
     let mut stack: Vec<String> = Vec::new();
     let mut current = String::new();
     let mut last_key: Option<String> = None;

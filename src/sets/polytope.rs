@@ -384,7 +384,7 @@ impl HPolytope {
     /// bounded without hiding redundancy): the value and the maximizer. δ is the set's size
     /// (its largest |offset|, 1 if all are 0), and more than the tolerance `tol` of the caller's
     /// test `value <= b_j + tol`, so a capped maximum never passes for redundant: an absolute
-    /// δ = 1 dropped every row of a set of size 1e12, whose tolerance is larger (issue 24, #7).
+    /// δ = 1 dropped every row of a set of size 1e12, whose tolerance is larger.
     fn max_over(
         &self,
         j: usize,

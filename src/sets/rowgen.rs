@@ -12,7 +12,7 @@ use super::{LpOutcome, PreparedLp, SetError};
 
 /// A row outside the working set enters when the maximizer violates it by more than this,
 /// relative to `|a_i| |x| + |b_i|` (no absolute part: a `1 +` let rows of a set stated in
-/// units of 1e-9 be violated by 10 % of their size, issue 24, #7).
+/// units of 1e-9 be violated by 10 % of their size).
 const ROW_TOL: f64 = 1e-10;
 
 /// `max d'x s.t. A x ≤ b` for several d over fixed rows, with a working set kept across the

@@ -1,4 +1,4 @@
-//! Reading measured trajectories for identification (issue 14, item 1): a CSV with a header
+//! Reading measured trajectories for identification: a CSV with a header
 //! naming `run`, `step` (or `k`), `x1..xn` and `u1..um`, any other columns ignored — the files
 //! of `dsmpc simulate` and the `trajectories.csv` of `dsmpc run` as they are (the latter with
 //! one experiment per controller and realization). Bad data is an error naming the line and
@@ -161,14 +161,14 @@ pub fn read_identification_csv(
     min_transitions: usize,
 ) -> Result<IdentificationData, DataError> {
     // A UTF-8 byte-order mark, as spreadsheets write one, is not part of the first column's
-    // name (issue 24, #17).
+    // name.
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.lines().enumerate();
     let header: Vec<&str> = lines
         .next()
         .map(|(_, h)| h.split(',').map(str::trim).collect())
         .unwrap_or_default();
-    // Every named column once: a second `x1` would be ignored silently (issue 24, #10). Columns
+    // Every named column once: a second `x1` would be ignored silently. Columns
     // the reader does not use may repeat (they are ignored anyway).
     for (j, h) in header.iter().enumerate() {
         let used = matches!(*h, "run" | "step" | "k" | "controller")

@@ -1,4 +1,4 @@
-//! Identification data from the true plant (issue 14, item 1): open-loop experiments with a
+//! Identification data from the true plant: open-loop experiments with a
 //! bounded excitation, so that D and W can be identified from data end to end
 //! (`dsmpc simulate`). Each experiment r draws its inputs and its w from
 //! [`realization_rng`]`(seed, r)`, so the data do not depend on the number of threads.
@@ -93,7 +93,7 @@ pub enum ExcitationError {
 /// would lose all digits). The scale of state i is the largest of |x0_i|, W's extent in i and
 /// the reach Σ_j |B_ij| |u_j| of one input in U ([`experiment_scales`]): relative, so that the
 /// same plant in other units diverges alike (an absolute 1e12 refused DC-DC stated in units of
-/// 1e12, issue 24, #7).
+/// 1e12).
 pub const MAX_EXPERIMENT_STATE: f64 = 1e12;
 
 /// Per state, the scale [`MAX_EXPERIMENT_STATE`] is relative to (see there); a state with no
@@ -203,7 +203,7 @@ fn experiments(
     let (n, m) = (plant.a.nrows(), plant.b.ncols());
     let bytes = (steps as u128 + 1) * runs as u128 * (n + m) as u128 * 8;
     if bytes > MAX_DATA_BYTES {
-        // Name --steps when one experiment alone is too large, --runs otherwise (issue 24, #16).
+        // Name --steps when one experiment alone is too large, --runs otherwise.
         let one = (steps as u128 + 1) * (n + m) as u128 * 8;
         return Err(bad(
             if one > MAX_DATA_BYTES { "--steps" } else { "--runs" },

@@ -131,7 +131,7 @@ impl QuantileSketch {
 /// A state this many times its scale (the largest |f_j / h_ji| of the state rows that bound
 /// it, [`state_scales`]) marks a diverged closed loop. Relative, so that the same problem
 /// stated in other units diverges alike: an absolute 1e20 (the earlier limit, also on the
-/// sums) turned every mean cost of the DC-DC problem in units of 1e9 into NaN (issue 24, #7).
+/// sums) turned every mean cost of the DC-DC problem in units of 1e9 into NaN.
 pub const DIVERGENCE_FACTOR: f64 = 1e20;
 
 /// Per state i, the largest |f_j / h_ji| over the state rows h_j'x ≤ f_j with h_ji ≠ 0 and

@@ -15,7 +15,7 @@ use crate::uncertainty::DisturbanceSet;
 /// `G_i u > g_i + HARD_INPUT_TOLERANCE · (|g_i| + ‖G_i‖₁ ‖u‖_∞)` (the QP solvers satisfy
 /// constraints to about 1e-10 of that magnitude). Relative, so that a violation is seen in any
 /// units: an absolute 1e-8 was 12 times the input bound of DC-DC stated in units of 1e-9
-/// (issue 24, #7).
+///.
 pub const HARD_INPUT_TOLERANCE: f64 = 1e-8;
 
 /// Per-step series: one vector per step.
@@ -75,7 +75,7 @@ pub struct ControllerStatistics {
     /// fallback policy chose the input.
     pub infeasible_steps: usize,
     /// Of those, the steps whose fallback input could not be projected onto U and was clipped
-    /// into it (along the segment from U's Chebyshev centre; issue 24 #20).
+    /// into it (along the segment from U's Chebyshev centre).
     pub clipped_inputs: usize,
     /// Step time statistics in µs.
     pub solve_time_us: SolveTimeStats,
@@ -142,7 +142,7 @@ pub struct ControllerStatistics {
 /// d_k counts as outside D when its excursion exceeds this, relative to the largest bound of D
 /// (D derived from the mismatch by interval arithmetic is tight, so d_k on its boundary is
 /// common). No absolute part: `1 +` the bound let d_k leave a D stated in units of 1e-9 by its
-/// whole size unseen (issue 24, #7). The same holds for W's and the region's monitors.
+/// whole size unseen. The same holds for W's and the region's monitors.
 pub const MISMATCH_TOLERANCE: f64 = 1e-9;
 
 /// What the simulator knows and the controller does not: the true mismatch of each step, to
@@ -314,7 +314,7 @@ pub struct SeriesAccumulator {
     /// Per component, the scale its sketches hold values relative to (x / scale), so that the
     /// sketches' floor [`SKETCH_FLOOR`](super::sketch::SKETCH_FLOOR), below which a value
     /// counts as 0, is relative to the quantity's units: with an absolute floor every quantile
-    /// of DC-DC stated in units of 1e-12 read 0 (issue 24, #7). Empty: 1 (older files).
+    /// of DC-DC stated in units of 1e-12 read 0. Empty: 1 (older files).
     #[serde(default)]
     scales: Vec<f64>,
 }
@@ -440,7 +440,7 @@ pub struct ControllerAccumulator {
     inputs: SeriesAccumulator,
     input_violations: u64,
     infeasible_steps: u64,
-    /// Fallback inputs clipped into U because the projection failed (issue 24 #20); absent
+    /// Fallback inputs clipped into U because the projection failed; absent
     /// in accumulators of older versions (0).
     #[serde(default)]
     clipped_inputs: u64,

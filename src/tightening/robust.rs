@@ -374,7 +374,7 @@ pub fn mrpi_outer_checked(
     }
     let n = phi.nrows();
     // Tolerances of set operations are distances: relative to the set's own size, so that the
-    // same set stated in other units gives the same rows (issue 24, #7).
+    // same set stated in other units gives the same rows.
     let delta_p = as_polytope(delta_set);
     let delta_size = delta_p.with_unit_rows().b().amax().max(f64::MIN_POSITIVE);
     let delta_h = delta_p.remove_redundant(1e-12 * delta_size)?;
@@ -527,7 +527,7 @@ fn halfspace_form(
     // where every state is of order 1: their de-duplication (a cosine test) and unit length
     // then mean the same in any units. In the states' own units, with x1 in thousandths and x2
     // in thousands, normals that differ only in x1 looked equal, facets were lost and the
-    // outer template gave robust tube MPC a 4× input back-off (issue 24, #7). A normal ñ of
+    // outer template gave robust tube MPC a 4× input back-off. A normal ñ of
     // x̃ is the normal T⁻¹ñ of x.
     let mut t = vec![1.0f64; n];
     for (j, tj) in t.iter_mut().enumerate() {
@@ -641,7 +641,7 @@ fn halfspace_form(
             // Relative to the normal's own scale Σ_j |n_j| t_j (E's extent along it, per state):
             // an absolute part (1e-9 · (1 + |b_i|)) let a set stated in units of 1e-9 grow by
             // its whole size unnoticed, and one global size (the largest offset) was hundreds
-            // of times a small-unit state's extent in a per-state mix (issue 24, #7).
+            // of times a small-unit state's extent in a per-state mix.
             let own: f64 = nv.iter().zip(&t).map(|(n, tj)| n.abs() * tj).sum();
             if need > b[i] + 1e-9 * (own + b[i].abs()) {
                 max_raise = max_raise.max(need - b[i]);

@@ -1,7 +1,7 @@
 //! Distributions with independent coordinates on boxes, and finite mixtures of them: the beta
 //! distribution (a = b = ½ is the arcsine law, the noise of a sinusoid sampled at random
 //! times), and bimodal noise as a mixture. They exist so that the simulated plant can have
-//! noise the model does not assume (`[plant.noise]`, issue 23), and are usable on the model
+//! noise the model does not assume (`[plant.noise]`), and are usable on the model
 //! side too (`[uncertainty.stochastic]`), where their exact moments feed the Chebyshev bound.
 
 use nalgebra::{DMatrix, DVector};

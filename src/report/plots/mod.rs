@@ -423,7 +423,7 @@ pub(super) fn state_name(data: &FigureData, i: usize) -> String {
 
 /// The most characters of a state name or scenario name drawn in a figure: a panel's axis
 /// label and the legend have room for about this many at their font (a 5000-character state
-/// name ran over the neighbouring panel, issue 24 #22). Longer ones end in "…"; the full
+/// name ran over the neighbouring panel). Longer ones end in "…"; the full
 /// names stay in the scenario and summary.json.
 pub(super) const MAX_LABEL_CHARS: usize = 40;
 

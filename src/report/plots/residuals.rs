@@ -1,4 +1,4 @@
-//! The W fit of `dsmpc identify` (issue 14, item 3): per residual component a histogram of
+//! The W fit of `dsmpc identify`: per residual component a histogram of
 //! the centred residuals as a density, with the identified distribution's marginal density
 //! over it and W's bounds.
 
