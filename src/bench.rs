@@ -12,7 +12,7 @@ use crate::error::Error;
 use crate::qp::{ActiveSetQp, ActiveSetSettings, ClarabelQp, QpError, QpSolver, QpStatus};
 use crate::scenario::Scenario;
 use crate::sim::{disturbance_sequence, simulate};
-use crate::study::design_all;
+use crate::study::Study;
 
 /// Timing statistics of one backend, in microseconds, over every solve of every pass (each
 /// solve timed on its own, as an external solver's harness times its solves).
@@ -158,13 +158,9 @@ fn time_backend(
 /// Runs the benchmark: for each controller, `runs` closed loops of the scenario record the QPs
 /// (in the order met); the active-set solver then solves that sequence in order `repeats`
 /// times, Clarabel its first [`CLARABEL_INSTANCES`] instances `max(1, repeats / 10)` times.
-pub fn run_bench(scenario: &Scenario, runs: usize, repeats: usize) -> Result<BenchReport, Error> {
-    run_bench_with(scenario, runs, repeats, None)
-}
-
-/// [`run_bench`], also writing each controller's recorded QPs to `qpseq/<controller>.qpseq`
-/// ([`write_qpseq`]) when a directory is given.
-pub fn run_bench_with(
+/// With a directory `qpseq`, each controller's recorded QPs are also written to
+/// `<qpseq>/<controller>.qpseq` ([`write_qpseq`]).
+pub fn run_bench(
     scenario: &Scenario,
     runs: usize,
     repeats: usize,
@@ -207,7 +203,7 @@ pub fn run_bench_with(
         true
     })
     .unwrap_or(f64::NAN);
-    let (designs, _) = design_all(scenario, kinds, false)?;
+    let (designs, _) = Study::builder(scenario).candidates(kinds).design()?;
     let mut controllers = std::collections::BTreeMap::new();
     for d in &designs {
         let seq = record(d, scenario, runs)?;

@@ -49,7 +49,7 @@
 //! ```
 //!
 //! The same problem is the embedded scenario [`scenario::DEFAULT_SCENARIO`]
-//! ([`scenario::Scenario::default_dcdc`]); [`study::run_study`] runs the paper's Monte Carlo
+//! ([`scenario::Scenario::default_dcdc`]); [`study::Study::builder`] runs the paper's Monte Carlo
 //! comparison on a scenario, and `dsmpc run` is that study on the command line.
 //!
 //! ## Features

@@ -36,6 +36,6 @@ pub use crate::plant::Plant;
 pub use crate::qp::QpBackend;
 pub use crate::scenario::Scenario;
 pub use crate::sets::{BoxSet, HPolytope, SupportFunction};
-pub use crate::study::{run_study, Study};
+pub use crate::study::{Study, StudyBuilder};
 pub use crate::uncertainty::{DisturbanceSet, StochasticDisturbance, StochasticKind};
 pub use nalgebra::{dmatrix, dvector, DMatrix, DVector};

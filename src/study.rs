@@ -14,8 +14,9 @@ use crate::plant::schedule_value;
 use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{
-    monte_carlo, ControllerFactory, ControllerStatistics, MismatchMonitor, MonteCarloOptions,
-    MonteCarloResult, NoiseMonitor, RegionMonitor, StatsContext, TighteningMonitor,
+    monte_carlo, CancelFlag, ControllerFactory, ControllerStatistics, MismatchMonitor,
+    MonteCarloOptions, MonteCarloResult, NoiseMonitor, RegionMonitor, StatsContext,
+    TighteningMonitor,
 };
 use crate::terminal::TerminalError;
 
@@ -127,14 +128,31 @@ pub fn initially_feasible(design: &TrackingDesign, scenario: &Scenario) -> Resul
     }
 }
 
+/// E and its robust tightening for the problem's tube gain, kept with a robust tube MPC that
+/// was not run: they are why it could not be (reports show them; computed once, here).
+#[derive(Debug, Clone)]
+pub struct TubeEvidence {
+    /// The RPI set E.
+    pub rpi: crate::tightening::RpiSet,
+    /// The support of E along each state row.
+    pub state: DVector<f64>,
+    /// The support of KE along each input row.
+    pub input: DVector<f64>,
+}
+
+/// E and its tightening ([`robust_tube`]); `None` when E itself cannot be computed (the
+/// design's error then says why).
+pub fn tube_evidence(scenario: &Scenario) -> Option<TubeEvidence> {
+    let (rpi, state, input) = robust_tube(&scenario.problem).ok()?;
+    Some(TubeEvidence { rpi, state, input })
+}
+
 /// A plain account of the robust tube's extent against each constraint (for when robust
 /// tube MPC cannot be used).
-/// `None` when E itself cannot be computed: the design's error says why, and a report
-/// repeating it would print the same message twice.
-pub fn tube_extent_report(scenario: &Scenario) -> Option<String> {
+pub fn tube_extent_report(scenario: &Scenario, tube: &TubeEvidence) -> String {
     let pr = &scenario.problem;
     let mut out = String::new();
-    let (e, sx, su) = robust_tube(pr).ok()?;
+    let (e, sx, su) = (&tube.rpi, &tube.state, &tube.input);
     let c = &pr.constraints;
     let _ = writeln!(
         out,
@@ -166,7 +184,7 @@ pub fn tube_extent_report(scenario: &Scenario) -> Option<String> {
             if c.g_rhs[j] - su[j] <= 0.0 { "  <- no room" } else { "" }
         );
     }
-    Some(out)
+    out
 }
 
 /// A controller that was not run, and why.
@@ -179,6 +197,8 @@ pub struct Skipped {
     /// Details that explain the reason, several lines (robust tube MPC: E's extent against
     /// every constraint), if any.
     pub report: Option<String>,
+    /// Robust tube MPC: E and its tightening, when they could be computed.
+    pub tube: Option<TubeEvidence>,
 }
 
 impl Skipped {
@@ -250,17 +270,34 @@ fn is_own_gain_unfit(e: &DesignError) -> bool {
 /// Designs the controllers. Robust tube MPC is skipped with a plain reason when its tubes
 /// leave no room or its OCP is infeasible at x_0, unless it is the only one requested; any other
 /// design failure is an error. A controller whose OCP is infeasible at x_0 is an error when it
-/// was asked for by name, and skipped otherwise.
+/// was asked for by name (`explicit`), and skipped otherwise.
+#[deprecated(
+    since = "0.2.0",
+    note = "use `Study::builder(scenario).controllers(kinds).design()` (explicit) or `.candidates(kinds).design()`"
+)]
 pub fn design_all(
     scenario: &Scenario,
     kinds: &[ControllerKind],
     explicit: bool,
 ) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
-    design_all_observed(scenario, kinds, explicit, &|_, _| {})
+    design_controllers(scenario, kinds, explicit, &|_, _| {})
 }
 
 /// [`design_all`], calling `done(kind, seconds since the start)` as each design finishes.
+#[deprecated(
+    since = "0.2.0",
+    note = "use `Study::builder(scenario).controllers(kinds).observer(done).design()`"
+)]
 pub fn design_all_observed(
+    scenario: &Scenario,
+    kinds: &[ControllerKind],
+    explicit: bool,
+    done: &(dyn Fn(ControllerKind, f64) + Sync),
+) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
+    design_controllers(scenario, kinds, explicit, done)
+}
+
+fn design_controllers(
     scenario: &Scenario,
     kinds: &[ControllerKind],
     explicit: bool,
@@ -290,13 +327,14 @@ pub fn design_all_observed(
                         }
                         .into());
                     }
-                    let report = (k == ControllerKind::Rtmpc)
-                        .then(|| tube_extent_report(scenario))
+                    let tube = (k == ControllerKind::Rtmpc)
+                        .then(|| tube_evidence(scenario))
                         .flatten();
                     skipped.push(Skipped {
                         kind: k,
                         reason,
-                        report,
+                        report: tube.as_ref().map(|t| tube_extent_report(scenario, t)),
+                        tube,
                     });
                 }
             }
@@ -307,13 +345,14 @@ pub fn design_all_observed(
             {
                 // A failed gain search already states its best tube; E with that search
                 // would fail again with the same words.
-                let report = (!matches!(e, DesignError::TubeDoesNotFit { .. }))
-                    .then(|| tube_extent_report(scenario))
+                let tube = (!matches!(e, DesignError::TubeDoesNotFit { .. }))
+                    .then(|| tube_evidence(scenario))
                     .flatten();
                 skipped.push(Skipped {
                     kind: k,
                     reason: format!("robust tube MPC is not applicable: {e}"),
-                    report,
+                    report: tube.as_ref().map(|t| tube_extent_report(scenario, t)),
+                    tube,
                 });
             }
             Err(e)
@@ -325,6 +364,7 @@ pub fn design_all_observed(
                     kind: k,
                     reason: format!("not applicable: {e}"),
                     report: None,
+                    tube: None,
                 });
             }
             Err(e) => return Err(e.into()),
@@ -333,44 +373,45 @@ pub fn design_all_observed(
     Ok((designs, skipped))
 }
 
-/// Designs the named controllers and runs the scenario's Monte Carlo study (with the
-/// scenario's `runs`, `steps` and `seed`, which the caller may have overridden).
-///
-/// ```
-/// use dsmpc::scenario::Scenario;
-/// use dsmpc::study::run_study;
-///
-/// let mut scenario = Scenario::default_dcdc()?;
-/// scenario.simulation.runs = 4;
-/// let study = run_study(&scenario, &["dsrmpc".to_string(), "smpc".to_string()], &|| {})?;
-/// let (name, stats) = &study.statistics[0];
-/// assert_eq!(name, "dsrmpc");
-/// // The mean output offset at the last step (the paper's offset-free claim).
-/// assert!(stats.mean_output_offset[0].abs() < 0.05);
-/// # Ok::<(), dsmpc::Error>(())
-/// ```
+/// Designs the named controllers and runs the scenario's Monte Carlo study.
+#[deprecated(
+    since = "0.2.0",
+    note = "use `Study::builder(scenario).controllers(kinds).run()`"
+)]
 pub fn run_study(
     scenario: &Scenario,
     names: &[String],
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, Error> {
-    run_study_with(scenario, names, QpBackend::default(), progress)
+    by_names(scenario, names)?.progress(progress).run()
 }
 
 /// [`run_study`] with a chosen QP backend.
+#[deprecated(
+    since = "0.2.0",
+    note = "use `Study::builder(scenario).controllers(kinds).backend(backend).run()`"
+)]
 pub fn run_study_with(
     scenario: &Scenario,
     names: &[String],
     backend: QpBackend,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, Error> {
-    run_study_opts(
-        scenario,
-        names,
-        backend,
-        &MonteCarloOptions::default(),
-        progress,
-    )
+    by_names(scenario, names)?
+        .backend(backend)
+        .progress(progress)
+        .run()
+}
+
+/// A builder for the names of the deprecated entry points: empty names mean the scenario's
+/// own list.
+fn by_names<'a>(scenario: &'a Scenario, names: &[String]) -> Result<StudyBuilder<'a>, Error> {
+    let b = Study::builder(scenario);
+    Ok(if names.is_empty() {
+        b
+    } else {
+        b.controllers(&parse_controllers(names)?)
+    })
 }
 
 /// The statistics context of a scenario.
@@ -402,6 +443,10 @@ pub fn stats_context(scenario: &Scenario) -> Result<StatsContext, Error> {
 }
 
 /// [`run_study`] with a chosen QP backend and Monte Carlo options (kept realizations, shard).
+#[deprecated(
+    since = "0.2.0",
+    note = "use `Study::builder(scenario).controllers(kinds).backend(..).keep(..).shard(..).run()`"
+)]
 pub fn run_study_opts(
     scenario: &Scenario,
     names: &[String],
@@ -409,10 +454,18 @@ pub fn run_study_opts(
     options: &MonteCarloOptions,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study, Error> {
-    run_study_observed(scenario, names, backend, options, progress, &|_, _| {})
+    by_names(scenario, names)?
+        .backend(backend)
+        .options(options.clone())
+        .progress(progress)
+        .run()
 }
 
 /// [`run_study_opts`], calling `designed(kind, seconds)` as each offline design finishes.
+#[deprecated(
+    since = "0.2.0",
+    note = "use `Study::builder(scenario).controllers(kinds).observer(designed).run()`"
+)]
 pub fn run_study_observed(
     scenario: &Scenario,
     names: &[String],
@@ -421,56 +474,195 @@ pub fn run_study_observed(
     progress: &(dyn Fn() + Sync),
     designed: &(dyn Fn(ControllerKind, f64) + Sync),
 ) -> Result<Study, Error> {
-    let kinds = controllers_for(scenario, names)?;
-    let (designs, skipped) = design_all_observed(scenario, &kinds, !names.is_empty(), designed)?;
-    if !names.is_empty() && !skipped.is_empty() && !options.allow_skip {
-        return Err(Error::NotRun {
-            controllers: skipped.iter().map(|s| s.kind.name().to_string()).collect(),
-            reasons: skipped.iter().map(|s| s.reason.clone()).collect(),
-        });
-    }
-    if designs.is_empty() {
-        let why: Vec<String> = skipped
-            .iter()
-            .map(|s| format!("{}: {}", s.kind.name(), s.reason))
-            .collect();
-        return Err(ScenarioError::Invalid {
-            key: "simulation.x0".into(),
-            reason: format!("no controller can be run ({})", why.join("; ")),
+    by_names(scenario, names)?
+        .backend(backend)
+        .options(options.clone())
+        .progress(progress)
+        .observer(designed)
+        .run()
+}
+
+fn no_progress() {}
+fn no_observer(_: ControllerKind, _: f64) {}
+
+/// How a study runs ([`Study::builder`]): which controllers, the QP backend, what the Monte
+/// Carlo study keeps, and who is told of its progress.
+///
+/// ```
+/// use dsmpc::controller::ControllerKind;
+/// use dsmpc::scenario::Scenario;
+/// use dsmpc::study::Study;
+///
+/// let mut scenario = Scenario::default_dcdc()?;
+/// scenario.simulation.runs = 4;
+/// let study = Study::builder(&scenario)
+///     .controllers(&[ControllerKind::Dsrmpc, ControllerKind::Smpc])
+///     .run()?;
+/// let (name, stats) = &study.statistics[0];
+/// assert_eq!(name, "dsrmpc");
+/// // The mean output offset at the last step (the paper's offset-free claim).
+/// assert!(stats.mean_output_offset[0].abs() < 0.05);
+/// # Ok::<(), dsmpc::Error>(())
+/// ```
+pub struct StudyBuilder<'a> {
+    scenario: &'a Scenario,
+    kinds: Option<Vec<ControllerKind>>,
+    named: bool,
+    backend: QpBackend,
+    options: MonteCarloOptions,
+    progress: &'a (dyn Fn() + Sync),
+    designed: &'a (dyn Fn(ControllerKind, f64) + Sync),
+}
+
+impl Study {
+    /// A study of `scenario` with its `runs`, `steps` and `seed` (which the caller may have
+    /// overridden), its own controllers (`[simulation] controllers`), the default backend
+    /// and [`MonteCarloOptions::default`].
+    pub fn builder(scenario: &Scenario) -> StudyBuilder<'_> {
+        StudyBuilder {
+            scenario,
+            kinds: None,
+            named: false,
+            backend: QpBackend::default(),
+            options: MonteCarloOptions::default(),
+            progress: &no_progress,
+            designed: &no_observer,
         }
-        .into());
     }
-    let factories: Vec<ControllerFactory> = designs.iter().map(|d| factory(d, backend)).collect();
-    let pr = &scenario.problem;
-    let ctx = stats_context(scenario)?;
-    let result = monte_carlo(
-        &factories,
-        &scenario.plant,
-        pr.model.c(),
-        pr.model.d(),
-        scenario.plant.noise_or(&pr.w),
-        &scenario.simulation,
-        &ctx,
-        options,
-        progress,
-    )?;
-    if result.interrupted {
-        return Err(Error::Interrupted {
-            done: result.runs_done,
-            total: result.runs_expected,
-        });
+}
+
+impl<'a> StudyBuilder<'a> {
+    /// The controllers asked for by name: one that cannot be run is an error
+    /// ([`Error::NotRun`], unless [`Self::allow_skip`]), and so is a sole one whose design
+    /// fails or whose OCP is infeasible at x_0.
+    pub fn controllers(mut self, kinds: &[ControllerKind]) -> Self {
+        self.kinds = Some(kinds.to_vec());
+        self.named = true;
+        self
     }
-    let statistics = result
-        .accumulators
-        .iter()
-        .map(|(name, acc)| (name.clone(), acc.finish()))
-        .collect();
-    Ok(Study {
-        designs,
-        skipped,
-        result,
-        statistics,
-    })
+
+    /// Controllers to run where they apply, as the scenario's own list is: each one that
+    /// cannot be run is skipped with its reason ([`Study::skipped`]).
+    pub fn candidates(mut self, kinds: &[ControllerKind]) -> Self {
+        self.kinds = Some(kinds.to_vec());
+        self.named = false;
+        self
+    }
+
+    /// The QP backend of every controller.
+    pub fn backend(mut self, backend: QpBackend) -> Self {
+        self.backend = backend;
+        self
+    }
+
+    /// Realizations with index below `keep` are kept whole ([`MonteCarloOptions::keep`]).
+    pub fn keep(mut self, keep: usize) -> Self {
+        self.options.keep = keep;
+        self
+    }
+
+    /// Runs only the realizations r with r mod `count` = `index` ([`MonteCarloOptions::shard`]).
+    pub fn shard(mut self, index: usize, count: usize) -> Self {
+        self.options.shard = Some((index, count));
+        self
+    }
+
+    /// Stops the study when `flag` is set ([`Error::Interrupted`]).
+    pub fn cancel(mut self, flag: CancelFlag) -> Self {
+        self.options.cancel = Some(flag);
+        self
+    }
+
+    /// Lets a study of controllers asked for by name leave out those that cannot be run.
+    pub fn allow_skip(mut self, allow: bool) -> Self {
+        self.options.allow_skip = allow;
+        self
+    }
+
+    /// Every Monte Carlo option at once.
+    pub fn options(mut self, options: MonteCarloOptions) -> Self {
+        self.options = options;
+        self
+    }
+
+    /// Called as each realization finishes (from the thread that ran it).
+    pub fn progress(mut self, progress: &'a (dyn Fn() + Sync)) -> Self {
+        self.progress = progress;
+        self
+    }
+
+    /// Called as `designed(kind, seconds since the start)` as each offline design finishes.
+    pub fn observer(mut self, designed: &'a (dyn Fn(ControllerKind, f64) + Sync)) -> Self {
+        self.designed = designed;
+        self
+    }
+
+    fn kinds(&self) -> Vec<ControllerKind> {
+        self.kinds
+            .clone()
+            .unwrap_or_else(|| self.scenario.controllers.clone())
+    }
+
+    /// Only the offline designs: those that can run, and the skipped ones with their reasons.
+    pub fn design(&self) -> Result<(Vec<Arc<TrackingDesign>>, Vec<Skipped>), Error> {
+        design_controllers(self.scenario, &self.kinds(), self.named, self.designed)
+    }
+
+    /// Designs the controllers and runs the Monte Carlo study.
+    pub fn run(self) -> Result<Study, Error> {
+        let scenario = self.scenario;
+        let (backend, options, progress) = (self.backend, &self.options, self.progress);
+        let (designs, skipped) = self.design()?;
+        if self.named && !skipped.is_empty() && !options.allow_skip {
+            return Err(Error::NotRun {
+                controllers: skipped.iter().map(|s| s.kind.name().to_string()).collect(),
+                reasons: skipped.iter().map(|s| s.reason.clone()).collect(),
+            });
+        }
+        if designs.is_empty() {
+            let why: Vec<String> = skipped
+                .iter()
+                .map(|s| format!("{}: {}", s.kind.name(), s.reason))
+                .collect();
+            return Err(ScenarioError::Invalid {
+                key: "simulation.x0".into(),
+                reason: format!("no controller can be run ({})", why.join("; ")),
+            }
+            .into());
+        }
+        let factories: Vec<ControllerFactory> =
+            designs.iter().map(|d| factory(d, backend)).collect();
+        let pr = &scenario.problem;
+        let ctx = stats_context(scenario)?;
+        let result = monte_carlo(
+            &factories,
+            &scenario.plant,
+            pr.model.c(),
+            pr.model.d(),
+            scenario.plant.noise_or(&pr.w),
+            &scenario.simulation,
+            &ctx,
+            options,
+            progress,
+        )?;
+        if result.interrupted {
+            return Err(Error::Interrupted {
+                done: result.runs_done,
+                total: result.runs_expected,
+            });
+        }
+        let statistics = result
+            .accumulators
+            .iter()
+            .map(|(name, acc)| (name.clone(), acc.finish()))
+            .collect();
+        Ok(Study {
+            designs,
+            skipped,
+            result,
+            statistics,
+        })
+    }
 }
 
 /// A setpoint of `simulation.reference` that no admissible steady state reaches: no (x̄, ū) with (A − I)x̄ + Bū = 0, x̄ in X and ū in U has the output C x̄ + D ū equal

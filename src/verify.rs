@@ -19,10 +19,8 @@ use crate::controller::{ControllerKind, RegionEnforcement};
 use crate::design::Recursion;
 use crate::display::Num;
 use crate::error::Error;
-use crate::qp::QpBackend;
 use crate::scenario::Scenario;
-use crate::sim::{CancelFlag, MonteCarloOptions};
-use crate::study::run_study_opts;
+use crate::sim::CancelFlag;
 use crate::tightening::scenario_count::ln_binomial_cdf;
 
 /// Family-wise level of the chance-constraint check.
@@ -193,19 +191,17 @@ pub fn verify_cancellable(
         }
         .into());
     }
-    let study = run_study_opts(
-        scenario,
-        names,
-        QpBackend::default(),
-        &MonteCarloOptions {
-            keep: 0,
-            shard: None,
-            cancel,
-            // A promise of a controller asked for by name cannot be verified by leaving it out.
-            allow_skip: false,
-        },
-        &|| {},
-    )?;
+    let mut builder = crate::study::Study::builder(scenario)
+        .keep(0)
+        // A promise of a controller asked for by name cannot be verified by leaving it out.
+        .allow_skip(false);
+    if let Some(flag) = cancel {
+        builder = builder.cancel(flag);
+    }
+    if !names.is_empty() {
+        builder = builder.controllers(&crate::study::parse_controllers(names)?);
+    }
+    let study = builder.run()?;
     let runs = scenario.simulation.runs;
     let c = &scenario.problem.constraints;
     let steps = scenario.simulation.steps;

@@ -5,7 +5,6 @@
 //! documented small-mismatch variant it never violates either.
 
 use dsmpc::scenario::Scenario;
-use dsmpc::study::run_study;
 
 fn stats<'a>(study: &'a dsmpc::study::Study, name: &str) -> &'a dsmpc::sim::ControllerStatistics {
     &study
@@ -20,7 +19,7 @@ fn stats<'a>(study: &'a dsmpc::study::Study, name: &str) -> &'a dsmpc::sim::Cont
 fn dcdc_comparison_1000_realizations() {
     let mut scenario = Scenario::default_dcdc().unwrap();
     scenario.simulation.runs = 1000;
-    let study = run_study(&scenario, &[], &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&scenario).run().unwrap();
     let ds = stats(&study, "dsrmpc");
     let sm = stats(&study, "smpc");
     let t = scenario.simulation.steps;
@@ -64,7 +63,7 @@ fn robust_tube_mpc_with_the_lqr_gain_is_not_applicable() {
     let mut scenario = Scenario::default_dcdc().unwrap();
     scenario.problem.controller.tube_feedback = None;
     scenario.simulation.runs = 4;
-    let study = run_study(&scenario, &[], &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&scenario).run().unwrap();
     let sk = study
         .skipped
         .iter()
@@ -104,7 +103,7 @@ fn robust_tube_mpc_never_violates_on_small_mismatch_variant() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_small_d.toml");
     let mut scenario = Scenario::from_file(std::path::Path::new(path)).unwrap();
     scenario.simulation.runs = 1000;
-    let study = run_study(&scenario, &[], &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&scenario).run().unwrap();
     assert!(study.skipped.is_empty(), "{:?}", study.skipped);
     let rt = stats(&study, "rtmpc");
     for (j, rates) in rt.violation_rate.iter().enumerate() {

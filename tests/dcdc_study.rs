@@ -3,13 +3,15 @@
 //! violates the hard input constraints and never hits an infeasible OCP.
 
 use dsmpc::scenario::Scenario;
-use dsmpc::study::run_study;
 
 #[test]
 fn dsrmpc_dcdc_1000_realizations() {
     let mut scenario = Scenario::default_dcdc().expect("embedded scenario");
     scenario.simulation.runs = 1000;
-    let study = run_study(&scenario, &["dsrmpc".to_string()], &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&scenario)
+        .controllers(&[dsmpc::controller::ControllerKind::Dsrmpc])
+        .run()
+        .expect("study");
     let (name, st) = &study.statistics[0];
     assert_eq!(name, "dsrmpc");
     let runs = 1000.0;
@@ -41,7 +43,9 @@ fn paper_scenario_runs_all_four_controllers() {
     let text = std::fs::read_to_string(path).unwrap();
     let mut scenario = Scenario::from_toml_str(&text, path).expect("scenario");
     scenario.simulation.runs = 1000;
-    let study = run_study(&scenario, &[], &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&scenario)
+        .run()
+        .expect("study");
     assert!(
         study.skipped.is_empty(),
         "skipped: {:?}",
@@ -90,7 +94,9 @@ fn recursion_scenario_runs_the_three_variants() {
     let text = std::fs::read_to_string(path).unwrap();
     let mut scenario = Scenario::from_toml_str(&text, path).expect("scenario");
     scenario.simulation.runs = 1000;
-    let study = run_study(&scenario, &[], &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&scenario)
+        .run()
+        .expect("study");
     assert!(study.skipped.is_empty());
     let names: Vec<&str> = study.statistics.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, ["dsrmpc", "dsrmpc_recursive", "dsrmpc_first_step"]);

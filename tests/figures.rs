@@ -15,7 +15,7 @@ use dsmpc::report::{
 };
 use dsmpc::scenario::{Scenario, DEFAULT_SCENARIO};
 use dsmpc::sim::MonteCarloOptions;
-use dsmpc::study::{run_study_opts, Study};
+use dsmpc::study::Study;
 
 /// One `<text>` element: position and content.
 #[derive(Debug, Clone)]
@@ -388,8 +388,10 @@ fn small_study(keep: usize) -> (Scenario, Study) {
         keep,
         ..MonteCarloOptions::default()
     };
-    let study =
-        run_study_opts(&scenario, &[], Default::default(), &options, &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&scenario)
+        .options(options.clone())
+        .run()
+        .expect("study");
     (scenario, study)
 }
 

@@ -6,7 +6,6 @@ use dsmpc::identify::{identify, Identification, IdentifySettings, OperatingRegio
 use dsmpc::scenario::Scenario;
 use dsmpc::sets::{BoxSet, HPolytope};
 use dsmpc::sim::{simulate_closed_loop, ExcitationKind, ExcitationSettings, IdentificationData};
-use dsmpc::study::run_study;
 use nalgebra::dvector;
 
 /// DC-DC data: PRBS dither of 0.2 of U's half-range, held `hold` steps.
@@ -162,7 +161,10 @@ fn dsrmpc_on_identified_sets_meets_its_chance_constraints() {
     assert_eq!(scenario.problem.w.kind(), id.w.kind());
     assert_eq!(scenario.problem.w.second_moment(), id.w.second_moment());
     scenario.simulation.runs = 1000;
-    let study = run_study(&scenario, &["dsrmpc".to_string()], &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&scenario)
+        .controllers(&[dsmpc::controller::ControllerKind::Dsrmpc])
+        .run()
+        .expect("study");
     let (_, st) = &study.statistics[0];
     let runs = 1000.0;
     let t = scenario.simulation.steps;
@@ -200,7 +202,9 @@ fn a_study_skips_rtmpc_when_no_tube_gain_fits() {
     );
     let mut scenario = Scenario::from_toml_str(&merged, "wide D").unwrap();
     scenario.simulation.runs = 20;
-    let study = run_study(&scenario, &[], &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&scenario)
+        .run()
+        .expect("study");
     let names: Vec<&str> = study.statistics.iter().map(|(n, _)| n.as_str()).collect();
     assert!(
         names.contains(&"dsrmpc") && !names.contains(&"rtmpc"),
@@ -343,7 +347,10 @@ fn violation_rates_after_identification(
     // The plant keeps its own noise: the truth the controller does not know.
     assert!(scenario.plant.noise.is_some());
     let names = ["dsrmpc".to_string(), "smpc".to_string()];
-    let study = run_study(&scenario, &names, &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&scenario)
+        .controllers(&dsmpc::study::parse_controllers(&names).unwrap())
+        .run()
+        .unwrap();
     study
         .statistics
         .iter()

@@ -4,7 +4,6 @@
 //! force leaves the others.
 
 use dsmpc::scenario::Scenario;
-use dsmpc::study::run_study;
 
 #[test]
 fn masses_design_and_run_all_four_controllers() {
@@ -16,7 +15,7 @@ fn masses_design_and_run_all_four_controllers() {
         (12, 3)
     );
     s.simulation.runs = 4;
-    let study = run_study(&s, &[], &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&s).run().expect("study");
     assert!(
         study.skipped.is_empty(),
         "{:?}",

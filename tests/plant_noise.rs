@@ -194,18 +194,17 @@ fn plant_noise_outside_w_is_counted() {
         "distribution = \"uniform\"\nlower = [-0.2, -0.2]\nupper = [0.2, 0.2]",
     );
     let sc = Scenario::from_toml_str(&wide, "test").unwrap();
-    let study = dsmpc::study::run_study(
-        &Scenario {
-            simulation: dsmpc::sim::SimulationSettings {
-                runs: 50,
-                ..sc.simulation.clone()
-            },
-            ..sc.clone()
+    let fifty = Scenario {
+        simulation: dsmpc::sim::SimulationSettings {
+            runs: 50,
+            ..sc.simulation.clone()
         },
-        &["dsrmpc".to_string()],
-        &|| {},
-    )
-    .unwrap();
+        ..sc.clone()
+    };
+    let study = dsmpc::study::Study::builder(&fifty)
+        .controllers(&[dsmpc::controller::ControllerKind::Dsrmpc])
+        .run()
+        .unwrap();
     let st = &study.statistics[0].1;
     // Uniform on ±0.2 per coordinate: P[w ∉ [−0.1, 0.1]²] = 1 − 0.25 = 0.75.
     let mean = st.w_outside_rate.iter().sum::<f64>() / st.w_outside_rate.len() as f64;
@@ -217,7 +216,10 @@ fn plant_noise_outside_w_is_counted() {
     );
     // With the assumed noise nothing leaves W.
     let base = Scenario::from_toml_str(&dcdc_with("runs = 100", "runs = 20"), "test").unwrap();
-    let study = dsmpc::study::run_study(&base, &["dsrmpc".to_string()], &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&base)
+        .controllers(&[dsmpc::controller::ControllerKind::Dsrmpc])
+        .run()
+        .unwrap();
     let st = &study.statistics[0].1;
     assert!(st.w_outside_rate.iter().all(|&r| r == 0.0));
     assert_eq!(st.w_max_excursion, 0.0);

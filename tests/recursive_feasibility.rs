@@ -333,7 +333,10 @@ fn smpc_is_recursively_feasible_without_mismatch() {
     let mut s = no_mismatch_above_the_constraint();
     s.simulation.runs = 2000;
     let names = ["dsrmpc".to_string(), "smpc".to_string()];
-    let study = dsmpc::study::run_study(&s, &names, &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&s)
+        .controllers(&dsmpc::study::parse_controllers(&names).unwrap())
+        .run()
+        .unwrap();
     let infeasible = |c: &str| {
         study
             .statistics

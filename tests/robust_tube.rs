@@ -180,7 +180,10 @@ fn generator_form_when_the_template_fails_n3() {
     // Closed loop on the true plant (d = p_k ∈ D): the state constraints hold at every step of
     // every realization, and every OCP is feasible.
     s.simulation.runs = 8;
-    let study = dsmpc::study::run_study(&s, &["rtmpc".to_string()], &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&s)
+        .controllers(&[dsmpc::controller::ControllerKind::Rtmpc])
+        .run()
+        .unwrap();
     let (_, st) = &study.statistics[0];
     assert_eq!(st.infeasible_steps, 0);
     assert_eq!(st.input_violations, 0);
@@ -312,7 +315,7 @@ fn the_nominal_trajectory_is_recorded_and_inside_the_tube() {
     // The statistic: defined for rtmpc only, one z_0 per step k < T.
     let mut s = scenario.clone();
     s.simulation.runs = 8;
-    let study = dsmpc::study::run_study(&s, &[], &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&s).run().unwrap();
     for (name, st) in &study.statistics {
         if name == "rtmpc" {
             assert_eq!(st.mean_nominal_state.len(), s.simulation.steps);

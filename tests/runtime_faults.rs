@@ -12,7 +12,6 @@ use common::{dcdc_with, dsmpc, write_temp};
 use dsmpc::controller::{Controller, ControllerKind, StepStatus, TrackingDesign, TrackingMpc};
 use dsmpc::qp::QpBackend;
 use dsmpc::scenario::Scenario;
-use dsmpc::study::run_study;
 
 #[test]
 fn infeasible_step_uses_the_fallback_and_respects_the_input_bound() {
@@ -124,7 +123,7 @@ fn infeasible_steps_are_counted_and_inputs_stay_admissible() {
     );
     let mut s = Scenario::from_toml_str(&text, "big_disturbance").unwrap();
     s.simulation.runs = 50;
-    let study = run_study(&s, &[], &|| {}).unwrap();
+    let study = dsmpc::study::Study::builder(&s).run().unwrap();
     let mut any = false;
     for (name, st) in &study.statistics {
         assert_eq!(st.input_violations, 0, "{name}");

@@ -9,14 +9,17 @@ use std::process::Output;
 use common::{dcdc_with, dsmpc, write_temp};
 use dsmpc::controller::ControllerKind;
 use dsmpc::scenario::{Scenario, ScenarioError};
-use dsmpc::study::{design_all, parse_controllers};
+use dsmpc::study::parse_controllers;
 
 /// The library's error for `text`: validation, then the design of DS-RMPC requested by name
 /// (as `--controller dsrmpc` does: an OCP infeasible at x0 is an error).
 fn library_error(name: &str, text: &str) -> dsmpc::Error {
     match Scenario::from_toml_str(text, name) {
         Err(e) => dsmpc::Error::from(e),
-        Ok(s) => match design_all(&s, &[ControllerKind::Dsrmpc], true) {
+        Ok(s) => match dsmpc::study::Study::builder(&s)
+            .controllers(&[ControllerKind::Dsrmpc])
+            .design()
+        {
             Err(e) => e,
             Ok(_) => panic!("{name}: scenario was accepted"),
         },
@@ -784,12 +787,10 @@ fn recursion_does_not_fit() {
     );
     // In a study of several controllers the variant is skipped with that reason.
     let s = Scenario::default_dcdc().unwrap();
-    let (designs, skipped) = design_all(
-        &s,
-        &[ControllerKind::Dsrmpc, ControllerKind::DsrmpcFirstStep],
-        false,
-    )
-    .unwrap();
+    let (designs, skipped) = dsmpc::study::Study::builder(&s)
+        .candidates(&[ControllerKind::Dsrmpc, ControllerKind::DsrmpcFirstStep])
+        .design()
+        .unwrap();
     assert_eq!(designs.len(), 1);
     assert_eq!(skipped.len(), 1);
     assert_eq!(skipped[0].kind, ControllerKind::DsrmpcFirstStep);

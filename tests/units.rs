@@ -22,7 +22,7 @@
 //!   equal values, divided by the count).
 
 use dsmpc::scenario::{Scenario, DEFAULT_SCENARIO};
-use dsmpc::study::{run_study, Study};
+use dsmpc::study::Study;
 use nalgebra::DMatrix;
 use toml_edit::{Array, DocumentMut, Item, Value};
 
@@ -207,7 +207,9 @@ fn rescaled(text: &str, u: &Units) -> String {
 fn study(text: &str, runs: usize) -> (Scenario, Study) {
     let mut scenario = Scenario::from_toml_str(text, "units").expect("scenario");
     scenario.simulation.runs = runs;
-    let study = run_study(&scenario, &[], &|| {}).expect("study");
+    let study = dsmpc::study::Study::builder(&scenario)
+        .run()
+        .expect("study");
     (scenario, study)
 }
 

@@ -26,7 +26,7 @@ use dsmpc::qp::{QpBackend, QpStatus};
 use dsmpc::report::{design_json, part_summary, study_part};
 use dsmpc::scenario::{Scenario, ScenarioError};
 use dsmpc::sim::{CancelFlag, MonteCarloOptions, Realization};
-use dsmpc::study::{design_all, persistent_switch_step, run_study_opts, Study};
+use dsmpc::study::{persistent_switch_step, Study};
 
 /// The Python module `dsmpc.errors`, where the exception classes live (imported once, when
 /// the first error is raised).
@@ -683,7 +683,7 @@ fn design(py: Python<'_>, scenario: &PyScenario, controller: &str) -> PyResult<(
     let kind = kind_arg(py, controller, "controller")?;
     let sc = scenario.inner.clone();
     let (designs, skipped) = py
-        .detach(|| in_pool(|| design_all(&sc, &[kind], true)))
+        .detach(|| in_pool(|| Study::builder(&sc).controllers(&[kind]).design()))
         .map_err(|e| library_error(py, &e))?;
     let Some(d) = designs.into_iter().next() else {
         // With one controller asked for by name, design_all fails rather than skipping it.
@@ -695,7 +695,7 @@ fn design(py: Python<'_>, scenario: &PyScenario, controller: &str) -> PyResult<(
             None,
         ));
     };
-    let json = design_json(&sc, &[d.as_ref()], None);
+    let json = design_json(&sc, &[d.as_ref()], &[]);
     let text = serde_json::to_string(&json)
         .map_err(|e| PyRuntimeError::new_err(format!("design as JSON: {e}")))?;
     Ok((PyDesign { design: d }, text))
@@ -935,8 +935,20 @@ fn run_cancellable(
         done.fetch_add(1, Ordering::Relaxed);
     };
     let outcome = std::thread::scope(|s| -> PyResult<Result<Study, dsmpc::Error>> {
-        let handle =
-            s.spawn(|| in_pool(|| run_study_opts(scenario, names, backend, &options, &count)));
+        let handle = s.spawn(|| {
+            in_pool(|| {
+                let builder = Study::builder(scenario)
+                    .backend(backend)
+                    .options(options.clone())
+                    .progress(&count);
+                match names {
+                    [] => builder.run(),
+                    named => builder
+                        .controllers(&dsmpc::study::parse_controllers(named)?)
+                        .run(),
+                }
+            })
+        });
         let (mut polls, mut warned) = (0u64, false);
         let mut failed: Option<PyErr> = None;
         while failed.is_none() && !handle.is_finished() {

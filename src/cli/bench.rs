@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use dsmpc::bench::{bench_table, run_bench_with};
+use dsmpc::bench::{bench_table, run_bench};
 
 /// Arguments of `dsmpc bench`.
 #[derive(Debug, Args)]
@@ -45,7 +45,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             _locks.push(super::output::claim_file(&p, "--qpseq", args.force)?);
         }
     }
-    let r = run_bench_with(&scenario, args.runs, args.repeats, args.qpseq.as_deref())?;
+    let r = run_bench(&scenario, args.runs, args.repeats, args.qpseq.as_deref())?;
     if args.json {
         super::out(&format!("{}\n", serde_json::to_string_pretty(&r)?))?;
     } else {

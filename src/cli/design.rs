@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use dsmpc::report::{design_json, design_text};
-use dsmpc::study::{controllers_for, design_all_observed};
+use dsmpc::study::{controllers_for, Study};
 
 /// Arguments of `dsmpc design`.
 #[derive(Debug, Args)]
@@ -25,9 +25,12 @@ pub fn design(args: DesignArgs) -> anyhow::Result<()> {
     super::warn_unreachable_setpoints(&scenario);
     let kinds = controllers_for(&scenario, &args.controllers)?;
     let progress = super::progress::DesignProgress::start(&kinds, false);
-    let result = design_all_observed(&scenario, &kinds, !args.controllers.is_empty(), &|k, s| {
-        progress.done(k, s)
-    });
+    let designed = |k, s| progress.done(k, s);
+    let mut builder = Study::builder(&scenario).observer(&designed);
+    if !args.controllers.is_empty() {
+        builder = builder.controllers(&kinds);
+    }
+    let result = builder.design();
     progress.finish();
     let (designs, skipped) =
         result.inspect_err(|e| super::explain_tube_failure(&scenario, &kinds, e))?;
@@ -37,13 +40,9 @@ pub fn design(args: DesignArgs) -> anyhow::Result<()> {
         .map(|s| format!("{} not designed: {}", s.kind.name(), s.explained()))
         .collect();
     if args.json {
-        let note = skipped
-            .iter()
-            .find(|s| s.kind == dsmpc::controller::ControllerKind::Rtmpc)
-            .map(|s| s.explained());
         super::out(&format!(
             "{}\n",
-            serde_json::to_string_pretty(&design_json(&scenario, &refs, note.as_deref()))?
+            serde_json::to_string_pretty(&design_json(&scenario, &refs, &skipped))?
         ))?;
     } else {
         super::out(&design_text(&scenario, &refs, &notes))?;

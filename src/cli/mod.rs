@@ -117,7 +117,9 @@ pub(crate) fn explain_tube_failure(
 ) {
     if kinds == [dsmpc::controller::ControllerKind::Rtmpc] && matches!(err, dsmpc::Error::Design(_))
     {
-        if let Some(report) = dsmpc::study::tube_extent_report(scenario) {
+        if let Some(report) = dsmpc::study::tube_evidence(scenario)
+            .map(|t| dsmpc::study::tube_extent_report(scenario, &t))
+        {
             eprint!("robust tube MPC, E against the constraints:\n{report}");
         }
     }

@@ -14,7 +14,7 @@ use dsmpc::report::{
     write_figure_files, write_trajectories_csv, FigureData,
 };
 use dsmpc::sim::MonteCarloOptions;
-use dsmpc::study::{controllers_for, run_study_observed};
+use dsmpc::study::{controllers_for, Study};
 
 /// Arguments of `dsmpc run`.
 #[derive(Debug, Args)]
@@ -241,14 +241,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let kinds = controllers_for(&scenario, &names)?;
     let design_progress = super::progress::DesignProgress::start(&kinds, args.quiet);
-    let study = run_study_observed(
-        &scenario,
-        &names,
-        backend,
-        &options,
-        &|| bar.inc(1),
-        &|k, s| design_progress.done(k, s),
-    );
+    let tick = || bar.inc(1);
+    let designed = |k, s| design_progress.done(k, s);
+    let mut builder = Study::builder(&scenario)
+        .backend(backend)
+        .options(options)
+        .progress(&tick)
+        .observer(&designed);
+    if !names.is_empty() {
+        builder = builder.controllers(&kinds);
+    }
+    let study = builder.run();
     design_progress.finish();
     let study = study.inspect_err(|e| super::explain_tube_failure(&scenario, &kinds, e))?;
     bar.finish_and_clear();

@@ -52,6 +52,10 @@ pub struct DesignTimings {
     /// ([`TrackingDesign::new_many`]: DS-RMPC and stochastic MPC), drawn once before both and
     /// not included in `tightening` or `total`; 0 when not shared.
     pub shared_samples: f64,
+    /// The LPs this design solved (its own, whatever else runs in the process). Not a time:
+    /// reported beside the timings (`lp` in the design JSON), not among them.
+    #[serde(skip)]
+    pub lp: crate::sets::LpStatistics,
 }
 
 /// The certificate plan of DS-RMPC's first-step constraint ([`Recursion::FirstStep`],
@@ -220,14 +224,19 @@ impl TrackingDesign {
         // inside a set computation.
         problem.validate()?;
         let started = Instant::now();
-        let fb = family.feedback(problem)?;
-        check_feedback(problem, family.name(), &fb)?;
-        let feedback = started.elapsed().as_secs_f64();
-        let specification = specify(&fb)?;
-        let tightening = started.elapsed().as_secs_f64() - feedback;
-        let mut design = Self::from_spec(problem, family, fb, specification)?;
-        design.timings.feedback = feedback;
-        design.timings.tightening = tightening;
+        let (design, lp) = crate::sets::metered(|| {
+            let fb = family.feedback(problem)?;
+            check_feedback(problem, family.name(), &fb)?;
+            let feedback = started.elapsed().as_secs_f64();
+            let specification = specify(&fb)?;
+            let tightening = started.elapsed().as_secs_f64() - feedback;
+            let mut design = Self::from_spec(problem, family, fb, specification)?;
+            design.timings.feedback = feedback;
+            design.timings.tightening = tightening;
+            Ok::<_, DesignError>(design)
+        });
+        let mut design = design?;
+        design.timings.lp = lp;
         design.timings.total = started.elapsed().as_secs_f64();
         Ok(design)
     }

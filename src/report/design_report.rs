@@ -84,6 +84,7 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
         "admissible_setpoints": admissible_json(d),
         "qp": qp_json(d),
         "design_seconds": serde_json::to_value(&d.timings).unwrap_or(Value::Null),
+        "lp": serde_json::to_value(d.timings.lp).unwrap_or(Value::Null),
     });
     if let Some(e) = &d.rpi {
         v["rpi"] = rpi_json(e);
@@ -222,11 +223,13 @@ fn recursion_text(d: &TrackingDesign, w_premise: &str) -> String {
 /// `dsmpc design --json`: the DS-RMPC design at the top level (keys `K`, `P`,
 /// `spectral_radius`, `D`, `eta`, `eta_d`, `eta_w`, `mu`, `terminal` are an interface; the tubes
 /// are arrays over the prediction step i = 0..N+N̂ with one value per constraint row), robust
-/// tube MPC's `rpi` and `robust_tightening`, and every controller under `controllers`.
+/// tube MPC's `rpi` and `robust_tightening`, and every controller under `controllers`. A
+/// robust tube MPC among `skipped` is reported as `rtmpc_status`, with the E and tightening
+/// its skip record holds (the report computes nothing).
 pub fn design_json(
     scenario: &Scenario,
     designs: &[&TrackingDesign],
-    rtmpc_note: Option<&str>,
+    skipped: &[crate::study::Skipped],
 ) -> Value {
     let mut ctrls = serde_json::Map::new();
     for d in designs {
@@ -252,17 +255,15 @@ pub fn design_json(
             "input": vector_json(&rt.input_bar),
         });
     }
-    if let Some(note) = rtmpc_note {
-        v["rtmpc_status"] = Value::from(note);
+    if let Some(rt) = skipped.iter().find(|s| s.kind == ControllerKind::Rtmpc) {
+        v["rtmpc_status"] = Value::from(rt.explained());
         // E and its tightening are still shown: they are why the controller cannot run.
-        if v.get("rpi").is_none() {
-            if let Ok((e, sx, su)) = crate::controller::robust_tube(&scenario.problem) {
-                v["rpi"] = rpi_json(&e);
-                v["robust_tightening"] = json!({
-                    "state": vector_json(&sx),
-                    "input": vector_json(&su),
-                });
-            }
+        if let (None, Some(t)) = (v.get("rpi"), &rt.tube) {
+            v["rpi"] = rpi_json(&t.rpi);
+            v["robust_tightening"] = json!({
+                "state": vector_json(&t.state),
+                "input": vector_json(&t.input),
+            });
         }
     }
     v["controllers"] = Value::Object(ctrls);
@@ -600,10 +601,15 @@ fn timings_text(designs: &[&TrackingDesign]) -> String {
             d.timings.shared_samples * 1e3
         );
     }
-    let lp = crate::sets::lp_statistics();
+    // The designs' own LPs, not the process's (which would depend on whatever else ran).
+    let lp = designs
+        .iter()
+        .fold(crate::sets::LpStatistics::default(), |a, d| {
+            a.plus(d.timings.lp)
+        });
     let _ = write!(
         s,
-        "LPs solved: {} ({} simplex pivots, {} fell back to Clarabel)",
+        "LPs solved by these designs: {} ({} simplex pivots, {} fell back to Clarabel)",
         lp.solved, lp.pivots, lp.fallbacks
     );
     s

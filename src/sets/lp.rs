@@ -74,7 +74,8 @@ pub fn solve_lp_eq(
     }
 }
 
-/// Cumulative counts of the LPs solved in this process (all threads), for design reports.
+/// Counts of LPs solved: per design ([`metered`], in `DesignTimings::lp`) or since the
+/// process started ([`lp_statistics`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct LpStatistics {
     /// LPs solved (any outcome).
@@ -89,7 +90,62 @@ static LP_SOLVED: AtomicU64 = AtomicU64::new(0);
 static LP_PIVOTS: AtomicU64 = AtomicU64::new(0);
 static LP_FALLBACKS: AtomicU64 = AtomicU64::new(0);
 
-/// The LP counters since the process started.
+impl LpStatistics {
+    /// The counts of `self` and `other` together.
+    pub fn plus(self, other: Self) -> Self {
+        Self {
+            solved: self.solved + other.solved,
+            pivots: self.pivots + other.pivots,
+            fallbacks: self.fallbacks + other.fallbacks,
+        }
+    }
+}
+
+thread_local! {
+    /// The open meters of this thread, innermost last: an LP counts in the innermost only. A
+    /// design runs its LPs on its own thread (none inside a parallel loop), and a design that
+    /// rayon runs on this thread while another one waits (work stealing) opens its own meter,
+    /// so each design's counts are its own whatever else runs in the process.
+    static METERS: std::cell::RefCell<Vec<LpStatistics>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Adds to the process counters and to this thread's innermost meter.
+fn count(solved: u64, pivots: u64, fallbacks: u64) {
+    LP_SOLVED.fetch_add(solved, Ordering::Relaxed);
+    LP_PIVOTS.fetch_add(pivots, Ordering::Relaxed);
+    LP_FALLBACKS.fetch_add(fallbacks, Ordering::Relaxed);
+    METERS.with(|m| {
+        if let Some(top) = m.borrow_mut().last_mut() {
+            top.solved += solved;
+            top.pivots += pivots;
+            top.fallbacks += fallbacks;
+        }
+    });
+}
+
+/// Runs `f` and returns, with its result, the LPs it solved on this thread (not those of
+/// other work in the process, nor of a metered call nested in it).
+pub fn metered<R>(f: impl FnOnce() -> R) -> (R, LpStatistics) {
+    /// Closes the meter also when `f` unwinds, so that a later meter is not read from it.
+    struct Open;
+    impl Drop for Open {
+        fn drop(&mut self) {
+            METERS.with(|m| {
+                m.borrow_mut().pop();
+            });
+        }
+    }
+    METERS.with(|m| m.borrow_mut().push(LpStatistics::default()));
+    let open = Open;
+    let out = f();
+    let stats = METERS
+        .with(|m| m.borrow().last().copied())
+        .unwrap_or_default();
+    drop(open);
+    (out, stats)
+}
+
+/// The LP counters since the process started (all threads).
 pub fn lp_statistics() -> LpStatistics {
     LpStatistics {
         solved: LP_SOLVED.load(Ordering::Relaxed),
@@ -210,7 +266,7 @@ impl PreparedLp {
         if !c.iter().all(|v| v.is_finite()) {
             return Err(SetError::NonFinite { what: "c" });
         }
-        LP_SOLVED.fetch_add(1, Ordering::Relaxed);
+        count(1, 0, 0);
         let Some(simplex) = self.simplex.as_mut() else {
             return Ok(LpOutcome::Optimal {
                 x: DVector::zeros(0),
@@ -228,7 +284,7 @@ impl PreparedLp {
             });
         }
         let result = simplex.minimize(c.as_slice());
-        LP_PIVOTS.fetch_add(simplex.pivots as u64, Ordering::Relaxed);
+        count(0, simplex.pivots as u64, 0);
         match result {
             Ok(SimplexOutcome::Optimal(x)) => {
                 let x = DVector::from_vec(x);
@@ -243,14 +299,14 @@ impl PreparedLp {
                 match solve_lp_eq_clarabel(c, &self.a, &self.b, &self.a_eq, &self.b_eq) {
                     Ok(LpOutcome::Infeasible) | Err(_) => Ok(LpOutcome::Infeasible),
                     Ok(other) => {
-                        LP_FALLBACKS.fetch_add(1, Ordering::Relaxed);
+                        count(0, 0, 1);
                         Ok(other)
                     }
                 }
             }
             Ok(SimplexOutcome::Unbounded) => Ok(LpOutcome::Unbounded),
             Err(failure) => {
-                LP_FALLBACKS.fetch_add(1, Ordering::Relaxed);
+                count(0, 0, 1);
                 solve_lp_eq_clarabel(c, &self.a, &self.b, &self.a_eq, &self.b_eq).map_err(|e| {
                     SetError::Solver {
                         reason: format!(

@@ -18,8 +18,8 @@ pub use box_set::BoxSet;
 pub use error::SetError;
 pub(crate) use lp::PreparedLp;
 pub use lp::{
-    lp_statistics, solve_lp, solve_lp_clarabel, solve_lp_eq, solve_lp_eq_clarabel, LpOutcome,
-    LpStatistics,
+    lp_statistics, metered, solve_lp, solve_lp_clarabel, solve_lp_eq, solve_lp_eq_clarabel,
+    LpOutcome, LpStatistics,
 };
 pub use polytope::HPolytope;
 pub(crate) use polytope::{row_misses_box, support_of};

@@ -886,17 +886,6 @@ impl ControllerAccumulator {
     }
 }
 
-impl ControllerStatistics {
-    /// Computes the statistics of `reals` (through a [`ControllerAccumulator`]).
-    pub fn compute(reals: &[Realization], ctx: &StatsContext) -> Self {
-        let mut acc = ControllerAccumulator::default();
-        for r in reals {
-            acc.add(r, ctx);
-        }
-        acc.finish()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
