@@ -13,72 +13,22 @@ use super::plots::{
 };
 use crate::controller::{ControllerKind, TrackingDesign};
 use crate::scenario::Scenario;
-use crate::sets::{solve_lp, LpOutcome};
 use crate::sim::{ControllerStatistics, MonteCarloResult};
 use crate::study::{persistent_switch_step, Study};
 
 /// Directions used to outline a projected polygon.
 const OUTLINE_DIRECTIONS: usize = 96;
 
-/// The outline of the projection onto the first two coordinates of `{x : A x ≤ b}` (by LP
-/// maximizers along evenly spaced directions; exact vertices of the projection, in order).
+/// The outline of the projection onto the first two coordinates of `{x : A x ≤ b}`
+/// ([`crate::sets::outline_2d`] along [`OUTLINE_DIRECTIONS`] directions).
 pub fn projected_polygon(a: &DMatrix<f64>, b: &DVector<f64>) -> Vec<[f64; 2]> {
-    let cols = a.ncols();
-    if cols < 2 {
-        return vec![];
-    }
-    let mut pts: Vec<[f64; 2]> = Vec::new();
-    for k in 0..OUTLINE_DIRECTIONS {
-        let t = k as f64 / OUTLINE_DIRECTIONS as f64 * std::f64::consts::TAU;
-        let mut c = DVector::zeros(cols);
-        c[0] = -t.cos();
-        c[1] = -t.sin();
-        if let Ok(LpOutcome::Optimal { x, .. }) = solve_lp(&c, a, b) {
-            let p = [x[0], x[1]];
-            if pts
-                .last()
-                .map(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-9)
-                .unwrap_or(true)
-            {
-                pts.push(p);
-            }
-        } else {
-            // Unbounded or failed in this direction: no closed outline to draw.
-            return vec![];
-        }
-    }
-    if pts.len() > 1 {
-        let (f, l) = (pts[0], pts[pts.len() - 1]);
-        if (f[0] - l[0]).hypot(f[1] - l[1]) <= 1e-9 {
-            pts.pop();
-        }
-    }
-    pts
+    crate::sets::outline_2d(a, b, OUTLINE_DIRECTIONS)
 }
 
-/// The projection of E in generator form onto (x1, x2), as the polygon cut out by its exact
-/// supports along `OUTLINE_DIRECTIONS` directions of the plane.
+/// The projection of E in generator form onto (x1, x2), by its exact supports
+/// ([`crate::sets::support_outline_2d`]).
 fn generator_outline(e: &crate::tightening::RpiSet) -> Vec<[f64; 2]> {
-    use crate::sets::SupportFunction;
-    let n = e.bounding_box.lower().len();
-    if n < 2 {
-        return vec![];
-    }
-    let mut a = DMatrix::zeros(OUTLINE_DIRECTIONS, 2);
-    let mut b = DVector::zeros(OUTLINE_DIRECTIONS);
-    for k in 0..OUTLINE_DIRECTIONS {
-        let t = k as f64 / OUTLINE_DIRECTIONS as f64 * std::f64::consts::TAU;
-        let mut d = DVector::zeros(n);
-        d[0] = t.cos();
-        d[1] = t.sin();
-        match e.support(&d) {
-            Ok(v) => b[k] = v,
-            Err(_) => return vec![],
-        }
-        a[(k, 0)] = d[0];
-        a[(k, 1)] = d[1];
-    }
-    projected_polygon(&a, &b)
+    crate::sets::support_outline_2d(e, e.bounding_box.lower().len(), OUTLINE_DIRECTIONS)
 }
 
 /// The given state rows of `c` (not the operating region's, which the figures leave out to

@@ -6,6 +6,7 @@ mod box_set;
 mod error;
 mod lp;
 mod polytope;
+mod projection;
 mod rowgen;
 mod simplex;
 mod support;
@@ -23,5 +24,6 @@ pub use lp::{
 };
 pub use polytope::HPolytope;
 pub(crate) use polytope::{row_misses_box, support_of};
+pub use projection::{outline_2d, support_outline_2d};
 pub(crate) use rowgen::{RowGenerationLp, RowGenerationOutcome};
 pub use support::{minkowski_sum, minkowski_sum_outer, LinearImage, MinkowskiSum, SupportFunction};
