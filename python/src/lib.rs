@@ -24,7 +24,7 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use dsmpc::controller::{Controller as _, ControllerKind, StepStatus, TrackingDesign, TrackingMpc};
 use dsmpc::qp::{QpBackend, QpStatus};
 use dsmpc::report::{design_json, part_summary, study_part};
-use dsmpc::scenario::{Scenario, ScenarioError};
+use dsmpc::scenario::{Scenario, ScenarioError, StudyField, StudyOverrides};
 use dsmpc::sim::{CancelFlag, MonteCarloOptions, Realization};
 use dsmpc::study::{persistent_switch_step, Study};
 
@@ -1031,30 +1031,16 @@ fn run_study<'py>(
     for name in &controllers {
         kind_arg(py, name, "controllers")?;
     }
-    let mut sc = (*scenario.inner).clone();
-    if let Some(r) = runs {
-        sc.simulation.runs = r;
-    }
-    if let Some(t) = steps {
-        sc.simulation.steps = t;
-    }
-    if let Some(s) = seed {
-        sc.simulation.seed = s;
-    }
-    let keys = (
-        if runs.is_some() {
-            "runs"
-        } else {
-            "simulation.runs"
-        },
-        if steps.is_some() {
-            "steps"
-        } else {
-            "simulation.steps"
-        },
-        "keep",
-    );
-    sc.check_simulation(keys, keep)
+    // Python's names of the settings: its keyword arguments.
+    let keyword = |field| match field {
+        StudyField::Runs => "runs",
+        StudyField::Steps => "steps",
+        StudyField::Seed => "seed",
+        StudyField::Keep => "keep",
+    };
+    let sc = scenario
+        .inner
+        .with_overrides(&StudyOverrides { runs, steps, seed }, keep, &keyword)
         .map_err(|e| scenario_error(py, &e))?;
     let shard = shard.unwrap_or((0, 1));
     check_shard(py, shard, sc.simulation.runs)?;

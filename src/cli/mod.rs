@@ -370,6 +370,17 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// The command line's name of a study setting in messages: its flag.
+pub(crate) fn flag(field: dsmpc::scenario::StudyField) -> &'static str {
+    use dsmpc::scenario::StudyField;
+    match field {
+        StudyField::Runs => "--runs",
+        StudyField::Steps => "--steps",
+        StudyField::Seed => "--seed",
+        StudyField::Keep => "--keep",
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -168,32 +168,15 @@ pub(crate) fn study_header(part: &StudyPart) -> String {
 
 /// Runs the subcommand.
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let mut scenario = super::load_scenario(&args.scenario)?;
-    if let Some(r) = args.runs {
-        scenario.simulation.runs = r;
-    }
-    if let Some(t) = args.steps {
-        scenario.simulation.steps = t;
-    }
-    if let Some(s) = args.seed {
-        scenario.simulation.seed = s;
-    }
-    scenario
-        .check_simulation(
-            (
-                if args.runs.is_some() {
-                    "--runs"
-                } else {
-                    "simulation.runs"
-                },
-                if args.steps.is_some() {
-                    "--steps"
-                } else {
-                    "simulation.steps"
-                },
-                "--keep",
-            ),
+    let scenario = super::load_scenario(&args.scenario)?
+        .with_overrides(
+            &dsmpc::scenario::StudyOverrides {
+                runs: args.runs,
+                steps: args.steps,
+                seed: args.seed,
+            },
             args.keep,
+            &super::flag,
         )
         .map_err(dsmpc::Error::from)?;
     super::warn_unreachable_setpoints(&scenario);

@@ -27,10 +27,13 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
     // Installed first, so that Ctrl-C during the design already stops cleanly.
     let cancel = super::interrupt_flag();
     let mut scenario = super::load_scenario(&args.scenario)?;
-    if let Some(r) = args.runs {
-        scenario.simulation.runs = r;
-        scenario
-            .check_simulation(("--runs", "simulation.steps", "--keep"), 0)
+    if args.runs.is_some() {
+        let overrides = dsmpc::scenario::StudyOverrides {
+            runs: args.runs,
+            ..Default::default()
+        };
+        scenario = scenario
+            .with_overrides(&overrides, 0, &super::flag)
             .map_err(dsmpc::Error::from)?;
     }
     super::warn_unreachable_setpoints(&scenario);

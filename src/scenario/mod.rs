@@ -191,6 +191,31 @@ mod plain_types_tests {
 pub use crate::checks::{
     MAX_HORIZON, MAX_N_STAR, MAX_QP_ENTRIES, MAX_RPI_S, MAX_SAMPLES, MAX_TERMINAL_HORIZON,
 };
+/// A study setting a front end overrides ([`Scenario::with_overrides`]); errors about it are
+/// named by the front end (`--runs` on the command line, `runs` in Python).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StudyField {
+    /// The number of realizations (`simulation.runs`).
+    Runs,
+    /// The steps per realization (`simulation.steps`).
+    Steps,
+    /// The base seed (`simulation.seed`).
+    Seed,
+    /// The realizations kept whole (not a scenario key).
+    Keep,
+}
+
+/// The study settings a front end gives in place of the scenario's (None: the scenario's).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StudyOverrides {
+    /// Realizations (`simulation.runs`).
+    pub runs: Option<usize>,
+    /// Steps per realization (`simulation.steps`).
+    pub steps: Option<usize>,
+    /// Base seed (`simulation.seed`).
+    pub seed: Option<u64>,
+}
+
 /// The most realizations a study may have (`simulation.runs`, `--runs`, and so the shard count
 /// N of `--shard I/N`): 1e8 realizations of the DC-DC study take about a day on two cores.
 pub const MAX_RUNS: usize = 100_000_000;
@@ -912,15 +937,60 @@ impl Scenario {
         Self::from_raw(raw)
     }
 
+    /// The scenario with a front end's overrides of its study settings applied
+    /// (`dsmpc run --runs/--steps/--seed`, Python `run_study(runs=, steps=, seed=)`) and
+    /// checked: runs and steps at least 1 and at most their bounds, and a study whose
+    /// trajectories, with `keep` realizations kept whole, fit in memory. An error names a
+    /// setting by `name(field)` when the front end gave it (and always for
+    /// [`StudyField::Keep`]), else by its scenario key (`simulation.runs`): each front end
+    /// says it in its own words (`--runs`, `runs`), and none repeats the rule.
+    pub fn with_overrides(
+        &self,
+        overrides: &StudyOverrides,
+        keep: usize,
+        name: &dyn Fn(StudyField) -> &'static str,
+    ) -> Result<Scenario, ScenarioError> {
+        let mut sc = self.clone();
+        if let Some(r) = overrides.runs {
+            sc.simulation.runs = r;
+        }
+        if let Some(t) = overrides.steps {
+            sc.simulation.steps = t;
+        }
+        if let Some(s) = overrides.seed {
+            sc.simulation.seed = s;
+        }
+        let key = |field, given: bool, scenario_key| {
+            if given {
+                name(field)
+            } else {
+                scenario_key
+            }
+        };
+        sc.check_simulation(
+            (
+                key(
+                    StudyField::Runs,
+                    overrides.runs.is_some(),
+                    "simulation.runs",
+                ),
+                key(
+                    StudyField::Steps,
+                    overrides.steps.is_some(),
+                    "simulation.steps",
+                ),
+                name(StudyField::Keep),
+            ),
+            keep,
+        )?;
+        Ok(sc)
+    }
+
     /// Checks `simulation.runs` and `simulation.steps` after they were overridden (e.g. by
     /// `--runs`, `--steps`): both at least 1 and a study whose trajectories fit in memory.
     /// `keys` names the three settings (runs, steps, kept realizations) in errors, as the
     /// caller's user knows them (`--runs` on the command line, `runs` in Python).
-    pub fn check_simulation(
-        &self,
-        keys: (&str, &str, &str),
-        keep: usize,
-    ) -> Result<(), ScenarioError> {
+    fn check_simulation(&self, keys: (&str, &str, &str), keep: usize) -> Result<(), ScenarioError> {
         let sim = &self.simulation;
         check_counts((keys.0, keys.1), sim.runs, sim.steps)?;
         let model = &self.problem.model;
