@@ -8,8 +8,8 @@ use clap::{Args, ValueEnum};
 
 use dsmpc::sets::HPolytope;
 use dsmpc::sim::{
-    simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationKind,
-    ExcitationSettings,
+    simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationError,
+    ExcitationField, ExcitationKind, ExcitationSettings,
 };
 
 /// The excitation signal on the command line.
@@ -88,9 +88,9 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     let data = if args.closed_loop {
         let fb = dsmpc::design::feedback_design(&scenario.problem)
             .context("the feedback gain of the closed-loop experiments")?;
-        simulate_closed_loop(pl, w, &u_box, x0, &fb.k, &excitation, sizes)?
+        simulate_closed_loop(pl, w, &u_box, x0, &fb.k, &excitation, sizes).map_err(flags)?
     } else {
-        simulate_open_loop(pl, w, &u_box, x0, &excitation, sizes)?
+        simulate_open_loop(pl, w, &u_box, x0, &excitation, sizes).map_err(flags)?
     };
     dsmpc::report::write_atomic(&args.out, |w| write_identification_csv(w, &data))
         .with_context(|| format!("writing {}", args.out.display()))?;
@@ -109,4 +109,24 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         args.hold
     );
     Ok(())
+}
+
+/// An experiment setting's error in the command line's words: the setting named by its flag.
+fn flags(e: ExcitationError) -> anyhow::Error {
+    match e {
+        ExcitationError::Settings { field, reason } => {
+            let flag = match field {
+                ExcitationField::Amplitude => "--amplitude",
+                ExcitationField::Hold => "--hold",
+                ExcitationField::Steps => "--steps",
+                ExcitationField::Runs => "--runs",
+            };
+            dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+                key: flag.into(),
+                reason,
+            })
+            .into()
+        }
+        other => other.into(),
+    }
 }

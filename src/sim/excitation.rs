@@ -66,17 +66,26 @@ pub struct IdentificationData {
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
 pub enum ExcitationError {
-    /// A setting is out of range (`key` as on the command line).
-    #[error("{key}: {reason}")]
+    /// A setting is out of range. The message names it by [`ExcitationField::name`]; a front
+    /// end names it in its own words (the command line: `--amplitude`).
+    #[error("{}: {reason}", .field.name())]
     Settings {
         /// The setting.
-        key: String,
+        field: ExcitationField,
+        /// Why.
+        reason: String,
+    },
+    /// The plant, W, U, x0 or the gain do not fit together (the API's inputs, not a setting).
+    #[error("{what}: {reason}")]
+    Input {
+        /// Which input: `scenario` or `gain`.
+        what: &'static str,
         /// Why.
         reason: String,
     },
     /// The open-loop plant left every representable range: open-loop data of an unstable
     /// plant cannot identify anything.
-    #[error("experiment {run}: the state reached {magnitude:e} at step {step} (the plant is not stable in this loop, or the excitation is too strong); {}", if *.closed_loop { "lower --amplitude or --steps (the loop is closed with the model's LQR gain, which does not stabilize the plant)" } else { "lower --amplitude or --steps, or close the loop (--closed-loop)" })]
+    #[error("experiment {run}: the state reached {magnitude:e} at step {step} (the plant is not stable in this loop, or the excitation is too strong); {}", if *.closed_loop { "lower the amplitude or the steps (the loop is closed with the model's LQR gain, which does not stabilize the plant)" } else { "lower the amplitude or the steps, or close the loop (closed-loop experiments)" })]
     Diverged {
         /// The experiment.
         run: usize,
@@ -87,6 +96,32 @@ pub enum ExcitationError {
         /// Whether the experiments were closed-loop (the advice differs).
         closed_loop: bool,
     },
+}
+
+/// A setting of the identification experiments, named in errors: [`Self::name`] in the
+/// library's words, and each front end in its own (`--amplitude` on the command line).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ExcitationField {
+    /// [`ExcitationSettings::amplitude`].
+    Amplitude,
+    /// [`ExcitationSettings::hold`].
+    Hold,
+    /// The steps per experiment.
+    Steps,
+    /// The number of experiments.
+    Runs,
+}
+
+impl ExcitationField {
+    /// The setting's name: `amplitude`, `hold`, `steps`, `runs`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Amplitude => "amplitude",
+            Self::Hold => "hold",
+            Self::Steps => "steps",
+            Self::Runs => "runs",
+        }
+    }
 }
 
 /// A state beyond this many times its scale counts as diverged (the residuals of such data
@@ -178,13 +213,10 @@ fn experiments(
     excitation: &ExcitationSettings,
     (steps, runs, seed): (usize, usize, u64),
 ) -> Result<IdentificationData, ExcitationError> {
-    let bad = |key: &str, reason: String| ExcitationError::Settings {
-        key: key.into(),
-        reason,
-    };
+    let bad = |field, reason: String| ExcitationError::Settings { field, reason };
     if !(excitation.amplitude > 0.0 && excitation.amplitude <= 1.0) {
         return Err(bad(
-            "--amplitude",
+            ExcitationField::Amplitude,
             format!(
                 "must lie in (0, 1], got {}",
                 crate::display::Num(excitation.amplitude)
@@ -192,49 +224,57 @@ fn experiments(
         ));
     }
     if excitation.hold == 0 {
-        return Err(bad("--hold", "must be at least 1".into()));
+        return Err(bad(ExcitationField::Hold, "must be at least 1".into()));
     }
     if steps == 0 || runs == 0 {
         return Err(bad(
-            if steps == 0 { "--steps" } else { "--runs" },
+            if steps == 0 {
+                ExcitationField::Steps
+            } else {
+                ExcitationField::Runs
+            },
             "must be at least 1".into(),
         ));
     }
     let (n, m) = (plant.a.nrows(), plant.b.ncols());
     let bytes = (steps as u128 + 1) * runs as u128 * (n + m) as u128 * 8;
     if bytes > MAX_DATA_BYTES {
-        // Name --steps when one experiment alone is too large, --runs otherwise.
+        // Name the steps when one experiment alone is too large, the runs otherwise.
         let one = (steps as u128 + 1) * (n + m) as u128 * 8;
         return Err(bad(
-            if one > MAX_DATA_BYTES { "--steps" } else { "--runs" },
+            if one > MAX_DATA_BYTES {
+                ExcitationField::Steps
+            } else {
+                ExcitationField::Runs
+            },
             format!(
-                "{runs} experiments of {steps} steps would hold about {:.1} GiB of data (at most {} GiB); lower --steps or --runs",
+                "{runs} experiments of {steps} steps would hold about {:.1} GiB of data (at most {} GiB); lower the steps or the runs",
                 bytes as f64 / (1u128 << 30) as f64,
                 MAX_DATA_BYTES >> 30
             ),
         ));
     }
     if x0.len() != n || u_box.dim() != m || w.dim() != n {
-        return Err(bad(
-            "scenario",
-            format!(
+        return Err(ExcitationError::Input {
+            what: "scenario",
+            reason: format!(
                 "x0 has {} entries, U {} and W {} dimensions, for a plant of {n} states and {m} inputs",
                 x0.len(),
                 u_box.dim(),
                 w.dim()
             ),
-        ));
+        });
     }
     if let Some(k) = gain {
         if k.nrows() != m || k.ncols() != n || !k.iter().all(|v| v.is_finite()) {
-            return Err(bad(
-                "gain",
-                format!(
+            return Err(ExcitationError::Input {
+                what: "gain",
+                reason: format!(
                     "expected a finite {m}x{n} matrix (u = K x), found {}x{}",
                     k.nrows(),
                     k.ncols()
                 ),
-            ));
+            });
         }
     }
     let centre = (u_box.lower() + u_box.upper()) * 0.5;
@@ -442,36 +482,36 @@ mod tests {
                     amplitude: 0.0,
                     ..g.clone()
                 },
-                "--amplitude",
+                ExcitationField::Amplitude,
             ),
             (
                 ExcitationSettings {
                     amplitude: f64::NAN,
                     ..g.clone()
                 },
-                "--amplitude",
+                ExcitationField::Amplitude,
             ),
             (
                 ExcitationSettings {
                     hold: 0,
                     ..g.clone()
                 },
-                "--hold",
+                ExcitationField::Hold,
             ),
         ] {
             let e = run(&ex, (10, 1, 0)).unwrap_err();
             assert!(
-                matches!(&e, ExcitationError::Settings { key: k, .. } if k == key),
+                matches!(&e, ExcitationError::Settings { field, .. } if *field == key),
                 "{e}"
             );
         }
         assert!(run(&g, (0, 1, 0)).is_err() && run(&g, (1, 0, 0)).is_err());
         // Sizes whose data would not fit are refused before anything is allocated.
         let e = run(&g, (usize::MAX, usize::MAX, 0)).unwrap_err();
-        assert!(e.to_string().starts_with("--steps: "), "{e}");
+        assert!(e.to_string().starts_with("steps: "), "{e}");
         // Issue 24, #16: `--runs 18446744073709551615` with a few steps names --runs.
         let e = run(&g, (10, usize::MAX, 0)).unwrap_err();
-        assert!(e.to_string().starts_with("--runs: "), "{e}");
+        assert!(e.to_string().starts_with("runs: "), "{e}");
     }
 
     /// Issue 24, #19: a closed loop that diverges is not told to close the loop.

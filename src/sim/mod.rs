@@ -12,7 +12,8 @@ pub use closed_loop::{simulate, Realization, SimulationSettings};
 pub use data::{read_data_file, read_identification_csv, DataError, MAX_DATA_BYTES};
 pub use excitation::{
     experiment_scales, simulate_closed_loop, simulate_open_loop, write_identification_csv,
-    ExcitationError, ExcitationKind, ExcitationSettings, IdentificationData, MAX_EXPERIMENT_STATE,
+    ExcitationError, ExcitationField, ExcitationKind, ExcitationSettings, IdentificationData,
+    MAX_EXPERIMENT_STATE,
 };
 pub use monitor::{NoiseMonitor, TighteningMonitor};
 pub use monte_carlo::{
