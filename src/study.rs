@@ -24,6 +24,10 @@ use crate::terminal::TerminalError;
 pub const OFFSET_TAIL_STEPS: usize = 10;
 
 /// Parses controller names (`dsrmpc`, `rtmpc`, `smpc`, `nominal`); empty means all.
+#[deprecated(
+    since = "0.2.0",
+    note = "parse each name with `str::parse::<ControllerKind>()` (`FromStr`), in the front end's words"
+)]
 pub fn parse_controllers(names: &[String]) -> Result<Vec<ControllerKind>, Error> {
     if names.is_empty() {
         return Ok(ControllerKind::ALL.to_vec());
@@ -61,6 +65,11 @@ pub fn parse_controllers(names: &[String]) -> Result<Vec<ControllerKind>, Error>
 
 /// The controllers a study of `scenario` runs: those named (`--controller`), else the
 /// scenario's own list (`[simulation] controllers`, default the four of Fig. 1).
+#[deprecated(
+    since = "0.2.0",
+    note = "parse the names with `FromStr`; `Study::builder` takes the kinds, without them the scenario's"
+)]
+#[allow(deprecated)]
 pub fn controllers_for(
     scenario: &Scenario,
     names: &[String],
@@ -405,6 +414,7 @@ pub fn run_study_with(
 
 /// A builder for the names of the deprecated entry points: empty names mean the scenario's
 /// own list.
+#[allow(deprecated)]
 fn by_names<'a>(scenario: &'a Scenario, names: &[String]) -> Result<StudyBuilder<'a>, Error> {
     let b = Study::builder(scenario);
     Ok(if names.is_empty() {

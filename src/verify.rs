@@ -148,13 +148,13 @@ pub fn minimum_runs(eps: &[f64], steps: usize) -> usize {
     (threshold.ln() / worst.ln()).floor() as usize + 1
 }
 
-/// Runs the study and checks the promises.
+/// Runs the study of `controllers` (none: the scenario's own list) and checks the promises.
 ///
 /// # Errors
 /// A study too small to test ε ([`minimum_runs`]) when a chance-constrained controller
 /// (DS-RMPC, stochastic MPC) is among those checked, as `simulation.runs`.
-pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Error> {
-    verify_cancellable(scenario, names, None)
+pub fn verify(scenario: &Scenario, controllers: &[ControllerKind]) -> Result<VerifyReport, Error> {
+    verify_cancellable(scenario, controllers, None)
 }
 
 /// [`verify`], stopped by `cancel` (Ctrl-C in the command line): the running realizations
@@ -162,10 +162,15 @@ pub fn verify(scenario: &Scenario, names: &[String]) -> Result<VerifyReport, Err
 /// realizations would test the chance constraints at a level other than the one reported.
 pub fn verify_cancellable(
     scenario: &Scenario,
-    names: &[String],
+    controllers: &[ControllerKind],
     cancel: Option<CancelFlag>,
 ) -> Result<VerifyReport, Error> {
-    let chance = crate::study::controllers_for(scenario, names)?
+    let kinds = if controllers.is_empty() {
+        &scenario.controllers[..]
+    } else {
+        controllers
+    };
+    let chance = kinds
         .iter()
         .any(|k| k.is_dsrmpc() || *k == ControllerKind::Smpc);
     // The hard rows (ε = 0, the operating region's) are tested as a sure promise, not here.
@@ -198,8 +203,8 @@ pub fn verify_cancellable(
     if let Some(flag) = cancel {
         builder = builder.cancel(flag);
     }
-    if !names.is_empty() {
-        builder = builder.controllers(&crate::study::parse_controllers(names)?);
+    if !controllers.is_empty() {
+        builder = builder.controllers(controllers);
     }
     let study = builder.run()?;
     let runs = scenario.simulation.runs;

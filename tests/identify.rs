@@ -348,7 +348,7 @@ fn violation_rates_after_identification(
     assert!(scenario.plant.noise.is_some());
     let names = ["dsrmpc".to_string(), "smpc".to_string()];
     let study = dsmpc::study::Study::builder(&scenario)
-        .controllers(&dsmpc::study::parse_controllers(&names).unwrap())
+        .controllers(&names.iter().map(|n| n.parse().unwrap()).collect::<Vec<_>>())
         .run()
         .unwrap();
     study

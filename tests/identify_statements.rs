@@ -253,7 +253,7 @@ fn verify_and_design_state_the_robust_promises_with_t_eps_w() {
         Scenario::from_toml_str(&with_outside_probability(DEFAULT_SCENARIO), "eps").unwrap();
     assert_eq!(sc.problem.w.outside_probability(), Some(4.171e-4));
     sc.simulation.runs = 10;
-    let report = verify(&sc, &["rtmpc".to_string()]).unwrap();
+    let report = verify(&sc, &[dsmpc::controller::ControllerKind::Rtmpc]).unwrap();
     let text = report.text();
     assert!(
         text.contains("no state constraint violated at any k >= 1 with probability >= 1 - T*eps_W = 1 - 40 x 4.171e-4 = 0.9833 per run"),
@@ -281,7 +281,7 @@ fn verify_and_design_state_the_robust_promises_with_t_eps_w() {
     // Without the key: every w.
     let mut plain = Scenario::default_dcdc().unwrap();
     plain.simulation.runs = 10;
-    let report = verify(&plain, &["rtmpc".to_string()]).unwrap();
+    let report = verify(&plain, &[dsmpc::controller::ControllerKind::Rtmpc]).unwrap();
     assert!(!report.text().contains("eps_W"), "{}", report.text());
 
     // Recursive feasibility (DS-RMPC with the first-step constraint).
@@ -292,7 +292,7 @@ fn verify_and_design_state_the_robust_promises_with_t_eps_w() {
     .unwrap();
     let mut sc = Scenario::from_toml_str(&with_outside_probability(&recursive), "rec").unwrap();
     sc.simulation.runs = minimum_runs(&sc.problem.constraints.eps_x, sc.simulation.steps);
-    let report = verify(&sc, &["dsrmpc_first_step".to_string()]).unwrap();
+    let report = verify(&sc, &[dsmpc::controller::ControllerKind::DsrmpcFirstStep]).unwrap();
     let text = report.text();
     assert!(
         text.contains("recursive feasibility: the OCP, feasible at x0, stays feasible (Section 4.5) with probability >= 1 - T*eps_W = 1 - 40 x 4.171e-4 = 0.9833 per run"),

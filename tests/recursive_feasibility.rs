@@ -334,7 +334,7 @@ fn smpc_is_recursively_feasible_without_mismatch() {
     s.simulation.runs = 2000;
     let names = ["dsrmpc".to_string(), "smpc".to_string()];
     let study = dsmpc::study::Study::builder(&s)
-        .controllers(&dsmpc::study::parse_controllers(&names).unwrap())
+        .controllers(&names.iter().map(|n| n.parse().unwrap()).collect::<Vec<_>>())
         .run()
         .unwrap();
     let infeasible = |c: &str| {

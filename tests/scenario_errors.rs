@@ -9,7 +9,6 @@ use std::process::Output;
 use common::{dcdc_with, dsmpc, write_temp};
 use dsmpc::controller::ControllerKind;
 use dsmpc::scenario::{Scenario, ScenarioError};
-use dsmpc::study::parse_controllers;
 
 /// The library's error for `text`: validation, then the design of DS-RMPC requested by name
 /// (as `--controller dsrmpc` does: an OCP infeasible at x0 is an error).
@@ -857,9 +856,14 @@ fn initial_state_infeasible() {
 
 #[test]
 fn unknown_controller_name() {
-    let err = parse_controllers(&["mpc9000".to_string()]).expect_err("unknown name");
-    assert!(err.is_invalid_input());
-    assert!(err.to_string().contains("--controller"), "{err}");
+    // The library's parse names no flag; the command line adds `--controller` (below).
+    let err = "mpc9000"
+        .parse::<ControllerKind>()
+        .expect_err("unknown name");
+    assert_eq!(
+        err.to_string(),
+        "unknown controller \"mpc9000\"; available: dsrmpc, rtmpc, smpc, nominal, dsrmpc_recursive, dsrmpc_first_step"
+    );
     check_cli(
         "unknown_controller_name",
         &dsmpc(&[

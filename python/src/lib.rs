@@ -941,11 +941,14 @@ fn run_cancellable(
                     .backend(backend)
                     .options(options.clone())
                     .progress(&count);
-                match names {
+                // The names were checked by `kind_arg` before the study started.
+                let kinds: Vec<ControllerKind> = names
+                    .iter()
+                    .filter_map(|n| ControllerKind::from_name(n))
+                    .collect();
+                match kinds.as_slice() {
                     [] => builder.run(),
-                    named => builder
-                        .controllers(&dsmpc::study::parse_controllers(named)?)
-                        .run(),
+                    named => builder.controllers(named).run(),
                 }
             })
         });

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use dsmpc::report::{design_json, design_text};
-use dsmpc::study::{controllers_for, Study};
+use dsmpc::study::Study;
 
 /// Arguments of `dsmpc design`.
 #[derive(Debug, Args)]
@@ -23,7 +23,10 @@ pub struct DesignArgs {
 pub fn design(args: DesignArgs) -> anyhow::Result<()> {
     let scenario = super::load_scenario(&args.scenario)?;
     super::warn_unreachable_setpoints(&scenario);
-    let kinds = controllers_for(&scenario, &args.controllers)?;
+    let kinds = match super::parse_controllers(&args.controllers)? {
+        named if named.is_empty() => scenario.controllers.clone(),
+        named => named,
+    };
     let progress = super::progress::DesignProgress::start(&kinds, false);
     let designed = |k, s| progress.done(k, s);
     let mut builder = Study::builder(&scenario).observer(&designed);

@@ -370,6 +370,33 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// The controllers named by `--controller` (each once); none: the scenario's own list.
+pub(crate) fn parse_controllers(
+    names: &[String],
+) -> anyhow::Result<Vec<dsmpc::controller::ControllerKind>> {
+    let invalid = |reason: String| -> anyhow::Error {
+        dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+            key: "--controller".into(),
+            reason,
+        })
+        .into()
+    };
+    let mut kinds = Vec::with_capacity(names.len());
+    for n in names {
+        let k: dsmpc::controller::ControllerKind =
+            n.parse().map_err(|e| invalid(format!("{e}")))?;
+        // A controller twice would print its row twice and key summary.json once, as
+        // `simulation.controllers` refuses too.
+        if kinds.contains(&k) {
+            return Err(invalid(format!(
+                "\"{k}\" is given more than once; name each controller once"
+            )));
+        }
+        kinds.push(k);
+    }
+    Ok(kinds)
+}
+
 /// The command line's name of a study setting in messages: its flag.
 pub(crate) fn flag(field: dsmpc::scenario::StudyField) -> &'static str {
     use dsmpc::scenario::StudyField;

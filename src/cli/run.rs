@@ -14,7 +14,7 @@ use dsmpc::report::{
     write_figure_files, write_trajectories_csv, FigureData,
 };
 use dsmpc::sim::MonteCarloOptions;
-use dsmpc::study::{controllers_for, Study};
+use dsmpc::study::Study;
 
 /// Arguments of `dsmpc run`.
 #[derive(Debug, Args)]
@@ -222,7 +222,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             outs.iter().map(|p| ("--out", p.as_path())).collect();
         super::output::refuse_overlaps(&[("SCENARIO", sc)], &outs)?;
     }
-    let kinds = controllers_for(&scenario, &names)?;
+    let kinds = match super::parse_controllers(&names)? {
+        named if named.is_empty() => scenario.controllers.clone(),
+        named => named,
+    };
     let design_progress = super::progress::DesignProgress::start(&kinds, args.quiet);
     let tick = || bar.inc(1);
     let designed = |k, s| design_progress.done(k, s);

@@ -37,7 +37,8 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<ExitCode> {
             .map_err(dsmpc::Error::from)?;
     }
     super::warn_unreachable_setpoints(&scenario);
-    let report = verify_cancellable(&scenario, &args.controllers, Some(cancel))?;
+    let kinds = super::parse_controllers(&args.controllers)?;
+    let report = verify_cancellable(&scenario, &kinds, Some(cancel))?;
     if args.json {
         super::out(&format!("{}\n", serde_json::to_string_pretty(&report)?))?;
     } else {

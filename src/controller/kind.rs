@@ -92,3 +92,32 @@ impl ControllerKind {
         }
     }
 }
+
+impl std::fmt::Display for ControllerKind {
+    /// The short name ([`ControllerKind::name`]).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A controller name that is none of [`ControllerKind::EVERY`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown controller \"{name}\"; available: {}",
+    ControllerKind::names()
+)]
+pub struct UnknownController {
+    /// The name given.
+    pub name: String,
+}
+
+impl std::str::FromStr for ControllerKind {
+    type Err = UnknownController;
+
+    /// Parses a short name (`dsrmpc`, `rtmpc`, …, [`ControllerKind::name`]).
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        Self::from_name(name).ok_or_else(|| UnknownController {
+            name: name.to_string(),
+        })
+    }
+}

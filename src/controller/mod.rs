@@ -20,7 +20,7 @@ pub use admissible::AdmissibleSetpoints;
 pub use design::{Certificate, DesignTimings, TrackingDesign, CERTIFICATE_RIDGE};
 pub use fallback::InputProjector;
 pub use family::{ControllerFamily, Specification};
-pub use kind::ControllerKind;
+pub use kind::{ControllerKind, UnknownController};
 pub use online::{TrackingMpc, TrackingMpcBuilder};
 pub use region::RegionEnforcement;
 pub use rtmpc::{robust_tightening, robust_tube};

@@ -20,7 +20,7 @@ use crate::study::{persistent_switch_step, Study};
 const OUTLINE_DIRECTIONS: usize = 96;
 
 /// The outline of the projection onto the first two coordinates of `{x : A x ≤ b}`
-/// ([`crate::sets::outline_2d`] along [`OUTLINE_DIRECTIONS`] directions).
+/// ([`crate::sets::outline_2d`] along 96 evenly spaced directions).
 pub fn projected_polygon(a: &DMatrix<f64>, b: &DVector<f64>) -> Vec<[f64; 2]> {
     crate::sets::outline_2d(a, b, OUTLINE_DIRECTIONS)
 }
