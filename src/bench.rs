@@ -159,7 +159,8 @@ fn time_backend(
 /// (in the order met); the active-set solver then solves that sequence in order `repeats`
 /// times, Clarabel its first [`CLARABEL_INSTANCES`] instances `max(1, repeats / 10)` times.
 /// With a directory `qpseq`, each controller's recorded QPs are also written to
-/// `<qpseq>/<controller>.qpseq` ([`write_qpseq`]).
+/// `<qpseq>/<controller>.qpseq` ([`write_qpseq`]); a directory that cannot be created or
+/// written is an error about `qpseq`.
 pub fn run_bench(
     scenario: &Scenario,
     runs: usize,
@@ -169,7 +170,7 @@ pub fn run_bench(
     if let Some(dir) = qpseq {
         std::fs::create_dir_all(dir).map_err(|e| {
             Error::from(crate::scenario::ScenarioError::Invalid {
-                key: "--qpseq".into(),
+                key: "qpseq".into(),
                 reason: format!("cannot create {}: {e}", dir.display()),
             })
         })?;
@@ -227,7 +228,7 @@ pub fn run_bench(
             let path = dir.join(format!("{}.qpseq", d.name));
             write_qpseq(&path, d, &seq, &sf).map_err(|e| {
                 Error::from(crate::scenario::ScenarioError::Invalid {
-                    key: "--qpseq".into(),
+                    key: "qpseq".into(),
                     reason: format!("cannot write {}: {e}", path.display()),
                 })
             })?;

@@ -45,7 +45,20 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             _locks.push(super::output::claim_file(&p, "--qpseq", args.force)?);
         }
     }
-    let r = run_bench(&scenario, args.runs, args.repeats, args.qpseq.as_deref())?;
+    let r = run_bench(&scenario, args.runs, args.repeats, args.qpseq.as_deref()).map_err(
+        // The library names its parameter; the command line, its flag.
+        |e| match e {
+            dsmpc::Error::Scenario(dsmpc::scenario::ScenarioError::Invalid { key, reason })
+                if key == "qpseq" =>
+            {
+                dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+                    key: "--qpseq".into(),
+                    reason,
+                })
+            }
+            other => other,
+        },
+    )?;
     if args.json {
         super::out(&format!("{}\n", serde_json::to_string_pretty(&r)?))?;
     } else {
