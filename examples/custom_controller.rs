@@ -84,6 +84,8 @@ impl ControllerFamily for ScaledTube {
             },
             tubes: None,
             rpi: Some(e),
+            // No promise declared: none of the crate's guarantees is derived for this family.
+            guarantees: Vec::new(),
         })
     }
 }

@@ -1,4 +1,6 @@
-//! `dsmpc verify`: runs the Monte Carlo study and checks each controller's promise.
+//! `dsmpc verify`: runs the Monte Carlo study and checks each controller's promise — the
+//! [`Guarantee`]s its family declared ([`TrackingDesign::guarantees`]), which for the built-in
+//! controllers are:
 //!
 //! - Robust tube MPC: no state constraint is violated at any step k ≥ 1. When W comes from data
 //!   with a bound ε_W on P[w ∉ W] (`uncertainty.stochastic.outside_probability`), this promise
@@ -15,12 +17,11 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use crate::controller::{ControllerKind, RegionEnforcement};
-use crate::design::Recursion;
+use crate::controller::{ControllerKind, Coverage, Guarantee, RegionEnforcement, TrackingDesign};
 use crate::display::Num;
 use crate::error::Error;
 use crate::scenario::Scenario;
-use crate::sim::CancelFlag;
+use crate::sim::{CancelFlag, ControllerStatistics};
 use crate::tightening::scenario_count::ln_binomial_cdf;
 
 /// Family-wise level of the chance-constraint check.
@@ -127,6 +128,348 @@ impl VerifyReport {
     }
 }
 
+/// What a study saw of the premises every promise rests on: d ∈ D, w ∈ W and (x, u) in the
+/// region D was derived over. `note` is the evidence for the detail, `list` the failed
+/// premises in words for [`Promise::conditions`].
+struct Premises {
+    d_left: bool,
+    w_left: bool,
+    region_left: bool,
+    note: String,
+}
+
+impl Premises {
+    fn of(st: &ControllerStatistics) -> Self {
+        let d_left = st.d_outside_rate.iter().any(|&r| r > 0.0);
+        let mut note = if d_left {
+            format!(
+                "; the true mismatch left D (in up to {:.1} % of the realizations per step, largest excursion {})",
+                100.0 * st.d_outside_rate.iter().copied().fold(0.0, f64::max),
+                Num(st.d_max_excursion)
+            )
+        } else {
+            String::new()
+        };
+        let w_left = st.w_outside_rate.iter().any(|&r| r > 0.0);
+        if w_left {
+            note.push_str(&format!(
+                "; the plant's noise left W (in up to {:.1} % of the realizations per step, largest excursion {})",
+                100.0 * st.w_outside_rate.iter().copied().fold(0.0, f64::max),
+                Num(st.w_max_excursion)
+            ));
+        }
+        // D holds only over its operating region: leaving it drops the premise of D even where
+        // d_k happened to stay inside (which the check of d above would not see as a failure).
+        let region_left = st.region_outside_rate.iter().any(|&r| r > 0.0);
+        if region_left {
+            note.push_str(&format!(
+                "; (x_k, u_k) left the operating region D was derived over (in up to {:.1} % of the realizations per step, largest excursion {})",
+                100.0 * st.region_outside_rate.iter().copied().fold(0.0, f64::max),
+                Num(st.region_max_excursion)
+            ));
+        }
+        Self {
+            d_left,
+            w_left,
+            region_left,
+            note,
+        }
+    }
+
+    /// The failed premises, then `extra`.
+    fn list(&self, extra: &[Option<String>]) -> Vec<String> {
+        let mut c = Vec::new();
+        if self.d_left {
+            c.push("d left D".to_string());
+        }
+        if self.region_left {
+            c.push("x left D's region".to_string());
+        }
+        if self.w_left {
+            c.push("w left W".to_string());
+        }
+        c.extend(extra.iter().flatten().cloned());
+        c
+    }
+}
+
+/// The promises of one controller checked against its study statistics: no hard input
+/// violation (every controller), the operating region when the design enforces it
+/// ([`RegionEnforcement`]), and each [`Guarantee`] its family declared
+/// ([`TrackingDesign::guarantees`]) — for a built-in controller and a user's family alike.
+/// `st` must come from a Monte Carlo study of `design` on `scenario` with
+/// `scenario.simulation.runs` realizations of `scenario.simulation.steps` steps.
+pub fn promises_of(
+    scenario: &Scenario,
+    design: &TrackingDesign,
+    name: &str,
+    st: &ControllerStatistics,
+) -> Vec<Promise> {
+    let check = Check {
+        scenario,
+        name,
+        st,
+        premises: Premises::of(st),
+        d_is_zero: scenario
+            .problem
+            .d_set
+            .bounding_box()
+            .map(|b| b.lower().amax() == 0.0 && b.upper().amax() == 0.0)
+            .unwrap_or(false),
+    };
+    let mut promises = vec![Promise {
+        controller: name.to_string(),
+        promise: "no hard input violation".into(),
+        holds: st.input_violations == 0,
+        applies: true,
+        conditional: false,
+        conditions: Vec::new(),
+        detail: format!(
+            "{} violating steps; {} infeasible OCPs handled by the fallback policy",
+            st.input_violations, st.infeasible_steps
+        ),
+        probability: None,
+    }];
+    if let Some((holds, conditions, detail)) = region_promise(design, st, &check.premises) {
+        promises.push(check.w_sure(check.promise(
+            "x_k stays in the operating region D was derived over, at every k >= 1",
+            holds,
+            true,
+            conditions,
+            detail,
+        )));
+    }
+    let guarantees = design.guarantees();
+    if guarantees.contains(&Guarantee::RobustStateConstraints) {
+        promises.push(check.robust());
+    }
+    let recursive = guarantees.iter().find_map(|g| match g {
+        Guarantee::RecursiveFeasibility { covers } => Some(*covers),
+        _ => None,
+    });
+    if let Some(covers) = recursive {
+        promises.push(check.recursive(covers));
+    }
+    let chance = guarantees.iter().find_map(|g| match g {
+        Guarantee::ChanceConstraints { covers } => Some(*covers),
+        _ => None,
+    });
+    if let Some(covers) = chance {
+        promises.push(check.chance(covers, recursive.is_some()));
+    }
+    promises
+}
+
+/// The check of one controller's promises against its study statistics.
+struct Check<'a> {
+    scenario: &'a Scenario,
+    name: &'a str,
+    st: &'a ControllerStatistics,
+    premises: Premises,
+    /// D = {0}: the promises for w alone ([`Coverage::NoiseOnly`]) are made.
+    d_is_zero: bool,
+}
+
+impl Check<'_> {
+    /// A promise of this controller; one that is not made (`applies` false) holds.
+    fn promise(
+        &self,
+        text: &str,
+        holds: bool,
+        applies: bool,
+        conditions: Vec<String>,
+        detail: String,
+    ) -> Promise {
+        Promise {
+            controller: self.name.to_string(),
+            promise: text.into(),
+            holds: holds || !applies,
+            applies,
+            conditional: !conditions.is_empty(),
+            conditions,
+            detail,
+            probability: None,
+        }
+    }
+
+    /// A promise for every w ∈ W, qualified when W holds only in probability.
+    fn w_sure(&self, mut p: Promise) -> Promise {
+        let w = &self.scenario.problem.w;
+        p.probability = w
+            .outside_probability()
+            .map(|_| w.inside_probability(self.scenario.simulation.steps));
+        p
+    }
+
+    /// [`Guarantee::RobustStateConstraints`]: no state row violated at any k ≥ 1.
+    fn robust(&self) -> Promise {
+        let worst = self
+            .st
+            .violation_rate
+            .iter()
+            .flat_map(|r| r.iter().skip(1))
+            .copied()
+            .fold(0.0, f64::max);
+        self.w_sure(self.promise(
+            "no state constraint violated at any k >= 1",
+            worst == 0.0,
+            true,
+            self.premises.list(&[]),
+            format!(
+                "largest per-step violation rate {:.4}{}",
+                worst, self.premises.note
+            ),
+        ))
+    }
+
+    /// [`Guarantee::RecursiveFeasibility`]: no infeasible OCP.
+    fn recursive(&self, covers: Coverage) -> Promise {
+        let runs = self.scenario.simulation.runs;
+        let infeasible = self.st.infeasible_steps;
+        // Stochastic MPC's certificate covers z_1 + W only: with a mismatch the successor
+        // state can leave it, and the promise is not made.
+        let applies = covers.applies(self.d_is_zero);
+        self.w_sure(self.promise(
+            "recursive feasibility: the OCP, feasible at x0, stays feasible (Section 4.5)",
+            infeasible == 0,
+            applies,
+            self.premises.list(&[]),
+            if applies {
+                format!(
+                    "{infeasible} infeasible OCPs in {runs} realizations{}",
+                    self.premises.note
+                )
+            } else {
+                format!(
+                    "{infeasible} infeasible OCPs in {runs} realizations; its certificate covers w only, and D is not {{0}}"
+                )
+            },
+        ))
+    }
+
+    /// [`Guarantee::ChanceConstraints`] (11), at every step when the controller is also
+    /// recursively feasible (`recursive`), else at the feasible steps.
+    fn chance(&self, covers: Coverage, recursive: bool) -> Promise {
+        let (sc, st) = (self.scenario, self.st);
+        let (runs, steps) = (sc.simulation.runs, sc.simulation.steps);
+        let c = &sc.problem.constraints;
+        let (holds, detail) = chance_evidence(st, c, runs, steps);
+        // Stochastic MPC designs for w alone: with a mismatch D ≠ {0} its tubes do not
+        // cover d, and it promises nothing about the closed loop with d.
+        let applies = covers.applies(self.d_is_zero);
+        // Without a recursion guarantee, (11) bounds the violation probability of the
+        // plan the OCP found: at a step where it was infeasible the fallback acts and
+        // nothing is promised. The per-step ε is then a promise at feasible steps only.
+        let infeasible = (!recursive && st.infeasible_steps > 0)
+            .then(|| format!("{} infeasible OCPs", st.infeasible_steps));
+        let (tube_failed, tube_note) = tightening_check(st, &c.eps_x, sc.plant.noise.is_some());
+        let infeasible_note = if infeasible.is_some() {
+            format!(
+                "; the OCP was infeasible at {} of {} steps, where the fallback acted: epsilon is promised at feasible steps only",
+                st.infeasible_steps,
+                runs * steps
+            )
+        } else {
+            String::new()
+        };
+        self.promise(
+            "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1",
+            holds,
+            applies,
+            if applies {
+                self.premises.list(&[infeasible, tube_failed])
+            } else {
+                Vec::new()
+            },
+            if applies {
+                format!("{detail}{infeasible_note}{tube_note}{}", self.premises.note)
+            } else {
+                format!("{detail}; its tubes cover w only, and D is not {{0}}")
+            },
+        )
+    }
+}
+
+/// The region's rows are hard rows tightened for D ⊕ W: x_k stays in the region (recursively
+/// feasible designs) or does after every feasible step (plain DS-RMPC). Whether it held, the
+/// failed premises and the evidence; `None` when the design does not enforce the region.
+fn region_promise(
+    design: &TrackingDesign,
+    st: &ControllerStatistics,
+    premises: &Premises,
+) -> Option<(bool, Vec<String>, String)> {
+    let region_enforcement = design.region_enforcement();
+    if !matches!(
+        region_enforcement,
+        RegionEnforcement::Enforced | RegionEnforcement::EnforcedAtFeasibleSteps
+    ) {
+        return None;
+    }
+    let worst = st.region_outside_rate.iter().copied().fold(0.0, f64::max);
+    let infeasible = (region_enforcement == RegionEnforcement::EnforcedAtFeasibleSteps
+        && st.infeasible_steps > 0)
+        .then(|| format!("{} infeasible OCPs", st.infeasible_steps));
+    let mut c = Vec::new();
+    if premises.d_left {
+        c.push("d left D".to_string());
+    }
+    if premises.w_left {
+        c.push("w left W".to_string());
+    }
+    c.extend(infeasible);
+    Some((
+        worst == 0.0,
+        c,
+        format!(
+            "{}: largest per-step rate outside {:.4}, largest excursion {}",
+            region_enforcement.name(),
+            worst,
+            Num(st.region_max_excursion)
+        ),
+    ))
+}
+
+/// The chance-constraint test (11): the least likely violation count over the rows with
+/// ε_j > 0 and the steps k ≥ 1, against the Bonferroni threshold δ/(T·r). Whether it passed
+/// and the evidence.
+fn chance_evidence(
+    st: &ControllerStatistics,
+    c: &crate::design::Constraints,
+    runs: usize,
+    steps: usize,
+) -> (bool, String) {
+    let chance_rows = c.eps_x.iter().filter(|&&e| e > 0.0).count();
+    let threshold = VERIFY_DELTA / (steps.max(1) * chance_rows.max(1)) as f64;
+    let mut worst: Option<(usize, usize, usize, f64)> = None;
+    for (j, rates) in st.violation_rate.iter().enumerate() {
+        let eps = c.eps_x[j];
+        if eps == 0.0 {
+            continue;
+        }
+        for (k, r) in rates.iter().enumerate().skip(1) {
+            let count = (r * runs as f64).round() as usize;
+            let tail = binomial_upper_tail(count, runs, eps);
+            if worst.map(|w| tail < w.3).unwrap_or(true) {
+                worst = Some((j, k, count, tail));
+            }
+        }
+    }
+    match worst {
+        Some((j, k, count, tail)) => (
+            tail >= threshold,
+            format!(
+                "least likely: {} at k = {k}, {count}/{runs} violations (rate {:.3}, epsilon {}), P[Bin >= count] = {:.2e} vs threshold {:.2e}",
+                c.state_row_name(j),
+                count as f64 / runs as f64,
+                Num(c.eps_x[j]),
+                tail,
+                threshold
+            ),
+        ),
+        None => (true, "no steps".into()),
+    }
+}
+
 /// `P[Bin(n, eps) ≥ c]`.
 pub fn binomial_upper_tail(c: usize, n: usize, eps: f64) -> f64 {
     if c == 0 {
@@ -207,241 +550,13 @@ pub fn verify_cancellable(
         builder = builder.controllers(controllers);
     }
     let study = builder.run()?;
-    let runs = scenario.simulation.runs;
-    let c = &scenario.problem.constraints;
-    let steps = scenario.simulation.steps;
-    let chance_rows = c.eps_x.iter().filter(|&&e| e > 0.0).count();
-    let threshold = VERIFY_DELTA / (steps.max(1) * chance_rows.max(1)) as f64;
-    let d_is_zero = scenario
-        .problem
-        .d_set
-        .bounding_box()
-        .map(|b| b.lower().amax() == 0.0 && b.upper().amax() == 0.0)
-        .unwrap_or(false);
-    let w_outside = scenario.problem.w.outside_probability();
     let mut promises = Vec::new();
     for (design, (name, st)) in study.designs.iter().zip(study.statistics.iter()) {
-        promises.push(Promise {
-            controller: name.clone(),
-            promise: "no hard input violation".into(),
-            holds: st.input_violations == 0,
-            applies: true,
-            conditional: false,
-            conditions: Vec::new(),
-            detail: format!(
-                "{} violating steps; {} infeasible OCPs handled by the fallback policy",
-                st.input_violations, st.infeasible_steps
-            ),
-            probability: None,
-        });
-        let region_enforcement = design.region_enforcement();
-        let d_left = st.d_outside_rate.iter().any(|&r| r > 0.0);
-        let mut left_note = if d_left {
-            format!(
-                "; the true mismatch left D (in up to {:.1} % of the realizations per step, largest excursion {})",
-                100.0 * st.d_outside_rate.iter().copied().fold(0.0, f64::max),
-                Num(st.d_max_excursion)
-            )
-        } else {
-            String::new()
-        };
-        let w_left = st.w_outside_rate.iter().any(|&r| r > 0.0);
-        if w_left {
-            left_note.push_str(&format!(
-                "; the plant's noise left W (in up to {:.1} % of the realizations per step, largest excursion {})",
-                100.0 * st.w_outside_rate.iter().copied().fold(0.0, f64::max),
-                Num(st.w_max_excursion)
-            ));
-        }
-        // D holds only over its operating region: leaving it drops the premise of D even where
-        // d_k happened to stay inside (which the check of d above would not see as a failure).
-        let region_left = st.region_outside_rate.iter().any(|&r| r > 0.0);
-        if region_left {
-            left_note.push_str(&format!(
-                "; (x_k, u_k) left the operating region D was derived over (in up to {:.1} % of the realizations per step, largest excursion {})",
-                100.0 * st.region_outside_rate.iter().copied().fold(0.0, f64::max),
-                Num(st.region_max_excursion)
-            ));
-        }
-        // The premises every promise below rests on, as far as the study saw them fail.
-        let premises = |extra: &[Option<String>]| -> Vec<String> {
-            let mut c = Vec::new();
-            if d_left {
-                c.push("d left D".to_string());
-            }
-            if region_left {
-                c.push("x left D's region".to_string());
-            }
-            if w_left {
-                c.push("w left W".to_string());
-            }
-            c.extend(extra.iter().flatten().cloned());
-            c
-        };
-        let promise =
-            |text: &str, holds: bool, applies: bool, conditions: Vec<String>, detail: String| {
-                Promise {
-                    controller: name.clone(),
-                    promise: text.into(),
-                    holds: holds || !applies,
-                    applies,
-                    conditional: !conditions.is_empty(),
-                    conditions,
-                    detail,
-                    probability: None,
-                }
-            };
-        // The promises for every w ∈ W, qualified when W holds only in probability.
-        let w_sure = |mut p: Promise| {
-            p.probability = w_outside.map(|_| scenario.problem.w.inside_probability(steps));
-            p
-        };
-        // The region's rows are hard rows tightened for D ⊕ W: x_k stays in the region
-        // (recursively feasible designs) or does after every feasible step (plain DS-RMPC).
-        if matches!(
-            region_enforcement,
-            RegionEnforcement::Enforced | RegionEnforcement::EnforcedAtFeasibleSteps
-        ) {
-            let worst = st.region_outside_rate.iter().copied().fold(0.0, f64::max);
-            let infeasible = (region_enforcement == RegionEnforcement::EnforcedAtFeasibleSteps
-                && st.infeasible_steps > 0)
-                .then(|| format!("{} infeasible OCPs", st.infeasible_steps));
-            let mut c = Vec::new();
-            if d_left {
-                c.push("d left D".to_string());
-            }
-            if w_left {
-                c.push("w left W".to_string());
-            }
-            c.extend(infeasible);
-            promises.push(w_sure(promise(
-                "x_k stays in the operating region D was derived over, at every k >= 1",
-                worst == 0.0,
-                true,
-                c,
-                format!(
-                    "{}: largest per-step rate outside {:.4}, largest excursion {}",
-                    region_enforcement.name(),
-                    worst,
-                    Num(st.region_max_excursion)
-                ),
-            )));
-        }
-        match design.kind {
-            Some(ControllerKind::Rtmpc) => {
-                let worst = st
-                    .violation_rate
-                    .iter()
-                    .flat_map(|r| r.iter().skip(1))
-                    .copied()
-                    .fold(0.0, f64::max);
-                promises.push(w_sure(promise(
-                    "no state constraint violated at any k >= 1",
-                    worst == 0.0,
-                    true,
-                    premises(&[]),
-                    format!("largest per-step violation rate {:.4}{left_note}", worst),
-                )));
-            }
-            Some(
-                ControllerKind::Dsrmpc
-                | ControllerKind::DsrmpcRecursive
-                | ControllerKind::DsrmpcFirstStep
-                | ControllerKind::Smpc,
-            ) => {
-                let recursive = matches!(
-                    design.recursion,
-                    Some(Recursion::Recursive | Recursion::FirstStep)
-                );
-                if recursive {
-                    // Stochastic MPC's certificate covers z_1 + W only: with a mismatch the
-                    // successor state can leave it, and the promise is not made.
-                    let applies = design.kind != Some(ControllerKind::Smpc) || d_is_zero;
-                    promises.push(w_sure(promise(
-                        "recursive feasibility: the OCP, feasible at x0, stays feasible (Section 4.5)",
-                        st.infeasible_steps == 0,
-                        applies,
-                        premises(&[]),
-                        if applies {
-                            format!(
-                                "{} infeasible OCPs in {runs} realizations{left_note}",
-                                st.infeasible_steps
-                            )
-                        } else {
-                            format!(
-                                "{} infeasible OCPs in {runs} realizations; its certificate covers w only, and D is not {{0}}",
-                                st.infeasible_steps
-                            )
-                        },
-                    )));
-                }
-                let mut worst: Option<(usize, usize, usize, f64)> = None;
-                for (j, rates) in st.violation_rate.iter().enumerate() {
-                    let eps = c.eps_x[j];
-                    if eps == 0.0 {
-                        continue;
-                    }
-                    for (k, r) in rates.iter().enumerate().skip(1) {
-                        let count = (r * runs as f64).round() as usize;
-                        let tail = binomial_upper_tail(count, runs, eps);
-                        if worst.map(|w| tail < w.3).unwrap_or(true) {
-                            worst = Some((j, k, count, tail));
-                        }
-                    }
-                }
-                let (holds, detail) = match worst {
-                    Some((j, k, count, tail)) => (
-                        tail >= threshold,
-                        format!(
-                            "least likely: {} at k = {k}, {count}/{runs} violations (rate {:.3}, epsilon {}), P[Bin >= count] = {:.2e} vs threshold {:.2e}",
-                            c.state_row_name(j),
-                            count as f64 / runs as f64,
-                            Num(c.eps_x[j]),
-                            tail,
-                            threshold
-                        ),
-                    ),
-                    None => (true, "no steps".into()),
-                };
-                // Stochastic MPC designs for w alone: with a mismatch D ≠ {0} its tubes do not
-                // cover d, and it promises nothing about the closed loop with d.
-                let applies = design.kind.is_some_and(ControllerKind::is_dsrmpc) || d_is_zero;
-                // Without a recursion guarantee, (11) bounds the violation probability of the
-                // plan the OCP found: at a step where it was infeasible the fallback acts and
-                // nothing is promised. The per-step ε is then a promise at feasible steps only.
-                let infeasible = (!recursive && st.infeasible_steps > 0)
-                    .then(|| format!("{} infeasible OCPs", st.infeasible_steps));
-                let (tube_failed, tube_note) =
-                    tightening_check(st, &c.eps_x, scenario.plant.noise.is_some());
-                let infeasible_note = if infeasible.is_some() {
-                    format!(
-                        "; the OCP was infeasible at {} of {} steps, where the fallback acted: epsilon is promised at feasible steps only",
-                        st.infeasible_steps,
-                        runs * steps
-                    )
-                } else {
-                    String::new()
-                };
-                promises.push(promise(
-                    "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1",
-                    holds,
-                    applies,
-                    if applies {
-                        premises(&[infeasible, tube_failed])
-                    } else {
-                        Vec::new()
-                    },
-                    if applies {
-                        format!("{detail}{infeasible_note}{tube_note}{left_note}")
-                    } else {
-                        format!("{detail}; its tubes cover w only, and D is not {{0}}")
-                    },
-                ));
-            }
-            // Nominal MPC promises nothing about the closed loop; nor does a user's family.
-            Some(ControllerKind::Nominal) | None => {}
-        }
+        promises.extend(promises_of(scenario, design, name, st));
     }
+    let runs = scenario.simulation.runs;
+    let steps = scenario.simulation.steps;
+    let w_outside = scenario.problem.w.outside_probability();
     Ok(VerifyReport {
         runs,
         steps,

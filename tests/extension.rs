@@ -7,8 +7,8 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector};
 
 use dsmpc::controller::{
-    Controller, ControllerError, ControllerFamily, ControllerKind, Specification, StepStatus,
-    TrackingDesign, TrackingMpc, TrackingSpec,
+    Controller, ControllerError, ControllerFamily, ControllerKind, Coverage, Guarantee,
+    Specification, StepStatus, TrackingDesign, TrackingMpc, TrackingSpec,
 };
 use dsmpc::design::{DesignError, FeedbackDesign, Problem};
 use dsmpc::estimator::{DisturbanceEstimator, EstimatorSettings};
@@ -22,6 +22,7 @@ use dsmpc::sim::{
     disturbance_sequence, monte_carlo, simulate, ControllerFactory, MonteCarloOptions,
 };
 use dsmpc::study::{factory, stats_context};
+use dsmpc::verify::{promises_of, Promise};
 
 /// A built-in's feedback and specification under another name, not claiming to be the built-in.
 struct Renamed(ControllerKind);
@@ -533,4 +534,145 @@ fn a_faulty_user_estimator_gives_an_error_not_a_panic() {
 
 fn nan_value(n: usize) -> DVector<f64> {
     DVector::from_element(n, f64::NAN)
+}
+
+/// Nominal MPC's specification (no back-off) claiming DS-RMPC's chance constraints: a promise
+/// its OCP was not derived for, which `verify` must find broken from the closed loop.
+struct Overclaiming;
+
+impl ControllerFamily for Overclaiming {
+    fn name(&self) -> &str {
+        "overclaiming"
+    }
+    fn label(&self) -> &str {
+        "Nominal MPC claiming chance constraints"
+    }
+    fn specify(
+        &self,
+        problem: &Problem,
+        fb: &FeedbackDesign,
+    ) -> Result<Specification, DesignError> {
+        Ok(ControllerKind::Nominal
+            .specify(problem, fb)?
+            .with_guarantees(vec![Guarantee::ChanceConstraints {
+                covers: Coverage::MismatchAndNoise,
+            }]))
+    }
+}
+
+/// The study of `designs` on `sc` and the promises `verify` checks for each.
+fn checked_promises(sc: &Scenario, designs: &[Arc<TrackingDesign>]) -> Vec<Vec<Promise>> {
+    let factories: Vec<ControllerFactory> = designs
+        .iter()
+        .map(|d| factory(d, QpBackend::default()))
+        .collect();
+    let result = monte_carlo(
+        &factories,
+        &sc.plant,
+        sc.problem.model.c(),
+        sc.problem.model.d(),
+        sc.plant.noise_or(&sc.problem.w),
+        &sc.simulation,
+        &stats_context(sc).unwrap(),
+        &MonteCarloOptions::default(),
+        &|| {},
+    )
+    .unwrap();
+    designs
+        .iter()
+        .zip(&result.accumulators)
+        .map(|(d, (name, acc))| promises_of(sc, d, name, &acc.finish()))
+        .collect()
+}
+
+/// A user's family is verified by the guarantees it declares, not by being a built-in: the
+/// renamed DS-RMPC inherits DS-RMPC's promise, which holds; a family claiming chance
+/// constraints for a nominal OCP is found broken; one declaring nothing gets only the input
+/// promise.
+#[test]
+fn a_user_family_is_verified_by_its_declared_guarantees() {
+    let mut sc = dcdc();
+    sc.simulation.runs = 300;
+    let pr = &sc.problem;
+    let chance = Guarantee::ChanceConstraints {
+        covers: Coverage::MismatchAndNoise,
+    };
+    let renamed = TrackingDesign::from_family(pr, &Renamed(ControllerKind::Dsrmpc)).unwrap();
+    assert_eq!(renamed.guarantees(), [chance]);
+    let over = TrackingDesign::from_family(pr, &Overclaiming).unwrap();
+    let quiet = TrackingDesign::from_family(
+        pr,
+        &FractionOfBounds {
+            beta: 0.1,
+            estimate: true,
+        },
+    )
+    .unwrap();
+    assert!(quiet.guarantees().is_empty());
+    let designs = [Arc::new(renamed), Arc::new(over), Arc::new(quiet)];
+    let checked = checked_promises(&sc, &designs);
+    let texts = |p: &[Promise]| p.iter().map(|p| p.promise.clone()).collect::<Vec<_>>();
+    let chance_text = "chance constraints P[h'x_k <= f] >= 1 - epsilon at every k >= 1";
+    assert_eq!(
+        texts(&checked[0]),
+        ["no hard input violation", chance_text],
+        "{:?}",
+        checked[0]
+    );
+    assert!(
+        checked[0].iter().all(|p| p.holds && p.applies),
+        "{:?}",
+        checked[0]
+    );
+    let broken = &checked[1][1];
+    assert_eq!(broken.promise, chance_text);
+    assert!(
+        broken.applies && !broken.holds && !broken.conditional,
+        "{broken:?}"
+    );
+    assert_eq!(texts(&checked[2]), ["no hard input violation"]);
+}
+
+/// The built-in controllers declare what the paper proves for them.
+#[test]
+fn the_built_in_guarantees() {
+    // The recursive variants need the smaller mismatch of this scenario to fit DC-DC.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/dcdc_recursive.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let sc = Scenario::from_toml_str(&text, path).unwrap();
+    let g = |k| {
+        TrackingDesign::new(&sc.problem, k)
+            .unwrap()
+            .guarantees()
+            .to_vec()
+    };
+    let (both, noise) = (Coverage::MismatchAndNoise, Coverage::NoiseOnly);
+    assert_eq!(
+        g(ControllerKind::Dsrmpc),
+        [Guarantee::ChanceConstraints { covers: both }]
+    );
+    for k in [
+        ControllerKind::DsrmpcRecursive,
+        ControllerKind::DsrmpcFirstStep,
+    ] {
+        assert_eq!(
+            g(k),
+            [
+                Guarantee::RecursiveFeasibility { covers: both },
+                Guarantee::ChanceConstraints { covers: both }
+            ]
+        );
+    }
+    assert_eq!(
+        g(ControllerKind::Smpc),
+        [
+            Guarantee::RecursiveFeasibility { covers: noise },
+            Guarantee::ChanceConstraints { covers: noise }
+        ]
+    );
+    assert_eq!(
+        g(ControllerKind::Rtmpc),
+        [Guarantee::RobustStateConstraints]
+    );
+    assert!(g(ControllerKind::Nominal).is_empty());
 }

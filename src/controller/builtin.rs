@@ -3,6 +3,7 @@
 //! stochastic MPC in `smpc.rs`, nominal MPC in `nominal.rs`).
 
 use super::family::{ControllerFamily, Specification};
+use super::guarantee::{Coverage, Guarantee};
 use super::kind::ControllerKind;
 use crate::design::{
     feedback_design, tube_feedback_design, DesignError, FeedbackDesign, Problem, Recursion,
@@ -29,19 +30,32 @@ impl ControllerKind {
                     Recursion::Plain => None,
                     _ => Some(super::dsrmpc::recursive(problem, fb, &t, false)?),
                 };
+                let covers = Coverage::MismatchAndNoise;
+                let mut guarantees = Vec::with_capacity(2);
+                if rec.is_some() {
+                    guarantees.push(Guarantee::RecursiveFeasibility { covers });
+                }
+                guarantees.push(Guarantee::ChanceConstraints { covers });
                 Specification {
                     tracking: super::dsrmpc::spec(&t, recursion, rec),
                     tubes: Some(t),
                     rpi: None,
+                    guarantees,
                 }
             }
             Self::Smpc => {
                 let t = super::smpc::tubes(problem, fb, shared)?;
                 let rec = super::dsrmpc::recursive(problem, fb, &t, true)?;
+                // Its certificate and tubes are for w alone (Lorenzen et al. 2017).
+                let covers = Coverage::NoiseOnly;
                 Specification {
                     tracking: super::smpc::spec(&t, rec),
                     tubes: Some(t),
                     rpi: None,
+                    guarantees: vec![
+                        Guarantee::RecursiveFeasibility { covers },
+                        Guarantee::ChanceConstraints { covers },
+                    ],
                 }
             }
             Self::Rtmpc => {
@@ -50,6 +64,7 @@ impl ControllerKind {
                     tracking: super::rtmpc::spec(problem, fb, &e)?,
                     tubes: None,
                     rpi: Some(e),
+                    guarantees: vec![Guarantee::RobustStateConstraints],
                 }
             }
             Self::Nominal => Specification::new(super::nominal::spec(problem)),

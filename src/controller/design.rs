@@ -13,6 +13,7 @@ use serde::Serialize;
 use super::admissible::{admissible_setpoints, AdmissibleSetpoints};
 use super::certificate::{certificate_constraints, first_step_constraints, recursion_context};
 use super::family::{ControllerFamily, Specification};
+use super::guarantee::Guarantee;
 use super::kind::ControllerKind;
 use super::spec::{InitialSet, TrackingSpec, GENERATOR_RIDGE};
 use super::spec_check::{check_feedback, check_spec, check_tightened};
@@ -142,6 +143,9 @@ pub struct TrackingDesign {
     pub certificate: Option<Certificate>,
     /// Where the design's time went.
     pub timings: DesignTimings,
+    /// What the controller promises ([`Specification::guarantees`]); read through
+    /// [`TrackingDesign::guarantees`].
+    pub(super) guarantees: Vec<Guarantee>,
     #[serde(skip)]
     pub(super) target: TargetCalculator,
     #[serde(skip)]
@@ -257,6 +261,7 @@ impl TrackingDesign {
             tracking: spec,
             tubes,
             rpi,
+            guarantees,
         } = specification;
         let name = family.name();
         problem.validate()?;
@@ -265,7 +270,6 @@ impl TrackingDesign {
         let kind = family.builtin();
         let s = &problem.controller;
         let model = &problem.model;
-        let (n, m) = (model.n_states(), model.n_inputs());
         let n_horizon = s.horizon;
         let target = TargetCalculator::new(model, &s.r)?;
         let started = Instant::now();
@@ -300,29 +304,8 @@ impl TrackingDesign {
             &t_weight,
         )?;
 
-        // The unconstrained closed-loop gain u = F x + F_θ θ, for the offset correction.
-        let umap = qp
-            .unconstrained_map()
-            .ok_or_else(|| DesignError::Settings {
-                key: "controller".into(),
-                reason: "the OCP Hessian is singular (check R > 0 and T > 0)".into(),
-            })?;
-        // u = K(x − z_0) + v_0 = K x + c_0 also when z_0 is free, so F = K + ∂c_0/∂x.
-        let mut unconstrained_gain = fb.k.clone();
-        unconstrained_gain += umap.view((nz0, 0), (m, n));
-        let offset_gain = if spec.estimate_disturbance {
-            match s.offset_correction {
-                OffsetCorrection::ClosedLoop => offset_matrix(model, &unconstrained_gain)?,
-                OffsetCorrection::Lqr => offset_matrix(model, &fb.k)?,
-            }
-        } else {
-            DMatrix::zeros(model.n_outputs(), n)
-        };
-        let estimator_proto = if spec.estimate_disturbance {
-            build_estimator(problem)?
-        } else {
-            Estimator::None(NoEstimator::new(n))
-        };
+        let (unconstrained_gain, offset_gain, estimator_proto) =
+            offset_correction(problem, &fb, &qp, nz0, spec.estimate_disturbance)?;
         // DS-RMPC names its recursion also when plain; a user's family by its specification.
         let recursion = match kind {
             Some(k) => k.recursion(problem.controller.dsrmpc_recursion),
@@ -365,6 +348,7 @@ impl TrackingDesign {
             admissible_setpoints,
             terminal,
             target,
+            guarantees,
             problem: problem.clone(),
             estimator_proto,
         })
@@ -380,10 +364,53 @@ impl TrackingDesign {
         &self.problem
     }
 
+    /// What the controller promises about the closed loop, as its family declared it
+    /// ([`Specification::guarantees`]): what `verify` tests.
+    pub fn guarantees(&self) -> &[Guarantee] {
+        &self.guarantees
+    }
+
     /// A fresh estimator for one closed loop.
     pub fn estimator(&self) -> Estimator {
         self.estimator_proto.clone()
     }
+}
+
+/// The setpoint shift (20) of a design: the gain F of the unconstrained OCP
+/// (u = F x + F_θ θ), G_off of s = s_des − G_off d̂ for the settings' offset correction, and
+/// the estimator of d̂ (zero and none when the specification does not estimate d).
+fn offset_correction(
+    problem: &Problem,
+    fb: &FeedbackDesign,
+    qp: &CondensedQp,
+    nz0: usize,
+    estimate: bool,
+) -> Result<(DMatrix<f64>, DMatrix<f64>, Estimator), DesignError> {
+    let model = &problem.model;
+    let (n, m) = (model.n_states(), model.n_inputs());
+    let umap = qp
+        .unconstrained_map()
+        .ok_or_else(|| DesignError::Settings {
+            key: "controller".into(),
+            reason: "the OCP Hessian is singular (check R > 0 and T > 0)".into(),
+        })?;
+    // u = K(x − z_0) + v_0 = K x + c_0 also when z_0 is free, so F = K + ∂c_0/∂x.
+    let mut unconstrained_gain = fb.k.clone();
+    unconstrained_gain += umap.view((nz0, 0), (m, n));
+    let offset_gain = if estimate {
+        match problem.controller.offset_correction {
+            OffsetCorrection::ClosedLoop => offset_matrix(model, &unconstrained_gain)?,
+            OffsetCorrection::Lqr => offset_matrix(model, &fb.k)?,
+        }
+    } else {
+        DMatrix::zeros(model.n_outputs(), n)
+    };
+    let estimator = if estimate {
+        build_estimator(problem)?
+    } else {
+        Estimator::None(NoEstimator::new(n))
+    };
+    Ok((unconstrained_gain, offset_gain, estimator))
 }
 
 /// The weight of ½ρ‖(c', θ̃')‖² on the certificate plan of [`Recursion::FirstStep`], relative
@@ -535,6 +562,68 @@ fn terminal_sets(
     Ok((terminal, certificate_terminal))
 }
 
+/// The plan's nominal initial state z_0 as an affine map of (y, p): x_k, or a decision
+/// variable of tube MPC with its constraint x_k − z_0 ∈ E pushed onto `constraints` (in
+/// half-space form, or through the generator weights ξ in the first `nz0` entries of y).
+fn initial_plan_state(
+    initial_set: Option<&InitialSet>,
+    x: &Affine,
+    nz0: usize,
+    constraints: &mut Vec<(Affine, DVector<f64>)>,
+) -> Affine {
+    let (n, ny, np) = (x.y.nrows(), x.y.ncols(), x.p.ncols());
+    match initial_set {
+        Some(InitialSet::Halfspaces { h, rhs }) => {
+            let z0 = Affine::y_block(0, n, ny, np);
+            constraints.push((x.sub(&z0).premul(h), rhs.clone()));
+            z0
+        }
+        Some(InitialSet::Generators {
+            matrix,
+            block_a,
+            block_b,
+        }) => {
+            for i in 0..nz0 / n {
+                constraints.push((
+                    Affine::y_block(i * n, n, ny, np).premul(block_a),
+                    block_b.clone(),
+                ));
+            }
+            let mut z0 = x.clone();
+            z0.y.columns_mut(0, nz0).copy_from(&(-matrix));
+            z0
+        }
+        None => x.clone(),
+    }
+}
+
+/// The ridges that keep the Hessian positive definite where the cost (16) does not reach:
+/// the certificate plan's variables from `certificate_offset` on ([`CERTIFICATE_RIDGE`]) and
+/// the generator weights in the first `nz0` entries ([`GENERATOR_RIDGE`]), each relative to
+/// the largest diagonal entry of the block it is scaled by.
+fn add_ridges(
+    qp: &mut CondensedQp,
+    initial_set: Option<&InitialSet>,
+    nz0: usize,
+    certificate_offset: Option<usize>,
+) {
+    let ny = qp.hessian.nrows();
+    if let Some(off) = certificate_offset {
+        let top = (nz0..off).map(|j| qp.hessian[(j, j)]).fold(0.0, f64::max);
+        let ridge = CERTIFICATE_RIDGE * top.max(f64::MIN_POSITIVE);
+        for j in off..ny {
+            qp.hessian[(j, j)] += ridge;
+        }
+    }
+    if let Some(InitialSet::Generators { .. }) = initial_set {
+        let top = (0..nz0).map(|j| qp.hessian[(j, j)]).fold(0.0, f64::max);
+        let ridge = GENERATOR_RIDGE * top.max(f64::MIN_POSITIVE);
+        for j in 0..nz0 {
+            qp.hessian[(j, j)] += ridge;
+        }
+    }
+}
+
 /// The condensed OCP (17) of a specification, and where its blocks sit in y.
 struct CondensedOcp {
     qp: CondensedQp,
@@ -576,29 +665,7 @@ fn condense(
     let x_bar = theta.premul(target.mx());
     let mut residuals = Vec::new();
     let mut constraints = Vec::new();
-    let mut z = match &spec.initial_set {
-        Some(InitialSet::Halfspaces { h, rhs }) => {
-            let z0 = Affine::y_block(0, n, ny, np);
-            constraints.push((x.sub(&z0).premul(h), rhs.clone()));
-            z0
-        }
-        Some(InitialSet::Generators {
-            matrix,
-            block_a,
-            block_b,
-        }) => {
-            for i in 0..nz0 / n {
-                constraints.push((
-                    Affine::y_block(i * n, n, ny, np).premul(block_a),
-                    block_b.clone(),
-                ));
-            }
-            let mut z0 = x.clone();
-            z0.y.columns_mut(0, nz0).copy_from(&(-matrix));
-            z0
-        }
-        None => x.clone(),
-    };
+    let mut z = initial_plan_state(spec.initial_set.as_ref(), &x, nz0, &mut constraints);
     let nominal_start = spec.initial_set.as_ref().map(|_| z.clone());
     let mut zs = vec![z.clone()];
     let mut vs = Vec::new();
@@ -645,21 +712,7 @@ fn condense(
         )?;
     }
     let mut qp = CondensedQp::build(&residuals, &constraints, ny, np);
-    if let Some(off) = certificate_offset {
-        let top = (nz0..off).map(|j| qp.hessian[(j, j)]).fold(0.0, f64::max);
-        let ridge = CERTIFICATE_RIDGE * top.max(f64::MIN_POSITIVE);
-        for j in off..ny {
-            qp.hessian[(j, j)] += ridge;
-        }
-    }
-    if let Some(InitialSet::Generators { .. }) = &spec.initial_set {
-        let top = (0..nz0).map(|j| qp.hessian[(j, j)]).fold(0.0, f64::max);
-        let ridge = GENERATOR_RIDGE * top.max(f64::MIN_POSITIVE);
-        for j in 0..nz0 {
-            qp.hessian[(j, j)] += ridge;
-        }
-    }
-
+    add_ridges(&mut qp, spec.initial_set.as_ref(), nz0, certificate_offset);
     Ok(CondensedOcp {
         qp,
         nominal_start,

@@ -9,6 +9,7 @@
 //! the trait); a user adds one by implementing the trait on a type of their own, without
 //! editing the crate (see `examples/custom_controller.rs`).
 
+use super::guarantee::Guarantee;
 use super::kind::ControllerKind;
 use super::spec::TrackingSpec;
 use crate::design::{feedback_design, DesignError, FeedbackDesign, Problem};
@@ -27,16 +28,28 @@ pub struct Specification {
     /// plane show it). The OCP uses only `tracking` (E enters it through
     /// [`TrackingSpec::initial_set`]).
     pub rpi: Option<RpiSet>,
+    /// What the controller promises about the closed loop ([`Guarantee`]): what `verify`
+    /// tests and the reports list. Empty: no promise beyond inputs in U (nominal MPC, and a
+    /// user's family until it declares one).
+    pub guarantees: Vec<Guarantee>,
 }
 
 impl Specification {
-    /// A specification without tubes or RPI set to report.
+    /// A specification without tubes or RPI set to report, and without guarantees.
     pub fn new(tracking: TrackingSpec) -> Self {
         Self {
             tracking,
             tubes: None,
             rpi: None,
+            guarantees: Vec::new(),
         }
+    }
+
+    /// The same specification, promising `guarantees` ([`Specification::guarantees`]).
+    #[must_use]
+    pub fn with_guarantees(mut self, guarantees: Vec<Guarantee>) -> Self {
+        self.guarantees = guarantees;
+        self
     }
 }
 

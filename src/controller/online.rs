@@ -46,7 +46,7 @@ pub struct TrackingMpc {
     /// Whether the estimate is checked for NaN and infinite entries (a user's estimator).
     check_estimate: bool,
     /// The projection onto U of the fallback policy and of the safe input.
-    projector: Option<InputProjector>,
+    projector: InputProjector,
     ws: StepWorkspace,
 }
 
@@ -196,7 +196,7 @@ impl TrackingMpcBuilder {
             use_backup,
             estimator,
             check_estimate,
-            projector: Some(projector),
+            projector,
             ws: StepWorkspace::new(&design),
             design,
         })
@@ -333,13 +333,10 @@ impl Controller for TrackingMpc {
         // gets U's Chebyshev centre, and neither the estimator nor the warm start sees it.
         let bad_x = !x.iter().all(|v| v.is_finite());
         if bad_x || !setpoint.iter().all(|v| v.is_finite()) {
-            let safe = self.projector.as_ref().is_some_and(|p| p.safe_input(u));
-            if !safe {
+            if !self.projector.safe_input(u) {
                 // U without a Chebyshev centre (unbounded): the point of U nearest to 0.
                 u.fill(0.0);
-                if let Some(p) = self.projector.as_mut() {
-                    p.project(u);
-                }
+                self.projector.project(u);
             }
             // The previous plan stays (a later fallback still shifts it); only this step has
             // no plan of its own to report.
@@ -408,11 +405,9 @@ impl Controller for TrackingMpc {
             // The QP's rows hold to a tolerance relative to their terms, which for a huge state
             // (1e16) is far beyond U's bounds (u = 1.8e15 against |u| <= 0.8 came out): the
             // input is checked against U itself and clipped into it, counted.
-            if let Some(p) = self.projector.as_mut() {
-                if !p.admissible(u) {
-                    p.project(u);
-                    clipped = true;
-                }
+            if !self.projector.admissible(u) {
+                self.projector.project(u);
+                clipped = true;
             }
             StepStatus::Optimal
         } else {
@@ -446,11 +441,9 @@ impl Controller for TrackingMpc {
                 u.gemv(1.0, d.target.mu(), &self.ws.theta, 0.0);
                 u.gemv(1.0, &d.feedback.k, &self.ws.xs, 1.0);
             }
-            if let Some(p) = self.projector.as_mut() {
-                let before = p.clipped();
-                p.project(u);
-                clipped = p.clipped() > before;
-            }
+            let before = self.projector.clipped();
+            self.projector.project(u);
+            clipped = self.projector.clipped() > before;
             StepStatus::Fallback
         };
         self.estimator.apply(u);
