@@ -77,6 +77,7 @@ pub mod linalg;
 pub mod model;
 pub mod plant;
 pub mod prelude;
+mod problem;
 pub mod qp;
 pub mod report;
 pub mod scenario;

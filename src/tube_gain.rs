@@ -16,8 +16,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::design::Problem;
 use crate::linalg::spectral_radius;
+use crate::problem::Problem;
 use crate::sets::SupportFunction;
 
 /// The search keeps ρ(A + BK) at most this, or the LQR gain's ρ if that is larger.
@@ -91,38 +91,7 @@ pub fn min_tightening_gain(problem: &Problem, start: &DMatrix<f64>) -> (DMatrix<
         }
         tightening_ratio(problem, &k)
     };
-    let x0: Vec<f64> = start.as_slice().to_vec();
-    // Initial simplex: the start and one step along each entry, a fifth of the entry, at
-    // least a twentieth of the entry's natural size |K|_row i · |K|_column j / |K|_max. That
-    // size scales like the entry when inputs and states change units (K' = S_u K S_x⁻¹), so
-    // the search, whose moves are affine, finds the same gain in any units; one size for all
-    // entries (|K|_max) did not ( robust tube MPC's α differed by 9 % between two
-    // statements of DC-DC).
-    let top = start.amax();
-    let natural = |e: usize| -> f64 {
-        let (i, j) = (e % m, e / m);
-        let size = if top > 0.0 && top.is_finite() {
-            start.row(i).amax() * start.column(j).amax() / top
-        } else {
-            0.0
-        };
-        // An entry in a zero row or column of K has no natural size: the gain's, so that the
-        // search still moves it (1e-3 for K = 0).
-        if size > 0.0 {
-            size
-        } else if top > 0.0 && top.is_finite() {
-            top
-        } else {
-            1e-3
-        }
-    };
-    let mut pts: Vec<(Vec<f64>, f64)> = vec![(x0.clone(), f(&x0))];
-    for e in 0..dim {
-        let mut x = x0.clone();
-        x[e] += (0.2 * x0[e].abs()).max(0.05 * natural(e));
-        let v = f(&x);
-        pts.push((x, v));
-    }
+    let mut pts = initial_simplex(start, &f);
     for _ in 0..ITERATIONS_PER_ENTRY * dim {
         pts.sort_by(|a, b| a.1.total_cmp(&b.1));
         let (best, worst) = (pts[0].1, pts[dim].1);
@@ -169,4 +138,44 @@ pub fn min_tightening_gain(problem: &Problem, start: &DMatrix<f64>) -> (DMatrix<
     pts.sort_by(|a, b| a.1.total_cmp(&b.1));
     let (x, v) = pts.swap_remove(0);
     (DMatrix::from_column_slice(m, n, &x), v)
+}
+
+/// The search's first simplex, each point with its value: `start` and one step along each
+/// entry of K.
+fn initial_simplex(start: &DMatrix<f64>, f: &impl Fn(&[f64]) -> f64) -> Vec<(Vec<f64>, f64)> {
+    let (m, n) = start.shape();
+    let dim = m * n;
+    let x0: Vec<f64> = start.as_slice().to_vec();
+    // Initial simplex: the start and one step along each entry, a fifth of the entry, at
+    // least a twentieth of the entry's natural size |K|_row i · |K|_column j / |K|_max. That
+    // size scales like the entry when inputs and states change units (K' = S_u K S_x⁻¹), so
+    // the search, whose moves are affine, finds the same gain in any units; one size for all
+    // entries (|K|_max) did not ( robust tube MPC's α differed by 9 % between two
+    // statements of DC-DC).
+    let top = start.amax();
+    let natural = |e: usize| -> f64 {
+        let (i, j) = (e % m, e / m);
+        let size = if top > 0.0 && top.is_finite() {
+            start.row(i).amax() * start.column(j).amax() / top
+        } else {
+            0.0
+        };
+        // An entry in a zero row or column of K has no natural size: the gain's, so that the
+        // search still moves it (1e-3 for K = 0).
+        if size > 0.0 {
+            size
+        } else if top > 0.0 && top.is_finite() {
+            top
+        } else {
+            1e-3
+        }
+    };
+    let mut pts: Vec<(Vec<f64>, f64)> = vec![(x0.clone(), f(&x0))];
+    for e in 0..dim {
+        let mut x = x0.clone();
+        x[e] += (0.2 * x0[e].abs()).max(0.05 * natural(e));
+        let v = f(&x);
+        pts.push((x, v));
+    }
+    pts
 }
