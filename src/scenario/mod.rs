@@ -2,7 +2,9 @@
 //! [`SimulationSettings`]. Every error names the key and the reason. The format is documented
 //! in `docs/scenario.md`.
 
+mod build;
 mod raw;
+mod stochastic;
 
 pub use raw::RawScenario;
 
@@ -12,18 +14,14 @@ use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
 use crate::controller::ControllerKind;
-use crate::design::{Constraints, ControllerSettings, Feedback, Problem, Recursion};
+use crate::design::Problem;
 use crate::display::Num;
-use crate::model::LinearModel;
 use crate::plant::{Plant, ScheduleEntry};
 use crate::sets::{BoxSet, HPolytope};
 use crate::sim::SimulationSettings;
-use crate::tightening::{RpiAccuracy, RpiSettings};
-use crate::uncertainty::{
-    ComponentShape, DisturbanceSet, MismatchBound, MixtureComponent, StochasticDisturbance,
-    StochasticKind, TighteningSource,
-};
-use raw::{RawComponent, RawStochastic, Rows};
+use crate::uncertainty::{DisturbanceSet, MismatchBound};
+use raw::Rows;
+use stochastic::stochastic;
 
 /// The DC-DC converter scenario of Section 5 (identical to `scenarios/dcdc.toml`).
 pub const DEFAULT_SCENARIO: &str = include_str!("../../scenarios/dcdc.toml");
@@ -416,275 +414,6 @@ fn polytope(key: &str, h: &Rows, rhs: &[f64], n: usize) -> Result<DisturbanceSet
     DisturbanceSet::polytope(p, key).map_err(|e| keyed(key, e.to_string()))
 }
 
-/// W and the distribution of w from a `[uncertainty.stochastic]`-like table (also
-/// `[plant.noise]`), through [`StochasticDisturbance::new`]'s checks; `wkey` names the table.
-fn stochastic(
-    wkey: &str,
-    rs: &RawStochastic,
-    n: usize,
-) -> Result<StochasticDisturbance, ScenarioError> {
-    let w_set = match (&rs.lower, &rs.upper, &rs.H, &rs.h) {
-        (Some(lo), Some(hi), None, None) => DisturbanceSet::Box(boxset(wkey, lo, hi, n)?),
-        (None, None, Some(h), Some(rhs)) => polytope(wkey, h, rhs, n)?,
-        _ => {
-            return Err(invalid(
-                wkey,
-                "give W either as a box (lower and upper) or as a polytope (H and h)",
-            ))
-        }
-    };
-    let kind = match rs.distribution.as_str() {
-        "truncated_gaussian" => {
-            let cov = rs
-                .covariance
-                .as_ref()
-                .ok_or_else(|| invalid(&format!("{wkey}.covariance"), "required for truncated_gaussian"))?;
-            StochasticKind::TruncatedGaussian {
-                covariance: weight(&format!("{wkey}.covariance"), cov, n, true)?,
-            }
-        }
-        "uniform" => {
-            if rs.covariance.is_some() {
-                return Err(invalid(
-                    &format!("{wkey}.covariance"),
-                    "not used by the uniform distribution; remove it",
-                ));
-            }
-            StochasticKind::Uniform
-        }
-        "empirical" => {
-            if rs.covariance.is_some() {
-                return Err(invalid(
-                    &format!("{wkey}.covariance"),
-                    "not used by the empirical distribution; remove it",
-                ));
-            }
-            let skey = format!("{wkey}.samples");
-            let rows = rs
-                .samples
-                .as_ref()
-                .ok_or_else(|| invalid(&skey, "required for empirical (one sample per row)"))?;
-            if rows.len() > crate::uncertainty::MAX_EMPIRICAL_SAMPLES {
-                return Err(invalid(
-                    &skey,
-                    format!("at most {} samples, found {}", crate::uncertainty::MAX_EMPIRICAL_SAMPLES, rows.len()),
-                ));
-            }
-            StochasticKind::Empirical {
-                samples: matrix(&skey, rows, None)?.transpose(),
-            }
-        }
-        "beta" => {
-            let DisturbanceSet::Box(_) = &w_set else {
-                return Err(invalid(wkey, "the beta distribution needs W as a box (lower and upper)"));
-            };
-            match (&rs.a, &rs.b) {
-                (Some(a), Some(b)) => StochasticKind::Beta {
-                    a: vector(&format!("{wkey}.a"), a, Some(n))?,
-                    b: vector(&format!("{wkey}.b"), b, Some(n))?,
-                },
-                _ => {
-                    return Err(invalid(
-                        wkey,
-                        "the beta distribution needs both a and b (one per state; a = b = 0.5 is the arcsine law)",
-                    ))
-                }
-            }
-        }
-        "mixture" => {
-            let ckey = format!("{wkey}.components");
-            let list = rs
-                .components
-                .as_ref()
-                .ok_or_else(|| invalid(&ckey, "required for mixture (an array of tables)"))?;
-            if list.is_empty() || list.len() > crate::uncertainty::MAX_MIXTURE_COMPONENTS {
-                return Err(invalid(
-                    &ckey,
-                    format!(
-                        "needs between 1 and {} components, found {}",
-                        crate::uncertainty::MAX_MIXTURE_COMPONENTS,
-                        list.len()
-                    ),
-                ));
-            }
-            let bbox = w_set
-                .bounding_box()
-                .map_err(|e| invalid(wkey, e.to_string()))?;
-            let components = list
-                .iter()
-                .enumerate()
-                .map(|(c, rc)| component(&format!("{ckey}[{c}]"), rc, &bbox, n))
-                .collect::<Result<Vec<_>, _>>()?;
-            StochasticKind::Mixture { components }
-        }
-        other => {
-            return Err(invalid(
-                &format!("{wkey}.distribution"),
-                format!("unknown distribution \"{other}\"; expected \"truncated_gaussian\", \"uniform\", \"beta\", \"mixture\" or \"empirical\""),
-            ))
-        }
-    };
-    if rs.samples.is_some() && rs.distribution != "empirical" {
-        return Err(invalid(
-            &format!("{wkey}.samples"),
-            "used only by the empirical distribution; remove it",
-        ));
-    }
-    crate::checks::w_centred(wkey, &w_set)?;
-    for (given, what, dist) in [
-        (rs.a.is_some(), "a", "beta"),
-        (rs.b.is_some(), "b", "beta"),
-        (rs.components.is_some(), "components", "mixture"),
-    ] {
-        if given && rs.distribution != dist {
-            return Err(invalid(
-                &format!("{wkey}.{what}"),
-                format!("used only by the {dist} distribution; remove it"),
-            ));
-        }
-    }
-    let source = match rs.tightening.as_deref() {
-        None | Some("distribution") => TighteningSource::Distribution,
-        Some("blocks") if wkey == "plant.noise" => {
-            return Err(invalid(
-                &format!("{wkey}.tightening"),
-                "the plant's noise is what the plant draws, not what the controller is designed for; remove it (it belongs in [uncertainty.stochastic])",
-            ))
-        }
-        Some("blocks") => TighteningSource::Blocks,
-        Some(other) => {
-            return Err(invalid(
-                &format!("{wkey}.tightening"),
-                format!("unknown \"{other}\"; expected \"distribution\" or \"blocks\""),
-            ))
-        }
-    };
-    let outside = match rs.outside_probability {
-        None => None,
-        Some(_) if wkey == "plant.noise" => {
-            return Err(invalid(
-                &format!("{wkey}.outside_probability"),
-                "the plant's noise is what the plant draws, inside its W by construction; remove it (a bound from data belongs in [uncertainty.stochastic])",
-            ))
-        }
-        Some(v) if (0.0..1.0).contains(&v) => Some(v),
-        Some(v) => {
-            return Err(invalid(
-                &format!("{wkey}.outside_probability"),
-                format!("a probability bound in [0, 1), got {}", Num(v)),
-            ))
-        }
-    };
-    StochasticDisturbance::new(w_set, kind, wkey)
-        .and_then(|w| w.with_tightening(source, wkey))
-        .map(|w| w.with_outside_probability(outside))
-        .map_err(|e| keyed(wkey, e.to_string()))
-}
-
-/// U ⊆ the region's inputs: D bounds ΔB u only for the inputs of the region it was derived
-/// over, and every input the controller applies lies in U (hard input rows and the saturating
-/// fallback), so an input of U outside that box would leave the premise of D unchecked.
-fn inputs_within_region(c: &Constraints, region: &BoxSet) -> Result<(), ScenarioError> {
-    let key = "uncertainty.deterministic.from_mismatch.input_lower, input_upper";
-    let u = crate::sets::HPolytope::new(c.g.clone(), c.g_rhs.clone())
-        .and_then(|p| p.bounding_box())
-        .map_err(|e| {
-            invalid(
-                key,
-                format!("the input set U = {{u : G u <= g}} has no bounding box to compare with the region's inputs ({e}); bound every input in constraints.input"),
-            )
-        })?;
-    for i in 0..region.dim() {
-        let (lo, hi) = (u.lower()[i], u.upper()[i]);
-        let (rlo, rhi) = (region.lower()[i], region.upper()[i]);
-        let tol = 1e-9 * (1.0 + lo.abs().max(hi.abs()));
-        if lo < rlo - tol || hi > rhi + tol {
-            return Err(invalid(
-                key,
-                format!(
-                    "U reaches u{} in [{}, {}], beyond the region's [{}, {}]: D bounds the mismatch only for the region's inputs, and the controller may apply any input of U; widen the region (and D with it) or tighten constraints.input",
-                    i + 1,
-                    Num(lo),
-                    Num(hi),
-                    Num(rlo),
-                    Num(rhi)
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// One component of a mixture, on its own box (default: W's bounding box).
-fn component(
-    key: &str,
-    rc: &RawComponent,
-    bbox: &BoxSet,
-    n: usize,
-) -> Result<MixtureComponent, ScenarioError> {
-    let support = match (&rc.lower, &rc.upper) {
-        (None, None) => bbox.clone(),
-        (Some(lo), Some(hi)) => boxset(key, lo, hi, n)?,
-        _ => {
-            return Err(invalid(
-                key,
-                "give both lower and upper (its box), or neither (W's box)",
-            ))
-        }
-    };
-    let unused = |given: bool, what: &str| -> Result<(), ScenarioError> {
-        if given {
-            return Err(invalid(
-                &format!("{key}.{what}"),
-                format!("not used by a {} component; remove it", rc.distribution),
-            ));
-        }
-        Ok(())
-    };
-    let shape = match rc.distribution.as_str() {
-        "uniform" => {
-            unused(rc.a.is_some() || rc.b.is_some(), "a/b")?;
-            unused(rc.mean.is_some() || rc.variance.is_some(), "mean/variance")?;
-            ComponentShape::Uniform
-        }
-        "beta" => {
-            unused(rc.mean.is_some() || rc.variance.is_some(), "mean/variance")?;
-            match (&rc.a, &rc.b) {
-                (Some(a), Some(b)) => ComponentShape::Beta {
-                    a: vector(&format!("{key}.a"), a, Some(n))?,
-                    b: vector(&format!("{key}.b"), b, Some(n))?,
-                },
-                _ => return Err(invalid(key, "a beta component needs both a and b (one per state)")),
-            }
-        }
-        "truncated_gaussian" => {
-            unused(rc.a.is_some() || rc.b.is_some(), "a/b")?;
-            let variance = rc
-                .variance
-                .as_ref()
-                .ok_or_else(|| invalid(&format!("{key}.variance"), "required for a truncated_gaussian component (one per state: the components have independent coordinates)"))?;
-            ComponentShape::TruncatedGaussian {
-                mean: match &rc.mean {
-                    Some(m) => vector(&format!("{key}.mean"), m, Some(n))?,
-                    None => DVector::zeros(n),
-                },
-                variance: vector(&format!("{key}.variance"), variance, Some(n))?,
-            }
-        }
-        other => {
-            return Err(invalid(
-                &format!("{key}.distribution"),
-                format!("unknown component distribution \"{other}\"; expected \"uniform\", \"beta\" or \"truncated_gaussian\""),
-            ))
-        }
-    };
-    Ok(MixtureComponent {
-        weight: rc.weight,
-        support,
-        shape,
-    })
-}
-
 /// An error message of the form `key: reason` from another module, as a scenario error (the
 /// key is `fallback` when the message has none).
 fn keyed(fallback: &str, message: String) -> ScenarioError {
@@ -1020,37 +749,8 @@ impl Scenario {
 
     /// Validates a parsed scenario.
     pub fn from_raw(raw: RawScenario) -> Result<Self, ScenarioError> {
-        // Model.
-        let a = matrix("model.A", &raw.model.A, None)?;
-        let n = a.nrows();
-        if a.ncols() != n {
-            return Err(invalid(
-                "model.A",
-                format!("must be square, found {}x{}", n, a.ncols()),
-            ));
-        }
-        let b = matrix("model.B", &raw.model.B, None)?;
-        if b.nrows() != n {
-            return Err(invalid(
-                "model.B",
-                format!("expected {n} rows (one per state), found {}", b.nrows()),
-            ));
-        }
-        let m = b.ncols();
-        let c = matrix("model.C", &raw.model.C, None)?;
-        if c.ncols() != n {
-            return Err(invalid(
-                "model.C",
-                format!("expected {n} columns (one per state), found {}", c.ncols()),
-            ));
-        }
-        let p = c.nrows();
-        let d = match &raw.model.D {
-            Some(rows) => matrix("model.D", rows, Some((p, m)))?,
-            None => DMatrix::zeros(p, m),
-        };
-        let model = LinearModel::new(a.clone(), b.clone(), c, d)
-            .map_err(|e| keyed("model", e.to_string()))?;
+        let (model, a, b) = build::model(&raw.model)?;
+        let (n, m, p) = (model.n_states(), model.n_inputs(), model.n_outputs());
         let state_names = names(
             "model.state_names",
             raw.model.state_names.as_deref(),
@@ -1066,234 +766,16 @@ impl Scenario {
             "y",
         )?;
 
-        // Plant.
-        let plant = match &raw.plant {
-            Some(pl) => Plant {
-                a: match &pl.A {
-                    Some(r) => matrix("plant.A", r, Some((n, n)))?,
-                    None => a.clone(),
-                },
-                b: match &pl.B {
-                    Some(r) => matrix("plant.B", r, Some((n, m)))?,
-                    None => b.clone(),
-                },
-                persistent: {
-                    schedule("plant.persistent", &pl.persistent, n)?;
-                    pl.persistent.clone()
-                },
-                noise: match &pl.noise {
-                    Some(rs) => Some(stochastic("plant.noise", rs, n)?),
-                    None => None,
-                },
-            },
-            None => Plant {
-                a: a.clone(),
-                b: b.clone(),
-                persistent: vec![],
-                noise: None,
-            },
-        };
-
-        // D.
-        let dkey = "uncertainty.deterministic";
-        let (d_set, d_source) = match &raw.uncertainty.deterministic {
-            None => (
-                DisturbanceSet::Box(
-                    BoxSet::new(DVector::zeros(n), DVector::zeros(n))
-                        .map_err(|e| invalid(dkey, e.to_string()))?,
-                ),
-                DeterministicSource::Zero,
-            ),
-            Some(rd) => {
-                let given = [
-                    rd.lower.is_some() || rd.upper.is_some(),
-                    rd.H.is_some() || rd.h.is_some(),
-                    rd.from_mismatch.is_some(),
-                ];
-                if given.iter().filter(|g| **g).count() != 1 {
-                    return Err(invalid(
-                        dkey,
-                        "give exactly one of: lower/upper (a box), H/h (a polytope), from_mismatch",
-                    ));
-                }
-                if let (Some(lo), Some(hi)) = (&rd.lower, &rd.upper) {
-                    (
-                        DisturbanceSet::Box(boxset(dkey, lo, hi, n)?),
-                        DeterministicSource::Box,
-                    )
-                } else if let (Some(h), Some(rhs)) = (&rd.H, &rd.h) {
-                    (polytope(dkey, h, rhs, n)?, DeterministicSource::Polytope)
-                } else if let Some(mm) = &rd.from_mismatch {
-                    let k = format!("{dkey}.from_mismatch");
-                    let radius = |name: &str, rows: &Option<Rows>, shape: (usize, usize)| {
-                        let key = format!("{k}.{name}");
-                        match rows {
-                            None => Ok(DMatrix::zeros(shape.0, shape.1)),
-                            Some(r) => {
-                                let v = matrix(&key, r, Some(shape))?;
-                                if v.iter().any(|x| *x < 0.0) {
-                                    return Err(invalid(&key, "a radius must be >= 0"));
-                                }
-                                Ok(v)
-                            }
-                        }
-                    };
-                    let bound = MismatchBound {
-                        delta_a: matrix(&format!("{k}.delta_A"), &mm.delta_A, Some((n, n)))?,
-                        delta_b: matrix(&format!("{k}.delta_B"), &mm.delta_B, Some((n, m)))?,
-                        delta_a_radius: radius("delta_A_radius", &mm.delta_A_radius, (n, n))?,
-                        delta_b_radius: radius("delta_B_radius", &mm.delta_B_radius, (n, m))?,
-                        persistent: boxset(
-                            &format!("{k}.persistent"),
-                            &mm.persistent_lower,
-                            &mm.persistent_upper,
-                            n,
-                        )?,
-                        state_region: boxset(
-                            &format!("{k}.state"),
-                            &mm.state_lower,
-                            &mm.state_upper,
-                            n,
-                        )?,
-                        input_region: boxset(
-                            &format!("{k}.input"),
-                            &mm.input_lower,
-                            &mm.input_upper,
-                            m,
-                        )?,
-                    };
-                    let bx = bound.to_box().map_err(|e| invalid(&k, e.to_string()))?;
-                    (
-                        DisturbanceSet::Box(bx),
-                        DeterministicSource::FromMismatch(Box::new(bound)),
-                    )
-                } else {
-                    return Err(invalid(
-                        dkey,
-                        "a box needs both lower and upper; a polytope needs both H and h",
-                    ));
-                }
-            }
-        };
-
-        // W.
+        let plant = build::plant(raw.plant.as_ref(), &a, &b, n, m)?;
+        let (d_set, d_source) = build::deterministic(raw.uncertainty.deterministic.as_ref(), n, m)?;
         let w = stochastic("uncertainty.stochastic", &raw.uncertainty.stochastic, n)?;
-
-        // Constraints: parsed here, checked by Constraints::new (the same checks as the API's).
-        let rc = &raw.constraints;
-        let r = rc.state.len();
-        let mut h = DMatrix::zeros(r, n);
-        let mut f = DVector::zeros(r);
-        let mut eps_x = Vec::with_capacity(r);
-        for (j, sc) in rc.state.iter().enumerate() {
-            let key = format!("constraints.state[{j}]");
-            let hv = vector(&format!("{key}.h"), &sc.h, Some(n))?;
-            h.set_row(j, &hv.transpose());
-            f[j] = sc.f;
-            eps_x.push(sc.epsilon);
-        }
-        let g = matrix("constraints.input.G", &rc.input.G, None)?;
-        if g.ncols() != m {
-            return Err(invalid(
-                "constraints.input.G",
-                format!("expected {m} columns (one per input), found {}", g.ncols()),
-            ));
-        }
-        let g_rhs = vector("constraints.input.g", &rc.input.g, Some(g.nrows()))?;
-        let mut constraints = Constraints::new(h, f, eps_x, g, g_rhs, rc.input.epsilon)?;
-        if let DeterministicSource::FromMismatch(bound) = &d_source {
-            inputs_within_region(&constraints, &bound.input_region)?;
-            // D holds only over its region: the region's rows enter the OCP as hard rows,
-            // tightened for D ⊕ W.
-            constraints = constraints.with_region(&bound.state_region)?;
-        }
-
-        // Controller: parsed here, checked by ControllerSettings::validate and Problem::new.
-        let rctl = &raw.controller;
-        let parse_feedback = |key: &str, fb: &Feedback| -> Result<Feedback, ScenarioError> {
-            if let Feedback::Matrix(rows) = fb {
-                // The TOML layout's own checks (empty, ragged, finite); the shape is the API's.
-                matrix(key, rows, None)?;
-            }
-            Ok(fb.clone())
-        };
-        let feedback = parse_feedback("controller.feedback", &rctl.feedback)?;
-        let tube_feedback = match &rctl.rtmpc {
-            Some(t) => Some(parse_feedback("controller.rtmpc.feedback", &t.feedback)?),
-            None => None,
-        };
-        let dsrmpc_recursion = match &rctl.dsrmpc {
-            None => Recursion::Plain,
-            Some(d) => match (d.tightening, d.first_step_constraint.unwrap_or(false)) {
-                (None | Some(raw::RawRecursion::Plain), false) => Recursion::Plain,
-                (Some(raw::RawRecursion::Recursive), false) => Recursion::Recursive,
-                (None | Some(raw::RawRecursion::Plain), true) => Recursion::FirstStep,
-                (Some(raw::RawRecursion::Recursive), true) => {
-                    return Err(invalid(
-                        "controller.dsrmpc.first_step_constraint",
-                        "cannot be combined with tightening = \"recursive\": a plan with the recursive tubes is its own certificate, so the constraint would only double the QP; choose one",
-                    ))
-                }
-            },
-        };
-        let (rpi_epsilon, rpi_accuracy) = match (rctl.rpi_epsilon, rctl.rpi_relative_epsilon) {
-            (Some(_), Some(_)) => {
-                return Err(invalid(
-                    "controller.rpi_relative_epsilon",
-                    "cannot be combined with controller.rpi_epsilon: the first is unitless (E ⊆ (1 + ε) F_∞), the second a length in the states' units (E ⊆ F_∞ ⊕ B_∞(ε)); choose one",
-                ))
-            }
-            (Some(e), None) => (e, RpiAccuracy::Absolute),
-            (None, Some(e)) => (e, RpiAccuracy::Relative),
-            (None, None) => {
-                let d = RpiSettings::default();
-                (d.epsilon, d.accuracy)
-            }
-        };
-        let q = matrix("controller.Q", &rctl.Q, Some((n, n)))?;
-        let rw = matrix("controller.R", &rctl.R, Some((m, m)))?;
-        let t = match &rctl.T {
-            Some(rows) => Some(matrix("controller.T", rows, Some((n, n)))?),
-            None => None,
-        };
-        let controller = ControllerSettings {
-            horizon: rctl.horizon,
-            q,
-            r: rw,
-            offset_weight: t,
-            feedback,
-            tube_feedback,
-            dsrmpc_recursion,
-            estimator: rctl.estimator.clone(),
-            tightening: rctl.tightening.clone(),
-            terminal: rctl.terminal.clone(),
-            offset_correction: rctl.offset_correction,
-            rpi: RpiSettings {
-                epsilon: rpi_epsilon,
-                accuracy: rpi_accuracy,
-                max_s: rctl.rpi_max_s.unwrap_or(RpiSettings::default().max_s),
-                representation: rctl.rpi_representation.unwrap_or_default(),
-            },
-        };
+        let constraints = build::constraints(&raw.constraints, n, m, &d_source)?;
+        let controller = build::controller(&raw.controller, n, m)?;
         let problem = Problem::new(model, d_set, w, constraints, controller)?;
 
         // Simulation.
         let rsim = &raw.simulation;
-        let x0 = vector("simulation.x0", &rsim.x0, Some(n))?;
-        if let DeterministicSource::FromMismatch(bound) = &d_source {
-            let r = &bound.state_region;
-            if let Some(i) = (0..n).find(|&i| !(r.lower()[i] <= x0[i] && x0[i] <= r.upper()[i])) {
-                return Err(invalid(
-                    "simulation.x0",
-                    format!(
-                        "x0[{i}] = {} lies outside the operating region [{}, {}] over which D was derived (uncertainty.deterministic.from_mismatch): D does not bound the mismatch at the start; move x0 into the region or widen it",
-                        Num(x0[i]),
-                        Num(r.lower()[i]),
-                        Num(r.upper()[i])
-                    ),
-                ));
-            }
-        }
+        let x0 = build::x0(&rsim.x0, &d_source, n)?;
         check_counts(
             ("simulation.runs", "simulation.steps"),
             rsim.runs,
@@ -1306,50 +788,8 @@ impl Scenario {
             rsim.steps,
         )?;
         schedule("simulation.reference", &rsim.reference, p)?;
-        let controllers = match &rsim.controllers {
-            None => ControllerKind::ALL.to_vec(),
-            Some(names) => {
-                if names.is_empty() {
-                    return Err(invalid(
-                        "simulation.controllers",
-                        "is empty; name at least one controller, or remove the key for the default four",
-                    ));
-                }
-                let mut kinds = Vec::new();
-                for name in names {
-                    let k = ControllerKind::from_name(name).ok_or_else(|| {
-                        invalid(
-                            "simulation.controllers",
-                            format!(
-                                "unknown controller \"{name}\"; available: {}",
-                                ControllerKind::names()
-                            ),
-                        )
-                    })?;
-                    if kinds.contains(&k) {
-                        return Err(invalid(
-                            "simulation.controllers",
-                            format!("names \"{name}\" twice"),
-                        ));
-                    }
-                    kinds.push(k);
-                }
-                kinds
-            }
-        };
-
-        // The name is a label: in messages, the fragment's comments, summary.json and the
-        // figures' titles. A control character (a newline, BEL) would break the lines it is
-        // written into or reach the terminal raw.
-        if let Some(c) = raw.name.chars().find(|c| c.is_control()) {
-            return Err(invalid(
-                "name",
-                format!(
-                    "{:?} contains the control character U+{:04X}; a scenario name is one line of text",
-                    raw.name, c as u32
-                ),
-            ));
-        }
+        let controllers = build::controllers(rsim.controllers.as_deref())?;
+        build::check_name(&raw.name)?;
         Ok(Self {
             name: raw.name,
             state_names,

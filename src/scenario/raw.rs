@@ -566,6 +566,10 @@ pub(super) fn key_at(text: &str, span: Range<usize>, exact: bool) -> Option<Stri
         .or_else(|| deepest(&mut entries.iter().filter(|e| contains(&e.value)), &vlen))
 }
 
+/// Characters no key read by [`key_by_line`] contains: a path with one of them ran into an
+/// inline table, an array or a comment.
+const NOT_IN_KEY: [char; 3] = ['{', '[', '#'];
+
 /// The key of `key = value` on the line of byte `offset`, under the nearest table header above
 /// it (`[a.b]` → `a.b.key`, the i-th `[[a.b]]` → `a.b[i].key`), read from the text alone: for
 /// errors where the text does not parse as TOML at all (an integer beyond i64), so that
@@ -575,12 +579,27 @@ pub(super) fn key_by_line(text: &str, offset: usize) -> Option<String> {
     let line_start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
     let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
     let line = &text[line_start..line_end];
+    let stack = key_path(line, offset - line_start)?;
+    let key = stack.join(".");
+    if stack.iter().any(|k| k.is_empty()) || key.contains(NOT_IN_KEY) {
+        return None;
+    }
+    let table = table_above(&text[..line_start]);
+    Some(if table.is_empty() {
+        key.to_string()
+    } else {
+        format!("{table}.{key}")
+    })
+}
+
+/// The key path of `line` up to byte `upto` of it; `None` when the line has no `=`.
+fn key_path(line: &str, upto: usize) -> Option<Vec<String>> {
     // The key path up to the offset, through inline tables: in `tightening = { seed = 1e99 }`
     // an error at the number is about `tightening.seed`, not `tightening`.
     let mut stack: Vec<String> = Vec::new();
     let mut current = String::new();
     let mut last_key: Option<String> = None;
-    for c in line[..offset - line_start].chars() {
+    for c in line[..upto].chars() {
         match c {
             '=' => {
                 last_key = Some(current.trim().trim_matches('"').to_string());
@@ -612,13 +631,15 @@ pub(super) fn key_by_line(text: &str, offset: usize) -> Option<String> {
         let (k, _) = line.split_once('=')?;
         stack.push(k.trim().trim_matches('"').to_string());
     }
-    let key = stack.join(".");
-    if stack.iter().any(|k| k.is_empty()) || key.contains(['{', '[', '#']) {
-        return None;
-    }
+    Some(stack)
+}
+
+/// The table the nearest header of `above` opens, `a.b[i]` for the i-th `[[a.b]]`; empty
+/// before the first header.
+fn table_above(above: &str) -> String {
     let mut table = String::new();
     let mut seen: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
-    for l in text[..line_start].lines() {
+    for l in above.lines() {
         let t = l.trim();
         if let Some(name) = t
             .strip_prefix("[[")
@@ -636,11 +657,7 @@ pub(super) fn key_by_line(text: &str, offset: usize) -> Option<String> {
             table = name.to_string();
         }
     }
-    Some(if table.is_empty() {
-        key.to_string()
-    } else {
-        format!("{table}.{key}")
-    })
+    table
 }
 
 #[cfg(test)]
