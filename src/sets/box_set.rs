@@ -1,10 +1,10 @@
 //! Axis-aligned boxes `{x : lower <= x <= upper}`.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 
 use crate::sets::error::SetError;
-use crate::sets::polytope::HPolytope;
-use crate::sets::validate::{check_point, check_tolerance};
+use crate::sets::support::SupportFunction;
+use crate::sets::validate::{check_direction, check_point, check_tolerance};
 
 /// The axis-aligned box `{x in R^n : lower_i <= x_i <= upper_i}` with finite bounds.
 ///
@@ -111,20 +111,6 @@ impl BoxSet {
             .all(|(&xi, (&l, &u))| xi >= l - tol && xi <= u + tol))
     }
 
-    /// The same set in halfspace form `[I; -I] x <= [upper; -lower]`.
-    pub fn to_polytope(&self) -> HPolytope {
-        let n = self.dim();
-        let mut a = DMatrix::<f64>::zeros(2 * n, n);
-        let mut b = DVector::<f64>::zeros(2 * n);
-        for i in 0..n {
-            a[(i, i)] = 1.0;
-            b[i] = self.upper[i];
-            a[(n + i, i)] = -1.0;
-            b[n + i] = -self.lower[i];
-        }
-        HPolytope::from_parts_unchecked(a, b)
-    }
-
     /// Exact Minkowski sum `[l1 + l2, u1 + u2]` of two boxes.
     ///
     /// # Errors
@@ -147,6 +133,22 @@ impl BoxSet {
             .iter()
             .zip(self.upper.iter())
             .all(|(&l, &u)| (l + u).abs() <= tol)
+    }
+}
+
+impl SupportFunction for BoxSet {
+    fn dim(&self) -> usize {
+        BoxSet::dim(self)
+    }
+
+    /// Closed form `sum_i max(d_i l_i, d_i u_i)`.
+    fn support(&self, direction: &DVector<f64>) -> Result<f64, SetError> {
+        check_direction(BoxSet::dim(self), direction)?;
+        Ok(direction
+            .iter()
+            .zip(self.lower().iter().zip(self.upper().iter()))
+            .map(|(&d, (&l, &u))| (d * l).max(d * u))
+            .sum())
     }
 }
 
@@ -201,26 +203,6 @@ mod tests {
     }
 
     #[test]
-    fn polytope_form_has_the_same_points() {
-        let bx = BoxSet::new(v(&[-1.0, 0.0]), v(&[3.0, 1.0])).unwrap();
-        let poly = bx.to_polytope();
-        assert_eq!(poly.n_constraints(), 4);
-        for point in [
-            [3.0, 1.0],
-            [-1.0, 0.5],
-            [3.01, 0.5],
-            [0.0, -0.01],
-            [1.0, 0.2],
-        ] {
-            let x = v(&point);
-            assert_eq!(
-                poly.contains(&x, 0.0).unwrap(),
-                bx.contains(&x, 0.0).unwrap()
-            );
-        }
-    }
-
-    #[test]
     fn minkowski_sum_adds_bounds() {
         let a = BoxSet::new(v(&[-1.0, 0.0]), v(&[3.0, 1.0])).unwrap();
         let b = BoxSet::symmetric(v(&[0.5, 2.0])).unwrap();
@@ -245,5 +227,21 @@ mod tests {
         let shifted = BoxSet::new(v(&[-1.0, -2.0]), v(&[1.0, 2.1])).unwrap();
         assert!(!shifted.is_symmetric_about_origin(0.05));
         assert!(shifted.is_symmetric_about_origin(0.15));
+    }
+
+    #[test]
+    fn box_support_closed_form() {
+        let bx = BoxSet::new(v(&[-1.0, 2.0]), v(&[3.0, 5.0])).unwrap();
+        assert_eq!(bx.support(&v(&[1.0, 1.0])).unwrap(), 8.0);
+        assert_eq!(bx.support(&v(&[-1.0, 2.0])).unwrap(), 11.0);
+        assert_eq!(bx.support(&v(&[0.0, -1.0])).unwrap(), -2.0);
+        assert!(matches!(
+            bx.support(&v(&[1.0])),
+            Err(SetError::DimensionMismatch { .. })
+        ));
+        assert!(matches!(
+            bx.support(&v(&[1.0, f64::NAN])),
+            Err(SetError::NonFinite { .. })
+        ));
     }
 }
