@@ -10,6 +10,8 @@
 mod fragment;
 mod noise;
 mod regression;
+mod report;
+mod settings;
 pub mod stats;
 
 pub use fragment::{fragment_toml, merge_fragment, FragmentSource};
@@ -17,10 +19,12 @@ pub use noise::{
     ResidualStatistics, WFitReport, WhitenessTest, MIN_LAG_PAIRS, NOISE_FLOOR, TEST_LEVEL,
 };
 pub use regression::{FittedParameter, VARIATION_FLOOR};
+pub use report::{IdentificationReport, NewRunCoverage, OffsetEstimate};
+pub use settings::{
+    ClusterBy, DistributionChoice, IdentifySettings, OffsetModel, SupportShape, MAX_CONFIDENCE,
+};
 
-use crate::display::Num;
 use nalgebra::{DMatrix, DVector};
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::sets::{BoxSet, SetError};
@@ -28,147 +32,9 @@ use crate::sim::IdentificationData;
 use crate::uncertainty::{
     MismatchBound, StochasticDisturbance, StochasticKind, TighteningSource, UncertaintyError,
 };
-use noise::{fit_w, residual_statistics, rows_of, NoiseSpec};
-use regression::{fit, RegressionSpec, Regressors};
-
-/// How the persistent disturbance p enters the fit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum OffsetModel {
-    /// No offset: d = ΔA x + ΔB u.
-    None,
-    /// One constant p for all the data.
-    Constant,
-    /// One p per experiment; p's range is the hull of their intervals.
-    PerRun,
-}
-
-/// Which rows of the regression may share their error, for the standard errors: the
-/// rows of one cluster are allowed any correlation, rows of different clusters
-/// none.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ClusterBy {
-    /// One cluster per realization of w ([`IdentificationData::realization`]: the controllers
-    /// of one realization of `dsmpc run` saw the same w; each experiment of `dsmpc simulate` is
-    /// its own). Cluster-robust (CR1) standard errors and t quantiles with G − 1 degrees of
-    /// freedom, G the number of realizations; no assumption on w within a realization. With a
-    /// single realization [`ClusterBy::Draw`] is taken instead (and a warning says so).
-    Realization,
-    /// One cluster per draw of w, that is per (realization, step): valid when w is independent
-    /// over time (the premise the whiteness test checks), with many more clusters than
-    /// realizations. With one experiment per realization each row is its own cluster
-    /// (heteroskedasticity-robust, HC1).
-    Draw,
-    /// Every row independent with one variance: the classical s²(ZᵀZ)⁻¹ and t with N − p
-    /// degrees of freedom. Too narrow when experiments share a realization.
-    Independent,
-}
-
-/// The shape of W's support.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SupportShape {
-    /// The symmetric box of the residuals' largest magnitudes (n decision variables).
-    Box,
-    /// The symmetric polytope with the axes and the pairwise diagonals (in the box's units) as
-    /// facet normals, each pushed out to the residuals (n² decision variables).
-    Polytope,
-}
-
-/// The distribution of w.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DistributionChoice {
-    /// The better of uniform and truncated Gaussian by the marginals' Kolmogorov–Smirnov
-    /// distances.
-    Auto,
-    /// Uniform on W.
-    Uniform,
-    /// A Gaussian truncated to W, σ matched to each component's variance.
-    TruncatedGaussian,
-    /// Resampling of the centred residuals.
-    Empirical,
-}
-
-/// Settings of [`identify`]. Every field has a default ([`Default`]); [`identify`] checks
-/// them and names the field in its error.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct IdentifySettings {
-    /// Which entries of ΔA are fitted (n rows of n flags); the others are fixed at 0.
-    /// `None`: all.
-    pub free_delta_a: Option<Vec<Vec<bool>>>,
-    /// Which entries of ΔB are fitted (n rows of m flags). `None`: all.
-    pub free_delta_b: Option<Vec<Vec<bool>>>,
-    /// How p enters. Default [`OffsetModel::Constant`].
-    pub offsets: OffsetModel,
-    /// Which components of p are fitted (n flags). `None`: all.
-    pub free_offsets: Option<Vec<bool>>,
-    /// Whether p's range includes 0 besides the fitted intervals: for an offset that is
-    /// sometimes absent (the DC-DC converter's p switches on at step 5). Default false.
-    pub offset_includes_zero: bool,
-    /// The ridge weight λ ≥ 0 on ΔA, ΔB (not on p), relative to the regressors scaled to unit
-    /// RMS. Default 0 (plain least squares; with λ > 0 the estimate is biased toward 0 and the
-    /// intervals are those of the ridge estimator around its own mean).
-    pub ridge: f64,
-    /// The confidence level of each parameter's interval, in (0, 1). Default 0.999. D is widened
-    /// by these intervals; by Bonferroni, all P of them that enter D (every free ΔA, ΔB entry
-    /// and every offset interval, R·n of them for per-run offsets) hold together with
-    /// probability at least 1 − P (1 − confidence)
-    /// ([`IdentificationReport::joint_confidence`]).
-    pub confidence: f64,
-    /// How the rows are clustered for the standard errors. Default [`ClusterBy::Realization`].
-    pub clusters: ClusterBy,
-    /// Transitions dropped at the start of each experiment (a transient or a regime change).
-    /// Default 0.
-    pub skip: usize,
-    /// A regression whose scaled normal matrix has a smallest/largest eigenvalue ratio at or
-    /// below this is rank-deficient (when `ridge` = 0). Default 1e-10.
-    pub rank_tolerance: f64,
-    /// W's support shape. Default [`SupportShape::Box`].
-    pub support: SupportShape,
-    /// A fraction ≥ 0 by which W's support is widened beyond the residuals. Default 0.
-    pub support_margin: f64,
-    /// The scenario approach's confidence parameter β in (0, 1): the support holds all but
-    /// `violation_level` of w's mass with confidence 1 − β. Default 1e-6.
-    pub support_beta: f64,
-    /// W's distribution. Default [`DistributionChoice::Auto`]. With
-    /// [`TighteningSource::Blocks`] (the default `tightening`) it is reported, labelled an
-    /// assumption, and the scenario declares the residuals instead.
-    pub distribution: DistributionChoice,
-    /// Lags of the whiteness test; 0 picks min(20, N/10). Default 0.
-    pub whiteness_lags: usize,
-    /// Where the designed controller's tubes come from. Default [`TighteningSource::Blocks`]:
-    /// from the residuals themselves, in time order (`tightening = "blocks"`), so that the
-    /// chance constraints hold for the true law of w with a stated confidence;
-    /// [`TighteningSource::Distribution`]: from the fitted distribution, a promise that holds
-    /// only if w has exactly that law.
-    pub tightening: TighteningSource,
-}
-
-impl Default for IdentifySettings {
-    fn default() -> Self {
-        Self {
-            free_delta_a: None,
-            free_delta_b: None,
-            offsets: OffsetModel::Constant,
-            free_offsets: None,
-            offset_includes_zero: false,
-            ridge: 0.0,
-            confidence: 0.999,
-            clusters: ClusterBy::Realization,
-            skip: 0,
-            rank_tolerance: 1e-10,
-            support: SupportShape::Box,
-            support_margin: 0.0,
-            support_beta: 1e-6,
-            distribution: DistributionChoice::Auto,
-            whiteness_lags: 0,
-            tightening: TighteningSource::Blocks,
-        }
-    }
-}
+use noise::{fit_w, residual_statistics, NoiseSpec};
+use regression::{fit, MismatchFit, OffsetGroup, RegressionSpec, Regressors};
+use settings::{flags, setting};
 
 /// The largest magnitude of a state or input accepted (and its reciprocal the smallest
 /// nonzero one).
@@ -280,119 +146,6 @@ pub enum IdentifyError {
     Uncertainty(#[source] UncertaintyError),
 }
 
-/// An offset group's estimate with its half-widths.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct OffsetEstimate {
-    /// The experiment (for [`OffsetModel::PerRun`]; `None` for a constant offset).
-    pub run: Option<usize>,
-    /// p̂ per state.
-    pub estimate: Vec<f64>,
-    /// The half-widths of its intervals.
-    pub half_width: Vec<f64>,
-}
-
-/// What D says about a run that is not in the data, with per-run offsets.
-/// If the experiments' offsets and the new run's are exchangeable (no run is special), the new
-/// run's p_i lies outside the range of the R experiments' true p_i with probability
-/// 2/(R + 1) (its rank among R + 1 exchangeable values is uniform); over the n fitted
-/// components at most 2n/(R + 1). The hull of the R intervals contains that range when all
-/// the R·n offset intervals hold.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct NewRunCoverage {
-    /// R: the experiments with an offset estimate.
-    pub experiments: usize,
-    /// n: the offset components fitted per experiment.
-    pub components: usize,
-    /// min(1, 2n/(R + 1)): the bound on P[a new run's p leaves the range of the R true
-    /// offsets].
-    pub outside_range: f64,
-    /// max(0, 1 − P (1 − confidence) − outside_range): D, with p's range the hull of the
-    /// intervals, holds a new run's d over the region with at least this probability (the
-    /// Bonferroni count P of [`IdentificationReport::intervals_in_d`]).
-    pub d_confidence: f64,
-}
-
-/// Everything [`identify`] found, with the numbers behind each choice.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct IdentificationReport {
-    /// Transitions used.
-    pub transitions: usize,
-    /// Experiments in the data.
-    pub experiments: usize,
-    /// The distinct realizations of w among the experiments with transitions.
-    pub realizations: usize,
-    /// The transitions of one experiment per realization (the first in the data): the
-    /// distinct draws of w, which the W support's scenario count, the whiteness test and the
-    /// blocks' samples use.
-    pub independent_transitions: usize,
-    /// The clustering of the standard errors used (the setting, or [`ClusterBy::Draw`] when a
-    /// single realization leaves nothing to cluster by).
-    pub cluster_by: ClusterBy,
-    /// G: the clusters (the transitions when the rows are independent).
-    pub clusters: usize,
-    /// P: the intervals that enter D (every parameter of [`Self::parameters`]).
-    pub intervals_in_d: usize,
-    /// max(0, 1 − P (1 − confidence)): by Bonferroni, all P intervals hold together, and D
-    /// holds the true d of every experiment over the region, with at least this probability
-    /// (asymptotically, given the model's form).
-    pub joint_confidence: f64,
-    /// With per-run offsets: what D says about a new run.
-    pub new_run: Option<NewRunCoverage>,
-    /// Transitions dropped at the start of each.
-    pub skipped: usize,
-    /// The settings.
-    pub settings: IdentifySettings,
-    /// Every fitted parameter, with its interval.
-    pub parameters: Vec<FittedParameter>,
-    /// ΔÂ.
-    pub delta_a: Vec<Vec<f64>>,
-    /// Its half-widths (0 for fixed entries).
-    pub delta_a_radius: Vec<Vec<f64>>,
-    /// ΔB̂.
-    pub delta_b: Vec<Vec<f64>>,
-    /// Its half-widths.
-    pub delta_b_radius: Vec<Vec<f64>>,
-    /// The offsets.
-    pub offsets: Vec<OffsetEstimate>,
-    /// p's range: lower.
-    pub persistent_lower: Vec<f64>,
-    /// p's range: upper.
-    pub persistent_upper: Vec<f64>,
-    /// Per row: residual degrees of freedom.
-    pub dof: Vec<usize>,
-    /// Per row: the degrees of freedom of the intervals' t quantile (G − 1 clustered, N − p
-    /// with independent rows).
-    pub interval_dof: Vec<usize>,
-    /// Per row: smallest/largest eigenvalue of the scaled normal matrix.
-    pub conditioning: Vec<f64>,
-    /// The operating region: states, lower.
-    pub state_lower: Vec<f64>,
-    /// States, upper.
-    pub state_upper: Vec<f64>,
-    /// Inputs, lower.
-    pub input_lower: Vec<f64>,
-    /// Inputs, upper.
-    pub input_upper: Vec<f64>,
-    /// `given` or `data` (the bounding box of the used transitions).
-    pub region_source: String,
-    /// D: lower.
-    pub d_lower: Vec<f64>,
-    /// D: upper.
-    pub d_upper: Vec<f64>,
-    /// The residuals' statistics.
-    pub residuals: ResidualStatistics,
-    /// The W fit.
-    pub w: WFitReport,
-    /// Fraction of the transitions whose (x_k, u_k) lies outside the region.
-    pub outside_region: f64,
-    /// Fraction whose fitted d̂_k = ΔÂ x_k + ΔB̂ u_k + p̂ lies outside D.
-    pub implied_d_outside: f64,
-    /// Fraction whose residual r_k lies outside D ⊕ box(W) (a check needing no fit).
-    pub residual_outside: f64,
-    /// What a user should look at.
-    pub warnings: Vec<String>,
-}
-
 /// The result: the mismatch bound, D, W and the report.
 #[derive(Debug, Clone)]
 pub struct Identification {
@@ -419,91 +172,113 @@ fn run_count(run: &[usize]) -> usize {
     noise::experiment_lengths(run).len()
 }
 
-fn setting(key: &str, reason: impl Into<String>) -> IdentifyError {
-    IdentifyError::Settings {
-        key: key.into(),
-        reason: reason.into(),
-    }
+/// The free entries of ΔA, ΔB and p, checked against the model's shape.
+struct FreeFlags {
+    /// n rows of n flags.
+    a: Vec<Vec<bool>>,
+    /// n rows of m flags.
+    b: Vec<Vec<bool>>,
+    /// n flags.
+    p: Vec<bool>,
 }
 
-fn flags(
-    key: &str,
-    given: &Option<Vec<Vec<bool>>>,
-    rows: usize,
-    cols: usize,
-) -> Result<Vec<Vec<bool>>, IdentifyError> {
-    match given {
-        None => Ok(vec![vec![true; cols]; rows]),
-        Some(f) => {
-            if f.len() != rows || f.iter().any(|r| r.len() != cols) {
-                return Err(setting(
-                    key,
-                    format!("expected {rows} rows of {cols} flags (the shape of the matrix)"),
-                ));
-            }
-            Ok(f.clone())
-        }
-    }
+/// The transitions of the data stacked as the regression's rows.
+struct Transitions {
+    /// N × (n + m): x_k and u_k.
+    xu: DMatrix<f64>,
+    /// N × n: r_k = x_{k+1} − A x_k − B u_k.
+    r: DMatrix<f64>,
+    /// The experiment of each row.
+    run: Vec<usize>,
+    /// The step of each row within its experiment.
+    step_of_row: Vec<usize>,
+    /// Per state, the largest magnitude of the terms that make a residual: the noise floor's
+    /// reference, since a residual's rounding error is a few ulps of it.
+    rounding_scale: Vec<f64>,
 }
 
-/// The largest `confidence` (and `support_beta`) accepted: 1 − 1e-10.
-pub const MAX_CONFIDENCE: f64 = 1.0 - 1e-10;
-
-impl IdentifySettings {
-    fn check(&self) -> Result<(), IdentifyError> {
-        // Beyond 1 − 1e-10 the t and normal quantiles of the intervals lose their accuracy in
-        // double precision (0.9999999999999999 once gave a NaN bound).
-        if !(self.confidence > 0.0 && self.confidence <= MAX_CONFIDENCE) {
-            return Err(setting(
-                "confidence",
-                format!(
-                    "must lie in (0, 1 - 1e-10] (closer to 1 the intervals' quantiles are not accurate in double precision), got {}",
-                    Num(self.confidence)
-                ),
-            ));
-        }
-        if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
-            return Err(setting(
-                "ridge",
-                format!("must be finite and >= 0, got {}", Num(self.ridge)),
-            ));
-        }
-        if !(self.rank_tolerance >= 0.0 && self.rank_tolerance < 1.0) {
-            return Err(setting(
-                "rank_tolerance",
-                format!("must lie in [0, 1), got {}", Num(self.rank_tolerance)),
-            ));
-        }
-        if !(self.support_margin >= 0.0 && self.support_margin <= 10.0) {
-            return Err(setting(
-                "support_margin",
-                format!("must lie in [0, 10], got {}", Num(self.support_margin)),
-            ));
-        }
-        if !(self.support_beta > 0.0 && self.support_beta <= MAX_CONFIDENCE) {
-            return Err(setting(
-                "support_beta",
-                format!("must lie in (0, 1 - 1e-10], got {}", Num(self.support_beta)),
-            ));
-        }
-        Ok(())
-    }
+/// The clustering of the standard errors that the data allow, which may differ from the
+/// setting (a single realization, a single draw).
+struct Clustering {
+    /// The clustering used.
+    by: ClusterBy,
+    /// The cluster of each row, or `None` for independent rows.
+    cluster: Option<Vec<usize>>,
+    /// The number of clusters (the rows when independent).
+    clusters: usize,
+    /// Why the clustering differs from the setting, or why its intervals are doubtful.
+    warnings: Vec<String>,
 }
 
-/// Identifies D and W from `data` against the model `(a, b)`. `region`: the operating region
-/// over which D bounds the mismatch; `None` takes the bounding box of the data.
-///
-/// Bad data and poor excitation are typed errors naming the row, the component or the
-/// regressors' direction; a fit that is possible but doubtful (correlated residuals, a mean
-/// not explained by an offset, data outside the region) is reported in
-/// [`IdentificationReport::warnings`].
-pub fn identify(
+/// The regression's rows and what the later steps need to know about them.
+struct Prepared {
+    /// The free entries.
+    free: FreeFlags,
+    /// The rows, clustered.
+    regressors: Regressors,
+    /// See [`Transitions::rounding_scale`].
+    rounding_scale: Vec<f64>,
+    /// The distinct realizations of w among the experiments with transitions.
+    realizations: usize,
+    /// Whether a row belongs to the first experiment of its realization (a distinct draw of w).
+    independent_row: Vec<bool>,
+    /// The number of such rows.
+    independent_rows: usize,
+    /// The clustering used for the standard errors.
+    cluster_by: ClusterBy,
+    /// See [`Clustering::warnings`].
+    cluster_warnings: Vec<String>,
+}
+
+/// What the report says about the residuals left after the mismatch fit.
+struct Noise {
+    /// The whiteness test's lags (0: untested).
+    lags: usize,
+    /// The residuals' statistics.
+    stats: ResidualStatistics,
+    /// The W fit.
+    wrep: WFitReport,
+}
+
+/// The identified w, in the two forms [`Identification`] returns.
+struct FittedW {
+    /// The w the fragment declares ([`Identification::w`]).
+    w: StochasticDisturbance,
+    /// The fitted distribution ([`Identification::fitted_w`]).
+    fitted_w: StochasticDisturbance,
+}
+
+/// The mismatch bound over the operating region and its box D.
+struct Bound {
+    /// The fitted mismatch with its intervals and the region.
+    mismatch: MismatchBound,
+    /// D.
+    d: BoxSet,
+    /// The region used.
+    region: OperatingRegion,
+    /// `given` or `data`.
+    region_source: &'static str,
+}
+
+/// Counts of the transitions that the sets do not cover: the report's checks of the fit.
+struct Outside {
+    /// (x_k, u_k) outside the region.
+    region: usize,
+    /// d̂_k outside D.
+    d: usize,
+    /// r_k outside D ⊕ box(W).
+    r: usize,
+}
+
+/// Checks the settings and the shapes of the model, the flags and the region before any data
+/// are read, so that the first error names the first thing wrong.
+fn check_inputs(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     data: &IdentificationData,
     settings: &IdentifySettings,
     region: Option<&OperatingRegion>,
-) -> Result<Identification, IdentifyError> {
+) -> Result<FreeFlags, IdentifyError> {
     settings.check()?;
     let (n, m) = (a.nrows(), b.ncols());
     if a.ncols() != n || b.nrows() != n {
@@ -550,7 +325,21 @@ pub fn identify(
             ),
         });
     }
-    // The regression rows.
+    Ok(FreeFlags {
+        a: free_a,
+        b: free_b,
+        p: free_p,
+    })
+}
+
+/// The number of regression rows, after checking every experiment's shape and the realization
+/// indices (so that no value is read from a malformed experiment).
+fn count_rows(
+    data: &IdentificationData,
+    n: usize,
+    m: usize,
+    skip: usize,
+) -> Result<usize, IdentifyError> {
     let mut rows = 0usize;
     for (r, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
         if xs.nrows() != n || us.nrows() != m || xs.ncols() != us.ncols() + 1 {
@@ -564,7 +353,7 @@ pub fn identify(
                 ),
             });
         }
-        rows += us.ncols().saturating_sub(settings.skip);
+        rows += us.ncols().saturating_sub(skip);
     }
     if !data.realization.is_empty() && data.realization.len() != data.states.len() {
         return Err(IdentifyError::Data {
@@ -575,13 +364,28 @@ pub fn identify(
             ),
         });
     }
-    let realization_of = |e: usize| {
-        if data.realization.is_empty() {
-            e
-        } else {
-            data.realization[e]
-        }
-    };
+    Ok(rows)
+}
+
+/// The realization of experiment `e`: without indices each experiment is its own.
+fn realization_of(data: &IdentificationData, e: usize) -> usize {
+    if data.realization.is_empty() {
+        e
+    } else {
+        data.realization[e]
+    }
+}
+
+/// Stacks the `rows` transitions after `skip` of each experiment, refusing values that are
+/// not finite and residuals that overflow (with the experiment and step, to find them).
+fn stack_transitions(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    data: &IdentificationData,
+    skip: usize,
+    rows: usize,
+) -> Result<Transitions, IdentifyError> {
+    let (n, m) = (a.nrows(), b.ncols());
     let mut xu = DMatrix::zeros(rows, n + m);
     let mut r = DMatrix::zeros(rows, n);
     let mut run = Vec::with_capacity(rows);
@@ -590,7 +394,7 @@ pub fn identify(
     let mut pred = DVector::zeros(n);
     let mut rounding_scale = vec![0.0_f64; n];
     for (e, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
-        for k in settings.skip..us.ncols() {
+        for k in skip..us.ncols() {
             let (x, u, x1) = (xs.column(k), us.column(k), xs.column(k + 1));
             if let Some(bad) = x
                 .iter()
@@ -632,9 +436,19 @@ pub fn identify(
             row += 1;
         }
     }
-    // Squares of the values must stay representable (variances, sums of squares): units that
-    // put a variable beyond 1e±150 are refused rather than fitted with lost digits.
-    for c in 0..n + m {
+    Ok(Transitions {
+        xu,
+        r,
+        run,
+        step_of_row,
+        rounding_scale,
+    })
+}
+
+/// Squares of the values must stay representable (variances, sums of squares): units that
+/// put a variable beyond 1e±150 are refused rather than fitted with lost digits.
+fn check_magnitudes(xu: &DMatrix<f64>, n: usize) -> Result<(), IdentifyError> {
+    for c in 0..xu.ncols() {
         let big = xu.column(c).amax();
         let name = if c < n {
             format!("x{}", c + 1)
@@ -649,48 +463,61 @@ pub fn identify(
             });
         }
     }
-    if rows == 0 {
-        return Err(IdentifyError::Data {
-            reason: format!(
-                "no transitions left after skipping {} per experiment",
-                settings.skip
-            ),
-        });
-    }
-    // The realizations among the experiments with transitions, and one experiment per
-    // realization (the first): its rows are the distinct draws of w.
+    Ok(())
+}
+
+/// The realizations among the experiments with transitions, and which rows belong to one
+/// experiment per realization (the first): its rows are the distinct draws of w.
+fn independent_rows(data: &IdentificationData, run: &[usize]) -> (usize, Vec<bool>) {
     let mut first_of: std::collections::BTreeMap<usize, usize> = Default::default();
-    for &e in &run {
-        first_of.entry(realization_of(e)).or_insert(e);
+    for &e in run {
+        first_of.entry(realization_of(data, e)).or_insert(e);
     }
     let realizations = first_of.len();
     let independent_row: Vec<bool> = run
         .iter()
-        .map(|&e| first_of.get(&realization_of(e)) == Some(&e))
+        .map(|&e| first_of.get(&realization_of(data, e)) == Some(&e))
         .collect();
-    let independent_rows = independent_row.iter().filter(|b| **b).count();
-    let dense = |keys: &[(usize, usize)]| -> (Vec<usize>, usize) {
-        let mut index: std::collections::HashMap<(usize, usize), usize> = Default::default();
-        let ids = keys
-            .iter()
-            .map(|key| {
-                let next = index.len();
-                *index.entry(*key).or_insert(next)
-            })
-            .collect();
-        (ids, index.len())
-    };
+    (realizations, independent_row)
+}
+
+/// Dense indices 0.. of the keys in order of first appearance, and their number: the
+/// regression wants each cluster index in range and every cluster nonempty.
+fn dense_ids(keys: &[(usize, usize)]) -> (Vec<usize>, usize) {
+    let mut index: std::collections::HashMap<(usize, usize), usize> = Default::default();
+    let ids = keys
+        .iter()
+        .map(|key| {
+            let next = index.len();
+            *index.entry(*key).or_insert(next)
+        })
+        .collect();
+    (ids, index.len())
+}
+
+/// The clustering for the standard errors: the setting where the data allow it, else the
+/// next valid one, with a warning for each fallback and for intervals the clustering makes
+/// doubtful.
+fn clustering(
+    data: &IdentificationData,
+    setting: ClusterBy,
+    run: &[usize],
+    step_of_row: &[usize],
+    realizations: usize,
+) -> Clustering {
+    let rows = run.len();
     let mut cluster_warnings = Vec::new();
     let draw_keys: Vec<(usize, usize)> = run
         .iter()
-        .zip(&step_of_row)
-        .map(|(&e, &k)| (realization_of(e), k))
+        .zip(step_of_row)
+        .map(|(&e, &k)| (realization_of(data, e), k))
         .collect();
-    let (mut cluster_by, mut cluster, mut clusters) = match settings.clusters {
+    let (mut cluster_by, mut cluster, mut clusters) = match setting {
         ClusterBy::Independent => (ClusterBy::Independent, None, rows),
         ClusterBy::Realization if realizations >= 2 => {
-            let keys: Vec<(usize, usize)> = run.iter().map(|&e| (realization_of(e), 0)).collect();
-            let (ids, g) = dense(&keys);
+            let keys: Vec<(usize, usize)> =
+                run.iter().map(|&e| (realization_of(data, e), 0)).collect();
+            let (ids, g) = dense_ids(&keys);
             (ClusterBy::Realization, Some(ids), g)
         }
         by => {
@@ -699,7 +526,7 @@ pub fn identify(
                     "the data hold a single realization of w, too few clusters for cluster-robust standard errors: the rows that share one draw of w (realization, step) are clustered instead, which assumes w independent over time (the whiteness test checks it)".to_string(),
                 );
             }
-            let (ids, g) = dense(&draw_keys);
+            let (ids, g) = dense_ids(&draw_keys);
             (ClusterBy::Draw, Some(ids), g)
         }
     };
@@ -715,39 +542,80 @@ pub fn identify(
             clusters - 1
         ));
     }
-    if cluster_by == ClusterBy::Independent && realizations < run_count(&run) {
+    if cluster_by == ClusterBy::Independent && realizations < run_count(run) {
         cluster_warnings.push(format!(
             "the rows are taken as independent (clusters = independent), but {} experiments share {realizations} realizations of w: their errors are the same, and the intervals are too narrow; cluster by realization",
-            run_count(&run)
+            run_count(run)
         ));
     }
-    let regressors = Regressors {
-        xu,
-        r,
-        run,
-        runs: data.states.len(),
+    Clustering {
+        by: cluster_by,
         cluster,
         clusters,
+        warnings: cluster_warnings,
+    }
+}
+
+/// Checks the inputs and builds the clustered regression rows.
+fn prepare(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    data: &IdentificationData,
+    settings: &IdentifySettings,
+    region: Option<&OperatingRegion>,
+) -> Result<Prepared, IdentifyError> {
+    let free = check_inputs(a, b, data, settings, region)?;
+    let (n, m) = (a.nrows(), b.ncols());
+    let rows = count_rows(data, n, m, settings.skip)?;
+    let t = stack_transitions(a, b, data, settings.skip, rows)?;
+    check_magnitudes(&t.xu, n)?;
+    if rows == 0 {
+        return Err(IdentifyError::Data {
+            reason: format!(
+                "no transitions left after skipping {} per experiment",
+                settings.skip
+            ),
+        });
+    }
+    let (realizations, independent_row) = independent_rows(data, &t.run);
+    let independent_rows = independent_row.iter().filter(|b| **b).count();
+    let c = clustering(
+        data,
+        settings.clusters,
+        &t.run,
+        &t.step_of_row,
+        realizations,
+    );
+    let regressors = Regressors {
+        xu: t.xu,
+        r: t.r,
+        run: t.run,
+        runs: data.states.len(),
+        cluster: c.cluster,
+        clusters: c.clusters,
     };
-    let spec = RegressionSpec {
-        free_a: &free_a,
-        free_b: &free_b,
-        free_offsets: &free_p,
-        offsets: settings.offsets,
-        ridge: settings.ridge,
-        confidence: settings.confidence,
-        rank_tolerance: settings.rank_tolerance,
-    };
-    let fitres = fit(&regressors, &spec)?;
-    let fitted_away: Vec<bool> = (0..n)
-        .map(|i| free_p[i] && settings.offsets != OffsetModel::None)
-        .collect();
-    // The whiteness test's lags: at least MIN_LAG_PAIRS pairs within an experiment at the
-    // largest lag (of the experiments the test uses, one per realization).
-    let independent_run: Vec<usize> = regressors
+    Ok(Prepared {
+        free,
+        regressors,
+        rounding_scale: t.rounding_scale,
+        realizations,
+        independent_row,
+        independent_rows,
+        cluster_by: c.by,
+        cluster_warnings: c.warnings,
+    })
+}
+
+/// The whiteness test's lags: at least MIN_LAG_PAIRS pairs within an experiment at the
+/// largest lag (of the experiments the test uses, one per realization). A setting that
+/// leaves fewer is refused; without one, the most up to min(20, N/10) that leave enough.
+fn whiteness_lags(settings: &IdentifySettings, prep: &Prepared) -> Result<usize, IdentifyError> {
+    let rows = prep.regressors.r.nrows();
+    let independent_run: Vec<usize> = prep
+        .regressors
         .run
         .iter()
-        .zip(&independent_row)
+        .zip(&prep.independent_row)
         .filter(|(_, b)| **b)
         .map(|(r, _)| *r)
         .collect();
@@ -775,16 +643,31 @@ pub fn identify(
         }
         l
     };
+    Ok(lags)
+}
+
+/// The residuals' statistics and W, fitted and as the fragment declares it.
+fn fit_noise(
+    settings: &IdentifySettings,
+    prep: &Prepared,
+    fitres: &MismatchFit,
+) -> Result<(Noise, FittedW), IdentifyError> {
+    let n = prep.free.p.len();
+    let free_p = &prep.free.p;
+    let fitted_away: Vec<bool> = (0..n)
+        .map(|i| free_p[i] && settings.offsets != OffsetModel::None)
+        .collect();
+    let lags = whiteness_lags(settings, prep)?;
     let per_run: Vec<bool> = (0..n)
         .map(|i| free_p[i] && settings.offsets == OffsetModel::PerRun)
         .collect();
     let stats = residual_statistics(
         &fitres.residuals,
-        &regressors.run,
+        &prep.regressors.run,
         lags,
         fitted_away,
         &per_run,
-        &independent_row,
+        &prep.independent_row,
     );
 
     let (w, wrep) = fit_w(
@@ -795,18 +678,33 @@ pub fn identify(
             margin: settings.support_margin,
             beta: settings.support_beta,
             distribution: settings.distribution,
-            samples: independent_rows,
+            samples: prep.independent_rows,
         },
-        &rounding_scale,
+        &prep.rounding_scale,
     )?;
     // W is a scenario bound, not a sure support: P[w ∉ W] ≤ ε_W (with confidence 1 − β).
     let fitted_w = w.with_outside_probability(Some(wrep.violation_level));
-    let w = match settings.tightening {
+    let w = declared_w(settings.tightening, &fitted_w, fitres, prep, &stats, &wrep)?;
+    Ok((Noise { lags, stats, wrep }, FittedW { w, fitted_w }))
+}
+
+/// The w the fragment declares: the fitted distribution, or with blocks the residuals as
+/// fit_w centred them (noise-free components at 0), in order, of one experiment per
+/// realization: the blocks take every sample as an independent draw, and the experiments of
+/// one realization saw the same w.
+fn declared_w(
+    tightening: TighteningSource,
+    fitted_w: &StochasticDisturbance,
+    fitres: &MismatchFit,
+    prep: &Prepared,
+    stats: &ResidualStatistics,
+    wrep: &WFitReport,
+) -> Result<StochasticDisturbance, IdentifyError> {
+    let n = prep.free.p.len();
+    let independent_row = &prep.independent_row;
+    let w = match tightening {
         TighteningSource::Distribution => fitted_w.clone(),
         TighteningSource::Blocks => {
-            // The residuals as fit_w centred them (noise-free components at 0), in order, of
-            // one experiment per realization: the blocks take every sample as an independent
-            // draw, and the experiments of one realization saw the same w.
             let e = &fitres.residuals;
             let kept: Vec<usize> = (0..e.nrows()).filter(|&k| independent_row[k]).collect();
             let samples = DMatrix::from_fn(n, kept.len(), |i, c| {
@@ -827,10 +725,17 @@ pub fn identify(
             .with_outside_probability(Some(wrep.violation_level))
         }
     };
+    Ok(w)
+}
 
-    // p's range: the hull of the groups' intervals.
+/// p's range: the hull of the groups' intervals, with 0 when the offset may be absent.
+fn persistent_range(
+    offsets: &[OffsetGroup],
+    n: usize,
+    includes_zero: bool,
+) -> Result<BoxSet, IdentifyError> {
     let (mut plo, mut phi) = (DVector::zeros(n), DVector::zeros(n));
-    for (g, (_, est, half)) in fitres.offsets.iter().enumerate() {
+    for (g, (_, est, half)) in offsets.iter().enumerate() {
         for i in 0..n {
             let (lo, hi) = (est[i] - half[i], est[i] + half[i]);
             if g == 0 {
@@ -842,26 +747,28 @@ pub fn identify(
             }
         }
     }
-    if settings.offset_includes_zero {
+    if includes_zero {
         for i in 0..n {
             plo[i] = plo[i].min(0.0);
             phi[i] = phi[i].max(0.0);
         }
     }
-    let persistent = BoxSet::new(plo, phi).map_err(IdentifyError::Set)?;
+    BoxSet::new(plo, phi).map_err(IdentifyError::Set)
+}
 
-    let (region, region_source) = match region {
+/// The operating region: the given one, or the bounding box of the used transitions.
+fn operating_region(
+    region: Option<&OperatingRegion>,
+    xu: &DMatrix<f64>,
+    n: usize,
+    m: usize,
+) -> Result<(OperatingRegion, &'static str), IdentifyError> {
+    Ok(match region {
         Some(r) => (r.clone(), "given"),
         None => {
             let col_box = |c0: usize, c1: usize| {
-                let lo = DVector::from_iterator(
-                    c1 - c0,
-                    (c0..c1).map(|c| regressors.xu.column(c).min()),
-                );
-                let hi = DVector::from_iterator(
-                    c1 - c0,
-                    (c0..c1).map(|c| regressors.xu.column(c).max()),
-                );
+                let lo = DVector::from_iterator(c1 - c0, (c0..c1).map(|c| xu.column(c).min()));
+                let hi = DVector::from_iterator(c1 - c0, (c0..c1).map(|c| xu.column(c).max()));
                 BoxSet::new(lo, hi)
             };
             (
@@ -872,7 +779,20 @@ pub fn identify(
                 "data",
             )
         }
-    };
+    })
+}
+
+/// The fitted mismatch over the operating region, and D, its box.
+fn bound_mismatch(
+    settings: &IdentifySettings,
+    fitres: &MismatchFit,
+    region: Option<&OperatingRegion>,
+    xu: &DMatrix<f64>,
+    n: usize,
+    m: usize,
+) -> Result<Bound, IdentifyError> {
+    let persistent = persistent_range(&fitres.offsets, n, settings.offset_includes_zero)?;
+    let (region, region_source) = operating_region(region, xu, n, m)?;
     let mismatch = MismatchBound {
         delta_a: fitres.delta_a.clone(),
         delta_b: fitres.delta_b.clone(),
@@ -883,21 +803,42 @@ pub fn identify(
         input_region: region.inputs.clone(),
     };
     let d = mismatch.to_box().map_err(IdentifyError::Set)?;
+    Ok(Bound {
+        mismatch,
+        d,
+        region,
+        region_source,
+    })
+}
 
-    // Where the data sit relative to the region and the sets.
-    let wbox = w.set().bounding_box().map_err(IdentifyError::Set)?;
+/// The slack of the membership checks below: a value on a bound up to rounding is inside.
+fn tol(lo: f64, hi: f64) -> f64 {
+    1e-9 * (1.0 + lo.abs().max(hi.abs()))
+}
+
+/// Whether `v` lies in `bx` up to [`tol`].
+fn inside(bx: &BoxSet, v: &DVector<f64>) -> bool {
+    v.iter().enumerate().all(|(i, &t)| {
+        let (lo, hi) = (bx.lower()[i], bx.upper()[i]);
+        t >= lo - tol(lo, hi) && t <= hi + tol(lo, hi)
+    })
+}
+
+/// Where the data sit relative to the region and the sets.
+fn count_outside(
+    regressors: &Regressors,
+    fitres: &MismatchFit,
+    bound: &Bound,
+    wbox: &BoxSet,
+) -> Outside {
+    let (rows, n) = (regressors.r.nrows(), regressors.r.ncols());
+    let m = regressors.xu.ncols() - n;
+    let (region, d) = (&bound.region, &bound.d);
     let (mut out_region, mut out_d, mut out_r) = (0usize, 0usize, 0usize);
     let mut dk = DVector::zeros(n);
-    let tol = |lo: f64, hi: f64| 1e-9 * (1.0 + lo.abs().max(hi.abs()));
     for k in 0..rows {
         let x = regressors.xu.row(k).columns(0, n).transpose();
         let u = regressors.xu.row(k).columns(n, m).transpose();
-        let inside = |bx: &BoxSet, v: &DVector<f64>| {
-            v.iter().enumerate().all(|(i, &t)| {
-                let (lo, hi) = (bx.lower()[i], bx.upper()[i]);
-                t >= lo - tol(lo, hi) && t <= hi + tol(lo, hi)
-            })
-        };
         if !inside(&region.states, &x) || !inside(&region.inputs, &u) {
             out_region += 1;
         }
@@ -906,7 +847,7 @@ pub fn identify(
         if !fitres.offsets.is_empty() {
             dk += &fitres.offsets[fitres.group_of_row[k]].1;
         }
-        if !inside(&d, &dk) {
+        if !inside(d, &dk) {
             out_d += 1;
         }
         let rk = regressors.r.row(k).transpose();
@@ -921,933 +862,54 @@ pub fn identify(
             out_r += 1;
         }
     }
-    let frac = |c: usize| c as f64 / rows as f64;
+    Outside {
+        region: out_region,
+        d: out_d,
+        r: out_r,
+    }
+}
 
-    let mut warnings = Vec::new();
-    for i in 0..n {
-        if stats.mean_significant[i] {
-            warnings.push(format!(
-                "the residuals of x{} have mean {:.3e}, {:.1} standard errors from 0, and no offset is fitted on that row: the mismatch has a constant part (fit offsets); W is centred, which moves that part out of both D and W",
-                i + 1,
-                stats.mean[i],
-                stats.mean[i].abs() / stats.mean_std_error[i]
-            ));
-        }
-        let wt = &stats.whiteness[i];
-        if !wt.white {
-            warnings.push(format!(
-                "the residuals of x{} are correlated (Ljung-Box Q = {:.1} > {:.1}, the χ² quantile at {} for {} lags): the mismatch is not of the fitted form (an entry fixed that is not 0, a nonlinearity, a slowly varying disturbance), or w is not independent over time",
-                i + 1,
-                wt.ljung_box,
-                wt.critical,
-                TEST_LEVEL,
-                wt.autocorrelation.len()
-            ));
-        }
-        if fitres.conditioning[i] < 1e-6 {
-            warnings.push(format!(
-                "the regression of x{}⁺ is poorly conditioned (eigenvalue ratio {:.1e}): its intervals are wide; excite more",
-                i + 1,
-                fitres.conditioning[i]
-            ));
-        }
-    }
-    if region_source == "given" && out_region > 0 {
-        warnings.push(format!(
-            "{:.2} % of the transitions lie outside the declared operating region; D bounds d over the region only",
-            100.0 * frac(out_region)
-        ));
-    }
-    if out_d > 0 {
-        warnings.push(format!(
-            "the fitted d lies outside D at {:.2} % of the transitions (outside the region)",
-            100.0 * frac(out_d)
-        ));
-    }
-    if wrep
-        .ks_uniform
-        .iter()
-        .zip(&wrep.ks_truncated_gaussian)
-        .any(|(u, g)| {
-            let best = g.map_or(*u, |g| g.min(*u));
-            best > wrep.ks_critical
-        })
-        && wrep.distribution != "empirical"
-    {
-        warnings.push(format!(
-            "no parametric marginal passes the Kolmogorov-Smirnov test at 99 % (critical distance {:.4}); the empirical distribution reproduces the residuals",
-            wrep.ks_critical
-        ));
-    }
-
-    if wrep.second_moment_error > 0.1 {
-        warnings.push(format!(
-            "the {} distribution's E[ww'] differs from the residuals' variance by up to {:.1} % on the diagonal (the support's extent, set by the largest residuals, decides a uniform's variance): compare the other distributions (--distribution)",
-            wrep.distribution,
-            100.0 * wrep.second_moment_error
-        ));
-    }
-    if lags == 0 {
-        warnings.push(format!(
-            "the experiments hold too few consecutive transitions for a whiteness test (fewer than {} pairs at lag 1)",
-            noise::MIN_LAG_PAIRS
-        ));
-    }
-    let untested: Vec<usize> = (0..n)
-        .filter(|&i| lags > 0 && stats.whiteness[i].autocorrelation.is_empty())
-        .map(|i| i + 1)
-        .collect();
-    if !untested.is_empty() {
-        warnings.push(format!(
-            "the residuals of x{untested:?} are not tested for whiteness: per-run offsets leave experiments of two transitions no information on correlation over time (their two residuals are e and -e), and the longer experiments hold fewer than {} pairs at lag 1; record longer experiments",
-            noise::MIN_LAG_PAIRS
-        ));
-    }
-    if !wrep.noise_free.is_empty() {
-        warnings.push(format!(
-            "x{:?} show no noise (residuals at rounding level): W has no extent there",
-            wrep.noise_free.iter().map(|i| i + 1).collect::<Vec<_>>()
-        ));
-    }
-    if !fitres.empty_runs.is_empty() {
-        warnings.push(format!(
-            "experiments {:?} have no transitions after skipping {}: they have no offset estimate, and p's range is the hull of the others'",
-            fitres.empty_runs, settings.skip
-        ));
-    }
-    warnings.extend(cluster_warnings);
-    if settings.ridge > 0.0 {
-        warnings.push(format!(
-            "a ridge ({}) biases the estimates toward 0 and the intervals are centred on the biased estimates: D need not contain the true d; check the fraction of residuals outside D + W, or fix entries instead",
-            Num(settings.ridge)
-        ));
-    }
-    let offsets = fitres
-        .offsets
-        .iter()
-        .map(|(run, est, half)| OffsetEstimate {
-            run: *run,
-            estimate: est.iter().copied().collect(),
-            half_width: half.iter().copied().collect(),
-        })
-        .collect();
-    // The Bonferroni count: every interval enters D (the slopes' radii, the offsets' hull).
-    let intervals_in_d = fitres.parameters.len();
-    let miss = 1.0 - settings.confidence;
-    let joint_confidence = (1.0 - intervals_in_d as f64 * miss).max(0.0);
-    let offset_components = free_p.iter().filter(|f| **f).count();
-    let new_run = (settings.offsets == OffsetModel::PerRun
-        && !fitres.offsets.is_empty()
-        && offset_components > 0)
-        .then(|| {
-            let r = fitres.offsets.len();
-            let outside = (2.0 * offset_components as f64 / (r as f64 + 1.0)).min(1.0);
-            NewRunCoverage {
-                experiments: r,
-                components: offset_components,
-                outside_range: outside,
-                d_confidence: (1.0 - intervals_in_d as f64 * miss - outside).max(0.0),
-            }
-        });
-    let report = IdentificationReport {
-        transitions: rows,
-        experiments: data.states.len(),
-        realizations,
-        independent_transitions: independent_rows,
-        cluster_by,
-        clusters,
-        intervals_in_d,
-        joint_confidence,
-        new_run,
-        skipped: settings.skip,
-        settings: settings.clone(),
-        parameters: fitres.parameters.clone(),
-        delta_a: rows_of(&fitres.delta_a),
-        delta_a_radius: rows_of(&fitres.delta_a_radius),
-        delta_b: rows_of(&fitres.delta_b),
-        delta_b_radius: rows_of(&fitres.delta_b_radius),
-        offsets,
-        persistent_lower: mismatch.persistent.lower().iter().copied().collect(),
-        persistent_upper: mismatch.persistent.upper().iter().copied().collect(),
-        dof: fitres.dof.clone(),
-        interval_dof: fitres.interval_dof.clone(),
-        conditioning: fitres.conditioning.clone(),
-        state_lower: region.states.lower().iter().copied().collect(),
-        state_upper: region.states.upper().iter().copied().collect(),
-        input_lower: region.inputs.lower().iter().copied().collect(),
-        input_upper: region.inputs.upper().iter().copied().collect(),
-        region_source: region_source.into(),
-        d_lower: d.lower().iter().copied().collect(),
-        d_upper: d.upper().iter().copied().collect(),
-        residuals: stats,
-        w: wrep,
-        outside_region: frac(out_region),
-        implied_d_outside: frac(out_d),
-        residual_outside: frac(out_r),
-        warnings,
+/// Identifies D and W from `data` against the model `(a, b)`. `region`: the operating region
+/// over which D bounds the mismatch; `None` takes the bounding box of the data.
+///
+/// Bad data and poor excitation are typed errors naming the row, the component or the
+/// regressors' direction; a fit that is possible but doubtful (correlated residuals, a mean
+/// not explained by an offset, data outside the region) is reported in
+/// [`IdentificationReport::warnings`].
+pub fn identify(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    data: &IdentificationData,
+    settings: &IdentifySettings,
+    region: Option<&OperatingRegion>,
+) -> Result<Identification, IdentifyError> {
+    let prep = prepare(a, b, data, settings, region)?;
+    let (n, m) = (a.nrows(), b.ncols());
+    let spec = RegressionSpec {
+        free_a: &prep.free.a,
+        free_b: &prep.free.b,
+        free_offsets: &prep.free.p,
+        offsets: settings.offsets,
+        ridge: settings.ridge,
+        confidence: settings.confidence,
+        rank_tolerance: settings.rank_tolerance,
     };
+    let fitres = fit(&prep.regressors, &spec)?;
+    let (residuals, fitted) = fit_noise(settings, &prep, &fitres)?;
+    let bound = bound_mismatch(settings, &fitres, region, &prep.regressors.xu, n, m)?;
+    let wbox = fitted.w.set().bounding_box().map_err(IdentifyError::Set)?;
+    let outside = count_outside(&prep.regressors, &fitres, &bound, &wbox);
+    let report = report::build(data, settings, &prep, &fitres, &bound, &outside, residuals);
     Ok(Identification {
-        mismatch,
-        d,
-        w,
-        fitted_w,
+        mismatch: bound.mismatch,
+        d: bound.d,
+        w: fitted.w,
+        fitted_w: fitted.fitted_w,
         report,
         residuals: fitres.residuals,
     })
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::plant::{Plant, ScheduleEntry};
-    use crate::sim::{simulate_open_loop, ExcitationKind, ExcitationSettings};
-    use crate::uncertainty::{DisturbanceSet, StochasticKind};
-    use nalgebra::{dmatrix, dvector};
-
-    /// A stable 2-state, 1-input model, its true plant (ΔA, ΔB, p known) and open-loop data.
-    fn setup(steps: usize, runs: usize) -> (DMatrix<f64>, DMatrix<f64>, IdentificationData) {
-        let a = dmatrix![0.9, 0.1; -0.05, 0.8];
-        let b = dmatrix![0.5; 1.0];
-        let plant = Plant {
-            a: &a + dmatrix![0.03, 0.0; 0.0, -0.02],
-            b: &b + dmatrix![0.0; 0.1],
-            persistent: vec![ScheduleEntry {
-                from_step: 0,
-                value: vec![0.05, -0.02],
-            }],
-            noise: None,
-        };
-        let w = StochasticDisturbance::new(
-            DisturbanceSet::Box(BoxSet::new(dvector![-0.01, -0.02], dvector![0.01, 0.02]).unwrap()),
-            StochasticKind::Uniform,
-            "w",
-        )
-        .unwrap();
-        let ubox = BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap();
-        let ex = ExcitationSettings {
-            kind: ExcitationKind::Gaussian,
-            amplitude: 1.0,
-            hold: 1,
-        };
-        let data = simulate_open_loop(
-            &plant,
-            &w,
-            &ubox,
-            &dvector![0.0, 0.0],
-            &ex,
-            (steps, runs, 3),
-        )
-        .unwrap();
-        (a, b, data)
-    }
-
-    fn param<'a>(r: &'a IdentificationReport, name: &str) -> &'a FittedParameter {
-        r.parameters.iter().find(|p| p.name == name).unwrap()
-    }
-
-    #[test]
-    fn recovers_a_known_mismatch_within_its_intervals() {
-        let (a, b, data) = setup(500, 4);
-        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
-        let r = &id.report;
-        for (name, truth) in [
-            ("dA[1,1]", 0.03),
-            ("dA[1,2]", 0.0),
-            ("dA[2,1]", 0.0),
-            ("dA[2,2]", -0.02),
-            ("dB[1,1]", 0.0),
-            ("dB[2,1]", 0.1),
-            ("p[1]", 0.05),
-            ("p[2]", -0.02),
-        ] {
-            let p = param(r, name);
-            assert!((p.estimate - truth).abs() <= p.half_width, "{name}: {p:?}");
-            assert!(p.half_width > 0.0 && p.half_width < 0.02, "{name}: {p:?}");
-        }
-        // W: uniform on ±(0.01, 0.02); the residuals' box is a little inside or outside.
-        assert!(
-            (r.w.half_widths[0] - 0.01).abs() < 1e-3 && (r.w.half_widths[1] - 0.02).abs() < 2e-3
-        );
-        // Its second moment (whichever distribution auto chose) within 10 % of the truth's.
-        let truth = [0.01_f64.powi(2) / 3.0, 0.02_f64.powi(2) / 3.0];
-        for (i, t) in truth.iter().enumerate() {
-            let m = id.w.second_moment()[(i, i)];
-            assert!((m / t - 1.0).abs() < 0.1, "{i}: {m} ({})", r.w.reason);
-        }
-        assert_eq!(r.region_source, "data");
-        assert_eq!(r.outside_region, 0.0);
-        assert_eq!(r.implied_d_outside, 0.0);
-        assert!(r.residuals.whiteness.iter().all(|t| t.white));
-        // D contains the true d at every data point (true d = ΔA x + ΔB u + p).
-        for (xs, us) in data.states.iter().zip(&data.inputs) {
-            for k in 0..us.ncols() {
-                let (x, u) = (xs.column(k), us.column(k));
-                let d = dvector![0.03 * x[0] + 0.05, -0.02 * x[1] + 0.1 * u[0] - 0.02];
-                assert!(id.d.contains(&d, 1e-12).unwrap(), "{d}");
-            }
-        }
-    }
-
-    #[test]
-    fn units_do_not_change_the_fit() {
-        // x2 in units 1e4 times smaller: the same system, badly scaled.
-        let (a, b, data) = setup(300, 2);
-        let s = dmatrix![1.0, 0.0; 0.0, 1e4];
-        let si = dmatrix![1.0, 0.0; 0.0, 1e-4];
-        let scaled = IdentificationData {
-            states: data.states.iter().map(|x| &s * x).collect(),
-            inputs: data.inputs.clone(),
-            realization: data.realization.clone(),
-        };
-        let plain = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
-        let big = identify(
-            &(&s * &a * &si),
-            &(&s * &b),
-            &scaled,
-            &IdentifySettings::default(),
-            None,
-        )
-        .unwrap();
-        let (pa, ba) = (&plain.mismatch.delta_a, &big.mismatch.delta_a);
-        let back = &si * ba * &s;
-        assert!(
-            (pa - &back).amax() < 1e-9 * (1.0 + pa.amax()),
-            "{pa} vs {back}"
-        );
-        assert!((plain.report.conditioning[0] - big.report.conditioning[0]).abs() < 1e-9);
-        assert!((big.d.upper()[1] / plain.d.upper()[1] - 1e4).abs() < 1e-4);
-    }
-
-    #[test]
-    fn poor_excitation_names_the_direction() {
-        let (a, b, data) = setup(100, 1);
-        // A constant input: with an offset fitted, u1 is absorbed by it.
-        let mut flat = data.clone();
-        flat.inputs[0].fill(0.3);
-        let err = identify(&a, &b, &flat, &IdentifySettings::default(), None).unwrap_err();
-        let text = err.to_string();
-        assert!(
-            matches!(err, IdentifyError::Unexcited { row: 0, .. }),
-            "{text}"
-        );
-        assert!(
-            text.contains(
-                "cannot fit dB[1,1]: u1 does not vary in the data, so the offset absorbs it"
-            ),
-            "{text}"
-        );
-        // A ridge does not make an unexcited parameter known.
-        let ridge = IdentifySettings {
-            ridge: 1e-3,
-            ..Default::default()
-        };
-        assert!(matches!(
-            identify(&a, &b, &flat, &ridge, None),
-            Err(IdentifyError::Unexcited { .. })
-        ));
-        // Fixing the input's entries, or fitting no offset (u1 is then the offset), works.
-        let fixed = IdentifySettings {
-            free_delta_b: Some(vec![vec![false], vec![false]]),
-            ..Default::default()
-        };
-        let id = identify(&a, &b, &flat, &fixed, None).unwrap();
-        assert!(id
-            .report
-            .parameters
-            .iter()
-            .all(|p| !p.name.starts_with("dB")));
-        assert_eq!(id.mismatch.delta_b_radius, DMatrix::zeros(2, 1));
-        let no_offset = IdentifySettings {
-            offsets: OffsetModel::None,
-            ..Default::default()
-        };
-        assert!(identify(&a, &b, &flat, &no_offset, None).is_ok());
-        // u = 0.5 x1 (feedback without dither): x1 and u1 are collinear.
-        let mut fb = data.clone();
-        for k in 0..fb.inputs[0].ncols() {
-            fb.inputs[0][(0, k)] = 0.5 * fb.states[0][(0, k)];
-        }
-        let err = identify(&a, &b, &fb, &IdentifySettings::default(), None).unwrap_err();
-        let text = err.to_string();
-        assert!(
-            matches!(err, IdentifyError::RankDeficient { row: 0, .. }),
-            "{text}"
-        );
-        assert!(
-            text.contains("in the data 0.71·x1 - 0.71·u1 ≈ constant")
-                || text.contains("in the data 0.71·u1 - 0.71·x1 ≈ constant"),
-            "{text}"
-        );
-        // With a ridge it is fitted, and the report says what a ridge does.
-        let id = identify(&a, &b, &fb, &ridge, None).unwrap();
-        assert!(
-            id.report.warnings.iter().any(|w| w.contains("a ridge")),
-            "{:?}",
-            id.report.warnings
-        );
-    }
-
-    #[test]
-    fn bad_input_is_refused_with_its_name() {
-        let (a, b, data) = setup(50, 1);
-        let few = IdentificationData {
-            states: vec![data.states[0].columns(0, 4).into_owned()],
-            inputs: vec![data.inputs[0].columns(0, 3).into_owned()],
-            realization: vec![],
-        };
-        let e = identify(&a, &b, &few, &IdentifySettings::default(), None).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                IdentifyError::TooFewSamples {
-                    samples: 3,
-                    parameters: 4,
-                    ..
-                }
-            ),
-            "{e}"
-        );
-        for (s, key) in [
-            (
-                IdentifySettings {
-                    confidence: 1.0,
-                    ..Default::default()
-                },
-                "confidence",
-            ),
-            (
-                IdentifySettings {
-                    ridge: f64::NAN,
-                    ..Default::default()
-                },
-                "ridge",
-            ),
-            (
-                IdentifySettings {
-                    support_beta: 0.0,
-                    ..Default::default()
-                },
-                "support_beta",
-            ),
-            (
-                IdentifySettings {
-                    support_margin: -0.1,
-                    ..Default::default()
-                },
-                "support_margin",
-            ),
-            (
-                IdentifySettings {
-                    free_delta_a: Some(vec![vec![true]]),
-                    ..Default::default()
-                },
-                "free_delta_a",
-            ),
-            (
-                IdentifySettings {
-                    free_offsets: Some(vec![true]),
-                    ..Default::default()
-                },
-                "free_offsets",
-            ),
-        ] {
-            let e = identify(&a, &b, &data, &s, None).unwrap_err();
-            assert!(e.to_string().starts_with(&format!("{key}: ")), "{e}");
-        }
-        let mut wrong = data.clone();
-        wrong.realization = vec![0, 1];
-        let e = identify(&a, &b, &wrong, &IdentifySettings::default(), None).unwrap_err();
-        assert!(
-            e.to_string()
-                .contains("2 realization indices for 1 experiments"),
-            "{e}"
-        );
-        let mut nan = data.clone();
-        nan.states[0][(1, 7)] = f64::NAN;
-        let e = identify(&a, &b, &nan, &IdentifySettings::default(), None).unwrap_err();
-        assert!(
-            e.to_string().contains("step 6") || e.to_string().contains("step 7"),
-            "{e}"
-        );
-        let skip_all = IdentifySettings {
-            skip: 50,
-            ..Default::default()
-        };
-        assert!(matches!(
-            identify(&a, &b, &data, &skip_all, None),
-            Err(IdentifyError::Data { .. })
-        ));
-        let wrong = OperatingRegion {
-            states: BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap(),
-            inputs: BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap(),
-        };
-        let e = identify(&a, &b, &data, &IdentifySettings::default(), Some(&wrong)).unwrap_err();
-        assert!(e.to_string().starts_with("region: "), "{e}");
-    }
-
-    #[test]
-    fn per_run_offsets_span_the_experiments() {
-        let (a, b, mut data) = setup(400, 2);
-        // Experiment 1's states shifted by c = (0.04, 0) from step 1 on: the same plant around
-        // another operating point, that is with another offset, about (I − A_p) c = (0.0028,
-        // 0.002).
-        let shifted = {
-            let x = &data.states[1];
-            let mut y = x.clone();
-            for k in 1..x.ncols() {
-                y[(0, k)] += 0.04;
-            }
-            y
-        };
-        data.states[1] = shifted;
-        let s = IdentifySettings {
-            offsets: OffsetModel::PerRun,
-            ..Default::default()
-        };
-        let id = identify(&a, &b, &data, &s, None).unwrap();
-        assert_eq!(id.report.offsets.len(), 2);
-        let (p0, p1) = (&id.report.offsets[0], &id.report.offsets[1]);
-        assert_eq!(p1.run, Some(1));
-        assert!(p1.estimate[0] - p0.estimate[0] > 0.0005, "{p0:?} {p1:?}");
-        for i in 0..2 {
-            let lo = (p0.estimate[i] - p0.half_width[i]).min(p1.estimate[i] - p1.half_width[i]);
-            let hi = (p0.estimate[i] + p0.half_width[i]).max(p1.estimate[i] + p1.half_width[i]);
-            assert!((id.report.persistent_lower[i] - lo).abs() < 1e-15);
-            assert!((id.report.persistent_upper[i] - hi).abs() < 1e-15);
-        }
-    }
-
-    #[test]
-    fn polytope_support_contains_every_residual() {
-        let (a, b, data) = setup(300, 2);
-        let s = IdentifySettings {
-            support: SupportShape::Polytope,
-            ..Default::default()
-        };
-        let id = identify(&a, &b, &data, &s, None).unwrap();
-        assert_eq!(id.report.w.decisions, 4);
-        assert_eq!(id.report.w.polytope_h.len(), 8);
-        for k in 0..id.residuals.nrows() {
-            let e = DVector::from_fn(2, |i, _| id.residuals[(k, i)] - id.report.residuals.mean[i]);
-            assert!(id.w.set().contains(&e, 1e-12), "{e}");
-        }
-        assert!(
-            id.report.w.violation_level
-                > crate::identify::stats::scenario_violation_level(id.report.transitions, 2, 1e-6)
-        );
-    }
-
-    /// The offsets are eliminated exactly: the same estimates and standard errors as least
-    /// squares with one indicator column per experiment.
-    #[test]
-    fn per_run_offsets_equal_the_indicator_regression() {
-        let (a, b, data) = setup(60, 3);
-        let s = IdentifySettings {
-            offsets: OffsetModel::PerRun,
-            ..Default::default()
-        };
-        let id = identify(&a, &b, &data, &s, None).unwrap();
-        let independent = identify(
-            &a,
-            &b,
-            &data,
-            &IdentifySettings {
-                clusters: ClusterBy::Independent,
-                ..s.clone()
-            },
-            None,
-        )
-        .unwrap();
-        let n_rows = 3 * 60;
-        for i in 0..2 {
-            let mut x = DMatrix::zeros(n_rows, 6);
-            let mut y = DVector::zeros(n_rows);
-            let mut row = 0;
-            for (e, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
-                for k in 0..60 {
-                    let pred = &a * xs.column(k) + &b * us.column(k);
-                    y[row] = xs[(i, k + 1)] - pred[i];
-                    x[(row, 0)] = xs[(0, k)];
-                    x[(row, 1)] = xs[(1, k)];
-                    x[(row, 2)] = us[(0, k)];
-                    x[(row, 3 + e)] = 1.0;
-                    row += 1;
-                }
-            }
-            let xtx_inv = (x.transpose() * &x).try_inverse().unwrap();
-            let theta = &xtx_inv * x.transpose() * &y;
-            let res = &y - &x * &theta;
-            let s2 = res.norm_squared() / (n_rows - 6) as f64;
-            let names = [
-                format!("dA[{},1]", i + 1),
-                format!("dA[{},2]", i + 1),
-                format!("dB[{},1]", i + 1),
-                format!("p[{}] run 0", i + 1),
-                format!("p[{}] run 1", i + 1),
-                format!("p[{}] run 2", i + 1),
-            ];
-            for (c, name) in names.iter().enumerate() {
-                let p = param(&id.report, name);
-                let se = (s2 * xtx_inv[(c, c)]).sqrt();
-                assert!(
-                    (p.estimate - theta[c]).abs() < 1e-10,
-                    "{name}: {} vs {}",
-                    p.estimate,
-                    theta[c]
-                );
-                assert!(
-                    (p.classical_std_error / se - 1.0).abs() < 1e-8,
-                    "{name}: {} vs {se}",
-                    p.classical_std_error
-                );
-                let q = param(&independent.report, name);
-                assert_eq!(q.std_error, q.classical_std_error, "{name}");
-                assert_eq!(q.classical_std_error, p.classical_std_error, "{name}");
-            }
-        }
-    }
-
-    /// The dense indicator regression y = X β + e of one state row (columns x1, x2, u1, then
-    /// one offset column per group) and its CR1 sandwich clustered by `cluster` (per row):
-    /// (β̂, the sandwich's standard errors, s² = RSS/(N − p)).
-    fn dense_cr1(
-        a: &DMatrix<f64>,
-        b: &DMatrix<f64>,
-        data: &IdentificationData,
-        i: usize,
-        per_run: bool,
-        cluster: &dyn Fn(usize, usize) -> usize,
-    ) -> (DVector<f64>, DVector<f64>, f64) {
-        let runs = data.states.len();
-        let rows: usize = data.inputs.iter().map(|u| u.ncols()).sum();
-        let p = 3 + if per_run { runs } else { 1 };
-        let mut x = DMatrix::zeros(rows, p);
-        let mut y = DVector::zeros(rows);
-        let mut ids = Vec::new();
-        let mut row = 0;
-        for (e, (xs, us)) in data.states.iter().zip(&data.inputs).enumerate() {
-            for k in 0..us.ncols() {
-                let pred = a * xs.column(k) + b * us.column(k);
-                y[row] = xs[(i, k + 1)] - pred[i];
-                x[(row, 0)] = xs[(0, k)];
-                x[(row, 1)] = xs[(1, k)];
-                x[(row, 2)] = us[(0, k)];
-                x[(row, 3 + if per_run { e } else { 0 })] = 1.0;
-                ids.push(cluster(e, k));
-                row += 1;
-            }
-        }
-        let g = ids.iter().max().unwrap() + 1;
-        let xtx_inv = (x.transpose() * &x).try_inverse().unwrap();
-        let beta = &xtx_inv * x.transpose() * &y;
-        let res = &y - &x * &beta;
-        let mut scores = DMatrix::zeros(p, g);
-        for r in 0..rows {
-            for c in 0..p {
-                scores[(c, ids[r])] += x[(r, c)] * res[r];
-            }
-        }
-        let factor = g as f64 / (g - 1) as f64 * (rows - 1) as f64 / (rows - p) as f64;
-        let v = &xtx_inv * &scores * scores.transpose() * &xtx_inv * factor;
-        let se = DVector::from_fn(p, |c, _| v[(c, c)].sqrt());
-        (beta, se, res.norm_squared() / (rows - p) as f64)
-    }
-
-    /// Issue 23, item 7: the cluster-robust standard errors of the eliminated (FWL) fit equal
-    /// the CR1 sandwich of the dense indicator regression, clustered by realization (two
-    /// experiments sharing one) and by draw (realization, step), for a constant offset and
-    /// for per-run offsets; the intervals use t with G − 1 degrees of freedom. Per-run offsets
-    /// clustered by realization (each group inside one cluster, where the sandwich has nothing
-    /// on the group's mean) take s²/T_g for the mean, added to the slopes' part.
-    #[test]
-    fn cluster_robust_errors_equal_the_dense_sandwich() {
-        let (a, b, mut data) = setup(60, 4);
-        data.realization = vec![0, 0, 1, 2];
-        let names = |i: usize, per_run: bool| {
-            let mut v = vec![
-                format!("dA[{},1]", i + 1),
-                format!("dA[{},2]", i + 1),
-                format!("dB[{},1]", i + 1),
-            ];
-            if per_run {
-                v.extend((0..4).map(|r| format!("p[{}] run {r}", i + 1)));
-            } else {
-                v.push(format!("p[{}]", i + 1));
-            }
-            v
-        };
-        let realization = |e: usize, _k: usize| [0, 0, 1, 2][e];
-        let draw = |e: usize, k: usize| [0, 0, 1, 2][e] * 60 + k;
-        for (offsets, clusters, g) in [
-            (OffsetModel::Constant, ClusterBy::Realization, 3),
-            (OffsetModel::Constant, ClusterBy::Draw, 180),
-            (OffsetModel::PerRun, ClusterBy::Draw, 180),
-            (OffsetModel::PerRun, ClusterBy::Realization, 3),
-        ] {
-            let s = IdentifySettings {
-                offsets,
-                clusters,
-                ..Default::default()
-            };
-            let id = identify(&a, &b, &data, &s, None).unwrap();
-            assert_eq!((id.report.cluster_by, id.report.clusters), (clusters, g));
-            assert_eq!(id.report.interval_dof, vec![g - 1; 2]);
-            let t = stats::student_t_quantile(0.9995, g - 1);
-            let per_run = offsets == OffsetModel::PerRun;
-            for i in 0..2 {
-                let (beta, se, s2) = match clusters {
-                    ClusterBy::Draw => dense_cr1(&a, &b, &data, i, per_run, &draw),
-                    _ => dense_cr1(&a, &b, &data, i, per_run, &realization),
-                };
-                for (c, name) in names(i, per_run).iter().enumerate() {
-                    let p = param(&id.report, name);
-                    assert!((p.estimate - beta[c]).abs() < 1e-10, "{name}");
-                    let want = if per_run && clusters == ClusterBy::Realization && c >= 3 {
-                        (s2 / 60.0).sqrt() + se[c]
-                    } else {
-                        se[c]
-                    };
-                    assert!(
-                        (p.std_error / want - 1.0).abs() < 1e-8,
-                        "{offsets:?} {clusters:?} {name}: {} vs {want}",
-                        p.std_error
-                    );
-                    assert!((p.half_width / (t * p.std_error) - 1.0).abs() < 1e-12);
-                }
-            }
-        }
-        // One realization only: clustered by draw instead, and said so.
-        data.realization = vec![0; 4];
-        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
-        assert_eq!(
-            (id.report.cluster_by, id.report.clusters),
-            (ClusterBy::Draw, 60)
-        );
-        assert!(id
-            .report
-            .warnings
-            .iter()
-            .any(|w| w.contains("a single realization of w")));
-        assert_eq!(id.report.realizations, 1);
-        assert_eq!(id.report.independent_transitions, 60);
-        assert_eq!(id.report.w.samples, 60);
-    }
-
-    /// Issue 23, item 7: with per-run offsets the hull of R = 20 experiments' intervals does not
-    /// cover a new run's p: by exchangeability it leaves the range of R values with
-    /// probability 2/(R + 1) per component, 2·2/21 = 0.1905 for n = 2, which the report, the
-    /// fragment's comment and identify.json state; and the Bonferroni count includes the R·n
-    /// offset intervals: 6 slopes + 40 offsets = 46, jointly 1 − 46 · 0.001 = 0.954.
-    #[test]
-    fn per_run_offsets_state_a_new_runs_coverage_and_count_every_interval() {
-        let (a, b, data) = setup(30, 20);
-        let s = IdentifySettings {
-            offsets: OffsetModel::PerRun,
-            ..Default::default()
-        };
-        let id = identify(&a, &b, &data, &s, None).unwrap();
-        let r = &id.report;
-        assert_eq!(r.intervals_in_d, 46);
-        assert_eq!(r.parameters.len(), 46);
-        let miss = 1.0 - 0.999;
-        assert!((r.joint_confidence - (1.0 - 46.0 * miss)).abs() < 1e-15);
-        assert!((r.joint_confidence - 0.954).abs() < 1e-12);
-        let nr = r.new_run.as_ref().unwrap();
-        assert_eq!((nr.experiments, nr.components), (20, 2));
-        assert_eq!(nr.outside_range, 4.0 / 21.0);
-        assert!((nr.outside_range - 0.190_476_190_476).abs() < 1e-12);
-        assert!((nr.d_confidence - (0.954 - 4.0 / 21.0)).abs() < 1e-12);
-        let json = serde_json::to_value(r).unwrap();
-        assert_eq!(json["new_run"]["outside_range"], 4.0 / 21.0);
-        assert_eq!(json["intervals_in_d"], 46);
-        let source = FragmentSource {
-            data: "data.csv".into(),
-            scenario: "test".into(),
-            region: "the data".into(),
-        };
-        let text = fragment_toml(&id, &source);
-        assert!(
-            text.contains("its p leaves the range of the\n# 20 experiments' true offsets with probability <= 2 x 2 / (20 + 1) = 0.1905"),
-            "{text}"
-        );
-        assert!(
-            text.contains("All 46 intervals that enter D") && text.contains("= 0.9540"),
-            "{text}"
-        );
-        // A constant offset: 8 intervals (6 slopes, 2 offsets), no statement about new runs
-        // beyond D's (p constant).
-        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
-        assert_eq!(id.report.intervals_in_d, 8);
-        assert!((id.report.joint_confidence - 0.992).abs() < 1e-12);
-        assert!(id.report.new_run.is_none());
-        assert!(!fragment_toml(&id, &source).contains("A new run"));
-    }
-
-    /// Reviewer's finding: an experiment left without transitions by `skip` had no offset to
-    /// fit and was reported as a rank-deficient regression.
-    #[test]
-    fn an_experiment_without_transitions_is_left_out_of_the_offsets() {
-        let (a, b, mut data) = setup(200, 2);
-        data.states.push(data.states[0].columns(0, 5).into_owned());
-        data.inputs.push(data.inputs[0].columns(0, 4).into_owned());
-        data.realization.push(2);
-        let s = IdentifySettings {
-            offsets: OffsetModel::PerRun,
-            skip: 10,
-            ..Default::default()
-        };
-        let id = identify(&a, &b, &data, &s, None).unwrap();
-        assert_eq!(id.report.offsets.len(), 2);
-        assert!(id
-            .report
-            .warnings
-            .iter()
-            .any(|w| w.contains("experiments [2] have no transitions")));
-    }
-
-    /// Reviewer's findings: lags beyond the data, and units beyond 1e±150.
-    #[test]
-    fn lags_and_magnitudes_out_of_range_are_refused() {
-        let (a, b, data) = setup(100, 1);
-        for lags in [95, 100_000_000_000] {
-            let s = IdentifySettings {
-                whiteness_lags: lags,
-                ..Default::default()
-            };
-            let e = identify(&a, &b, &data, &s, None).unwrap_err();
-            assert!(e.to_string().starts_with("whiteness_lags: "), "{e}");
-        }
-        let s = IdentifySettings {
-            whiteness_lags: 90,
-            ..Default::default()
-        };
-        let id = identify(&a, &b, &data, &s, None).unwrap();
-        assert!(id
-            .report
-            .residuals
-            .whiteness
-            .iter()
-            .all(|t| t.ljung_box.is_finite()));
-        for factor in [1e160, 1e-170] {
-            let scaled = IdentificationData {
-                states: data.states.iter().map(|x| x * factor).collect(),
-                inputs: data.inputs.clone(),
-                realization: data.realization.clone(),
-            };
-            let e = identify(&a, &b, &scaled, &IdentifySettings::default(), None).unwrap_err();
-            assert!(e.to_string().contains("rescale its units"), "{e}");
-        }
-    }
-
-    /// Reviewer's finding (scenarios/masses.toml): components without noise get no extent in
-    /// W, and auto does not fail on them.
-    #[test]
-    fn components_without_noise_have_no_extent() {
-        let a = dmatrix![0.9, 0.1; -0.05, 0.8];
-        let b = dmatrix![0.5; 1.0];
-        let plant = Plant {
-            a: &a + dmatrix![0.03, 0.0; 0.0, 0.0],
-            b: b.clone(),
-            persistent: vec![],
-            noise: None,
-        };
-        let w = StochasticDisturbance::new(
-            DisturbanceSet::Box(BoxSet::new(dvector![0.0, -0.02], dvector![0.0, 0.02]).unwrap()),
-            StochasticKind::Uniform,
-            "w",
-        )
-        .unwrap();
-        let ubox = BoxSet::new(dvector![-1.0], dvector![1.0]).unwrap();
-        let ex = ExcitationSettings::default();
-        let data =
-            simulate_open_loop(&plant, &w, &ubox, &dvector![0.5, 0.0], &ex, (300, 2, 5)).unwrap();
-        let id = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
-        assert_eq!(id.report.w.noise_free, vec![0]);
-        assert_eq!(id.report.w.half_widths[0], 0.0);
-        assert_eq!(id.report.w.distribution, "uniform");
-        let gauss = IdentifySettings {
-            distribution: DistributionChoice::TruncatedGaussian,
-            ..Default::default()
-        };
-        let e = identify(&a, &b, &data, &gauss, None).unwrap_err();
-        assert!(
-            matches!(e, IdentifyError::NoiseFree { component: 0 }),
-            "{e}"
-        );
-        for support in [SupportShape::Box, SupportShape::Polytope] {
-            let emp = IdentifySettings {
-                distribution: DistributionChoice::Empirical,
-                support,
-                ..Default::default()
-            };
-            let id = identify(&a, &b, &data, &emp, None).unwrap();
-            assert_eq!(id.w.second_moment()[(0, 0)], 0.0);
-        }
-    }
-
-    /// Reviewer's finding: a polytope fitted to residuals on a line is flat.
-    #[test]
-    fn flat_residuals_are_refused_by_the_polytope_support() {
-        let v: Vec<f64> = (0..200)
-            .map(|k| ((k as f64 * 0.618).fract() - 0.5) * 0.02)
-            .collect();
-        let e = DMatrix::from_fn(200, 2, |k, _| v[k]);
-        let run = vec![0; 200];
-        let stats = noise::residual_statistics(
-            &e,
-            &run,
-            5,
-            vec![true, true],
-            &[false, false],
-            &[true; 200],
-        );
-        let spec = |support| NoiseSpec {
-            support,
-            margin: 0.0,
-            beta: 1e-6,
-            distribution: DistributionChoice::Uniform,
-            samples: 200,
-        };
-        let err = fit_w(&e, &stats, &spec(SupportShape::Polytope), &[1.0, 1.0]).unwrap_err();
-        assert!(
-            matches!(
-                err,
-                IdentifyError::FlatResiduals {
-                    first: 0,
-                    second: 1
-                }
-            ),
-            "{err}"
-        );
-        assert!(fit_w(&e, &stats, &spec(SupportShape::Box), &[1.0, 1.0]).is_ok());
-    }
-
-    /// Second review: x1 shifted by 1e8 or 1e9 (a large operating point) was declared
-    /// unexcited and its noise rounding. The shift only moves the offset; the slopes and W stay.
-    #[test]
-    fn a_large_operating_point_keeps_the_excitation_and_the_noise() {
-        let (a, b, data) = setup(300, 2);
-        let plain = identify(&a, &b, &data, &IdentifySettings::default(), None).unwrap();
-        for shift in [1e8, 1e9] {
-            let moved = IdentificationData {
-                states: data
-                    .states
-                    .iter()
-                    .map(|x| {
-                        let mut y = x.clone();
-                        y.row_mut(0).add_scalar_mut(shift);
-                        y
-                    })
-                    .collect(),
-                inputs: data.inputs.clone(),
-                realization: data.realization.clone(),
-            };
-            let id = identify(&a, &b, &moved, &IdentifySettings::default(), None).unwrap();
-            assert!(id.report.w.noise_free.is_empty(), "{shift}");
-            let (p, q) = (&plain.mismatch.delta_a, &id.mismatch.delta_a);
-            assert!((p - q).amax() < 1e-4, "{shift}: {p} vs {q}");
-            let (wp, wq) = (plain.report.w.half_widths[0], id.report.w.half_widths[0]);
-            assert!((wq / wp - 1.0).abs() < 0.01, "{shift}: {wp} vs {wq}");
-        }
-    }
-}
+#[path = "mod_tests.rs"]
+mod tests;
