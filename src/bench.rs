@@ -103,6 +103,7 @@ impl QpSolver for Recorder {
     }
 }
 
+/// The `p`-quantile of sorted values (the nearest rank), NaN for none.
 fn quantile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -168,31 +169,60 @@ pub fn run_bench(
     qpseq: Option<&std::path::Path>,
 ) -> Result<BenchReport, Error> {
     if let Some(dir) = qpseq {
-        std::fs::create_dir_all(dir).map_err(|e| {
-            Error::from(crate::scenario::ScenarioError::Invalid {
-                key: "qpseq".into(),
-                reason: format!("cannot create {}: {e}", dir.display()),
-            })
-        })?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| qpseq_error(format!("cannot create {}: {e}", dir.display())))?;
     }
-    let mut design_ms = std::collections::BTreeMap::new();
-    let median_ms = |f: &dyn Fn() -> bool| -> Option<f64> {
-        let mut t = Vec::with_capacity(DESIGN_REPEATS);
-        for _ in 0..DESIGN_REPEATS {
-            let t0 = Instant::now();
-            if !f() {
-                return None;
-            }
-            t.push(t0.elapsed().as_secs_f64() * 1e3);
-            if t[0] > SLOW_DESIGN_MS {
-                // One timing of a design this slow is enough; repeating it would dominate.
-                break;
-            }
-        }
-        t.sort_by(f64::total_cmp);
-        Some(t[t.len() / 2])
+    let (design_ms, design_all_ms) = design_times(scenario);
+    let kinds = &scenario.controllers;
+    let (designs, _) = Study::builder(scenario).candidates(kinds).design()?;
+    let mut controllers = std::collections::BTreeMap::new();
+    for d in &designs {
+        let timing = time_controller(d, scenario, runs, repeats, qpseq)?;
+        controllers.insert(d.name.clone(), timing);
+    }
+    let dsrmpc_over_nominal = match (controllers.get("dsrmpc"), controllers.get("nominal")) {
+        (Some(a), Some(b)) => Some(a.fast.median_us / b.fast.median_us),
+        _ => None,
     };
-    // The scenario's controllers (the four of Fig. 1 unless it lists others).
+    Ok(BenchReport {
+        controllers,
+        design_ms,
+        design_all_ms,
+        dsrmpc_over_nominal,
+    })
+}
+
+/// The error about the `qpseq` directory.
+fn qpseq_error(reason: String) -> Error {
+    Error::from(crate::scenario::ScenarioError::Invalid {
+        key: "qpseq".into(),
+        reason,
+    })
+}
+
+/// The median of up to [`DESIGN_REPEATS`] timings of `f` in milliseconds (one when the first
+/// exceeds [`SLOW_DESIGN_MS`]); `None` when `f` fails.
+fn median_ms(f: &dyn Fn() -> bool) -> Option<f64> {
+    let mut t = Vec::with_capacity(DESIGN_REPEATS);
+    for _ in 0..DESIGN_REPEATS {
+        let t0 = Instant::now();
+        if !f() {
+            return None;
+        }
+        t.push(t0.elapsed().as_secs_f64() * 1e3);
+        if t[0] > SLOW_DESIGN_MS {
+            // One timing of a design this slow is enough; repeating it would dominate.
+            break;
+        }
+    }
+    t.sort_by(f64::total_cmp);
+    Some(t[t.len() / 2])
+}
+
+/// The design times in milliseconds: per controller of the scenario that can be designed
+/// (the four of Fig. 1 unless it lists others), and of all of them designed together.
+fn design_times(scenario: &Scenario) -> (std::collections::BTreeMap<String, f64>, f64) {
+    let mut design_ms = std::collections::BTreeMap::new();
     let kinds = &scenario.controllers;
     for &k in kinds {
         if let Some(ms) = median_ms(&|| TrackingDesign::new(&scenario.problem, k).is_ok()) {
@@ -204,80 +234,71 @@ pub fn run_bench(
         true
     })
     .unwrap_or(f64::NAN);
-    let (designs, _) = Study::builder(scenario).candidates(kinds).design()?;
-    let mut controllers = std::collections::BTreeMap::new();
-    for d in &designs {
-        let seq = record(d, scenario, runs)?;
-        let qe = |e: QpError| Error::from(crate::design::DesignError::Qp(e));
-        let mut fast =
-            ActiveSetQp::new(&d.qp.hessian, &d.qp.a, ActiveSetSettings::default()).map_err(qe)?;
-        let mut cl = ClarabelQp::new(&d.qp.hessian, &d.qp.a).map_err(qe)?;
-        let mut y = DVector::zeros(d.qp.n_variables());
-        let (tf, sf) = time_backend(&mut fast, &seq, repeats, &mut y, None);
-        // Iterations and verdicts of one more pass, in the same order.
-        fast.reset_warm_start();
-        let (mut iters, mut max_iterations, mut infeasible) = (0usize, 0usize, 0usize);
-        for (q, b) in &seq {
-            if fast.solve(q, b, &mut y) == QpStatus::Infeasible {
-                infeasible += 1;
-            }
-            iters += fast.iterations();
-            max_iterations = max_iterations.max(fast.iterations());
+    (design_ms, design_all_ms)
+}
+
+/// Records `runs` closed loops of design `d`, times both backends on the recorded QPs
+/// (writing them to `<qpseq>/<name>.qpseq` with a directory) and compares their solutions.
+fn time_controller(
+    d: &Arc<TrackingDesign>,
+    scenario: &Scenario,
+    runs: usize,
+    repeats: usize,
+    qpseq: Option<&std::path::Path>,
+) -> Result<ControllerTiming, Error> {
+    let seq = record(d, scenario, runs)?;
+    let qe = |e: QpError| Error::from(crate::design::DesignError::Qp(e));
+    let mut fast =
+        ActiveSetQp::new(&d.qp.hessian, &d.qp.a, ActiveSetSettings::default()).map_err(qe)?;
+    let mut cl = ClarabelQp::new(&d.qp.hessian, &d.qp.a).map_err(qe)?;
+    let mut y = DVector::zeros(d.qp.n_variables());
+    let (tf, sf) = time_backend(&mut fast, &seq, repeats, &mut y, None);
+    // Iterations and verdicts of one more pass, in the same order.
+    fast.reset_warm_start();
+    let (mut iters, mut max_iterations, mut infeasible) = (0usize, 0usize, 0usize);
+    for (q, b) in &seq {
+        if fast.solve(q, b, &mut y) == QpStatus::Infeasible {
+            infeasible += 1;
         }
-        if let Some(dir) = qpseq {
-            let path = dir.join(format!("{}.qpseq", d.name));
-            write_qpseq(&path, d, &seq, &sf).map_err(|e| {
-                Error::from(crate::scenario::ScenarioError::Invalid {
-                    key: "qpseq".into(),
-                    reason: format!("cannot write {}: {e}", path.display()),
-                })
-            })?;
-        }
-        // Clarabel on the first CLARABEL_INSTANCES instances, within CLARABEL_BUDGET_S: on
-        // large QPs (robust tube MPC in generator form on the masses, 2169 variables) each of
-        // its solves takes seconds, and the ratio needs no more.
-        let head = &seq[..seq.len().min(CLARABEL_INSTANCES)];
-        let (tc, sc) = time_backend(
-            &mut cl,
-            head,
-            1.max(repeats / 10),
-            &mut y,
-            Some(CLARABEL_BUDGET_S),
-        );
-        let max_difference = sf
-            .iter()
-            .zip(sc.iter())
-            .map(|(a, b)| {
-                if a.iter().any(|v| v.is_nan()) || b.iter().any(|v| v.is_nan()) {
-                    0.0
-                } else {
-                    (a - b).amax()
-                }
-            })
-            .fold(0.0, f64::max);
-        controllers.insert(
-            d.name.clone(),
-            ControllerTiming {
-                fast: tf,
-                clarabel: tc,
-                ratio: tc.median_us / tf.median_us,
-                qps: seq.len(),
-                max_difference,
-                mean_iterations: iters as f64 / seq.len().max(1) as f64,
-                max_iterations,
-                infeasible,
-            },
-        );
+        iters += fast.iterations();
+        max_iterations = max_iterations.max(fast.iterations());
     }
-    let dsrmpc_over_nominal = match (controllers.get("dsrmpc"), controllers.get("nominal")) {
-        (Some(a), Some(b)) => Some(a.fast.median_us / b.fast.median_us),
-        _ => None,
-    };
-    Ok(BenchReport {
-        controllers,
-        design_ms,
-        design_all_ms,
-        dsrmpc_over_nominal,
+    if let Some(dir) = qpseq {
+        let path = dir.join(format!("{}.qpseq", d.name));
+        write_qpseq(&path, d, &seq, &sf)
+            .map_err(|e| qpseq_error(format!("cannot write {}: {e}", path.display())))?;
+    }
+    // Clarabel on the first CLARABEL_INSTANCES instances, within CLARABEL_BUDGET_S: on
+    // large QPs (robust tube MPC in generator form on the masses, 2169 variables) each of
+    // its solves takes seconds, and the ratio needs no more.
+    let head = &seq[..seq.len().min(CLARABEL_INSTANCES)];
+    let (tc, sc) = time_backend(
+        &mut cl,
+        head,
+        1.max(repeats / 10),
+        &mut y,
+        Some(CLARABEL_BUDGET_S),
+    );
+    let max_difference = sf
+        .iter()
+        .zip(sc.iter())
+        .map(|(a, b)| {
+            if a.iter().any(|v| v.is_nan()) || b.iter().any(|v| v.is_nan()) {
+                0.0
+            } else {
+                (a - b).amax()
+            }
+        })
+        .fold(0.0, f64::max);
+    Ok(ControllerTiming {
+        fast: tf,
+        clarabel: tc,
+        ratio: tc.median_us / tf.median_us,
+        qps: seq.len(),
+        max_difference,
+        mean_iterations: iters as f64 / seq.len().max(1) as f64,
+        max_iterations,
+        infeasible,
     })
 }
 

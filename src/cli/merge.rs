@@ -165,26 +165,84 @@ fn read_trajectories(
     parts: &[StudyPart],
     records: &[&ShardFiles],
 ) -> Result<Option<Rows>, MergeError> {
-    let mut header: Option<(String, PathBuf)> = None;
-    let mut rows: BTreeMap<String, BTreeMap<usize, Vec<String>>> = BTreeMap::new();
-    let mut owner: BTreeMap<(String, usize), usize> = BTreeMap::new();
+    let mut gathered = Gathered::default();
     for (di, ((d, part), rec)) in dirs.iter().zip(parts).zip(records).enumerate() {
-        let bad_file = |reason: String| shard_file(d, TRAJECTORIES_FILE, reason);
-        let p = d.join(TRAJECTORIES_FILE);
-        let file = match std::fs::File::open(&p) {
-            Ok(f) => f,
+        let shard = ShardTrajectories {
+            dirs,
+            di,
+            dir: d,
+            part,
+            rec,
+            path: d.join(TRAJECTORIES_FILE),
+        };
+        let Some(file) = shard.open()? else {
+            continue;
+        };
+        gathered.read_file(&shard, file)?;
+    }
+    Ok(gathered.header.map(|(h, _)| (h, gathered.rows)))
+}
+
+/// One shard's trajectories.csv and what it is checked against.
+struct ShardTrajectories<'a> {
+    /// Every shard's directory, to name the other file of a realization that two claim.
+    dirs: &'a [PathBuf],
+    /// The shard's index in `dirs`.
+    di: usize,
+    /// The shard's directory.
+    dir: &'a Path,
+    /// The shard's part of the study (its shard I/N).
+    part: &'a StudyPart,
+    /// The shard's record of the files it wrote.
+    rec: &'a ShardFiles,
+    /// The file's path.
+    path: PathBuf,
+}
+
+impl ShardTrajectories<'_> {
+    /// The error of this shard's file.
+    fn bad_file(&self, reason: String) -> MergeError {
+        shard_file(self.dir, TRAJECTORIES_FILE, reason)
+    }
+
+    /// The open file, or `None` when it is absent and the shard kept nothing.
+    fn open(&self) -> Result<Option<std::fs::File>, MergeError> {
+        match std::fs::File::open(&self.path) {
+            Ok(f) => Ok(Some(f)),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                let n = rec.trajectories.realizations();
+                let n = self.rec.trajectories.realizations();
                 if n > 0 {
-                    return Err(bad_file(format!(
+                    return Err(self.bad_file(format!(
                         "missing, but {ACCUMULATORS_FILE} records {n} kept realizations (--keep {})",
-                        rec.keep
+                        self.rec.keep
                     )));
                 }
-                continue;
+                Ok(None)
             }
-            Err(e) => return Err(bad_file(format!("cannot be read: {e}"))),
-        };
+            Err(e) => Err(self.bad_file(format!("cannot be read: {e}"))),
+        }
+    }
+}
+
+/// What [`read_trajectories`] gathers over the shards' files.
+#[derive(Default)]
+struct Gathered {
+    /// The first file's header and path.
+    header: Option<(String, PathBuf)>,
+    /// The rows per controller and realization id.
+    rows: BTreeMap<String, BTreeMap<usize, Vec<String>>>,
+    /// The shard (index) whose file holds each controller's realization.
+    owner: BTreeMap<(String, usize), usize>,
+}
+
+impl Gathered {
+    /// Reads one shard's file and checks it against the shard's record.
+    fn read_file(
+        &mut self,
+        shard: &ShardTrajectories<'_>,
+        file: std::fs::File,
+    ) -> Result<(), MergeError> {
+        let rec = shard.rec;
         // What the file holds, checksummed line by line from its bytes as read.
         let mut found = TrajectoryChecksums::default();
         let mut sums: BTreeMap<(String, usize), (usize, Fnv1a)> = BTreeMap::new();
@@ -203,74 +261,26 @@ fn read_trajectories(
             buf.clear();
             let n = reader
                 .read_until(b'\n', &mut buf)
-                .map_err(|e| bad_file(format!("cannot be read: {e}")))?;
+                .map_err(|e| shard.bad_file(format!("cannot be read: {e}")))?;
             if n == 0 {
                 break;
             }
             line_no += 1;
             let text = std::str::from_utf8(&buf)
-                .map_err(|_| bad_file(format!("line {line_no} is not UTF-8 text")))?;
+                .map_err(|_| shard.bad_file(format!("line {line_no} is not UTF-8 text")))?;
             let line = text.strip_suffix('\n').unwrap_or(text);
             let line = line.strip_suffix('\r').unwrap_or(line);
             if line_no == 1 {
                 found.header = checksum_hex(&buf);
-                let header_only = TrajectoryChecksums {
-                    header: found.header.clone(),
-                    kept: rec.trajectories.kept.clone(),
-                };
-                if let Some(why) = rec.trajectories.difference(&header_only) {
-                    return Err(bad_file(why));
-                }
-                match &header {
-                    None => header = Some((line.to_string(), p.clone())),
-                    Some((h0, p0)) if h0 != line => {
-                        return Err(MergeError::Inconsistent(format!(
-                            "{} has the columns \"{line}\" but {} has \"{h0}\"",
-                            p.display(),
-                            p0.display()
-                        )))
-                    }
-                    Some(_) => {}
-                }
+                self.header_line(shard, line, &found)?;
                 continue;
             }
             if line_no - 1 > recorded_rows {
-                return Err(bad_file(format!(
+                return Err(shard.bad_file(format!(
                     "more than the {recorded_rows} rows {ACCUMULATORS_FILE} records (line {line_no} and on)"
                 )));
             }
-            let (si, sn) = part.shard;
-            let mut f = line.splitn(3, ',');
-            let (name, run) = (f.next().unwrap_or(""), f.next().unwrap_or(""));
-            let bad = |why: String| {
-                MergeError::Inconsistent(format!("{} line {line_no}: {why}", p.display()))
-            };
-            let run: usize = run
-                .parse()
-                .map_err(|_| bad(format!("realization id \"{run}\" is not a whole number")))?;
-            if run % sn.max(1) != si {
-                return Err(bad(format!(
-                    "realization {run} does not belong to shard {si}/{sn} (r = {si} mod {sn}); a file of an older dsmpc numbers them locally"
-                )));
-            }
-            if let Some(&other) = owner.get(&(name.to_string(), run)) {
-                if other != di {
-                    return Err(bad(format!(
-                        "realization {run} of {name} is also in {}",
-                        dirs[other].join(TRAJECTORIES_FILE).display()
-                    )));
-                }
-            } else {
-                owner.insert((name.to_string(), run), di);
-            }
-            let sum = sums.entry((name.to_string(), run)).or_default();
-            sum.0 += 1;
-            sum.1.update(&buf);
-            rows.entry(name.to_string())
-                .or_default()
-                .entry(run)
-                .or_default()
-                .push(line.to_string());
+            self.data_line(shard, line_no, line, &buf, &mut sums)?;
         }
         for ((name, run), (n, h)) in sums {
             found.kept.entry(name).or_default().push(KeptChecksum {
@@ -280,10 +290,88 @@ fn read_trajectories(
             });
         }
         if let Some(why) = rec.trajectories.difference(&found) {
-            return Err(bad_file(why));
+            return Err(shard.bad_file(why));
         }
+        Ok(())
     }
-    Ok(header.map(|(h, _)| (h, rows)))
+
+    /// Checks a file's header `line` (checksummed in `found`) against the shard's record and
+    /// against the first file's header.
+    fn header_line(
+        &mut self,
+        shard: &ShardTrajectories<'_>,
+        line: &str,
+        found: &TrajectoryChecksums,
+    ) -> Result<(), MergeError> {
+        let header_only = TrajectoryChecksums {
+            header: found.header.clone(),
+            kept: shard.rec.trajectories.kept.clone(),
+        };
+        if let Some(why) = shard.rec.trajectories.difference(&header_only) {
+            return Err(shard.bad_file(why));
+        }
+        let p = &shard.path;
+        match &self.header {
+            None => self.header = Some((line.to_string(), p.clone())),
+            Some((h0, p0)) if h0 != line => {
+                return Err(MergeError::Inconsistent(format!(
+                    "{} has the columns \"{line}\" but {} has \"{h0}\"",
+                    p.display(),
+                    p0.display()
+                )))
+            }
+            Some(_) => {}
+        }
+        Ok(())
+    }
+
+    /// Takes a data `line` (its bytes in `buf`, its number `line_no`): checks that its
+    /// realization is the shard's own and in no other file, adds it to its realization's
+    /// checksum in `sums` and keeps it.
+    fn data_line(
+        &mut self,
+        shard: &ShardTrajectories<'_>,
+        line_no: usize,
+        line: &str,
+        buf: &[u8],
+        sums: &mut BTreeMap<(String, usize), (usize, Fnv1a)>,
+    ) -> Result<(), MergeError> {
+        let p = &shard.path;
+        let (si, sn) = shard.part.shard;
+        let mut f = line.splitn(3, ',');
+        let (name, run) = (f.next().unwrap_or(""), f.next().unwrap_or(""));
+        let bad = |why: String| {
+            MergeError::Inconsistent(format!("{} line {line_no}: {why}", p.display()))
+        };
+        let run: usize = run
+            .parse()
+            .map_err(|_| bad(format!("realization id \"{run}\" is not a whole number")))?;
+        if run % sn.max(1) != si {
+            return Err(bad(format!(
+                "realization {run} does not belong to shard {si}/{sn} (r = {si} mod {sn}); a file of an older dsmpc numbers them locally"
+            )));
+        }
+        if let Some(&other) = self.owner.get(&(name.to_string(), run)) {
+            if other != shard.di {
+                return Err(bad(format!(
+                    "realization {run} of {name} is also in {}",
+                    shard.dirs[other].join(TRAJECTORIES_FILE).display()
+                )));
+            }
+        } else {
+            self.owner.insert((name.to_string(), run), shard.di);
+        }
+        let sum = sums.entry((name.to_string(), run)).or_default();
+        sum.0 += 1;
+        sum.1.update(buf);
+        self.rows
+            .entry(name.to_string())
+            .or_default()
+            .entry(run)
+            .or_default()
+            .push(line.to_string());
+        Ok(())
+    }
 }
 
 /// Writes the merged trajectories.csv: the controllers in `order`, each one's realizations by

@@ -59,6 +59,7 @@ pub struct RunArgs {
     pub allow_skip: bool,
 }
 
+/// An invalid command-line value `key`, as the scenario's errors word it.
 fn invalid(key: &str, reason: String) -> anyhow::Error {
     dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
         key: key.into(),
@@ -182,26 +183,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     super::warn_unreachable_setpoints(&scenario);
     let names = args.controllers.clone();
     let runs = scenario.simulation.runs;
-    let bar = if args.quiet || !std::io::stderr().is_terminal() {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::with_draw_target(Some(runs as u64), ProgressDrawTarget::stderr());
-        b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} realizations ({left})")
-                .map(|s| s.with_key("left", eta_left))
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        b
-    };
-    let backend = QpBackend::from_name(&args.solver).ok_or_else(|| {
-        dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
-            key: "--solver".into(),
-            reason: format!(
-                "unknown solver \"{}\"; expected \"active-set\" or \"clarabel\"",
-                args.solver
-            ),
-        })
-    })?;
+    let bar = progress_bar(args.quiet, runs);
+    let backend = solver_backend(&args.solver)?;
     let shard = match &args.shard {
         Some(s) => Some(parse_shard(s, runs)?),
         None => None,
@@ -213,15 +196,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         allow_skip: args.allow_skip,
     };
     let _lock = super::lock_output_dir(&args.out, "--out", args.force)?;
-    if let Some(sc) = &args.scenario {
-        let outs: Vec<PathBuf> = super::OUTPUT_FILES
-            .iter()
-            .map(|f| args.out.join(f))
-            .collect();
-        let outs: Vec<(&str, &std::path::Path)> =
-            outs.iter().map(|p| ("--out", p.as_path())).collect();
-        super::output::refuse_overlaps(&[("SCENARIO", sc)], &outs)?;
-    }
+    refuse_scenario_among_outputs(&args)?;
     let kinds = match super::parse_controllers(&names)? {
         named if named.is_empty() => scenario.controllers.clone(),
         named => named,
@@ -242,6 +217,77 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let study = study.inspect_err(|e| super::explain_tube_failure(&scenario, &kinds, e))?;
     bar.finish_and_clear();
     let part = dsmpc::report::study_part(&scenario, &study, shard.unwrap_or((0, 1)));
+    warn_assumptions_failed(&study);
+    let (part, figures) = write_outputs(&args, &scenario, &study, part)?;
+    // A setpoint a controller cannot reach after its tightening: said once per controller.
+    for u in dsmpc::study::untrackable_setpoints(&scenario, &study.designs) {
+        eprintln!("warning: {}", dsmpc::display::OneLine(&u.to_string()));
+    }
+    // A controller left out changes what the study answers: said on stderr, --quiet or not.
+    for s in &study.skipped {
+        eprintln!("warning: {} was not run: {}", s.kind.name(), s.explained());
+    }
+    if !args.quiet {
+        let mut text = study_header(&part);
+        text.push_str(&summary_table(
+            &study.statistics,
+            part.realizations(),
+            part.switch_step,
+        ));
+        text.push_str(&format!(
+            "wrote summary.json, {ACCUMULATORS_FILE}, trajectories.csv, {FIGURES_FILE} and {figures} in {}\n",
+            args.out.display()
+        ));
+        super::out(&text)?;
+    }
+    Ok(())
+}
+
+/// The progress bar of the realizations: hidden with --quiet or when stderr is no terminal.
+fn progress_bar(quiet: bool, runs: usize) -> ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::with_draw_target(Some(runs as u64), ProgressDrawTarget::stderr());
+        b.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} realizations ({left})")
+                .map(|s| s.with_key("left", eta_left))
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b
+    }
+}
+
+/// Refuses a scenario file that is one of the outputs in --out, which the run would overwrite.
+fn refuse_scenario_among_outputs(args: &RunArgs) -> anyhow::Result<()> {
+    if let Some(sc) = &args.scenario {
+        let outs: Vec<PathBuf> = super::OUTPUT_FILES
+            .iter()
+            .map(|f| args.out.join(f))
+            .collect();
+        let outs: Vec<(&str, &std::path::Path)> =
+            outs.iter().map(|p| ("--out", p.as_path())).collect();
+        super::output::refuse_overlaps(&[("SCENARIO", sc)], &outs)?;
+    }
+    Ok(())
+}
+
+/// The QP backend named by --solver.
+fn solver_backend(solver: &str) -> anyhow::Result<QpBackend> {
+    Ok(QpBackend::from_name(solver).ok_or_else(|| {
+        dsmpc::Error::from(dsmpc::scenario::ScenarioError::Invalid {
+            key: "--solver".into(),
+            reason: format!(
+                "unknown solver \"{}\"; expected \"active-set\" or \"clarabel\"",
+                solver
+            ),
+        })
+    })?)
+}
+
+/// Warns, on stderr, where the study left what the guarantees assume: d_k ∈ D, (x_k, u_k) in
+/// the operating region D was derived over, and w_k ∈ W.
+fn warn_assumptions_failed(study: &Study) {
     // The robust and DS-RMPC guarantees assume d_k ∈ D: say so when the true plant left it.
     for (name, st) in &study.statistics {
         let worst = st.d_outside_rate.iter().copied().fold(0.0, f64::max);
@@ -282,6 +328,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             );
         }
     }
+}
+
+/// Writes summary.json, trajectories.csv, figures.json, accumulators.json and the figures into
+/// --out and removes the stale outputs of an earlier run; returns the part with its files'
+/// record and the figures' names for the closing line.
+fn write_outputs(
+    args: &RunArgs,
+    scenario: &dsmpc::scenario::Scenario,
+    study: &Study,
+    part: StudyPart,
+) -> anyhow::Result<(StudyPart, String)> {
     let order: Vec<String> = study.statistics.iter().map(|(n, _)| n.clone()).collect();
     let summary = part_summary(&part, &order);
     let sp = args.out.join("summary.json");
@@ -291,7 +348,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let trajectories = write_trajectories_csv(&tp, &study.result)
         .with_context(|| format!("writing {}", tp.display()))?;
     // The part of the figures that does not depend on the realizations, for `merge`.
-    let frame = figure_frame(&scenario, &study.designs);
+    let frame = figure_frame(scenario, &study.designs);
     let frame_text = serde_json::to_string(&frame)?;
     let fp = args.out.join(FIGURES_FILE);
     write_atomic_bytes(&fp, frame_text.as_bytes())
@@ -320,28 +377,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     ];
     written.extend(figure_files.iter().map(String::as_str));
     super::remove_stale_outputs(&args.out, &written)?;
-    // A setpoint a controller cannot reach after its tightening: said once per controller.
-    for u in dsmpc::study::untrackable_setpoints(&scenario, &study.designs) {
-        eprintln!("warning: {}", dsmpc::display::OneLine(&u.to_string()));
-    }
-    // A controller left out changes what the study answers: said on stderr, --quiet or not.
-    for s in &study.skipped {
-        eprintln!("warning: {} was not run: {}", s.kind.name(), s.explained());
-    }
-    if !args.quiet {
-        let mut text = study_header(&part);
-        text.push_str(&summary_table(
-            &study.statistics,
-            part.realizations(),
-            part.switch_step,
-        ));
-        text.push_str(&format!(
-            "wrote summary.json, {ACCUMULATORS_FILE}, trajectories.csv, {FIGURES_FILE} and {figures} in {}\n",
-            args.out.display()
-        ));
-        super::out(&text)?;
-    }
-    Ok(())
+    Ok((part, figures))
 }
 
 #[cfg(test)]

@@ -278,58 +278,14 @@ pub fn design_json(
     v
 }
 
+/// DS-RMPC's offline quantities as JSON: the feedback, D and E[ww'], the tubes and their
+/// parts, the target calculator, the terminal set and the QP.
 fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
     let pr = &scenario.problem;
-    let dset = match &pr.d_set {
-        DisturbanceSet::Box(b) => json!({
-            "lower": vector_json(b.lower()),
-            "upper": vector_json(b.upper()),
-            "source": match scenario.d_source {
-                DeterministicSource::Zero => "zero",
-                DeterministicSource::Box => "box",
-                DeterministicSource::Polytope => "polytope",
-                DeterministicSource::FromMismatch(_) => "from_mismatch",
-            },
-        }),
-        DisturbanceSet::Polytope(p) => json!({
-            "H": matrix_json(p.a()),
-            "h": vector_json(p.b()),
-            "source": "polytope",
-        }),
-    };
+    let dset = d_set_json(scenario);
     let zero: Vec<nalgebra::DVector<f64>> = vec![];
     let zb = nalgebra::DVector::<f64>::zeros(0);
-    let (eta_d, eta_w, mu_d, mu_w, ebd, ebw, mbd, mbw, samples, discarded, exact, tail) =
-        match &d.tubes {
-            Some(t) => (
-                &t.eta_d,
-                &t.eta_w,
-                &t.mu_d,
-                &t.mu_w,
-                &t.eta_bar_d,
-                &t.eta_bar_w,
-                &t.mu_bar_d,
-                &t.mu_bar_w,
-                t.samples,
-                t.discarded.clone(),
-                t.exact_steps,
-                t.tail_steps,
-            ),
-            None => (
-                &zero,
-                &zero,
-                &zero,
-                &zero,
-                &zb,
-                &zb,
-                &zb,
-                &zb,
-                0,
-                vec![],
-                0,
-                0,
-            ),
-        };
+    let t = TubeParts::of(d, &zero, &zb);
     let (moment_exact, moment_margin, moment_beta, moment_samples) =
         match pr.w.second_moment_accuracy() {
             SecondMomentAccuracy::Exact => (true, 0.0, None, 0),
@@ -340,23 +296,10 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
                 ..
             } => (false, delta, Some(beta), samples),
         };
-    let c = &pr.constraints;
-    let state_rows: Vec<Value> = (0..c.h.nrows())
-        .map(|j| {
-            json!({
-                "name": c.state_row_name(j),
-                "h": vector_json(&c.h.row(j).transpose()),
-                "f": c.f[j],
-                "epsilon": c.eps_x[j],
-                "hard": c.eps_x[j] == 0.0,
-                "region": j >= c.given_rows(),
-            })
-        })
-        .collect();
     json!({
         "scenario": scenario.name,
         "controller": d.name,
-        "state_rows": state_rows,
+        "state_rows": state_rows_json(&pr.constraints),
         "K": matrix_json(&d.feedback.k),
         "P": matrix_json(&d.feedback.p),
         "Phi": matrix_json(&d.feedback.phi),
@@ -370,26 +313,26 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
         "W_second_moment_beta": moment_beta,
         "W_second_moment_samples": moment_samples,
         "eta": vectors_json(&d.state_backoff),
-        "eta_d": vectors_json(eta_d),
-        "eta_w": vectors_json(eta_w),
+        "eta_d": vectors_json(t.eta_d),
+        "eta_w": vectors_json(t.eta_w),
         "mu": vectors_json(&d.input_backoff),
-        "mu_d": vectors_json(mu_d),
-        "mu_w": vectors_json(mu_w),
+        "mu_d": vectors_json(t.mu_d),
+        "mu_w": vectors_json(t.mu_w),
         "eta_bar": vector_json(&d.state_bar),
         "mu_bar": vector_json(&d.input_bar),
-        "eta_bar_d": vector_json(ebd),
-        "eta_bar_w": vector_json(ebw),
-        "mu_bar_d": vector_json(mbd),
-        "mu_bar_w": vector_json(mbw),
+        "eta_bar_d": vector_json(t.eta_bar_d),
+        "eta_bar_w": vector_json(t.eta_bar_w),
+        "mu_bar_d": vector_json(t.mu_bar_d),
+        "mu_bar_w": vector_json(t.mu_bar_w),
         "eta_w_raw": d.tubes.as_ref().map(|t| vectors_json(&t.eta_w_raw)),
         "mu_w_raw": d.tubes.as_ref().map(|t| vectors_json(&t.mu_w_raw)),
         "tightening": {
             "method": pr.controller.tightening.method,
-            "samples": samples,
-            "discarded": discarded,
+            "samples": t.samples,
+            "discarded": t.discarded,
             "beta": pr.controller.tightening.beta,
-            "exact_steps": exact,
-            "tail_steps": tail,
+            "exact_steps": t.exact_steps,
+            "tail_steps": t.tail_steps,
             "source": d.tubes.as_ref().map(|t| t.source.name()),
             "sampled_steps": d.tubes.as_ref().map(|t| t.sampled_steps),
         },
@@ -405,6 +348,113 @@ fn dsrmpc_json(scenario: &Scenario, d: &TrackingDesign) -> Value {
         "admissible_setpoints": admissible_json(d),
         "qp": qp_json(d),
     })
+}
+
+/// The deterministic disturbance set D as JSON: a box with where it came from, or a polytope.
+fn d_set_json(scenario: &Scenario) -> Value {
+    match &scenario.problem.d_set {
+        DisturbanceSet::Box(b) => json!({
+            "lower": vector_json(b.lower()),
+            "upper": vector_json(b.upper()),
+            "source": match scenario.d_source {
+                DeterministicSource::Zero => "zero",
+                DeterministicSource::Box => "box",
+                DeterministicSource::Polytope => "polytope",
+                DeterministicSource::FromMismatch(_) => "from_mismatch",
+            },
+        }),
+        DisturbanceSet::Polytope(p) => json!({
+            "H": matrix_json(p.a()),
+            "h": vector_json(p.b()),
+            "source": "polytope",
+        }),
+    }
+}
+
+/// The state rows as JSON: name, normal, bound, ε, whether hard and whether of the operating
+/// region.
+fn state_rows_json(c: &crate::design::Constraints) -> Vec<Value> {
+    (0..c.h.nrows())
+        .map(|j| {
+            json!({
+                "name": c.state_row_name(j),
+                "h": vector_json(&c.h.row(j).transpose()),
+                "f": c.f[j],
+                "epsilon": c.eps_x[j],
+                "hard": c.eps_x[j] == 0.0,
+                "region": j >= c.given_rows(),
+            })
+        })
+        .collect()
+}
+
+/// The parts of the probabilistic tubes that [`dsrmpc_json`] reports: those of the design's
+/// tubes, or empty ones (and zero counts) without tubes.
+struct TubeParts<'a> {
+    /// η's part from D per step.
+    eta_d: &'a [nalgebra::DVector<f64>],
+    /// η's part from w per step.
+    eta_w: &'a [nalgebra::DVector<f64>],
+    /// μ's part from D per step.
+    mu_d: &'a [nalgebra::DVector<f64>],
+    /// μ's part from w per step.
+    mu_w: &'a [nalgebra::DVector<f64>],
+    /// η̄'s part from D.
+    eta_bar_d: &'a nalgebra::DVector<f64>,
+    /// η̄'s part from w.
+    eta_bar_w: &'a nalgebra::DVector<f64>,
+    /// μ̄'s part from D.
+    mu_bar_d: &'a nalgebra::DVector<f64>,
+    /// μ̄'s part from w.
+    mu_bar_w: &'a nalgebra::DVector<f64>,
+    /// The number of samples of the tightening.
+    samples: usize,
+    /// The samples discarded per row.
+    discarded: Vec<usize>,
+    /// The steps computed exactly.
+    exact_steps: usize,
+    /// The step at which the tails are bounded.
+    tail_steps: usize,
+}
+
+impl<'a> TubeParts<'a> {
+    /// The parts of `d`'s tubes; without tubes, `zero` and `zb` (empty) stand for them.
+    fn of(
+        d: &'a TrackingDesign,
+        zero: &'a [nalgebra::DVector<f64>],
+        zb: &'a nalgebra::DVector<f64>,
+    ) -> Self {
+        match &d.tubes {
+            Some(t) => TubeParts {
+                eta_d: &t.eta_d,
+                eta_w: &t.eta_w,
+                mu_d: &t.mu_d,
+                mu_w: &t.mu_w,
+                eta_bar_d: &t.eta_bar_d,
+                eta_bar_w: &t.eta_bar_w,
+                mu_bar_d: &t.mu_bar_d,
+                mu_bar_w: &t.mu_bar_w,
+                samples: t.samples,
+                discarded: t.discarded.clone(),
+                exact_steps: t.exact_steps,
+                tail_steps: t.tail_steps,
+            },
+            None => TubeParts {
+                eta_d: zero,
+                eta_w: zero,
+                mu_d: zero,
+                mu_w: zero,
+                eta_bar_d: zb,
+                eta_bar_w: zb,
+                mu_bar_d: zb,
+                mu_bar_w: zb,
+                samples: 0,
+                discarded: vec![],
+                exact_steps: 0,
+                tail_steps: 0,
+            },
+        }
+    }
 }
 
 /// `{"lower": [...], "upper": [...]}` of [`TrackingDesign::admissible_setpoints`] (null for an
@@ -440,129 +490,158 @@ pub fn design_text(scenario: &Scenario, designs: &[&TrackingDesign], notes: &[St
         .iter()
         .filter(|d| d.kind != Some(ControllerKind::Dsrmpc))
     {
-        let _ = writeln!(s, "\n== {} ({}) ==", d.label, d.name);
-        if d.kind == Some(ControllerKind::Rtmpc) {
-            if let Some(f) = &scenario.problem.controller.tube_feedback {
-                let how = match f {
-                    crate::design::Feedback::Named(crate::design::FeedbackName::MinTightening) => {
-                        "min_tightening (Nelder-Mead from the LQR gain)"
-                    }
-                    crate::design::Feedback::Named(crate::design::FeedbackName::Lqr) => "lqr",
-                    crate::design::Feedback::Matrix(_) => "given",
-                };
-                let _ = writeln!(
-                    s,
-                    "own tube gain (controller.rtmpc.feedback = {how}): K = {}, spectral radius of Phi {:.6}, largest tightening ratio {:.4} (support of E or KE over the bound)",
-                    fmt_matrix_inline(&d.feedback.k),
-                    d.feedback.spectral_radius,
-                    crate::tube_gain::tightening_ratio(&scenario.problem, &d.feedback.k)
-                );
-            }
-        }
-        if let Some(e) = &d.rpi {
-            let form = match &e.generators {
-                Some(g) => format!(
-                    "generator form, exact: {} weights xi replace z_0 in the QP, with {} rows; {}",
-                    g.n_weights(),
-                    g.n_rows(),
-                    e.generator_reason.as_deref().unwrap_or("")
-                ),
-                None => format!(
-                    "{} rows, {}",
-                    e.h_mat.nrows(),
-                    if e.exact_h {
-                        "exact H-representation"
-                    } else {
-                        "invariant outer template"
-                    }
-                ),
-            };
-            let _ = writeln!(
-                s,
-                "RPI set E (Rakovic et al. 2005): s = {}, alpha = {:.3e}, M(s) = {:.4}, {form}",
-                e.s, e.alpha, e.m,
-            );
-            let _ = writeln!(
-                s,
-                "  bounding box: lower = {}, upper = {}",
-                vector_text(e.bounding_box.lower()),
-                vector_text(e.bounding_box.upper())
-            );
-            let _ = writeln!(
-                s,
-                "  robust tightening: support of E along state rows = {}, of KE along input rows = {}",
-                vector_text(&d.state_bar),
-                vector_text(&d.input_bar)
-            );
-            if d.kind == Some(ControllerKind::Rtmpc) {
-                let _ = writeln!(
-                    s,
-                    "promise: no state constraint violated at any k >= 1, for every d in D and w in W{}",
-                    w_premise_text(scenario)
-                );
-            }
-        } else if let (true, Some(t)) = (d.kind.is_some_and(ControllerKind::is_dsrmpc), &d.tubes) {
-            let _ = writeln!(
-                s,
-                "tubes for D + W (those of dsrmpc): eta_1 = {}, eta_bar = {}, mu_1 = {}, mu_bar = {}",
-                vector_text(&t.eta[1]),
-                vector_text(&t.eta_bar),
-                vector_text(&t.mu[1]),
-                vector_text(&t.mu_bar)
-            );
-        } else if let Some(t) = &d.tubes {
-            let _ = writeln!(
-                s,
-                "tubes for w alone: eta_1 = {}, eta_bar = {}, mu_1 = {}, mu_bar = {}",
-                vector_text(&t.eta[1]),
-                vector_text(&t.eta_bar),
-                vector_text(&t.mu[1]),
-                vector_text(&t.mu_bar)
-            );
-        } else {
-            let _ = writeln!(s, "no tightening");
-        }
-        if d.first_step {
-            let _ = writeln!(
-                s,
-                "first-step constraint: on (robust one-step feasibility of the shifted plan)"
-            );
-        }
-        s.push_str(&recursion_text(d, &w_premise_text(scenario)));
-        s.push_str(&region_text(d));
-        let _ = writeln!(
-            s,
-            "terminal set: N* = {}, {} rows; QP: {} variables, {} rows",
-            d.terminal.n_star,
-            d.terminal.a.nrows(),
-            d.qp.n_variables(),
-            d.qp.n_constraints()
-        );
-        let a = &d.admissible_setpoints;
-        let ranges: Vec<String> = scenario
-            .output_names
-            .iter()
-            .zip(a.lower.iter().zip(&a.upper))
-            .map(|(name, (lo, hi))| {
-                format!(
-                    "{} in [{:.4}, {:.4}]",
-                    crate::display::OneLine(name),
-                    crate::display::Num(*lo),
-                    crate::display::Num(*hi)
-                )
-            })
-            .collect();
-        let _ = writeln!(
-            s,
-            "admissible setpoints after tightening (steady states in the terminal set's rows): {}",
-            ranges.join(", ")
-        );
+        push_other_design_text(&mut s, scenario, d);
     }
     let _ = writeln!(s, "\n{}", timings_text(designs));
     for n in notes {
         let _ = writeln!(s, "\n{n}");
     }
     s
+}
+
+/// Appends the section of a design other than DS-RMPC: its own tube gain (robust tube MPC),
+/// its tightening, the recursion, the terminal set, the QP and the admissible setpoints.
+fn push_other_design_text(s: &mut String, scenario: &Scenario, d: &TrackingDesign) {
+    let _ = writeln!(s, "\n== {} ({}) ==", d.label, d.name);
+    if d.kind == Some(ControllerKind::Rtmpc) {
+        if let Some(f) = &scenario.problem.controller.tube_feedback {
+            push_tube_gain_text(s, scenario, d, f);
+        }
+    }
+    push_tightening_text(s, scenario, d);
+    if d.first_step {
+        let _ = writeln!(
+            s,
+            "first-step constraint: on (robust one-step feasibility of the shifted plan)"
+        );
+    }
+    s.push_str(&recursion_text(d, &w_premise_text(scenario)));
+    s.push_str(&region_text(d));
+    let _ = writeln!(
+        s,
+        "terminal set: N* = {}, {} rows; QP: {} variables, {} rows",
+        d.terminal.n_star,
+        d.terminal.a.nrows(),
+        d.qp.n_variables(),
+        d.qp.n_constraints()
+    );
+    let a = &d.admissible_setpoints;
+    let ranges: Vec<String> = scenario
+        .output_names
+        .iter()
+        .zip(a.lower.iter().zip(&a.upper))
+        .map(|(name, (lo, hi))| {
+            format!(
+                "{} in [{:.4}, {:.4}]",
+                crate::display::OneLine(name),
+                crate::display::Num(*lo),
+                crate::display::Num(*hi)
+            )
+        })
+        .collect();
+    let _ = writeln!(
+        s,
+        "admissible setpoints after tightening (steady states in the terminal set's rows): {}",
+        ranges.join(", ")
+    );
+}
+
+/// Appends robust tube MPC's own tube gain `f` (controller.rtmpc.feedback): how it was chosen,
+/// K, ρ(Φ) and the largest tightening ratio.
+fn push_tube_gain_text(
+    s: &mut String,
+    scenario: &Scenario,
+    d: &TrackingDesign,
+    f: &crate::design::Feedback,
+) {
+    let how = match f {
+        crate::design::Feedback::Named(crate::design::FeedbackName::MinTightening) => {
+            "min_tightening (Nelder-Mead from the LQR gain)"
+        }
+        crate::design::Feedback::Named(crate::design::FeedbackName::Lqr) => "lqr",
+        crate::design::Feedback::Matrix(_) => "given",
+    };
+    let _ = writeln!(
+        s,
+        "own tube gain (controller.rtmpc.feedback = {how}): K = {}, spectral radius of Phi {:.6}, largest tightening ratio {:.4} (support of E or KE over the bound)",
+        fmt_matrix_inline(&d.feedback.k),
+        d.feedback.spectral_radius,
+        crate::tube_gain::tightening_ratio(&scenario.problem, &d.feedback.k)
+    );
+}
+
+/// Appends a design's tightening: the RPI set E and its supports (with robust tube MPC's
+/// promise), the tubes for D + W or for w alone, or none.
+fn push_tightening_text(s: &mut String, scenario: &Scenario, d: &TrackingDesign) {
+    if let Some(e) = &d.rpi {
+        push_rpi_text(s, scenario, d, e);
+    } else if let (true, Some(t)) = (d.kind.is_some_and(ControllerKind::is_dsrmpc), &d.tubes) {
+        let _ = writeln!(
+            s,
+            "tubes for D + W (those of dsrmpc): eta_1 = {}, eta_bar = {}, mu_1 = {}, mu_bar = {}",
+            vector_text(&t.eta[1]),
+            vector_text(&t.eta_bar),
+            vector_text(&t.mu[1]),
+            vector_text(&t.mu_bar)
+        );
+    } else if let Some(t) = &d.tubes {
+        let _ = writeln!(
+            s,
+            "tubes for w alone: eta_1 = {}, eta_bar = {}, mu_1 = {}, mu_bar = {}",
+            vector_text(&t.eta[1]),
+            vector_text(&t.eta_bar),
+            vector_text(&t.mu[1]),
+            vector_text(&t.mu_bar)
+        );
+    } else {
+        let _ = writeln!(s, "no tightening");
+    }
+}
+
+/// Appends the RPI set `e` of design `d`: its form, bounding box and supports, and for robust
+/// tube MPC its promise.
+fn push_rpi_text(s: &mut String, scenario: &Scenario, d: &TrackingDesign, e: &RpiSet) {
+    let form = match &e.generators {
+        Some(g) => format!(
+            "generator form, exact: {} weights xi replace z_0 in the QP, with {} rows; {}",
+            g.n_weights(),
+            g.n_rows(),
+            e.generator_reason.as_deref().unwrap_or("")
+        ),
+        None => format!(
+            "{} rows, {}",
+            e.h_mat.nrows(),
+            if e.exact_h {
+                "exact H-representation"
+            } else {
+                "invariant outer template"
+            }
+        ),
+    };
+    let _ = writeln!(
+        s,
+        "RPI set E (Rakovic et al. 2005): s = {}, alpha = {:.3e}, M(s) = {:.4}, {form}",
+        e.s, e.alpha, e.m,
+    );
+    let _ = writeln!(
+        s,
+        "  bounding box: lower = {}, upper = {}",
+        vector_text(e.bounding_box.lower()),
+        vector_text(e.bounding_box.upper())
+    );
+    let _ = writeln!(
+        s,
+        "  robust tightening: support of E along state rows = {}, of KE along input rows = {}",
+        vector_text(&d.state_bar),
+        vector_text(&d.input_bar)
+    );
+    if d.kind == Some(ControllerKind::Rtmpc) {
+        let _ = writeln!(
+            s,
+            "promise: no state constraint violated at any k >= 1, for every d in D and w in W{}",
+            w_premise_text(scenario)
+        );
+    }
 }
 
 /// Where each design's time went, in milliseconds, and the process's LP counters.
@@ -615,10 +694,23 @@ fn timings_text(designs: &[&TrackingDesign]) -> String {
     s
 }
 
+/// DS-RMPC's design as readable text: the feedback, the uncertainty, and with tubes the tubes,
+/// the target calculator, the terminal set, the recursion and the QP.
 fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
-    let pr = &scenario.problem;
     let mut s = String::new();
     let _ = writeln!(s, "scenario: {}", scenario.name);
+    push_feedback_text(&mut s, d);
+    push_uncertainty_text(&mut s, scenario);
+    let Some(t) = &d.tubes else {
+        return s;
+    };
+    push_tubes_text(&mut s, scenario, d, t);
+    push_offline_text(&mut s, scenario, d);
+    s
+}
+
+/// Appends the feedback section: K, P and ρ(Φ).
+fn push_feedback_text(s: &mut String, d: &TrackingDesign) {
     let _ = writeln!(s, "\n== Feedback (u = K x, Phi = A + B K) ==");
     let _ = writeln!(s, "K =\n{}", matrix_text(&d.feedback.k));
     let _ = writeln!(
@@ -631,33 +723,15 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         "spectral radius of Phi: {:.6}",
         d.feedback.spectral_radius
     );
+}
+
+/// Appends the uncertainty section: D (and the operating region it comes from), E[ww'] and
+/// how exact it is, and W's outside probability when W comes from data.
+fn push_uncertainty_text(s: &mut String, scenario: &Scenario) {
+    let pr = &scenario.problem;
     let _ = writeln!(s, "\n== Uncertainty ==");
     match &pr.d_set {
-        DisturbanceSet::Box(b) => {
-            let how = match &scenario.d_source {
-                DeterministicSource::FromMismatch(_) => {
-                    "derived from the mismatch bound over the operating region (interval arithmetic)"
-                }
-                DeterministicSource::Zero => "D = {0}",
-                _ => "given as a box",
-            };
-            let _ = writeln!(s, "D: box, {how}");
-            let _ = writeln!(s, "  lower = {}", vector_text(b.lower()));
-            let _ = writeln!(s, "  upper = {}", vector_text(b.upper()));
-            if let DeterministicSource::FromMismatch(m) = &scenario.d_source {
-                let _ = writeln!(
-                    s,
-                    "  operating region: states {} .. {}, inputs {} .. {}; U inside it and x0 inside it (checked at load); its {} rows are the hard state rows {}..{} of every OCP, below",
-                    vector_text(m.state_region.lower()),
-                    vector_text(m.state_region.upper()),
-                    vector_text(m.input_region.lower()),
-                    vector_text(m.input_region.upper()),
-                    pr.constraints.region_rows,
-                    pr.constraints.given_rows(),
-                    pr.constraints.h.nrows() - 1
-                );
-            }
-        }
+        DisturbanceSet::Box(b) => push_d_box_text(s, scenario, b),
         DisturbanceSet::Polytope(p) => {
             let _ = writeln!(s, "D: polytope with {} rows", p.n_constraints());
         }
@@ -685,9 +759,46 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
             scenario.simulation.steps
         );
     }
-    let Some(t) = &d.tubes else {
-        return s;
+}
+
+/// Appends the box D `b`: where it came from and its bounds, and the operating region when it
+/// is derived from the mismatch bound.
+fn push_d_box_text(s: &mut String, scenario: &Scenario, b: &crate::sets::BoxSet) {
+    let pr = &scenario.problem;
+    let how = match &scenario.d_source {
+        DeterministicSource::FromMismatch(_) => {
+            "derived from the mismatch bound over the operating region (interval arithmetic)"
+        }
+        DeterministicSource::Zero => "D = {0}",
+        _ => "given as a box",
     };
+    let _ = writeln!(s, "D: box, {how}");
+    let _ = writeln!(s, "  lower = {}", vector_text(b.lower()));
+    let _ = writeln!(s, "  upper = {}", vector_text(b.upper()));
+    if let DeterministicSource::FromMismatch(m) = &scenario.d_source {
+        let _ = writeln!(
+            s,
+            "  operating region: states {} .. {}, inputs {} .. {}; U inside it and x0 inside it (checked at load); its {} rows are the hard state rows {}..{} of every OCP, below",
+            vector_text(m.state_region.lower()),
+            vector_text(m.state_region.upper()),
+            vector_text(m.input_region.lower()),
+            vector_text(m.input_region.upper()),
+            pr.constraints.region_rows,
+            pr.constraints.given_rows(),
+            pr.constraints.h.nrows() - 1
+        );
+    }
+}
+
+/// Appends the tubes section: how the tubes were computed, the state rows, and the table of
+/// eta_d, eta_w and mu per step with the bars.
+fn push_tubes_text(
+    s: &mut String,
+    scenario: &Scenario,
+    d: &TrackingDesign,
+    t: &crate::tightening::Tubes,
+) {
+    let pr = &scenario.problem;
     let _ = writeln!(s, "\n== DS-RMPC tubes (Proposition 2, (15)) ==");
     if t.source == crate::uncertainty::TighteningSource::Blocks {
         let _ = writeln!(
@@ -735,6 +846,10 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         "(eta_bar, mu_bar bound every step i >= {}; tails bounded at step {})",
         t.exact_steps, t.tail_steps
     );
+}
+
+/// Appends the target calculator, the terminal set, the recursion (when not plain) and the QP.
+fn push_offline_text(s: &mut String, scenario: &Scenario, d: &TrackingDesign) {
     let _ = writeln!(s, "\n== Target calculator (8) ==");
     let _ = writeln!(s, "M_x =\n{}", matrix_text(d.target().mx()));
     let _ = writeln!(s, "M_u =\n{}", matrix_text(d.target().mu()));
@@ -767,7 +882,6 @@ fn dsrmpc_text(scenario: &Scenario, d: &TrackingDesign) -> String {
         d.qp.n_variables(),
         d.qp.n_constraints()
     );
-    s
 }
 
 /// The state rows by name, with ε (or "hard" for ε = 0, whose back-off is the worst case).

@@ -39,6 +39,7 @@ fn state_halfplanes(c: &crate::design::Constraints, rhs: &DVector<f64>) -> Vec<H
     v
 }
 
+/// The rows of `h x ≤ rhs` as half-planes.
 fn halfplanes(h: &DMatrix<f64>, rhs: &DVector<f64>) -> Vec<Halfplane> {
     (0..h.nrows())
         .map(|j| Halfplane {
@@ -142,66 +143,9 @@ pub fn figure_frame(scenario: &Scenario, designs: &[Arc<TrackingDesign>]) -> Fig
             label: design.label.clone(),
             ..ControllerSeries::default()
         });
-        let (label, steps) = match design.kind {
-            Some(ControllerKind::Rtmpc) => (
-                "X ⊖ E: bound on the nominal z (tightened)".to_string(),
-                vec![],
-            ),
-            Some(ControllerKind::Nominal) => (String::new(), vec![]),
-            // The probabilistic tubes grow with the prediction step i towards η̄: the plan's
-            // z_i must satisfy h'z_i ≤ f − η_i, and the line at η̄ is only the limit.
-            _ => (
-                "f − η̄: bound on the plan z_i as i → ∞ (asymptotic)".to_string(),
-                design
-                    .state_backoff
-                    .iter()
-                    .map(|eta| state_halfplanes(c, &(&c.f - eta)))
-                    .collect(),
-            ),
-        };
-        let tightened = if design.kind == Some(ControllerKind::Nominal) {
-            vec![]
-        } else {
-            vec![(label, state_halfplanes(c, &(&c.f - &design.state_bar)))]
-        };
-        let tube = match &design.rpi {
-            Some(e) if e.generators.is_some() => generator_outline(e),
-            Some(e) => projected_polygon(&e.h_mat, &e.h_vec),
-            None => vec![],
-        };
-        phase.push(PhaseExtras {
-            tightened,
-            tightened_steps: steps,
-            tube,
-            terminal: {
-                let (a, b) = clip_to_window(&design.terminal.a, &design.terminal.b, window);
-                projected_polygon(&a, &b)
-            },
-        });
+        phase.push(phase_extras(design, c, window));
     }
-    let steps = scenario.simulation.steps;
-    let model = &scenario.problem.model;
-    let mut s = DVector::zeros(model.c().nrows());
-    let mut setpoints = vec![Vec::with_capacity(steps + 1); s.len()];
-    for k in 0..=steps {
-        scenario.simulation.setpoint_into(k, &mut s);
-        for (j, sp) in setpoints.iter_mut().enumerate() {
-            sp.push(s[j]);
-        }
-    }
-    let outputs = setpoints
-        .into_iter()
-        .enumerate()
-        .map(|(j, setpoint)| OutputInfo {
-            name: scenario
-                .output_names
-                .get(j)
-                .cloned()
-                .unwrap_or_else(|| format!("y{}", j + 1)),
-            state: output_state(scenario, j),
-            setpoint,
-        })
-        .collect();
+    let outputs = figure_outputs(scenario);
     FigureData {
         title: scenario.name.clone(),
         controllers,
@@ -214,6 +158,79 @@ pub fn figure_frame(scenario: &Scenario, designs: &[Arc<TrackingDesign>]) -> Fig
         outputs,
         total_runs: 0,
     }
+}
+
+/// A design's extras of the phase plane: its tightened constraints (asymptotic and per
+/// prediction step), its tube cross-section and its terminal set clipped to `window`.
+fn phase_extras(
+    design: &TrackingDesign,
+    c: &crate::design::Constraints,
+    window: [[f64; 2]; 2],
+) -> PhaseExtras {
+    let (label, steps) = match design.kind {
+        Some(ControllerKind::Rtmpc) => (
+            "X ⊖ E: bound on the nominal z (tightened)".to_string(),
+            vec![],
+        ),
+        Some(ControllerKind::Nominal) => (String::new(), vec![]),
+        // The probabilistic tubes grow with the prediction step i towards η̄: the plan's
+        // z_i must satisfy h'z_i ≤ f − η_i, and the line at η̄ is only the limit.
+        _ => (
+            "f − η̄: bound on the plan z_i as i → ∞ (asymptotic)".to_string(),
+            design
+                .state_backoff
+                .iter()
+                .map(|eta| state_halfplanes(c, &(&c.f - eta)))
+                .collect(),
+        ),
+    };
+    let tightened = if design.kind == Some(ControllerKind::Nominal) {
+        vec![]
+    } else {
+        vec![(label, state_halfplanes(c, &(&c.f - &design.state_bar)))]
+    };
+    let tube = match &design.rpi {
+        Some(e) if e.generators.is_some() => generator_outline(e),
+        Some(e) => projected_polygon(&e.h_mat, &e.h_vec),
+        None => vec![],
+    };
+    PhaseExtras {
+        tightened,
+        tightened_steps: steps,
+        tube,
+        terminal: {
+            let (a, b) = clip_to_window(&design.terminal.a, &design.terminal.b, window);
+            projected_polygon(&a, &b)
+        },
+    }
+}
+
+/// The outputs with their names, the states they equal and their setpoints at steps
+/// k = 0..=T.
+fn figure_outputs(scenario: &Scenario) -> Vec<OutputInfo> {
+    let steps = scenario.simulation.steps;
+    let model = &scenario.problem.model;
+    let mut s = DVector::zeros(model.c().nrows());
+    let mut setpoints = vec![Vec::with_capacity(steps + 1); s.len()];
+    for k in 0..=steps {
+        scenario.simulation.setpoint_into(k, &mut s);
+        for (j, sp) in setpoints.iter_mut().enumerate() {
+            sp.push(s[j]);
+        }
+    }
+    setpoints
+        .into_iter()
+        .enumerate()
+        .map(|(j, setpoint)| OutputInfo {
+            name: scenario
+                .output_names
+                .get(j)
+                .cloned()
+                .unwrap_or_else(|| format!("y{}", j + 1)),
+            state: output_state(scenario, j),
+            setpoint,
+        })
+        .collect()
 }
 
 /// Per state, per step, from per step, per state (`v[k][i]` to `out[i][k]`).

@@ -142,61 +142,8 @@ pub fn fig1_svg(data: &FigureData) -> Result<String, PlotError> {
         let (strip, rest) = rest.split_vertically(strip_h);
         let (grid, foot) = rest.split_vertically(height - title_h - strip_h - foot_h);
         let (strip_a, strip_b) = strip.split_vertically(strip_h / 2);
-        // The swatches are drawn exactly as the panels draw the lines: the controller's light
-        // colour for the realizations over its dark shade for the mean.
-        let controller_entries: Vec<Entry> = data
-            .controllers
-            .iter()
-            .zip(&styles)
-            .map(|(c, s)| {
-                Entry::new(
-                    Sample::RunsAndMean {
-                        runs: s.color,
-                        mean: darken(s.color, MEAN_SHADE),
-                    },
-                    c.label.clone(),
-                )
-            })
-            .collect();
-        draw_legend_row(&strip_a, &controller_entries)?;
-        let mut strip_entries = vec![Entry::new(
-            Sample::Line {
-                color: CONSTRAINT_RED.mix(1.0),
-                width: 2,
-                dash: Some((9, 5)),
-                halo: false,
-            },
-            "state constraint",
-        )];
-        if has_setpoint {
-            strip_entries.push(Entry::new(
-                Sample::Line {
-                    color: SETPOINT_BLACK.mix(1.0),
-                    width: 2,
-                    dash: Some((3, 3)),
-                    halo: false,
-                },
-                "setpoint of the output",
-            ));
-        }
-        let last_k = data
-            .controllers
-            .iter()
-            .map(|c| c.mean.first().map_or(0, Vec::len).saturating_sub(1))
-            .max()
-            .unwrap_or(0);
-        if let Some(k) = data.disturbance_step.filter(|&k| k <= last_k) {
-            strip_entries.push(Entry::new(
-                Sample::Line {
-                    color: MARKER_GREY.mix(1.0),
-                    width: 1,
-                    dash: Some((6, 4)),
-                    halo: false,
-                },
-                format!("persistent disturbance from k = {k}"),
-            ));
-        }
-        draw_legend_row(&strip_b, &strip_entries)?;
+        draw_legend_row(&strip_a, &controller_entries(data, &styles))?;
+        draw_legend_row(&strip_b, &line_entries(data, has_setpoint))?;
 
         let panels = grid.split_evenly((rows, cols));
         for (ci, c) in data.controllers.iter().enumerate() {
@@ -224,6 +171,68 @@ pub fn fig1_svg(data: &FigureData) -> Result<String, PlotError> {
     })
 }
 
+/// The first legend row: the controllers. The swatches are drawn exactly as the panels draw
+/// the lines: the controller's light colour for the realizations over its dark shade for the
+/// mean.
+fn controller_entries(data: &FigureData, styles: &[SeriesStyle]) -> Vec<Entry> {
+    data.controllers
+        .iter()
+        .zip(styles)
+        .map(|(c, s)| {
+            Entry::new(
+                Sample::RunsAndMean {
+                    runs: s.color,
+                    mean: darken(s.color, MEAN_SHADE),
+                },
+                c.label.clone(),
+            )
+        })
+        .collect()
+}
+
+/// The second legend row: the state constraint, the setpoint (when one is drawn) and the
+/// persistent disturbance (when it starts within the steps drawn).
+fn line_entries(data: &FigureData, has_setpoint: bool) -> Vec<Entry> {
+    let mut strip_entries = vec![Entry::new(
+        Sample::Line {
+            color: CONSTRAINT_RED.mix(1.0),
+            width: 2,
+            dash: Some((9, 5)),
+            halo: false,
+        },
+        "state constraint",
+    )];
+    if has_setpoint {
+        strip_entries.push(Entry::new(
+            Sample::Line {
+                color: SETPOINT_BLACK.mix(1.0),
+                width: 2,
+                dash: Some((3, 3)),
+                halo: false,
+            },
+            "setpoint of the output",
+        ));
+    }
+    let last_k = data
+        .controllers
+        .iter()
+        .map(|c| c.mean.first().map_or(0, Vec::len).saturating_sub(1))
+        .max()
+        .unwrap_or(0);
+    if let Some(k) = data.disturbance_step.filter(|&k| k <= last_k) {
+        strip_entries.push(Entry::new(
+            Sample::Line {
+                color: MARKER_GREY.mix(1.0),
+                width: 1,
+                dash: Some((6, 4)),
+                halo: false,
+            },
+            format!("persistent disturbance from k = {k}"),
+        ));
+    }
+    strip_entries
+}
+
 // ---------------------------------------------------------------------------------------------
 // Figure 1 panels
 
@@ -248,7 +257,7 @@ struct Panel<'a> {
 
 /// Draws one panel of Fig. 1: state `p.state` of controller `p.c`.
 fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Result<(), PlotError> {
-    let (c, style, state, shown) = (p.c, p.style, p.state, p.shown);
+    let (c, style, state) = (p.c, p.style, p.state);
     let mean = c.mean.get(state).map(Vec::as_slice).unwrap_or(&[]);
     let len = mean.len();
     let x_hi = (len.saturating_sub(1) as f64).max(1.0);
@@ -256,6 +265,72 @@ fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Resul
     let (bounds, off): (Vec<Bound>, Vec<Bound>) = state_bounds(data, state)
         .into_iter()
         .partition(|&(b, _)| b >= y0 && b <= y1);
+    let view = PanelView {
+        p,
+        mean,
+        x_hi,
+        y0,
+        y1,
+        dark: darken(style.color, MEAN_SHADE),
+    };
+    let mut chart = panel_chart(panel, data, &view, &off)?;
+    draw_realizations(&mut chart, &view)?;
+
+    // Disturbance marker.
+    if let Some(k) = data.disturbance_step.filter(|&k| k < len) {
+        let k = k as f64;
+        chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                vec![(k, y0), (k, y1)],
+                6,
+                4,
+                MARKER_GREY.stroke_width(1),
+            )))
+            .pe()?;
+    }
+
+    // Constraint bounds (lines now, labels last so that they stay on top).
+    for &(b, _) in &bounds {
+        chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                vec![(0.0, b), (x_hi, b)],
+                9,
+                5,
+                CONSTRAINT_RED.stroke_width(2),
+            )))
+            .pe()?;
+    }
+    draw_panel_mean(&mut chart, &view)?;
+    draw_panel_outputs(&mut chart, data, &view)?;
+    draw_bound_labels(&mut chart, &view, &bounds)
+}
+
+/// One panel's data and scale, shared by the steps that draw it.
+struct PanelView<'a> {
+    /// What the panel draws.
+    p: &'a Panel<'a>,
+    /// The mean of the panel's state per step.
+    mean: &'a [f64],
+    /// The last step on the k axis (at least 1).
+    x_hi: f64,
+    /// The bottom of the y-range.
+    y0: f64,
+    /// The top of the y-range.
+    y1: f64,
+    /// The controller's dark shade, of the mean and of its offset label.
+    dark: RGBColor,
+}
+
+/// The panel's chart with its caption (naming the bounds `off` that lie off the scale), axes
+/// and grid drawn.
+fn panel_chart<'a, 'b>(
+    panel: &'a Root<'b>,
+    data: &FigureData,
+    view: &PanelView<'_>,
+    off: &[Bound],
+) -> Result<Chart<'a, 'b>, PlotError> {
+    let (c, state) = (view.p.c, view.p.state);
+    let (x_hi, y0, y1) = (view.x_hi, view.y0, view.y1);
     let fmt_y = move |v: &f64| fmt_axis(*v, y1 - y0);
     let mut caption = format!("{}: {}", c.label, state_name(data, state));
     if !off.is_empty() {
@@ -295,11 +370,15 @@ fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Resul
         .y_label_formatter(&fmt_y)
         .draw()
         .pe()?;
+    Ok(chart)
+}
 
-    // Realizations.
-    let thin = style.color.mix(0.15).stroke_width(1);
+/// The drawn realizations as thin light lines.
+fn draw_realizations(chart: &mut Chart<'_, '_>, view: &PanelView<'_>) -> Result<(), PlotError> {
+    let (c, state) = (view.p.c, view.p.state);
+    let thin = view.p.style.color.mix(0.15).stroke_width(1);
     let mut lines = Vec::new();
-    for &r in shown {
+    for &r in view.p.shown {
         if let Some(v) = c.runs.get(r).and_then(|run| run.get(state)) {
             let pts: Vec<(f64, f64)> = v.iter().enumerate().map(|(k, &x)| (k as f64, x)).collect();
             lines.extend(finite_segments(&pts));
@@ -308,39 +387,18 @@ fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Resul
     chart
         .draw_series(lines.into_iter().map(|seg| PathElement::new(seg, thin)))
         .pe()?;
+    Ok(())
+}
 
-    // Disturbance marker.
-    if let Some(k) = data.disturbance_step.filter(|&k| k < len) {
-        let k = k as f64;
-        chart
-            .draw_series(std::iter::once(DashedPathElement::new(
-                vec![(k, y0), (k, y1)],
-                6,
-                4,
-                MARKER_GREY.stroke_width(1),
-            )))
-            .pe()?;
-    }
-
-    // Constraint bounds (lines now, labels last so that they stay on top).
-    for &(b, _) in &bounds {
-        chart
-            .draw_series(std::iter::once(DashedPathElement::new(
-                vec![(0.0, b), (x_hi, b)],
-                9,
-                5,
-                CONSTRAINT_RED.stroke_width(2),
-            )))
-            .pe()?;
-    }
-
-    // Mean: white halo, then a thick darker line.
-    let pts: Vec<(f64, f64)> = mean
+/// The mean: a white halo, then a thick darker line (a lone finite point as a marker).
+fn draw_panel_mean(chart: &mut Chart<'_, '_>, view: &PanelView<'_>) -> Result<(), PlotError> {
+    let pts: Vec<(f64, f64)> = view
+        .mean
         .iter()
         .enumerate()
         .map(|(k, &x)| (k as f64, x))
         .collect();
-    let dark = darken(style.color, MEAN_SHADE);
+    let dark = view.dark;
     for seg in finite_segments(&pts) {
         chart
             .draw_series(std::iter::once(PathElement::new(
@@ -350,7 +408,7 @@ fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Resul
             .pe()?;
         if seg.len() == 1 {
             draw_markers(
-                &mut chart,
+                chart,
                 &seg,
                 Marker::Circle,
                 4.0,
@@ -362,11 +420,19 @@ fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Resul
             .draw_series(std::iter::once(PathElement::new(seg, dark.stroke_width(3))))
             .pe()?;
     }
-    // Outputs equal to this state: the setpoint (step line) and the mean-output offset, the
-    // number the controllers are compared by (stochastic and nominal MPC keep one under a
-    // persistent disturbance, DS-RMPC does not).
+    Ok(())
+}
+
+/// The outputs equal to this state: the setpoint (step line) and the mean-output offset, the
+/// number the controllers are compared by (stochastic and nominal MPC keep one under a
+/// persistent disturbance, DS-RMPC does not).
+fn draw_panel_outputs(
+    chart: &mut Chart<'_, '_>,
+    data: &FigureData,
+    view: &PanelView<'_>,
+) -> Result<(), PlotError> {
     for (j, o) in data.outputs.iter().enumerate() {
-        if o.state != Some(state) || o.setpoint.is_empty() {
+        if o.state != Some(view.p.state) || o.setpoint.is_empty() {
             continue;
         }
         let mut pts = Vec::with_capacity(2 * o.setpoint.len());
@@ -386,62 +452,88 @@ fn draw_state_panel(panel: &Root<'_>, data: &FigureData, p: &Panel<'_>) -> Resul
                 )))
                 .pe()?;
         }
-        if let Some(off) = c.mean_output_offset.get(j).filter(|v| v.is_finite()) {
-            let text = format!("{}: mean offset {:+.4}", xml_safe(&o.name), off);
-            let ts = TextStyle::from((FONT, 18).into_font())
-                .color(&dark)
-                .pos(Pos::new(HPos::Right, VPos::Bottom));
-            let tw = text_width(&text, 18.0, false).round() as i32;
-            // In the vertical half away from the mean's tail, so that it hides no data.
-            let tail = mean.iter().rev().take(10).filter(|v| v.is_finite());
-            let (sum, cnt) = tail.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
-            let low = cnt > 0 && sum / (cnt as f64) < 0.5 * (y0 + y1);
-            let at_y = if low {
-                y0 + 0.6 * (y1 - y0)
-            } else {
-                y0 + 0.12 * (y1 - y0)
-            };
-            chart
-                .draw_series(std::iter::once(
-                    EmptyElement::at((x_hi, at_y))
-                        + Rectangle::new([(-10 - tw, -26), (-2, -3)], WHITE.mix(0.85).filled())
-                        + Text::new(text, (-6, -6), ts),
-                ))
-                .pe()?;
+        if let Some(off) = view.p.c.mean_output_offset.get(j).filter(|v| v.is_finite()) {
+            draw_offset_label(chart, view, &o.name, *off)?;
         }
     }
-    // Constraint labels on a white box, at the end (left or right) where fewer points lie
-    // beside the line on the label's side.
+    Ok(())
+}
+
+/// The mean-output offset `off` of output `name`, on a white box at the right, in the vertical
+/// half away from the mean's tail, so that it hides no data.
+fn draw_offset_label(
+    chart: &mut Chart<'_, '_>,
+    view: &PanelView<'_>,
+    name: &str,
+    off: f64,
+) -> Result<(), PlotError> {
+    let (x_hi, y0, y1) = (view.x_hi, view.y0, view.y1);
+    let text = format!("{}: mean offset {:+.4}", xml_safe(name), off);
+    let ts = TextStyle::from((FONT, 18).into_font())
+        .color(&view.dark)
+        .pos(Pos::new(HPos::Right, VPos::Bottom));
+    let tw = text_width(&text, 18.0, false).round() as i32;
+    let tail = view.mean.iter().rev().take(10).filter(|v| v.is_finite());
+    let (sum, cnt) = tail.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    let low = cnt > 0 && sum / (cnt as f64) < 0.5 * (y0 + y1);
+    let at_y = if low {
+        y0 + 0.6 * (y1 - y0)
+    } else {
+        y0 + 0.12 * (y1 - y0)
+    };
+    chart
+        .draw_series(std::iter::once(
+            EmptyElement::at((x_hi, at_y))
+                + Rectangle::new([(-10 - tw, -26), (-2, -3)], WHITE.mix(0.85).filled())
+                + Text::new(text, (-6, -6), ts),
+        ))
+        .pe()?;
+    Ok(())
+}
+
+/// The number of points (drawn realizations and mean) at steps k0..=k1 that lie beside the
+/// line of `bound` on its label's side, within `label_h` of it.
+fn points_beside(view: &PanelView<'_>, bound: Bound, label_h: f64, k0: f64, k1: f64) -> usize {
+    let (b, upper) = bound;
+    let side = |y: f64| {
+        if upper {
+            y >= b && y <= b + label_h
+        } else {
+            y <= b && y >= b - label_h
+        }
+    };
+    let mut n = 0usize;
+    let mut count = |v: &[f64]| {
+        for (k, &y) in v.iter().enumerate() {
+            let k = k as f64;
+            if k >= k0 && k <= k1 && side(y) {
+                n += 1;
+            }
+        }
+    };
+    for &r in view.p.shown {
+        if let Some(v) = view.p.c.runs.get(r).and_then(|run| run.get(view.p.state)) {
+            count(v);
+        }
+    }
+    count(view.mean);
+    n
+}
+
+/// The constraint labels on a white box, at the end (left or right) where fewer points lie
+/// beside the line on the label's side.
+fn draw_bound_labels(
+    chart: &mut Chart<'_, '_>,
+    view: &PanelView<'_>,
+    bounds: &[Bound],
+) -> Result<(), PlotError> {
+    let (x_hi, y0, y1) = (view.x_hi, view.y0, view.y1);
     let (_, ph) = chart.plotting_area().dim_in_pixel();
     let label_h = 24.0 * (y1 - y0) / f64::from(ph.max(1));
-    for &(b, upper) in &bounds {
+    for &(b, upper) in bounds {
         let rel = if upper { "≤" } else { "≥" };
-        let label = format!("x{} {rel} {}", state + 1, fmt_num(b));
-        let near = |k0: f64, k1: f64| {
-            let side = |y: f64| {
-                if upper {
-                    y >= b && y <= b + label_h
-                } else {
-                    y <= b && y >= b - label_h
-                }
-            };
-            let mut n = 0usize;
-            let mut count = |v: &[f64]| {
-                for (k, &y) in v.iter().enumerate() {
-                    let k = k as f64;
-                    if k >= k0 && k <= k1 && side(y) {
-                        n += 1;
-                    }
-                }
-            };
-            for &r in shown {
-                if let Some(v) = c.runs.get(r).and_then(|run| run.get(state)) {
-                    count(v);
-                }
-            }
-            count(mean);
-            n
-        };
+        let label = format!("x{} {rel} {}", view.p.state + 1, fmt_num(b));
+        let near = |k0: f64, k1: f64| points_beside(view, (b, upper), label_h, k0, k1);
         let left = near(0.0, 0.22 * x_hi) < near(0.78 * x_hi, x_hi);
         let tw = text_width(&label, 18.0, false).round() as i32;
         let th = 17;

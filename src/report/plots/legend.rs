@@ -116,24 +116,7 @@ pub(super) fn draw_sample(
             width,
             dash,
             halo,
-        } => {
-            if halo {
-                area.draw(&PathElement::new(
-                    vec![(x, y), (x1, y)],
-                    WHITE.stroke_width(width + 2),
-                ))
-                .pe()?;
-            }
-            let style = color.stroke_width(width);
-            match dash {
-                Some((d, g)) => area
-                    .draw(&DashedPathElement::new(vec![(x, y), (x1, y)], d, g, style))
-                    .pe()?,
-                None => area
-                    .draw(&PathElement::new(vec![(x, y), (x1, y)], style))
-                    .pe()?,
-            }
-        }
+        } => draw_line_sample(area, x, y, color, width, dash, halo)?,
         Sample::RunsAndMean { runs, mean } => {
             area.draw(&PathElement::new(
                 vec![(x, y - 6), (x1, y - 6)],
@@ -155,20 +138,7 @@ pub(super) fn draw_sample(
                 .pe()?;
             }
         }
-        Sample::LineMarker { color, marker } => {
-            area.draw(&PathElement::new(
-                vec![(x, y), (x1, y)],
-                color.stroke_width(2),
-            ))
-            .pe()?;
-            let shape = marker_shape(marker, 4.0);
-            area.draw(
-                &(EmptyElement::at(((x + x1) / 2, y))
-                    + Polygon::new(shape.clone(), color.filled())
-                    + PathElement::new(closed(shape), WHITE.stroke_width(1))),
-            )
-            .pe()?;
-        }
+        Sample::LineMarker { color, marker } => draw_line_marker_sample(area, x, y, color, marker)?,
         Sample::Marker { color, marker } => {
             let shape = marker_shape(marker, 6.0);
             area.draw(
@@ -185,41 +155,113 @@ pub(super) fn draw_sample(
             ))
             .pe()?;
         }
-        Sample::Outline { color, dash } => {
-            let (bx0, by0, bx1, by1) = (x + 4, y - 8, x1 - 4, y + 8);
-            let outline = vec![(bx0, by0), (bx1, by0), (bx1, by1), (bx0, by1), (bx0, by0)];
-            let style = color.stroke_width(2);
-            match dash {
-                None => area.draw(&PathElement::new(outline, style)).pe()?,
-                Some((d, g)) => area
-                    .draw(&DashedPathElement::new(outline, d, g, style))
-                    .pe()?,
-            }
-        }
-        Sample::Hatch { color } => {
-            let (bx0, by0, bx1, by1) = (x + 4, y - 8, x1 - 4, y + 8);
-            area.draw(&Rectangle::new(
-                [(bx0, by0), (bx1, by1)],
-                color.mix(0.08).filled(),
-            ))
-            .pe()?;
-            // 45° hatching clipped to the box.
-            let mut c = bx0 - (by1 - by0);
-            while c < bx1 {
-                let p = (c.max(bx0), by1 - (c.max(bx0) - c));
-                let qx = (c + (by1 - by0)).min(bx1);
-                let q = (qx, by1 - (qx - c));
-                area.draw(&PathElement::new(vec![p, q], color.mix(0.4)))
-                    .pe()?;
-                c += 6;
-            }
-            area.draw(&Rectangle::new(
-                [(bx0, by0), (bx1, by1)],
-                color.mix(0.5).stroke_width(1),
-            ))
-            .pe()?;
-        }
+        Sample::Outline { color, dash } => draw_outline_sample(area, x, y, color, dash)?,
+        Sample::Hatch { color } => draw_hatch_sample(area, x, y, color)?,
     }
+    Ok(())
+}
+
+/// A [`Sample::Line`] with its left end at (x, y): the line, solid or dashed, over an optional
+/// white halo two pixels wider.
+fn draw_line_sample(
+    area: &Root<'_>,
+    x: i32,
+    y: i32,
+    color: RGBAColor,
+    width: u32,
+    dash: Option<(i32, i32)>,
+    halo: bool,
+) -> Result<(), PlotError> {
+    let x1 = x + SAMPLE_W;
+    if halo {
+        area.draw(&PathElement::new(
+            vec![(x, y), (x1, y)],
+            WHITE.stroke_width(width + 2),
+        ))
+        .pe()?;
+    }
+    let style = color.stroke_width(width);
+    match dash {
+        Some((d, g)) => area
+            .draw(&DashedPathElement::new(vec![(x, y), (x1, y)], d, g, style))
+            .pe()?,
+        None => area
+            .draw(&PathElement::new(vec![(x, y), (x1, y)], style))
+            .pe()?,
+    }
+    Ok(())
+}
+
+/// A [`Sample::LineMarker`] with its left end at (x, y): the line with the marker, outlined in
+/// white, in its middle.
+fn draw_line_marker_sample(
+    area: &Root<'_>,
+    x: i32,
+    y: i32,
+    color: RGBColor,
+    marker: Marker,
+) -> Result<(), PlotError> {
+    let x1 = x + SAMPLE_W;
+    area.draw(&PathElement::new(
+        vec![(x, y), (x1, y)],
+        color.stroke_width(2),
+    ))
+    .pe()?;
+    let shape = marker_shape(marker, 4.0);
+    area.draw(
+        &(EmptyElement::at(((x + x1) / 2, y))
+            + Polygon::new(shape.clone(), color.filled())
+            + PathElement::new(closed(shape), WHITE.stroke_width(1))),
+    )
+    .pe()?;
+    Ok(())
+}
+
+/// A [`Sample::Outline`] with its left end at (x, y): a box outline, solid or dashed.
+fn draw_outline_sample(
+    area: &Root<'_>,
+    x: i32,
+    y: i32,
+    color: RGBColor,
+    dash: Option<(u32, u32)>,
+) -> Result<(), PlotError> {
+    let x1 = x + SAMPLE_W;
+    let (bx0, by0, bx1, by1) = (x + 4, y - 8, x1 - 4, y + 8);
+    let outline = vec![(bx0, by0), (bx1, by0), (bx1, by1), (bx0, by1), (bx0, by0)];
+    let style = color.stroke_width(2);
+    match dash {
+        None => area.draw(&PathElement::new(outline, style)).pe()?,
+        Some((d, g)) => area
+            .draw(&DashedPathElement::new(outline, d, g, style))
+            .pe()?,
+    }
+    Ok(())
+}
+
+/// A [`Sample::Hatch`] with its left end at (x, y): a lightly shaded, hatched and outlined box.
+fn draw_hatch_sample(area: &Root<'_>, x: i32, y: i32, color: RGBColor) -> Result<(), PlotError> {
+    let x1 = x + SAMPLE_W;
+    let (bx0, by0, bx1, by1) = (x + 4, y - 8, x1 - 4, y + 8);
+    area.draw(&Rectangle::new(
+        [(bx0, by0), (bx1, by1)],
+        color.mix(0.08).filled(),
+    ))
+    .pe()?;
+    // 45° hatching clipped to the box.
+    let mut c = bx0 - (by1 - by0);
+    while c < bx1 {
+        let p = (c.max(bx0), by1 - (c.max(bx0) - c));
+        let qx = (c + (by1 - by0)).min(bx1);
+        let q = (qx, by1 - (qx - c));
+        area.draw(&PathElement::new(vec![p, q], color.mix(0.4)))
+            .pe()?;
+        c += 6;
+    }
+    area.draw(&Rectangle::new(
+        [(bx0, by0), (bx1, by1)],
+        color.mix(0.5).stroke_width(1),
+    ))
+    .pe()?;
     Ok(())
 }
 

@@ -171,111 +171,7 @@ pub(super) fn validate(data: &FigureData) -> Result<Vec<Dims>, PlotError> {
     }
     let mut dims = Vec::with_capacity(data.controllers.len());
     for (ci, c) in data.controllers.iter().enumerate() {
-        let w = who(ci, c);
-        let n = c.mean.len();
-        let Some(first) = c.mean.first() else {
-            return Err(PlotError::Invalid(format!("{w}: `mean` has no states")));
-        };
-        let len = first.len();
-        if len == 0 {
-            return Err(PlotError::Invalid(format!("{w}: `mean` has no steps")));
-        }
-        for (i, m) in c.mean.iter().enumerate() {
-            if m.len() != len {
-                return Err(PlotError::Invalid(format!(
-                    "{w}: mean[{i}] has {} steps but mean[0] has {len}",
-                    m.len()
-                )));
-            }
-        }
-        for (r, run) in c.runs.iter().enumerate() {
-            if run.len() != n {
-                return Err(PlotError::Invalid(format!(
-                    "{w}: runs[{r}] has {} states but `mean` has {n}",
-                    run.len()
-                )));
-            }
-            for (i, s) in run.iter().enumerate() {
-                if s.len() != len {
-                    return Err(PlotError::Invalid(format!(
-                        "{w}: runs[{r}][{i}] has {} steps but `mean` has {len}",
-                        s.len()
-                    )));
-                }
-            }
-        }
-        if !c.violation_rate_any.is_empty() {
-            if c.violation_rate_any.len() != len {
-                return Err(PlotError::Invalid(format!(
-                    "{w}: `violation_rate_any` has {} steps but `mean` has {len}",
-                    c.violation_rate_any.len()
-                )));
-            }
-            if let Some((k, v)) = c
-                .violation_rate_any
-                .iter()
-                .enumerate()
-                .find(|(_, v)| !(v.is_finite() && (-1e-9..=1.0 + 1e-9).contains(*v)))
-            {
-                return Err(PlotError::Invalid(format!(
-                    "{w}: violation_rate_any[{k}] = {v} is not a fraction in [0, 1]"
-                )));
-            }
-        }
-        let check_series = |what: &str, s: &[Vec<f64>], rows: usize| -> Result<(), PlotError> {
-            if s.is_empty() {
-                return Ok(());
-            }
-            if s.len() != rows {
-                return Err(PlotError::Invalid(format!(
-                    "{w}: `{what}` has {} rows, expected {rows}",
-                    s.len()
-                )));
-            }
-            match s.iter().position(|v| v.len() != len) {
-                Some(i) => Err(PlotError::Invalid(format!(
-                    "{w}: {what}[{i}] has {} steps but `mean` has {len}",
-                    s[i].len()
-                ))),
-                None => Ok(()),
-            }
-        };
-        check_series("nominal_mean", &c.nominal_mean, n)?;
-        let p = if data.outputs.is_empty() {
-            c.mean_output.len()
-        } else {
-            data.outputs.len()
-        };
-        check_series("mean_output", &c.mean_output, p)?;
-        if !c.mean_output_offset.is_empty() && c.mean_output_offset.len() != p {
-            return Err(PlotError::Invalid(format!(
-                "{w}: `mean_output_offset` has {} entries for {p} outputs",
-                c.mean_output_offset.len()
-            )));
-        }
-        if !c.run_ids.is_empty() && c.run_ids.len() != c.runs.len() {
-            return Err(PlotError::Invalid(format!(
-                "{w}: `run_ids` has {} entries for {} runs",
-                c.run_ids.len(),
-                c.runs.len()
-            )));
-        }
-        dims.push(Dims { n_states: n });
-        for (j, o) in data.outputs.iter().enumerate() {
-            if o.state.is_some_and(|i| i >= n) {
-                return Err(PlotError::Invalid(format!(
-                    "output {j} ('{}') names a state beyond the {n} of {w}",
-                    o.name
-                )));
-            }
-            if !o.setpoint.is_empty() && o.setpoint.len() != len {
-                return Err(PlotError::Invalid(format!(
-                    "output {j} ('{}'): `setpoint` has {} steps but `mean` of {w} has {len}",
-                    o.name,
-                    o.setpoint.len()
-                )));
-            }
-        }
+        dims.push(validate_controller(data, ci, c)?);
     }
     let n0 = dims.first().map_or(0, |d| d.n_states);
     if dims.iter().any(|d| d.n_states != n0) {
@@ -303,6 +199,150 @@ pub(super) fn validate(data: &FigureData) -> Result<Vec<Dims>, PlotError> {
         check_halfplane(hp, hp.h.len(), &format!("state constraint {hi}"))?;
     }
     Ok(dims)
+}
+
+/// Checks one controller's series (controller `ci`) and the outputs against its sizes, and
+/// returns those sizes.
+fn validate_controller(
+    data: &FigureData,
+    ci: usize,
+    c: &ControllerSeries,
+) -> Result<Dims, PlotError> {
+    let w = who(ci, c);
+    let n = c.mean.len();
+    let len = check_mean_and_runs(&w, c)?;
+    check_violation_rate(&w, c, len)?;
+    check_series(&w, "nominal_mean", &c.nominal_mean, n, len)?;
+    let p = if data.outputs.is_empty() {
+        c.mean_output.len()
+    } else {
+        data.outputs.len()
+    };
+    check_series(&w, "mean_output", &c.mean_output, p, len)?;
+    if !c.mean_output_offset.is_empty() && c.mean_output_offset.len() != p {
+        return Err(PlotError::Invalid(format!(
+            "{w}: `mean_output_offset` has {} entries for {p} outputs",
+            c.mean_output_offset.len()
+        )));
+    }
+    if !c.run_ids.is_empty() && c.run_ids.len() != c.runs.len() {
+        return Err(PlotError::Invalid(format!(
+            "{w}: `run_ids` has {} entries for {} runs",
+            c.run_ids.len(),
+            c.runs.len()
+        )));
+    }
+    check_outputs(data, &w, n, len)?;
+    Ok(Dims { n_states: n })
+}
+
+/// Checks that controller `w`'s `mean` has states and steps, every state as many steps, and
+/// that every realization has the same shape; returns the number of steps.
+fn check_mean_and_runs(w: &str, c: &ControllerSeries) -> Result<usize, PlotError> {
+    let n = c.mean.len();
+    let Some(first) = c.mean.first() else {
+        return Err(PlotError::Invalid(format!("{w}: `mean` has no states")));
+    };
+    let len = first.len();
+    if len == 0 {
+        return Err(PlotError::Invalid(format!("{w}: `mean` has no steps")));
+    }
+    for (i, m) in c.mean.iter().enumerate() {
+        if m.len() != len {
+            return Err(PlotError::Invalid(format!(
+                "{w}: mean[{i}] has {} steps but mean[0] has {len}",
+                m.len()
+            )));
+        }
+    }
+    for (r, run) in c.runs.iter().enumerate() {
+        if run.len() != n {
+            return Err(PlotError::Invalid(format!(
+                "{w}: runs[{r}] has {} states but `mean` has {n}",
+                run.len()
+            )));
+        }
+        for (i, s) in run.iter().enumerate() {
+            if s.len() != len {
+                return Err(PlotError::Invalid(format!(
+                    "{w}: runs[{r}][{i}] has {} steps but `mean` has {len}",
+                    s.len()
+                )));
+            }
+        }
+    }
+    Ok(len)
+}
+
+/// Checks that controller `w`'s `violation_rate_any` is empty or has `len` fractions.
+fn check_violation_rate(w: &str, c: &ControllerSeries, len: usize) -> Result<(), PlotError> {
+    if !c.violation_rate_any.is_empty() {
+        if c.violation_rate_any.len() != len {
+            return Err(PlotError::Invalid(format!(
+                "{w}: `violation_rate_any` has {} steps but `mean` has {len}",
+                c.violation_rate_any.len()
+            )));
+        }
+        if let Some((k, v)) = c
+            .violation_rate_any
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && (-1e-9..=1.0 + 1e-9).contains(*v)))
+        {
+            return Err(PlotError::Invalid(format!(
+                "{w}: violation_rate_any[{k}] = {v} is not a fraction in [0, 1]"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that the optional series `what` of controller `w` is empty or has `rows` rows of
+/// `len` steps.
+fn check_series(
+    w: &str,
+    what: &str,
+    s: &[Vec<f64>],
+    rows: usize,
+    len: usize,
+) -> Result<(), PlotError> {
+    if s.is_empty() {
+        return Ok(());
+    }
+    if s.len() != rows {
+        return Err(PlotError::Invalid(format!(
+            "{w}: `{what}` has {} rows, expected {rows}",
+            s.len()
+        )));
+    }
+    match s.iter().position(|v| v.len() != len) {
+        Some(i) => Err(PlotError::Invalid(format!(
+            "{w}: {what}[{i}] has {} steps but `mean` has {len}",
+            s[i].len()
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// Checks the outputs against controller `w`, which has `n` states and `len` steps: each
+/// output's state exists and its setpoint is empty or has `len` steps.
+fn check_outputs(data: &FigureData, w: &str, n: usize, len: usize) -> Result<(), PlotError> {
+    for (j, o) in data.outputs.iter().enumerate() {
+        if o.state.is_some_and(|i| i >= n) {
+            return Err(PlotError::Invalid(format!(
+                "output {j} ('{}') names a state beyond the {n} of {w}",
+                o.name
+            )));
+        }
+        if !o.setpoint.is_empty() && o.setpoint.len() != len {
+            return Err(PlotError::Invalid(format!(
+                "output {j} ('{}'): `setpoint` has {} steps but `mean` of {w} has {len}",
+                o.name,
+                o.setpoint.len()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Checks that a half-plane has `n` finite entries and a finite bound.

@@ -39,6 +39,8 @@ fn bins(n: usize) -> usize {
     ((n as f64).sqrt().round() as usize).clamp(10, 60)
 }
 
+/// Checks that there are panels, each with finite residuals, a positive finite half-width and,
+/// if any, a positive finite σ.
 fn check(fig: &ResidualFigure) -> Result<(), PlotError> {
     if fig.panels.is_empty() {
         return Err(PlotError::Invalid("no residual components".into()));
@@ -121,120 +123,169 @@ pub fn residuals_svg(fig: &ResidualFigure) -> Result<String, PlotError> {
         let (title_area, rest) = root.split_vertically(56);
         draw_title(&title_area, &title)?;
         let (legend_area, grid) = rest.split_vertically(40);
-        let mut entries = vec![
-            Entry::new(
-                Sample::Line {
-                    color: PALETTE[0].mix(1.0),
-                    width: 6,
-                    dash: None,
-                    halo: false,
-                },
-                "residuals e_k (density)",
-            ),
-            Entry::new(
-                Sample::Line {
-                    color: CONSTRAINT_RED.mix(1.0),
-                    width: 2,
-                    dash: Some((9, 5)),
-                    halo: false,
-                },
-                "bounds of W",
-            ),
-        ];
-        if fig.distribution != "empirical" {
-            entries.insert(
-                1,
-                Entry::new(
-                    Sample::Line {
-                        color: BLACK.mix(1.0),
-                        width: 3,
-                        dash: None,
-                        halo: false,
-                    },
-                    format!("fitted density: {label}"),
-                ),
-            );
-        }
-        draw_legend_row(&legend_area, &entries)?;
+        draw_legend_row(&legend_area, &residual_entries(fig, label))?;
         let areas = grid.split_evenly((rows, cols));
         for (p, area) in fig.panels.iter().zip(areas) {
-            let c = p.half_width;
-            let nb = bins(p.samples.len());
-            let lo = -c;
-            let w = 2.0 * c / nb as f64;
-            let mut counts = vec![0usize; nb];
-            for &v in &p.samples {
-                let b = (((v - lo) / w).floor().max(0.0) as usize).min(nb - 1);
-                counts[b] += 1;
-            }
-            let total = p.samples.len() as f64;
-            let heights: Vec<f64> = counts.iter().map(|&k| k as f64 / (total * w)).collect();
-            let curve: Vec<(f64, f64)> = (0..=200)
-                .filter_map(|i| {
-                    let x = -c + 2.0 * c * i as f64 / 200.0;
-                    density(p, &fig.distribution, x).map(|d| (x, d))
-                })
-                .collect();
-            let y_top = heights
-                .iter()
-                .copied()
-                .chain(curve.iter().map(|q| q.1))
-                .fold(0.0, f64::max)
-                * 1.15;
-            let y_top = if y_top > 0.0 { y_top } else { 1.0 };
-            let x_span = c * 1.15;
-            let mut chart = ChartBuilder::on(&area)
-                .margin(12)
-                .margin_right(22)
-                .caption(
-                    format!("{} ({} residuals)", p.name, p.samples.len()),
-                    (FONT, 20),
-                )
-                .x_label_area_size(44)
-                .y_label_area_size(64)
-                .build_cartesian_2d(-x_span..x_span, 0.0..y_top)
-                .pe()?;
-            chart
-                .configure_mesh()
-                .x_desc(format!("e ({})", p.name))
-                .y_desc("density")
-                .axis_desc_style((FONT, 17))
-                .label_style((FONT, 14))
-                .bold_line_style(GRID_GREY)
-                .light_line_style(TRANSPARENT)
-                .x_labels(7)
-                .y_labels(6)
-                .x_label_formatter(&|v| fmt_axis(*v, 2.0 * x_span))
-                .y_label_formatter(&|v| fmt_axis(*v, y_top))
-                .draw()
-                .pe()?;
-            chart
-                .draw_series(heights.iter().enumerate().map(|(b, &hgt)| {
-                    let x0 = lo + w * b as f64;
-                    Rectangle::new([(x0, 0.0), (x0 + w, hgt)], PALETTE[0].mix(0.55).filled())
-                }))
-                .pe()?;
-            if !curve.is_empty() {
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        curve,
-                        BLACK.stroke_width(3),
-                    )))
-                    .pe()?;
-            }
-            for x in [-c, c] {
-                chart
-                    .draw_series(std::iter::once(DashedPathElement::new(
-                        vec![(x, 0.0), (x, y_top)],
-                        9,
-                        5,
-                        CONSTRAINT_RED.stroke_width(2),
-                    )))
-                    .pe()?;
-            }
+            draw_residual_panel(&area, p, &fig.distribution)?;
         }
         Ok(())
     })
+}
+
+/// The legend row: the histogram, the fitted density (not for the empirical distribution,
+/// which has none; `label` names the distribution) and W's bounds.
+fn residual_entries(fig: &ResidualFigure, label: &str) -> Vec<Entry> {
+    let mut entries = vec![
+        Entry::new(
+            Sample::Line {
+                color: PALETTE[0].mix(1.0),
+                width: 6,
+                dash: None,
+                halo: false,
+            },
+            "residuals e_k (density)",
+        ),
+        Entry::new(
+            Sample::Line {
+                color: CONSTRAINT_RED.mix(1.0),
+                width: 2,
+                dash: Some((9, 5)),
+                halo: false,
+            },
+            "bounds of W",
+        ),
+    ];
+    if fig.distribution != "empirical" {
+        entries.insert(
+            1,
+            Entry::new(
+                Sample::Line {
+                    color: BLACK.mix(1.0),
+                    width: 3,
+                    dash: None,
+                    halo: false,
+                },
+                format!("fitted density: {label}"),
+            ),
+        );
+    }
+    entries
+}
+
+/// What one panel draws: the histogram over W and the fitted density.
+struct PanelCurves {
+    /// The left edge of the first bin (−c).
+    lo: f64,
+    /// The width of a bin.
+    w: f64,
+    /// The bins' heights as a density.
+    heights: Vec<f64>,
+    /// The fitted density at 201 points across W (empty without one).
+    curve: Vec<(f64, f64)>,
+    /// The top of the density axis.
+    y_top: f64,
+}
+
+/// The histogram of `p`'s residuals and the fitted density of `distribution`.
+fn panel_curves(p: &ResidualPanel, distribution: &str) -> PanelCurves {
+    let c = p.half_width;
+    let nb = bins(p.samples.len());
+    let lo = -c;
+    let w = 2.0 * c / nb as f64;
+    let mut counts = vec![0usize; nb];
+    for &v in &p.samples {
+        let b = (((v - lo) / w).floor().max(0.0) as usize).min(nb - 1);
+        counts[b] += 1;
+    }
+    let total = p.samples.len() as f64;
+    let heights: Vec<f64> = counts.iter().map(|&k| k as f64 / (total * w)).collect();
+    let curve: Vec<(f64, f64)> = (0..=200)
+        .filter_map(|i| {
+            let x = -c + 2.0 * c * i as f64 / 200.0;
+            density(p, distribution, x).map(|d| (x, d))
+        })
+        .collect();
+    let y_top = heights
+        .iter()
+        .copied()
+        .chain(curve.iter().map(|q| q.1))
+        .fold(0.0, f64::max)
+        * 1.15;
+    let y_top = if y_top > 0.0 { y_top } else { 1.0 };
+    PanelCurves {
+        lo,
+        w,
+        heights,
+        curve,
+        y_top,
+    }
+}
+
+/// Draws one component's panel: the histogram, the fitted density and W's bounds.
+fn draw_residual_panel(
+    area: &Root<'_>,
+    p: &ResidualPanel,
+    distribution: &str,
+) -> Result<(), PlotError> {
+    let c = p.half_width;
+    let PanelCurves {
+        lo,
+        w,
+        heights,
+        curve,
+        y_top,
+    } = panel_curves(p, distribution);
+    let x_span = c * 1.15;
+    let mut chart = ChartBuilder::on(area)
+        .margin(12)
+        .margin_right(22)
+        .caption(
+            format!("{} ({} residuals)", p.name, p.samples.len()),
+            (FONT, 20),
+        )
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(-x_span..x_span, 0.0..y_top)
+        .pe()?;
+    chart
+        .configure_mesh()
+        .x_desc(format!("e ({})", p.name))
+        .y_desc("density")
+        .axis_desc_style((FONT, 17))
+        .label_style((FONT, 14))
+        .bold_line_style(GRID_GREY)
+        .light_line_style(TRANSPARENT)
+        .x_labels(7)
+        .y_labels(6)
+        .x_label_formatter(&|v| fmt_axis(*v, 2.0 * x_span))
+        .y_label_formatter(&|v| fmt_axis(*v, y_top))
+        .draw()
+        .pe()?;
+    chart
+        .draw_series(heights.iter().enumerate().map(|(b, &hgt)| {
+            let x0 = lo + w * b as f64;
+            Rectangle::new([(x0, 0.0), (x0 + w, hgt)], PALETTE[0].mix(0.55).filled())
+        }))
+        .pe()?;
+    if !curve.is_empty() {
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                curve,
+                BLACK.stroke_width(3),
+            )))
+            .pe()?;
+    }
+    for x in [-c, c] {
+        chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                vec![(x, 0.0), (x, y_top)],
+                9,
+                5,
+                CONSTRAINT_RED.stroke_width(2),
+            )))
+            .pe()?;
+    }
+    Ok(())
 }
 
 /// Writes `identify_residuals.svg` and `.png` into `dir`.

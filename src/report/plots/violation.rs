@@ -10,6 +10,62 @@ use super::*;
 /// 100·ε (dashed), the optional binomial band (dotted) and the start of a persistent disturbance
 /// (vertical dashed grey line; not drawn when it lies beyond the last step).
 pub fn violation_svg(data: &FigureData) -> Result<String, PlotError> {
+    validate_violation(data)?;
+    let styles = series_styles(&data.controllers);
+    let last_k = data
+        .controllers
+        .iter()
+        .map(|c| c.violation_rate_any.len().saturating_sub(1))
+        .max()
+        .unwrap_or(0);
+    let x_hi = (last_k as f64).max(1.0);
+    let disturbance = data.disturbance_step.filter(|&k| k <= last_k);
+    let (y_top, off_scale) = violation_scale(data);
+    let scene = ViolationScene {
+        data,
+        styles: &styles,
+        x_hi,
+        y_top,
+        disturbance,
+    };
+    let entries = violation_legend(&scene);
+    let legend_w = legend_width(&entries);
+    let width = 920 + legend_w;
+    let height = 720;
+    let title = fig_title(&data.title, "per-step state-constraint violation rate");
+
+    render_svg((width, height), |root| {
+        let (title_area, rest) = root.split_vertically(56);
+        draw_title(&title_area, &title)?;
+        let (plot_area, legend_area) = rest.split_horizontally(width - legend_w);
+        let mut chart = violation_chart(&plot_area, &scene)?;
+        draw_reference_lines(&mut chart, &scene)?;
+        draw_rates(&mut chart, &scene)?;
+        if let Some(note) = &off_scale {
+            draw_off_scale_note(&mut chart, note, y_top)?;
+        }
+        draw_legend_column(&legend_area, &entries)?;
+        Ok(())
+    })
+}
+
+/// What the drawing steps of the violation figure share.
+struct ViolationScene<'a> {
+    /// The figure's data.
+    data: &'a FigureData,
+    /// Per controller its colour and marker.
+    styles: &'a [SeriesStyle],
+    /// The last step on the k axis (at least 1).
+    x_hi: f64,
+    /// The top of the rate axis, in %.
+    y_top: f64,
+    /// The start of the persistent disturbance, when it lies within the steps drawn.
+    disturbance: Option<usize>,
+}
+
+/// Checks what the violation figure needs beyond [`validate`]: every controller's rates, ε a
+/// probability and the band finite and non-negative.
+fn validate_violation(data: &FigureData) -> Result<(), PlotError> {
     validate(data)?;
     for (ci, c) in data.controllers.iter().enumerate() {
         if c.violation_rate_any.is_empty() {
@@ -32,21 +88,16 @@ pub fn violation_svg(data: &FigureData) -> Result<String, PlotError> {
             )));
         }
     }
-    let styles = series_styles(&data.controllers);
-    let last_k = data
-        .controllers
-        .iter()
-        .map(|c| c.violation_rate_any.len().saturating_sub(1))
-        .max()
-        .unwrap_or(0);
-    let x_hi = (last_k as f64).max(1.0);
-    let disturbance = data.disturbance_step.filter(|&k| k <= last_k);
-    let (y_top, off_scale) = violation_scale(data);
+    Ok(())
+}
 
+/// The legend: the controllers, ε, its band and the disturbance.
+fn violation_legend(scene: &ViolationScene<'_>) -> Vec<Entry> {
+    let data = scene.data;
     let mut entries: Vec<Entry> = data
         .controllers
         .iter()
-        .zip(&styles)
+        .zip(scene.styles)
         .map(|(c, s)| {
             Entry::new(
                 Sample::LineMarker {
@@ -77,7 +128,7 @@ pub fn violation_svg(data: &FigureData) -> Result<String, PlotError> {
             format!("ε + 3σ (binomial) = {}", fmt_pct(100.0 * b)),
         ));
     }
-    if let Some(k) = disturbance {
+    if let Some(k) = scene.disturbance {
         entries.push(Entry::new(
             Sample::Line {
                 color: MARKER_GREY.mix(1.0),
@@ -88,122 +139,139 @@ pub fn violation_svg(data: &FigureData) -> Result<String, PlotError> {
             format!("persistent disturbance (k = {k})"),
         ));
     }
-    let legend_w = legend_width(&entries);
-    let width = 920 + legend_w;
-    let height = 720;
-    let title = fig_title(&data.title, "per-step state-constraint violation rate");
+    entries
+}
 
-    render_svg((width, height), |root| {
-        let (title_area, rest) = root.split_vertically(56);
-        draw_title(&title_area, &title)?;
-        let (plot_area, legend_area) = rest.split_horizontally(width - legend_w);
-        let mut chart = ChartBuilder::on(&plot_area)
-            .margin(14)
-            .margin_right(24)
-            .x_label_area_size(56)
-            .y_label_area_size(76)
-            .build_cartesian_2d(0.0..x_hi, 0.0..y_top)
-            .pe()?;
-        chart
-            .configure_mesh()
-            .x_desc("time step k")
-            .y_desc("violation rate [%]")
-            .axis_desc_style((FONT, 21))
-            .label_style((FONT, 17))
-            .bold_line_style(GRID_GREY)
-            .light_line_style(TRANSPARENT)
-            .x_labels(k_labels(x_hi))
-            .y_labels(11)
-            .x_label_formatter(&fmt_k)
-            .y_label_formatter(&fmt_tick)
-            .draw()
-            .pe()?;
-        let eps = 100.0 * data.epsilon;
+/// The chart of steps 0..=x_hi against rates 0..=y_top in `area`, with its axes and grid drawn.
+fn violation_chart<'a, 'b>(
+    area: &'a Root<'b>,
+    scene: &ViolationScene<'_>,
+) -> Result<Chart<'a, 'b>, PlotError> {
+    let (x_hi, y_top) = (scene.x_hi, scene.y_top);
+    let mut chart = ChartBuilder::on(area)
+        .margin(14)
+        .margin_right(24)
+        .x_label_area_size(56)
+        .y_label_area_size(76)
+        .build_cartesian_2d(0.0..x_hi, 0.0..y_top)
+        .pe()?;
+    chart
+        .configure_mesh()
+        .x_desc("time step k")
+        .y_desc("violation rate [%]")
+        .axis_desc_style((FONT, 21))
+        .label_style((FONT, 17))
+        .bold_line_style(GRID_GREY)
+        .light_line_style(TRANSPARENT)
+        .x_labels(k_labels(x_hi))
+        .y_labels(11)
+        .x_label_formatter(&fmt_k)
+        .y_label_formatter(&fmt_tick)
+        .draw()
+        .pe()?;
+    Ok(chart)
+}
+
+/// The lines of ε, of its band (capped at the top of the scale) and of the disturbance's start.
+fn draw_reference_lines(
+    chart: &mut Chart<'_, '_>,
+    scene: &ViolationScene<'_>,
+) -> Result<(), PlotError> {
+    let (x_hi, y_top) = (scene.x_hi, scene.y_top);
+    let eps = 100.0 * scene.data.epsilon;
+    chart
+        .draw_series(std::iter::once(DashedPathElement::new(
+            vec![(0.0, eps), (x_hi, eps)],
+            9,
+            5,
+            CONSTRAINT_RED.stroke_width(2),
+        )))
+        .pe()?;
+    if let Some(b) = scene.data.epsilon_band {
+        let b = (100.0 * b).min(y_top);
         chart
             .draw_series(std::iter::once(DashedPathElement::new(
-                vec![(0.0, eps), (x_hi, eps)],
-                9,
-                5,
-                CONSTRAINT_RED.stroke_width(2),
+                vec![(0.0, b), (x_hi, b)],
+                2,
+                4,
+                CONSTRAINT_RED.mix(0.8).stroke_width(2),
             )))
             .pe()?;
-        if let Some(b) = data.epsilon_band {
-            let b = (100.0 * b).min(y_top);
-            chart
-                .draw_series(std::iter::once(DashedPathElement::new(
-                    vec![(0.0, b), (x_hi, b)],
-                    2,
-                    4,
-                    CONSTRAINT_RED.mix(0.8).stroke_width(2),
-                )))
-                .pe()?;
-        }
-        // The disturbance is named once, in the legend.
-        if let Some(k) = disturbance {
-            let k = k as f64;
-            chart
-                .draw_series(std::iter::once(DashedPathElement::new(
-                    vec![(k, 0.0), (k, y_top)],
-                    6,
-                    4,
-                    MARKER_GREY.stroke_width(2),
-                )))
-                .pe()?;
-        }
-        let cuts = rect_cuts([0.0, x_hi, 0.0, y_top]);
-        let n = data.controllers.len();
-        for (ci, (c, s)) in data.controllers.iter().zip(&styles).enumerate() {
-            let pts: Vec<(f64, f64)> = c
-                .violation_rate_any
-                .iter()
-                .enumerate()
-                .map(|(k, &v)| (k as f64, 100.0 * v))
+    }
+    // The disturbance is named once, in the legend.
+    if let Some(k) = scene.disturbance {
+        let k = k as f64;
+        chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                vec![(k, 0.0), (k, y_top)],
+                6,
+                4,
+                MARKER_GREY.stroke_width(2),
+            )))
+            .pe()?;
+    }
+    Ok(())
+}
+
+/// Every controller's rates: the line clipped to the scale, and its markers.
+fn draw_rates(chart: &mut Chart<'_, '_>, scene: &ViolationScene<'_>) -> Result<(), PlotError> {
+    let (x_hi, y_top) = (scene.x_hi, scene.y_top);
+    let data = scene.data;
+    let cuts = rect_cuts([0.0, x_hi, 0.0, y_top]);
+    let n = data.controllers.len();
+    for (ci, (c, s)) in data.controllers.iter().zip(scene.styles).enumerate() {
+        let pts: Vec<(f64, f64)> = c
+            .violation_rate_any
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| (k as f64, 100.0 * v))
+            .collect();
+        for seg in finite_segments(&pts) {
+            // Clipped to the scale: points above it (k = 0) leave the plot at its top.
+            let pieces: Vec<Vec<(f64, f64)>> = seg
+                .windows(2)
+                .filter_map(|w| clip_segment(w[0], w[1], &cuts))
+                .map(|(p, q)| vec![p, q])
                 .collect();
-            for seg in finite_segments(&pts) {
-                // Clipped to the scale: points above it (k = 0) leave the plot at its top.
-                let pieces: Vec<Vec<(f64, f64)>> = seg
-                    .windows(2)
-                    .filter_map(|w| clip_segment(w[0], w[1], &cuts))
-                    .map(|(p, q)| vec![p, q])
-                    .collect();
-                chart
-                    .draw_series(
-                        pieces
-                            .into_iter()
-                            .map(|p| PathElement::new(p, s.color.stroke_width(2))),
-                    )
-                    .pe()?;
-            }
-            let marks: Vec<(f64, f64)> = marker_steps(pts.len(), ci, n)
-                .into_iter()
-                .filter_map(|k| pts.get(k).copied())
-                .filter(|p| p.1.is_finite() && p.1 <= y_top)
-                .collect();
-            draw_markers(
-                &mut chart,
-                &marks,
-                s.marker,
-                5.0,
-                s.color.filled(),
-                WHITE.stroke_width(1),
-            )?;
-        }
-        if let Some(note) = &off_scale {
-            let ts = TextStyle::from((FONT, 17).into_font())
-                .color(&BLACK)
-                .pos(Pos::new(HPos::Left, VPos::Top));
-            let tw = text_width(note, 17.0, false).round() as i32;
             chart
-                .draw_series(std::iter::once(
-                    EmptyElement::at((0.0, y_top))
-                        + Rectangle::new([(4, 4), (tw + 20, 28)], WHITE.mix(0.9).filled())
-                        + Text::new(note.clone(), (12, 8), ts),
-                ))
+                .draw_series(
+                    pieces
+                        .into_iter()
+                        .map(|p| PathElement::new(p, s.color.stroke_width(2))),
+                )
                 .pe()?;
         }
-        draw_legend_column(&legend_area, &entries)?;
-        Ok(())
-    })
+        let marks: Vec<(f64, f64)> = marker_steps(pts.len(), ci, n)
+            .into_iter()
+            .filter_map(|k| pts.get(k).copied())
+            .filter(|p| p.1.is_finite() && p.1 <= y_top)
+            .collect();
+        draw_markers(
+            chart,
+            &marks,
+            s.marker,
+            5.0,
+            s.color.filled(),
+            WHITE.stroke_width(1),
+        )?;
+    }
+    Ok(())
+}
+
+/// The note on the rates at k = 0 ([`violation_scale`]), on a white box at the top left.
+fn draw_off_scale_note(chart: &mut Chart<'_, '_>, note: &str, y_top: f64) -> Result<(), PlotError> {
+    let ts = TextStyle::from((FONT, 17).into_font())
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Top));
+    let tw = text_width(note, 17.0, false).round() as i32;
+    chart
+        .draw_series(std::iter::once(
+            EmptyElement::at((0.0, y_top))
+                + Rectangle::new([(4, 4), (tw + 20, 28)], WHITE.mix(0.9).filled())
+                + Text::new(note.to_string(), (12, 8), ts),
+        ))
+        .pe()?;
+    Ok(())
 }
 
 /// The top of the violation axis (in %) and, when the rates at k = 0 lie above it, the note
