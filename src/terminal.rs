@@ -485,6 +485,54 @@ pub fn terminal_set(
             ),
         });
     }
+    let (ss_a, ss_b) = steady_state_rows(inp, settings)?;
+
+    // Gilbert–Tan on the time-invariant part, in shifted time j' = j − N̂.
+    let started = Instant::now();
+    let mut gt = GilbertTan::new(inp, &ss_a, &ss_b)?;
+    let n_star = gt.smallest_n_star(settings.max_n_star)?;
+    gt.extend(n_star)?;
+
+    // The full set in the original time j = 0..=N̂ + N*.
+    let n_hat = settings.terminal_horizon;
+    let (a, b) = full_rows(inp, &gt, (ss_a, ss_b), n_hat, n_star);
+    let n_star_seconds = started.elapsed().as_secs_f64();
+    let started = Instant::now();
+    let rows_before = a.nrows();
+    // The redundancy removal runs in coordinates divided by the outer box's extent per
+    // coordinate (each of order 1 there), so its tolerance (a distance) is relative to the
+    // set's size in every coordinate: an absolute 1e-9 dropped rows of a set stated in units
+    // of 1e-9. Rows and offsets are mapped back and normalized after.
+    let scales = gt.coordinate_scales();
+    let poly = HPolytope::new(a, b)?;
+    match poly.is_empty() {
+        Ok(true) => return Err(TerminalError::Empty),
+        Ok(false) => {}
+        Err(e) => return Err(TerminalError::Lp(e)),
+    }
+    let poly = if settings.remove_redundant {
+        reduce_scaled(&poly, &scales)?
+    } else {
+        poly
+    };
+    Ok(TerminalSet {
+        a: poly.a().clone(),
+        b: poly.b().clone(),
+        n_star,
+        n_hat,
+        lambda: settings.lambda,
+        rows_before_reduction: rows_before,
+        n_star_seconds,
+        reduction_seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The steady-state rows H M_x θ̃ ≤ λ(f − η̄), G M_u θ̃ ≤ λ(g − μ̄) over (x, θ̃), or
+/// [`TerminalError::NoSteadyStateMargin`] for a row that the tightening leaves no margin.
+fn steady_state_rows(
+    inp: &TerminalInput<'_>,
+    settings: &TerminalSettings,
+) -> Result<(DMatrix<f64>, DVector<f64>), TerminalError> {
     let n = inp.phi.nrows();
     let nt = inp.mx.ncols();
     let cols = n + nt;
@@ -518,16 +566,21 @@ pub fn terminal_set(
     let mut ss_b = DVector::zeros(r + q);
     ss_b.rows_mut(0, r).copy_from(&(&xbar * settings.lambda));
     ss_b.rows_mut(r, q).copy_from(&(&ubar * settings.lambda));
+    Ok((ss_a, ss_b))
+}
 
-    // Gilbert–Tan on the time-invariant part, in shifted time j' = j − N̂.
-    let started = Instant::now();
-    let mut gt = GilbertTan::new(inp, &ss_a, &ss_b)?;
-    let n_star = gt.smallest_n_star(settings.max_n_star)?;
-    gt.extend(n_star)?;
-
-    // The full set in the original time j = 0..=N̂ + N*.
-    let n_hat = settings.terminal_horizon;
-    let mut full = vec![(ss_a, ss_b)];
+/// The full set's rows in the original time j = 0..=N̂ + N*: the steady-state rows `ss`, then
+/// the mode-2 rows of each step (the plain tubes before N̂, the Gilbert–Tan bounds after).
+fn full_rows(
+    inp: &TerminalInput<'_>,
+    gt: &GilbertTan<'_>,
+    ss: (DMatrix<f64>, DVector<f64>),
+    n_hat: usize,
+    n_star: usize,
+) -> (DMatrix<f64>, DVector<f64>) {
+    let n = inp.phi.nrows();
+    let cols = n + inp.mx.ncols();
+    let mut full = vec![ss];
     let mut phi_j = DMatrix::<f64>::identity(n, n);
     for j in 0..=(n_hat + n_star) {
         let (ex, eu) = if j < n_hat {
@@ -541,43 +594,20 @@ pub fn terminal_set(
         full.push(mode2_rows(inp, &phi_j, &rx, &ru));
         phi_j = &phi_j * inp.phi;
     }
-    let (a, b) = stack(&full, cols);
-    let n_star_seconds = started.elapsed().as_secs_f64();
-    let started = Instant::now();
-    let rows_before = a.nrows();
-    // The redundancy removal runs in coordinates divided by the outer box's extent per
-    // coordinate (each of order 1 there), so its tolerance (a distance) is relative to the
-    // set's size in every coordinate: an absolute 1e-9 dropped rows of a set stated in units
-    // of 1e-9. Rows and offsets are mapped back and normalized after.
-    let scales = gt.coordinate_scales();
-    let poly = HPolytope::new(a, b)?;
-    match poly.is_empty() {
-        Ok(true) => return Err(TerminalError::Empty),
-        Ok(false) => {}
-        Err(e) => return Err(TerminalError::Lp(e)),
-    }
-    let poly = if settings.remove_redundant {
-        let scaled = HPolytope::new(
-            poly.a() * DMatrix::from_diagonal(&DVector::from_vec(scales.clone())),
-            poly.b().clone(),
-        )?;
-        let reduced = scaled.remove_redundant(REDUNDANCY_TOLERANCE)?;
-        let back = DMatrix::from_diagonal(&DVector::from_iterator(
-            scales.len(),
-            scales.iter().map(|s| 1.0 / s),
-        ));
-        HPolytope::new(reduced.a() * back, reduced.b().clone())?.with_unit_rows()
-    } else {
-        poly
-    };
-    Ok(TerminalSet {
-        a: poly.a().clone(),
-        b: poly.b().clone(),
-        n_star,
-        n_hat,
-        lambda: settings.lambda,
-        rows_before_reduction: rows_before,
-        n_star_seconds,
-        reduction_seconds: started.elapsed().as_secs_f64(),
-    })
+    stack(&full, cols)
+}
+
+/// Redundancy removal in coordinates divided by `scales` (the outer box's extent per
+/// coordinate), with rows and offsets mapped back and normalized after.
+fn reduce_scaled(poly: &HPolytope, scales: &[f64]) -> Result<HPolytope, TerminalError> {
+    let scaled = HPolytope::new(
+        poly.a() * DMatrix::from_diagonal(&DVector::from_vec(scales.to_vec())),
+        poly.b().clone(),
+    )?;
+    let reduced = scaled.remove_redundant(REDUNDANCY_TOLERANCE)?;
+    let back = DMatrix::from_diagonal(&DVector::from_iterator(
+        scales.len(),
+        scales.iter().map(|s| 1.0 / s),
+    ));
+    Ok(HPolytope::new(reduced.a() * back, reduced.b().clone())?.with_unit_rows())
 }

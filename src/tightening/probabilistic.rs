@@ -158,57 +158,7 @@ pub fn scenario_quantiles(
         }));
     }
     let nr = rows.nrows();
-    // Scenario set-up.
-    let (samples, discarded) = {
-        {
-            let s = match settings.samples {
-                Some(s) => s,
-                None => {
-                    let mut s = 0usize;
-                    for (j, &e) in eps.iter().enumerate() {
-                        if eps[..j].contains(&e) {
-                            continue;
-                        }
-                        let need = required_samples(
-                            e,
-                            settings.beta,
-                            settings.sample_slack,
-                            settings.max_samples,
-                        )
-                        .ok_or_else(|| {
-                            TighteningError::TooManySamples {
-                                key: eps_key(j),
-                                eps: e,
-                                beta: settings.beta,
-                                cap: settings.max_samples,
-                            }
-                        })?;
-                        s = s.max(need);
-                    }
-                    s
-                }
-            };
-            let mut ks: Vec<usize> = Vec::with_capacity(nr);
-            for (j, &e) in eps.iter().enumerate() {
-                // Rows usually share ε: each distinct value is searched once.
-                if let Some(i) = eps[..j].iter().position(|&f| f == e) {
-                    ks.push(ks[i]);
-                    continue;
-                }
-                ks.push(max_discarded(s, e, settings.beta).ok_or_else(|| {
-                    TighteningError::TooFewSamples {
-                        key: eps_key(j),
-                        eps: e,
-                        beta: settings.beta,
-                        samples: s,
-                        // (1 − ε)^S ≤ β: the probability that no sample exceeds the quantile.
-                        minimum: (settings.beta.ln() / (-e).ln_1p()).ceil() as usize,
-                    }
-                })?);
-            }
-            (s, ks)
-        }
-    };
+    let (samples, discarded) = scenario_setup(&eps, settings, &eps_key)?;
     let mut chunks = SampleChunks::new(settings.seed, samples, n, nr);
     let mut sorted = vec![vec![0.0; samples]; nr];
     let mut per_step = vec![DVector::zeros(nr)];
@@ -225,6 +175,66 @@ pub fn scenario_quantiles(
         discarded,
         sampled_steps: input.exact_steps,
     }))
+}
+
+/// The scenario set-up: the sample count S (the setting, or the largest one any row's ε
+/// needs) and the samples each row may discard.
+fn scenario_setup(
+    eps: &[f64],
+    settings: &TighteningSettings,
+    eps_key: &impl Fn(usize) -> String,
+) -> Result<(usize, Vec<usize>), TighteningError> {
+    let s = match settings.samples {
+        Some(s) => s,
+        None => required_sample_count(eps, settings, eps_key)?,
+    };
+    let mut ks: Vec<usize> = Vec::with_capacity(eps.len());
+    for (j, &e) in eps.iter().enumerate() {
+        // Rows usually share ε: each distinct value is searched once.
+        if let Some(i) = eps[..j].iter().position(|&f| f == e) {
+            ks.push(ks[i]);
+            continue;
+        }
+        ks.push(max_discarded(s, e, settings.beta).ok_or_else(|| {
+            TighteningError::TooFewSamples {
+                key: eps_key(j),
+                eps: e,
+                beta: settings.beta,
+                samples: s,
+                // (1 − ε)^S ≤ β: the probability that no sample exceeds the quantile.
+                minimum: (settings.beta.ln() / (-e).ln_1p()).ceil() as usize,
+            }
+        })?);
+    }
+    Ok((s, ks))
+}
+
+/// The sample count that every distinct ε of the rows needs at confidence β.
+fn required_sample_count(
+    eps: &[f64],
+    settings: &TighteningSettings,
+    eps_key: &impl Fn(usize) -> String,
+) -> Result<usize, TighteningError> {
+    let mut s = 0usize;
+    for (j, &e) in eps.iter().enumerate() {
+        if eps[..j].contains(&e) {
+            continue;
+        }
+        let need = required_samples(
+            e,
+            settings.beta,
+            settings.sample_slack,
+            settings.max_samples,
+        )
+        .ok_or_else(|| TighteningError::TooManySamples {
+            key: eps_key(j),
+            eps: e,
+            beta: settings.beta,
+            cap: settings.max_samples,
+        })?;
+        s = s.max(need);
+    }
+    Ok(s)
 }
 
 /// [`probabilistic_tubes`] with the scenario samples' quantiles computed beforehand (`shared`,
@@ -249,29 +259,7 @@ pub fn probabilistic_tubes_with(
     let n_sampled = map.iter().filter(|m| m.is_some()).count();
 
     let (m_pow, geo) = contraction_power(input.phi)?;
-    let w_radius = {
-        let bb = input.w.set().bounding_box()?;
-        bb.lower()
-            .iter()
-            .zip(bb.upper().iter())
-            .map(|(l, u)| l.abs().max(u.abs()).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
-
-    // Row directions R Φ^t, as rows, with their norms; extended lazily.
-    let mut dirs: Vec<DMatrix<f64>> = vec![rows.clone()];
-    let mut norms: Vec<Vec<f64>> = vec![row_norms(&rows)];
-    let extend_to = |t: usize, dirs: &mut Vec<DMatrix<f64>>, norms: &mut Vec<Vec<f64>>| {
-        while dirs.len() <= t {
-            let next = dirs
-                .last()
-                .map(|d| d * input.phi)
-                .unwrap_or_else(|| rows.clone());
-            norms.push(row_norms(&next));
-            dirs.push(next);
-        }
-    };
+    let w_radius = w_radius(input.w)?;
 
     // Measured samples replace the law: their blocks give the sampled quantiles whatever
     // controller.tightening.method says (the Chebyshev bound would need the law's moments).
@@ -287,132 +275,349 @@ pub fn probabilistic_tubes_with(
         }
         (StochasticMethod::Scenario, _) => scenario_quantiles(input, settings)?,
     };
-    // Per row of the tubes (0 for a hard row, which is not sampled).
-    let (samples, discarded, sampled_steps) = match &quantiles {
-        Some(q) => (
-            q.samples,
-            map.iter()
-                .map(|m| m.map_or(0, |i| q.discarded[i]))
-                .collect(),
-            q.sampled_steps,
-        ),
-        None => (0, vec![], 0),
-    };
-    // The sampled quantiles of step i, spread over the rows of the tubes.
-    let spread = |v: &DVector<f64>| DVector::from_fn(nr, |j, _| map[j].map_or(0.0, |i| v[i]));
+    let info = SampleInfo::of(quantiles.as_ref(), &map);
     // η^w of the last sampled step: beyond it, the sure bound of what later steps add.
     let base_w = quantiles
         .as_ref()
-        .map(|q| spread(&q.per_step[sampled_steps]))
+        .map(|q| spread(&q.per_step[info.sampled_steps], &map, nr))
         .unwrap_or_else(|| DVector::zeros(nr));
-    let mut cov = DMatrix::<f64>::zeros(n, n);
     let kappa: Vec<f64> = eps
         .iter()
         .map(|&e| if e > 0.0 { ((1.0 - e) / e).sqrt() } else { 0.0 })
         .collect();
-    // Σ_{t < i} σ_W(Φ'^t r_j) for the hard rows: their η^w at every step.
-    let mut w_sure = DVector::<f64>::zeros(nr);
+    let walk = TubeWalk {
+        input,
+        settings,
+        rows: &rows,
+        map: &map,
+        method,
+        quantiles: quantiles.as_ref(),
+        sampled_steps: info.sampled_steps,
+        base_w,
+        kappa,
+        m_pow,
+        geo,
+        w_radius,
+        n,
+        nr,
+    };
+    let walked = walk.run()?;
+    let mut t = assemble_tubes(walked, r, q, input.exact_steps, source, info);
+    make_monotone(&mut t);
+    Ok(t)
+}
 
-    let mut ed = DVector::<f64>::zeros(nr);
-    let mut ew = DVector::<f64>::zeros(nr);
-    let mut hist_d = vec![DVector::<f64>::zeros(nr)];
-    let mut hist_w = vec![DVector::<f64>::zeros(nr)];
-    let mut max_d = DVector::from_element(nr, f64::NEG_INFINITY);
-    let mut max_w = DVector::from_element(nr, f64::NEG_INFINITY);
-    // Σ_{L ≤ t < i} σ_W(Φ'^t r_j): the sure bound on what the steps after L add.
-    let mut w_tail = DVector::<f64>::zeros(nr);
-    if input.exact_steps == 0 {
-        max_d.fill(0.0);
-        max_w.fill(0.0);
-    }
-    let mut i = 0usize;
-    let (bar_d, bar_w, tail_steps) = loop {
-        // Step i → i+1: add the support along Φ'^i r_j and propagate the error samples.
-        extend_to(i + m_pow + 1, &mut dirs, &mut norms);
-        for j in 0..nr {
-            let dir: DVector<f64> = dirs[i].row(j).transpose();
-            ed[j] += input.d_set.support(&dir)?;
+/// max_{w ∈ W} ‖w‖₂ bounded through W's bounding box (for the tail bound).
+fn w_radius(w: &StochasticDisturbance) -> Result<f64, TighteningError> {
+    let bb = w.set().bounding_box()?;
+    Ok(bb
+        .lower()
+        .iter()
+        .zip(bb.upper().iter())
+        .map(|(l, u)| l.abs().max(u.abs()).powi(2))
+        .sum::<f64>()
+        .sqrt())
+}
+
+/// The sampled quantiles of one step, spread over the rows of the tubes (0 for a hard row).
+fn spread(v: &DVector<f64>, map: &[Option<usize>], nr: usize) -> DVector<f64> {
+    DVector::from_fn(nr, |j, _| map[j].map_or(0.0, |i| v[i]))
+}
+
+/// What the tubes record of the scenario samples, per row of the tubes (0 discards for a hard
+/// row, which is not sampled).
+struct SampleInfo {
+    /// S (0 without samples).
+    samples: usize,
+    /// Discards per row of the tubes (empty without samples).
+    discarded: Vec<usize>,
+    /// The sampled steps (0 without samples).
+    sampled_steps: usize,
+}
+
+impl SampleInfo {
+    /// The record of `quantiles`, whose rows are the sampled ones of `map`.
+    fn of(quantiles: Option<&ScenarioQuantiles>, map: &[Option<usize>]) -> Self {
+        match quantiles {
+            Some(q) => Self {
+                samples: q.samples,
+                discarded: map
+                    .iter()
+                    .map(|m| m.map_or(0, |i| q.discarded[i]))
+                    .collect(),
+                sampled_steps: q.sampled_steps,
+            },
+            None => Self {
+                samples: 0,
+                discarded: vec![],
+                sampled_steps: 0,
+            },
         }
-        match method {
+    }
+}
+
+/// The row directions R Φ^t (as rows) with their norms, extended lazily.
+struct Directions {
+    /// R Φ^t for t = 0, 1, ….
+    dirs: Vec<DMatrix<f64>>,
+    /// The row norms of each `dirs[t]`.
+    norms: Vec<Vec<f64>>,
+}
+
+impl Directions {
+    /// Starts with t = 0 (R itself).
+    fn new(rows: &DMatrix<f64>) -> Self {
+        Self {
+            dirs: vec![rows.clone()],
+            norms: vec![row_norms(rows)],
+        }
+    }
+
+    /// Extends the directions up to t (inclusive).
+    fn extend_to(&mut self, t: usize, phi: &DMatrix<f64>, rows: &DMatrix<f64>) {
+        while self.dirs.len() <= t {
+            let next = self
+                .dirs
+                .last()
+                .map(|d| d * phi)
+                .unwrap_or_else(|| rows.clone());
+            self.norms.push(row_norms(&next));
+            self.dirs.push(next);
+        }
+    }
+}
+
+/// What the walk over the steps of [`probabilistic_tubes_with`] needs, fixed for the walk.
+struct TubeWalk<'a, 'b> {
+    /// The problem.
+    input: &'a TubeInput<'b>,
+    /// The settings (the tail tolerance).
+    settings: &'a TighteningSettings,
+    /// The rows of the tubes.
+    rows: &'a DMatrix<f64>,
+    /// Each row's index among the sampled rows (`None` for a hard row).
+    map: &'a [Option<usize>],
+    /// How η^w is estimated.
+    method: StochasticMethod,
+    /// The sampled quantiles (scenario method only).
+    quantiles: Option<&'a ScenarioQuantiles>,
+    /// The steps 1..=`sampled_steps` whose η^w are sampled quantiles.
+    sampled_steps: usize,
+    /// η^w of the last sampled step, per row of the tubes.
+    base_w: DVector<f64>,
+    /// √((1 − ε_j)/ε_j) of the Chebyshev bound (0 for a hard row).
+    kappa: Vec<f64>,
+    /// The power M of the geometric tail bound.
+    m_pow: usize,
+    /// Its factor 1/(1 − ‖Φ^M‖_F).
+    geo: f64,
+    /// The bound of max_{w ∈ W} ‖w‖₂.
+    w_radius: f64,
+    /// The state dimension.
+    n: usize,
+    /// The number of rows of the tubes.
+    nr: usize,
+}
+
+/// The limits (η̄^d, η̄^w) of the deterministic and stochastic tightenings, one entry per row.
+type Limits = (DVector<f64>, DVector<f64>);
+
+/// The running sums of the walk over the steps, and the history of the exact steps.
+struct StepSums {
+    /// η^d (and μ^d) at the current step.
+    ed: DVector<f64>,
+    /// η^w (and μ^w) at the current step.
+    ew: DVector<f64>,
+    /// The error covariance bound P_i of the Chebyshev method.
+    cov: DMatrix<f64>,
+    /// Σ_{t < i} σ_W(Φ'^t r_j) for the hard rows: their η^w at every step.
+    w_sure: DVector<f64>,
+    /// Σ_{L ≤ t < i} σ_W(Φ'^t r_j): the sure bound on what the steps after L add.
+    w_tail: DVector<f64>,
+    /// η^d of the steps 0..=L.
+    hist_d: Vec<DVector<f64>>,
+    /// η^w of the steps 0..=L.
+    hist_w: Vec<DVector<f64>>,
+    /// The maxima of η^d over the steps from L on.
+    max_d: DVector<f64>,
+    /// The maxima of η^w over the steps from L on.
+    max_w: DVector<f64>,
+}
+
+/// The outcome of the walk: the exact steps and the bounds beyond them.
+struct Walked {
+    /// η^d of the steps 0..=L (state rows, then input rows).
+    hist_d: Vec<DVector<f64>>,
+    /// η^w of the steps 0..=L.
+    hist_w: Vec<DVector<f64>>,
+    /// The bound of η^d for every step from L on.
+    bar_d: DVector<f64>,
+    /// The bound of η^w for every step from L on.
+    bar_w: DVector<f64>,
+    /// The step at which the tails were bounded.
+    tail_steps: usize,
+}
+
+impl TubeWalk<'_, '_> {
+    /// Walks the steps until the tail bound is within the tolerance.
+    fn run(&self) -> Result<Walked, TighteningError> {
+        let nr = self.nr;
+        let exact_steps = self.input.exact_steps;
+        let mut dirs = Directions::new(self.rows);
+        let mut st = StepSums {
+            ed: DVector::<f64>::zeros(nr),
+            ew: DVector::<f64>::zeros(nr),
+            cov: DMatrix::<f64>::zeros(self.n, self.n),
+            w_sure: DVector::<f64>::zeros(nr),
+            w_tail: DVector::<f64>::zeros(nr),
+            hist_d: vec![DVector::<f64>::zeros(nr)],
+            hist_w: vec![DVector::<f64>::zeros(nr)],
+            max_d: DVector::from_element(nr, f64::NEG_INFINITY),
+            max_w: DVector::from_element(nr, f64::NEG_INFINITY),
+        };
+        if exact_steps == 0 {
+            st.max_d.fill(0.0);
+            st.max_w.fill(0.0);
+        }
+        let mut i = 0usize;
+        loop {
+            // Step i → i+1: add the support along Φ'^i r_j and propagate the error samples.
+            dirs.extend_to(i + self.m_pow + 1, self.input.phi, self.rows);
+            self.advance(&mut st, &dirs.dirs[i], i)?;
+            i += 1;
+            if i <= exact_steps {
+                st.hist_d.push(st.ed.clone());
+                st.hist_w.push(st.ew.clone());
+            }
+            if i >= exact_steps {
+                for j in 0..nr {
+                    st.max_d[j] = st.max_d[j].max(st.ed[j]);
+                    st.max_w[j] = st.max_w[j].max(st.ew[j]);
+                }
+                if let Some((bar_d, bar_w)) = self.bounds(&st, &dirs.norms, i)? {
+                    return Ok(Walked {
+                        hist_d: st.hist_d,
+                        hist_w: st.hist_w,
+                        bar_d,
+                        bar_w,
+                        tail_steps: i,
+                    });
+                }
+            }
+            if i > MAX_TAIL_STEPS {
+                return Err(TighteningError::NoConvergence(MAX_TAIL_STEPS));
+            }
+        }
+    }
+
+    /// Step i → i+1 of η^d and η^w, with `dirs_i` = R Φ^i.
+    fn advance(
+        &self,
+        st: &mut StepSums,
+        dirs_i: &DMatrix<f64>,
+        i: usize,
+    ) -> Result<(), TighteningError> {
+        let input = self.input;
+        for j in 0..self.nr {
+            let dir: DVector<f64> = dirs_i.row(j).transpose();
+            st.ed[j] += input.d_set.support(&dir)?;
+        }
+        match self.method {
             // Steps 1..=L are sampled (with blocks of data, those that have enough blocks);
             // beyond, the bound needs only W's exact supports.
-            StochasticMethod::Scenario if i < sampled_steps => {
-                if let Some(q) = &quantiles {
-                    ew.copy_from(&spread(&q.per_step[i + 1]));
+            StochasticMethod::Scenario if i < self.sampled_steps => {
+                if let Some(q) = self.quantiles {
+                    st.ew
+                        .copy_from(&spread(&q.per_step[i + 1], self.map, self.nr));
                 }
             }
             StochasticMethod::Scenario => {
-                for j in 0..nr {
-                    let dir: DVector<f64> = dirs[i].row(j).transpose();
-                    w_tail[j] += input.w.set().support(&dir)?;
-                    ew[j] = base_w[j] + w_tail[j];
+                for j in 0..self.nr {
+                    let dir: DVector<f64> = dirs_i.row(j).transpose();
+                    st.w_tail[j] += input.w.set().support(&dir)?;
+                    st.ew[j] = self.base_w[j] + st.w_tail[j];
                 }
             }
             StochasticMethod::Chebyshev => {
-                cov = input.phi * &cov * input.phi.transpose() + input.w.second_moment_bound();
-                for j in 0..nr {
-                    let rj = rows.row(j);
-                    let v = (rj * &cov * rj.transpose())[(0, 0)].max(0.0);
-                    ew[j] = kappa[j] * v.sqrt();
+                st.cov =
+                    input.phi * &st.cov * input.phi.transpose() + input.w.second_moment_bound();
+                for j in 0..self.nr {
+                    let rj = self.rows.row(j);
+                    let v = (rj * &st.cov * rj.transpose())[(0, 0)].max(0.0);
+                    st.ew[j] = self.kappa[j] * v.sqrt();
                 }
             }
         }
-        for j in (0..nr).filter(|&j| map[j].is_none()) {
-            let dir: DVector<f64> = dirs[i].row(j).transpose();
-            w_sure[j] += input.w.set().support(&dir)?;
-            ew[j] = w_sure[j];
+        for j in (0..self.nr).filter(|&j| self.map[j].is_none()) {
+            let dir: DVector<f64> = dirs_i.row(j).transpose();
+            st.w_sure[j] += input.w.set().support(&dir)?;
+            st.ew[j] = st.w_sure[j];
         }
-        i += 1;
-        if i <= input.exact_steps {
-            hist_d.push(ed.clone());
-            hist_w.push(ew.clone());
-        }
-        if i >= input.exact_steps {
-            for j in 0..nr {
-                max_d[j] = max_d[j].max(ed[j]);
-                max_w[j] = max_w[j].max(ew[j]);
-            }
-            // Tail bound from step i on.
-            let mut worst = 0.0f64;
-            let mut tails = vec![0.0; nr];
-            for (j, tail) in tails.iter_mut().enumerate() {
-                let s: f64 = (0..m_pow).map(|t| norms[i + t][j]).sum::<f64>() * geo;
-                *tail = s;
-                worst = worst.max(s * (input.d_radius + w_radius));
-            }
-            if worst <= settings.tail_tolerance {
-                let mut bd = DVector::zeros(nr);
-                let mut bw = DVector::zeros(nr);
-                for j in 0..nr {
-                    bd[j] = max_d[j].max(ed[j] + tails[j] * input.d_radius);
-                    bw[j] = match method {
-                        StochasticMethod::Scenario => base_w[j] + w_tail[j] + tails[j] * w_radius,
-                        StochasticMethod::Chebyshev => max_w[j].max(ew[j] + tails[j] * w_radius),
-                    };
-                }
-                if method == StochasticMethod::Chebyshev {
-                    // P_i ≤ P_∞ exactly, so the Chebyshev bound has a closed-form limit.
-                    let p_inf = solve_discrete_lyapunov(
-                        &input.phi.transpose(),
-                        input.w.second_moment_bound(),
-                    )?;
-                    for j in 0..nr {
-                        let rj = rows.row(j);
-                        let v = (rj * &p_inf * rj.transpose())[(0, 0)].max(0.0);
-                        bw[j] = kappa[j] * v.sqrt();
-                    }
-                }
-                for j in (0..nr).filter(|&j| map[j].is_none()) {
-                    bw[j] = w_sure[j] + tails[j] * w_radius;
-                }
-                break (bd, bw, i);
-            }
-        }
-        if i > MAX_TAIL_STEPS {
-            return Err(TighteningError::NoConvergence(MAX_TAIL_STEPS));
-        }
-    };
+        Ok(())
+    }
 
+    /// The bounds η̄^d, η̄^w from step i on, if the tail bound from step i on is within the
+    /// tolerance.
+    fn bounds(
+        &self,
+        st: &StepSums,
+        norms: &[Vec<f64>],
+        i: usize,
+    ) -> Result<Option<Limits>, TighteningError> {
+        let (nr, input, w_radius) = (self.nr, self.input, self.w_radius);
+        // Tail bound from step i on.
+        let mut worst = 0.0f64;
+        let mut tails = vec![0.0; nr];
+        for (j, tail) in tails.iter_mut().enumerate() {
+            let s: f64 = (0..self.m_pow).map(|t| norms[i + t][j]).sum::<f64>() * self.geo;
+            *tail = s;
+            worst = worst.max(s * (input.d_radius + w_radius));
+        }
+        if worst <= self.settings.tail_tolerance {
+            self.limits(st, &tails).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+
+    /// η̄^d, η̄^w from the current sums and the tail bound `tails` of each row.
+    fn limits(&self, st: &StepSums, tails: &[f64]) -> Result<Limits, TighteningError> {
+        let (nr, input, w_radius) = (self.nr, self.input, self.w_radius);
+        let mut bd = DVector::zeros(nr);
+        let mut bw = DVector::zeros(nr);
+        for j in 0..nr {
+            bd[j] = st.max_d[j].max(st.ed[j] + tails[j] * input.d_radius);
+            bw[j] = match self.method {
+                StochasticMethod::Scenario => self.base_w[j] + st.w_tail[j] + tails[j] * w_radius,
+                StochasticMethod::Chebyshev => st.max_w[j].max(st.ew[j] + tails[j] * w_radius),
+            };
+        }
+        if self.method == StochasticMethod::Chebyshev {
+            // P_i ≤ P_∞ exactly, so the Chebyshev bound has a closed-form limit.
+            let p_inf =
+                solve_discrete_lyapunov(&input.phi.transpose(), input.w.second_moment_bound())?;
+            for j in 0..nr {
+                let rj = self.rows.row(j);
+                let v = (rj * &p_inf * rj.transpose())[(0, 0)].max(0.0);
+                bw[j] = self.kappa[j] * v.sqrt();
+            }
+        }
+        for j in (0..nr).filter(|&j| self.map[j].is_none()) {
+            bw[j] = st.w_sure[j] + tails[j] * w_radius;
+        }
+        Ok((bd, bw))
+    }
+}
+
+/// The tubes from the walk's rows (state rows, then input rows), split into η and μ.
+fn assemble_tubes(
+    walked: Walked,
+    r: usize,
+    q: usize,
+    exact_steps: usize,
+    source: TighteningSource,
+    info: SampleInfo,
+) -> Tubes {
     let split = |v: &DVector<f64>| (v.rows(0, r).into_owned(), v.rows(r, q).into_owned());
     let mut t = Tubes {
         eta_d: vec![],
@@ -429,14 +634,14 @@ pub fn probabilistic_tubes_with(
         eta_bar_w: DVector::zeros(r),
         mu_bar_d: DVector::zeros(q),
         mu_bar_w: DVector::zeros(q),
-        tail_steps,
-        exact_steps: input.exact_steps,
-        samples,
+        tail_steps: walked.tail_steps,
+        exact_steps,
+        samples: info.samples,
         source,
-        sampled_steps,
-        discarded,
+        sampled_steps: info.sampled_steps,
+        discarded: info.discarded,
     };
-    for (d, w) in hist_d.iter().zip(hist_w.iter()) {
+    for (d, w) in walked.hist_d.iter().zip(walked.hist_w.iter()) {
         let (dx, du) = split(d);
         let (wx, wu) = split(w);
         t.eta.push(&dx + &wx);
@@ -446,16 +651,15 @@ pub fn probabilistic_tubes_with(
         t.mu_d.push(du);
         t.mu_w.push(wu);
     }
-    let (bdx, bdu) = split(&bar_d);
-    let (bwx, bwu) = split(&bar_w);
+    let (bdx, bdu) = split(&walked.bar_d);
+    let (bwx, bwu) = split(&walked.bar_w);
     t.eta_bar = &bdx + &bwx;
     t.mu_bar = &bdu + &bwu;
     t.eta_bar_d = bdx;
     t.eta_bar_w = bwx;
     t.mu_bar_d = bdu;
     t.mu_bar_w = bwu;
-    make_monotone(&mut t);
-    Ok(t)
+    t
 }
 
 /// Replaces η_i and μ_i by their running maxima (η from i = 1, since z_0 = x_k carries no state

@@ -143,6 +143,31 @@ pub fn recursive_tubes(
     for i in 0..l {
         mu[i + 1] = (&mu[i] + &step_u[i]).sup(&plain.mu[i + 1]);
     }
+    let bound = tail_bound(input, cur, r, q)?;
+    let eta_bar = eta[l].sup(&plain.eta_bar) + bound.rows(0, r);
+    let mu_bar = mu[l].sup(&plain.mu_bar) + bound.rows(r, q);
+    Ok(RecursiveTubes {
+        eta,
+        mu,
+        step_x,
+        step_u,
+        eta_floor: plain.eta_bar.clone(),
+        mu_floor: plain.mu_bar.clone(),
+        eta_bar,
+        mu_bar,
+        exact_steps: l,
+        ignores_mismatch: input.ignores_mismatch,
+    })
+}
+
+/// The bound of Σ_{t ≥ L} |σ_Δ(Φ'^t r_j)| per row (state rows, then input rows), from
+/// `cur` = rows · Φ^L on.
+fn tail_bound(
+    input: &RecursiveInput<'_>,
+    mut cur: DMatrix<f64>,
+    r: usize,
+    q: usize,
+) -> Result<DVector<f64>, TighteningError> {
     // Tail: Σ_{t ≥ L} |σ_Δ(Φ'^t r_j)| ≤ Σ_{L≤t<T} |σ_Δ| + r_Δ Σ_{t ≥ T} ‖Φ'^t r_j‖, the last sum
     // bounded geometrically through a power M with ‖Φ^M‖_F ≤ 1/2.
     let (m_pow, geo) = contraction_power(input.phi)?;
@@ -183,21 +208,7 @@ pub fn recursive_tubes(
             return Err(TighteningError::NoConvergence(MAX_TAIL_STEPS));
         }
     };
-    let bound = &sum + &tails;
-    let eta_bar = eta[l].sup(&plain.eta_bar) + bound.rows(0, r);
-    let mu_bar = mu[l].sup(&plain.mu_bar) + bound.rows(r, q);
-    Ok(RecursiveTubes {
-        eta,
-        mu,
-        step_x,
-        step_u,
-        eta_floor: plain.eta_bar.clone(),
-        mu_floor: plain.mu_bar.clone(),
-        eta_bar,
-        mu_bar,
-        exact_steps: l,
-        ignores_mismatch: input.ignores_mismatch,
-    })
+    Ok(&sum + &tails)
 }
 
 impl RecursiveTubes {

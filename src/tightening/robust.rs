@@ -329,6 +329,7 @@ fn generators(
     })
 }
 
+/// `v` rotated by +90°: in 2-D, the normal of an edge along `v` (and back).
 fn rot90(v: &DVector<f64>) -> DVector<f64> {
     DVector::from_vec(vec![-v[1], v[0]])
 }
@@ -384,11 +385,41 @@ pub fn mrpi_outer_checked(
             return Err(RpiError::OriginNotInterior { row: i, offset: *g });
         }
     }
+    let rows = delta_h.a().clone();
+    let (s, alpha, m) = search_s(phi, delta_set, &delta_h, settings, rho)?;
+    let set = RpiSet {
+        s,
+        alpha,
+        m,
+        representation: RpiRepresentation::Halfspaces,
+        h_mat: DMatrix::zeros(0, n),
+        h_vec: DVector::zeros(0),
+        exact_h: n <= 2,
+        generators: None,
+        generator_reason: None,
+        bounding_box: BoxSet::new(DVector::zeros(n), DVector::zeros(n))?,
+        phi: phi.clone(),
+        delta: delta.clone(),
+    };
+    check(&set)?;
+    represent(set, phi, &delta_h, &rows, extra_normals, settings, rho)
+}
+
+/// The search for the smallest s with α(s) below the accuracy's target (see [`mrpi_outer`]):
+/// s, α(s) and M(s), or [`RpiError::SCap`] when the cap or the work budget stops it.
+fn search_s(
+    phi: &DMatrix<f64>,
+    delta: &DisturbanceSet,
+    delta_h: &HPolytope,
+    settings: &RpiSettings,
+    rho: f64,
+) -> Result<(usize, f64, f64), RpiError> {
+    let n = phi.nrows();
     let pt = phi.transpose();
     // Directions Φ'^i f_j and Φ'^i (±e_j), advanced together.
-    let rows = delta_h.a().clone();
-    let mut f_dirs: Vec<DVector<f64>> =
-        (0..rows.nrows()).map(|i| rows.row(i).transpose()).collect();
+    let mut f_dirs: Vec<DVector<f64>> = (0..delta_h.a().nrows())
+        .map(|i| delta_h.a().row(i).transpose())
+        .collect();
     let mut e_dirs: Vec<DVector<f64>> = (0..n)
         .map(|j| {
             let mut e = DVector::zeros(n);
@@ -404,8 +435,8 @@ pub fn mrpi_outer_checked(
         DisturbanceSet::Box(_) => n as u64,
         DisturbanceSet::Polytope(p) => (p.a().nrows() * n) as u64,
     };
-    let work_per_s = ((2 * n + rows.nrows()) as u64 * support_cost).max(1);
-    let (alpha, m) = loop {
+    let work_per_s = ((2 * n + delta_h.a().nrows()) as u64 * support_cost).max(1);
+    loop {
         // Add the i = s term of M, then advance to Φ'^{s+1}.
         for (j, e) in e_dirs.iter_mut().enumerate() {
             let up = delta.support(e)?;
@@ -428,7 +459,7 @@ pub fn mrpi_outer_checked(
             RpiAccuracy::Absolute => eps / (eps + m),
         };
         if alpha <= target {
-            break (alpha, m);
+            return Ok((s, alpha, m));
         }
         let stop = |estimate| RpiError::SCap {
             accuracy: settings.accuracy,
@@ -452,31 +483,30 @@ pub fn mrpi_outer_checked(
                 return Err(stop(Some(estimate.min(u64::MAX as f64) as u64)));
             }
         }
-    };
-    let mut set = RpiSet {
-        s,
-        alpha,
-        m,
-        representation: RpiRepresentation::Halfspaces,
-        h_mat: DMatrix::zeros(0, n),
-        h_vec: DVector::zeros(0),
-        exact_h: n <= 2,
-        generators: None,
-        generator_reason: None,
-        bounding_box: BoxSet::new(DVector::zeros(n), DVector::zeros(n))?,
-        phi: phi.clone(),
-        delta: delta.clone(),
-    };
-    check(&set)?;
+    }
+}
+
+/// Gives E its representation as `settings` asks: the half-space form, or the generators
+/// (when asked for, or under [`RpiRepresentation::Auto`] when the half-space form fails).
+fn represent(
+    mut set: RpiSet,
+    phi: &DMatrix<f64>,
+    delta_h: &HPolytope,
+    rows: &DMatrix<f64>,
+    extra_normals: &DMatrix<f64>,
+    settings: &RpiSettings,
+    rho: f64,
+) -> Result<RpiSet, RpiError> {
+    let s = set.s;
     match settings.representation {
         RpiRepresentation::Generators => {
             set.generator_reason = Some("controller.rpi_representation = \"generators\"".into());
         }
         RpiRepresentation::Halfspaces => {
-            halfspace_form(&mut set, &rows, extra_normals, rho)?;
+            halfspace_form(&mut set, rows, extra_normals, rho)?;
             return Ok(set);
         }
-        RpiRepresentation::Auto => match halfspace_form(&mut set, &rows, extra_normals, rho) {
+        RpiRepresentation::Auto => match halfspace_form(&mut set, rows, extra_normals, rho) {
             Ok(()) => return Ok(set),
             Err(RpiError::NotInvariant { normals, .. }) => {
                 set.generator_reason = Some(format!(
@@ -491,11 +521,21 @@ pub fn mrpi_outer_checked(
             Err(e) => return Err(e),
         },
     }
+    generator_form(set, phi, delta_h)
+}
+
+/// Switches E to its generators, with the bounding box from its exact support.
+fn generator_form(
+    mut set: RpiSet,
+    phi: &DMatrix<f64>,
+    delta_h: &HPolytope,
+) -> Result<RpiSet, RpiError> {
+    let (n, s, alpha) = (phi.nrows(), set.s, set.alpha);
     set.representation = RpiRepresentation::Generators;
     set.exact_h = false;
     set.h_mat = DMatrix::zeros(0, n);
     set.h_vec = DVector::zeros(0);
-    set.generators = Some(generators(phi, &delta_h, s, alpha)?);
+    set.generators = Some(generators(phi, delta_h, s, alpha)?);
     let mut lo = DVector::zeros(n);
     let mut hi = DVector::zeros(n);
     for j in 0..n {
@@ -523,86 +563,8 @@ fn halfspace_form(
     let delta = &delta;
     let pt = phi.transpose();
     let (n, s) = (phi.nrows(), set.s);
-    // The normals are generated in coordinates x̃ = T⁻¹x with T = diag(E's extent per state),
-    // where every state is of order 1: their de-duplication (a cosine test) and unit length
-    // then mean the same in any units. In the states' own units, with x1 in thousandths and x2
-    // in thousands, normals that differ only in x1 looked equal, facets were lost and the
-    // outer template gave robust tube MPC a 4× input back-off. A normal ñ of
-    // x̃ is the normal T⁻¹ñ of x.
-    let mut t = vec![1.0f64; n];
-    for (j, tj) in t.iter_mut().enumerate() {
-        let mut e = DVector::zeros(n);
-        e[j] = 1.0;
-        let up = set.support_exact(&e)?;
-        let dn = set.support_exact(&(-e))?;
-        let r = up.abs().max(dn.abs());
-        if r.is_finite() && r > 0.0 {
-            *tj = r;
-        }
-    }
-    let t_inv = DVector::from_iterator(n, t.iter().map(|v| 1.0 / v));
-    // Φ̃ = T⁻¹ Φ T, rows (covectors) r̃ = T r.
-    let phi_s = DMatrix::from_fn(n, n, |i, j| phi[(i, j)] * t[j] / t[i]);
-    let pt_s = phi_s.transpose();
-    let scale_cols = |m: &DMatrix<f64>| DMatrix::from_fn(m.nrows(), n, |i, j| m[(i, j)] * t[j]);
-    let rows_s = scale_cols(rows);
-    let extra_s = scale_cols(extra_normals);
-    // Normals.
-    let mut normals: Vec<DVector<f64>> = Vec::new();
-    // Unit normals, both signs, without (near-)duplicates: for large i the edges Φ^i t align
-    // with the dominant eigenvector and would repeat the same normal many times.
-    let push = |v: DVector<f64>, normals: &mut Vec<DVector<f64>>| {
-        let nv = v.norm();
-        if nv <= 1e-300 {
-            return;
-        }
-        let u = &v / nv;
-        for sgn in [1.0, -1.0] {
-            let c = &u * sgn;
-            if !normals.iter().any(|m| m.dot(&c) > 1.0 - 1e-12) {
-                normals.push(c);
-            }
-        }
-    };
-    for j in 0..n {
-        let mut e = DVector::zeros(n);
-        e[j] = 1.0;
-        push(e, &mut normals);
-    }
-    for r in 0..extra_s.nrows() {
-        push(extra_s.row(r).transpose(), &mut normals);
-    }
-    if n == 1 {
-        // ±e_1 already describes an interval exactly.
-    } else if n == 2 {
-        for r in 0..rows_s.nrows() {
-            let mut edge = rot90(&rows_s.row(r).transpose());
-            for _ in 0..s {
-                push(rot90(&edge), &mut normals);
-                edge = &phi_s * edge;
-                if normals.len() > MAX_HALFSPACE_NORMALS {
-                    break;
-                }
-            }
-        }
-    } else {
-        for r in 0..rows_s.nrows() {
-            let mut d = rows_s.row(r).transpose();
-            for _ in 0..=n {
-                push(d.clone(), &mut normals);
-                d = &pt_s * d;
-            }
-        }
-    }
-    // Back to the states' units, unit length there.
-    let normals: Vec<DVector<f64>> = normals
-        .into_iter()
-        .map(|v| {
-            let w = v.component_mul(&t_inv);
-            let nw = w.norm();
-            w / nw
-        })
-        .collect();
+    let t = state_extents(set)?;
+    let normals = template_normals(phi, &t, rows, extra_normals, s);
     let k = normals.len();
     if k > MAX_HALFSPACE_NORMALS {
         return Err(RpiError::TooManyNormals {
@@ -617,57 +579,19 @@ fn halfspace_form(
         a.set_row(i, &nv.transpose());
         b[i] = set.support_exact(nv)?;
     }
-    // Make the template polytope invariant: raise offsets to σ_Ê(Φ'n) + σ_Δ̂(n) for a few
-    // rounds (in 2-D the offsets are E's exact supports, so this only absorbs LP round-off);
-    // if that has not converged, scale: with λ = max σ_Ê(Φ'n_i)/c_i < 1 (Ê is λ-contractive)
-    // and μ = max σ_Δ̂(n_i)/c_i, the set γÊ with γ = max(1, μ/(1 − λ)) is invariant, since
-    // Φ γÊ ⊕ Δ̂ ⊆ (γλ + μ) Ê ⊆ γÊ.
     let rounds = if n <= 2 { 3 } else { 30 };
-    // For n > 2 the raises shrink roughly like ρ(Φ)^round; extrapolating them by the geometric
-    // series ρ/(1 − ρ) reaches an invariant (slightly larger) set in a few rounds instead of
-    // hundreds for slow loops.
-    let extrapolate = if n <= 2 { 0.0 } else { rho / (1.0 - rho) };
-    let mut invariant = false;
-    // In 2-D, raises of ~1e-8 along some normals come from LP accuracy; they count as exact.
-    let mut max_raise = 0.0f64;
     let scale = b.amax().max(1e-300);
-    for _ in 0..rounds {
-        // The k LPs of a round share their rows: each starts from the previous vertex.
-        let mut lp = HPolytope::new(a.clone(), b.clone())?.prepared()?;
-        let mut changed = false;
-        for i in 0..k {
-            let nv = &normals[i];
-            let need = support_of(&mut lp, &(&pt * nv))? + delta.support(nv)?;
-            // Relative to the normal's own scale Σ_j |n_j| t_j (E's extent along it, per state):
-            // an absolute part (1e-9 · (1 + |b_i|)) let a set stated in units of 1e-9 grow by
-            // its whole size unnoticed, and one global size (the largest offset) was hundreds
-            // of times a small-unit state's extent in a per-state mix.
-            let own: f64 = nv.iter().zip(&t).map(|(n, tj)| n.abs() * tj).sum();
-            if need > b[i] + 1e-9 * (own + b[i].abs()) {
-                max_raise = max_raise.max(need - b[i]);
-                b[i] = need + (need - b[i]) * extrapolate;
-                changed = true;
-            }
-        }
-        if !changed {
-            invariant = true;
-            break;
-        }
-    }
-    if !invariant {
-        let mut lp = HPolytope::new(a.clone(), b.clone())?.prepared()?;
-        let (mut lam, mut mu) = (0.0f64, 0.0f64);
-        for i in 0..k {
-            let nv = &normals[i];
-            lam = lam.max(support_of(&mut lp, &(&pt * nv))? / b[i]);
-            mu = mu.max(delta.support(nv)? / b[i]);
-        }
-        if lam < 1.0 {
-            let gamma = (mu / (1.0 - lam)).max(1.0);
-            b *= gamma * (1.0 + 1e-9);
-            max_raise = f64::INFINITY;
-            invariant = true;
-        }
+    let template = Template {
+        normals: &normals,
+        a: &a,
+        t: &t,
+        pt: &pt,
+        delta,
+    };
+    let (mut invariant, mut max_raise) = template.raise_offsets(&mut b, rounds, rho)?;
+    if !invariant && template.scale_offsets(&mut b)? {
+        max_raise = f64::INFINITY;
+        invariant = true;
     }
     if max_raise > 1e-6 * scale {
         set.exact_h = false;
@@ -689,6 +613,187 @@ fn halfspace_form(
     set.h_mat = poly.a().clone();
     set.h_vec = poly.b().clone();
     Ok(())
+}
+
+/// E's extent per state, max(σ_E(e_j), σ_E(−e_j)) in modulus (1 where it is 0 or not finite):
+/// the diagonal of T in the coordinates x̃ = T⁻¹x the normals are generated in.
+///
+/// Every state is of order 1 in x̃: the normals' de-duplication (a cosine test) and unit
+/// length then mean the same in any units. In the states' own units, with x1 in thousandths
+/// and x2 in thousands, normals that differ only in x1 looked equal, facets were lost and the
+/// outer template gave robust tube MPC a 4× input back-off. A normal ñ of x̃ is the normal
+/// T⁻¹ñ of x.
+fn state_extents(set: &RpiSet) -> Result<Vec<f64>, RpiError> {
+    let n = set.phi.nrows();
+    let mut t = vec![1.0f64; n];
+    for (j, tj) in t.iter_mut().enumerate() {
+        let mut e = DVector::zeros(n);
+        e[j] = 1.0;
+        let up = set.support_exact(&e)?;
+        let dn = set.support_exact(&(-e))?;
+        let r = up.abs().max(dn.abs());
+        if r.is_finite() && r > 0.0 {
+            *tj = r;
+        }
+    }
+    Ok(t)
+}
+
+/// Adds the unit normal of `v` with both signs to `normals`, unless it is (near-)zero or
+/// (near-)duplicates one already there: for large i the edges Φ^i t align with the dominant
+/// eigenvector and would repeat the same normal many times.
+fn push_normal(v: DVector<f64>, normals: &mut Vec<DVector<f64>>) {
+    let nv = v.norm();
+    if nv <= 1e-300 {
+        return;
+    }
+    let u = &v / nv;
+    for sgn in [1.0, -1.0] {
+        let c = &u * sgn;
+        if !normals.iter().any(|m| m.dot(&c) > 1.0 - 1e-12) {
+            normals.push(c);
+        }
+    }
+}
+
+/// The template's normals, generated in the coordinates x̃ = T⁻¹x with T = diag(`t`)
+/// ([`state_extents`]) and returned in the states' units with unit length there: ±e_j, the
+/// rows of `extra_normals`, and in 2-D the normals of the edges Φ^i (edge of Δ̂), i < s, for
+/// n > 2 the normals of Δ̂ and their images under Φ'^k, k ≤ n.
+fn template_normals(
+    phi: &DMatrix<f64>,
+    t: &[f64],
+    rows: &DMatrix<f64>,
+    extra_normals: &DMatrix<f64>,
+    s: usize,
+) -> Vec<DVector<f64>> {
+    let n = phi.nrows();
+    let t_inv = DVector::from_iterator(n, t.iter().map(|v| 1.0 / v));
+    // Φ̃ = T⁻¹ Φ T, rows (covectors) r̃ = T r.
+    let phi_s = DMatrix::from_fn(n, n, |i, j| phi[(i, j)] * t[j] / t[i]);
+    let pt_s = phi_s.transpose();
+    let scale_cols = |m: &DMatrix<f64>| DMatrix::from_fn(m.nrows(), n, |i, j| m[(i, j)] * t[j]);
+    let rows_s = scale_cols(rows);
+    let extra_s = scale_cols(extra_normals);
+    let mut normals: Vec<DVector<f64>> = Vec::new();
+    for j in 0..n {
+        let mut e = DVector::zeros(n);
+        e[j] = 1.0;
+        push_normal(e, &mut normals);
+    }
+    for r in 0..extra_s.nrows() {
+        push_normal(extra_s.row(r).transpose(), &mut normals);
+    }
+    if n == 1 {
+        // ±e_1 already describes an interval exactly.
+    } else if n == 2 {
+        for r in 0..rows_s.nrows() {
+            let mut edge = rot90(&rows_s.row(r).transpose());
+            for _ in 0..s {
+                push_normal(rot90(&edge), &mut normals);
+                edge = &phi_s * edge;
+                if normals.len() > MAX_HALFSPACE_NORMALS {
+                    break;
+                }
+            }
+        }
+    } else {
+        for r in 0..rows_s.nrows() {
+            let mut d = rows_s.row(r).transpose();
+            for _ in 0..=n {
+                push_normal(d.clone(), &mut normals);
+                d = &pt_s * d;
+            }
+        }
+    }
+    // Back to the states' units, unit length there.
+    normals
+        .into_iter()
+        .map(|v| {
+            let w = v.component_mul(&t_inv);
+            let nw = w.norm();
+            w / nw
+        })
+        .collect()
+}
+
+/// The template polytope `{x : a x <= b}` of [`halfspace_form`] whose offsets b are made
+/// invariant: raised to σ_Ê(Φ'n) + σ_Δ̂(n) for a few rounds (in 2-D the offsets are E's exact
+/// supports, so this only absorbs LP round-off); if that has not converged, scaled: with
+/// λ = max σ_Ê(Φ'n_i)/c_i < 1 (Ê is λ-contractive) and μ = max σ_Δ̂(n_i)/c_i, the set γÊ with
+/// γ = max(1, μ/(1 − λ)) is invariant, since Φ γÊ ⊕ Δ̂ ⊆ (γλ + μ) Ê ⊆ γÊ.
+struct Template<'a> {
+    /// The unit normals n_i (the rows of `a`).
+    normals: &'a [DVector<f64>],
+    /// The normals as a matrix.
+    a: &'a DMatrix<f64>,
+    /// E's extent per state ([`state_extents`]).
+    t: &'a [f64],
+    /// Φ'.
+    pt: &'a DMatrix<f64>,
+    /// Δ̂.
+    delta: &'a DisturbanceSet,
+}
+
+impl Template<'_> {
+    /// Up to `rounds` rounds of raises; whether the offsets became invariant, and the largest
+    /// raise.
+    fn raise_offsets(
+        &self,
+        b: &mut DVector<f64>,
+        rounds: usize,
+        rho: f64,
+    ) -> Result<(bool, f64), RpiError> {
+        let n = self.a.ncols();
+        let k = self.normals.len();
+        // For n > 2 the raises shrink roughly like ρ(Φ)^round; extrapolating them by the
+        // geometric series ρ/(1 − ρ) reaches an invariant (slightly larger) set in a few
+        // rounds instead of hundreds for slow loops.
+        let extrapolate = if n <= 2 { 0.0 } else { rho / (1.0 - rho) };
+        // In 2-D, raises of ~1e-8 along some normals come from LP accuracy; they count as
+        // exact.
+        let mut max_raise = 0.0f64;
+        for _ in 0..rounds {
+            // The k LPs of a round share their rows: each starts from the previous vertex.
+            let mut lp = HPolytope::new(self.a.clone(), b.clone())?.prepared()?;
+            let mut changed = false;
+            for i in 0..k {
+                let nv = &self.normals[i];
+                let need = support_of(&mut lp, &(self.pt * nv))? + self.delta.support(nv)?;
+                // Relative to the normal's own scale Σ_j |n_j| t_j (E's extent along it, per
+                // state): an absolute part (1e-9 · (1 + |b_i|)) let a set stated in units of
+                // 1e-9 grow by its whole size unnoticed, and one global size (the largest
+                // offset) was hundreds of times a small-unit state's extent in a per-state mix.
+                let own: f64 = nv.iter().zip(self.t).map(|(n, tj)| n.abs() * tj).sum();
+                if need > b[i] + 1e-9 * (own + b[i].abs()) {
+                    max_raise = max_raise.max(need - b[i]);
+                    b[i] = need + (need - b[i]) * extrapolate;
+                    changed = true;
+                }
+            }
+            if !changed {
+                return Ok((true, max_raise));
+            }
+        }
+        Ok((false, max_raise))
+    }
+
+    /// Scales the offsets by γ (1 + 1e-9) when Ê is λ-contractive; whether it was.
+    fn scale_offsets(&self, b: &mut DVector<f64>) -> Result<bool, RpiError> {
+        let mut lp = HPolytope::new(self.a.clone(), b.clone())?.prepared()?;
+        let (mut lam, mut mu) = (0.0f64, 0.0f64);
+        for i in 0..self.normals.len() {
+            let nv = &self.normals[i];
+            lam = lam.max(support_of(&mut lp, &(self.pt * nv))? / b[i]);
+            mu = mu.max(self.delta.support(nv)? / b[i]);
+        }
+        if lam < 1.0 {
+            let gamma = (mu / (1.0 - lam)).max(1.0);
+            *b *= gamma * (1.0 + 1e-9);
+            return Ok(true);
+        }
+        Ok(false)
+    }
 }
 
 #[cfg(test)]
