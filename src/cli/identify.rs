@@ -241,29 +241,7 @@ const REPORT_FILES: [&str; 3] = [
 
 /// Runs the subcommand.
 pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
-    // Every output claimed (checked and locked) before any work, and none of them an input
-    // or another output.
-    let mut outputs: Vec<(&str, PathBuf)> = vec![("--out", args.out.clone())];
-    if let Some(p) = &args.merged {
-        outputs.push(("--merged", p.clone()));
-    }
-    if let Some(d) = &args.report {
-        super::output::prepare_dir(d, "--report")?;
-        for f in REPORT_FILES {
-            outputs.push(("--report", d.join(f)));
-        }
-    }
-    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("DATA", &args.data)];
-    if let Some(p) = &args.model {
-        inputs.push(("--model", p));
-    }
-    let borrowed: Vec<(&str, &std::path::Path)> =
-        outputs.iter().map(|(o, p)| (*o, p.as_path())).collect();
-    super::output::refuse_overlaps(&inputs, &borrowed)?;
-    let _locks = outputs
-        .iter()
-        .map(|(o, p)| super::output::claim_file(p, o, args.force))
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let _locks = claim_outputs(&args)?;
     // The model may lack [uncertainty]: identification makes it. The text is
     // read once, so the merged scenario is the file that was loaded.
     let (model_text, source) = match &args.model {
@@ -277,40 +255,7 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         .map_err(dsmpc::Error::from)?;
     let (a, b) = (scenario.problem.model.a(), scenario.problem.model.b());
     let (n, m) = (a.nrows(), b.ncols());
-    let mut settings = IdentifySettings {
-        offsets: match args.offsets {
-            Offsets::None => OffsetModel::None,
-            Offsets::Constant => OffsetModel::Constant,
-            Offsets::PerRun => OffsetModel::PerRun,
-        },
-        offset_includes_zero: args.offset_includes_zero,
-        ridge: args.ridge,
-        confidence: args.confidence,
-        clusters: match args.clusters {
-            Clusters::Realization => ClusterBy::Realization,
-            Clusters::Draw => ClusterBy::Draw,
-            Clusters::Independent => ClusterBy::Independent,
-        },
-        skip: args.skip,
-        support: match args.support {
-            Support::Box => SupportShape::Box,
-            Support::Polytope => SupportShape::Polytope,
-        },
-        support_margin: args.support_margin,
-        support_beta: args.support_beta,
-        distribution: match args.distribution {
-            Distribution::Auto => DistributionChoice::Auto,
-            Distribution::Uniform => DistributionChoice::Uniform,
-            Distribution::TruncatedGaussian => DistributionChoice::TruncatedGaussian,
-            Distribution::Empirical => DistributionChoice::Empirical,
-        },
-        whiteness_lags: args.lags,
-        tightening: match args.tightening {
-            Tightening::Blocks => dsmpc::uncertainty::TighteningSource::Blocks,
-            Tightening::Distribution => dsmpc::uncertainty::TighteningSource::Distribution,
-        },
-        ..Default::default()
-    };
+    let mut settings = settings_of(&args);
     apply_fix(&mut settings, &args.fix, n, m)?;
 
     // The region: flags, else --region (the scenario's from_mismatch by default), else the
@@ -355,12 +300,100 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    // Checked before anything is written: a file the other commands refuse to read is no
-    // output (the empirical distribution writes every residual).
+    check_sizes(&id, &fragment, merged.as_ref().map(|(_, m)| m.as_str()))?;
+    dsmpc::report::write_atomic(&args.out, |w| w.write_all(fragment.as_bytes()))
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    let mut written = vec![args.out.display().to_string()];
+    if let Some((p, merged)) = &merged {
+        dsmpc::report::write_atomic(p, |w| w.write_all(merged.as_bytes()))
+            .with_context(|| format!("writing {}", p.display()))?;
+        written.push(p.display().to_string());
+    }
+    if let Some(dir) = &args.report {
+        write_report(dir, &id, &scenario.name, n, &mut written)?;
+    }
+    super::out(&summary_text(&id, &source))?;
+    eprintln!("wrote {}", dsmpc::display::OneLine(&written.join(", ")));
+    Ok(())
+}
+
+/// Claims (checks and locks) every output before any work, and refuses one that is an input
+/// or another output; the locks are held while they live.
+fn claim_outputs(args: &IdentifyArgs) -> anyhow::Result<Vec<super::output::OutputLock>> {
+    let mut outputs: Vec<(&str, PathBuf)> = vec![("--out", args.out.clone())];
+    if let Some(p) = &args.merged {
+        outputs.push(("--merged", p.clone()));
+    }
+    if let Some(d) = &args.report {
+        super::output::prepare_dir(d, "--report")?;
+        for f in REPORT_FILES {
+            outputs.push(("--report", d.join(f)));
+        }
+    }
+    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("DATA", &args.data)];
+    if let Some(p) = &args.model {
+        inputs.push(("--model", p));
+    }
+    let borrowed: Vec<(&str, &std::path::Path)> =
+        outputs.iter().map(|(o, p)| (*o, p.as_path())).collect();
+    super::output::refuse_overlaps(&inputs, &borrowed)?;
+    outputs
+        .iter()
+        .map(|(o, p)| super::output::claim_file(p, o, args.force))
+        .collect::<anyhow::Result<Vec<_>>>()
+}
+
+/// The identification settings the flags name (--fix applied separately).
+fn settings_of(args: &IdentifyArgs) -> IdentifySettings {
+    IdentifySettings {
+        offsets: match args.offsets {
+            Offsets::None => OffsetModel::None,
+            Offsets::Constant => OffsetModel::Constant,
+            Offsets::PerRun => OffsetModel::PerRun,
+        },
+        offset_includes_zero: args.offset_includes_zero,
+        ridge: args.ridge,
+        confidence: args.confidence,
+        clusters: match args.clusters {
+            Clusters::Realization => ClusterBy::Realization,
+            Clusters::Draw => ClusterBy::Draw,
+            Clusters::Independent => ClusterBy::Independent,
+        },
+        skip: args.skip,
+        support: match args.support {
+            Support::Box => SupportShape::Box,
+            Support::Polytope => SupportShape::Polytope,
+        },
+        support_margin: args.support_margin,
+        support_beta: args.support_beta,
+        distribution: match args.distribution {
+            Distribution::Auto => DistributionChoice::Auto,
+            Distribution::Uniform => DistributionChoice::Uniform,
+            Distribution::TruncatedGaussian => DistributionChoice::TruncatedGaussian,
+            Distribution::Empirical => DistributionChoice::Empirical,
+        },
+        whiteness_lags: args.lags,
+        tightening: match args.tightening {
+            Tightening::Blocks => dsmpc::uncertainty::TighteningSource::Blocks,
+            Tightening::Distribution => dsmpc::uncertainty::TighteningSource::Distribution,
+        },
+        ..Default::default()
+    }
+}
+
+/// Refuses, before anything is written, a scenario text the other commands would refuse to
+/// read.
+fn check_sizes(
+    id: &dsmpc::identify::Identification,
+    fragment: &str,
+    merged: Option<&str>,
+) -> anyhow::Result<()> {
+    // A file the other commands refuse to read is no output (the empirical distribution
+    // writes every residual).
     let limit = dsmpc::scenario::MAX_SCENARIO_BYTES;
     for (what, len) in [("--out", fragment.len())]
         .into_iter()
-        .chain(merged.as_ref().map(|(_, m)| ("--merged", m.len())))
+        .chain(merged.map(|m| ("--merged", m.len())))
     {
         if len as u64 > limit {
             anyhow::bail!(
@@ -381,87 +414,57 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
             );
         }
     }
-    dsmpc::report::write_atomic(&args.out, |w| w.write_all(fragment.as_bytes()))
-        .with_context(|| format!("writing {}", args.out.display()))?;
-    let mut written = vec![args.out.display().to_string()];
-    if let Some((p, merged)) = &merged {
-        dsmpc::report::write_atomic(p, |w| w.write_all(merged.as_bytes()))
-            .with_context(|| format!("writing {}", p.display()))?;
-        written.push(p.display().to_string());
-    }
-    if let Some(dir) = &args.report {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let json = serde_json::to_string_pretty(&id.report)?;
-        let jp = dir.join("identify.json");
-        dsmpc::report::write_atomic(&jp, |w| w.write_all(json.as_bytes()))
-            .with_context(|| format!("writing {}", jp.display()))?;
-        written.push(jp.display().to_string());
-        #[cfg(feature = "figures")]
-        {
-            use dsmpc::report::plots::{write_residual_figure, ResidualFigure, ResidualPanel};
-            let r = &id.report;
-            let fig = ResidualFigure {
-                title: scenario.name.clone(),
-                distribution: r.w.distribution.clone(),
-                // A noise-free component has no extent in W and nothing to draw.
-                panels: (0..n)
-                    .filter(|i| !r.w.noise_free.contains(i))
-                    .map(|i| ResidualPanel {
-                        name: format!("x{}", i + 1),
-                        samples: id
-                            .residuals
-                            .column(i)
-                            .iter()
-                            .map(|v| v - r.residuals.mean[i])
-                            .collect(),
-                        half_width: r.w.half_widths[i],
-                        sigma: r.w.matched_sigma[i]
-                            .filter(|_| r.w.distribution == "truncated_gaussian"),
-                    })
-                    .collect(),
-            };
-            for p in write_residual_figure(dir, &fig)? {
-                written.push(p.display().to_string());
-            }
-        }
-    }
-    super::out(&summary_text(&id, &source))?;
-    eprintln!("wrote {}", dsmpc::display::OneLine(&written.join(", ")));
     Ok(())
 }
 
-/// How the standard errors were computed, in words.
-fn standard_errors_text(r: &dsmpc::identify::IdentificationReport) -> String {
-    match r.cluster_by {
-        ClusterBy::Realization => format!(
-            "cluster-robust standard errors, {} clusters by realization, t with {} degrees of freedom",
-            r.clusters,
-            r.clusters.saturating_sub(1)
-        ),
-        ClusterBy::Draw => format!(
-            "cluster-robust standard errors, {} clusters by draw of w (realization, step), t with {} degrees of freedom",
-            r.clusters,
-            r.clusters.saturating_sub(1)
-        ),
-        ClusterBy::Independent => "classical standard errors, rows independent".to_string(),
+/// Writes identify.json and the residual figure into `dir` (--report), adding them to
+/// `written`.
+fn write_report(
+    dir: &std::path::Path,
+    id: &dsmpc::identify::Identification,
+    title: &str,
+    n: usize,
+    written: &mut Vec<String>,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let json = serde_json::to_string_pretty(&id.report)?;
+    let jp = dir.join("identify.json");
+    dsmpc::report::write_atomic(&jp, |w| w.write_all(json.as_bytes()))
+        .with_context(|| format!("writing {}", jp.display()))?;
+    written.push(jp.display().to_string());
+    #[cfg(feature = "figures")]
+    {
+        use dsmpc::report::plots::{write_residual_figure, ResidualFigure, ResidualPanel};
+        let r = &id.report;
+        let fig = ResidualFigure {
+            title: title.to_string(),
+            distribution: r.w.distribution.clone(),
+            // A noise-free component has no extent in W and nothing to draw.
+            panels: (0..n)
+                .filter(|i| !r.w.noise_free.contains(i))
+                .map(|i| ResidualPanel {
+                    name: format!("x{}", i + 1),
+                    samples: id
+                        .residuals
+                        .column(i)
+                        .iter()
+                        .map(|v| v - r.residuals.mean[i])
+                        .collect(),
+                    half_width: r.w.half_widths[i],
+                    sigma: r.w.matched_sigma[i]
+                        .filter(|_| r.w.distribution == "truncated_gaussian"),
+                })
+                .collect(),
+        };
+        for p in write_residual_figure(dir, &fig)? {
+            written.push(p.display().to_string());
+        }
     }
+    Ok(())
 }
 
-fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -> String {
-    let r = &id.report;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "identified from {}: {} transitions in {} experiments (skipped {} each), model of {}",
-        source.data, r.transitions, r.experiments, r.skipped, source.scenario
-    );
-    if r.realizations < r.experiments {
-        let _ = writeln!(
-            s,
-            "  the experiments share {} realizations of w: {} transitions of one experiment per realization are the independent draws",
-            r.realizations, r.independent_transitions
-        );
-    }
+/// The summary's fitted parameters with their intervals, p's range and the joint confidence.
+fn mismatch_summary(s: &mut String, r: &dsmpc::identify::IdentificationReport) {
     let _ = writeln!(
         s,
         "\nmismatch d = dA x + dB u + p ({} % intervals; {}):",
@@ -496,10 +499,20 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     if let Some(nr) = &r.new_run {
         let _ = writeln!(
             s,
-            "  a new run (offsets exchangeable across runs): its p leaves the range of the {} experiments' offsets with probability <= 2 x {} / ({} + 1) = {:.4}; D holds its d with probability >= {:.4}",
+            "  a new run (offsets exchangeable across runs): its p leaves the range of the {} \
+                experiments' offsets with probability <= 2 x {} / ({} + 1) = {:.4}; D holds its d \
+                with probability >= {:.4}",
             nr.experiments, nr.components, nr.experiments, nr.outside_range, nr.d_confidence
         );
     }
+}
+
+/// The summary's operating region and D.
+fn region_summary(
+    s: &mut String,
+    r: &dsmpc::identify::IdentificationReport,
+    source: &FragmentSource,
+) {
     let _ = writeln!(
         s,
         "\nregion ({}): states {} .. {}, inputs {} .. {}",
@@ -511,7 +524,9 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
     );
     let _ = writeln!(
         s,
-        "  the merged scenario's OCP keeps x_k in this region (its rows are hard rows tightened for D + W, docs/method.md): a region as small as the data's box can leave no room for them; widen it with --state-lower/--state-upper (D grows with it)"
+        "  the merged scenario's OCP keeps x_k in this region (its rows are hard rows tightened for \
+            D + W, docs/method.md): a region as small as the data's box can leave no room for them; \
+            widen it with --state-lower/--state-upper (D grows with it)"
     );
     let _ = writeln!(
         s,
@@ -519,6 +534,10 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
         SigNums(&r.d_lower, 4),
         SigNums(&r.d_upper, 4)
     );
+}
+
+/// The summary's W: support, distribution, tubes, moments and the residuals' tests.
+fn w_summary(s: &mut String, r: &dsmpc::identify::IdentificationReport) {
     let w = &r.w;
     let _ = writeln!(
         s,
@@ -580,6 +599,44 @@ fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -
             if t.white { "white" } else { "NOT white" }
         );
     }
+}
+
+/// How the standard errors were computed, in words.
+fn standard_errors_text(r: &dsmpc::identify::IdentificationReport) -> String {
+    match r.cluster_by {
+        ClusterBy::Realization => format!(
+            "cluster-robust standard errors, {} clusters by realization, t with {} degrees of freedom",
+            r.clusters,
+            r.clusters.saturating_sub(1)
+        ),
+        ClusterBy::Draw => format!(
+            "cluster-robust standard errors, {} clusters by draw of w (realization, step), t with {} degrees of freedom",
+            r.clusters,
+            r.clusters.saturating_sub(1)
+        ),
+        ClusterBy::Independent => "classical standard errors, rows independent".to_string(),
+    }
+}
+
+/// The summary `dsmpc identify` prints: the fit, the region, D, W and the warnings.
+fn summary_text(id: &dsmpc::identify::Identification, source: &FragmentSource) -> String {
+    let r = &id.report;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "identified from {}: {} transitions in {} experiments (skipped {} each), model of {}",
+        source.data, r.transitions, r.experiments, r.skipped, source.scenario
+    );
+    if r.realizations < r.experiments {
+        let _ = writeln!(
+            s,
+            "  the experiments share {} realizations of w: {} transitions of one experiment per realization are the independent draws",
+            r.realizations, r.independent_transitions
+        );
+    }
+    mismatch_summary(&mut s, r);
+    region_summary(&mut s, r, source);
+    w_summary(&mut s, r);
     let _ = writeln!(
         s,
         "\ndata outside the region {:.2} %, fitted d outside D {:.2} %, residuals outside D + W {:.2} %",

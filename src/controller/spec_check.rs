@@ -8,7 +8,7 @@ use super::spec::{InitialSet, TrackingSpec};
 use crate::design::{DesignError, FeedbackDesign, Problem, Recursion};
 use crate::display::Num;
 use crate::sets::{solve_lp, LpOutcome};
-use crate::tightening::{RpiSet, Tubes};
+use crate::tightening::{RecursiveTubes, RpiSet, Tubes};
 
 /// Checks that `{z : H z ≤ rhs}` is nonempty, by the Chebyshev-ball LP
 /// `max t s.t. H z + t ‖h_j‖ ≤ rhs, t ≤ 1`; a negative optimum is the distance by which the
@@ -190,14 +190,80 @@ pub(super) fn check_spec(
     rpi: Option<&RpiSet>,
 ) -> Result<(), DesignError> {
     let c = &problem.constraints;
-    let n = problem.model.n_states();
-    let (rx, ru) = (c.h.nrows(), c.g.nrows());
     let s = &problem.controller;
-    let need = s.horizon + s.terminal.terminal_horizon + 1;
-    let steps = |what: &str, vs: &[DVector<f64>], len: usize, rows: &str| {
+    let shape = SpecShape {
+        controller,
+        n: problem.model.n_states(),
+        rx: c.h.nrows(),
+        ru: c.g.nrows(),
+        need: s.horizon + s.terminal.terminal_horizon + 1,
+    };
+    shape.steps("state_backoff", &spec.state_backoff, Rows::State)?;
+    shape.steps("input_backoff", &spec.input_backoff, Rows::Input)?;
+    shape.vector("state_bar", &spec.state_bar, Rows::State)?;
+    shape.vector("input_bar", &spec.input_bar, Rows::Input)?;
+    if let Some(set) = &spec.initial_set {
+        shape.initial_set(set)?;
+    }
+    if let Some((_, r)) = &spec.recursion {
+        shape.recursion(r)?;
+    }
+    if let Some(t) = tubes {
+        shape.steps("tubes eta", &t.eta, Rows::State)?;
+        shape.steps("tubes mu", &t.mu, Rows::Input)?;
+        shape.vector("tubes eta_bar", &t.eta_bar, Rows::State)?;
+        shape.vector("tubes mu_bar", &t.mu_bar, Rows::Input)?;
+    }
+    if let Some(e) = rpi {
+        shape.rpi(e)?;
+    }
+    Ok(())
+}
+
+/// Which constraint rows a vector of a specification has one entry per.
+#[derive(Clone, Copy)]
+enum Rows {
+    /// The rows of the state constraints H x ≤ h.
+    State,
+    /// The rows of the input constraints G u ≤ g.
+    Input,
+}
+
+/// The dimensions a specification's parts must have, and the controller the messages name.
+struct SpecShape<'a> {
+    /// The controller's name, for the messages.
+    controller: &'a str,
+    /// The state dimension.
+    n: usize,
+    /// The number of state constraint rows.
+    rx: usize,
+    /// The number of input constraint rows.
+    ru: usize,
+    /// The prediction steps 0..=N + N_hat that need a back-off each.
+    need: usize,
+}
+
+impl SpecShape<'_> {
+    /// The length and the words of a row family.
+    fn rows(&self, rows: Rows) -> (usize, &'static str) {
+        match rows {
+            Rows::State => (self.rx, "state constraint rows"),
+            Rows::Input => (self.ru, "input constraint rows"),
+        }
+    }
+
+    /// One vector with an entry per row of `rows`.
+    fn vector(&self, what: &str, v: &DVector<f64>, rows: Rows) -> Result<(), DesignError> {
+        let (len, words) = self.rows(rows);
+        check_vector(self.controller, what, v, len, words)
+    }
+
+    /// One back-off per prediction step, each with an entry per row of `rows`.
+    fn steps(&self, what: &str, vs: &[DVector<f64>], rows: Rows) -> Result<(), DesignError> {
+        let need = self.need;
         if vs.len() < need {
             return Err(unfit(
-                controller,
+                self.controller,
                 what,
                 format!(
                     "has {} entries, back-offs for the prediction steps 0..=N + N_hat ({need}) are needed",
@@ -205,134 +271,81 @@ pub(super) fn check_spec(
                 ),
             ));
         }
+        let (len, words) = self.rows(rows);
         for (i, v) in vs.iter().enumerate() {
-            check_vector(controller, &format!("{what}[{i}]"), v, len, rows)?;
+            check_vector(self.controller, &format!("{what}[{i}]"), v, len, words)?;
         }
         Ok(())
-    };
-    steps(
-        "state_backoff",
-        &spec.state_backoff,
-        rx,
-        "state constraint rows",
-    )?;
-    steps(
-        "input_backoff",
-        &spec.input_backoff,
-        ru,
-        "input constraint rows",
-    )?;
-    check_vector(
-        controller,
-        "state_bar",
-        &spec.state_bar,
-        rx,
-        "state constraint rows",
-    )?;
-    check_vector(
-        controller,
-        "input_bar",
-        &spec.input_bar,
-        ru,
-        "input constraint rows",
-    )?;
-    match &spec.initial_set {
-        Some(InitialSet::Halfspaces { h, rhs }) => {
-            check_matrix(controller, "initial_set H", h, (None, Some(n)))?;
-            check_vector(controller, "initial_set rhs", rhs, h.nrows(), "rows of H")?;
-        }
-        Some(InitialSet::Generators {
-            matrix,
-            block_a,
-            block_b,
-        }) => {
-            check_matrix(
-                controller,
-                "initial_set generators",
+    }
+
+    /// The initial set's halfspaces or generators.
+    fn initial_set(&self, set: &InitialSet) -> Result<(), DesignError> {
+        let (controller, n) = (self.controller, self.n);
+        match set {
+            InitialSet::Halfspaces { h, rhs } => {
+                check_matrix(controller, "initial_set H", h, (None, Some(n)))?;
+                check_vector(controller, "initial_set rhs", rhs, h.nrows(), "rows of H")
+            }
+            InitialSet::Generators {
                 matrix,
-                (Some(n), None),
-            )?;
-            if matrix.ncols() == 0 || matrix.ncols() % n != 0 {
-                return Err(unfit(
+                block_a,
+                block_b,
+            } => {
+                check_matrix(
                     controller,
                     "initial_set generators",
-                    format!(
-                        "has {} columns, a positive multiple of n = {n} is needed",
-                        matrix.ncols()
-                    ),
-                ));
+                    matrix,
+                    (Some(n), None),
+                )?;
+                if matrix.ncols() == 0 || matrix.ncols() % n != 0 {
+                    return Err(unfit(
+                        controller,
+                        "initial_set generators",
+                        format!(
+                            "has {} columns, a positive multiple of n = {n} is needed",
+                            matrix.ncols()
+                        ),
+                    ));
+                }
+                check_matrix(controller, "initial_set block_a", block_a, (None, Some(n)))?;
+                check_vector(
+                    controller,
+                    "initial_set block_b",
+                    block_b,
+                    block_a.nrows(),
+                    "rows of block_a",
+                )
             }
-            check_matrix(controller, "initial_set block_a", block_a, (None, Some(n)))?;
-            check_vector(
-                controller,
-                "initial_set block_b",
-                block_b,
-                block_a.nrows(),
-                "rows of block_a",
-            )?;
         }
-        None => {}
     }
-    if let Some((_, r)) = &spec.recursion {
-        steps("recursive tau", &r.eta, rx, "state constraint rows")?;
-        steps("recursive mu", &r.mu, ru, "input constraint rows")?;
-        steps("recursive step_x", &r.step_x, rx, "state constraint rows")?;
-        steps("recursive step_u", &r.step_u, ru, "input constraint rows")?;
-        check_vector(
-            controller,
-            "recursive tau_bar",
-            &r.eta_bar,
-            rx,
-            "state constraint rows",
-        )?;
-        check_vector(
-            controller,
-            "recursive mu_bar",
-            &r.mu_bar,
-            ru,
-            "input constraint rows",
-        )?;
-        check_vector(
-            controller,
-            "recursive floor_state",
-            &r.eta_floor,
-            rx,
-            "state constraint rows",
-        )?;
-        check_vector(
-            controller,
-            "recursive floor_input",
-            &r.mu_floor,
-            ru,
-            "input constraint rows",
-        )?;
-        if r.exact_steps != need - 1 {
+
+    /// The recursive tubes' sequences, limits, floors and exact steps.
+    fn recursion(&self, r: &RecursiveTubes) -> Result<(), DesignError> {
+        self.steps("recursive tau", &r.eta, Rows::State)?;
+        self.steps("recursive mu", &r.mu, Rows::Input)?;
+        self.steps("recursive step_x", &r.step_x, Rows::State)?;
+        self.steps("recursive step_u", &r.step_u, Rows::Input)?;
+        self.vector("recursive tau_bar", &r.eta_bar, Rows::State)?;
+        self.vector("recursive mu_bar", &r.mu_bar, Rows::Input)?;
+        self.vector("recursive floor_state", &r.eta_floor, Rows::State)?;
+        self.vector("recursive floor_input", &r.mu_floor, Rows::Input)?;
+        if r.exact_steps != self.need - 1 {
             return Err(unfit(
-                controller,
+                self.controller,
                 "recursive exact_steps",
-                format!("is {}, N + N_hat = {} is needed", r.exact_steps, need - 1),
+                format!(
+                    "is {}, N + N_hat = {} is needed",
+                    r.exact_steps,
+                    self.need - 1
+                ),
             ));
         }
+        Ok(())
     }
-    if let Some(t) = tubes {
-        steps("tubes eta", &t.eta, rx, "state constraint rows")?;
-        steps("tubes mu", &t.mu, ru, "input constraint rows")?;
-        check_vector(
-            controller,
-            "tubes eta_bar",
-            &t.eta_bar,
-            rx,
-            "state constraint rows",
-        )?;
-        check_vector(
-            controller,
-            "tubes mu_bar",
-            &t.mu_bar,
-            ru,
-            "input constraint rows",
-        )?;
-    }
-    if let Some(e) = rpi {
+
+    /// The RPI set's halfspaces, generators and bounding box.
+    fn rpi(&self, e: &RpiSet) -> Result<(), DesignError> {
+        let (controller, n) = (self.controller, self.n);
         check_matrix(controller, "rpi H", &e.h_mat, (None, Some(n)))?;
         check_vector(controller, "rpi h", &e.h_vec, e.h_mat.nrows(), "rows of H")?;
         if let Some(g) = &e.generators {
@@ -356,8 +369,8 @@ pub(super) fn check_spec(
                 ),
             ));
         }
+        Ok(())
     }
-    Ok(())
 }
 
 /// Checks that the tightened sets of a set of back-offs keep a point (`symbol` names them in

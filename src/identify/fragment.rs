@@ -42,7 +42,6 @@ fn rows(m: &[Vec<f64>]) -> String {
 /// as TOML, commented.
 pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     let r = &id.report;
-    let s = &r.settings;
     let mut t = String::new();
     let _ = writeln!(
         t,
@@ -66,6 +65,19 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         "# tables (`dsmpc identify --merged` writes the whole scenario)."
     );
     let _ = writeln!(t);
+    mismatch_fit(&mut t, id);
+    offsets_and_region(&mut t, id, source);
+    let _ = writeln!(t);
+    w_residuals(&mut t, id);
+    let blocks = w_law(&mut t, id);
+    w_support(&mut t, id, blocks);
+    t
+}
+
+/// The `from_mismatch` table's head and the fitted ΔA, ΔB with their radii.
+fn mismatch_fit(t: &mut String, id: &Identification) {
+    let r = &id.report;
+    let s = &r.settings;
     let _ = writeln!(t, "[uncertainty.deterministic.from_mismatch]");
     let _ = writeln!(
         t,
@@ -123,6 +135,12 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
     let _ = writeln!(t, "delta_A_radius = {}", rows(&r.delta_a_radius));
     let _ = writeln!(t, "delta_B = {}", rows(&r.delta_b));
     let _ = writeln!(t, "delta_B_radius = {}", rows(&r.delta_b_radius));
+}
+
+/// p's range, the new-run statement and the operating region D bounds d over.
+fn offsets_and_region(t: &mut String, id: &Identification, source: &FragmentSource) {
+    let r = &id.report;
+    let s = &r.settings;
     let offsets = match s.offsets {
         _ if r.offsets.is_empty() => "no offset fitted (p = 0)".to_string(),
         OffsetModel::None => "no offset fitted (p = 0)".to_string(),
@@ -190,7 +208,11 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         vector(&r.d_lower),
         vector(&r.d_upper)
     );
-    let _ = writeln!(t);
+}
+
+/// The `stochastic` table's head: the residuals W is fitted to.
+fn w_residuals(t: &mut String, id: &Identification) {
+    let r = &id.report;
     let w = &r.w;
     let _ = writeln!(t, "[uncertainty.stochastic]");
     let _ = writeln!(
@@ -235,6 +257,12 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         100.0 * w.second_moment_error,
         w.reason
     );
+}
+
+/// The law of w, or the blocks tightening from the residuals; true for blocks.
+fn w_law(t: &mut String, id: &Identification) -> bool {
+    let r = &id.report;
+    let w = &r.w;
     let blocks = id.w.tightening() == TighteningSource::Blocks;
     if blocks {
         let _ = writeln!(
@@ -303,6 +331,13 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         );
         let _ = writeln!(t, "covariance = {}", rows(cov));
     }
+    blocks
+}
+
+/// W's support with its scenario-approach bound, and the samples of an empirical w.
+fn w_support(t: &mut String, id: &Identification, blocks: bool) {
+    let r = &id.report;
+    let w = &r.w;
     let support = match w.support {
         SupportShape::Box => "the symmetric box of the residuals' largest magnitudes".to_string(),
         SupportShape::Polytope => format!(
@@ -364,7 +399,6 @@ pub fn fragment_toml(id: &Identification, source: &FragmentSource) -> String {
         }
         let _ = writeln!(t, "]");
     }
-    t
 }
 
 /// `scenario` (a TOML text) with its `uncertainty` tables replaced by `fragment`: the scenario
@@ -390,7 +424,9 @@ mod tests {
     use super::*;
     use crate::scenario::{Scenario, DEFAULT_SCENARIO};
 
-    const FRAGMENT: &str = "[uncertainty.deterministic]\nlower = [-0.05, -0.05]\nupper = [0.05, 0.05]\n\n[uncertainty.stochastic]\ndistribution = \"uniform\"\nlower = [-0.1, -0.1]\nupper = [0.1, 0.1]\n";
+    const FRAGMENT: &str = "[uncertainty.deterministic]\nlower = [-0.05, -0.05]\nupper = [0.05, \
+        0.05]\n\n[uncertainty.stochastic]\ndistribution = \"uniform\"\nlower = [-0.1, -0.1]\nupper \
+        = [0.1, 0.1]\n";
 
     /// Reviewer's finding: a line-based merge broke on multi-line arrays, dotted keys and
     /// quoted headers. As a TOML document each of them merges, and the result loads with the

@@ -341,93 +341,16 @@ pub(crate) fn fit_w(
     spec: &NoiseSpec,
     rounding_scale: &[f64],
 ) -> Result<(StochasticDisturbance, WFitReport), IdentifyError> {
-    let (rows, n) = (e.nrows(), e.ncols());
+    let n = e.ncols();
     let widen = 1.0 + spec.margin;
-    // Components without noise (the positions of a mechanical system whose w acts on the
-    // velocities) get no extent in W, exactly as a scenario would state them.
-    let raw: Vec<f64> = (0..n)
-        .map(|i| {
-            (0..rows)
-                .map(|k| (e[(k, i)] - stats.mean[i]).abs())
-                .fold(0.0, f64::max)
-        })
-        .collect();
-    if let Some(i) = raw.iter().position(|v| !v.is_finite()) {
-        return Err(IdentifyError::DegenerateResiduals { component: i });
-    }
-    let noisy: Vec<bool> = (0..n)
-        .map(|i| raw[i] > NOISE_FLOOR * rounding_scale[i].max(f64::MIN_POSITIVE))
-        .collect();
-    if !noisy.iter().any(|b| *b) {
-        return Err(IdentifyError::NoNoise);
-    }
-    let centred = DMatrix::from_fn(rows, n, |k, i| {
-        if noisy[i] {
-            e[(k, i)] - stats.mean[i]
-        } else {
-            0.0
-        }
-    });
-    let c: Vec<f64> = (0..n)
-        .map(|i| if noisy[i] { raw[i] * widen } else { 0.0 })
-        .collect();
+    let extent = NoiseExtent::of(e, stats, rounding_scale, widen)?;
     let key = "uncertainty.stochastic";
-    let lower = DVector::from_iterator(n, c.iter().map(|v| -v));
-    let upper = DVector::from_column_slice(&c);
-    let bbox = BoxSet::new(lower, upper).map_err(IdentifyError::Set)?;
-    let (set, h_rows, h_rhs, decisions) = match spec.support {
-        SupportShape::Box => (DisturbanceSet::Box(bbox), vec![], vec![], n),
-        SupportShape::Polytope => {
-            // Template directions in the units of the box: the axes and the diagonals of each
-            // pair of noisy components, both signs (so W is symmetric and w's mean 0 lies
-            // inside); a noise-free component is held at 0 by its two axis rows.
-            let mut dirs: Vec<DVector<f64>> = Vec::new();
-            for i in 0..n {
-                let mut d = DVector::zeros(n);
-                d[i] = 1.0;
-                dirs.push(d);
-                if !noisy[i] {
-                    continue;
-                }
-                for j in (i + 1..n).filter(|&j| noisy[j]) {
-                    for sg in [1.0, -1.0] {
-                        let mut d = DVector::zeros(n);
-                        d[i] = 1.0 / c[i];
-                        d[j] = sg / c[j];
-                        dirs.push(d);
-                    }
-                }
-            }
-            let pairs = dirs.len();
-            let mut hm = DMatrix::zeros(2 * pairs, n);
-            let mut hv = DVector::zeros(2 * pairs);
-            for (t, d) in dirs.iter().enumerate() {
-                let proj = &centred * d;
-                let reach = proj.amax();
-                let diagonal = d.iter().filter(|v| **v != 0.0).count() > 1;
-                // In the box's units a diagonal reaches about 1 to 2; far less means the
-                // residuals lie on a hyperplane, and W would be flat.
-                if diagonal && reach < 1e-6 {
-                    let (i, j) = {
-                        let nz: Vec<usize> = (0..n).filter(|&k| d[k] != 0.0).collect();
-                        (nz[0], nz[1])
-                    };
-                    return Err(IdentifyError::FlatResiduals {
-                        first: i,
-                        second: j,
-                    });
-                }
-                let norm = d.norm();
-                hm.set_row(2 * t, &(d.transpose() / norm));
-                hm.set_row(2 * t + 1, &(-d.transpose() / norm));
-                hv[2 * t] = reach / norm * widen;
-                hv[2 * t + 1] = reach / norm * widen;
-            }
-            let p = HPolytope::new(hm.clone(), hv.clone()).map_err(IdentifyError::Set)?;
-            let set = DisturbanceSet::polytope(p, key).map_err(IdentifyError::Uncertainty)?;
-            (set, rows_of(&hm), hv.iter().copied().collect(), pairs)
-        }
-    };
+    let (set, h_rows, h_rhs, decisions) = support_set(&extent, spec.support, widen, key)?;
+    let NoiseExtent {
+        noisy,
+        centred,
+        half_widths: c,
+    } = extent;
     let variances: Vec<f64> = (0..n)
         .map(|i| {
             if noisy[i] {
@@ -444,107 +367,19 @@ pub(crate) fn fit_w(
                 .flatten()
         })
         .collect();
-    let mut ks_u = Vec::with_capacity(n);
-    let mut ks_g = Vec::with_capacity(n);
-    for i in 0..n {
-        if !noisy[i] {
-            ks_u.push(0.0);
-            ks_g.push(None);
-            continue;
-        }
-        let mut v: Vec<f64> = centred.column(i).iter().copied().collect();
-        v.sort_by(f64::total_cmp);
-        let ci = c[i];
-        // The uniform exactly as written: on W's bounds.
-        ks_u.push(ks_distance(&v, |x| ((x + ci) / (2.0 * ci)).clamp(0.0, 1.0)));
-        ks_g.push(sigma[i].map(|s| {
-            let (a, b) = (normal_cdf(-ci / s), normal_cdf(ci / s));
-            ks_distance(&v, |x| ((normal_cdf(x / s) - a) / (b - a)).clamp(0.0, 1.0))
-        }));
-    }
-    let noisy_count = noisy.iter().filter(|b| **b).count() as f64;
-    let mean_u = ks_u.iter().sum::<f64>() / noisy_count;
-    let gauss_ok = (0..n).all(|i| !noisy[i] || sigma[i].is_some()) && noisy.iter().all(|b| *b);
-    let mean_g = ks_g.iter().map(|v| v.unwrap_or(0.0)).sum::<f64>() / noisy_count;
-    let (mut choice, mut reason) = match spec.distribution {
-        DistributionChoice::Auto if gauss_ok && mean_g < mean_u => (
-            DistributionChoice::TruncatedGaussian,
-            format!("auto: the truncated Gaussian's marginals fit better (mean KS distance {mean_g:.4} against {mean_u:.4} for the uniform on W)"),
-        ),
-        DistributionChoice::Auto if gauss_ok => (
-            DistributionChoice::Uniform,
-            format!("auto: the uniform marginals fit better (mean KS distance {mean_u:.4} against {mean_g:.4} for the truncated Gaussian)"),
-        ),
-        DistributionChoice::Auto if noisy.iter().all(|b| *b) => (
-            DistributionChoice::Uniform,
-            "auto: in some component no truncated Gaussian on W has the residuals' variance (they are at least as flat as a uniform, or W is set by an outlier beyond 100 sd)".into(),
-        ),
-        DistributionChoice::Auto => (
-            DistributionChoice::Uniform,
-            "auto: some components have no noise, which a truncated Gaussian cannot represent".into(),
-        ),
-        other => (other, "chosen by the settings".into()),
+    let (ks_u, ks_g) = marginal_fits(&centred, &noisy, &c, &sigma);
+    let (choice, reason) = choose_distribution(spec.distribution, &noisy, &sigma, &ks_u, &ks_g);
+    let law = Law {
+        set: &set,
+        key,
+        noisy: &noisy,
+        sigma: &sigma,
+        variances: &variances,
+        half_widths: &c,
+        covariance: &stats.covariance,
     };
-    let build_gaussian = || -> Result<(StochasticDisturbance, Vec<Vec<f64>>), IdentifyError> {
-        if let Some(i) = noisy.iter().position(|b| !*b) {
-            return Err(IdentifyError::NoiseFree { component: i });
-        }
-        let Some(s) = sigma.iter().copied().collect::<Option<Vec<f64>>>() else {
-            let i = sigma.iter().position(Option::is_none).unwrap_or(0);
-            return Err(IdentifyError::NoGaussianFit {
-                component: i,
-                variance: variances[i],
-                half_width: c[i],
-            });
-        };
-        // Σ = diag(σ) R diag(σ) with R the residuals' correlation: the marginals match
-        // exactly on a box; correlations are approximate after truncation, which the
-        // reported second moment makes visible.
-        let cov = DMatrix::from_fn(n, n, |a, b| {
-            let r = stats.covariance[a][b] / (variances[a] * variances[b]).sqrt();
-            s[a] * s[b] * if a == b { 1.0 } else { r }
-        });
-        let rows = rows_of(&cov);
-        let w = StochasticDisturbance::new(
-            set.clone(),
-            StochasticKind::TruncatedGaussian { covariance: cov },
-            key,
-        )
-        .map_err(IdentifyError::Uncertainty)?;
-        Ok((w, rows))
-    };
-    let (w, gaussian_covariance, name) = match choice {
-        DistributionChoice::TruncatedGaussian => match build_gaussian() {
-            Ok((w, cov)) => (w, Some(cov), "truncated_gaussian"),
-            Err(e) if spec.distribution != DistributionChoice::Auto => return Err(e),
-            Err(e) => {
-                choice = DistributionChoice::Uniform;
-                reason = format!("auto: the truncated Gaussian fitted better but was rejected ({e}); uniform instead");
-                let w = StochasticDisturbance::new(set.clone(), StochasticKind::Uniform, key)
-                    .map_err(IdentifyError::Uncertainty)?;
-                (w, None, "uniform")
-            }
-        },
-        DistributionChoice::Empirical => (
-            StochasticDisturbance::new(
-                set.clone(),
-                StochasticKind::Empirical {
-                    samples: centred.transpose(),
-                },
-                key,
-            )
-            .map_err(IdentifyError::Uncertainty)?,
-            None,
-            "empirical",
-        ),
-        _ => (
-            StochasticDisturbance::new(set.clone(), StochasticKind::Uniform, key)
-                .map_err(IdentifyError::Uncertainty)?,
-            None,
-            "uniform",
-        ),
-    };
-    let _ = choice;
+    let (w, gaussian_covariance, name, reason) =
+        law.build(choice, spec.distribution, reason, &centred)?;
     let sm = w.second_moment();
     let second_moment_error = (0..n)
         .filter(|&i| noisy[i])
@@ -572,6 +407,300 @@ pub(crate) fn fit_w(
         second_moment_error,
     };
     Ok((w, report))
+}
+
+/// Which residual components carry noise, the centred residuals (zero in the noise-free
+/// components) and W's half-widths per component.
+struct NoiseExtent {
+    /// Component i's residuals exceed rounding.
+    noisy: Vec<bool>,
+    /// The residuals less their mean, zero in the noise-free components.
+    centred: DMatrix<f64>,
+    /// The largest centred magnitude, widened by the margin (0 without noise).
+    half_widths: Vec<f64>,
+}
+
+impl NoiseExtent {
+    /// The extent of the residuals `e` about their mean.
+    fn of(
+        e: &DMatrix<f64>,
+        stats: &ResidualStatistics,
+        rounding_scale: &[f64],
+        widen: f64,
+    ) -> Result<Self, IdentifyError> {
+        let (rows, n) = (e.nrows(), e.ncols());
+        // Components without noise (the positions of a mechanical system whose w acts on the
+        // velocities) get no extent in W, exactly as a scenario would state them.
+        let raw: Vec<f64> = (0..n)
+            .map(|i| {
+                (0..rows)
+                    .map(|k| (e[(k, i)] - stats.mean[i]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .collect();
+        if let Some(i) = raw.iter().position(|v| !v.is_finite()) {
+            return Err(IdentifyError::DegenerateResiduals { component: i });
+        }
+        let noisy: Vec<bool> = (0..n)
+            .map(|i| raw[i] > NOISE_FLOOR * rounding_scale[i].max(f64::MIN_POSITIVE))
+            .collect();
+        if !noisy.iter().any(|b| *b) {
+            return Err(IdentifyError::NoNoise);
+        }
+        let centred = DMatrix::from_fn(rows, n, |k, i| {
+            if noisy[i] {
+                e[(k, i)] - stats.mean[i]
+            } else {
+                0.0
+            }
+        });
+        let half_widths = (0..n)
+            .map(|i| if noisy[i] { raw[i] * widen } else { 0.0 })
+            .collect();
+        Ok(Self {
+            noisy,
+            centred,
+            half_widths,
+        })
+    }
+}
+
+/// W's support, its polytope rows and right-hand sides (empty for a box) and the scenario
+/// program's number of decision variables.
+type Support = (DisturbanceSet, Vec<Vec<f64>>, Vec<f64>, usize);
+
+/// W's support of the shape `shape` about the residuals.
+fn support_set(
+    extent: &NoiseExtent,
+    shape: SupportShape,
+    widen: f64,
+    key: &str,
+) -> Result<Support, IdentifyError> {
+    let (c, noisy, centred) = (&extent.half_widths, &extent.noisy, &extent.centred);
+    let n = c.len();
+    let lower = DVector::from_iterator(n, c.iter().map(|v| -v));
+    let upper = DVector::from_column_slice(c);
+    let bbox = BoxSet::new(lower, upper).map_err(IdentifyError::Set)?;
+    if shape == SupportShape::Box {
+        return Ok((DisturbanceSet::Box(bbox), vec![], vec![], n));
+    }
+    // Template directions in the units of the box: the axes and the diagonals of each
+    // pair of noisy components, both signs (so W is symmetric and w's mean 0 lies
+    // inside); a noise-free component is held at 0 by its two axis rows.
+    let mut dirs: Vec<DVector<f64>> = Vec::new();
+    for i in 0..n {
+        let mut d = DVector::zeros(n);
+        d[i] = 1.0;
+        dirs.push(d);
+        if !noisy[i] {
+            continue;
+        }
+        for j in (i + 1..n).filter(|&j| noisy[j]) {
+            for sg in [1.0, -1.0] {
+                let mut d = DVector::zeros(n);
+                d[i] = 1.0 / c[i];
+                d[j] = sg / c[j];
+                dirs.push(d);
+            }
+        }
+    }
+    let pairs = dirs.len();
+    let mut hm = DMatrix::zeros(2 * pairs, n);
+    let mut hv = DVector::zeros(2 * pairs);
+    for (t, d) in dirs.iter().enumerate() {
+        let proj = centred * d;
+        let reach = proj.amax();
+        let diagonal = d.iter().filter(|v| **v != 0.0).count() > 1;
+        // In the box's units a diagonal reaches about 1 to 2; far less means the
+        // residuals lie on a hyperplane, and W would be flat.
+        if diagonal && reach < 1e-6 {
+            let (i, j) = {
+                let nz: Vec<usize> = (0..n).filter(|&k| d[k] != 0.0).collect();
+                (nz[0], nz[1])
+            };
+            return Err(IdentifyError::FlatResiduals {
+                first: i,
+                second: j,
+            });
+        }
+        let norm = d.norm();
+        hm.set_row(2 * t, &(d.transpose() / norm));
+        hm.set_row(2 * t + 1, &(-d.transpose() / norm));
+        hv[2 * t] = reach / norm * widen;
+        hv[2 * t + 1] = reach / norm * widen;
+    }
+    let p = HPolytope::new(hm.clone(), hv.clone()).map_err(IdentifyError::Set)?;
+    let set = DisturbanceSet::polytope(p, key).map_err(IdentifyError::Uncertainty)?;
+    Ok((set, rows_of(&hm), hv.iter().copied().collect(), pairs))
+}
+
+/// The Kolmogorov–Smirnov distances of each noisy component's residuals from the uniform on
+/// W's bounds and from the truncated Gaussian of standard deviation `sigma` (0 and `None` for
+/// the noise-free components).
+fn marginal_fits(
+    centred: &DMatrix<f64>,
+    noisy: &[bool],
+    c: &[f64],
+    sigma: &[Option<f64>],
+) -> (Vec<f64>, Vec<Option<f64>>) {
+    let n = noisy.len();
+    let mut ks_u = Vec::with_capacity(n);
+    let mut ks_g = Vec::with_capacity(n);
+    for i in 0..n {
+        if !noisy[i] {
+            ks_u.push(0.0);
+            ks_g.push(None);
+            continue;
+        }
+        let mut v: Vec<f64> = centred.column(i).iter().copied().collect();
+        v.sort_by(f64::total_cmp);
+        let ci = c[i];
+        // The uniform exactly as written: on W's bounds.
+        ks_u.push(ks_distance(&v, |x| ((x + ci) / (2.0 * ci)).clamp(0.0, 1.0)));
+        ks_g.push(sigma[i].map(|s| {
+            let (a, b) = (normal_cdf(-ci / s), normal_cdf(ci / s));
+            ks_distance(&v, |x| ((normal_cdf(x / s) - a) / (b - a)).clamp(0.0, 1.0))
+        }));
+    }
+    (ks_u, ks_g)
+}
+
+/// The distribution the settings ask for, `auto` resolved by the marginals' fits, and why.
+fn choose_distribution(
+    asked: DistributionChoice,
+    noisy: &[bool],
+    sigma: &[Option<f64>],
+    ks_u: &[f64],
+    ks_g: &[Option<f64>],
+) -> (DistributionChoice, String) {
+    let noisy_count = noisy.iter().filter(|b| **b).count() as f64;
+    let mean_u = ks_u.iter().sum::<f64>() / noisy_count;
+    let gauss_ok =
+        (0..noisy.len()).all(|i| !noisy[i] || sigma[i].is_some()) && noisy.iter().all(|b| *b);
+    let mean_g = ks_g.iter().map(|v| v.unwrap_or(0.0)).sum::<f64>() / noisy_count;
+    match asked {
+        DistributionChoice::Auto if gauss_ok && mean_g < mean_u => (
+            DistributionChoice::TruncatedGaussian,
+            format!("auto: the truncated Gaussian's marginals fit better (mean KS distance {mean_g:.4} against {mean_u:.4} for the uniform on W)"),
+        ),
+        DistributionChoice::Auto if gauss_ok => (
+            DistributionChoice::Uniform,
+            format!("auto: the uniform marginals fit better (mean KS distance {mean_u:.4} against {mean_g:.4} for the truncated Gaussian)"),
+        ),
+        DistributionChoice::Auto if noisy.iter().all(|b| *b) => (
+            DistributionChoice::Uniform,
+            "auto: in some component no truncated Gaussian on W has the residuals' variance (they are at least as flat as a uniform, or W is set by an outlier beyond 100 sd)".into(),
+        ),
+        DistributionChoice::Auto => (
+            DistributionChoice::Uniform,
+            "auto: some components have no noise, which a truncated Gaussian cannot represent".into(),
+        ),
+        other => (other, "chosen by the settings".into()),
+    }
+}
+
+/// A fitted law: w, the Gaussian's covariance before truncation, the law's name and why.
+type FittedLaw = (
+    StochasticDisturbance,
+    Option<Vec<Vec<f64>>>,
+    &'static str,
+    String,
+);
+
+/// What the laws on W are built from.
+struct Law<'a> {
+    /// W's support.
+    set: &'a DisturbanceSet,
+    /// The scenario key the laws' errors name.
+    key: &'a str,
+    /// Component i carries noise.
+    noisy: &'a [bool],
+    /// The matched standard deviations of the truncated Gaussian's marginals.
+    sigma: &'a [Option<f64>],
+    /// The residuals' variances (0 without noise).
+    variances: &'a [f64],
+    /// W's half-widths.
+    half_widths: &'a [f64],
+    /// The residuals' covariance.
+    covariance: &'a [Vec<f64>],
+}
+
+impl Law<'_> {
+    /// The law `choice` names (a truncated Gaussian that `auto` chose but cannot be built is
+    /// replaced by the uniform, and `reason` says why): w, the Gaussian's covariance before
+    /// truncation, the law's name and the reason for it.
+    fn build(
+        &self,
+        choice: DistributionChoice,
+        asked: DistributionChoice,
+        reason: String,
+        centred: &DMatrix<f64>,
+    ) -> Result<FittedLaw, IdentifyError> {
+        Ok(match choice {
+            DistributionChoice::TruncatedGaussian => match self.truncated_gaussian() {
+                Ok((w, cov)) => (w, Some(cov), "truncated_gaussian", reason),
+                Err(e) if asked != DistributionChoice::Auto => return Err(e),
+                Err(e) => (
+                    self.uniform()?,
+                    None,
+                    "uniform",
+                    format!("auto: the truncated Gaussian fitted better but was rejected ({e}); uniform instead"),
+                ),
+            },
+            DistributionChoice::Empirical => (
+                StochasticDisturbance::new(
+                    self.set.clone(),
+                    StochasticKind::Empirical {
+                        samples: centred.transpose(),
+                    },
+                    self.key,
+                )
+                .map_err(IdentifyError::Uncertainty)?,
+                None,
+                "empirical",
+                reason,
+            ),
+            _ => (self.uniform()?, None, "uniform", reason),
+        })
+    }
+
+    /// The uniform distribution on W.
+    fn uniform(&self) -> Result<StochasticDisturbance, IdentifyError> {
+        StochasticDisturbance::new(self.set.clone(), StochasticKind::Uniform, self.key)
+            .map_err(IdentifyError::Uncertainty)
+    }
+
+    /// The truncated Gaussian on W with the residuals' variances and correlations, and its
+    /// covariance before truncation.
+    fn truncated_gaussian(&self) -> Result<(StochasticDisturbance, Vec<Vec<f64>>), IdentifyError> {
+        let (n, variances) = (self.noisy.len(), self.variances);
+        if let Some(i) = self.noisy.iter().position(|b| !*b) {
+            return Err(IdentifyError::NoiseFree { component: i });
+        }
+        let Some(s) = self.sigma.iter().copied().collect::<Option<Vec<f64>>>() else {
+            let i = self.sigma.iter().position(Option::is_none).unwrap_or(0);
+            return Err(IdentifyError::NoGaussianFit {
+                component: i,
+                variance: variances[i],
+                half_width: self.half_widths[i],
+            });
+        };
+        // Σ = diag(σ) R diag(σ) with R the residuals' correlation: the marginals match
+        // exactly on a box; correlations are approximate after truncation, which the
+        // reported second moment makes visible.
+        let cov = DMatrix::from_fn(n, n, |a, b| {
+            let r = self.covariance[a][b] / (variances[a] * variances[b]).sqrt();
+            s[a] * s[b] * if a == b { 1.0 } else { r }
+        });
+        let rows = rows_of(&cov);
+        let w = StochasticDisturbance::new(
+            self.set.clone(),
+            StochasticKind::TruncatedGaussian { covariance: cov },
+            self.key,
+        )
+        .map_err(IdentifyError::Uncertainty)?;
+        Ok((w, rows))
+    }
 }
 
 #[cfg(test)]

@@ -168,56 +168,96 @@ pub fn read_identification_csv(
         .next()
         .map(|(_, h)| h.split(',').map(str::trim).collect())
         .unwrap_or_default();
-    // Every named column once: a second `x1` would be ignored silently. Columns
-    // the reader does not use may repeat (they are ignored anyway).
-    for (j, h) in header.iter().enumerate() {
-        let used = matches!(*h, "run" | "step" | "k" | "controller")
-            || h.strip_prefix('x')
-                .or_else(|| h.strip_prefix('u'))
-                .is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()));
-        if let Some(i) = header[..j].iter().position(|g| g == h).filter(|_| used) {
-            return Err(DataError::DuplicateColumn {
-                column: (*h).to_string(),
-                first: i + 1,
-                second: j + 1,
-            });
-        }
-    }
-    let col = |name: &str| header.iter().position(|h| *h == name);
-    let missing = |column: String| DataError::MissingColumn {
-        column,
-        n,
-        m,
-        found: header.join(","),
-    };
-    let run_col = col("run").ok_or_else(|| missing("run".into()))?;
-    let step_col = col("step")
-        .or_else(|| col("k"))
-        .ok_or_else(|| missing("step".into()))?;
-    let controller_col = col("controller");
-    let xs: Vec<usize> = (1..=n)
-        .map(|i| col(&format!("x{i}")).ok_or_else(|| missing(format!("x{i}"))))
-        .collect::<Result<_, _>>()?;
-    let us: Vec<usize> = (1..=m)
-        .map(|i| col(&format!("u{i}")).ok_or_else(|| missing(format!("u{i}"))))
-        .collect::<Result<_, _>>()?;
-    for (what, prefix, count) in [("states", "x", n), ("inputs", "u", m)] {
-        let extra = format!("{prefix}{}", count + 1);
-        if col(&extra).is_some() {
-            return Err(DataError::DimensionMismatch {
-                column: extra,
-                what,
-                expected: count,
-            });
-        }
-    }
+    let columns = Columns::of(&header, n, m)?;
     let mut experiments: BTreeMap<(String, String), Experiment> = BTreeMap::new();
     let mut order: Vec<(String, String)> = Vec::new();
     for (i, raw) in lines {
-        let line = i + 1;
         if raw.trim().is_empty() {
             continue;
         }
+        columns.read_line(&header, i + 1, raw, &mut experiments, &mut order)?;
+    }
+    assemble(&experiments, &order, n, m, min_transitions)
+}
+
+/// Where the columns the reader uses are.
+struct Columns {
+    /// The `run` column.
+    run: usize,
+    /// The `step` (or `k`) column.
+    step: usize,
+    /// The `controller` column, if any.
+    controller: Option<usize>,
+    /// The columns x1..xn.
+    xs: Vec<usize>,
+    /// The columns u1..um.
+    us: Vec<usize>,
+}
+
+impl Columns {
+    /// The columns of `header` for a model of `n` states and `m` inputs.
+    fn of(header: &[&str], n: usize, m: usize) -> Result<Self, DataError> {
+        // Every named column once: a second `x1` would be ignored silently. Columns
+        // the reader does not use may repeat (they are ignored anyway).
+        for (j, h) in header.iter().enumerate() {
+            let used = matches!(*h, "run" | "step" | "k" | "controller")
+                || h.strip_prefix('x')
+                    .or_else(|| h.strip_prefix('u'))
+                    .is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()));
+            if let Some(i) = header[..j].iter().position(|g| g == h).filter(|_| used) {
+                return Err(DataError::DuplicateColumn {
+                    column: (*h).to_string(),
+                    first: i + 1,
+                    second: j + 1,
+                });
+            }
+        }
+        let col = |name: &str| header.iter().position(|h| *h == name);
+        let missing = |column: String| DataError::MissingColumn {
+            column,
+            n,
+            m,
+            found: header.join(","),
+        };
+        let run = col("run").ok_or_else(|| missing("run".into()))?;
+        let step = col("step")
+            .or_else(|| col("k"))
+            .ok_or_else(|| missing("step".into()))?;
+        let controller = col("controller");
+        let xs: Vec<usize> = (1..=n)
+            .map(|i| col(&format!("x{i}")).ok_or_else(|| missing(format!("x{i}"))))
+            .collect::<Result<_, _>>()?;
+        let us: Vec<usize> = (1..=m)
+            .map(|i| col(&format!("u{i}")).ok_or_else(|| missing(format!("u{i}"))))
+            .collect::<Result<_, _>>()?;
+        for (what, prefix, count) in [("states", "x", n), ("inputs", "u", m)] {
+            let extra = format!("{prefix}{}", count + 1);
+            if col(&extra).is_some() {
+                return Err(DataError::DimensionMismatch {
+                    column: extra,
+                    what,
+                    expected: count,
+                });
+            }
+        }
+        Ok(Self {
+            run,
+            step,
+            controller,
+            xs,
+            us,
+        })
+    }
+
+    /// Reads data line `line` (`raw`) into its experiment, which must be at this step.
+    fn read_line(
+        &self,
+        header: &[&str],
+        line: usize,
+        raw: &str,
+        experiments: &mut BTreeMap<(String, String), Experiment>,
+        order: &mut Vec<(String, String)>,
+    ) -> Result<(), DataError> {
         let fields: Vec<&str> = raw.split(',').map(str::trim).collect();
         let field = |c: usize| fields.get(c).copied().unwrap_or("");
         let bad = |c: usize, reason: String| DataError::BadValue {
@@ -246,17 +286,17 @@ pub fn read_identification_csv(
                 Err(bad(c, format!("{v} is not a finite number")))
             }
         };
-        let step: usize = field(step_col).parse().map_err(|_| {
+        let step: usize = field(self.step).parse().map_err(|_| {
             bad(
-                step_col,
-                format!("\"{}\" is not a step number", field(step_col)),
+                self.step,
+                format!("\"{}\" is not a step number", field(self.step)),
             )
         })?;
         let key = (
-            controller_col
+            self.controller
                 .map(|c| field(c).to_string())
                 .unwrap_or_default(),
-            field(run_col).to_string(),
+            field(self.run).to_string(),
         );
         let exp = experiments.entry(key.clone()).or_insert_with(|| {
             order.push(key.clone());
@@ -278,15 +318,17 @@ pub fn read_identification_csv(
                 found: step,
             });
         }
-        let x = xs
+        let x = self
+            .xs
             .iter()
             .map(|&c| number(c))
             .collect::<Result<Vec<_>, _>>()?;
-        let u = if us.iter().all(|&c| field(c).is_empty()) {
+        let u = if self.us.iter().all(|&c| field(c).is_empty()) {
             None
         } else {
             Some(
-                us.iter()
+                self.us
+                    .iter()
                     .map(|&c| number(c))
                     .collect::<Result<Vec<_>, _>>()?,
             )
@@ -294,7 +336,19 @@ pub fn read_identification_csv(
         exp.states.push(x);
         exp.inputs.push(u);
         exp.lines.push(line);
+        Ok(())
     }
+}
+
+/// The experiments, in the order they first appear, as identification data; each needs an
+/// input at every step but its last, and together at least `min_transitions` transitions.
+fn assemble(
+    experiments: &BTreeMap<(String, String), Experiment>,
+    order: &[(String, String)],
+    n: usize,
+    m: usize,
+    min_transitions: usize,
+) -> Result<IdentificationData, DataError> {
     let mut data = IdentificationData {
         states: vec![],
         inputs: vec![],
@@ -304,7 +358,7 @@ pub fn read_identification_csv(
     // values in order of appearance (the controllers of one realization share it).
     let mut realizations: BTreeMap<&str, usize> = BTreeMap::new();
     let mut transitions = 0;
-    for key in &order {
+    for key in order {
         let next = realizations.len();
         data.realization
             .push(*realizations.entry(key.1.as_str()).or_insert(next));

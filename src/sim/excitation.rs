@@ -85,7 +85,11 @@ pub enum ExcitationError {
     },
     /// The open-loop plant left every representable range: open-loop data of an unstable
     /// plant cannot identify anything.
-    #[error("experiment {run}: the state reached {magnitude:e} at step {step} (the plant is not stable in this loop, or the excitation is too strong); {}", if *.closed_loop { "lower the amplitude or the steps (the loop is closed with the model's LQR gain, which does not stabilize the plant)" } else { "lower the amplitude or the steps, or close the loop (closed-loop experiments)" })]
+    #[error("experiment {run}: the state reached {magnitude:e} at step {step} (the plant is not \
+        stable in this loop, or the excitation is too strong); {}", if *.closed_loop { "lower the \
+        amplitude or the steps (the loop is closed with the model's LQR gain, which does not \
+        stabilize the plant)" } else { "lower the amplitude or the steps, or close the loop \
+        (closed-loop experiments)" })]
     Diverged {
         /// The experiment.
         run: usize,
@@ -204,15 +208,17 @@ pub fn simulate_closed_loop(
     experiments(plant, w, u_box, x0, Some(gain), excitation, sizes)
 }
 
-fn experiments(
+/// Refuses excitation settings out of range, data too large to hold, and inputs that do not
+/// fit the plant.
+fn check_request(
     plant: &Plant,
     w: &StochasticDisturbance,
     u_box: &BoxSet,
     x0: &DVector<f64>,
     gain: Option<&DMatrix<f64>>,
     excitation: &ExcitationSettings,
-    (steps, runs, seed): (usize, usize, u64),
-) -> Result<IdentificationData, ExcitationError> {
+    (steps, runs): (usize, usize),
+) -> Result<(), ExcitationError> {
     let bad = |field, reason: String| ExcitationError::Settings { field, reason };
     if !(excitation.amplitude > 0.0 && excitation.amplitude <= 1.0) {
         return Err(bad(
@@ -277,6 +283,40 @@ fn experiments(
             });
         }
     }
+    Ok(())
+}
+
+/// One draw of the excitation's level in [-1, 1]: ±1 (PRBS), or a standard normal over 3,
+/// clipped.
+fn excitation_level(kind: ExcitationKind, rng: &mut impl Rng) -> f64 {
+    match kind {
+        ExcitationKind::Prbs => {
+            if rng.random::<bool>() {
+                1.0
+            } else {
+                -1.0
+            }
+        }
+        ExcitationKind::Gaussian => {
+            let g: f64 = StandardNormal.sample(rng);
+            (g / 3.0).clamp(-1.0, 1.0)
+        }
+    }
+}
+
+/// Runs `runs` experiments of `steps` steps, each with its own generator from `seed`: open
+/// loop about U's centre without `gain`, else u = K x plus the dither, clipped to U.
+fn experiments(
+    plant: &Plant,
+    w: &StochasticDisturbance,
+    u_box: &BoxSet,
+    x0: &DVector<f64>,
+    gain: Option<&DMatrix<f64>>,
+    excitation: &ExcitationSettings,
+    (steps, runs, seed): (usize, usize, u64),
+) -> Result<IdentificationData, ExcitationError> {
+    check_request(plant, w, u_box, x0, gain, excitation, (steps, runs))?;
+    let (n, m) = (plant.a.nrows(), plant.b.ncols());
     let centre = (u_box.lower() + u_box.upper()) * 0.5;
     let half = (u_box.upper() - u_box.lower()) * (0.5 * excitation.amplitude);
     let mut data = IdentificationData {
@@ -300,20 +340,7 @@ fn experiments(
         for k in 0..steps {
             if k % excitation.hold == 0 {
                 for i in 0..m {
-                    let z = match excitation.kind {
-                        ExcitationKind::Prbs => {
-                            if rng.random::<bool>() {
-                                1.0
-                            } else {
-                                -1.0
-                            }
-                        }
-                        ExcitationKind::Gaussian => {
-                            let g: f64 = StandardNormal.sample(&mut rng);
-                            (g / 3.0).clamp(-1.0, 1.0)
-                        }
-                    };
-                    dither[i] = z * half[i];
+                    dither[i] = excitation_level(excitation.kind, &mut rng) * half[i];
                 }
             }
             match gain {
