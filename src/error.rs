@@ -30,6 +30,9 @@ pub enum Error {
         /// Why, one per controller.
         reasons: Vec<String>,
     },
+    /// The study's shard does not split it ([`crate::sim::check_shard`]).
+    #[error("shard: {0}")]
+    Shard(#[from] crate::sim::ShardError),
     /// The study was stopped (its [`crate::sim::CancelFlag`] was set, e.g. by Ctrl-C) after
     /// `done` of its `total` realizations; nothing of it is reported.
     #[error("interrupted after {done} of {total} realizations; no output written")]
@@ -45,7 +48,7 @@ impl Error {
     /// Whether the error is the user's input (exit status 2 in the CLI) rather than a failure
     /// at run time.
     pub fn is_invalid_input(&self) -> bool {
-        matches!(self, Self::Scenario(_) | Self::Design(_))
+        matches!(self, Self::Scenario(_) | Self::Design(_) | Self::Shard(_))
     }
 }
 

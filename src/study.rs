@@ -14,7 +14,7 @@ use crate::plant::schedule_value;
 use crate::qp::{ClarabelQp, QpBackend, QpSolver, QpStatus};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{
-    monte_carlo, CancelFlag, ControllerFactory, ControllerStatistics, MismatchMonitor,
+    check_shard, monte_carlo, CancelFlag, ControllerFactory, ControllerStatistics, MismatchMonitor,
     MonteCarloOptions, MonteCarloResult, NoiseMonitor, RegionMonitor, StatsContext,
     TighteningMonitor,
 };
@@ -571,7 +571,8 @@ impl<'a> StudyBuilder<'a> {
         self
     }
 
-    /// Runs only the realizations r with r mod `count` = `index` ([`MonteCarloOptions::shard`]).
+    /// Runs only the realizations r with r mod `count` = `index` ([`MonteCarloOptions::shard`]);
+    /// [`Self::run`] refuses a shard that does not split the study ([`Error::Shard`]).
     pub fn shard(mut self, index: usize, count: usize) -> Self {
         self.options.shard = Some((index, count));
         self
@@ -622,6 +623,9 @@ impl<'a> StudyBuilder<'a> {
     pub fn run(self) -> Result<Study, Error> {
         let scenario = self.scenario;
         let (backend, options, progress) = (self.backend, &self.options, self.progress);
+        if let Some((index, count)) = options.shard {
+            check_shard(index, count, scenario.simulation.runs)?;
+        }
         let (designs, skipped) = self.design()?;
         if self.named && !skipped.is_empty() && !options.allow_skip {
             return Err(Error::NotRun {
@@ -695,7 +699,9 @@ impl std::fmt::Display for UnreachableSetpoint {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "simulation.reference[{}].value = {} is not the output of any steady state inside the constraints (the steady states' outputs reach {} .. {}, each output on its own): the controllers settle at an admissible one, with an offset",
+            "simulation.reference[{}].value = {} is not the output of any steady state inside the \
+                constraints (the steady states' outputs reach {} .. {}, each output on its own): \
+                the controllers settle at an admissible one, with an offset",
             self.entry,
             Nums(&self.value),
             Nums(&self.lower),

@@ -110,3 +110,42 @@ fn recursion_scenario_runs_the_three_variants() {
     assert_eq!(st("dsrmpc_first_step").infeasible_steps, 0);
     assert!(st("dsrmpc_first_step").mean_cost < st("dsrmpc_recursive").mean_cost);
 }
+
+/// A shard that does not split the study is refused by the library as by both front ends
+/// (once, (5, 2) ran no realization and gave an empty study without an error).
+#[test]
+fn a_shard_that_does_not_split_the_study_is_refused() {
+    use dsmpc::sim::ShardError;
+    let mut scenario = Scenario::default_dcdc().expect("embedded scenario");
+    scenario.simulation.runs = 2;
+    let cases = [
+        ((5, 2), ShardError::Index { index: 5, count: 2 }),
+        ((0, 0), ShardError::Index { index: 0, count: 0 }),
+        ((2, 3), ShardError::TooMany { count: 3, runs: 2 }),
+    ];
+    for ((index, count), expected) in cases {
+        let e = dsmpc::study::Study::builder(&scenario)
+            .shard(index, count)
+            .run()
+            .err()
+            .unwrap_or_else(|| panic!("shard ({index}, {count}) was accepted"));
+        assert_eq!(
+            e,
+            dsmpc::Error::Shard(expected.clone()),
+            "({index}, {count})"
+        );
+        assert!(e.is_invalid_input());
+        assert_eq!(e.to_string(), format!("shard: {expected}"));
+    }
+    assert_eq!(
+        ShardError::TooMany { count: 3, runs: 2 }.to_string(),
+        "N = 3 shards exceed the 2 realizations: shard 2 would be empty (N <= runs)"
+    );
+    // Every shard of a split study runs.
+    let study = dsmpc::study::Study::builder(&scenario)
+        .controllers(&[dsmpc::controller::ControllerKind::Nominal])
+        .shard(1, 2)
+        .run()
+        .expect("shard 1/2 of 2");
+    assert_eq!(study.result.runs_done, 1);
+}

@@ -114,6 +114,9 @@ fn library_error(py: Python<'_>, e: &dsmpc::Error) -> PyErr {
         dsmpc::Error::Interrupted { .. } => {
             pyo3::exceptions::PyKeyboardInterrupt::new_err(e.to_string())
         }
+        dsmpc::Error::Shard(_) => {
+            dsmpc_error(py, "ScenarioError", e.to_string(), Some("shard".into()))
+        }
         // The library's error enums are non-exhaustive: a kind added later is still an error
         // with its message.
         other => dsmpc_error(py, "DsmpcError", other.to_string(), None),
@@ -1111,14 +1114,15 @@ fn run_study<'py>(
     ))
 }
 
-/// `shard` = (I, N) as `run --shard I/N` takes it: 0 ≤ I < N ≤ runs.
+/// `shard` = (I, N) as `run --shard I/N` takes it: 0 ≤ I < N ≤ runs
+/// ([`dsmpc::sim::check_shard`], the expected form in Python's words).
 fn check_shard(py: Python<'_>, (i, n): (usize, usize), runs: usize) -> PyResult<()> {
-    let why = if n == 0 || i >= n {
-        format!("expected (I, N) with 0 <= I < N, got ({i}, {n})")
-    } else if n > runs {
-        format!("N = {n} shards exceed the {runs} realizations: shard {runs} would be empty (N <= runs)")
-    } else {
-        return Ok(());
+    let why = match dsmpc::sim::check_shard(i, n, runs) {
+        Ok(()) => return Ok(()),
+        Err(dsmpc::sim::ShardError::Index { .. }) => {
+            format!("expected (I, N) with 0 <= I < N, got ({i}, {n})")
+        }
+        Err(e) => e.to_string(),
     };
     Err(dsmpc_error(
         py,

@@ -134,3 +134,20 @@ def test_the_parallel_example_runs() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "merged summary equals the unsplit one: True" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    ("shard", "why"),
+    [
+        ((5, 2), "expected (I, N) with 0 <= I < N, got (5, 2)"),
+        ((0, 0), "expected (I, N) with 0 <= I < N, got (0, 0)"),
+        ((0, 10), "N = 10 shards exceed the 9 realizations: shard 9 would be empty (N <= runs)"),
+    ],
+)
+def test_a_shard_that_does_not_split_the_study_is_refused(
+    scenario: dsmpc.Scenario, shard: tuple[int, int], why: str
+) -> None:
+    with pytest.raises(dsmpc.ScenarioError) as e:
+        dsmpc.run_study(scenario, shard=shard, **ARGS)
+    assert str(e.value) == f"shard: {why}"
+    assert e.value.key == "shard"

@@ -80,18 +80,12 @@ fn parse_shard(s: &str, runs: usize) -> anyhow::Result<(usize, usize)> {
     let (i, n) = s.split_once('/').ok_or_else(bad)?;
     let i: usize = i.trim().parse().map_err(|_| bad())?;
     let n: usize = n.trim().parse().map_err(|_| bad())?;
-    if n == 0 || i >= n {
-        return Err(bad());
+    match dsmpc::sim::check_shard(i, n, runs) {
+        Ok(()) => Ok((i, n)),
+        // The library's words for the form are (I, N); the command line's are I/N.
+        Err(dsmpc::sim::ShardError::Index { .. }) => Err(bad()),
+        Err(e) => Err(invalid("--shard", e.to_string())),
     }
-    if n > runs {
-        return Err(invalid(
-            "--shard",
-            format!(
-                "N = {n} shards exceed the {runs} realizations: shard {runs} would be empty (N <= runs)"
-            ),
-        ));
-    }
-    Ok((i, n))
 }
 
 /// The file beside summary.json with the figures' frame (everything but the realizations and
@@ -298,7 +292,9 @@ fn warn_assumptions_failed(study: &Study) {
                 .position(|&r| r == worst)
                 .unwrap_or(0);
             eprintln!(
-                "warning: {name}: the true mismatch d_k left D in up to {:.1} % of the realizations (first at step {}, largest excursion {}); guarantees that assume d_k ∈ D are conditional here (summary.json: d_outside_rate, d_max_excursion)",
+                "warning: {name}: the true mismatch d_k left D in up to {:.1} % of the realizations \
+                    (first at step {}, largest excursion {}); guarantees that assume d_k ∈ D are \
+                    conditional here (summary.json: d_outside_rate, d_max_excursion)",
                 100.0 * worst,
                 st.d_outside_rate.iter().position(|&r| r > 0.0).unwrap_or(k),
                 dsmpc::display::Num(st.d_max_excursion)
@@ -310,7 +306,10 @@ fn warn_assumptions_failed(study: &Study) {
         let worst = st.region_outside_rate.iter().copied().fold(0.0, f64::max);
         if worst > 0.0 {
             eprintln!(
-                "warning: {name}: (x_k, u_k) left the operating region D was derived over in up to {:.1} % of the realizations per step (first at step {}, largest excursion {}); D does not bound the mismatch there, so guarantees that assume d_k ∈ D are conditional (summary.json: region_outside_rate, region_max_excursion)",
+                "warning: {name}: (x_k, u_k) left the operating region D was derived over in up to \
+                    {:.1} % of the realizations per step (first at step {}, largest excursion {}); \
+                    D does not bound the mismatch there, so guarantees that assume d_k ∈ D are \
+                    conditional (summary.json: region_outside_rate, region_max_excursion)",
                 100.0 * worst,
                 st.region_outside_rate.iter().position(|&r| r > 0.0).unwrap_or(0),
                 dsmpc::display::Num(st.region_max_excursion)
@@ -322,7 +321,10 @@ fn warn_assumptions_failed(study: &Study) {
         let worst = st.w_outside_rate.iter().copied().fold(0.0, f64::max);
         if worst > 0.0 {
             eprintln!(
-                "warning: the plant's noise ([plant.noise]) left the model's W in up to {:.1} % of the realizations per step (largest excursion {}); guarantees that assume w_k ∈ W are conditional here (summary.json: w_outside_rate, w_max_excursion; first controller {name})",
+                "warning: the plant's noise ([plant.noise]) left the model's W in up to {:.1} % of \
+                    the realizations per step (largest excursion {}); guarantees that assume w_k ∈ \
+                    W are conditional here (summary.json: w_outside_rate, w_max_excursion; first \
+                    controller {name})",
                 100.0 * worst,
                 dsmpc::display::Num(st.w_max_excursion)
             );

@@ -17,8 +17,8 @@ pub use excitation::{
 };
 pub use monitor::{NoiseMonitor, TighteningMonitor};
 pub use monte_carlo::{
-    disturbance_sequence, monte_carlo, realization_rng, shard_share, CancelFlag, ControllerFactory,
-    MonteCarloOptions, MonteCarloResult,
+    check_shard, disturbance_sequence, monte_carlo, realization_rng, shard_share, CancelFlag,
+    ControllerFactory, MonteCarloOptions, MonteCarloResult, ShardError,
 };
 pub use statistics::{
     output_scales, ControllerAccumulator, ControllerStatistics, MismatchMonitor, RegionMonitor,

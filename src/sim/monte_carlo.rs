@@ -84,7 +84,9 @@ pub struct MonteCarloOptions {
     /// Realizations with index below this are kept whole (for trajectories.csv and figures);
     /// all others only enter the streaming statistics.
     pub keep: usize,
-    /// Run only realizations r with r mod count = index: `(index, count)`.
+    /// Run only realizations r with r mod count = index: `(index, count)`, with
+    /// 0 ≤ index < count ≤ runs ([`check_shard`]; [`crate::study::StudyBuilder::run`] refuses
+    /// any other shard, [`monte_carlo`] runs no realization of it).
     pub shard: Option<(usize, usize)>,
     /// Stops the study when set: the result then says [`MonteCarloResult::interrupted`].
     pub cancel: Option<CancelFlag>,
@@ -122,6 +124,43 @@ pub struct MonteCarloResult {
     pub runs_done: usize,
     /// Realizations the study or shard had to run: [`shard_share`].
     pub runs_expected: usize,
+}
+
+/// A shard (I, N) that does not split a study: [`check_shard`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ShardError {
+    /// Not 0 ≤ I < N. The front ends word the expected form in their own syntax (`I/N` on
+    /// the command line, `(I, N)` in Python).
+    #[error("expected 0 <= I < N, got ({index}, {count})")]
+    Index {
+        /// I.
+        index: usize,
+        /// N.
+        count: usize,
+    },
+    /// More shards than realizations: some shard would run none, and its part of the study
+    /// would be empty.
+    #[error(
+        "N = {count} shards exceed the {runs} realizations: shard {runs} would be empty (N <= runs)"
+    )]
+    TooMany {
+        /// N.
+        count: usize,
+        /// The study's realizations.
+        runs: usize,
+    },
+}
+
+/// Checks shard `index` of `count` for a study of `runs` realizations: 0 ≤ index < count ≤
+/// runs, so that every shard runs at least one realization.
+pub fn check_shard(index: usize, count: usize, runs: usize) -> Result<(), ShardError> {
+    if count == 0 || index >= count {
+        return Err(ShardError::Index { index, count });
+    }
+    if count > runs {
+        return Err(ShardError::TooMany { count, runs });
+    }
+    Ok(())
 }
 
 /// The number of realizations of shard `index` of `count` among `runs`: those r < runs with
