@@ -85,6 +85,7 @@ pub fn controller_json(d: &TrackingDesign) -> Value {
         "qp": qp_json(d),
         "design_seconds": serde_json::to_value(&d.timings).unwrap_or(Value::Null),
         "lp": serde_json::to_value(d.timings.lp).unwrap_or(Value::Null),
+        "guarantees": serde_json::to_value(d.guarantees()).unwrap_or(Value::Null),
     });
     if let Some(e) = &d.rpi {
         v["rpi"] = rpi_json(e);
@@ -517,6 +518,7 @@ fn push_other_design_text(s: &mut String, scenario: &Scenario, d: &TrackingDesig
     }
     s.push_str(&recursion_text(d, &w_premise_text(scenario)));
     s.push_str(&region_text(d));
+    s.push_str(&guarantees_text(d));
     let _ = writeln!(
         s,
         "terminal set: N* = {}, {} rows; QP: {} variables, {} rows",
@@ -754,7 +756,10 @@ fn push_uncertainty_text(s: &mut String, scenario: &Scenario) {
     if let Some(eps) = pr.w.outside_probability() {
         let _ = writeln!(
             s,
-            "W from data: P[w outside W] <= eps_W = {eps:.3e} (uncertainty.stochastic.outside_probability); the promises for every w in W (robust tube MPC's constraints, recursive feasibility) hold with probability >= 1 - T*eps_W = {:.4} per run of T = {} steps (union bound)",
+            "W from data: P[w outside W] <= eps_W = {eps:.3e} \
+                (uncertainty.stochastic.outside_probability); the promises for every w in W (robust \
+                tube MPC's constraints, recursive feasibility) hold with probability >= 1 - T*eps_W \
+                = {:.4} per run of T = {} steps (union bound)",
             pr.w.inside_probability(scenario.simulation.steps),
             scenario.simulation.steps
         );
@@ -803,7 +808,11 @@ fn push_tubes_text(
     if t.source == crate::uncertainty::TighteningSource::Blocks {
         let _ = writeln!(
             s,
-            "method: blocks of the {} measured samples of w (uncertainty.stochastic.tightening = \"blocks\"): step i's eta_w is an order statistic of floor({}/i) sums over disjoint blocks, an upper bound of the true quantile with confidence 1 - beta per row and step, beta = {:e}, for any law of independent w; steps 1..={} from the blocks (step 1 discards {:?} per row), later ones add the sure bound over W",
+            "method: blocks of the {} measured samples of w (uncertainty.stochastic.tightening = \
+                \"blocks\"): step i's eta_w is an order statistic of floor({}/i) sums over disjoint \
+                blocks, an upper bound of the true quantile with confidence 1 - beta per row and \
+                step, beta = {:e}, for any law of independent w; steps 1..={} from the blocks (step \
+                1 discards {:?} per row), later ones add the sure bound over W",
             t.samples, t.samples, pr.controller.tightening.beta, t.sampled_steps, t.discarded
         );
     } else {
@@ -898,6 +907,38 @@ fn state_rows_text(pr: &crate::design::Problem) -> String {
         })
         .collect::<Vec<_>>()
         .join("; ")
+}
+
+/// The promises the controller's family declares ([`crate::controller::Guarantee`]), one
+/// line: what `dsmpc verify` tests.
+fn guarantees_text(d: &TrackingDesign) -> String {
+    use crate::controller::{Coverage, Guarantee};
+    let covers = |c: Coverage| match c {
+        Coverage::MismatchAndNoise => "for every d in D and w in W",
+        Coverage::NoiseOnly => "for w in W when D = {0}",
+    };
+    let items: Vec<String> = d
+        .guarantees()
+        .iter()
+        .map(|g| match *g {
+            Guarantee::RobustStateConstraints => {
+                "robust state constraints for every d in D and w in W".to_string()
+            }
+            Guarantee::ChanceConstraints { covers: c } => {
+                format!("chance constraints {}", covers(c))
+            }
+            Guarantee::RecursiveFeasibility { covers: c } => {
+                format!("recursive feasibility {}", covers(c))
+            }
+        })
+        .collect();
+    if items.is_empty() {
+        return "guarantees: none declared\n".into();
+    }
+    format!(
+        "guarantees (dsmpc verify tests each): {}\n",
+        items.join("; ")
+    )
 }
 
 /// What the design guarantees about the operating region of D, one line (empty without one).
