@@ -130,7 +130,9 @@ pub(crate) fn offset(key: &str, bound: f64, norm: f64, what: &str) -> Result<(),
         return Err(invalid(
             key,
             format!(
-                "{} puts the constraint's boundary {} from the origin, beyond {}: products with it overflow in the design, and a bound this far out constrains nothing representable; remove the row, or rescale the {what}",
+                "{} puts the constraint's boundary {} from the origin, beyond {}: products with it \
+                    overflow in the design, and a bound this far out constrains nothing \
+                    representable; remove the row, or rescale the {what}",
                 Num(bound),
                 Num(distance),
                 Num(MAX_CONSTRAINT_OFFSET)

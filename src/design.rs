@@ -62,7 +62,10 @@ pub enum DesignError {
         detail: String,
     },
     /// `feedback = "min_tightening"` found no gain whose tube leaves room in every constraint.
-    #[error("{key} = \"min_tightening\": no stabilizing gain with ρ(A + BK) <= {} keeps the tube inside the constraints: the best one found, K = {gain}, has a tightening ratio of {} >= 1 (support of E or KE over the bound); robust tube MPC is not applicable with this D ⊕ W", Num(*.rho_cap), Num(*.ratio))]
+    #[error("{key} = \"min_tightening\": no stabilizing gain with ρ(A + BK) <= {} keeps the tube \
+        inside the constraints: the best one found, K = {gain}, has a tightening ratio of {} >= 1 \
+        (support of E or KE over the bound); robust tube MPC is not applicable with this D ⊕ \
+        W", Num(*.rho_cap), Num(*.ratio))]
     TubeDoesNotFit {
         /// The setting.
         key: String,

@@ -40,7 +40,9 @@ pub enum ModelError {
         what: String,
     },
     /// (A, B) has an uncontrollable mode on or outside the unit circle.
-    #[error("model.A, model.B: the pair (A, B) is not stabilizable: for the eigenvalue λ = {} of A, [A − λI, B] has rank < n to working precision (its n-th singular value is {:.3e} times its largest, below 1e-8){}", complex(*.re, *.im), *.relative_singular_value, SCALE_ADVICE)]
+    #[error("model.A, model.B: the pair (A, B) is not stabilizable: for the eigenvalue λ = {} of A, \
+        [A − λI, B] has rank < n to working precision (its n-th singular value is {:.3e} times its \
+        largest, below 1e-8){}", complex(*.re, *.im), *.relative_singular_value, SCALE_ADVICE)]
     NotStabilizable {
         /// Real part of the eigenvalue at which the PBH test fails.
         re: f64,
@@ -50,7 +52,9 @@ pub enum ModelError {
         relative_singular_value: f64,
     },
     /// The target calculator (7) has no unique solution.
-    #[error("model.C, model.D: rank condition of the target calculator (7) fails: rank [A-I B; C D] = {rank}, needs n + p = {needed} and p <= m (p = {p} outputs, m = {m} inputs){}", if *.badly_scaled { BADLY_SCALED } else { "" })]
+    #[error("model.C, model.D: rank condition of the target calculator (7) fails: rank [A-I B; C D] \
+        = {rank}, needs n + p = {needed} and p <= m (p = {p} outputs, m = {m} \
+        inputs){}", if *.badly_scaled { BADLY_SCALED } else { "" })]
     RankCondition {
         /// Rank found.
         rank: usize,
@@ -70,7 +74,10 @@ pub enum ModelError {
 const SCALE_ADVICE: &str = "; if the entries of A and B span many orders of magnitude, rescale the states and inputs (x' = T x, u' = S u) so that they are of comparable size";
 
 /// Said when the rank is full after equilibration.
-const BADLY_SCALED: &str = "; after scaling its rows and columns it has full rank, so the data is badly scaled rather than singular: the entries of A, B, C and D span too many orders of magnitude for double precision in these units — rescale the states and inputs (x' = T x, u' = S u) so that they are of comparable size";
+const BADLY_SCALED: &str = "; after scaling its rows and columns it has full rank, so the data is \
+    badly scaled rather than singular: the entries of A, B, C and D span too many orders of \
+    magnitude for double precision in these units — rescale the states and inputs (x' = T x, u' = S \
+    u) so that they are of comparable size";
 
 fn complex(re: f64, im: f64) -> String {
     if im == 0.0 {

@@ -392,7 +392,10 @@ fn check_estimator(e: &EstimatorSettings) -> Result<(), InputError> {
                     return Err(invalid(
                         "controller.estimator",
                         format!(
-                            "disturbance_variance / measurement_variance = {} / {} = {} must lie in [1e-100, 1e100]; the Kalman gain reaches its limit to double precision well inside that range, and beyond it the Riccati iterates lose all digits",
+                            "disturbance_variance / measurement_variance = {} / {} = {} must lie in \
+                                [1e-100, 1e100]; the Kalman gain reaches its limit to double \
+                                precision well inside that range, and beyond it the Riccati \
+                                iterates lose all digits",
                             Num(*dv),
                             Num(*mv),
                             Num(ratio)
@@ -676,7 +679,10 @@ impl Constraints {
                 } else {
                     invalid(
                         "uncertainty.deterministic.from_mismatch.state_lower",
-                        "the operating region D is derived over (state_lower .. state_upper), which the controllers keep the state in, has no point in common with the state constraints: D holds nowhere the constraints allow; widen the region or move it over the constraints",
+                        "the operating region D is derived over (state_lower .. state_upper), which \
+                            the controllers keep the state in, has no point in common with the \
+                            state constraints: D holds nowhere the constraints allow; widen the \
+                            region or move it over the constraints",
                     )
                 });
             }

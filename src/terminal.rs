@@ -62,7 +62,9 @@ pub enum TerminalError {
         reason: String,
     },
     /// The tightened steady-state constraint does not contain the origin in its interior.
-    #[error("{key}: the tightening leaves no margin for steady states: {} - {:.4} = {:.4} <= 0 (the λ-scaled steady-state set needs the origin inside the tightened constraints)", Num(*.bound), Num(*.tightening), Num(*.margin))]
+    #[error("{key}: the tightening leaves no margin for steady states: {} - {:.4} = {:.4} <= 0 (the \
+        λ-scaled steady-state set needs the origin inside the tightened \
+        constraints)", Num(*.bound), Num(*.tightening), Num(*.margin))]
     NoSteadyStateMargin {
         /// The constraint's key.
         key: String,

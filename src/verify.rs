@@ -530,7 +530,9 @@ pub fn verify_cancellable(
         return Err(crate::scenario::ScenarioError::Invalid {
             key: "simulation.runs (or --runs)".into(),
             reason: format!(
-                "{} realizations cannot test the chance constraints: even a violation at every step of every realization would be consistent with epsilon = {} at the level {VERIFY_DELTA} over {} steps and {} rows; use at least {need}",
+                "{} realizations cannot test the chance constraints: even a violation at every step \
+                    of every realization would be consistent with epsilon = {} at the level \
+                    {VERIFY_DELTA} over {} steps and {} rows; use at least {need}",
                 scenario.simulation.runs,
                 chance_eps.iter().copied().fold(0.0f64, f64::max),
                 scenario.simulation.steps,

@@ -441,21 +441,29 @@ pub(super) fn build_estimator(problem: &Problem) -> Result<Estimator, DesignErro
             let mv = measurement_variance.map_or(md, |v| vec![v; n]);
             let largest = |v: &[f64]| v.iter().copied().fold(0.0f64, f64::max);
             Estimator::Kalman(
-                KalmanEstimator::new_diagonal(model.a(), model.b(), problem.w.second_moment(), &dv, &mv)
-                    .map_err(|e| DesignError::Linalg {
-                        context: format!(
-                            "controller.estimator: Kalman gains of the estimator (21) for disturbance_variance = {} and measurement_variance = {} (largest per state{}) against E[ww'] (largest entry {})",
-                            Num(largest(&dv)),
-                            Num(largest(&mv)),
-                            if disturbance_variance.is_none() || measurement_variance.is_none() {
-                                "; omitted ones scaled to W's half-widths"
-                            } else {
-                                ""
-                            },
-                            Num(problem.w.second_moment().amax())
-                        ),
-                        cause: e,
-                    })?,
+                KalmanEstimator::new_diagonal(
+                    model.a(),
+                    model.b(),
+                    problem.w.second_moment(),
+                    &dv,
+                    &mv,
+                )
+                .map_err(|e| DesignError::Linalg {
+                    context: format!(
+                        "controller.estimator: Kalman gains of the estimator (21) for \
+                                disturbance_variance = {} and measurement_variance = {} (largest \
+                                per state{}) against E[ww'] (largest entry {})",
+                        Num(largest(&dv)),
+                        Num(largest(&mv)),
+                        if disturbance_variance.is_none() || measurement_variance.is_none() {
+                            "; omitted ones scaled to W's half-widths"
+                        } else {
+                            ""
+                        },
+                        Num(problem.w.second_moment().amax())
+                    ),
+                    cause: e,
+                })?,
             )
         }
         EstimatorSettings::Filter { lambda } => {

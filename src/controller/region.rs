@@ -42,13 +42,19 @@ impl RegionEnforcement {
         match self {
             Self::NoRegion => "D was not derived over a region",
             Self::Enforced => {
-                "the region's rows are hard rows of the OCP tightened for D + W, and the OCP is recursively feasible: x_k stays in the region at every step for every d in D, w in W (from a feasible start)"
+                "the region's rows are hard rows of the OCP tightened for D + W, and the OCP is \
+                    recursively feasible: x_k stays in the region at every step for every d in D, w \
+                    in W (from a feasible start)"
             }
             Self::EnforcedAtFeasibleSteps => {
-                "the region's rows are hard rows of the OCP tightened for D + W: x_(k+1) is in the region for every d in D, w in W after every feasible step; fallback steps may leave it (monitored: region_outside_rate)"
+                "the region's rows are hard rows of the OCP tightened for D + W: x_(k+1) is in the \
+                    region for every d in D, w in W after every feasible step; fallback steps may \
+                    leave it (monitored: region_outside_rate)"
             }
             Self::Monitored => {
-                "this controller does not tighten for D (stochastic MPC: W alone; nominal MPC: not at all; a user's family: its own back-offs): x_k in the region is monitored (region_outside_rate), not enforced"
+                "this controller does not tighten for D (stochastic MPC: W alone; nominal MPC: not \
+                    at all; a user's family: its own back-offs): x_k in the region is monitored \
+                    (region_outside_rate), not enforced"
             }
         }
     }

@@ -78,7 +78,11 @@ pub enum IdentifyError {
         parameters: usize,
     },
     /// The data do not determine a row's parameters.
-    #[error("the regression of x{}⁺ is rank-deficient (smallest/largest eigenvalue of the scaled normal matrix {ratio:.1e}): in the data {direction} (regressors scaled to unit RMS), so the excitation does not separate them; excite more (another signal, a larger amplitude or a longer hold) or fix entries (free_delta_a, free_delta_b; --fix). A ridge makes the fit possible but biases it, and the intervals then need not cover the truth", row + 1)]
+    #[error("the regression of x{}⁺ is rank-deficient (smallest/largest eigenvalue of the scaled \
+        normal matrix {ratio:.1e}): in the data {direction} (regressors scaled to unit RMS), so the \
+        excitation does not separate them; excite more (another signal, a larger amplitude or a \
+        longer hold) or fix entries (free_delta_a, free_delta_b; --fix). A ridge makes the fit \
+        possible but biases it, and the intervals then need not cover the truth", row + 1)]
     RankDeficient {
         /// The state row (0-based).
         row: usize,
@@ -88,7 +92,9 @@ pub enum IdentifyError {
         ratio: f64,
     },
     /// A regressor does not vary in the data, so its parameter cannot be fitted.
-    #[error("the regression of x{}⁺ cannot fit {parameter}: {regressor} does not vary{within} in the data{}; excite {regressor} or fix {parameter} at 0 (free_delta_a, free_delta_b; --fix)", row + 1, if *absorbed { ", so the offset absorbs it" } else { "" })]
+    #[error("the regression of x{}⁺ cannot fit {parameter}: {regressor} does not vary{within} in the \
+        data{}; excite {regressor} or fix {parameter} at 0 (free_delta_a, free_delta_b; \
+        --fix)", row + 1, if *absorbed { ", so the offset absorbs it" } else { "" })]
     Unexcited {
         /// The state row (0-based).
         row: usize,
@@ -111,7 +117,9 @@ pub enum IdentifyError {
     #[error("no component of the residuals shows noise (all are at rounding level): the data are those of a noise-free system, and no W can be fitted")]
     NoNoise,
     /// The residuals of a component are flatter than any truncated Gaussian on the support.
-    #[error("no Gaussian truncated to ±{half_width:e} has the variance {variance:e} of the residuals of x{} (they are at least as flat as a uniform); choose the uniform or the empirical distribution", component + 1)]
+    #[error("no Gaussian truncated to ±{half_width:e} has the variance {variance:e} of the residuals \
+        of x{} (they are at least as flat as a uniform); choose the uniform or the empirical \
+        distribution", component + 1)]
     NoGaussianFit {
         /// The component (0-based).
         component: usize,
@@ -523,7 +531,11 @@ fn clustering(
         by => {
             if by == ClusterBy::Realization {
                 cluster_warnings.push(
-                    "the data hold a single realization of w, too few clusters for cluster-robust standard errors: the rows that share one draw of w (realization, step) are clustered instead, which assumes w independent over time (the whiteness test checks it)".to_string(),
+                    "the data hold a single realization of w, too few clusters for cluster-robust \
+                        standard errors: the rows that share one draw of w (realization, step) are \
+                        clustered instead, which assumes w independent over time (the whiteness \
+                        test checks it)"
+                        .to_string(),
                 );
             }
             let (ids, g) = dense_ids(&draw_keys);
@@ -538,13 +550,17 @@ fn clustering(
     }
     if cluster_by == ClusterBy::Realization && clusters < 10 {
         cluster_warnings.push(format!(
-            "only {clusters} realizations: the cluster-robust intervals use t with {} degrees of freedom and are wide; if w is independent over time (the whiteness test), --clusters draw (clusters = draws of w) narrows them validly",
+            "only {clusters} realizations: the cluster-robust intervals use t with {} degrees of \
+                freedom and are wide; if w is independent over time (the whiteness test), \
+                --clusters draw (clusters = draws of w) narrows them validly",
             clusters - 1
         ));
     }
     if cluster_by == ClusterBy::Independent && realizations < run_count(run) {
         cluster_warnings.push(format!(
-            "the rows are taken as independent (clusters = independent), but {} experiments share {realizations} realizations of w: their errors are the same, and the intervals are too narrow; cluster by realization",
+            "the rows are taken as independent (clusters = independent), but {} experiments share \
+                {realizations} realizations of w: their errors are the same, and the intervals are \
+                too narrow; cluster by realization",
             run_count(run)
         ));
     }

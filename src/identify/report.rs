@@ -275,7 +275,9 @@ fn warnings(
     warnings.extend(prep.cluster_warnings.iter().cloned());
     if settings.ridge > 0.0 {
         warnings.push(format!(
-            "a ridge ({}) biases the estimates toward 0 and the intervals are centred on the biased estimates: D need not contain the true d; check the fraction of residuals outside D + W, or fix entries instead",
+            "a ridge ({}) biases the estimates toward 0 and the intervals are centred on the biased \
+                estimates: D need not contain the true d; check the fraction of residuals outside D \
+                + W, or fix entries instead",
             Num(settings.ridge)
         ));
     }
@@ -288,7 +290,9 @@ fn row_warnings(stats: &ResidualStatistics, conditioning: &[f64]) -> Vec<String>
     for (i, &ratio) in conditioning.iter().enumerate() {
         if stats.mean_significant[i] {
             warnings.push(format!(
-                "the residuals of x{} have mean {:.3e}, {:.1} standard errors from 0, and no offset is fitted on that row: the mismatch has a constant part (fit offsets); W is centred, which moves that part out of both D and W",
+                "the residuals of x{} have mean {:.3e}, {:.1} standard errors from 0, and no offset \
+                    is fitted on that row: the mismatch has a constant part (fit offsets); W is \
+                    centred, which moves that part out of both D and W",
                 i + 1,
                 stats.mean[i],
                 stats.mean[i].abs() / stats.mean_std_error[i]
@@ -297,7 +301,10 @@ fn row_warnings(stats: &ResidualStatistics, conditioning: &[f64]) -> Vec<String>
         let wt = &stats.whiteness[i];
         if !wt.white {
             warnings.push(format!(
-                "the residuals of x{} are correlated (Ljung-Box Q = {:.1} > {:.1}, the χ² quantile at {} for {} lags): the mismatch is not of the fitted form (an entry fixed that is not 0, a nonlinearity, a slowly varying disturbance), or w is not independent over time",
+                "the residuals of x{} are correlated (Ljung-Box Q = {:.1} > {:.1}, the χ² quantile \
+                    at {} for {} lags): the mismatch is not of the fitted form (an entry fixed that \
+                    is not 0, a nonlinearity, a slowly varying disturbance), or w is not \
+                    independent over time",
                 i + 1,
                 wt.ljung_box,
                 wt.critical,
@@ -336,7 +343,9 @@ fn w_warnings(wrep: &WFitReport, warnings: &mut Vec<String>) {
 
     if wrep.second_moment_error > 0.1 {
         warnings.push(format!(
-            "the {} distribution's E[ww'] differs from the residuals' variance by up to {:.1} % on the diagonal (the support's extent, set by the largest residuals, decides a uniform's variance): compare the other distributions (--distribution)",
+            "the {} distribution's E[ww'] differs from the residuals' variance by up to {:.1} % on \
+                the diagonal (the support's extent, set by the largest residuals, decides a \
+                uniform's variance): compare the other distributions (--distribution)",
             wrep.distribution,
             100.0 * wrep.second_moment_error
         ));
@@ -357,7 +366,10 @@ fn lag_warnings(lags: usize, stats: &ResidualStatistics, warnings: &mut Vec<Stri
         .collect();
     if !untested.is_empty() {
         warnings.push(format!(
-            "the residuals of x{untested:?} are not tested for whiteness: per-run offsets leave experiments of two transitions no information on correlation over time (their two residuals are e and -e), and the longer experiments hold fewer than {} pairs at lag 1; record longer experiments",
+            "the residuals of x{untested:?} are not tested for whiteness: per-run offsets leave \
+                experiments of two transitions no information on correlation over time (their two \
+                residuals are e and -e), and the longer experiments hold fewer than {} pairs at lag \
+                1; record longer experiments",
             MIN_LAG_PAIRS
         ));
     }

@@ -238,7 +238,9 @@ fn inputs_within_region(c: &Constraints, region: &BoxSet) -> Result<(), Scenario
             return Err(invalid(
                 key,
                 format!(
-                    "U reaches u{} in [{}, {}], beyond the region's [{}, {}]: D bounds the mismatch only for the region's inputs, and the controller may apply any input of U; widen the region (and D with it) or tighten constraints.input",
+                    "U reaches u{} in [{}, {}], beyond the region's [{}, {}]: D bounds the mismatch \
+                        only for the region's inputs, and the controller may apply any input of U; \
+                        widen the region (and D with it) or tighten constraints.input",
                     i + 1,
                     Num(lo),
                     Num(hi),
@@ -349,7 +351,9 @@ pub(super) fn x0(
             return Err(invalid(
                 "simulation.x0",
                 format!(
-                    "x0[{i}] = {} lies outside the operating region [{}, {}] over which D was derived (uncertainty.deterministic.from_mismatch): D does not bound the mismatch at the start; move x0 into the region or widen it",
+                    "x0[{i}] = {} lies outside the operating region [{}, {}] over which D was \
+                        derived (uncertainty.deterministic.from_mismatch): D does not bound the \
+                        mismatch at the start; move x0 into the region or widen it",
                     Num(x0[i]),
                     Num(r.lower()[i]),
                     Num(r.upper()[i])

@@ -686,7 +686,9 @@ mod tests {
 
     #[test]
     fn names_nested_keys() {
-        let text = "name = \"x\"\n[model]\nA = [[1.0, 2.0], [3.0, \"q\"]]\n\n[uncertainty.stochastic]\ndistribution = \"u\"\n\n[[constraints.state]]\nh = [1.0]\n\n[[constraints.state]]\nepsilon = 7\n\n[controller]\nestimator = { kind = \"k\" }\n";
+        let text = "name = \"x\"\n[model]\nA = [[1.0, 2.0], [3.0, \
+            \"q\"]]\n\n[uncertainty.stochastic]\ndistribution = \"u\"\n\n[[constraints.state]]\nh = \
+            [1.0]\n\n[[constraints.state]]\nepsilon = 7\n\n[controller]\nestimator = { kind = \"k\" }\n";
         assert_eq!(at(text, "\"q\"", false).as_deref(), Some("model.A[1][1]"));
         assert_eq!(
             at(text, "\"u\"", false).as_deref(),

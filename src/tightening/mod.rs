@@ -124,7 +124,9 @@ pub enum TighteningError {
     },
     /// A fixed sample count (`controller.tightening.samples`) is too small for any scenario
     /// guarantee at this ε and β.
-    #[error("controller.tightening.samples = {samples} is too few for {key} = {} with beta = {}: even with no sample discarded the guarantee needs at least {minimum} samples; raise samples (or remove it to have S derived)", Num(*.eps), Num(*.beta))]
+    #[error("controller.tightening.samples = {samples} is too few for {key} = {} with beta = {}: \
+        even with no sample discarded the guarantee needs at least {minimum} samples; raise samples \
+        (or remove it to have S derived)", Num(*.eps), Num(*.beta))]
     TooFewSamples {
         /// Scenario key of the offending ε.
         key: String,
@@ -138,7 +140,9 @@ pub enum TighteningError {
         minimum: usize,
     },
     /// `tightening = "blocks"`: too few measured samples for a quantile bound of step 1.
-    #[error("{key} = {} with beta = {} (controller.tightening.beta) needs at least {minimum} measured samples of w for the tightening from data (uncertainty.stochastic.tightening = \"blocks\"), found {samples}; measure longer, or raise beta or epsilon", Num(*.eps), Num(*.beta))]
+    #[error("{key} = {} with beta = {} (controller.tightening.beta) needs at least {minimum} \
+        measured samples of w for the tightening from data (uncertainty.stochastic.tightening = \
+        \"blocks\"), found {samples}; measure longer, or raise beta or epsilon", Num(*.eps), Num(*.beta))]
     TooFewBlocks {
         /// Scenario key of the offending ε.
         key: String,
