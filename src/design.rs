@@ -14,7 +14,6 @@ use crate::target::TargetError;
 use crate::terminal::TerminalError;
 use crate::tightening::{RpiError, TighteningError};
 
-pub(crate) use crate::problem::state_row_label;
 pub use crate::problem::{
     Constraints, ControllerSettings, Feedback, FeedbackName, OffsetCorrection, Problem, Recursion,
 };

@@ -11,7 +11,6 @@ use crate::display::Num;
 use crate::estimator::EstimatorSettings;
 use crate::model::LinearModel;
 use crate::sets::{HPolytope, SupportFunction};
-use crate::terminal::TerminalSettings;
 use crate::tightening::{RpiSettings, TighteningError, TighteningSettings};
 use crate::uncertainty::{DisturbanceSet, StochasticDisturbance};
 
@@ -823,5 +822,33 @@ impl Problem {
             ));
         }
         s.validate(n, m)
+    }
+}
+
+/// Settings of the terminal set (the paper leaves N̂, the bound for N* and the margin open).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TerminalSettings {
+    /// N̂: the exact tubes η_{N+j}, μ_{N+j} are used for j < N̂, the bounds η̄, μ̄ after.
+    /// Default 10.
+    pub terminal_horizon: usize,
+    /// λ ∈ (0, 1): admissible artificial steady states satisfy `H x̃ ≤ λ (f − η̄)`,
+    /// `G ũ ≤ λ (g − μ̄)` (Limón et al. 2008), which makes the set finitely determined.
+    /// Default 0.99.
+    pub lambda: f64,
+    /// The largest N* searched before giving up. Default 1000.
+    pub max_n_star: usize,
+    /// Remove redundant rows (by LPs) before handing the set to the QP. Default true.
+    pub remove_redundant: bool,
+}
+
+impl Default for TerminalSettings {
+    fn default() -> Self {
+        Self {
+            terminal_horizon: 10,
+            lambda: 0.99,
+            max_n_star: 1000,
+            remove_redundant: true,
+        }
     }
 }

@@ -762,14 +762,25 @@ pub fn unreachable_setpoints(scenario: &Scenario) -> Result<Vec<UnreachableSetpo
 
 /// Where identification takes the operating region D is derived over when it is not given
 /// (`dsmpc identify --region`, Python `identify(region=...)`).
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum RegionSource {
     /// The model scenario's `from_mismatch` region (states and inputs), the default of the
     /// command line and of Python: the region the scenario says D holds over. A scenario
     /// without one falls back to [`RegionSource::Data`].
+    #[cfg_attr(
+        feature = "cli",
+        value(
+            help = "The model scenario's `from_mismatch` region (when it has none: the data's box for the states, U's bounding box for the inputs)"
+        )
+    )]
     #[default]
     Scenario,
     /// The bounding box of the data for the states, U's bounding box for the inputs.
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "The bounding box of the data (U's bounding box for the inputs)")
+    )]
     Data,
 }
 

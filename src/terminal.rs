@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use thiserror::Error;
 
 use crate::display::Num;
@@ -21,33 +21,7 @@ const TEST_TOLERANCE: f64 = 1e-9;
 /// Tolerance of the redundancy removal, as a fraction of the set's extent per coordinate.
 const REDUNDANCY_TOLERANCE: f64 = 1e-9;
 
-/// Settings of the terminal set (the paper leaves N̂, the bound for N* and the margin open).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TerminalSettings {
-    /// N̂: the exact tubes η_{N+j}, μ_{N+j} are used for j < N̂, the bounds η̄, μ̄ after.
-    /// Default 10.
-    pub terminal_horizon: usize,
-    /// λ ∈ (0, 1): admissible artificial steady states satisfy `H x̃ ≤ λ (f − η̄)`,
-    /// `G ũ ≤ λ (g − μ̄)` (Limón et al. 2008), which makes the set finitely determined.
-    /// Default 0.99.
-    pub lambda: f64,
-    /// The largest N* searched before giving up. Default 1000.
-    pub max_n_star: usize,
-    /// Remove redundant rows (by LPs) before handing the set to the QP. Default true.
-    pub remove_redundant: bool,
-}
-
-impl Default for TerminalSettings {
-    fn default() -> Self {
-        Self {
-            terminal_horizon: 10,
-            lambda: 0.99,
-            max_n_star: 1000,
-            remove_redundant: true,
-        }
-    }
-}
+pub use crate::problem::TerminalSettings;
 
 /// Why the terminal set could not be computed.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -544,7 +518,7 @@ fn steady_state_rows(
     for j in 0..r {
         if xbar[j] <= 0.0 {
             return Err(TerminalError::NoSteadyStateMargin {
-                key: crate::design::state_row_label(j, r, inp.region_rows, inp.f[j]),
+                key: crate::problem::state_row_label(j, r, inp.region_rows, inp.f[j]),
                 bound: inp.f[j],
                 tightening: inp.eta_bar[j],
                 margin: xbar[j],

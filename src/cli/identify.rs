@@ -5,7 +5,7 @@ use std::io::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use dsmpc::display::{Num, SigNums, SigRows};
 use nalgebra::DVector;
 
@@ -17,70 +17,6 @@ use dsmpc::scenario::DEFAULT_SCENARIO;
 use dsmpc::sets::BoxSet;
 use dsmpc::sim::read_identification_csv;
 use dsmpc::study::{identification_region, RegionSource};
-
-/// How p enters the fit.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Offsets {
-    /// No offset.
-    None,
-    /// One constant p.
-    Constant,
-    /// One p per experiment (p's range is their hull).
-    PerRun,
-}
-
-/// How the rows are clustered for the standard errors.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Clusters {
-    /// One cluster per realization of w (the `run` column): cluster-robust, t with G - 1
-    /// degrees of freedom.
-    Realization,
-    /// One cluster per draw of w (realization, step): valid when w is independent over time.
-    Draw,
-    /// Rows independent (classical standard errors).
-    Independent,
-}
-
-/// W's support shape.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Support {
-    /// A symmetric box.
-    Box,
-    /// A symmetric polytope (axes and pairwise diagonals).
-    Polytope,
-}
-
-/// W's distribution.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Distribution {
-    /// The better fit of uniform and truncated Gaussian (Kolmogorov–Smirnov).
-    Auto,
-    /// Uniform on W.
-    Uniform,
-    /// Truncated Gaussian.
-    TruncatedGaussian,
-    /// Resampling of the residuals.
-    Empirical,
-}
-
-/// Where the designed controller's tubes come from.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Tightening {
-    /// From the residuals, by disjoint blocks (a confidence statement for the true law).
-    Blocks,
-    /// From the fitted distribution (an assumption).
-    Distribution,
-}
-
-/// Where the operating region comes from.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Region {
-    /// The model scenario's `from_mismatch` region (when it has none: the data's box for the
-    /// states, U's bounding box for the inputs).
-    Scenario,
-    /// The bounding box of the data (U's bounding box for the inputs).
-    Data,
-}
 
 /// Arguments of `dsmpc identify`.
 #[derive(Debug, Args)]
@@ -111,7 +47,7 @@ pub struct IdentifyArgs {
     pub skip: usize,
     /// How the persistent disturbance p is fitted.
     #[arg(long, value_enum, default_value = "constant")]
-    pub offsets: Offsets,
+    pub offsets: OffsetModel,
     /// Include 0 in p's range (an offset that is sometimes absent).
     #[arg(long)]
     pub offset_includes_zero: bool,
@@ -128,10 +64,10 @@ pub struct IdentifyArgs {
     /// How the rows are clustered for the standard errors: by realization (the controllers of
     /// one realization of `dsmpc run` share its w), by draw of w, or independent.
     #[arg(long, value_enum, default_value = "realization")]
-    pub clusters: Clusters,
+    pub clusters: ClusterBy,
     /// W's support shape.
     #[arg(long, value_enum, default_value = "box")]
-    pub support: Support,
+    pub support: SupportShape,
     /// Widen W's support beyond the residuals by this fraction.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     pub support_margin: f64,
@@ -140,18 +76,18 @@ pub struct IdentifyArgs {
     pub support_beta: f64,
     /// W's distribution.
     #[arg(long, value_enum, default_value = "auto")]
-    pub distribution: Distribution,
+    pub distribution: DistributionChoice,
     /// Where the designed controller's tubes come from: `blocks` (from the residuals in time
     /// order, a promise for the true law with confidence 1 - beta) or `distribution` (from the
     /// fitted law, an assumption).
     #[arg(long, value_enum, default_value = "blocks")]
-    pub tightening: Tightening,
+    pub tightening: dsmpc::uncertainty::TighteningSource,
     /// Lags of the whiteness test (0: min(20, N/10)).
     #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::count)]
     pub lags: usize,
     /// Where the operating region comes from (the box D bounds d over).
     #[arg(long, value_enum, default_value = "scenario")]
-    pub region: Region,
+    pub region: RegionSource,
     /// The region's state bounds, overriding --region: comma-separated lower bounds.
     #[arg(long, allow_hyphen_values = true, requires = "state_upper")]
     pub state_lower: Option<String>,
@@ -277,10 +213,7 @@ pub fn identify(args: IdentifyArgs) -> anyhow::Result<()> {
     let text = dsmpc::sim::read_data_file(&args.data)?;
     let data = read_identification_csv(&text, n, m, n + m + 2)
         .with_context(|| format!("{}", args.data.display()))?;
-    let source = match args.region {
-        Region::Scenario => RegionSource::Scenario,
-        Region::Data => RegionSource::Data,
-    };
+    let source = args.region;
     let (region, region_text) =
         identification_region(&scenario, source, states, inputs, &data, &settings)?;
     let id = identify_sets(a, b, &data, &settings, region.as_ref())?;
@@ -346,37 +279,18 @@ fn claim_outputs(args: &IdentifyArgs) -> anyhow::Result<Vec<super::output::Outpu
 /// The identification settings the flags name (--fix applied separately).
 fn settings_of(args: &IdentifyArgs) -> IdentifySettings {
     IdentifySettings {
-        offsets: match args.offsets {
-            Offsets::None => OffsetModel::None,
-            Offsets::Constant => OffsetModel::Constant,
-            Offsets::PerRun => OffsetModel::PerRun,
-        },
+        offsets: args.offsets,
         offset_includes_zero: args.offset_includes_zero,
         ridge: args.ridge,
         confidence: args.confidence,
-        clusters: match args.clusters {
-            Clusters::Realization => ClusterBy::Realization,
-            Clusters::Draw => ClusterBy::Draw,
-            Clusters::Independent => ClusterBy::Independent,
-        },
+        clusters: args.clusters,
         skip: args.skip,
-        support: match args.support {
-            Support::Box => SupportShape::Box,
-            Support::Polytope => SupportShape::Polytope,
-        },
+        support: args.support,
         support_margin: args.support_margin,
         support_beta: args.support_beta,
-        distribution: match args.distribution {
-            Distribution::Auto => DistributionChoice::Auto,
-            Distribution::Uniform => DistributionChoice::Uniform,
-            Distribution::TruncatedGaussian => DistributionChoice::TruncatedGaussian,
-            Distribution::Empirical => DistributionChoice::Empirical,
-        },
+        distribution: args.distribution,
         whiteness_lags: args.lags,
-        tightening: match args.tightening {
-            Tightening::Blocks => dsmpc::uncertainty::TighteningSource::Blocks,
-            Tightening::Distribution => dsmpc::uncertainty::TighteningSource::Distribution,
-        },
+        tightening: args.tightening,
         ..Default::default()
     }
 }

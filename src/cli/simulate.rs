@@ -4,22 +4,13 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
+use clap::Args;
 
 use dsmpc::sets::HPolytope;
 use dsmpc::sim::{
     simulate_closed_loop, simulate_open_loop, write_identification_csv, ExcitationError,
     ExcitationField, ExcitationKind, ExcitationSettings,
 };
-
-/// The excitation signal on the command line.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Excitation {
-    /// Pseudo-random binary: each input at the centre of U ± the amplitude.
-    Prbs,
-    /// Gaussian around the centre of U, sd amplitude/3, clipped to ± the amplitude.
-    Gaussian,
-}
 
 /// Arguments of `dsmpc simulate`.
 #[derive(Debug, Args)]
@@ -29,7 +20,7 @@ pub struct SimulateArgs {
     pub scenario: Option<PathBuf>,
     /// The excitation signal.
     #[arg(long, value_enum, default_value = "prbs")]
-    pub excitation: Excitation,
+    pub excitation: ExcitationKind,
     /// Amplitude as a fraction in (0, 1] of each input's half-range in U.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.5)]
     pub amplitude: f64,
@@ -71,10 +62,7 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         .and_then(|p| p.bounding_box())
         .context("the bounding box of the input set U")?;
     let excitation = ExcitationSettings {
-        kind: match args.excitation {
-            Excitation::Prbs => ExcitationKind::Prbs,
-            Excitation::Gaussian => ExcitationKind::Gaussian,
-        },
+        kind: args.excitation,
         amplitude: args.amplitude,
         hold: args.hold,
     };
@@ -101,10 +89,7 @@ pub fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         if args.closed_loop { "closed-loop (dithered feedback)" } else { "open-loop" },
         args.steps,
         scenario.name,
-        match args.excitation {
-            Excitation::Prbs => "prbs",
-            Excitation::Gaussian => "gaussian",
-        },
+        args.excitation.name(),
         dsmpc::display::Num(args.amplitude),
         args.hold
     );

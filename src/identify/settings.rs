@@ -8,20 +8,28 @@ use crate::display::Num;
 use crate::uncertainty::TighteningSource;
 
 /// How the persistent disturbance p enters the fit.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OffsetModel {
     /// No offset: d = ΔA x + ΔB u.
+    #[cfg_attr(feature = "cli", value(help = "No offset"))]
     None,
     /// One constant p for all the data.
+    #[cfg_attr(feature = "cli", value(help = "One constant p"))]
     Constant,
     /// One p per experiment; p's range is the hull of their intervals.
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "One p per experiment (p's range is their hull)")
+    )]
     PerRun,
 }
 
 /// Which rows of the regression may share their error, for the standard errors: the
 /// rows of one cluster are allowed any correlation, rows of different clusters
 /// none.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ClusterBy {
@@ -30,40 +38,70 @@ pub enum ClusterBy {
     /// its own). Cluster-robust (CR1) standard errors and t quantiles with G − 1 degrees of
     /// freedom, G the number of realizations; no assumption on w within a realization. With a
     /// single realization [`ClusterBy::Draw`] is taken instead (and a warning says so).
+    #[cfg_attr(
+        feature = "cli",
+        value(
+            help = "One cluster per realization of w (the `run` column): cluster-robust, t with G - 1 degrees of freedom"
+        )
+    )]
     Realization,
     /// One cluster per draw of w, that is per (realization, step): valid when w is independent
     /// over time (the premise the whiteness test checks), with many more clusters than
     /// realizations. With one experiment per realization each row is its own cluster
     /// (heteroskedasticity-robust, HC1).
+    #[cfg_attr(
+        feature = "cli",
+        value(
+            help = "One cluster per draw of w (realization, step): valid when w is independent over time"
+        )
+    )]
     Draw,
     /// Every row independent with one variance: the classical s²(ZᵀZ)⁻¹ and t with N − p
     /// degrees of freedom. Too narrow when experiments share a realization.
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "Rows independent (classical standard errors)")
+    )]
     Independent,
 }
 
 /// The shape of W's support.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SupportShape {
     /// The symmetric box of the residuals' largest magnitudes (n decision variables).
+    #[cfg_attr(feature = "cli", value(help = "A symmetric box"))]
     Box,
     /// The symmetric polytope with the axes and the pairwise diagonals (in the box's units) as
     /// facet normals, each pushed out to the residuals (n² decision variables).
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "A symmetric polytope (axes and pairwise diagonals)")
+    )]
     Polytope,
 }
 
 /// The distribution of w.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DistributionChoice {
     /// The better of uniform and truncated Gaussian by the marginals' Kolmogorov–Smirnov
     /// distances.
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "The better fit of uniform and truncated Gaussian (Kolmogorov–Smirnov)")
+    )]
     Auto,
     /// Uniform on W.
+    #[cfg_attr(feature = "cli", value(help = "Uniform on W"))]
     Uniform,
     /// A Gaussian truncated to W, σ matched to each component's variance.
+    #[cfg_attr(feature = "cli", value(help = "Truncated Gaussian"))]
     TruncatedGaussian,
     /// Resampling of the centred residuals.
+    #[cfg_attr(feature = "cli", value(help = "Resampling of the residuals"))]
     Empirical,
 }
 

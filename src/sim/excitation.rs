@@ -15,15 +15,37 @@ use crate::sets::BoxSet;
 use crate::uncertainty::StochasticDisturbance;
 
 /// The shape of the excitation signal.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ExcitationKind {
     /// A pseudo-random binary sequence: each input at the centre of its range ± the amplitude,
     /// the sign redrawn (fair coin) every `hold` steps.
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "Pseudo-random binary: each input at the centre of U ± the amplitude")
+    )]
     Prbs,
     /// Independent Gaussian inputs around the centre of the range with standard deviation a
     /// third of the amplitude, clipped to centre ± amplitude; held for `hold` steps.
+    #[cfg_attr(
+        feature = "cli",
+        value(
+            help = "Gaussian around the centre of U, sd amplitude/3, clipped to ± the amplitude"
+        )
+    )]
     Gaussian,
+}
+
+impl ExcitationKind {
+    /// The name as `dsmpc simulate --excitation` and the serde form write it (`prbs`,
+    /// `gaussian`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Prbs => "prbs",
+            Self::Gaussian => "gaussian",
+        }
+    }
 }
 
 /// The excitation of an open-loop experiment.

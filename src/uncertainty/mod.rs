@@ -260,19 +260,31 @@ pub enum StochasticKind {
 }
 
 /// Where the tubes' stochastic part η^w, μ^w comes from.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TighteningSource {
-    /// From the stated distribution, by `controller.tightening.method` (the scenario approach
-    /// on draws of it, or the Chebyshev bound of its second moment): a promise that holds if
-    /// w has exactly this law.
-    #[default]
-    Distribution,
+    // Blocks first: `dsmpc identify --tightening` lists its values in this order.
     /// From the empirical distribution's samples taken as a sequence of independent draws of
     /// the true, unknown law (measured residuals, in time order): step i's quantile is an order
     /// statistic of sums over disjoint blocks of i consecutive samples, an upper bound of the
     /// true quantile with confidence 1 − β (`docs/method.md`, "Tightening from data").
+    #[cfg_attr(
+        feature = "cli",
+        value(
+            help = "From the residuals, by disjoint blocks (a confidence statement for the true law)"
+        )
+    )]
     Blocks,
+    /// From the stated distribution, by `controller.tightening.method` (the scenario approach
+    /// on draws of it, or the Chebyshev bound of its second moment): a promise that holds if
+    /// w has exactly this law.
+    #[cfg_attr(
+        feature = "cli",
+        value(help = "From the fitted distribution (an assumption)")
+    )]
+    #[default]
+    Distribution,
 }
 
 impl TighteningSource {
