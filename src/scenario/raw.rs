@@ -2,7 +2,7 @@
 
 use std::ops::Range;
 
-use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::Deserialize;
 
 use crate::design::{Feedback, FeedbackName, OffsetCorrection};
@@ -353,141 +353,10 @@ pub struct RawSimulation {
 // Key paths of parse errors.
 //
 // The TOML parser reports where an error is (a byte span) but not which key it belongs to. To
-// name the key, the text is read a second time into a tree of keys and values with their spans
-// (through the span protocol of `toml::Spanned`, tolerating values the parser has no span for,
-// such as the implicit table `uncertainty` of `[uncertainty.stochastic]`), and the innermost key
-// or value around the error is looked up.
-
-const SPANNED_NAME: &str = "$__serde_spanned_private_Spanned";
-const SPANNED_START: &str = "$__serde_spanned_private_start";
-const SPANNED_END: &str = "$__serde_spanned_private_end";
-const SPANNED_VALUE: &str = "$__serde_spanned_private_value";
-const SPANNED_FIELDS: &[&str] = &[SPANNED_START, SPANNED_END, SPANNED_VALUE];
-
-/// A value and, when the parser knows it, its byte span.
-struct MaybeSpanned<T> {
-    span: Option<Range<usize>>,
-    value: T,
-}
-
-/// A TOML value reduced to its structure.
-enum Node {
-    Table(Vec<(MaybeSpanned<String>, MaybeSpanned<Node>)>),
-    Array(Vec<MaybeSpanned<Node>>),
-    Leaf,
-}
-
-/// Reads the rest of the span protocol after its first key (`start`) was taken.
-fn finish_spanned<'de, A: MapAccess<'de>, T: Deserialize<'de>>(
-    map: &mut A,
-) -> Result<MaybeSpanned<T>, A::Error> {
-    let start: usize = map.next_value()?;
-    let _: Option<String> = map.next_key()?;
-    let end: usize = map.next_value()?;
-    let _: Option<String> = map.next_key()?;
-    let value: T = map.next_value()?;
-    Ok(MaybeSpanned {
-        span: Some(start..end),
-        value,
-    })
-}
-
-impl<'de> Deserialize<'de> for MaybeSpanned<String> {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct KeyVisitor;
-        impl<'de> Visitor<'de> for KeyVisitor {
-            type Value = MaybeSpanned<String>;
-            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("a key")
-            }
-            fn visit_str<E: de::Error>(self, s: &str) -> Result<Self::Value, E> {
-                Ok(MaybeSpanned {
-                    span: None,
-                    value: s.to_string(),
-                })
-            }
-            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
-                let _: Option<String> = map.next_key()?;
-                finish_spanned(&mut map)
-            }
-        }
-        d.deserialize_struct(SPANNED_NAME, SPANNED_FIELDS, KeyVisitor)
-    }
-}
-
-fn leaf<E>() -> Result<MaybeSpanned<Node>, E> {
-    Ok(MaybeSpanned {
-        span: None,
-        value: Node::Leaf,
-    })
-}
-
-/// Reads any value; a map that is the span protocol gives the spanned value inside.
-struct NodeVisitor;
-
-impl<'de> Visitor<'de> for NodeVisitor {
-    type Value = MaybeSpanned<Node>;
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a TOML value")
-    }
-    fn visit_bool<E>(self, _: bool) -> Result<Self::Value, E> {
-        leaf()
-    }
-    fn visit_i64<E>(self, _: i64) -> Result<Self::Value, E> {
-        leaf()
-    }
-    fn visit_u64<E>(self, _: u64) -> Result<Self::Value, E> {
-        leaf()
-    }
-    fn visit_f64<E>(self, _: f64) -> Result<Self::Value, E> {
-        leaf()
-    }
-    fn visit_str<E>(self, _: &str) -> Result<Self::Value, E> {
-        leaf()
-    }
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
-        let mut items = Vec::new();
-        while let Some(item) = seq.next_element::<MaybeSpanned<Node>>()? {
-            items.push(item);
-        }
-        Ok(MaybeSpanned {
-            span: None,
-            value: Node::Array(items),
-        })
-    }
-    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
-        let Some(first) = map.next_key::<MaybeSpanned<String>>()? else {
-            return Ok(MaybeSpanned {
-                span: None,
-                value: Node::Table(Vec::new()),
-            });
-        };
-        if first.span.is_none() && first.value == SPANNED_START {
-            return finish_spanned(&mut map);
-        }
-        let mut entries = vec![(first, map.next_value::<MaybeSpanned<Node>>()?)];
-        while let Some(k) = map.next_key::<MaybeSpanned<String>>()? {
-            entries.push((k, map.next_value::<MaybeSpanned<Node>>()?));
-        }
-        Ok(MaybeSpanned {
-            span: None,
-            value: Node::Table(entries),
-        })
-    }
-}
-
-impl<'de> Deserialize<'de> for MaybeSpanned<Node> {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        d.deserialize_struct(SPANNED_NAME, SPANNED_FIELDS, NodeVisitor)
-    }
-}
-
-impl<'de> Deserialize<'de> for Node {
-    /// The value inside the span protocol: read as is (asking for a span again would recurse).
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        Ok(d.deserialize_any(NodeVisitor)?.value)
-    }
-}
+// name the key, the text is parsed a second time by toml_edit (the parser `toml` itself uses),
+// whose document keeps the span of every key and value it read (none for what it implied, such
+// as the table `uncertainty` of `[uncertainty.stochastic]`), and the innermost key or value
+// around the error is looked up.
 
 /// One key or array element of the document: its path, depth and spans.
 struct Entry {
@@ -497,34 +366,79 @@ struct Entry {
     value: Option<Range<usize>>,
 }
 
-fn flatten(node: &Node, path: &str, depth: usize, out: &mut Vec<Entry>) {
-    let mut push = |p: String, key: Option<Range<usize>>, v: &MaybeSpanned<Node>| {
-        out.push(Entry {
-            path: p.clone(),
-            depth: depth + 1,
-            key,
-            value: v.span.clone(),
-        });
-        flatten(&v.value, &p, depth + 1, out);
-    };
-    match node {
-        Node::Table(entries) => {
-            for (k, v) in entries {
-                let p = if path.is_empty() {
-                    k.value.clone()
-                } else {
-                    format!("{path}.{}", k.value)
-                };
-                push(p, k.span.clone(), v);
+/// Appends the entries below `item` (at `path`, `depth`) in document order, each before its
+/// own entries.
+fn flatten(item: &toml_edit::Item, path: &str, depth: usize, out: &mut Vec<Entry>) {
+    use toml_edit::Item;
+    match item {
+        Item::Table(t) => {
+            for (k, child) in t.iter() {
+                let key = t.key(k).and_then(toml_edit::Key::span);
+                push(out, child_path(path, k), depth, key, child.span());
+                flatten(child, &child_path(path, k), depth + 1, out);
             }
         }
-        Node::Array(items) => {
-            for (i, v) in items.iter().enumerate() {
-                push(format!("{path}[{i}]"), None, v);
+        Item::ArrayOfTables(a) => {
+            for (i, t) in a.iter().enumerate() {
+                let p = format!("{path}[{i}]");
+                push(out, p.clone(), depth, None, t.span());
+                for (k, child) in t.iter() {
+                    let key = t.key(k).and_then(toml_edit::Key::span);
+                    push(out, child_path(&p, k), depth + 1, key, child.span());
+                    flatten(child, &child_path(&p, k), depth + 2, out);
+                }
             }
         }
-        Node::Leaf => {}
+        Item::Value(v) => flatten_value(v, path, depth, out),
+        Item::None => {}
     }
+}
+
+/// [`flatten`] below a value: the elements of an array, the entries of an inline table.
+fn flatten_value(v: &toml_edit::Value, path: &str, depth: usize, out: &mut Vec<Entry>) {
+    use toml_edit::Value;
+    match v {
+        Value::Array(a) => {
+            for (i, e) in a.iter().enumerate() {
+                let p = format!("{path}[{i}]");
+                push(out, p.clone(), depth, None, e.span());
+                flatten_value(e, &p, depth + 1, out);
+            }
+        }
+        Value::InlineTable(t) => {
+            for (k, e) in t.iter() {
+                let key = t.key(k).and_then(toml_edit::Key::span);
+                push(out, child_path(path, k), depth, key, e.span());
+                flatten_value(e, &child_path(path, k), depth + 1, out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// The path of key `k` in the table at `path`.
+fn child_path(path: &str, k: &str) -> String {
+    if path.is_empty() {
+        k.to_string()
+    } else {
+        format!("{path}.{k}")
+    }
+}
+
+/// Appends an entry one level below `depth`.
+fn push(
+    out: &mut Vec<Entry>,
+    path: String,
+    depth: usize,
+    key: Option<Range<usize>>,
+    value: Option<Range<usize>>,
+) {
+    out.push(Entry {
+        path,
+        depth: depth + 1,
+        key,
+        value,
+    });
 }
 
 /// The key an error at byte span `span` of `text` is about, as a dotted path with 0-based
@@ -533,9 +447,9 @@ fn flatten(node: &Node, path: &str, depth: usize, out: &mut Vec<Entry>) {
 /// contains the start of `span`, else the innermost value that does. `None` when the text is
 /// not TOML or nothing matches (an error about the top-level table).
 pub(super) fn key_at(text: &str, span: Range<usize>, exact: bool) -> Option<String> {
-    let root: Node = toml::from_str(text).ok()?;
+    let doc = toml_edit::ImDocument::parse(text).ok()?;
     let mut entries = Vec::new();
-    flatten(&root, "", 0, &mut entries);
+    flatten(doc.as_item(), "", 0, &mut entries);
     let contains = |r: &Option<Range<usize>>| {
         r.as_ref()
             .map(|r| r.start <= span.start && span.start < r.end)
