@@ -96,7 +96,7 @@ impl std::fmt::Debug for Report {
 mod tests {
     use super::*;
 
-    /// Issue 25 #6: a returned error prints its message and causes, not the enum's Debug.
+    /// Regression: a returned error prints its message and causes, not the enum's Debug.
     #[test]
     fn report_prints_the_chain_not_the_enum() {
         let io = std::io::Error::other("disk on fire");

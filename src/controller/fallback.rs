@@ -191,7 +191,7 @@ fn chebyshev_centre(g: &DMatrix<f64>, g_rhs: &DVector<f64>) -> Option<DVector<f6
 mod tests {
     use super::*;
 
-    /// Issue 24 #20: a candidate far outside U (u1 = 3.5e14 against |u| <= 0.8) once came
+    /// Regression: a candidate far outside U (u1 = 3.5e14 against |u| <= 0.8) once came
     /// back unprojected; whatever the projection does, the result is inside U.
     #[test]
     fn every_candidate_ends_inside_u() {

@@ -451,7 +451,7 @@ fn dense_cr1(
     (beta, se, res.norm_squared() / (rows - p) as f64)
 }
 
-/// Issue 23, item 7: the cluster-robust standard errors of the eliminated (FWL) fit equal
+/// Regression: the cluster-robust standard errors of the eliminated (FWL) fit equal
 /// the CR1 sandwich of the dense indicator regression, clustered by realization (two
 /// experiments sharing one) and by draw (realization, step), for a constant offset and
 /// for per-run offsets; the intervals use t with G − 1 degrees of freedom. Per-run offsets
@@ -531,7 +531,7 @@ fn cluster_robust_errors_equal_the_dense_sandwich() {
     assert_eq!(id.report.w.samples, 60);
 }
 
-/// Issue 23, item 7: with per-run offsets the hull of R = 20 experiments' intervals does not
+/// Regression: with per-run offsets the hull of R = 20 experiments' intervals does not
 /// cover a new run's p: by exchangeability it leaves the range of R values with
 /// probability 2/(R + 1) per component, 2·2/21 = 0.1905 for n = 2, which the report, the
 /// fragment's comment and identify.json state; and the Bonferroni count includes the R·n

@@ -739,7 +739,7 @@ mod tests {
         assert!((mean_q - 20.0).abs() < 3.5, "{mean_q}");
     }
 
-    /// Issue 24 #9: 300 experiments of two transitions with per-run offsets gave Q ≡ 0 and
+    /// Regression: 300 experiments of two transitions with per-run offsets gave Q ≡ 0 and
     /// "white" for any residuals, strongly correlated ones included; the test has no power
     /// there and says so (no autocorrelations), while three transitions keep it.
     #[test]

@@ -211,7 +211,7 @@ pub fn write_trajectories(
 mod tests {
     use super::*;
 
-    /// Issue 24, #8: a disturbance from step 0 does not count the given x_0 "after", and one
+    /// Regression: a disturbance from step 0 does not count the given x_0 "after", and one
     /// that starts beyond the steps gives a dash, not `NaN%`.
     #[test]
     fn viol_after_starts_at_step_one_and_is_a_dash_beyond_the_steps() {

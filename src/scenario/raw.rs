@@ -585,7 +585,7 @@ mod tests {
         assert_eq!(at("9999").as_deref(), Some("simulation.runs"));
         assert_eq!(at("1e999x").as_deref(), Some("constraints.state[1].f"));
         assert_eq!(at("\"x\"").as_deref(), Some("name"));
-        // Issue 24 #19: through inline tables, to the key of the value.
+        // Regression: through inline tables, to the key of the value.
         let text = "[controller]\ntightening = { beta = 0.1, seed = 18446744073709551615 }\nx = { a = { b = 1 }, c = 99999999999999999999 }\n";
         let at = |needle: &str| super::key_by_line(text, text.find(needle).unwrap());
         assert_eq!(at("1844").as_deref(), Some("controller.tightening.seed"));

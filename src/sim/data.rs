@@ -426,7 +426,7 @@ mod tests {
         assert_eq!(d.realization, vec![0, 0, 1]);
     }
 
-    /// Issue 24, #17: a spreadsheet's UTF-8 byte-order mark before the header is skipped, and
+    /// Regression: a spreadsheet's UTF-8 byte-order mark before the header is skipped, and
     /// columns the reader ignores may repeat.
     #[test]
     fn a_byte_order_mark_and_repeated_ignored_columns_are_read() {
@@ -480,7 +480,7 @@ mod tests {
                 "line 2, column `step`: \"-1\" is not a step number",
             ),
             (String::new(), "line 1: no column `run`"),
-            // Issue 24, #10: the duplicated header of the hostile round.
+            // Regression: the duplicated header of the hostile round.
             (
                 "run,step,x1,x2,u1,x1\n0,0,1,2,3,4\n".into(),
                 "line 1: column `x1` appears more than once (columns 3 and 6)",

@@ -558,12 +558,12 @@ mod tests {
         // Sizes whose data would not fit are refused before anything is allocated.
         let e = run(&g, (usize::MAX, usize::MAX, 0)).unwrap_err();
         assert!(e.to_string().starts_with("steps: "), "{e}");
-        // Issue 24, #16: `--runs 18446744073709551615` with a few steps names --runs.
+        // Regression: `--runs 18446744073709551615` with a few steps names --runs.
         let e = run(&g, (10, usize::MAX, 0)).unwrap_err();
         assert!(e.to_string().starts_with("runs: "), "{e}");
     }
 
-    /// Issue 24, #19: a closed loop that diverges is not told to close the loop.
+    /// Regression: a closed loop that diverges is not told to close the loop.
     #[test]
     fn a_diverging_closed_loop_gets_advice_that_fits() {
         let (mut sc, u_box) = dcdc_parts();

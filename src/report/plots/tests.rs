@@ -576,7 +576,7 @@ fn stroke_opacity_draws_as_element_opacity() {
     assert!(worst <= 2, "pixels differ by up to {worst} levels");
 }
 
-/// Issue 24 #22: a 5000-character state name ran over the neighbouring panel of fig1; names
+/// Regression: a 5000-character state name ran over the neighbouring panel of fig1; names
 /// drawn are cut to MAX_LABEL_CHARS with an ellipsis, short ones are kept.
 #[test]
 fn long_names_are_cut_to_the_room_of_a_label() {
