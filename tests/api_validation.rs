@@ -399,3 +399,67 @@ fn an_empty_h_needs_n_columns() {
     p.validate().expect("no state constraints");
     TrackingDesign::new(&p, ControllerKind::Nominal).expect("a design without state constraints");
 }
+
+/// A design's public fields changed after the design (on a clone) must not make the
+/// controller panic: `TrackingMpc::new` refuses shapes that do not fit together, naming the
+/// field, and every accepted one steps without a panic.
+#[test]
+fn a_design_changed_field_by_field_is_refused_not_a_panic() {
+    use dsmpc::controller::{Controller, ControllerError, TrackingMpc};
+    use std::sync::Arc;
+    let p = dcdc();
+    type Change = Box<dyn Fn(&mut TrackingDesign)>;
+    for kind in [ControllerKind::Dsrmpc, ControllerKind::Rtmpc] {
+        let base = TrackingDesign::new(&p, kind).expect("design");
+        let cases: Vec<(&str, Change)> = vec![
+            ("horizon", Box::new(|d| d.horizon = 0)),
+            ("horizon", Box::new(|d| d.horizon = 1000)),
+            ("c_offset", Box::new(|d| d.c_offset = 1000)),
+            (
+                "feedback.k",
+                Box::new(|d| d.feedback.k = DMatrix::zeros(2, 2)),
+            ),
+            (
+                "offset_gain",
+                Box::new(|d| d.offset_gain = DMatrix::zeros(3, 2)),
+            ),
+            ("qp.b0", Box::new(|d| d.qp.b0 = DVector::zeros(1))),
+            ("qp.f", Box::new(|d| d.qp.f = DMatrix::zeros(1, 1))),
+            ("qp.e", Box::new(|d| d.qp.e = DMatrix::zeros(1, 1))),
+            (
+                "qp.hessian",
+                Box::new(|d| d.qp.hessian = DMatrix::identity(2, 2)),
+            ),
+            (
+                "nominal_start",
+                Box::new(|d| {
+                    d.nominal_start = Some(dsmpc::qp::Affine {
+                        y: DMatrix::zeros(1, 1),
+                        p: DMatrix::zeros(1, 1),
+                    })
+                }),
+            ),
+        ];
+        for (field, change) in cases {
+            let mut d = base.clone();
+            change(&mut d);
+            match TrackingMpc::new(Arc::new(d)) {
+                Err(e) => {
+                    let text = e.to_string();
+                    assert!(text.contains(field), "{kind:?} {field}: {text}");
+                    assert!(
+                        matches!(
+                            e,
+                            ControllerError::Design { .. } | ControllerError::Setup(_)
+                        ),
+                        "{kind:?} {field}: {e:?}"
+                    );
+                }
+                Ok(mut c) => {
+                    let mut u = DVector::zeros(1);
+                    let _ = c.step(&dvector![0.5, -0.5], &dvector![0.0], &mut u);
+                }
+            }
+        }
+    }
+}

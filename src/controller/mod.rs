@@ -73,6 +73,16 @@ pub enum ControllerError {
         /// `"measured state"` or `"setpoint"`.
         what: &'static str,
     },
+    /// A design whose public fields do not fit together (changed on a clone after
+    /// [`TrackingDesign::new`]): refused by [`TrackingMpcBuilder::build`] before the online
+    /// step could index past a buffer.
+    #[error("the design's {field} {reason}")]
+    Design {
+        /// The field (`horizon`, `qp.f`, …).
+        field: &'static str,
+        /// What does not fit.
+        reason: String,
+    },
 }
 
 /// What happened in one step.

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 use super::design::TrackingDesign;
 use super::{Controller, ControllerError, InputProjector, StepReport, StepStatus};
@@ -159,10 +159,13 @@ impl TrackingMpcBuilder {
         self
     }
 
-    /// The controller, its buffers made for the design: [`ControllerError::Setup`] when the
-    /// backend cannot be set up for the design's QP or U cannot be projected onto.
+    /// The controller, its buffers made for the design: [`ControllerError::Design`] when the
+    /// design's public fields do not fit together (the shapes the online step relies on),
+    /// [`ControllerError::Setup`] when the backend cannot be set up for the design's QP or U
+    /// cannot be projected onto.
     pub fn build(self) -> Result<TrackingMpc, ControllerError> {
         let design = self.design;
+        check_shapes(&design)?;
         let setup = ControllerError::Setup;
         let (solver, use_backup): (Box<dyn QpSolver + Send>, bool) =
             match (self.solver, self.backend) {
@@ -201,6 +204,102 @@ impl TrackingMpcBuilder {
             design,
         })
     }
+}
+
+/// Checks the shapes the online step relies on among a design's public fields (which a user
+/// may change on a clone): the condensed QP's blocks against each other and against the state
+/// and θ, K, G_off, the plan's layout (c_offset, horizon) and the z_0 map.
+fn check_shapes(d: &TrackingDesign) -> Result<(), ControllerError> {
+    let bad = |field: &'static str, reason: String| Err(ControllerError::Design { field, reason });
+    let model = &d.problem.model;
+    let (n, m, p_out, nt) = (
+        model.n_states(),
+        model.n_inputs(),
+        model.n_outputs(),
+        d.target.dim(),
+    );
+    let qp = &d.qp;
+    let (ny, nc, np) = (qp.hessian.nrows(), qp.a.nrows(), qp.f.ncols());
+    let shape = |a: &DMatrix<f64>| format!("is {}x{}", a.nrows(), a.ncols());
+    if qp.hessian.ncols() != ny {
+        return bad("qp.hessian", format!("{}, not square", shape(&qp.hessian)));
+    }
+    if qp.a.ncols() != ny {
+        return bad(
+            "qp.a",
+            format!(
+                "{}, the QP has {ny} variables (qp.hessian {})",
+                shape(&qp.a),
+                shape(&qp.hessian)
+            ),
+        );
+    }
+    if qp.b0.len() != nc {
+        return bad(
+            "qp.b0",
+            format!("has {} entries, qp.a {nc} rows", qp.b0.len()),
+        );
+    }
+    if qp.f.nrows() != ny || np < n + nt {
+        return bad(
+            "qp.f",
+            format!(
+                "{}, expected {ny} rows (the QP's variables) and at least n + dim θ = {} columns",
+                shape(&qp.f),
+                n + nt
+            ),
+        );
+    }
+    if qp.e.nrows() != nc || qp.e.ncols() != np {
+        return bad("qp.e", format!("{}, expected {nc}x{np}", shape(&qp.e)));
+    }
+    if d.feedback.k.nrows() != m || d.feedback.k.ncols() != n {
+        return bad(
+            "feedback.k",
+            format!("{}, expected {m}x{n}", shape(&d.feedback.k)),
+        );
+    }
+    if d.offset_gain.nrows() != p_out {
+        return bad(
+            "offset_gain",
+            format!(
+                "{}, expected {p_out} rows (the outputs)",
+                shape(&d.offset_gain)
+            ),
+        );
+    }
+    if d.horizon == 0 {
+        return bad("horizon", "is 0, at least 1 is needed".into());
+    }
+    let plan = d
+        .horizon
+        .checked_mul(m)
+        .and_then(|v| v.checked_add(d.c_offset))
+        .and_then(|v| v.checked_add(nt));
+    if plan.is_none_or(|v| v > ny) {
+        return bad(
+            "horizon, c_offset",
+            format!(
+                "({}, {}): c_offset + horizon x m + dim θ exceeds the QP's {ny} variables",
+                d.horizon, d.c_offset
+            ),
+        );
+    }
+    if let Some(z0) = &d.nominal_start {
+        if z0.y.nrows() != n || z0.y.ncols() != ny || z0.p.nrows() != n || z0.p.ncols() != np {
+            return bad(
+                "nominal_start",
+                format!(
+                    "has blocks {}x{} and {}x{}, expected {n}x{ny} and {n}x{np}",
+                    z0.y.nrows(),
+                    z0.y.ncols(),
+                    z0.p.nrows(),
+                    z0.p.ncols()
+                ),
+            );
+        }
+    }
+    Ok(())
 }
 
 impl TrackingMpc {
