@@ -165,9 +165,88 @@ impl TargetCalculator {
     }
 }
 
+/// The right-hand side of the admissible steady states `a θ ≤ b` scaled by `lambda` about a
+/// centre θ_c strictly inside them: `λ b + (1 − λ) a θ_c`, the homothety with ratio λ that
+/// makes the terminal set for tracking finitely determined (Limón et al. 2008). θ_c = 0 when
+/// every `b_j > 0`, the scaling about the origin as the paper states it, exactly `λ b`;
+/// otherwise (a model in absolute coordinates, whose origin violates the tightened
+/// constraints) θ_c is the point of largest slack, every row normalized, found by an LP.
+/// `None` when no θ has positive slack in every row.
+///
+/// # Errors
+/// [`crate::sets::SetError`] when the LP fails.
+pub fn scaled_steady_state_rhs(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    lambda: f64,
+) -> Result<Option<DVector<f64>>, crate::sets::SetError> {
+    if b.iter().all(|v| *v > 0.0) {
+        return Ok(Some(b * lambda));
+    }
+    let (rows, nt) = (a.nrows(), a.ncols());
+    // max t over (θ, t): â_j θ + t ≤ b̂_j (rows of unit norm), t ≤ cap, the cap keeping the LP
+    // bounded when the steady states are; a row independent of θ needs b_j > 0 itself.
+    let mut lp_a = DMatrix::zeros(rows + 1, nt + 1);
+    let mut lp_b = DVector::zeros(rows + 1);
+    let mut cap = 1.0_f64;
+    for j in 0..rows {
+        let norm = a.row(j).norm();
+        if norm == 0.0 {
+            if b[j] <= 0.0 {
+                return Ok(None);
+            }
+            continue;
+        }
+        lp_a.view_mut((j, 0), (1, nt)).copy_from(&(a.row(j) / norm));
+        lp_a[(j, nt)] = 1.0;
+        lp_b[j] = b[j] / norm;
+        cap = cap.max(lp_b[j].abs());
+    }
+    lp_a[(rows, nt)] = 1.0;
+    lp_b[rows] = cap;
+    let mut c = DVector::zeros(nt + 1);
+    c[nt] = -1.0;
+    match crate::sets::solve_lp(&c, &lp_a, &lp_b)? {
+        crate::sets::LpOutcome::Optimal { x, .. } if x[nt] > 1e-9 * cap => {
+            let theta_c = x.rows(0, nt).into_owned();
+            Ok(Some(b * lambda + (a * theta_c) * (1.0 - lambda)))
+        }
+        _ => Ok(None),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The scaling about the origin when it is inside (exactly λ b, as the paper's), about the
+    /// point of largest slack when it is not, and none without an interior point.
+    #[test]
+    fn steady_states_are_scaled_about_an_interior_point() {
+        let a = nalgebra::dmatrix![1.0; -1.0];
+        let inside = nalgebra::dvector![3.0, 1.0];
+        assert_eq!(
+            scaled_steady_state_rhs(&a, &inside, 0.99).unwrap(),
+            Some(&inside * 0.99)
+        );
+        // θ ∈ [1, 3]: the origin is outside; the centre is 2, the scaled set [2 − λ, 2 + λ].
+        let outside = nalgebra::dvector![3.0, -1.0];
+        let b = scaled_steady_state_rhs(&a, &outside, 0.9).unwrap().unwrap();
+        assert!(
+            (b[0] - 2.9).abs() < 1e-12 && (b[1] + 1.1).abs() < 1e-12,
+            "{b}"
+        );
+        // θ ∈ [1, 1] and a row without θ that the origin fails: no interior point.
+        assert_eq!(
+            scaled_steady_state_rhs(&a, &nalgebra::dvector![1.0, -1.0], 0.9).unwrap(),
+            None
+        );
+        let flat = nalgebra::dmatrix![1.0; 0.0];
+        assert_eq!(
+            scaled_steady_state_rhs(&flat, &nalgebra::dvector![1.0, -1.0], 0.9).unwrap(),
+            None
+        );
+    }
 
     #[test]
     fn dcdc_steady_state_is_consistent() {

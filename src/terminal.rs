@@ -35,10 +35,11 @@ pub enum TerminalError {
         /// Why.
         reason: String,
     },
-    /// The tightened steady-state constraint does not contain the origin in its interior.
-    #[error("{key}: the tightening leaves no margin for steady states: {} - {:.4} = {:.4} <= 0 (the \
-        λ-scaled steady-state set needs the origin inside the tightened \
-        constraints)", Num(*.bound), Num(*.tightening), Num(*.margin))]
+    /// No steady state lies strictly inside the tightened constraints: the row named leaves
+    /// the origin no margin, and no other steady state has a margin in every row.
+    #[error("{key}: the tightening leaves no margin for steady states: {} - {:.4} = {:.4} <= 0, \
+        and no steady state lies strictly inside the tightened constraints (the λ-scaled \
+        steady-state set needs one)", Num(*.bound), Num(*.tightening), Num(*.margin))]
     NoSteadyStateMargin {
         /// The constraint's key.
         key: String,
@@ -515,34 +516,41 @@ fn steady_state_rows(
     let (r, q) = (inp.h.nrows(), inp.g.nrows());
     let xbar = inp.f - inp.eta_bar;
     let ubar = inp.g_rhs - inp.mu_bar;
-    for j in 0..r {
-        if xbar[j] <= 0.0 {
-            return Err(TerminalError::NoSteadyStateMargin {
-                key: crate::problem::state_row_label(j, r, inp.region_rows, inp.f[j]),
-                bound: inp.f[j],
-                tightening: inp.eta_bar[j],
-                margin: xbar[j],
-            });
-        }
-    }
-    for j in 0..q {
-        if ubar[j] <= 0.0 {
-            return Err(TerminalError::NoSteadyStateMargin {
-                key: format!("constraints.input row {j}"),
-                bound: inp.g_rhs[j],
-                tightening: inp.mu_bar[j],
-                margin: ubar[j],
-            });
-        }
-    }
-    // Steady-state rows: H M_x θ̃ ≤ λ(f − η̄), G M_u θ̃ ≤ λ(g − μ̄).
+    // Steady-state rows: H M_x θ̃ ≤ λ(f − η̄), G M_u θ̃ ≤ λ(g − μ̄), scaled about an interior
+    // steady state when the origin is not one (crate::target::scaled_steady_state_rhs).
     let mut ss_a = DMatrix::zeros(r + q, cols);
     ss_a.view_mut((0, n), (r, nt)).copy_from(&(inp.h * inp.mx));
     ss_a.view_mut((r, n), (q, nt)).copy_from(&(inp.g * inp.mu));
-    let mut ss_b = DVector::zeros(r + q);
-    ss_b.rows_mut(0, r).copy_from(&(&xbar * settings.lambda));
-    ss_b.rows_mut(r, q).copy_from(&(&ubar * settings.lambda));
+    let mut bar = DVector::zeros(r + q);
+    bar.rows_mut(0, r).copy_from(&xbar);
+    bar.rows_mut(r, q).copy_from(&ubar);
+    let theta_rows = ss_a.columns(n, nt).into_owned();
+    let Some(ss_b) = crate::target::scaled_steady_state_rhs(&theta_rows, &bar, settings.lambda)?
+    else {
+        return Err(no_margin(inp, &xbar, &ubar));
+    };
     Ok((ss_a, ss_b))
+}
+
+/// The error for steady states without an interior point: the first row whose tightened
+/// bound leaves the origin no margin.
+fn no_margin(inp: &TerminalInput<'_>, xbar: &DVector<f64>, ubar: &DVector<f64>) -> TerminalError {
+    let r = inp.h.nrows();
+    if let Some(j) = (0..r).find(|&j| !(xbar[j] > 0.0)) {
+        return TerminalError::NoSteadyStateMargin {
+            key: crate::problem::state_row_label(j, r, inp.region_rows, inp.f[j]),
+            bound: inp.f[j],
+            tightening: inp.eta_bar[j],
+            margin: xbar[j],
+        };
+    }
+    let j = (0..ubar.len()).find(|&j| !(ubar[j] > 0.0)).unwrap_or(0);
+    TerminalError::NoSteadyStateMargin {
+        key: format!("constraints.input row {j}"),
+        bound: inp.g_rhs[j],
+        tightening: inp.mu_bar[j],
+        margin: ubar[j],
+    }
 }
 
 /// The full set's rows in the original time j = 0..=N̂ + N*: the steady-state rows `ss`, then

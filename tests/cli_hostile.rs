@@ -463,10 +463,13 @@ fn scale_verdicts_and_messages() {
             &["model.C, model.D", "badly scaled rather than singular"],
         ),
         (
+            // x2 <= 1e-308 leaves the origin no margin but steady states with x2 < -0.76 a
+            // margin: the λ-scaled steady states are taken about one of them, and `design`
+            // lists each controller as designed or not (here: OCP infeasible at x0), exit 0.
             "f_1e-308",
             ("f = 3.0", "f = 1e-308"),
-            2,
-            &["constraints.state[1]", "1e-308 - 0.7555"],
+            0,
+            &[],
         ),
         (
             // Once "terminal set LP: b contains NaN or infinite entries".

@@ -149,3 +149,50 @@ fn a_shard_that_does_not_split_the_study_is_refused() {
         .expect("shard 1/2 of 2");
     assert_eq!(study.result.runs_done, 1);
 }
+
+/// A model in absolute coordinates, whose origin violates a constraint (x2 >= 1, the setpoint
+/// y = x2 = 2.2): the λ-scaled steady states are taken about an interior steady state, so the
+/// controllers are designed (the design was refused with "the tightening leaves no margin for
+/// steady states", although steady states with a margin exist), and DS-RMPC keeps its
+/// promises and tracks without offset.
+#[test]
+fn a_model_whose_origin_violates_the_constraints_is_designed_and_tracks() {
+    let text = include_str!("../scenarios/dcdc.toml")
+        .replace(
+            "[constraints.input]",
+            "[[constraints.state]]\nh = [0.0, -1.0]\nf = -1.0\nepsilon = 0.2\n\n[constraints.input]",
+        )
+        .replace(
+            "reference = [{ from_step = 0, value = [0.0] }]",
+            "reference = [{ from_step = 0, value = [2.2] }]",
+        );
+    let mut scenario = Scenario::from_toml_str(&text, "shifted").expect("scenario");
+    assert!(scenario.problem.constraints.f.iter().any(|f| *f == -1.0));
+    scenario.simulation.runs = 300;
+    let kinds = [
+        dsmpc::controller::ControllerKind::Dsrmpc,
+        dsmpc::controller::ControllerKind::Smpc,
+    ];
+    let study = dsmpc::study::Study::builder(&scenario)
+        .controllers(&kinds)
+        .run()
+        .expect("designed and run");
+    assert_eq!(study.statistics.len(), 2);
+    for (name, st) in &study.statistics {
+        assert_eq!(st.input_violations, 0, "{name}");
+    }
+    let (name, st) = &study.statistics[0];
+    assert_eq!(name, "dsrmpc");
+    assert_eq!(st.infeasible_steps, 0);
+    let runs = 300.0;
+    for (j, rates) in st.violation_rate.iter().enumerate() {
+        let eps = scenario.problem.constraints.eps_x[j];
+        let bound = eps + 3.0 * (eps * (1.0 - eps) / runs).sqrt();
+        for (k, r) in rates.iter().enumerate().skip(1) {
+            assert!(*r <= bound, "row {j}, step {k}: rate {r} > {bound}");
+        }
+    }
+    let t = scenario.simulation.steps;
+    let mean_y: f64 = st.mean_output[t - 10..t].iter().map(|y| y[0]).sum::<f64>() / 10.0;
+    assert!((mean_y - 2.2).abs() <= 0.02, "mean output {mean_y}");
+}

@@ -772,20 +772,27 @@ fn simulation_controllers_invalid() {
 /// dcdc.toml (E reaches x1 = 2.08 > 2 with the LQR gain): a not-applicable reason, named.
 #[test]
 fn recursion_does_not_fit() {
+    // x1 in [-1, 2]: the recursive tubes grow towards the robust tube's and leave no state for
+    // the plan. (With x1 <= 2 alone they leave steady states with x1 < 0, and the variant is
+    // designed: the λ-scaled steady states need an interior point, not the origin.)
+    let lower =
+        "[[constraints.state]]\nh = [-1.0, 0.0]\nf = 1.0\nepsilon = 0.2\n\n[constraints.input]";
+    let text = dcdc_with(
+        "[controller.rtmpc]",
+        "[controller.dsrmpc]\ntightening = \"recursive\"\n\n[controller.rtmpc]",
+    )
+    .replacen("[constraints.input]", lower, 1);
     rejects(
         "recursion_does_not_fit",
-        &dcdc_with(
-            "[controller.rtmpc]",
-            "[controller.dsrmpc]\ntightening = \"recursive\"\n\n[controller.rtmpc]",
-        ),
+        &text,
         &[
             "dsrmpc: the recursive tubes of Section 4.5",
             "leave no room",
-            "constraints.state[0]: the tightening leaves no margin for steady states",
+            "is empty after tightening",
         ],
     );
     // In a study of several controllers the variant is skipped with that reason.
-    let s = Scenario::default_dcdc().unwrap();
+    let s = Scenario::from_toml_str(&dcdc_with("[constraints.input]", lower), "lower").unwrap();
     let (designs, skipped) = dsmpc::study::Study::builder(&s)
         .candidates(&[ControllerKind::Dsrmpc, ControllerKind::DsrmpcFirstStep])
         .design()

@@ -37,7 +37,8 @@ impl AdmissibleSetpoints {
     }
 }
 
-/// The per-output range of N_θ θ over H M_x θ ≤ λ(f − η̄), G M_u θ ≤ λ(g − μ̄).
+/// The per-output range of N_θ θ over H M_x θ ≤ λ(f − η̄), G M_u θ ≤ λ(g − μ̄), scaled about
+/// an interior steady state when the origin is not one ([`crate::target::scaled_steady_state_rhs`]).
 pub(super) fn admissible_setpoints(
     problem: &Problem,
     target: &TargetCalculator,
@@ -46,16 +47,18 @@ pub(super) fn admissible_setpoints(
 ) -> Result<AdmissibleSetpoints, DesignError> {
     let c = &problem.constraints;
     let lambda = problem.controller.terminal.lambda;
-    let (a, b) = target.steady_state_rows(
-        &c.h,
-        &((&c.f - state_bar) * lambda),
-        &c.g,
-        &((&c.g_rhs - input_bar) * lambda),
-    );
-    let ranges = target.output_ranges(&a, &b).map_err(|e| DesignError::Set {
+    let (a, bar) =
+        target.steady_state_rows(&c.h, &(&c.f - state_bar), &c.g, &(&c.g_rhs - input_bar));
+    let set_error = |e| DesignError::Set {
         context: "the admissible setpoints after tightening".into(),
         cause: e,
-    })?;
+    };
+    // The same scaled set as the terminal set's steady-state rows.
+    let ranges =
+        match crate::target::scaled_steady_state_rhs(&a, &bar, lambda).map_err(set_error)? {
+            Some(b) => target.output_ranges(&a, &b).map_err(set_error)?,
+            None => None,
+        };
     // No steady state inside the tightened constraints: no setpoint is reachable. Said as an
     // error, not as NaN ranges (which JSON and Python would read as unbounded).
     let (lower, upper) = ranges.ok_or_else(|| DesignError::TighteningEmpties {
