@@ -122,18 +122,27 @@ def test_design_equals_cli(
 
 
 @pytest.mark.parametrize("controller", ["dsrmpc_recursive", "dsrmpc_first_step"])
-def test_design_error_equals_cli(scenario: dsmpc.Scenario, dsmpc_bin: str, controller: str) -> None:
-    """On DC-DC the recursive tubes leave no room: the same message as the CLI's, as a
-    DesignError."""
+def test_design_error_equals_cli(dsmpc_bin: str, controller: str, tmp_path: Path) -> None:
+    """On DC-DC with x1 in [-1, 2] the recursive tubes leave no room: the same message as the
+    CLI's, as a DesignError. (With x1 <= 2 alone they leave steady states with x1 < 0, and the
+    variants are designed.)"""
+    text = (ROOT / "scenarios" / "dcdc.toml").read_text().replace(
+        "[constraints.input]",
+        "[[constraints.state]]\nh = [-1.0, 0.0]\nf = 1.0\nepsilon = 0.2\n\n[constraints.input]",
+        1,
+    )
+    path = tmp_path / "dcdc_lower.toml"
+    path.write_text(text)
     proc = subprocess.run(
-        [dsmpc_bin, "design", "--controller", controller],
+        [dsmpc_bin, "design", str(path), "--controller", controller],
         cwd=ROOT, capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 2
     message = proc.stderr.strip().splitlines()[-1]
     assert message.startswith("error: ")
+    assert "leave no room" in message
     with pytest.raises(dsmpc.DesignError) as e:
-        dsmpc.design(scenario, controller)
+        dsmpc.design(dsmpc.load_scenario(path), controller)
     assert "error: " + str(e.value) == message
 
 
