@@ -155,10 +155,7 @@ impl SupportFunction for BoxSet {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn v(data: &[f64]) -> DVector<f64> {
-        DVector::from_row_slice(data)
-    }
+    use crate::sets::fixtures::v;
 
     #[test]
     fn construction_validates_bounds() {

@@ -513,14 +513,7 @@ impl Prepared {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn v(data: &[f64]) -> DVector<f64> {
-        DVector::from_row_slice(data)
-    }
-
-    fn mat(rows: usize, cols: usize, data: &[f64]) -> DMatrix<f64> {
-        DMatrix::from_row_slice(rows, cols, data)
-    }
+    use crate::sets::fixtures::{mat, v};
 
     fn optimal(outcome: LpOutcome) -> (DVector<f64>, f64) {
         match outcome {

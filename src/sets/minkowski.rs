@@ -85,24 +85,8 @@ pub fn minkowski_sum(p: &HPolytope, q: &HPolytope) -> Result<HPolytope, SetError
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sets::fixtures::{mat, triangle, v};
     use crate::sets::BoxSet;
-
-    fn v(data: &[f64]) -> DVector<f64> {
-        DVector::from_row_slice(data)
-    }
-
-    fn mat(rows: usize, cols: usize, data: &[f64]) -> DMatrix<f64> {
-        DMatrix::from_row_slice(rows, cols, data)
-    }
-
-    fn triangle() -> HPolytope {
-        // Vertices (0, 0), (2, 0), (0, 1).
-        HPolytope::new(
-            mat(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 2.0]),
-            v(&[0.0, 0.0, 2.0]),
-        )
-        .unwrap()
-    }
 
     #[test]
     fn minkowski_sum_of_triangle_and_box_is_exact_in_2d() {

@@ -15,6 +15,8 @@ mod support;
 mod validate;
 
 #[cfg(test)]
+mod fixtures;
+#[cfg(test)]
 mod proptests;
 #[cfg(test)]
 mod simplex_tests;

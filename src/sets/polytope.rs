@@ -420,14 +420,7 @@ pub(super) fn unit_row(a: impl Iterator<Item = f64> + Clone, b: f64) -> (Vec<f64
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn v(data: &[f64]) -> DVector<f64> {
-        DVector::from_row_slice(data)
-    }
-
-    fn mat(rows: usize, cols: usize, data: &[f64]) -> DMatrix<f64> {
-        DMatrix::from_row_slice(rows, cols, data)
-    }
+    use crate::sets::fixtures::{mat, triangle, v};
 
     fn unit_box(n: usize) -> HPolytope {
         BoxSet::symmetric(DVector::from_element(n, 1.0))
@@ -686,15 +679,6 @@ mod tests {
             x.pontryagin_difference(&unit_box(3)),
             Err(SetError::DimensionMismatch { .. })
         ));
-    }
-
-    fn triangle() -> HPolytope {
-        // Vertices (0, 0), (2, 0), (0, 1).
-        HPolytope::new(
-            mat(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 2.0]),
-            v(&[0.0, 0.0, 2.0]),
-        )
-        .unwrap()
     }
 
     #[test]

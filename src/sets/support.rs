@@ -169,24 +169,8 @@ pub(crate) fn finite_support(value: Result<f64, SetError>) -> Result<Option<f64>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sets::fixtures::{mat, triangle, v};
     use crate::sets::{BoxSet, HPolytope};
-
-    fn v(data: &[f64]) -> DVector<f64> {
-        DVector::from_row_slice(data)
-    }
-
-    fn mat(rows: usize, cols: usize, data: &[f64]) -> DMatrix<f64> {
-        DMatrix::from_row_slice(rows, cols, data)
-    }
-
-    fn triangle() -> HPolytope {
-        // Vertices (0, 0), (2, 0), (0, 1).
-        HPolytope::new(
-            mat(3, 2, &[-1.0, 0.0, 0.0, -1.0, 1.0, 2.0]),
-            v(&[0.0, 0.0, 2.0]),
-        )
-        .unwrap()
-    }
 
     #[test]
     fn linear_image_support() {

@@ -80,6 +80,20 @@ struct PhaseScene<'a> {
     rect: [f64; 4],
 }
 
+impl<'a> PhaseScene<'a> {
+    /// Per controller: its series, style and extras.
+    fn series(
+        &self,
+    ) -> impl Iterator<Item = (&'a ControllerSeries, &'a SeriesStyle, &'a PhaseExtras)> {
+        self.data
+            .controllers
+            .iter()
+            .zip(self.styles)
+            .zip(self.extras)
+            .map(|((c, s), e)| (c, s, *e))
+    }
+}
+
 /// A terminal-set tag: its text, colour and anchor (the set's top-left vertex) in pixels.
 type Tag = (String, RGBColor, (f64, f64));
 
@@ -222,13 +236,7 @@ fn phase_legend(scene: &PhaseScene<'_>) -> Vec<Entry> {
             "infeasible side",
         ));
     }
-    for ((c, s), e) in scene
-        .data
-        .controllers
-        .iter()
-        .zip(scene.styles)
-        .zip(scene.extras)
-    {
+    for (c, s, e) in scene.series() {
         push_controller_entries(&mut entries, c, s, e, scene.rect);
     }
     entries.push(Entry::new(
@@ -390,13 +398,7 @@ fn draw_tubes(
     let rect = scene.rect;
     // Robust tube MPC's tube is z_k ⊕ E around the nominal state z_k; without z_k there is
     // no tube to draw (a tube around the mean of x_k would be wrong).
-    for ((c, s), e) in scene
-        .data
-        .controllers
-        .iter()
-        .zip(scene.styles)
-        .zip(scene.extras)
-    {
+    for (c, s, e) in scene.series() {
         if e.tube.is_empty() || c.nominal_mean.is_empty() {
             continue;
         }
@@ -432,13 +434,7 @@ fn draw_terminal_sets(
     frame: &Frame,
 ) -> Result<Vec<Tag>, PlotError> {
     let mut tags = Vec::new();
-    for ((c, s), e) in scene
-        .data
-        .controllers
-        .iter()
-        .zip(scene.styles)
-        .zip(scene.extras)
-    {
+    for (c, s, e) in scene.series() {
         let TerminalView::Outline(mut outline) = terminal_view(e, scene.rect) else {
             continue;
         };
